@@ -1,0 +1,323 @@
+//! Point clouds from depth images, in the camera frame (OpenCV: x right, y down,
+//! z forward), metres: deprojection, workspace crop, voxel downsampling, kNN-PCA
+//! normals and the RANSAC support plane.
+
+use std::collections::HashMap;
+use std::num::NonZero;
+
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use nalgebra::{Matrix3, Point3, SymmetricEigen, Unit, Vector3};
+use rand::rngs::SmallRng;
+use rand::{Rng, SeedableRng};
+
+use crate::config::Workspace;
+use crate::scene::{CameraIntrinsics, DepthImage, PixelBox};
+
+/// Points in the camera frame with the pixel each came from.
+#[derive(Debug, Clone, Default)]
+pub struct CameraCloud {
+    pub p_cam_m: Vec<Point3<f64>>,
+    /// (u, v) pixel of each point (the first pixel of a voxel after downsampling).
+    pub pixel: Vec<(u32, u32)>,
+}
+
+impl CameraCloud {
+    pub fn len(&self) -> usize {
+        self.p_cam_m.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.p_cam_m.is_empty()
+    }
+}
+
+/// Deprojects the valid depth pixels of `region` (every `stride`-th pixel in u and v)
+/// and keeps those inside the workspace. Depth is optical-axis z, so a pixel centre
+/// (u, v) maps to ((u - cx) z / fx, (v - cy) z / fy, z).
+pub fn deproject(
+    depth: &DepthImage,
+    cam: &CameraIntrinsics,
+    region: PixelBox,
+    stride: u32,
+    workspace: &Workspace,
+) -> CameraCloud {
+    let stride = stride.max(1);
+    let mut out = CameraCloud::default();
+    let x2 = region.x2.min(depth.width);
+    let y2 = region.y2.min(depth.height);
+    let mut v = region.y1;
+    while v < y2 {
+        let row = (v * depth.width) as usize;
+        let mut u = region.x1;
+        while u < x2 {
+            let r = depth.raw[row + u as usize];
+            if r != 0 {
+                let z = r as f64 * depth.scale_m;
+                let p = cam.deproject(u as f64, v as f64, z);
+                if workspace.contains_cam(&p) {
+                    out.p_cam_m.push(p);
+                    out.pixel.push((u, v));
+                }
+            }
+            u += stride;
+        }
+        v += stride;
+    }
+    out
+}
+
+/// Averages the points of each `voxel_m` cube, so density no longer depends on the
+/// distance to the camera (near surfaces would otherwise dominate every estimate).
+pub fn voxel_downsample(cloud: &CameraCloud, voxel_m: f64) -> CameraCloud {
+    if voxel_m <= 0.0 {
+        return cloud.clone();
+    }
+    let inv = 1.0 / voxel_m;
+    let mut index: HashMap<(i32, i32, i32), usize> = HashMap::with_capacity(cloud.len() / 2);
+    let mut sums: Vec<(Vector3<f64>, u32, (u32, u32))> = Vec::new();
+    for (p, px) in cloud.p_cam_m.iter().zip(&cloud.pixel) {
+        let key = (
+            (p.x * inv).floor() as i32,
+            (p.y * inv).floor() as i32,
+            (p.z * inv).floor() as i32,
+        );
+        let i = *index.entry(key).or_insert_with(|| {
+            sums.push((Vector3::zeros(), 0, *px));
+            sums.len() - 1
+        });
+        sums[i].0 += p.coords;
+        sums[i].1 += 1;
+    }
+    CameraCloud {
+        p_cam_m: sums
+            .iter()
+            .map(|(s, n, _)| Point3::from(*s / *n as f64))
+            .collect(),
+        pixel: sums.iter().map(|(_, _, px)| *px).collect(),
+    }
+}
+
+/// A kd-tree over a point set, for kNN and radius queries (metres).
+pub struct PointIndex {
+    tree: ImmutableKdTree<f64, 3>,
+}
+
+impl PointIndex {
+    pub fn new(points: &[Point3<f64>]) -> Option<PointIndex> {
+        let entries: Vec<[f64; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
+        ImmutableKdTree::new_from_slice(&entries)
+            .ok()
+            .map(|tree| PointIndex { tree })
+    }
+
+    /// Indices of the `k` nearest points to `q`, nearest first.
+    pub fn nearest(&self, q: &Point3<f64>, k: usize) -> Vec<usize> {
+        let Some(k) = NonZero::new(k) else {
+            return Vec::new();
+        };
+        self.tree
+            .query(&[q.x, q.y, q.z])
+            .nearest_n::<SquaredEuclidean<f64>>(k)
+            .execute()
+            .into_iter()
+            .map(|r| r.item as usize)
+            .collect()
+    }
+
+    /// Indices of all points within `radius_m` of `q` (any order).
+    pub fn within(&self, q: &Point3<f64>, radius_m: f64) -> Vec<usize> {
+        self.tree
+            .query(&[q.x, q.y, q.z])
+            .within::<SquaredEuclidean<f64>>(radius_m * radius_m)
+            .unsorted()
+            .execute()
+            .into_iter()
+            .map(|r| r.item as usize)
+            .collect()
+    }
+}
+
+/// Surface normals and curvature of `points[i]` for each `i` in `which`, from the PCA of
+/// the point's `k` nearest neighbours in `index` (which indexes `points`); normals
+/// point toward the camera (origin of the camera frame), the side the sensor saw.
+pub fn estimate_normals(
+    points: &[Point3<f64>],
+    index: &PointIndex,
+    k: usize,
+    which: &[usize],
+) -> (Vec<Unit<Vector3<f64>>>, Vec<f64>) {
+    let mut normals = Vec::with_capacity(which.len());
+    let mut curvature = Vec::with_capacity(which.len());
+    for p in which.iter().map(|&i| &points[i]) {
+        let nb = index.nearest(p, k);
+        let (n, c) = pca_normal(nb.iter().map(|&i| &points[i])).unwrap_or((Vector3::z(), 1.0));
+        let n = if n.dot(&(-p.coords)) < 0.0 { -n } else { n };
+        normals.push(Unit::new_normalize(n));
+        curvature.push(c);
+    }
+    (normals, curvature)
+}
+
+/// Normal (smallest principal axis) and surface variation lambda_min / sum(lambda).
+fn pca_normal<'a>(
+    pts: impl Iterator<Item = &'a Point3<f64>> + Clone,
+) -> Option<(Vector3<f64>, f64)> {
+    let mut n = 0usize;
+    let mut mean = Vector3::zeros();
+    for p in pts.clone() {
+        mean += p.coords;
+        n += 1;
+    }
+    if n < 3 {
+        return None;
+    }
+    mean /= n as f64;
+    let mut cov = Matrix3::zeros();
+    for p in pts {
+        let d = p.coords - mean;
+        cov += d * d.transpose();
+    }
+    let eig = SymmetricEigen::new(cov);
+    let (imin, _) = eig
+        .eigenvalues
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))?;
+    let sum: f64 = eig.eigenvalues.iter().map(|x| x.max(0.0)).sum();
+    let curv = if sum > 0.0 {
+        eig.eigenvalues[imin].max(0.0) / sum
+    } else {
+        0.0
+    };
+    Some((eig.eigenvectors.column(imin).into_owned(), curv))
+}
+
+/// A plane `n . p = d` with unit normal `n` (camera frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Plane {
+    pub normal: Unit<Vector3<f64>>,
+    pub d_m: f64,
+}
+
+impl Plane {
+    /// Signed distance in metres, positive on the side the normal points to.
+    #[inline]
+    pub fn signed_distance_m(&self, p: &Point3<f64>) -> f64 {
+        self.normal.dot(&p.coords) - self.d_m
+    }
+}
+
+/// The support plane (table) found by RANSAC on `points`, refined by least squares on
+/// its inliers, its normal oriented toward the camera ("up" for a camera above the
+/// table). Deterministic: the seed is fixed so a plan can be reproduced.
+pub fn fit_support_plane(
+    points: &[Point3<f64>],
+    iterations: usize,
+    inlier_m: f64,
+) -> Option<(Plane, usize)> {
+    if points.len() < 3 {
+        return None;
+    }
+    let mut rng = SmallRng::seed_from_u64(0x5eed_7ab1e);
+    let mut best: Option<(Plane, usize)> = None;
+    for _ in 0..iterations {
+        let a = points[rng.random_range(0..points.len())];
+        let b = points[rng.random_range(0..points.len())];
+        let c = points[rng.random_range(0..points.len())];
+        let n = (b - a).cross(&(c - a));
+        let norm = n.norm();
+        if norm < 1e-9 {
+            continue;
+        }
+        let n = n / norm;
+        let plane = Plane {
+            normal: Unit::new_unchecked(n),
+            d_m: n.dot(&a.coords),
+        };
+        let count = points
+            .iter()
+            .filter(|p| plane.signed_distance_m(p).abs() < inlier_m)
+            .count();
+        if best.as_ref().is_none_or(|(_, c)| count > *c) {
+            best = Some((plane, count));
+        }
+    }
+    let (plane, _) = best?;
+    let inliers: Vec<&Point3<f64>> = points
+        .iter()
+        .filter(|p| plane.signed_distance_m(p).abs() < inlier_m)
+        .collect();
+    let (n, _) = pca_normal(inliers.iter().copied())?;
+    let centroid = inliers
+        .iter()
+        .fold(Vector3::zeros(), |acc, p| acc + p.coords)
+        / inliers.len() as f64;
+    // Camera at the origin: orient the normal toward it.
+    let n = if n.dot(&(-centroid)) < 0.0 { -n } else { n };
+    let refined = Plane {
+        normal: Unit::new_normalize(n),
+        d_m: n.dot(&centroid),
+    };
+    let count = points
+        .iter()
+        .filter(|p| refined.signed_distance_m(p).abs() < inlier_m)
+        .count();
+    Some((refined, count))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn plane_fit_recovers_tilted_table() {
+        let n = Vector3::new(0.0, -0.6, -0.8);
+        let mut pts = Vec::new();
+        for i in 0..40 {
+            for j in 0..40 {
+                let x = -0.2 + i as f64 * 0.01;
+                let y = -0.2 + j as f64 * 0.01;
+                // n . p = -0.6 => z = (-0.6 + 0.6 y) / -0.8
+                let z = (-0.6 + 0.6 * y) / -0.8;
+                pts.push(Point3::new(x, y, z));
+            }
+        }
+        // An object on it.
+        for i in 0..100 {
+            pts.push(Point3::new(0.0, 0.0, 0.5 + i as f64 * 1e-3));
+        }
+        let (plane, inliers) = fit_support_plane(&pts, 100, 0.003).unwrap();
+        assert!(inliers >= 1600);
+        assert!(
+            (plane.normal.into_inner() - n).norm() < 1e-6,
+            "{:?}",
+            plane.normal
+        );
+        assert!((plane.d_m - 0.6).abs() < 1e-6);
+    }
+
+    #[test]
+    fn normals_point_to_camera() {
+        let pts: Vec<Point3<f64>> = (0..100)
+            .map(|i| Point3::new((i % 10) as f64 * 0.002, (i / 10) as f64 * 0.002, 0.5))
+            .collect();
+        let idx = PointIndex::new(&pts).unwrap();
+        let all: Vec<usize> = (0..pts.len()).collect();
+        let (n, c) = estimate_normals(&pts, &idx, 8, &all);
+        assert!(n.iter().all(|n| (n.z + 1.0).abs() < 1e-9));
+        assert!(c.iter().all(|c| *c < 1e-9));
+    }
+
+    #[test]
+    fn voxel_merges_dense_points() {
+        let cloud = CameraCloud {
+            p_cam_m: vec![
+                Point3::new(0.001, 0.001, 0.5),
+                Point3::new(0.002, 0.002, 0.5),
+                Point3::new(0.02, 0.0, 0.5),
+            ],
+            pixel: vec![(0, 0), (1, 1), (9, 9)],
+        };
+        let d = voxel_downsample(&cloud, 0.005);
+        assert_eq!(d.len(), 2);
+    }
+}

@@ -1,0 +1,164 @@
+//! The box filter, QwenGrasp's modification of REGNet: keep only the target's points.
+//!
+//! Points that project inside the box are not enough: the table and neighbours share
+//! the box. So the points above the support plane are clustered by 3D proximity over a
+//! region larger than the box, the cluster that best explains the box is the target,
+//! and everything else above the table stays as an obstacle for the collision check.
+
+use std::collections::VecDeque;
+
+use nalgebra::{Point3, Vector3};
+
+use super::{SceneCloud, Target};
+use crate::cloud::{PointIndex, estimate_normals};
+use crate::scene::PixelBox;
+
+/// Selects the target's points for a pixel box.
+pub trait BoxFilterStage: Send + Sync {
+    fn name(&self) -> &str;
+    /// `Err` holds the reason, in words, why no target was found.
+    fn select(
+        &self,
+        cloud: &SceneCloud,
+        index: &PointIndex,
+        scores: &[f64],
+        bbox: PixelBox,
+    ) -> Result<Target, String>;
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct ClusterBoxFilter {
+    /// Two points closer than this belong to the same object, metres.
+    pub link_radius_m: f64,
+    /// Points scoring below this are table (from the Score stage).
+    pub min_score: f64,
+    /// Fewer target points than this: no grasp.
+    pub min_points: usize,
+    /// Neighbours in the normal estimate.
+    pub normal_k: usize,
+}
+
+impl Default for ClusterBoxFilter {
+    fn default() -> Self {
+        ClusterBoxFilter {
+            link_radius_m: 0.0045,
+            min_score: 1e-6,
+            min_points: 12,
+            normal_k: 12,
+        }
+    }
+}
+
+impl BoxFilterStage for ClusterBoxFilter {
+    fn name(&self) -> &str {
+        "cluster-in-box"
+    }
+
+    fn select(
+        &self,
+        cloud: &SceneCloud,
+        index: &PointIndex,
+        scores: &[f64],
+        bbox: PixelBox,
+    ) -> Result<Target, String> {
+        let n = cloud.p_cam_m.len();
+        let above: Vec<bool> = scores.iter().map(|&s| s >= self.min_score).collect();
+        let in_box: Vec<bool> = cloud
+            .pixel
+            .iter()
+            .map(|&(u, v)| bbox.contains(u as f64, v as f64))
+            .collect();
+        let seeds_in_box = (0..n).filter(|&i| above[i] && in_box[i]).count();
+        if seeds_in_box < self.min_points {
+            return Err(format!(
+                "only {seeds_in_box} points above the support plane inside the box: nothing graspable there (is the box on an object, and is there depth for it?)"
+            ));
+        }
+
+        // Connected components of the above-table points (BFS over radius neighbours).
+        let mut label = vec![usize::MAX; n];
+        let mut clusters: Vec<Vec<usize>> = Vec::new();
+        let mut queue = VecDeque::new();
+        for start in 0..n {
+            if !above[start] || label[start] != usize::MAX {
+                continue;
+            }
+            let id = clusters.len();
+            let mut members = Vec::new();
+            label[start] = id;
+            queue.push_back(start);
+            while let Some(i) = queue.pop_front() {
+                members.push(i);
+                for j in index.within(&cloud.p_cam_m[i], self.link_radius_m) {
+                    if above[j] && label[j] == usize::MAX {
+                        label[j] = id;
+                        queue.push_back(j);
+                    }
+                }
+            }
+            clusters.push(members);
+        }
+
+        // The cluster that explains the box best: most of its pixels inside the box and
+        // covering most of the box (IoU of its pixel extent with the box).
+        let box_area = (bbox.width() * bbox.height()) as f64;
+        let mut best: Option<(f64, usize)> = None;
+        for (id, members) in clusters.iter().enumerate() {
+            let inside = members.iter().filter(|&&i| in_box[i]).count();
+            if inside < self.min_points {
+                continue;
+            }
+            let (mut x1, mut y1, mut x2, mut y2) = (u32::MAX, u32::MAX, 0, 0);
+            for &i in members {
+                let (u, v) = cloud.pixel[i];
+                x1 = x1.min(u);
+                y1 = y1.min(v);
+                x2 = x2.max(u + 1);
+                y2 = y2.max(v + 1);
+            }
+            let ix = (x2.min(bbox.x2) as f64 - x1.max(bbox.x1) as f64).max(0.0);
+            let iy = (y2.min(bbox.y2) as f64 - y1.max(bbox.y1) as f64).max(0.0);
+            let inter = ix * iy;
+            let union = box_area + ((x2 - x1) * (y2 - y1)) as f64 - inter;
+            let iou = if union > 0.0 { inter / union } else { 0.0 };
+            let frac_inside = inside as f64 / members.len() as f64;
+            let fit = iou * frac_inside.sqrt();
+            if best.is_none_or(|(b, _)| fit > b) {
+                best = Some((fit, id));
+            }
+        }
+        let Some((_, best_id)) = best else {
+            return Err(
+                "no object surface found inside the box (only scattered points above the table)"
+                    .into(),
+            );
+        };
+
+        let indices: Vec<usize> = clusters[best_id]
+            .iter()
+            .copied()
+            .filter(|&i| in_box[i])
+            .collect();
+        let obstacles: Vec<usize> = (0..n)
+            .filter(|&i| above[i] && !(label[i] == best_id && in_box[i]))
+            .collect();
+
+        let pts: Vec<Point3<f64>> = indices.iter().map(|&i| cloud.p_cam_m[i]).collect();
+        let centroid =
+            Point3::from(pts.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / pts.len() as f64);
+        let top = indices
+            .iter()
+            .map(|&i| cloud.height_m[i])
+            .fold(f64::MIN, f64::max);
+        // Normals from the neighbourhood in the full cloud, so edges see the real surface.
+        let (normals, _) = estimate_normals(&cloud.p_cam_m, index, self.normal_k, &indices);
+        Ok(Target {
+            scores: indices.iter().map(|&i| scores[i]).collect(),
+            indices,
+            normals,
+            centroid_m: centroid,
+            top_height_m: top,
+            obstacles,
+        })
+    }
+}

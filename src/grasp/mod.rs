@@ -1,0 +1,97 @@
+//! The REGNet-style grasp pipeline: Score stage (SN) -> box filter (QwenGrasp's
+//! modification) -> Grasp Region stage (GRN) -> Refine stage (RN) -> best grasp.
+//!
+//! Every stage is a trait, so a learned backend (an ONNX model, say) can replace the
+//! geometric default without touching the others. All geometry is in the camera frame
+//! (OpenCV), metres; a grasp is `T_cam_grasp`, the pose of the grasp frame G (see
+//! [`gripper`]).
+
+pub mod box_filter;
+pub mod gripper;
+pub mod output;
+pub mod pipeline;
+pub mod refine;
+pub mod region;
+pub mod regnet;
+pub mod score;
+
+use nalgebra::{Isometry3, Point3, Unit, Vector3};
+
+use crate::cloud::Plane;
+use crate::scene::CameraIntrinsics;
+
+pub use gripper::GripperProfile;
+pub use pipeline::{Pipeline, PlanOutcome, PlannerConfig};
+
+/// The cloud around the target that every stage reads, camera frame.
+#[derive(Debug, Clone)]
+pub struct SceneCloud {
+    pub camera: CameraIntrinsics,
+    /// Voxel-downsampled points of the planning region, metres.
+    pub p_cam_m: Vec<Point3<f64>>,
+    /// Source pixel of each point.
+    pub pixel: Vec<(u32, u32)>,
+    /// Signed height of each point above the support plane, metres.
+    pub height_m: Vec<f64>,
+    /// The support plane (table), its normal pointing up (toward the camera side).
+    pub plane: Plane,
+    pub t_base_cam: Option<Isometry3<f64>>,
+}
+
+impl SceneCloud {
+    /// Unit "up": the support plane's normal, camera frame.
+    pub fn up(&self) -> Vector3<f64> {
+        self.plane.normal.into_inner()
+    }
+}
+
+/// The target's points chosen by the box filter, and what the later stages need.
+#[derive(Debug, Clone)]
+pub struct Target {
+    /// Indices into [`SceneCloud::p_cam_m`].
+    pub indices: Vec<usize>,
+    /// Outward surface normal of each target point (same order as `indices`).
+    pub normals: Vec<Unit<Vector3<f64>>>,
+    /// Graspability of each target point from the Score stage.
+    pub scores: Vec<f64>,
+    pub centroid_m: Point3<f64>,
+    /// Height of the target's top above the support plane, metres.
+    pub top_height_m: f64,
+    /// Indices of the other points above the table near the target (neighbours),
+    /// kept for the collision check.
+    pub obstacles: Vec<usize>,
+}
+
+/// A gripper pose proposed by the Grasp Region stage.
+#[derive(Debug, Clone, Copy)]
+pub struct Proposal {
+    pub t_cam_grasp: Isometry3<f64>,
+}
+
+/// The parts of a grasp's score, each in [0, 1], so an operator can see why.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct Quality {
+    /// Contact normals inside the friction cones of the closing line.
+    pub antipodal: f64,
+    /// Approach close to straight down onto the support plane.
+    pub verticality: f64,
+    /// Grasp axis passing near the target's centroid (less torque when lifting).
+    pub centring: f64,
+    /// Fraction of the pad area in contact with the target.
+    pub coverage: f64,
+    /// Narrow grasps (across the object's thin side) are more stable.
+    pub narrowness: f64,
+}
+
+/// A refined, collision-free, scored grasp.
+#[derive(Debug, Clone, Copy)]
+pub struct Grasp {
+    pub t_cam_grasp: Isometry3<f64>,
+    /// Finger opening to use before closing, metres.
+    pub width_m: f64,
+    /// In [0, 1], higher is better.
+    pub score: f64,
+    pub quality: Quality,
+    /// Number of target points between the pads.
+    pub contacts: usize,
+}

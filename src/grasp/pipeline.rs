@@ -1,0 +1,300 @@
+//! The pipeline: scene + pixel box -> planning cloud -> stages -> best grasp, with the
+//! wall time of each stage.
+
+use std::time::Instant;
+
+use nalgebra::{Point3, Unit, Vector3};
+
+use super::box_filter::{BoxFilterStage, ClusterBoxFilter};
+use super::gripper::GripperProfile;
+use super::refine::{GeometricRefine, RefineStage};
+use super::region::{GeometricRegion, RegionStage};
+use super::score::{GeometricScore, ScoreStage};
+use super::{Grasp, SceneCloud};
+use crate::cloud::{self, Plane, PointIndex};
+use crate::config::Workspace;
+use crate::scene::{PixelBox, Scene};
+
+#[derive(Debug, Clone)]
+pub struct PlannerConfig {
+    pub workspace: Workspace,
+    pub gripper: GripperProfile,
+    /// Voxel edge of the planning cloud, metres.
+    pub voxel_m: f64,
+    /// The planning region reaches this far around the box (for neighbours and the
+    /// table), metres at the target's depth.
+    pub crop_margin_m: f64,
+    pub plane_inlier_m: f64,
+    pub plane_iterations: usize,
+    /// Largest angle between the RANSAC plane and the base frame's up axis, when the
+    /// scene knows `camera_to_base`, radians.
+    pub plane_max_tilt_rad: f64,
+    /// How many grasps to return, best first.
+    pub top_k: usize,
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        PlannerConfig {
+            workspace: Workspace::default(),
+            gripper: GripperProfile::default_parallel(),
+            voxel_m: 0.003,
+            crop_margin_m: 0.12,
+            plane_inlier_m: 0.004,
+            plane_iterations: 200,
+            plane_max_tilt_rad: 25f64.to_radians(),
+            top_k: 5,
+        }
+    }
+}
+
+/// The result of one plan; `grasp` is `None` with a `reason` when nothing is safe.
+#[derive(Debug, Clone)]
+pub struct PlanOutcome {
+    pub grasp: Option<Grasp>,
+    /// The best grasps after NMS (the first is `grasp`).
+    pub candidates: Vec<Grasp>,
+    /// Proposals from the region stage.
+    pub proposals: usize,
+    pub collision_free: usize,
+    pub target_points: usize,
+    pub plane: Option<Plane>,
+    pub reason: Option<String>,
+    /// (stage, milliseconds), in pipeline order.
+    pub timings_ms: Vec<(&'static str, f64)>,
+}
+
+impl PlanOutcome {
+    fn none(reason: String, timings_ms: Vec<(&'static str, f64)>) -> PlanOutcome {
+        PlanOutcome {
+            grasp: None,
+            candidates: Vec::new(),
+            proposals: 0,
+            collision_free: 0,
+            target_points: 0,
+            plane: None,
+            reason: Some(reason),
+            timings_ms,
+        }
+    }
+}
+
+/// The four stages and their settings.
+pub struct Pipeline {
+    pub config: PlannerConfig,
+    pub score: Box<dyn ScoreStage>,
+    pub box_filter: Box<dyn BoxFilterStage>,
+    pub region: Box<dyn RegionStage>,
+    pub refine: Box<dyn RefineStage>,
+}
+
+impl Default for Pipeline {
+    fn default() -> Self {
+        Pipeline::geometric(PlannerConfig::default())
+    }
+}
+
+struct Clock {
+    last: Instant,
+    laps: Vec<(&'static str, f64)>,
+}
+
+impl Clock {
+    fn new() -> Clock {
+        Clock {
+            last: Instant::now(),
+            laps: Vec::new(),
+        }
+    }
+    fn lap(&mut self, stage: &'static str) {
+        let now = Instant::now();
+        self.laps
+            .push((stage, (now - self.last).as_secs_f64() * 1e3));
+        self.last = now;
+    }
+}
+
+impl Pipeline {
+    /// The geometric default of every stage.
+    pub fn geometric(config: PlannerConfig) -> Pipeline {
+        Pipeline {
+            config,
+            score: Box::new(GeometricScore::default()),
+            box_filter: Box::new(ClusterBoxFilter::default()),
+            region: Box::new(GeometricRegion::default()),
+            refine: Box::new(GeometricRefine::default()),
+        }
+    }
+
+    /// Plans a grasp on the object in `bbox`. Reads only depth, the camera,
+    /// `camera_to_base` and the box.
+    pub fn plan(&self, scene: &Scene, bbox: PixelBox) -> PlanOutcome {
+        let mut clock = Clock::new();
+        let cam = *scene.camera();
+        if let Err(e) = bbox.validate(cam.width, cam.height) {
+            return PlanOutcome::none(format!("bad box: {e}"), clock.laps);
+        }
+        let Some(cloud) = self.planning_cloud(scene, bbox, &mut clock) else {
+            return PlanOutcome::none(
+                "no depth readings inside the box (the sensor saw nothing there)".into(),
+                clock.laps,
+            );
+        };
+        let index = match PointIndex::new(&cloud.p_cam_m) {
+            Some(i) => i,
+            None => {
+                return PlanOutcome::none(
+                    "the planning cloud could not be indexed".into(),
+                    clock.laps,
+                );
+            }
+        };
+        clock.lap("index");
+
+        let scores = self.score.score(&cloud);
+        clock.lap("score");
+        let target = match self.box_filter.select(&cloud, &index, &scores, bbox) {
+            Ok(t) => t,
+            Err(reason) => {
+                let mut out = PlanOutcome::none(reason, clock.laps);
+                out.plane = Some(cloud.plane);
+                return out;
+            }
+        };
+        clock.lap("box_filter");
+        let proposals = self.region.propose(&cloud, &target, &self.config.gripper);
+        clock.lap("region");
+        let report = self.refine.refine(
+            &cloud,
+            &target,
+            &self.config.gripper,
+            &proposals,
+            self.config.top_k.max(1),
+        );
+        clock.lap("refine");
+
+        let reason = report.grasps.is_empty().then(|| {
+            format!(
+                "no collision-free grasp: of {} proposals, {} had too few target points between the pads, {} were wider than the {:.3} m opening, {} collided with the scene or the table",
+                proposals.len(),
+                report.too_few_contacts,
+                report.too_wide,
+                self.config.gripper.max_opening_m,
+                report.collisions
+            )
+        });
+        PlanOutcome {
+            grasp: report.grasps.first().copied(),
+            candidates: report.grasps,
+            proposals: proposals.len(),
+            collision_free: report.collision_free,
+            target_points: target.indices.len(),
+            plane: Some(cloud.plane),
+            reason,
+            timings_ms: clock.laps,
+        }
+    }
+
+    /// Deprojects the box and a margin around it, downsamples, and finds the support
+    /// plane on the points outside the box (the box is mostly target).
+    fn planning_cloud(
+        &self,
+        scene: &Scene,
+        bbox: PixelBox,
+        clock: &mut Clock,
+    ) -> Option<SceneCloud> {
+        let cam = *scene.camera();
+        let depth = &scene.depth;
+        // The target's typical depth sets how many pixels the metric margin spans.
+        let mut zs: Vec<f64> = Vec::new();
+        for v in (bbox.y1..bbox.y2).step_by(2) {
+            for u in (bbox.x1..bbox.x2).step_by(2) {
+                if let Some(z) = depth.z_m(u, v)
+                    && self
+                        .config
+                        .workspace
+                        .contains_cam(&Point3::new(0.0, 0.0, z))
+                {
+                    zs.push(z);
+                }
+            }
+        }
+        if zs.is_empty() {
+            return None;
+        }
+        let mid = zs.len() / 2;
+        let z_med = *zs.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
+        let margin_px = (cam.fx.max(cam.fy) * self.config.crop_margin_m / z_med).ceil() as u32;
+        let region = PixelBox {
+            x1: bbox.x1.saturating_sub(margin_px),
+            y1: bbox.y1.saturating_sub(margin_px),
+            x2: (bbox.x2 + margin_px).min(cam.width),
+            y2: (bbox.y2 + margin_px).min(cam.height),
+        };
+        // One pixel per voxel is enough: skip pixels finer than half a voxel.
+        let px_m = z_med / cam.fx;
+        let stride = ((self.config.voxel_m / 2.0) / px_m).floor().max(1.0) as u32;
+        let raw = cloud::deproject(depth, &cam, region, stride, &self.config.workspace);
+        let down = cloud::voxel_downsample(&raw, self.config.voxel_m);
+        clock.lap("cloud");
+        if down.is_empty() {
+            return None;
+        }
+
+        let outside: Vec<Point3<f64>> = down
+            .p_cam_m
+            .iter()
+            .zip(&down.pixel)
+            .filter(|(_, (u, v))| !bbox.contains(*u as f64, *v as f64))
+            .map(|(p, _)| *p)
+            .collect();
+        let up_hint = scene
+            .t_base_cam
+            .map(|t| t.rotation.inverse() * Vector3::z());
+        let plane = self
+            .fit_plane(&outside, up_hint)
+            .or_else(|| self.fit_plane(&down.p_cam_m, up_hint))
+            .unwrap_or_else(|| fallback_plane(&down.p_cam_m, up_hint));
+        let height_m = down
+            .p_cam_m
+            .iter()
+            .map(|p| plane.signed_distance_m(p))
+            .collect();
+        clock.lap("plane");
+        Some(SceneCloud {
+            camera: cam,
+            p_cam_m: down.p_cam_m,
+            pixel: down.pixel,
+            height_m,
+            plane,
+            t_base_cam: scene.t_base_cam,
+        })
+    }
+
+    fn fit_plane(&self, pts: &[Point3<f64>], up_hint: Option<Vector3<f64>>) -> Option<Plane> {
+        let (plane, inliers) = cloud::fit_support_plane(
+            pts,
+            self.config.plane_iterations,
+            self.config.plane_inlier_m,
+        )?;
+        if inliers < 50.max(pts.len() / 10) {
+            return None;
+        }
+        if let Some(up) = up_hint
+            && plane.normal.dot(&up) < self.config.plane_max_tilt_rad.cos()
+        {
+            return None;
+        }
+        Some(plane)
+    }
+}
+
+/// No table in view: take "up" from the base frame (or toward the camera) and put the
+/// plane under the farthest points, so heights stay meaningful.
+fn fallback_plane(pts: &[Point3<f64>], up_hint: Option<Vector3<f64>>) -> Plane {
+    let up = Unit::new_normalize(up_hint.unwrap_or(-Vector3::z()));
+    let mut h: Vec<f64> = pts.iter().map(|p| up.dot(&p.coords)).collect();
+    h.sort_by(|a, b| a.total_cmp(b));
+    let d = h.get(h.len() / 50).copied().unwrap_or(0.0);
+    Plane { normal: up, d_m: d }
+}

@@ -1,0 +1,581 @@
+//! Recorded RGB-D scenes in the `qwengrasp-scene/1` directory format
+//! (`../shared/spec/scene-format.md`): reading with every validation rule of the
+//! spec, writing (for importers and the synthetic renderer), and scene lists.
+
+pub mod graspnet;
+pub mod synth;
+
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use image::{ImageReader, RgbImage};
+use nalgebra::{Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
+use serde::{Deserialize, Serialize};
+
+/// The only format tag this reader understands.
+pub const SCENE_FORMAT: &str = "qwengrasp-scene/1";
+
+/// Errors name the file and the problem, so an operator can fix the recording.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    #[error("{path}: {problem}")]
+    Invalid { path: PathBuf, problem: String },
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+impl SceneError {
+    fn invalid(path: impl Into<PathBuf>, problem: impl Into<String>) -> Self {
+        SceneError::Invalid {
+            path: path.into(),
+            problem: problem.into(),
+        }
+    }
+}
+
+/// Pinhole intrinsics in pixels, OpenCV convention (x right, y down, z forward).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CameraIntrinsics {
+    pub width: u32,
+    pub height: u32,
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+}
+
+impl CameraIntrinsics {
+    /// Camera-frame point (metres) of pixel centre (u, v) at optical-axis depth `z_m`.
+    #[inline]
+    pub fn deproject(&self, u_px: f64, v_px: f64, z_m: f64) -> Point3<f64> {
+        Point3::new(
+            (u_px - self.cx) * z_m / self.fx,
+            (v_px - self.cy) * z_m / self.fy,
+            z_m,
+        )
+    }
+
+    /// Pixel (u, v) of a camera-frame point; `None` behind the camera.
+    #[inline]
+    pub fn project(&self, p_cam: &Point3<f64>) -> Option<(f64, f64)> {
+        (p_cam.z > 1e-9).then(|| {
+            (
+                self.fx * p_cam.x / p_cam.z + self.cx,
+                self.fy * p_cam.y / p_cam.z + self.cy,
+            )
+        })
+    }
+}
+
+/// A pixel box `[x1, y1, x2, y2]`: x right, y down, `x2`/`y2` exclusive.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(from = "[u32; 4]", into = "[u32; 4]")]
+pub struct PixelBox {
+    pub x1: u32,
+    pub y1: u32,
+    pub x2: u32,
+    pub y2: u32,
+}
+
+impl From<[u32; 4]> for PixelBox {
+    fn from(b: [u32; 4]) -> Self {
+        PixelBox {
+            x1: b[0],
+            y1: b[1],
+            x2: b[2],
+            y2: b[3],
+        }
+    }
+}
+
+impl From<PixelBox> for [u32; 4] {
+    fn from(b: PixelBox) -> Self {
+        [b.x1, b.y1, b.x2, b.y2]
+    }
+}
+
+impl PixelBox {
+    /// Checks the spec's rules against an image of `width` x `height` pixels.
+    pub fn validate(&self, width: u32, height: u32) -> Result<(), String> {
+        if self.x2 <= self.x1 || self.y2 <= self.y1 {
+            return Err(format!(
+                "box {:?} is empty: it needs x2 > x1 and y2 > y1",
+                <[u32; 4]>::from(*self)
+            ));
+        }
+        if self.x2 > width || self.y2 > height {
+            return Err(format!(
+                "box {:?} lies outside the {width}x{height} image",
+                <[u32; 4]>::from(*self)
+            ));
+        }
+        Ok(())
+    }
+
+    /// Parses `X1,Y1,X2,Y2` (the `--box` argument).
+    pub fn parse(s: &str) -> Result<PixelBox, String> {
+        let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+        if parts.len() != 4 {
+            return Err(format!("expected X1,Y1,X2,Y2 (four integers), got '{s}'"));
+        }
+        let mut v = [0u32; 4];
+        for (slot, p) in v.iter_mut().zip(&parts) {
+            *slot = p
+                .parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite() && *x >= 0.0)
+                .map(|x| x.round() as u32)
+                .ok_or_else(|| format!("'{p}' in box '{s}' is not a non-negative pixel index"))?;
+        }
+        Ok(PixelBox::from(v))
+    }
+
+    #[inline]
+    pub fn contains(&self, u_px: f64, v_px: f64) -> bool {
+        u_px >= self.x1 as f64 - 0.5
+            && u_px < self.x2 as f64 - 0.5
+            && v_px >= self.y1 as f64 - 0.5
+            && v_px < self.y2 as f64 - 0.5
+    }
+
+    pub fn width(&self) -> u32 {
+        self.x2 - self.x1
+    }
+    pub fn height(&self) -> u32 {
+        self.y2 - self.y1
+    }
+}
+
+/// One annotated object (ground truth or labels); the planner never reads these.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SceneObject {
+    pub id: u32,
+    pub label: String,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub attributes: Vec<String>,
+    #[serde(rename = "box")]
+    pub bbox: PixelBox,
+}
+
+/// `scene.json` as written on disk.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SceneMeta {
+    pub format: String,
+    pub name: String,
+    pub camera: CameraIntrinsics,
+    pub depth_scale: f64,
+    /// Row-major 4x4, `p_base = T * p_cam`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_to_base: Option<[[f64; 4]; 4]>,
+    #[serde(default)]
+    pub objects: Vec<SceneObject>,
+    /// Where the recording came from (free text; readers ignore it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<String>,
+}
+
+/// A 16-bit depth image: metres = raw x `scale_m`, 0 = no reading.
+#[derive(Debug, Clone)]
+pub struct DepthImage {
+    pub width: u32,
+    pub height: u32,
+    pub raw: Vec<u16>,
+    /// Metres per raw unit.
+    pub scale_m: f64,
+}
+
+impl DepthImage {
+    /// Optical-axis depth in metres at pixel (u, v); `None` where there is no reading.
+    #[inline]
+    pub fn z_m(&self, u: u32, v: u32) -> Option<f64> {
+        let r = self.raw[(v * self.width + u) as usize];
+        (r != 0).then(|| r as f64 * self.scale_m)
+    }
+}
+
+/// A loaded scene. The colour image is read on demand: planning needs only depth.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    pub dir: PathBuf,
+    pub meta: SceneMeta,
+    pub depth: DepthImage,
+    pub color_path: PathBuf,
+    pub mask_path: Option<PathBuf>,
+    /// Camera pose in the robot base frame, when the recording knows it.
+    pub t_base_cam: Option<Isometry3<f64>>,
+}
+
+impl Scene {
+    /// Reads and validates a scene folder (every rule of the scene-format spec).
+    pub fn load(dir: &Path) -> Result<Scene, SceneError> {
+        let json_path = dir.join("scene.json");
+        if !dir.is_dir() {
+            return Err(SceneError::invalid(
+                dir,
+                "is not a scene folder (no such directory)",
+            ));
+        }
+        let text = fs::read_to_string(&json_path).map_err(|e| match e.kind() {
+            std::io::ErrorKind::NotFound => {
+                SceneError::invalid(&json_path, "missing: a scene folder needs scene.json")
+            }
+            _ => SceneError::Io {
+                path: json_path.clone(),
+                source: e,
+            },
+        })?;
+        let meta: SceneMeta = serde_json::from_str(&text)
+            .map_err(|e| SceneError::invalid(&json_path, format!("not valid scene JSON: {e}")))?;
+        validate_meta(&meta, &json_path)?;
+        let cam = meta.camera;
+
+        let color_path = ["color.png", "color.jpg"]
+            .iter()
+            .map(|n| dir.join(n))
+            .find(|p| p.is_file())
+            .ok_or_else(|| {
+                SceneError::invalid(
+                    dir.join("color.png"),
+                    "missing: a scene needs color.png or color.jpg",
+                )
+            })?;
+        let (cw, ch) = image_dims(&color_path)?;
+        if (cw, ch) != (cam.width, cam.height) {
+            return Err(SceneError::invalid(
+                &color_path,
+                format!(
+                    "image is {cw}x{ch} but scene.json camera says {}x{}",
+                    cam.width, cam.height
+                ),
+            ));
+        }
+
+        let depth_path = dir.join("depth.png");
+        let depth = read_depth(&depth_path, meta.depth_scale, cam)?;
+
+        let mask_path = dir.join("mask.png");
+        let mask_path = if mask_path.is_file() {
+            let (mw, mh) = image_dims(&mask_path)?;
+            if (mw, mh) != (cam.width, cam.height) {
+                return Err(SceneError::invalid(
+                    &mask_path,
+                    format!(
+                        "image is {mw}x{mh} but scene.json camera says {}x{}",
+                        cam.width, cam.height
+                    ),
+                ));
+            }
+            Some(mask_path)
+        } else {
+            None
+        };
+
+        let t_base_cam = meta
+            .camera_to_base
+            .map(|m| rigid_from_rows(&m).map_err(|p| SceneError::invalid(&json_path, p)))
+            .transpose()?;
+
+        Ok(Scene {
+            dir: dir.to_path_buf(),
+            meta,
+            depth,
+            color_path,
+            mask_path,
+            t_base_cam,
+        })
+    }
+
+    pub fn camera(&self) -> &CameraIntrinsics {
+        &self.meta.camera
+    }
+
+    pub fn name(&self) -> &str {
+        &self.meta.name
+    }
+
+    /// Decodes the colour image (for display and the vision-language model).
+    pub fn load_color(&self) -> Result<RgbImage, SceneError> {
+        let img = ImageReader::open(&self.color_path)
+            .map_err(|e| SceneError::Io {
+                path: self.color_path.clone(),
+                source: e,
+            })?
+            .with_guessed_format()
+            .map_err(|e| SceneError::Io {
+                path: self.color_path.clone(),
+                source: e,
+            })?
+            .decode()
+            .map_err(|e| SceneError::invalid(&self.color_path, format!("cannot decode: {e}")))?;
+        Ok(img.to_rgb8())
+    }
+
+    /// Decodes `mask.png` into instance ids (ground truth; never used by the planner).
+    pub fn load_mask(&self) -> Result<Option<Vec<u16>>, SceneError> {
+        let Some(p) = &self.mask_path else {
+            return Ok(None);
+        };
+        let img = open_image(p)?;
+        Ok(Some(img.to_luma16().into_raw()).map(|v| {
+            // 8-bit masks are widened by `image` (k -> k * 257): undo that.
+            if matches!(img.color(), image::ColorType::L8 | image::ColorType::La8) {
+                v.into_iter().map(|x| x / 257).collect()
+            } else {
+                v
+            }
+        }))
+    }
+}
+
+fn validate_meta(meta: &SceneMeta, json_path: &Path) -> Result<(), SceneError> {
+    if meta.format != SCENE_FORMAT {
+        return Err(SceneError::invalid(
+            json_path,
+            format!(
+                "unknown format '{}' (this reader knows '{SCENE_FORMAT}')",
+                meta.format
+            ),
+        ));
+    }
+    let c = &meta.camera;
+    if !(c.fx.is_finite() && c.fx > 0.0 && c.fy.is_finite() && c.fy > 0.0) {
+        return Err(SceneError::invalid(
+            json_path,
+            format!(
+                "camera focal lengths must be positive (fx = {}, fy = {})",
+                c.fx, c.fy
+            ),
+        ));
+    }
+    if c.width == 0 || c.height == 0 || !c.cx.is_finite() || !c.cy.is_finite() {
+        return Err(SceneError::invalid(
+            json_path,
+            "camera width/height/cx/cy are invalid",
+        ));
+    }
+    if !(meta.depth_scale.is_finite() && meta.depth_scale > 0.0) {
+        return Err(SceneError::invalid(
+            json_path,
+            format!("depth_scale must be positive, got {}", meta.depth_scale),
+        ));
+    }
+    for o in &meta.objects {
+        o.bbox.validate(c.width, c.height).map_err(|p| {
+            SceneError::invalid(json_path, format!("object {} ('{}'): {p}", o.id, o.label))
+        })?;
+    }
+    Ok(())
+}
+
+/// A row-major 4x4 that must be a rigid transform (orthonormal rotation, det +1, last
+/// row 0 0 0 1); anything else would silently distort every grasp sent to the arm.
+pub fn rigid_from_rows(m: &[[f64; 4]; 4]) -> Result<Isometry3<f64>, String> {
+    let mat = Matrix4::from_fn(|r, c| m[r][c]);
+    if mat.iter().any(|x| !x.is_finite()) {
+        return Err("camera_to_base has non-finite entries".into());
+    }
+    let r: Matrix3<f64> = mat.fixed_view::<3, 3>(0, 0).into_owned();
+    let ortho_err = (r.transpose() * r - Matrix3::identity()).abs().max();
+    let det = r.determinant();
+    let last = [m[3][0], m[3][1], m[3][2], m[3][3]];
+    if ortho_err > 1e-3 || (det - 1.0).abs() > 1e-3 || last != [0.0, 0.0, 0.0, 1.0] {
+        return Err(format!(
+            "camera_to_base is not a rigid transform (|R^T R - I| = {ortho_err:.2e}, det R = {det:.4}, last row {last:?})"
+        ));
+    }
+    let rot = Rotation3::from_matrix(&r);
+    Ok(Isometry3::from_parts(
+        Translation3::new(m[0][3], m[1][3], m[2][3]),
+        UnitQuaternion::from_rotation_matrix(&rot),
+    ))
+}
+
+fn open_image(p: &Path) -> Result<image::DynamicImage, SceneError> {
+    ImageReader::open(p)
+        .map_err(|e| match e.kind() {
+            std::io::ErrorKind::NotFound => {
+                SceneError::invalid(p, "missing: required by the scene format")
+            }
+            _ => SceneError::Io {
+                path: p.to_path_buf(),
+                source: e,
+            },
+        })?
+        .with_guessed_format()
+        .map_err(|e| SceneError::Io {
+            path: p.to_path_buf(),
+            source: e,
+        })?
+        .decode()
+        .map_err(|e| SceneError::invalid(p, format!("cannot decode: {e}")))
+}
+
+fn image_dims(p: &Path) -> Result<(u32, u32), SceneError> {
+    ImageReader::open(p)
+        .map_err(|e| SceneError::Io {
+            path: p.to_path_buf(),
+            source: e,
+        })?
+        .with_guessed_format()
+        .map_err(|e| SceneError::Io {
+            path: p.to_path_buf(),
+            source: e,
+        })?
+        .into_dimensions()
+        .map_err(|e| SceneError::invalid(p, format!("not a readable image: {e}")))
+}
+
+fn read_depth(p: &Path, scale_m: f64, cam: CameraIntrinsics) -> Result<DepthImage, SceneError> {
+    let img = open_image(p)?;
+    let (w, h) = (img.width(), img.height());
+    if (w, h) != (cam.width, cam.height) {
+        return Err(SceneError::invalid(
+            p,
+            format!(
+                "image is {w}x{h} but scene.json camera says {}x{}",
+                cam.width, cam.height
+            ),
+        ));
+    }
+    let raw = match img {
+        image::DynamicImage::ImageLuma16(g) => g.into_raw(),
+        other => {
+            return Err(SceneError::invalid(
+                p,
+                format!(
+                    "depth must be a 16-bit single-channel PNG, found {:?}",
+                    other.color()
+                ),
+            ));
+        }
+    };
+    Ok(DepthImage {
+        width: w,
+        height: h,
+        raw,
+        scale_m,
+    })
+}
+
+/// Writes a scene folder (for importers and the synthetic renderer). `depth_raw` and
+/// `mask` are row-major `camera.width` x `camera.height`.
+pub fn write_scene(
+    dir: &Path,
+    meta: &SceneMeta,
+    color: &RgbImage,
+    depth_raw: &[u16],
+    mask: Option<&[u16]>,
+) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let (w, h) = (meta.camera.width, meta.camera.height);
+    anyhow::ensure!(
+        color.dimensions() == (w, h),
+        "colour image size differs from camera"
+    );
+    anyhow::ensure!(
+        depth_raw.len() == (w * h) as usize,
+        "depth size differs from camera"
+    );
+    fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    color
+        .save(dir.join("color.png"))
+        .with_context(|| format!("writing {}", dir.join("color.png").display()))?;
+    image::ImageBuffer::<image::Luma<u16>, _>::from_raw(w, h, depth_raw.to_vec())
+        .context("depth buffer")?
+        .save(dir.join("depth.png"))
+        .with_context(|| format!("writing {}", dir.join("depth.png").display()))?;
+    if let Some(m) = mask {
+        anyhow::ensure!(m.len() == (w * h) as usize, "mask size differs from camera");
+        let max = m.iter().copied().max().unwrap_or(0);
+        if max <= 255 {
+            let m8: Vec<u8> = m.iter().map(|&x| x as u8).collect();
+            image::GrayImage::from_raw(w, h, m8)
+                .context("mask buffer")?
+                .save(dir.join("mask.png"))?;
+        } else {
+            image::ImageBuffer::<image::Luma<u16>, _>::from_raw(w, h, m.to_vec())
+                .context("mask buffer")?
+                .save(dir.join("mask.png"))?;
+        }
+    }
+    fs::write(
+        dir.join("scene.json"),
+        serde_json::to_string_pretty(meta)? + "\n",
+    )
+    .with_context(|| format!("writing {}", dir.join("scene.json").display()))?;
+    Ok(())
+}
+
+/// The scenes under `root`: `root` itself if it is a scene, else its sub-folders that
+/// hold a `scene.json`, in name order (the order the arrow keys step through).
+pub fn scene_list(root: &Path) -> Result<Vec<PathBuf>, SceneError> {
+    if root.join("scene.json").is_file() {
+        return Ok(vec![root.to_path_buf()]);
+    }
+    let rd = fs::read_dir(root).map_err(|e| SceneError::Io {
+        path: root.to_path_buf(),
+        source: e,
+    })?;
+    let mut dirs: Vec<PathBuf> = rd
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.join("scene.json").is_file())
+        .collect();
+    dirs.sort();
+    if dirs.is_empty() {
+        return Err(SceneError::invalid(
+            root,
+            "holds no scene (no scene.json in it or its sub-folders)",
+        ));
+    }
+    Ok(dirs)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn box_parse_and_validate() {
+        let b = PixelBox::parse("10, 20,30,40").unwrap();
+        assert_eq!(<[u32; 4]>::from(b), [10, 20, 30, 40]);
+        assert!(b.validate(640, 480).is_ok());
+        assert!(PixelBox::parse("1,2,3").is_err());
+        assert!(PixelBox::parse("1,2,x,4").is_err());
+        assert!(PixelBox::parse("-1,2,3,4").is_err());
+        assert!(PixelBox::from([5, 5, 5, 9]).validate(640, 480).is_err());
+        assert!(PixelBox::from([5, 5, 641, 9]).validate(640, 480).is_err());
+    }
+
+    #[test]
+    fn rigid_check_rejects_scaling() {
+        let mut m = [
+            [1.0, 0.0, 0.0, 0.1],
+            [0.0, 1.0, 0.0, 0.2],
+            [0.0, 0.0, 1.0, 0.3],
+            [0.0, 0.0, 0.0, 1.0],
+        ];
+        let iso = rigid_from_rows(&m).unwrap();
+        assert!((iso.translation.vector.y - 0.2).abs() < 1e-12);
+        m[0][0] = 2.0;
+        assert!(rigid_from_rows(&m).unwrap_err().contains("not a rigid"));
+    }
+
+    #[test]
+    fn project_inverts_deproject() {
+        let c = CameraIntrinsics {
+            width: 640,
+            height: 480,
+            fx: 600.0,
+            fy: 610.0,
+            cx: 320.0,
+            cy: 240.0,
+        };
+        let p = c.deproject(100.0, 50.0, 0.7);
+        let (u, v) = c.project(&p).unwrap();
+        assert!((u - 100.0).abs() < 1e-9 && (v - 50.0).abs() < 1e-9);
+    }
+}
