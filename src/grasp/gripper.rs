@@ -162,6 +162,21 @@ impl GripperBox {
         nalgebra::center(&self.min, &self.max)
     }
 
+    /// The eight corners, G frame.
+    pub fn corners(&self) -> [Point3<f64>; 8] {
+        let (a, b) = (self.min, self.max);
+        [
+            Point3::new(a.x, a.y, a.z),
+            Point3::new(b.x, a.y, a.z),
+            Point3::new(a.x, b.y, a.z),
+            Point3::new(b.x, b.y, a.z),
+            Point3::new(a.x, a.y, b.z),
+            Point3::new(b.x, a.y, b.z),
+            Point3::new(a.x, b.y, b.z),
+            Point3::new(b.x, b.y, b.z),
+        ]
+    }
+
     fn cuboid(&self) -> Cuboid {
         let h = (self.max - self.min) / 2.0;
         Cuboid::new(Vector::new(h.x as f32, h.y as f32, h.z as f32))

@@ -175,12 +175,16 @@ impl Pipeline {
 
         let reason = report.grasps.is_empty().then(|| {
             format!(
-                "no collision-free grasp: of {} proposals, {} had too few target points between the pads, {} were wider than the {:.3} m opening, {} collided with the scene or the table",
+                "no collision-free grasp: of {} proposals, {} had too few target points between the pads, {} were wider than the {:.3} m opening, {} collided ({} with the support plane, {} finger and {} palm/approach contacts with the scene, {} fingers under an observed surface)",
                 proposals.len(),
                 report.too_few_contacts,
                 report.too_wide,
                 self.config.gripper.max_opening_m,
-                report.collisions
+                report.collisions,
+                report.plane_hits,
+                report.finger_hits,
+                report.palm_hits,
+                report.occluded_hits
             )
         });
         PlanOutcome {

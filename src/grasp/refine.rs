@@ -5,7 +5,7 @@
 
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 
-use super::gripper::{GripperProfile, in_closing_region};
+use super::gripper::{GripperPart, GripperProfile, in_closing_region};
 use super::{Grasp, Proposal, Quality, SceneCloud, Target};
 
 pub trait RefineStage: Send + Sync {
@@ -28,6 +28,13 @@ pub struct RefineReport {
     pub too_few_contacts: usize,
     pub too_wide: usize,
     pub collisions: usize,
+    /// Of the collisions: gripper below the support plane, a finger in a solid point,
+    /// the palm (or its approach path) in a solid point.
+    pub plane_hits: usize,
+    pub finger_hits: usize,
+    pub palm_hits: usize,
+    /// ... or a finger in the unseen volume under an observed surface.
+    pub occluded_hits: usize,
     pub collision_free: usize,
 }
 
@@ -39,6 +46,12 @@ pub struct GeometricRefine {
     pub min_contacts: usize,
     /// Opening beyond the object's extent, per side, metres.
     pub side_clearance_m: f64,
+    /// Cell of the height map that models the unseen volume under observed surfaces, metres.
+    pub heightmap_cell_m: f64,
+    /// Lowest gripper corner above the support plane, metres.
+    pub table_clearance_m: f64,
+    /// Smallest clearance a side at full opening, metres.
+    pub min_clearance_m: f64,
     /// Band at each side of the extent whose points are the contacts, metres.
     pub contact_band_m: f64,
     /// A grasp centre farther than this from the target's centroid (across the up
@@ -57,11 +70,14 @@ impl Default for GeometricRefine {
             friction: 0.5,
             min_contacts: 10,
             side_clearance_m: 0.005,
+            min_clearance_m: 0.003,
+            table_clearance_m: 0.002,
+            heightmap_cell_m: 0.004,
             contact_band_m: 0.004,
             centring_scale_m: 0.03,
             nms_distance_m: 0.01,
             nms_angle_rad: 20f64.to_radians(),
-            max_collision_checks: 400,
+            max_collision_checks: 2000,
         }
     }
 }
@@ -108,13 +124,33 @@ impl RefineStage for GeometricRefine {
             .chain(&target.obstacles)
             .map(|&i| cloud.p_cam_m[i])
             .collect();
+        let heights = HeightMap::new(cloud, &solid, self.heightmap_cell_m);
         let mut kept: Vec<Grasp> = Vec::new();
         for s in scored.iter().take(self.max_collision_checks) {
             if kept.len() >= keep {
                 break;
             }
-            if self.collides(cloud, gripper, &solid, &s.t_cam_grasp, s.width_m) {
+            match self.collides(cloud, gripper, &solid, &s.t_cam_grasp, s.width_m) {
+                Some(Hit::SupportPlane) => {
+                    report.collisions += 1;
+                    report.plane_hits += 1;
+                    continue;
+                }
+                Some(Hit::Part(GripperPart::Palm)) => {
+                    report.collisions += 1;
+                    report.palm_hits += 1;
+                    continue;
+                }
+                Some(Hit::Part(_)) => {
+                    report.collisions += 1;
+                    report.finger_hits += 1;
+                    continue;
+                }
+                None => {}
+            }
+            if heights.gripper_under_surface(cloud, gripper, &s.t_cam_grasp, s.width_m) {
                 report.collisions += 1;
+                report.occluded_hits += 1;
                 continue;
             }
             report.collision_free += 1;
@@ -165,10 +201,12 @@ impl GeometricRefine {
             return Err(Reject::FewContacts);
         }
         let extent = xmax - xmin;
-        let width = extent + 2.0 * self.side_clearance_m;
-        if width + gripper.preopen_margin_m > gripper.max_opening_m + 1e-9 {
+        // The executor pre-opens a little wider when it can; the jaw must at least
+        // clear the object by `min_clearance_m` a side at full opening.
+        if extent + 2.0 * self.min_clearance_m > gripper.max_opening_m {
             return Err(Reject::TooWide);
         }
+        let width = (extent + 2.0 * self.side_clearance_m).min(gripper.max_opening_m);
         // 2. Re-centre between the extreme contacts along the closing axis.
         let x_axis = t_cam_grasp.rotation * Vector3::x();
         let shift = x_axis * ((xmin + xmax) / 2.0);
@@ -176,10 +214,13 @@ impl GeometricRefine {
             Translation3::from(t_cam_grasp.translation.vector + shift),
             t_cam_grasp.rotation,
         );
+        // 3. Lift off the support plane: a tilted finger's corners reach lower than its
+        //    tip centre.
+        let pose = self.lift_above_plane(cloud, gripper, pose, width);
         let inv = pose.inverse();
         let half = extent / 2.0;
 
-        // 3. Contacts and their normals in G.
+        // 4. Contacts and their normals in G.
         let cone_cos = (1.0 / (1.0 + self.friction * self.friction)).sqrt(); // cos(atan(mu))
         let (mut left_n, mut left_ok, mut right_n, mut right_ok) = (0usize, 0usize, 0usize, 0usize);
         let (mut zmin, mut zmax) = (f64::INFINITY, f64::NEG_INFINITY);
@@ -207,8 +248,10 @@ impl GeometricRefine {
 
         let up = cloud.up();
         let approach = pose.rotation * Vector3::z();
-        let cos60 = 0.5;
-        let verticality = ((-approach.dot(&up) - cos60) / (1.0 - cos60)).clamp(0.0, 1.0);
+        // Full credit straight down, none beyond 35 degrees: a tilted grasp from a single
+        // view holds less of the object between the pads.
+        let cos_max = 35f64.to_radians().cos();
+        let verticality = ((-approach.dot(&up) - cos_max) / (1.0 - cos_max)).clamp(0.0, 1.0);
         let origin = Point3::from(pose.translation.vector);
         let d = origin - target.centroid_m;
         let d_h = (d - up * d.dot(&up)).norm();
@@ -233,7 +276,7 @@ impl GeometricRefine {
             + 0.15 * narrowness;
         Ok(Scored {
             t_cam_grasp: pose,
-            width_m: width.min(gripper.max_opening_m),
+            width_m: width,
             score,
             quality,
             contacts,
@@ -249,8 +292,37 @@ impl GeometricRefine {
         solid: &[Point3<f64>],
         t_cam_grasp: &Isometry3<f64>,
         width_m: f64,
-    ) -> bool {
+    ) -> Option<Hit> {
         gripper_collides(gripper, solid, &cloud.plane, t_cam_grasp, width_m)
+    }
+
+    /// Moves the grasp back along its approach until every finger and palm corner is
+    /// `table_clearance_m` above the support plane (no change if it already is, or if
+    /// the approach runs along the plane).
+    fn lift_above_plane(
+        &self,
+        cloud: &SceneCloud,
+        gripper: &GripperProfile,
+        pose: Isometry3<f64>,
+        width_m: f64,
+    ) -> Isometry3<f64> {
+        let opening = (width_m + gripper.preopen_margin_m).min(gripper.max_opening_m);
+        let mut lowest = f64::INFINITY;
+        for b in gripper.collision_boxes(opening, 0.0) {
+            for corner in b.corners() {
+                lowest = lowest.min(cloud.plane.signed_distance_m(&(pose * corner)));
+            }
+        }
+        let approach = pose.rotation * Vector3::z();
+        let descent = -approach.dot(&cloud.up());
+        if lowest >= self.table_clearance_m || descent < 0.1 {
+            return pose;
+        }
+        let back = (self.table_clearance_m - lowest) / descent;
+        Isometry3::from_parts(
+            Translation3::from(pose.translation.vector - approach * back),
+            pose.rotation,
+        )
     }
 
     fn duplicate(&self, kept: &Grasp, s: &Scored) -> bool {
@@ -267,6 +339,13 @@ impl GeometricRefine {
     }
 }
 
+/// What a gripper pose hits first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Hit {
+    SupportPlane,
+    Part(GripperPart),
+}
+
 /// The collision test shared by the planner and the REGNet agreement check: any solid
 /// point inside a finger or the palm (swept back along the approach by the profile's
 /// clearance), or any gripper box below the support plane.
@@ -276,25 +355,154 @@ pub fn gripper_collides(
     plane: &crate::cloud::Plane,
     t_frame_grasp: &Isometry3<f64>,
     width_m: f64,
-) -> bool {
+) -> Option<Hit> {
     let opening = (width_m + gripper.preopen_margin_m).min(gripper.max_opening_m);
     let boxes = gripper.collision_boxes(opening, gripper.approach_clearance_m);
     if boxes
         .iter()
         .any(|b| b.penetrates_plane(t_frame_grasp, plane, 0.0))
     {
-        return true;
+        return Some(Hit::SupportPlane);
     }
+    // One cheap bound around all boxes first: most points are far from the gripper.
+    let lo = boxes.iter().fold(boxes[0].min, |a, b| a.inf(&b.min));
+    let hi = boxes.iter().fold(boxes[0].max, |a, b| a.sup(&b.max));
     let inv = t_frame_grasp.inverse();
-    solid.iter().any(|p| {
+    for p in solid {
         let q = inv * p;
-        boxes.iter().any(|b| {
-            q.x >= b.min.x
-                && q.x <= b.max.x
-                && q.y >= b.min.y
-                && q.y <= b.max.y
-                && q.z >= b.min.z
-                && q.z <= b.max.z
-        })
-    })
+        if q.x < lo.x || q.y < lo.y || q.z < lo.z || q.x > hi.x || q.y > hi.y || q.z > hi.z {
+            continue;
+        }
+        if let Some(b) = boxes.iter().find(|b| b.contains_g(&q)) {
+            return Some(Hit::Part(b.part));
+        }
+    }
+    None
+}
+
+/// A single view sees only the near surface of each object; the volume under an
+/// observed surface (down to the support plane) may be solid. This map keeps the top
+/// height of the observed points per cell of the support plane, so a finger that would
+/// sit under an object's visible top (inside a box behind its front face, say) counts
+/// as a collision.
+pub struct HeightMap {
+    e1: Vector3<f64>,
+    e2: Vector3<f64>,
+    min: (f64, f64),
+    cell_m: f64,
+    nx: usize,
+    ny: usize,
+    top_m: Vec<f64>,
+}
+
+impl HeightMap {
+    pub fn new(cloud: &SceneCloud, solid: &[Point3<f64>], cell_m: f64) -> HeightMap {
+        let up = cloud.up();
+        let (e1, e2) = super::region::orthonormal_basis(&up);
+        let uv: Vec<(f64, f64, f64)> = solid
+            .iter()
+            .map(|p| {
+                (
+                    p.coords.dot(&e1),
+                    p.coords.dot(&e2),
+                    cloud.plane.signed_distance_m(p),
+                )
+            })
+            .collect();
+        let (mut x0, mut y0, mut x1, mut y1) = (
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        );
+        for &(x, y, _) in &uv {
+            x0 = x0.min(x);
+            y0 = y0.min(y);
+            x1 = x1.max(x);
+            y1 = y1.max(y);
+        }
+        if uv.is_empty() {
+            (x0, y0, x1, y1) = (0.0, 0.0, 0.0, 0.0);
+        }
+        let nx = ((x1 - x0) / cell_m).floor() as usize + 1;
+        let ny = ((y1 - y0) / cell_m).floor() as usize + 1;
+        let mut top_m = vec![f64::NEG_INFINITY; nx * ny];
+        for &(x, y, h) in &uv {
+            let i = ((x - x0) / cell_m) as usize;
+            let j = ((y - y0) / cell_m) as usize;
+            let t = &mut top_m[j * nx + i];
+            *t = t.max(h);
+        }
+        // Erode by one cell: a cell that holds an object's edge reaches up to a cell
+        // beyond it, and a finger placed just outside the edge must not count.
+        let mut eroded = vec![f64::NEG_INFINITY; nx * ny];
+        for j in 1..ny.saturating_sub(1) {
+            for i in 1..nx.saturating_sub(1) {
+                let mut m = f64::INFINITY;
+                for dj in 0..3 {
+                    for di in 0..3 {
+                        m = m.min(top_m[(j + dj - 1) * nx + (i + di - 1)]);
+                    }
+                }
+                eroded[j * nx + i] = m;
+            }
+        }
+        let top_m = eroded;
+        HeightMap {
+            e1,
+            e2,
+            min: (x0, y0),
+            cell_m,
+            nx,
+            ny,
+            top_m,
+        }
+    }
+
+    /// Top of the observed surface above the plane point under `p`, metres.
+    fn top_under(&self, p: &Point3<f64>) -> f64 {
+        let x = (p.coords.dot(&self.e1) - self.min.0) / self.cell_m;
+        let y = (p.coords.dot(&self.e2) - self.min.1) / self.cell_m;
+        if x < 0.0 || y < 0.0 || x >= self.nx as f64 || y >= self.ny as f64 {
+            return f64::NEG_INFINITY;
+        }
+        self.top_m[y as usize * self.nx + x as usize]
+    }
+
+    /// Whether a finger, at the grasp, lies more than 3 mm under an observed surface.
+    pub fn gripper_under_surface(
+        &self,
+        cloud: &SceneCloud,
+        gripper: &GripperProfile,
+        t_cam_grasp: &Isometry3<f64>,
+        width_m: f64,
+    ) -> bool {
+        let opening = (width_m + gripper.preopen_margin_m).min(gripper.max_opening_m);
+        let boxes = gripper.collision_boxes(opening, 0.0);
+        let step = self.cell_m;
+        for b in boxes.iter().filter(|b| b.part != GripperPart::Palm) {
+            let n = |lo: f64, hi: f64| (((hi - lo) / step).ceil() as usize).max(1);
+            let (nx, ny, nz) = (
+                n(b.min.x, b.max.x),
+                n(b.min.y, b.max.y),
+                n(b.min.z, b.max.z),
+            );
+            for iz in 0..=nz {
+                for iy in 0..=ny {
+                    for ix in 0..=nx {
+                        let q = Point3::new(
+                            b.min.x + (b.max.x - b.min.x) * ix as f64 / nx as f64,
+                            b.min.y + (b.max.y - b.min.y) * iy as f64 / ny as f64,
+                            b.min.z + (b.max.z - b.min.z) * iz as f64 / nz as f64,
+                        );
+                        let p = t_cam_grasp * q;
+                        if self.top_under(&p) > cloud.plane.signed_distance_m(&p) + 0.003 {
+                            return true;
+                        }
+                    }
+                }
+            }
+        }
+        false
+    }
 }

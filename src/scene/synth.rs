@@ -1,5 +1,6 @@
 //! Synthetic scenes of primitive objects (boxes, cylinders, spheres) on a table, ray
-//! cast with parry3d and written in the `qwengrasp-scene/1` format with masks and labels.
+//! cast (parry3d for boxes and balls) and written in the `qwengrasp-scene/1` format with
+//! masks and labels.
 //!
 //! Why: the planner tests need fixtures whose geometry is known exactly (every depth
 //! pixel is the analytic surface, rounded to 1 mm), so checks like "the top face is at
@@ -9,9 +10,9 @@
 //! Precision: parry3d is f32, so each ray is moved, in f64, into the shape's own frame
 //! and up to its bounding sphere before the f32 cast; the f32 coordinates are then of
 //! the object's size (centimetres) and cuboid and ball hits (closed form in parry) are
-//! exact to well under a micrometre. Cylinders are intersected in closed form here, in
-//! f64: parry's `Cylinder` ray cast is GJK-based and its relative tolerance (~1e-3)
-//! put top-face and silhouette pixels of a 3 cm can up to 1-11 mm off the surface.
+//! exact to micrometres. Cylinders are intersected in closed form here, in f64:
+//! parry's `Cylinder` ray cast is GJK-based, and its tolerance put rim and silhouette
+//! pixels of a 3 cm can 0.7 to 11 mm off the true surface.
 
 use std::path::{Path, PathBuf};
 
