@@ -1,1 +1,57 @@
-fn main() {}
+//! Per-stage timings of the grasp pipeline on a 640x480 and a 1280x720 fixture scene.
+//! `cargo bench --bench stages`; the README lists the figures.
+
+use std::hint::black_box;
+use std::path::Path;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use qwengrasp::cloud::PointIndex;
+use qwengrasp::grasp::Pipeline;
+use qwengrasp::scene::Scene;
+
+fn stages(c: &mut Criterion) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/scenes");
+    for (name, label) in [
+        ("synth-table-three", "640x480"),
+        ("synth-wide-720", "1280x720"),
+    ] {
+        let dir = root.join(name);
+        let scene = Scene::load(&dir).expect("fixture scene");
+        let bbox = scene.meta.objects[0].bbox;
+        let p = Pipeline::default();
+        let mut g = c.benchmark_group(label);
+        g.sample_size(30);
+        g.bench_function("load_scene", |b| {
+            b.iter(|| Scene::load(black_box(&dir)).unwrap())
+        });
+        g.bench_function("cloud+plane", |b| {
+            b.iter(|| p.cloud_for(&scene, bbox).unwrap())
+        });
+        let cloud = p.cloud_for(&scene, bbox).unwrap();
+        g.bench_function("index", |b| {
+            b.iter(|| PointIndex::new(&cloud.p_cam_m).unwrap())
+        });
+        let index = PointIndex::new(&cloud.p_cam_m).unwrap();
+        g.bench_function("score", |b| b.iter(|| p.score.score(&cloud)));
+        let scores = p.score.score(&cloud);
+        g.bench_function("box_filter", |b| {
+            b.iter(|| p.box_filter.select(&cloud, &index, &scores, bbox).unwrap())
+        });
+        let target = p.box_filter.select(&cloud, &index, &scores, bbox).unwrap();
+        g.bench_function("region", |b| {
+            b.iter(|| p.region.propose(&cloud, &target, &p.config.gripper))
+        });
+        let proposals = p.region.propose(&cloud, &target, &p.config.gripper);
+        g.bench_function("refine", |b| {
+            b.iter(|| {
+                p.refine
+                    .refine(&cloud, &target, &p.config.gripper, &proposals, 5)
+            })
+        });
+        g.bench_function("plan_total", |b| b.iter(|| p.plan(&scene, bbox)));
+        g.finish();
+    }
+}
+
+criterion_group!(benches, stages);
+criterion_main!(benches);

@@ -276,7 +276,7 @@ mod tests {
             for j in 0..40 {
                 let x = -0.2 + i as f64 * 0.01;
                 let y = -0.2 + j as f64 * 0.01;
-                // n . p = -0.6 => z = (-0.6 + 0.6 y) / -0.8
+                // n . p = -0.6 (n toward the camera) => z = (-0.6 + 0.6 y) / -0.8
                 let z = (-0.6 + 0.6 * y) / -0.8;
                 pts.push(Point3::new(x, y, z));
             }
@@ -292,7 +292,7 @@ mod tests {
             "{:?}",
             plane.normal
         );
-        assert!((plane.d_m - 0.6).abs() < 1e-6);
+        assert!((plane.d_m + 0.6).abs() < 1e-6);
     }
 
     #[test]

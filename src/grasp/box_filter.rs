@@ -34,6 +34,9 @@ pub struct ClusterBoxFilter {
     pub min_score: f64,
     /// Fewer target points than this: no grasp.
     pub min_points: usize,
+    /// Points higher than this above the support plane are solid for the collision
+    /// check, metres.
+    pub solid_height_m: f64,
     /// Neighbours in the normal estimate.
     pub normal_k: usize,
 }
@@ -45,6 +48,7 @@ impl Default for ClusterBoxFilter {
             min_score: 1e-6,
             min_points: 12,
             normal_k: 12,
+            solid_height_m: 0.003,
         }
     }
 }
@@ -139,8 +143,12 @@ impl BoxFilterStage for ClusterBoxFilter {
             .copied()
             .filter(|&i| in_box[i])
             .collect();
+        // Obstacles use a lower height than the target: a thin flange or a flat
+        // neighbour a few millimetres high still stops a finger.
         let obstacles: Vec<usize> = (0..n)
-            .filter(|&i| above[i] && !(label[i] == best_id && in_box[i]))
+            .filter(|&i| {
+                cloud.height_m[i] > self.solid_height_m && !(label[i] == best_id && in_box[i])
+            })
             .collect();
 
         let pts: Vec<Point3<f64>> = indices.iter().map(|&i| cloud.p_cam_m[i]).collect();

@@ -199,6 +199,12 @@ impl Pipeline {
         }
     }
 
+    /// The planning cloud alone (the first stage of [`Pipeline::plan`]), for benchmarks
+    /// and viewers.
+    pub fn cloud_for(&self, scene: &Scene, bbox: PixelBox) -> Option<SceneCloud> {
+        self.planning_cloud(scene, bbox, &mut Clock::new())
+    }
+
     /// Deprojects the box and a margin around it, downsamples, and finds the support
     /// plane on the points outside the box (the box is mostly target).
     fn planning_cloud(

@@ -46,6 +46,8 @@ pub struct GeometricRefine {
     pub min_contacts: usize,
     /// Opening beyond the object's extent, per side, metres.
     pub side_clearance_m: f64,
+    /// Approaches within this angle of straight down are preferred, radians.
+    pub max_down_tilt_rad: f64,
     /// Cell of the height map that models the unseen volume under observed surfaces, metres.
     pub heightmap_cell_m: f64,
     /// Lowest gripper corner above the support plane, metres.
@@ -73,6 +75,7 @@ impl Default for GeometricRefine {
             min_clearance_m: 0.003,
             table_clearance_m: 0.002,
             heightmap_cell_m: 0.004,
+            max_down_tilt_rad: 12f64.to_radians(),
             contact_band_m: 0.004,
             centring_scale_m: 0.03,
             nms_distance_m: 0.01,
@@ -114,7 +117,17 @@ impl RefineStage for GeometricRefine {
                 Err(Reject::TooWide) => report.too_wide += 1,
             }
         }
-        scored.sort_by(|a, b| b.score.total_cmp(&a.score));
+        // Straight-down grasps first, best score first; tilted ones only after them. From
+        // one view a tilted grasp holds less of the object between the pads and has to
+        // stop higher above the table, so it is the fallback when down is blocked.
+        let up = cloud.up();
+        let cos_down = self.max_down_tilt_rad.cos();
+        let is_down = |s: &Scored| -(s.t_cam_grasp.rotation * Vector3::z()).dot(&up) >= cos_down;
+        scored.sort_by(|a, b| {
+            is_down(b)
+                .cmp(&is_down(a))
+                .then(b.score.total_cmp(&a.score))
+        });
 
         // Everything above the table near the target can collide: the target itself
         // (outside the pads) and its neighbours.
@@ -497,6 +510,17 @@ impl HeightMap {
                         );
                         let p = t_cam_grasp * q;
                         if self.top_under(&p) > cloud.plane.signed_distance_m(&p) + 0.003 {
+                            return true;
+                        }
+                        // Outside the image nothing was seen: it may be the target's
+                        // cut-off part.
+                        let seen = cloud.camera.project(&p).is_some_and(|(u, v)| {
+                            u >= -0.5
+                                && v >= -0.5
+                                && u < cloud.camera.width as f64 - 0.5
+                                && v < cloud.camera.height as f64 - 0.5
+                        });
+                        if !seen {
                             return true;
                         }
                     }

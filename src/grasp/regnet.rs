@@ -105,7 +105,9 @@ mod tests {
 
     #[test]
     fn decode_is_orthonormal_and_reencodes() {
-        let v = [-0.115, 0.318, 0.830, 0.6156, 0.4196, 0.5139, -1.6504, 0.562];
+        let v = [
+            -0.115, 0.3182, 0.830, 0.6156, 0.4196, 0.5139, -1.6504, 0.562,
+        ];
         let g = decode(&v).unwrap();
         let m = Matrix3::from_columns(&[g.approach, g.closing, g.minor]);
         assert!((m.transpose() * m - Matrix3::identity()).abs().max() < 1e-12);

@@ -193,7 +193,7 @@ impl DepthImage {
     #[inline]
     pub fn z_m(&self, u: u32, v: u32) -> Option<f64> {
         let r = self.raw[(v * self.width + u) as usize];
-        (r != 0).then(|| r as f64 * self.scale_m)
+        (r != 0).then_some(r as f64 * self.scale_m)
     }
 }
 

@@ -1,0 +1,246 @@
+//! The planner on the project's own synthetic fixtures, checked against the exact
+//! geometry the renderer used: the grasp lands on the requested object, its fingers
+//! and palm are clear of every object and the table, and the output follows the
+//! `plan` contract.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use nalgebra::{Matrix3, Point3};
+use qwengrasp::grasp::output::plan_json;
+use qwengrasp::grasp::{GripperProfile, Pipeline};
+use qwengrasp::scene::synth::{SynthSpec, presets};
+use qwengrasp::scene::{PixelBox, Scene};
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/scenes")
+}
+
+fn spec(name: &str) -> SynthSpec {
+    presets().into_iter().find(|s| s.name == name).unwrap()
+}
+
+/// Signed distance (metres) from a base-frame point to object `k` of the spec.
+fn sdf(spec: &SynthSpec, k: usize, p_base: &Point3<f64>) -> f64 {
+    let o = &spec.objects[k];
+    o.shape.signed_distance_m(&(o.pose_base.inverse() * p_base))
+}
+
+#[test]
+fn every_fixture_object_gets_a_clear_grasp_on_itself() {
+    let gripper = GripperProfile::default_parallel();
+    let pipeline = Pipeline::default();
+    for name in ["synth-table-three", "synth-clutter-five", "synth-wide-720"] {
+        let scene = Scene::load(&fixtures().join(name)).unwrap();
+        let spec = spec(name);
+        let t_base_cam = scene.t_base_cam.unwrap();
+        for obj in &scene.meta.objects {
+            let k = obj.id as usize - 1;
+            let out = pipeline.plan(&scene, obj.bbox);
+            let g = out
+                .grasp
+                .unwrap_or_else(|| panic!("{name} / {}: no grasp: {:?}", obj.label, out.reason));
+            let t_base_g = t_base_cam * g.t_cam_grasp;
+            let origin = Point3::from(t_base_g.translation.vector);
+            // The pad centre lies in (or within 5 mm of) the requested object...
+            let d_target = sdf(&spec, k, &origin);
+            assert!(
+                d_target < 0.005,
+                "{name} / {}: grasp centre {d_target:.4} m outside the target",
+                obj.label
+            );
+            // ...and the fingers and palm are clear of every object and of the table.
+            let opening = (g.width_m + gripper.preopen_margin_m).min(gripper.max_opening_m);
+            for b in gripper.collision_boxes(opening, 0.0) {
+                for i in 0..=4 {
+                    for j in 0..=4 {
+                        for l in 0..=8 {
+                            let q = Point3::new(
+                                b.min.x + (b.max.x - b.min.x) * i as f64 / 4.0,
+                                b.min.y + (b.max.y - b.min.y) * j as f64 / 4.0,
+                                b.min.z + (b.max.z - b.min.z) * l as f64 / 8.0,
+                            );
+                            let p = t_base_g * q;
+                            assert!(
+                                p.z > -0.001,
+                                "{name} / {}: {:?} below the table",
+                                obj.label,
+                                b.part
+                            );
+                            for other in 0..spec.objects.len() {
+                                let d = sdf(&spec, other, &p);
+                                assert!(
+                                    d > -0.002,
+                                    "{name} / {}: {:?} inside '{}' by {:.4} m",
+                                    obj.label,
+                                    b.part,
+                                    spec.objects[other].label,
+                                    -d
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+            assert!(g.width_m > 0.0 && g.width_m <= gripper.max_opening_m);
+            assert!((0.0..=1.0).contains(&g.score));
+        }
+    }
+}
+
+#[test]
+fn planner_ignores_mask_and_labels() {
+    let src = fixtures().join("synth-clutter-five");
+    let scene = Scene::load(&src).unwrap();
+    let bbox = scene.meta.objects[0].bbox;
+    let before = Pipeline::default().plan(&scene, bbox);
+
+    let tmp = tempfile::tempdir().unwrap();
+    let dst = tmp.path().join("bare");
+    std::fs::create_dir(&dst).unwrap();
+    for f in ["color.png", "depth.png"] {
+        std::fs::copy(src.join(f), dst.join(f)).unwrap();
+    }
+    let mut meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(src.join("scene.json")).unwrap()).unwrap();
+    meta["objects"] = serde_json::json!([]);
+    std::fs::write(dst.join("scene.json"), meta.to_string()).unwrap();
+    let bare = Scene::load(&dst).unwrap();
+    let after = Pipeline::default().plan(&bare, bbox);
+    let (a, b) = (before.grasp.unwrap(), after.grasp.unwrap());
+    assert_eq!(a.t_cam_grasp, b.t_cam_grasp);
+    assert_eq!(a.width_m, b.width_m);
+}
+
+#[test]
+fn box_on_the_bare_table_gives_a_reason_not_a_grasp() {
+    let scene = Scene::load(&fixtures().join("synth-table-three")).unwrap();
+    // The image's bottom-left corner: table only.
+    let out = Pipeline::default().plan(&scene, PixelBox::from([5, 420, 60, 475]));
+    assert!(out.grasp.is_none());
+    let reason = out.reason.unwrap();
+    assert!(reason.contains("above the support plane"), "{reason}");
+}
+
+fn check_contract_grasp(g: &serde_json::Value) {
+    let pos: Vec<f64> = serde_json::from_value(g["position"].clone()).unwrap();
+    assert_eq!(pos.len(), 3);
+    assert!(pos.iter().all(|x| x.is_finite()));
+    let rot: [[f64; 3]; 3] = serde_json::from_value(g["rotation"].clone()).unwrap();
+    let m = Matrix3::from_fn(|r, c| rot[r][c]);
+    assert!((m.transpose() * m - Matrix3::identity()).abs().max() < 1e-9);
+    assert!((m.determinant() - 1.0).abs() < 1e-9);
+    let w = g["width"].as_f64().unwrap();
+    assert!(w > 0.0 && w <= 0.08 + 1e-12);
+    let s = g["score"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&s));
+}
+
+#[test]
+fn cli_plan_json_follows_the_contract() {
+    let dir = fixtures().join("synth-table-three");
+    let scene = Scene::load(&dir).unwrap();
+    let b = scene.meta.objects[1].bbox;
+    let out = Command::new(env!("CARGO_BIN_EXE_qwengrasp"))
+        .args(["plan", dir.to_str().unwrap(), "--box"])
+        .arg(format!("{},{},{},{}", b.x1, b.y1, b.x2, b.y2))
+        .args(["--json", "--top", "3"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(
+        stdout.trim().lines().count(),
+        1,
+        "one JSON object on one line"
+    );
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(v["frame"], "camera");
+    check_contract_grasp(&v["grasp"]);
+    check_contract_grasp(&v["grasp_base"]);
+    assert!(v["candidates"].as_u64().unwrap() > 0);
+    assert!(v["timing_ms"]["total"].as_f64().unwrap() > 0.0);
+    assert_eq!(v["top"].as_array().unwrap().len(), 3);
+    // grasp_base = T_base_cam * grasp.
+    let t = scene.t_base_cam.unwrap();
+    let p: Vec<f64> = serde_json::from_value(v["grasp"]["position"].clone()).unwrap();
+    let pb: Vec<f64> = serde_json::from_value(v["grasp_base"]["position"].clone()).unwrap();
+    let q = t * Point3::new(p[0], p[1], p[2]);
+    assert!((q - Point3::new(pb[0], pb[1], pb[2])).norm() < 1e-9);
+}
+
+#[test]
+fn cli_errors_are_one_clear_line_and_non_zero() {
+    let dir = fixtures().join("synth-table-three");
+    let run = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_qwengrasp"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let out = run(&[
+        "plan",
+        dir.to_str().unwrap(),
+        "--box",
+        "10,10,5,20",
+        "--json",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("empty"));
+    let out = run(&[
+        "plan",
+        dir.to_str().unwrap(),
+        "--box",
+        "600,400,700,470",
+        "--json",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("outside"));
+    let out = run(&["plan", "/nonexistent/scene", "--box", "1,1,5,5", "--json"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/scene"));
+    assert!(out.stdout.is_empty());
+}
+
+#[test]
+fn no_grasp_json_has_null_and_reason() {
+    let scene = Scene::load(&fixtures().join("synth-table-three")).unwrap();
+    let out = Pipeline::default().plan(&scene, PixelBox::from([5, 420, 60, 475]));
+    let v = plan_json(&out, scene.t_base_cam.as_ref(), "parallel-jaw-80", 1, 1.0);
+    assert!(v["grasp"].is_null());
+    assert!(v["reason"].as_str().unwrap().len() > 10);
+    assert!(v.get("grasp_base").is_none());
+}
+
+/// Every labelled object of every shared real scene: a grasp or a reason, never a
+/// crash, and contract-valid JSON (skipped where ../shared is absent).
+#[test]
+fn shared_scenes_plan_or_explain() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/scenes");
+    if !root.is_dir() {
+        eprintln!("skipped: {} is missing", root.display());
+        return;
+    }
+    let pipeline = Pipeline::default();
+    let (mut grasps, mut reasons) = (0, 0);
+    for dir in qwengrasp::scene::scene_list(&root).unwrap() {
+        let scene = Scene::load(&dir).unwrap_or_else(|e| panic!("{e}"));
+        for obj in &scene.meta.objects {
+            let out = pipeline.plan(&scene, obj.bbox);
+            let v = plan_json(&out, scene.t_base_cam.as_ref(), "parallel-jaw-80", 1, 1.0);
+            if v["grasp"].is_null() {
+                assert!(v["reason"].is_string());
+                reasons += 1;
+            } else {
+                check_contract_grasp(&v["grasp"]);
+                grasps += 1;
+            }
+        }
+    }
+    eprintln!("shared scenes: {grasps} grasps, {reasons} reasons");
+    assert!(grasps > 0);
+}
