@@ -299,18 +299,7 @@ impl Scene {
 
     /// Decodes the colour image (for display and the vision-language model).
     pub fn load_color(&self) -> Result<RgbImage, SceneError> {
-        let img = ImageReader::open(&self.color_path)
-            .map_err(|e| SceneError::Io {
-                path: self.color_path.clone(),
-                source: e,
-            })?
-            .with_guessed_format()
-            .map_err(|e| SceneError::Io {
-                path: self.color_path.clone(),
-                source: e,
-            })?
-            .decode()
-            .map_err(|e| SceneError::invalid(&self.color_path, format!("cannot decode: {e}")))?;
+        let img = open_image(&self.color_path)?;
         Ok(img.to_rgb8())
     }
 
@@ -394,37 +383,32 @@ pub fn rigid_from_rows(m: &[[f64; 4]; 4]) -> Result<Isometry3<f64>, String> {
     ))
 }
 
-fn open_image(p: &Path) -> Result<image::DynamicImage, SceneError> {
+/// An image reader with its format guessed from the content; a missing file is
+/// reported as missing, not as an I/O failure.
+fn image_reader(p: &Path) -> Result<ImageReader<std::io::BufReader<std::fs::File>>, SceneError> {
+    let io = |e: std::io::Error| SceneError::Io {
+        path: p.to_path_buf(),
+        source: e,
+    };
     ImageReader::open(p)
         .map_err(|e| match e.kind() {
             std::io::ErrorKind::NotFound => {
                 SceneError::invalid(p, "missing: required by the scene format")
             }
-            _ => SceneError::Io {
-                path: p.to_path_buf(),
-                source: e,
-            },
+            _ => io(e),
         })?
         .with_guessed_format()
-        .map_err(|e| SceneError::Io {
-            path: p.to_path_buf(),
-            source: e,
-        })?
+        .map_err(io)
+}
+
+fn open_image(p: &Path) -> Result<image::DynamicImage, SceneError> {
+    image_reader(p)?
         .decode()
         .map_err(|e| SceneError::invalid(p, format!("cannot decode: {e}")))
 }
 
 fn image_dims(p: &Path) -> Result<(u32, u32), SceneError> {
-    ImageReader::open(p)
-        .map_err(|e| SceneError::Io {
-            path: p.to_path_buf(),
-            source: e,
-        })?
-        .with_guessed_format()
-        .map_err(|e| SceneError::Io {
-            path: p.to_path_buf(),
-            source: e,
-        })?
+    image_reader(p)?
         .into_dimensions()
         .map_err(|e| SceneError::invalid(p, format!("not a readable image: {e}")))
 }
