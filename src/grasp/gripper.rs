@@ -9,7 +9,7 @@
 use std::path::Path;
 
 use anyhow::Context;
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, Point3};
 use parry3d::math::{Pose, Vector};
 use parry3d::query::PointQuery;
 use parry3d::shape::{Cuboid, HalfSpace};
@@ -237,21 +237,10 @@ pub fn in_closing_region(profile: &GripperProfile, opening_m: f64, p_g: &Point3<
         && p_g.z >= profile.tip_z_m() - profile.pad_length_m
 }
 
-/// Transforms points into G once per candidate, the hot loop of the refine stage.
-#[inline]
-pub fn to_grasp_frame(t_frame_g_inv: &Isometry3<f64>, p: &Point3<f64>) -> Point3<f64> {
-    t_frame_g_inv * p
-}
-
-/// The approach direction (G's z) of a pose, in the pose's parent frame.
-pub fn approach_of(t_frame_g: &Isometry3<f64>) -> Vector3<f64> {
-    t_frame_g.rotation * Vector3::z()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::Unit;
+    use nalgebra::{Unit, Vector3};
 
     #[test]
     fn default_profile_matches_harness_gripper() {
