@@ -143,7 +143,7 @@ impl RefineStage for GeometricRefine {
             if kept.len() >= keep {
                 break;
             }
-            match self.collides(cloud, gripper, &solid, &s.t_cam_grasp, s.width_m) {
+            match gripper_collides(gripper, &solid, &cloud.plane, &s.t_cam_grasp, s.width_m) {
                 Some(Hit::SupportPlane) => {
                     report.collisions += 1;
                     report.plane_hits += 1;
@@ -294,19 +294,6 @@ impl GeometricRefine {
             quality,
             contacts,
         })
-    }
-
-    /// Palm, fingers (opened as the executor will open them) and the straight approach
-    /// path against the scene's solid points and the support plane.
-    pub fn collides(
-        &self,
-        cloud: &SceneCloud,
-        gripper: &GripperProfile,
-        solid: &[Point3<f64>],
-        t_cam_grasp: &Isometry3<f64>,
-        width_m: f64,
-    ) -> Option<Hit> {
-        gripper_collides(gripper, solid, &cloud.plane, t_cam_grasp, width_m)
     }
 
     /// Moves the grasp back along its approach until every finger and palm corner is
