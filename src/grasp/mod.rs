@@ -17,7 +17,7 @@ pub mod score;
 
 use nalgebra::{Isometry3, Point3, Unit, Vector3};
 
-use crate::cloud::Plane;
+use crate::cloud::{ImageBorder, Plane};
 use crate::scene::CameraIntrinsics;
 
 pub use gripper::GripperProfile;
@@ -36,6 +36,8 @@ pub struct SceneCloud {
     /// The support plane (table), its normal pointing up (toward the camera side).
     pub plane: Plane,
     pub t_base_cam: Option<Isometry3<f64>>,
+    /// What was seen along the image border (for gripper parts outside the view).
+    pub border: ImageBorder,
 }
 
 impl SceneCloud {

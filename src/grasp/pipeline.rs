@@ -11,6 +11,7 @@ use super::refine::{GeometricRefine, RefineStage};
 use super::region::{GeometricRegion, RegionStage};
 use super::score::{GeometricScore, ScoreStage};
 use super::{Grasp, SceneCloud};
+use crate::cloud::ImageBorder;
 use crate::cloud::{self, Plane, PointIndex};
 use crate::config::Workspace;
 use crate::scene::{PixelBox, Scene};
@@ -278,6 +279,7 @@ impl Pipeline {
             height_m,
             plane,
             t_base_cam: scene.t_base_cam,
+            border: ImageBorder::new(depth, &cam, &self.config.workspace),
         })
     }
 

@@ -499,16 +499,23 @@ impl HeightMap {
                         if self.top_under(&p) > cloud.plane.signed_distance_m(&p) + 0.003 {
                             return true;
                         }
-                        // Outside the image nothing was seen: it may be the target's
-                        // cut-off part.
-                        let seen = cloud.camera.project(&p).is_some_and(|(u, v)| {
-                            u >= -0.5
-                                && v >= -0.5
-                                && u < cloud.camera.width as f64 - 0.5
-                                && v < cloud.camera.height as f64 - 0.5
-                        });
-                        if !seen {
+                        // Outside the image nothing was seen. Assume what the border
+                        // shows continues past it: a part there collides if the surface
+                        // at the border is higher than it (the target's cut-off part, a
+                        // neighbour), or if the border had no reading at all.
+                        let Some((u, v)) = cloud.camera.project(&p) else {
                             return true;
+                        };
+                        if let Some(seen) = cloud.border.beyond(u, v, 2) {
+                            let h_p = cloud.plane.signed_distance_m(&p);
+                            if seen.iter().all(Option::is_none)
+                                || seen
+                                    .iter()
+                                    .flatten()
+                                    .any(|b| cloud.plane.signed_distance_m(b) > h_p + 0.003)
+                            {
+                                return true;
+                            }
                         }
                     }
                 }
