@@ -109,25 +109,21 @@ impl RefineStage for GeometricRefine {
         let mut report = RefineReport::default();
         let target_pts: Vec<Point3<f64>> =
             target.indices.iter().map(|&i| cloud.p_cam_m[i]).collect();
-        let mut scored: Vec<Scored> = Vec::new();
-        for prop in proposals {
-            match self.score_one(cloud, target, &target_pts, gripper, &prop.t_cam_grasp) {
-                Ok(s) => scored.push(s),
-                Err(Reject::FewContacts) => report.too_few_contacts += 1,
-                Err(Reject::TooWide) => report.too_wide += 1,
-            }
-        }
-        // Straight-down grasps first, best score first; tilted ones only after them. From
-        // one view a tilted grasp holds less of the object between the pads and has to
-        // stop higher above the table, so it is the fallback when down is blocked.
+        // Heights above the table: each point stands for its column down to it.
+        let target_h: Vec<f64> = target
+            .indices
+            .iter()
+            .map(|&i| cloud.height_m[i].max(0.0))
+            .collect();
+        // Straight-down grasps first, best score first; tilted ones only when down gives
+        // too few. From one view a tilted grasp holds less of the object between the
+        // pads and has to stop higher above the table, so it is the fallback when down
+        // is blocked (and scoring the tiers in turn skips most of the work).
         let up = cloud.up();
         let cos_down = self.max_down_tilt_rad.cos();
-        let is_down = |s: &Scored| -(s.t_cam_grasp.rotation * Vector3::z()).dot(&up) >= cos_down;
-        scored.sort_by(|a, b| {
-            is_down(b)
-                .cmp(&is_down(a))
-                .then(b.score.total_cmp(&a.score))
-        });
+        let (down, tilted): (Vec<&Proposal>, Vec<&Proposal>) = proposals
+            .iter()
+            .partition(|p| -(p.t_cam_grasp.rotation * Vector3::z()).dot(&up) >= cos_down);
 
         // Everything above the table near the target can collide: the target itself
         // (outside the pads) and its neighbours.
@@ -139,44 +135,67 @@ impl RefineStage for GeometricRefine {
             .collect();
         let heights = HeightMap::new(cloud, &solid, self.heightmap_cell_m);
         let mut kept: Vec<Grasp> = Vec::new();
-        for s in scored.iter().take(self.max_collision_checks) {
+        let mut checks = 0usize;
+        for tier in [down, tilted] {
             if kept.len() >= keep {
                 break;
             }
-            match gripper_collides(gripper, &solid, &cloud.plane, &s.t_cam_grasp, s.width_m) {
-                Some(Hit::SupportPlane) => {
+            let mut scored: Vec<Scored> = Vec::new();
+            for prop in tier {
+                match self.score_one(
+                    cloud,
+                    target,
+                    &target_pts,
+                    &target_h,
+                    gripper,
+                    &prop.t_cam_grasp,
+                ) {
+                    Ok(s) => scored.push(s),
+                    Err(Reject::FewContacts) => report.too_few_contacts += 1,
+                    Err(Reject::TooWide) => report.too_wide += 1,
+                }
+            }
+            scored.sort_by(|a, b| b.score.total_cmp(&a.score));
+            for s in &scored {
+                if kept.len() >= keep || checks >= self.max_collision_checks {
+                    break;
+                }
+                checks += 1;
+                match gripper_collides(gripper, &solid, &cloud.plane, &s.t_cam_grasp, s.width_m) {
+                    Some(Hit::SupportPlane) => {
+                        report.collisions += 1;
+                        report.plane_hits += 1;
+                        continue;
+                    }
+                    Some(Hit::Part(GripperPart::Palm)) => {
+                        report.collisions += 1;
+                        report.palm_hits += 1;
+                        continue;
+                    }
+                    Some(Hit::Part(_)) => {
+                        report.collisions += 1;
+                        report.finger_hits += 1;
+                        continue;
+                    }
+                    None => {}
+                }
+                if heights.gripper_under_surface(cloud, gripper, &s.t_cam_grasp, s.width_m) {
                     report.collisions += 1;
-                    report.plane_hits += 1;
+                    report.occluded_hits += 1;
                     continue;
                 }
-                Some(Hit::Part(GripperPart::Palm)) => {
-                    report.collisions += 1;
-                    report.palm_hits += 1;
+                report.collision_free += 1;
+                if kept.iter().any(|k| self.duplicate(k, s)) {
                     continue;
                 }
-                Some(Hit::Part(_)) => {
-                    report.collisions += 1;
-                    report.finger_hits += 1;
-                    continue;
-                }
-                None => {}
+                kept.push(Grasp {
+                    t_cam_grasp: s.t_cam_grasp,
+                    width_m: s.width_m,
+                    score: s.score,
+                    quality: s.quality,
+                    contacts: s.contacts,
+                });
             }
-            if heights.gripper_under_surface(cloud, gripper, &s.t_cam_grasp, s.width_m) {
-                report.collisions += 1;
-                report.occluded_hits += 1;
-                continue;
-            }
-            report.collision_free += 1;
-            if kept.iter().any(|k| self.duplicate(k, s)) {
-                continue;
-            }
-            kept.push(Grasp {
-                t_cam_grasp: s.t_cam_grasp,
-                width_m: s.width_m,
-                score: s.score,
-                quality: s.quality,
-                contacts: s.contacts,
-            });
         }
         report.grasps = kept;
         report
@@ -194,58 +213,81 @@ impl GeometricRefine {
         cloud: &SceneCloud,
         target: &Target,
         target_pts: &[Point3<f64>],
+        target_h: &[f64],
         gripper: &GripperProfile,
         t_cam_grasp: &Isometry3<f64>,
     ) -> Result<Scored, Reject> {
-        // 1. The target between the fully open pads.
-        let inv = t_cam_grasp.inverse();
-        let mut xmin = f64::INFINITY;
-        let mut xmax = f64::NEG_INFINITY;
-        let mut n = 0usize;
-        for p in target_pts {
-            let q = inv * p;
-            if in_closing_region(gripper, gripper.max_opening_m, &q) {
-                xmin = xmin.min(q.x);
-                xmax = xmax.max(q.x);
-                n += 1;
+        // 1. The target between the fully open pads. One view sees only tops and near
+        //    faces; the volume under an observed surface is taken as solid (as the
+        //    height map does), so each point stands for its column down to the table.
+        //    The extent is measured over the full opening; if the target reaches past
+        //    it, re-centre on what was found and measure again.
+        let half_open = gripper.max_opening_m / 2.0;
+        let mut pose = *t_cam_grasp;
+        let mut found = None;
+        for _ in 0..3 {
+            let inv = pose.inverse();
+            let up_g = inv.rotation * cloud.up();
+            let (mut xmin, mut xmax, mut n) = (f64::INFINITY, f64::NEG_INFINITY, 0usize);
+            for (p, &h) in target_pts.iter().zip(target_h) {
+                let q = inv * p;
+                if let Some((a, b)) =
+                    column_in_closing_region(gripper, gripper.max_opening_m, &q, &up_g, h)
+                {
+                    xmin = xmin.min(a.x.min(b.x));
+                    xmax = xmax.max(a.x.max(b.x));
+                    n += 1;
+                }
+            }
+            if n < self.min_contacts {
+                return Err(Reject::FewContacts);
+            }
+            // 2. Re-centre between the extreme contacts along the closing axis.
+            let shift = pose.rotation * Vector3::x() * ((xmin + xmax) / 2.0);
+            pose = Isometry3::from_parts(
+                Translation3::from(pose.translation.vector + shift),
+                pose.rotation,
+            );
+            let clipped = xmin < -half_open + 1e-3 || xmax > half_open - 1e-3;
+            if !clipped {
+                found = Some(xmax - xmin);
+                break;
             }
         }
-        if n < self.min_contacts {
-            return Err(Reject::FewContacts);
-        }
-        let extent = xmax - xmin;
+        // Still reaching past the open jaw: wider than the gripper here.
+        let Some(extent) = found else {
+            return Err(Reject::TooWide);
+        };
         // The executor pre-opens a little wider when it can; the jaw must at least
         // clear the object by `min_clearance_m` a side at full opening.
         if extent + 2.0 * self.min_clearance_m > gripper.max_opening_m {
             return Err(Reject::TooWide);
         }
         let width = (extent + 2.0 * self.side_clearance_m).min(gripper.max_opening_m);
-        // 2. Re-centre between the extreme contacts along the closing axis.
-        let x_axis = t_cam_grasp.rotation * Vector3::x();
-        let shift = x_axis * ((xmin + xmax) / 2.0);
-        let pose = Isometry3::from_parts(
-            Translation3::from(t_cam_grasp.translation.vector + shift),
-            t_cam_grasp.rotation,
-        );
         // 3. Lift off the support plane: a tilted finger's corners reach lower than its
         //    tip centre.
         let pose = self.lift_above_plane(cloud, gripper, pose, width);
         let inv = pose.inverse();
+        let up_g = inv.rotation * cloud.up();
         let half = extent / 2.0;
 
-        // 4. Contacts and their normals in G.
+        // 4. Contacts and their normals in G: the observed points in the bands at both
+        //    pads give the friction-cone test; the columns give the pad coverage.
         let cone_cos = (1.0 / (1.0 + self.friction * self.friction)).sqrt(); // cos(atan(mu))
         let (mut left_n, mut left_ok, mut right_n, mut right_ok) = (0usize, 0usize, 0usize, 0usize);
         let (mut zmin, mut zmax) = (f64::INFINITY, f64::NEG_INFINITY);
         let mut contacts = 0usize;
-        for (k, p) in target_pts.iter().enumerate() {
+        for (k, (p, &h)) in target_pts.iter().zip(target_h).enumerate() {
             let q = inv * p;
+            let Some((a, b)) = column_in_closing_region(gripper, width, &q, &up_g, h) else {
+                continue;
+            };
+            contacts += 1;
+            zmin = zmin.min(a.z.min(b.z));
+            zmax = zmax.max(a.z.max(b.z));
             if !in_closing_region(gripper, width, &q) {
                 continue;
             }
-            contacts += 1;
-            zmin = zmin.min(q.z);
-            zmax = zmax.max(q.z);
             let ng = inv.rotation * target.normals[k].into_inner();
             if q.x < -half + self.contact_band_m {
                 left_n += 1;
@@ -337,6 +379,50 @@ impl GeometricRefine {
         let c = self.nms_angle_rad.cos();
         za.dot(&zb) > c && xa.dot(&xb).abs() > c
     }
+}
+
+/// The part of a point's column (from `q_g` down by `height_m` against `up_g`, all in
+/// G) inside the closing region, as its two end points; `None` if it misses. The
+/// region is a box, so this is a segment-box clip (Liang-Barsky).
+fn column_in_closing_region(
+    gripper: &GripperProfile,
+    opening_m: f64,
+    q_g: &Point3<f64>,
+    up_g: &Vector3<f64>,
+    height_m: f64,
+) -> Option<(Point3<f64>, Point3<f64>)> {
+    let lo = [
+        -opening_m / 2.0,
+        -gripper.finger_width_m / 2.0,
+        gripper.tip_z_m() - gripper.pad_length_m,
+    ];
+    let hi = [
+        opening_m / 2.0,
+        gripper.finger_width_m / 2.0,
+        gripper.tip_z_m(),
+    ];
+    // q(s) = q - up * s, s in [0, height].
+    let (mut s0, mut s1) = (0.0f64, height_m);
+    for i in 0..3 {
+        let d = -up_g[i];
+        let o = q_g[i];
+        if d.abs() < 1e-12 {
+            if o < lo[i] || o > hi[i] {
+                return None;
+            }
+            continue;
+        }
+        let (mut ta, mut tb) = ((lo[i] - o) / d, (hi[i] - o) / d);
+        if ta > tb {
+            std::mem::swap(&mut ta, &mut tb);
+        }
+        s0 = s0.max(ta);
+        s1 = s1.min(tb);
+        if s0 > s1 {
+            return None;
+        }
+    }
+    Some((q_g - up_g * s0, q_g - up_g * s1))
 }
 
 /// What a gripper pose hits first.
