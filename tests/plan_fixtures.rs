@@ -26,66 +26,113 @@ fn sdf(spec: &SynthSpec, k: usize, p_base: &Point3<f64>) -> f64 {
     o.shape.signed_distance_m(&(o.pose_base.inverse() * p_base))
 }
 
+/// The grasp for object `k` lands on it (pad centre within 5 mm), and the fingers and
+/// palm are clear of every object and of the table, by the renderer's exact geometry.
+fn assert_clear_grasp_on(
+    spec: &SynthSpec,
+    scene: &Scene,
+    k: usize,
+    out: &qwengrasp::grasp::PlanOutcome,
+) {
+    let gripper = GripperProfile::default_parallel();
+    let name = &spec.name;
+    let label = &spec.objects[k].label;
+    let t_base_cam = scene.t_base_cam.unwrap();
+    let g = out
+        .grasp
+        .unwrap_or_else(|| panic!("{name} / {label}: no grasp: {:?}", out.reason));
+    let t_base_g = t_base_cam * g.t_cam_grasp;
+    let origin = Point3::from(t_base_g.translation.vector);
+    let d_target = sdf(spec, k, &origin);
+    assert!(
+        d_target < 0.005,
+        "{name} / {label}: grasp centre {d_target:.4} m outside the target"
+    );
+    let opening = (g.width_m + gripper.preopen_margin_m).min(gripper.max_opening_m);
+    for b in gripper.collision_boxes(opening, 0.0) {
+        for i in 0..=4 {
+            for j in 0..=4 {
+                for l in 0..=8 {
+                    let q = Point3::new(
+                        b.min.x + (b.max.x - b.min.x) * i as f64 / 4.0,
+                        b.min.y + (b.max.y - b.min.y) * j as f64 / 4.0,
+                        b.min.z + (b.max.z - b.min.z) * l as f64 / 8.0,
+                    );
+                    let p = t_base_g * q;
+                    assert!(
+                        p.z > -0.001,
+                        "{name} / {label}: {:?} below the table",
+                        b.part
+                    );
+                    for other in 0..spec.objects.len() {
+                        let d = sdf(spec, other, &p);
+                        assert!(
+                            d > -0.002,
+                            "{name} / {label}: {:?} inside '{}' by {:.4} m",
+                            b.part,
+                            spec.objects[other].label,
+                            -d
+                        );
+                    }
+                }
+            }
+        }
+    }
+    assert!(g.width_m > 0.0 && g.width_m <= gripper.max_opening_m);
+    assert!((0.0..=1.0).contains(&g.score));
+}
+
 #[test]
 fn every_fixture_object_gets_a_clear_grasp_on_itself() {
-    let gripper = GripperProfile::default_parallel();
     let pipeline = Pipeline::default();
     for name in ["synth-table-three", "synth-clutter-five", "synth-wide-720"] {
         let scene = Scene::load(&fixtures().join(name)).unwrap();
         let spec = spec(name);
-        let t_base_cam = scene.t_base_cam.unwrap();
         for obj in &scene.meta.objects {
             let k = obj.id as usize - 1;
             let out = pipeline.plan(&scene, obj.bbox);
-            let g = out
-                .grasp
-                .unwrap_or_else(|| panic!("{name} / {}: no grasp: {:?}", obj.label, out.reason));
-            let t_base_g = t_base_cam * g.t_cam_grasp;
-            let origin = Point3::from(t_base_g.translation.vector);
-            // The pad centre lies in (or within 5 mm of) the requested object...
-            let d_target = sdf(&spec, k, &origin);
-            assert!(
-                d_target < 0.005,
-                "{name} / {}: grasp centre {d_target:.4} m outside the target",
-                obj.label
-            );
-            // ...and the fingers and palm are clear of every object and of the table.
-            let opening = (g.width_m + gripper.preopen_margin_m).min(gripper.max_opening_m);
-            for b in gripper.collision_boxes(opening, 0.0) {
-                for i in 0..=4 {
-                    for j in 0..=4 {
-                        for l in 0..=8 {
-                            let q = Point3::new(
-                                b.min.x + (b.max.x - b.min.x) * i as f64 / 4.0,
-                                b.min.y + (b.max.y - b.min.y) * j as f64 / 4.0,
-                                b.min.z + (b.max.z - b.min.z) * l as f64 / 8.0,
-                            );
-                            let p = t_base_g * q;
-                            assert!(
-                                p.z > -0.001,
-                                "{name} / {}: {:?} below the table",
-                                obj.label,
-                                b.part
-                            );
-                            for other in 0..spec.objects.len() {
-                                let d = sdf(&spec, other, &p);
-                                assert!(
-                                    d > -0.002,
-                                    "{name} / {}: {:?} inside '{}' by {:.4} m",
-                                    obj.label,
-                                    b.part,
-                                    spec.objects[other].label,
-                                    -d
-                                );
-                            }
-                        }
-                    }
-                }
-            }
-            assert!(g.width_m > 0.0 && g.width_m <= gripper.max_opening_m);
-            assert!((0.0..=1.0).contains(&g.score));
+            assert_clear_grasp_on(&spec, &scene, k, &out);
         }
     }
+}
+
+/// An object cut off by the image border still gets a grasp across its visible part,
+/// with the fingers clear of the part the camera cannot see.
+#[test]
+fn object_cut_by_the_image_border_gets_a_clear_grasp() {
+    let mut spec = spec("synth-table-three");
+    spec.name = "table-three-cut".into();
+    // Shift the principal point so the red box (v 202..294) leaves the top edge by a
+    // third of its height.
+    spec.camera.cy -= 232.0;
+    let r = qwengrasp::scene::synth::render(&spec);
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("cut");
+    qwengrasp::scene::write_scene(&dir, &r.meta, &r.color, &r.depth_raw, Some(&r.mask)).unwrap();
+    let scene = Scene::load(&dir).unwrap();
+    let red = scene
+        .meta
+        .objects
+        .iter()
+        .find(|o| o.label == "red box")
+        .unwrap();
+    assert_eq!(
+        red.bbox.y1, 0,
+        "the box must touch the top border: {:?}",
+        red.bbox
+    );
+    let out = Pipeline::default().plan(&scene, red.bbox);
+    assert_clear_grasp_on(&spec, &scene, red.id as usize - 1, &out);
+    // Near the box's axis, not pinching a corner of its visible part (half extents
+    // 25 x 17.5 mm).
+    let g = out.grasp.unwrap();
+    let o = scene.t_base_cam.unwrap() * Point3::from(g.t_cam_grasp.translation.vector);
+    let c = spec.objects[red.id as usize - 1]
+        .pose_base
+        .translation
+        .vector;
+    let off = ((o.x - c.x).powi(2) + (o.y - c.y).powi(2)).sqrt();
+    assert!(off < 0.02, "grasp {off:.3} m off the box axis");
 }
 
 #[test]

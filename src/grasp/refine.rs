@@ -610,3 +610,35 @@ impl HeightMap {
         false
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn column_clip_counts_what_stands_under_a_top() {
+        let g = GripperProfile::default_parallel();
+        // Straight down: "up" is -z in G. The pads span z in [tip - pad, tip].
+        let up_g = -Vector3::z();
+        let tip = g.tip_z_m();
+        let above = Point3::new(0.01, 0.0, tip - g.pad_length_m - 0.02);
+        // A top 2 cm above the pads, standing 6 cm tall: its column crosses them.
+        let (a, b) = column_in_closing_region(&g, 0.08, &above, &up_g, 0.06).unwrap();
+        assert!((a.z - (tip - g.pad_length_m)).abs() < 1e-12);
+        assert!((b.z - tip).abs() < 1e-12);
+        assert!((a.x - 0.01).abs() < 1e-12 && (b.x - 0.01).abs() < 1e-12);
+        // The same top, only 1 cm tall: it ends above the pads.
+        assert!(column_in_closing_region(&g, 0.08, &above, &up_g, 0.01).is_none());
+        // Outside the opening, or beside the finger width: never.
+        let wide = Point3::new(0.05, 0.0, above.z);
+        assert!(column_in_closing_region(&g, 0.08, &wide, &up_g, 0.06).is_none());
+        let beside = Point3::new(0.0, g.finger_width_m, above.z);
+        assert!(column_in_closing_region(&g, 0.08, &beside, &up_g, 0.06).is_none());
+        // Tilted: the column runs across x too, and is clipped at the opening.
+        let up_t = Vector3::new(-0.5, 0.0, -0.5f64.sqrt() * 1.5f64.sqrt()).normalize();
+        let start = Point3::new(0.0, 0.0, tip - g.pad_length_m);
+        let (a, b) = column_in_closing_region(&g, 0.04, &start, &up_t, 1.0).unwrap();
+        assert!((a - start).norm() < 1e-12);
+        assert!((b.x - 0.02).abs() < 1e-9 || (b.z - tip).abs() < 1e-9);
+    }
+}
