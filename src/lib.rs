@@ -7,3 +7,4 @@ pub mod cloud;
 pub mod config;
 pub mod grasp;
 pub mod scene;
+pub mod vlm;
