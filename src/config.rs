@@ -29,3 +29,47 @@ impl Workspace {
         p_cam_m.z >= self.min_depth_m && p_cam_m.z <= self.max_depth_m
     }
 }
+
+/// The config file (TOML). Looked up at `--config`, else `$QWENGRASP_CONFIG`, else
+/// `$XDG_CONFIG_HOME/qwengrasp/config.toml` (`~/.config/...`); absent = defaults.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AppConfig {
+    /// The model endpoint; no `endpoint` = the offline grounder.
+    pub vlm: crate::vlm::VlmSettings,
+    /// Folder of the prompt files (default: see [`crate::vlm::prompts::default_dir`]).
+    pub prompts_dir: Option<std::path::PathBuf>,
+}
+
+impl AppConfig {
+    /// The config file to read, if any.
+    pub fn locate(explicit: Option<&std::path::Path>) -> Option<std::path::PathBuf> {
+        if let Some(p) = explicit {
+            return Some(p.to_path_buf());
+        }
+        if let Some(p) = std::env::var_os("QWENGRASP_CONFIG") {
+            return Some(p.into());
+        }
+        let base = std::env::var_os("XDG_CONFIG_HOME")
+            .map(std::path::PathBuf::from)
+            .or_else(|| std::env::var_os("HOME").map(|h| std::path::PathBuf::from(h).join(".config")))?;
+        let p = base.join("qwengrasp").join("config.toml");
+        p.is_file().then_some(p)
+    }
+
+    /// Reads the config; errors name the file and the problem (unknown keys included).
+    pub fn load(explicit: Option<&std::path::Path>) -> anyhow::Result<AppConfig> {
+        let Some(path) = Self::locate(explicit) else {
+            return Ok(AppConfig::default());
+        };
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| anyhow::anyhow!("cannot read config {}: {e}", path.display()))?;
+        toml::from_str(&text).map_err(|e| {
+            anyhow::anyhow!(
+                "config {}: {}",
+                path.display(),
+                e.to_string().split_whitespace().collect::<Vec<_>>().join(" ")
+            )
+        })
+    }
+}

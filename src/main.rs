@@ -9,7 +9,11 @@ use clap::{Parser, Subcommand};
 
 use qwengrasp::grasp::output::{plan_json, plan_summary};
 use qwengrasp::grasp::{GripperProfile, Pipeline, PlannerConfig};
+use qwengrasp::ask;
+use qwengrasp::config::AppConfig;
 use qwengrasp::scene::{PixelBox, Scene, graspnet, synth};
+use qwengrasp::vlm::prompts::{self, Prompts};
+use qwengrasp::vlm::{Dialect, Generation};
 
 #[derive(Parser)]
 #[command(
@@ -40,6 +44,44 @@ enum Command {
         /// Gripper profile (TOML, see models/grippers/); default: the 80 mm parallel jaw.
         #[arg(long)]
         gripper: Option<PathBuf>,
+    },
+    /// Ask the vision-language model (or the offline grounder) about one instruction on
+    /// a scene: prints its verdict, box and, for a grasp, the plan.
+    Ask {
+        /// Scene folder (qwengrasp-scene/1).
+        scene: PathBuf,
+        /// What the operator typed.
+        instruction: String,
+        /// Print one JSON object (kind, target, box, candidates, reply, backend, model,
+        /// latency_ms, plan).
+        #[arg(long)]
+        json: bool,
+        /// Model server: the OpenAI dialect's base URL with /v1
+        /// (http://127.0.0.1:8000/v1), Ollama's root (http://127.0.0.1:11434), or
+        /// DashScope's API root.
+        #[arg(long)]
+        endpoint: Option<String>,
+        /// Model name as the server knows it (e.g. Qwen/Qwen2.5-VL-7B-Instruct).
+        #[arg(long)]
+        model: Option<String>,
+        #[arg(long, value_enum)]
+        dialect: Option<Dialect>,
+        /// Name of the environment variable that holds the API key.
+        #[arg(long)]
+        api_key_env: Option<String>,
+        /// Qwen-VL generation, when the model name does not tell it.
+        #[arg(long, value_enum)]
+        generation: Option<Generation>,
+        /// Use the offline keyword grounder even if an endpoint is configured.
+        #[arg(long)]
+        offline: bool,
+        /// Config file (default: $QWENGRASP_CONFIG, then
+        /// $XDG_CONFIG_HOME/qwengrasp/config.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Print the model's text to stderr as it streams in.
+        #[arg(long)]
+        stream: bool,
     },
     /// Import recordings of other layouts as scenes.
     Import {
@@ -111,6 +153,59 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Command::Ask {
+            scene,
+            instruction,
+            json,
+            endpoint,
+            model,
+            dialect,
+            api_key_env,
+            generation,
+            offline,
+            config,
+            stream,
+        } => {
+            let cfg = AppConfig::load(config.as_deref())?;
+            let mut settings = cfg.vlm;
+            if endpoint.is_some() {
+                settings.endpoint = endpoint;
+            }
+            if let Some(m) = model {
+                settings.model = m;
+            }
+            if let Some(d) = dialect {
+                settings.dialect = d;
+            }
+            if api_key_env.is_some() {
+                settings.api_key_env = api_key_env;
+            }
+            if generation.is_some() {
+                settings.generation = generation;
+            }
+            if offline {
+                settings.endpoint = None;
+            }
+            let prompts = Prompts::load(&cfg.prompts_dir.unwrap_or_else(prompts::default_dir))?;
+            let scene = Scene::load(&scene)?;
+            let rt = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()?;
+            let out = rt.block_on(ask::ask(&scene, &instruction, &settings, &prompts, |piece| {
+                if stream {
+                    eprint!("{piece}");
+                }
+            }))?;
+            if stream && out.raw_text.is_some() {
+                eprintln!();
+            }
+            if json {
+                println!("{}", serde_json::to_string(&out.to_json())?);
+            } else {
+                print!("{}", ask_summary(&out));
+            }
+            Ok(())
+        }
         Command::Import {
             kind: ImportKind::Graspnet { src, out },
         } => {
@@ -133,4 +228,32 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
     }
+}
+
+/// The readable form of an `ask`.
+fn ask_summary(out: &ask::AskOutcome) -> String {
+    let v = &out.verdict;
+    let mut s = format!("{}  {}\n", v.kind.as_str().to_uppercase(), v.reply);
+    if let Some(t) = &v.target {
+        s += &format!("  target: {t}\n");
+    }
+    if let Some(b) = v.box_px {
+        s += &format!("  box: [{}, {}, {}, {}] px\n", b.x1, b.y1, b.x2, b.y2);
+    }
+    for (i, b) in v.candidates.iter().enumerate() {
+        if v.box_px != Some(*b) {
+            s += &format!("  candidate {}: [{}, {}, {}, {}] px\n", i + 1, b.x1, b.y1, b.x2, b.y2);
+        }
+    }
+    if let Some(n) = &v.note {
+        s += &format!("  note: {n}\n");
+    }
+    if let Some(p) = &out.plan {
+        match p.get("grasp").filter(|g| !g.is_null()) {
+            Some(g) => s += &format!("  plan: grasp, score {}, width {} m\n", g["score"], g["width"]),
+            None => s += &format!("  plan: no grasp: {}\n", p["reason"].as_str().unwrap_or("?")),
+        }
+    }
+    s += &format!("  {} / {}, {:.0} ms\n", out.backend, out.model, out.latency_ms);
+    s
 }

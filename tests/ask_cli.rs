@@ -1,0 +1,206 @@
+//! `qwengrasp ask` end to end, as a user runs it: the real binary, real HTTP to a local
+//! server that replays a recorded model reply, the JSON object on stdout, and one clear
+//! line on stderr when the server fails.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::mpsc;
+use std::thread;
+
+fn bin() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_qwengrasp"))
+}
+
+fn scene() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/scenes/synth-table-three")
+}
+
+/// Serves one request with `status` and `body` (SSE when `sse`), handing the request's
+/// head and body back through the channel.
+fn serve_once(status: u16, body: String, sse: bool) -> (String, mpsc::Receiver<(String, String)>) {
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap();
+    let (tx, rx) = mpsc::channel();
+    thread::spawn(move || {
+        let (mut s, _) = listener.accept().unwrap();
+        let mut r = BufReader::new(s.try_clone().unwrap());
+        let mut head = String::new();
+        let mut len = 0usize;
+        loop {
+            let mut line = String::new();
+            r.read_line(&mut line).unwrap();
+            if let Some(v) = line.to_ascii_lowercase().strip_prefix("content-length:") {
+                len = v.trim().parse().unwrap();
+            }
+            head.push_str(&line);
+            if line == "\r\n" {
+                break;
+            }
+        }
+        let mut req = vec![0u8; len];
+        r.read_exact(&mut req).unwrap();
+        tx.send((head, String::from_utf8_lossy(&req).into_owned())).unwrap();
+        let ctype = if sse { "text/event-stream" } else { "application/json" };
+        let reason = if status == 200 { "OK" } else { "Error" };
+        write!(
+            s,
+            "HTTP/1.1 {status} {reason}\r\nContent-Type: {ctype}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+            body.len()
+        )
+        .unwrap();
+        s.flush().unwrap();
+    });
+    (format!("http://{addr}/v1"), rx)
+}
+
+fn sse(text_pieces: &[&str]) -> String {
+    let mut b = String::new();
+    for p in text_pieces {
+        let chunk = serde_json::json!({
+            "object": "chat.completion.chunk",
+            "model": "Qwen/Qwen2.5-VL-7B-Instruct",
+            "choices": [{"index": 0, "delta": {"content": p}, "finish_reason": null}]
+        });
+        b += &format!("data: {chunk}\n\n");
+    }
+    let end = serde_json::json!({
+        "object": "chat.completion.chunk",
+        "choices": [{"index": 0, "delta": {}, "finish_reason": "stop"}]
+    });
+    b += &format!("data: {end}\n\ndata: [DONE]\n\n");
+    b
+}
+
+fn no_retry_config() -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("config.toml");
+    std::fs::write(&p, "[vlm]\nretries = 0\ntimeout_s = 10.0\nfirst_byte_timeout_s = 5.0\n").unwrap();
+    (dir, p)
+}
+
+#[test]
+fn grasp_over_openai_sse_maps_the_box_and_plans() {
+    // Qwen2.5-VL answers in pixels of the 756x560 image sent for the 640x480 scene: the
+    // red box [375, 202, 446, 294] is [443, 236, 527, 343] there.
+    let reply = r#"{"kind":"grasp","target":"red box","bbox_2d":[443,236,527,343],"reply":"Grasping the red box."}"#;
+    let (half_a, half_b) = reply.split_at(30);
+    let (url, rx) = serve_once(200, sse(&[half_a, half_b]), true);
+    let (_d, cfg) = no_retry_config();
+    let out = Command::new(bin())
+        .args(["ask"])
+        .arg(scene())
+        .args(["grasp the red box", "--json", "--endpoint", &url])
+        .args(["--model", "Qwen/Qwen2.5-VL-7B-Instruct", "--config"])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["kind"], "grasp");
+    assert_eq!(v["target"], "red box");
+    // 443*640/756 = 375.0, 236*480/560 = 202.3, 527*640/756 = 446.1, 343*480/560 = 294
+    assert_eq!(v["box"], serde_json::json!([375, 202, 447, 294]));
+    assert_eq!(v["backend"], "openai");
+    assert_eq!(v["model"], "Qwen/Qwen2.5-VL-7B-Instruct");
+    assert!(v["latency_ms"].as_f64().unwrap() > 0.0);
+    assert!(v["plan"]["grasp"].is_object(), "{}", v["plan"]);
+    for k in ["kind", "target", "box", "candidates", "reply", "backend", "model", "latency_ms", "plan"] {
+        assert!(v.get(k).is_some(), "missing {k}");
+    }
+    // The request: the scene image resized to 756x560 as a data URL, the system prompt
+    // naming that frame in absolute pixels.
+    let (head, body) = rx.recv().unwrap();
+    assert!(head.starts_with("POST /v1/chat/completions "), "{head}");
+    let req: serde_json::Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(req["stream"], true);
+    let sys = req["messages"][0]["content"].as_str().unwrap();
+    assert!(sys.contains("756x560") && sys.contains("absolute pixel"), "{sys}");
+    let last = req["messages"].as_array().unwrap().last().unwrap();
+    let parts = last["content"].as_array().unwrap();
+    assert!(
+        parts.iter().any(|p| p["image_url"]["url"].as_str().is_some_and(|u| u.starts_with("data:image/jpeg;base64,"))),
+        "{last}"
+    );
+    assert!(parts.iter().any(|p| p["text"] == "grasp the red box"));
+}
+
+#[test]
+fn an_error_reply_is_one_line_naming_the_reason() {
+    let body = r#"{"error":{"code":401,"message":"Invalid API Key","type":"authentication_error"}}"#;
+    let (url, _rx) = serve_once(401, body.to_string(), false);
+    let (_d, cfg) = no_retry_config();
+    let out = Command::new(bin())
+        .arg("ask")
+        .arg(scene())
+        .args(["grasp the red box", "--json", "--endpoint", &url, "--model", "qwen3-vl-8b-instruct", "--config"])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(out.stdout.is_empty());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains("401") && err.contains("Invalid API Key"), "{err}");
+}
+
+#[test]
+fn an_unreachable_server_is_one_line() {
+    // A port that was just free: nothing listens there.
+    let port = TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let (_d, cfg) = no_retry_config();
+    let out = Command::new(bin())
+        .arg("ask")
+        .arg(scene())
+        .args(["grasp the red box", "--endpoint", &format!("http://127.0.0.1:{port}/v1")])
+        .args(["--model", "qwen3-vl-8b-instruct", "--config"])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains("cannot reach"), "{err}");
+}
+
+#[test]
+fn an_unknown_model_generation_is_refused_before_sending() {
+    let out = Command::new(bin())
+        .arg("ask")
+        .arg(scene())
+        .args(["grasp the red box", "--endpoint", "http://127.0.0.1:9/v1", "--model", "my-finetune"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("generation") && err.contains("my-finetune"), "{err}");
+}
+
+#[test]
+fn offline_ask_grounds_plans_and_says_offline() {
+    let out = Command::new(bin())
+        .arg("ask")
+        .arg(scene())
+        .args(["please grasp the red box", "--json", "--offline"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["kind"], "grasp");
+    assert_eq!(v["target"], "red box");
+    assert_eq!(v["box"], serde_json::json!([375, 202, 446, 294]));
+    assert_eq!(v["backend"], "offline");
+    assert!(v["reply"].as_str().unwrap().contains("offline"));
+    assert!(v["plan"]["grasp"].is_object());
+
+    let out = Command::new(bin())
+        .arg("ask")
+        .arg(scene())
+        .args(["who are you?", "--json", "--offline"])
+        .output()
+        .unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["kind"], "irrelevant");
+    assert!(v["box"].is_null() && v["plan"].is_null());
+}
