@@ -435,7 +435,9 @@ fn settings(server: &Server, dialect: Dialect) -> VlmSettings {
     }
 }
 
-const FAKE_JPEG: &[u8] = &[0xFF, 0xD8, 0xFF, 0xE0, 0x00, 0x10, b'J', b'F', b'I', b'F', 0xFF, 0xD9];
+const FAKE_JPEG: &[u8] = &[
+    0xFF, 0xD8, 0xFF, 0xE0, 0x00, 0x10, b'J', b'F', b'I', b'F', 0xFF, 0xD9,
+];
 
 fn request() -> ChatRequest {
     let image = SentImage {
@@ -488,7 +490,11 @@ async fn openai_sse_streams_pieces_and_sends_the_documented_request() {
     script[3] = script[3].replacen("data: ", "data:", 1);
     let split = script.remove(4);
     let (a, b) = split.split_at(split.len() / 2);
-    let mut reply = Reply::sse().sends(script[..4].to_vec()).send(a).sleep(30).send(b);
+    let mut reply = Reply::sse()
+        .sends(script[..4].to_vec())
+        .send(a)
+        .sleep(30)
+        .send(b);
     reply = reply.sends(script[4..].to_vec());
     let server = Server::start(vec![reply]).await;
     let mut s = settings(&server, Dialect::OpenAi);
@@ -510,8 +516,15 @@ async fn openai_sse_streams_pieces_and_sends_the_documented_request() {
     let req = &seen[0];
     assert_eq!(req.method, "POST");
     assert_eq!(req.path, "/v1/chat/completions");
-    assert_eq!(req.header("authorization"), Some(format!("Bearer {secret}").as_str()));
-    assert!(req.header("content-type").unwrap().starts_with("application/json"));
+    assert_eq!(
+        req.header("authorization"),
+        Some(format!("Bearer {secret}").as_str())
+    );
+    assert!(
+        req.header("content-type")
+            .unwrap()
+            .starts_with("application/json")
+    );
     let body = req.json();
     assert_eq!(body["model"], "qwen2.5-vl-7b");
     assert_eq!(body["stream"], true);
@@ -530,7 +543,10 @@ async fn openai_sse_streams_pieces_and_sends_the_documented_request() {
         user["content"][0]["image_url"]["url"],
         format!("data:image/jpeg;base64,{}", BASE64.encode(FAKE_JPEG))
     );
-    assert_eq!(user["content"][1], json!({"type": "text", "text": "pick up the red cup"}));
+    assert_eq!(
+        user["content"][1],
+        json!({"type": "text", "text": "pick up the red cup"})
+    );
 }
 
 #[tokio::test]
@@ -569,18 +585,28 @@ async fn ollama_ndjson_streams_pieces_with_bare_base64_images() {
     let body = req.json();
     assert_eq!(body["model"], "qwen2.5-vl-7b");
     assert_eq!(body["stream"], true);
-    assert_eq!(body["options"], json!({"temperature": 0, "num_predict": 64}));
+    assert_eq!(
+        body["options"],
+        json!({"temperature": 0, "num_predict": 64})
+    );
     assert_eq!(
         body["messages"][0],
         json!({"role": "system", "content": "You are a grasping assistant."})
     );
     assert_eq!(body["messages"][1]["content"], "pick up the red cup");
-    assert_eq!(body["messages"][1]["images"], json!([BASE64.encode(FAKE_JPEG)]));
+    assert_eq!(
+        body["messages"][1]["images"],
+        json!([BASE64.encode(FAKE_JPEG)])
+    );
 }
 
 #[tokio::test]
 async fn ollama_length_limit_is_reported() {
-    let reply = Reply::ndjson().send(ollama_line("{\"kind\":\"grasp\",\"target\":\"sponge\",\"bbox_2d\":[233,41")).send(ollama_done("length"));
+    let reply = Reply::ndjson()
+        .send(ollama_line(
+            "{\"kind\":\"grasp\",\"target\":\"sponge\",\"bbox_2d\":[233,41",
+        ))
+        .send(ollama_done("length"));
     let server = Server::start(vec![reply]).await;
     let (result, _) = chat(&backend(&settings(&server, Dialect::Ollama))).await;
     assert_eq!(result.unwrap().finish, FinishReason::Length);
@@ -609,13 +635,22 @@ async fn dashscope_cumulative_frames_become_increments() {
     let done = result.unwrap();
     assert_eq!(done.text, R10);
     assert_eq!(done.finish, FinishReason::Stop);
-    assert_eq!(done.model, "qwen2.5-vl-7b", "DashScope reports no model: the requested one");
+    assert_eq!(
+        done.model, "qwen2.5-vl-7b",
+        "DashScope reports no model: the requested one"
+    );
     assert_eq!(deltas, parts, "increments, never repeats");
     assert_eq!(deltas.concat(), R10);
 
     let req = &server.seen()[0];
-    assert_eq!(req.path, "/api/v1/services/aigc/multimodal-generation/generation");
-    assert_eq!(req.header("authorization"), Some(format!("Bearer {secret}").as_str()));
+    assert_eq!(
+        req.path,
+        "/api/v1/services/aigc/multimodal-generation/generation"
+    );
+    assert_eq!(
+        req.header("authorization"),
+        Some(format!("Bearer {secret}").as_str())
+    );
     assert_eq!(req.header("x-dashscope-sse"), Some("enable"));
     let body = req.json();
     assert_eq!(body["model"], "qwen2.5-vl-7b");
@@ -686,15 +721,24 @@ async fn cancel_mid_stream_returns_promptly_and_drops_the_connection() {
         (first, Instant::now())
     };
     let (result, (first, cancelled_at)) = tokio::join!(call, watch);
-    assert!(matches!(first, Ok(Some(_))), "a delta arrived before cancelling");
+    assert!(
+        matches!(first, Ok(Some(_))),
+        "a delta arrived before cancelling"
+    );
     assert_eq!(result, Err(VlmError::Cancelled));
     assert!(cancelled_at.elapsed() < Duration::from_millis(300));
-    assert!(server.client_hung_up().await, "the server saw the connection closed");
+    assert!(
+        server.client_hung_up().await,
+        "the server saw the connection closed"
+    );
 }
 
 #[tokio::test]
 async fn cancel_while_waiting_for_headers() {
-    let server = Server::start(vec![Reply::sse().delay_head(3000).sends(openai_stream(V1, 2))]).await;
+    let server = Server::start(vec![
+        Reply::sse().delay_head(3000).sends(openai_stream(V1, 2)),
+    ])
+    .await;
     let backend = backend(&settings(&server, Dialect::OpenAi));
     let cancel = CancellationToken::new();
     let canceller = cancel.clone();
@@ -704,14 +748,20 @@ async fn cancel_while_waiting_for_headers() {
     });
     let start = Instant::now();
     let (tx, _rx) = mpsc::unbounded_channel();
-    assert_eq!(backend.chat(request(), tx, cancel).await, Err(VlmError::Cancelled));
+    assert_eq!(
+        backend.chat(request(), tx, cancel).await,
+        Err(VlmError::Cancelled)
+    );
     assert!(start.elapsed() < Duration::from_secs(1));
 }
 
 #[tokio::test]
 async fn cancel_during_a_retry_wait() {
-    let limited = Reply::json(429, r#"{"error":{"message":"slow down","type":"rate_limit"}}"#)
-        .header("Retry-After", "5");
+    let limited = Reply::json(
+        429,
+        r#"{"error":{"message":"slow down","type":"rate_limit"}}"#,
+    )
+    .header("Retry-After", "5");
     let server = Server::start(vec![limited]).await;
     let mut s = settings(&server, Dialect::OpenAi);
     s.retries = 2;
@@ -725,7 +775,10 @@ async fn cancel_during_a_retry_wait() {
     });
     let start = Instant::now();
     let (tx, _rx) = mpsc::unbounded_channel();
-    assert_eq!(backend.chat(request(), tx, cancel).await, Err(VlmError::Cancelled));
+    assert_eq!(
+        backend.chat(request(), tx, cancel).await,
+        Err(VlmError::Cancelled)
+    );
     assert!(start.elapsed() < Duration::from_secs(1));
     assert_eq!(server.seen().len(), 1);
 }
@@ -738,44 +791,110 @@ async fn error_bodies_become_one_line_reasons_with_hints() {
     let (var, _) = key(3);
     // (dialect, status, content type, body, the server's text, hint)
     let cases: &[(Dialect, u16, &str, &str, &str, &str)] = &[
-        (Dialect::OpenAi, 400, "application/json",
-         r#"{"error":{"message":"This model's maximum context length is 32768 tokens. However, you requested 40960 tokens (40896 in the messages, 64 in the completion).","type":"BadRequestError","param":null,"code":400}}"#,
-         "maximum context length is 32768 tokens", "/reset"),
-        (Dialect::OpenAi, 400, "application/json",
-         r#"{"object":"error","message":"At most 1 image(s) may be provided in one prompt.","type":"BadRequestError","param":null,"code":400}"#,
-         "At most 1 image(s) may be provided in one prompt.", "BadRequestError"),
-        (Dialect::OpenAi, 401, "application/json", r#"{"error":"Unauthorized"}"#,
-         "Unauthorized", "check the API key in $QWENGRASP_TEST_KEY_3"),
-        (Dialect::OpenAi, 401, "application/json",
-         r#"{"error":{"code":401,"message":"Invalid API Key","type":"authentication_error"}}"#,
-         "Invalid API Key", "check the API key in $QWENGRASP_TEST_KEY_3"),
-        (Dialect::DashScope, 401, "application/json",
-         r#"{"code":"InvalidApiKey","message":"Invalid API-key provided.","request_id":"fb53c4ec-1c12-4fc4-a580-cdb7c3261fc1"}"#,
-         "Invalid API-key provided.", "check the API key in $QWENGRASP_TEST_KEY_3"),
-        (Dialect::Ollama, 404, "application/json",
-         r#"{"error":"model 'qwen2.5vl:72b' not found, try pulling it first"}"#,
-         "model 'qwen2.5vl:72b' not found, try pulling it first", "check the model name and the endpoint"),
-        (Dialect::OpenAi, 404, "application/json",
-         r#"{"error":{"message":"model \"qwen2.5vl:72b\" not found, try pulling it first","type":"api_error","param":null,"code":null}}"#,
-         "model \"qwen2.5vl:72b\" not found", "with /v1"),
-        (Dialect::DashScope, 413, "application/json",
-         r#"{"code":"BadRequest.TooLarge","message":"Payload Too Large","request_id":"1"}"#,
-         "Payload Too Large", "lower image.max_pixels"),
-        (Dialect::DashScope, 429, "application/json",
-         r#"{"code":"Throttling.RateQuota","message":"Requests rate limit exceeded, please try again later.","request_id":"2"}"#,
-         "Requests rate limit exceeded, please try again later.", "rate limited"),
-        (Dialect::DashScope, 400, "application/json",
-         r#"{"code":"DataInspectionFailed","message":"Input data may contain inappropriate content.","request_id":"3"}"#,
-         "Input data may contain inappropriate content.", "DataInspectionFailed"),
-        (Dialect::OpenAi, 500, "text/plain",
-         "Internal Server Error\nTraceback (most recent call last):\n  File \"server.py\", line 1\n",
-         "Internal Server Error Traceback", "see its log"),
-        (Dialect::OpenAi, 503, "application/json",
-         r#"{"error":{"code":503,"message":"Loading model","type":"unavailable_error"}}"#,
-         "Loading model", "try again shortly"),
-        (Dialect::OpenAi, 502, "text/html",
-         "<html>\r\n<head><title>502 Bad Gateway</title></head>\r\n<body>\r\n<center><h1>502 Bad Gateway</h1></center>\r\n<hr><center>nginx</center>\r\n</body>\r\n</html>\r\n",
-         "502 Bad Gateway", "see its log"),
+        (
+            Dialect::OpenAi,
+            400,
+            "application/json",
+            r#"{"error":{"message":"This model's maximum context length is 32768 tokens. However, you requested 40960 tokens (40896 in the messages, 64 in the completion).","type":"BadRequestError","param":null,"code":400}}"#,
+            "maximum context length is 32768 tokens",
+            "/reset",
+        ),
+        (
+            Dialect::OpenAi,
+            400,
+            "application/json",
+            r#"{"object":"error","message":"At most 1 image(s) may be provided in one prompt.","type":"BadRequestError","param":null,"code":400}"#,
+            "At most 1 image(s) may be provided in one prompt.",
+            "BadRequestError",
+        ),
+        (
+            Dialect::OpenAi,
+            401,
+            "application/json",
+            r#"{"error":"Unauthorized"}"#,
+            "Unauthorized",
+            "check the API key in $QWENGRASP_TEST_KEY_3",
+        ),
+        (
+            Dialect::OpenAi,
+            401,
+            "application/json",
+            r#"{"error":{"code":401,"message":"Invalid API Key","type":"authentication_error"}}"#,
+            "Invalid API Key",
+            "check the API key in $QWENGRASP_TEST_KEY_3",
+        ),
+        (
+            Dialect::DashScope,
+            401,
+            "application/json",
+            r#"{"code":"InvalidApiKey","message":"Invalid API-key provided.","request_id":"fb53c4ec-1c12-4fc4-a580-cdb7c3261fc1"}"#,
+            "Invalid API-key provided.",
+            "check the API key in $QWENGRASP_TEST_KEY_3",
+        ),
+        (
+            Dialect::Ollama,
+            404,
+            "application/json",
+            r#"{"error":"model 'qwen2.5vl:72b' not found, try pulling it first"}"#,
+            "model 'qwen2.5vl:72b' not found, try pulling it first",
+            "check the model name and the endpoint",
+        ),
+        (
+            Dialect::OpenAi,
+            404,
+            "application/json",
+            r#"{"error":{"message":"model \"qwen2.5vl:72b\" not found, try pulling it first","type":"api_error","param":null,"code":null}}"#,
+            "model \"qwen2.5vl:72b\" not found",
+            "with /v1",
+        ),
+        (
+            Dialect::DashScope,
+            413,
+            "application/json",
+            r#"{"code":"BadRequest.TooLarge","message":"Payload Too Large","request_id":"1"}"#,
+            "Payload Too Large",
+            "lower image.max_pixels",
+        ),
+        (
+            Dialect::DashScope,
+            429,
+            "application/json",
+            r#"{"code":"Throttling.RateQuota","message":"Requests rate limit exceeded, please try again later.","request_id":"2"}"#,
+            "Requests rate limit exceeded, please try again later.",
+            "rate limited",
+        ),
+        (
+            Dialect::DashScope,
+            400,
+            "application/json",
+            r#"{"code":"DataInspectionFailed","message":"Input data may contain inappropriate content.","request_id":"3"}"#,
+            "Input data may contain inappropriate content.",
+            "DataInspectionFailed",
+        ),
+        (
+            Dialect::OpenAi,
+            500,
+            "text/plain",
+            "Internal Server Error\nTraceback (most recent call last):\n  File \"server.py\", line 1\n",
+            "Internal Server Error Traceback",
+            "see its log",
+        ),
+        (
+            Dialect::OpenAi,
+            503,
+            "application/json",
+            r#"{"error":{"code":503,"message":"Loading model","type":"unavailable_error"}}"#,
+            "Loading model",
+            "try again shortly",
+        ),
+        (
+            Dialect::OpenAi,
+            502,
+            "text/html",
+            "<html>\r\n<head><title>502 Bad Gateway</title></head>\r\n<body>\r\n<center><h1>502 Bad Gateway</h1></center>\r\n<hr><center>nginx</center>\r\n</body>\r\n</html>\r\n",
+            "502 Bad Gateway",
+            "see its log",
+        ),
     ];
     for &(dialect, status, content_type, body, message, hint) in cases {
         let server = Server::start(vec![Reply::body(status, content_type, body)]).await;
@@ -788,9 +907,15 @@ async fn error_bodies_become_one_line_reasons_with_hints() {
             "{status}: {error:?}"
         );
         let text = error.to_string();
-        assert!(!text.contains('\n') && !text.contains('\r'), "one line: {text:?}");
+        assert!(
+            !text.contains('\n') && !text.contains('\r'),
+            "one line: {text:?}"
+        );
         assert!(text.chars().count() < 300, "short: {text}");
-        assert!(text.contains(message), "{status} names the server's message: {text}");
+        assert!(
+            text.contains(message),
+            "{status} names the server's message: {text}"
+        );
         assert!(text.contains(hint), "{status} says what to do: {text}");
         assert!(deltas.is_empty());
     }
@@ -805,7 +930,9 @@ async fn openai_error_mid_stream_names_the_reason() {
     let server = Server::start(vec![reply]).await;
     let (result, deltas) = chat(&backend(&settings(&server, Dialect::OpenAi))).await;
     match result {
-        Err(VlmError::Stream { reason }) => assert!(reason.contains("CUDA out of memory"), "{reason}"),
+        Err(VlmError::Stream { reason }) => {
+            assert!(reason.contains("CUDA out of memory"), "{reason}")
+        }
         other => panic!("expected a stream error, got {other:?}"),
     }
     assert_eq!(deltas, vec!["{\"kind\":".to_string()]);
@@ -819,7 +946,10 @@ async fn ollama_error_mid_stream_names_the_reason() {
     let server = Server::start(vec![reply]).await;
     let (result, _) = chat(&backend(&settings(&server, Dialect::Ollama))).await;
     let error = result.unwrap_err();
-    assert!(matches!(&error, VlmError::Stream { reason } if reason.contains("unexpected EOF")), "{error:?}");
+    assert!(
+        matches!(&error, VlmError::Stream { reason } if reason.contains("unexpected EOF")),
+        "{error:?}"
+    );
     assert!(!error.to_string().contains('\n'));
 }
 
@@ -840,7 +970,9 @@ async fn dashscope_error_frame_names_the_reason() {
 #[tokio::test]
 async fn streams_that_end_early_are_errors() {
     let openai = Reply::sse().sends(openai_stream(V1, 4)[..3].to_vec());
-    let ollama = Reply::ndjson().send(ollama_line("The")).send(ollama_line(" mug"));
+    let ollama = Reply::ndjson()
+        .send(ollama_line("The"))
+        .send(ollama_line(" mug"));
     let dashscope = Reply::sse().send(dashscope_frame(1, "[", "null"));
     for (dialect, reply) in [
         (Dialect::OpenAi, openai),
@@ -851,17 +983,25 @@ async fn streams_that_end_early_are_errors() {
         let (result, deltas) = chat(&backend(&settings(&server, dialect))).await;
         match result {
             Err(VlmError::Stream { reason }) => {
-                assert!(reason.contains("ended before the reply was complete"), "{reason}")
+                assert!(
+                    reason.contains("ended before the reply was complete"),
+                    "{reason}"
+                )
             }
             other => panic!("{dialect:?}: expected a stream error, got {other:?}"),
         }
-        assert!(!deltas.is_empty(), "{dialect:?}: what arrived was still delivered");
+        assert!(
+            !deltas.is_empty(),
+            "{dialect:?}: what arrived was still delivered"
+        );
     }
 }
 
 #[tokio::test]
 async fn a_broken_connection_after_text_is_not_retried() {
-    let reply = Reply::sse().sends(openai_stream(V1, 4)[..3].to_vec()).abort();
+    let reply = Reply::sse()
+        .sends(openai_stream(V1, 4)[..3].to_vec())
+        .abort();
     let server = Server::start(vec![reply]).await;
     let mut s = settings(&server, Dialect::OpenAi);
     s.retries = 3;
@@ -875,7 +1015,9 @@ async fn a_broken_connection_after_text_is_not_retried() {
 
 #[tokio::test]
 async fn a_stalled_stream_times_out_after_the_first_byte_limit() {
-    let reply = Reply::sse().sends(openai_stream(V1, 4)[..2].to_vec()).hold();
+    let reply = Reply::sse()
+        .sends(openai_stream(V1, 4)[..2].to_vec())
+        .hold();
     let mut server = Server::start(vec![reply]).await;
     let mut s = settings(&server, Dialect::OpenAi);
     s.first_byte_timeout_s = 0.5;
@@ -890,7 +1032,10 @@ async fn a_stalled_stream_times_out_after_the_first_byte_limit() {
 
 #[tokio::test]
 async fn a_slow_first_byte_inside_the_limit_succeeds() {
-    let server = Server::start(vec![Reply::sse().delay_head(200).sends(openai_stream(V1, 2))]).await;
+    let server = Server::start(vec![
+        Reply::sse().delay_head(200).sends(openai_stream(V1, 2)),
+    ])
+    .await;
     let mut s = settings(&server, Dialect::OpenAi);
     s.first_byte_timeout_s = 0.5;
     let (result, _) = chat(&backend(&s)).await;
@@ -899,7 +1044,10 @@ async fn a_slow_first_byte_inside_the_limit_succeeds() {
 
 #[tokio::test]
 async fn a_first_byte_past_the_limit_times_out() {
-    let server = Server::start(vec![Reply::sse().delay_head(2000).sends(openai_stream(V1, 2))]).await;
+    let server = Server::start(vec![
+        Reply::sse().delay_head(2000).sends(openai_stream(V1, 2)),
+    ])
+    .await;
     let mut s = settings(&server, Dialect::OpenAi);
     s.first_byte_timeout_s = 0.5;
     let start = Instant::now();
@@ -914,7 +1062,9 @@ async fn the_whole_request_limit_bounds_a_trickling_stream() {
     for piece in pieces(V1, 20) {
         reply = reply.send(openai_chunk(Some(&piece), None)).sleep(150);
     }
-    let reply = reply.send(openai_chunk(None, Some("stop"))).send("data: [DONE]\n\n");
+    let reply = reply
+        .send(openai_chunk(None, Some("stop")))
+        .send("data: [DONE]\n\n");
     let server = Server::start(vec![reply]).await;
     let mut s = settings(&server, Dialect::OpenAi);
     s.timeout_s = 1.0;
@@ -922,7 +1072,11 @@ async fn the_whole_request_limit_bounds_a_trickling_stream() {
     let start = Instant::now();
     let (result, deltas) = chat(&backend(&s)).await;
     assert_eq!(result, Err(VlmError::Timeout(Duration::from_secs(1))));
-    assert!((0.95..1.6).contains(&secs(start.elapsed())), "{:?}", start.elapsed());
+    assert!(
+        (0.95..1.6).contains(&secs(start.elapsed())),
+        "{:?}",
+        start.elapsed()
+    );
     assert!(deltas.len() >= 3);
 }
 
@@ -936,7 +1090,11 @@ fn rate_limited(retry_after: &str) -> Reply {
 
 #[tokio::test]
 async fn retry_after_is_honoured_then_the_reply_streams() {
-    let server = Server::start(vec![rate_limited("1"), Reply::sse().sends(openai_stream(V1, 3))]).await;
+    let server = Server::start(vec![
+        rate_limited("1"),
+        Reply::sse().sends(openai_stream(V1, 3)),
+    ])
+    .await;
     let mut s = settings(&server, Dialect::OpenAi);
     s.retries = 3;
     let start = Instant::now();
@@ -950,52 +1108,96 @@ async fn retry_after_is_honoured_then_the_reply_streams() {
 
 #[tokio::test]
 async fn a_retry_after_beyond_the_budget_fails_at_once() {
-    let server = Server::start(vec![rate_limited("3600"), Reply::sse().sends(openai_stream(V1, 3))]).await;
+    let server = Server::start(vec![
+        rate_limited("3600"),
+        Reply::sse().sends(openai_stream(V1, 3)),
+    ])
+    .await;
     let mut s = settings(&server, Dialect::OpenAi);
     s.retries = 3;
     s.retry_budget_s = 20.0;
     let start = Instant::now();
     let (result, _) = chat(&backend(&s)).await;
     let error = result.unwrap_err();
-    assert!(matches!(error, VlmError::Http { status: 429, .. }), "{error:?}");
-    assert!(error.to_string().contains("Rate limit reached for requests"));
-    assert!(start.elapsed() < Duration::from_millis(500), "no sleep: {:?}", start.elapsed());
+    assert!(
+        matches!(error, VlmError::Http { status: 429, .. }),
+        "{error:?}"
+    );
+    assert!(
+        error
+            .to_string()
+            .contains("Rate limit reached for requests")
+    );
+    assert!(
+        start.elapsed() < Duration::from_millis(500),
+        "no sleep: {:?}",
+        start.elapsed()
+    );
     assert_eq!(server.seen().len(), 1);
 }
 
 #[tokio::test]
 async fn service_unavailable_is_retried_with_backoff() {
-    let busy = || Reply::json(503, r#"{"error":{"code":503,"message":"Loading model","type":"unavailable_error"}}"#);
-    let server = Server::start(vec![busy(), busy(), Reply::sse().sends(openai_stream(V1, 2))]).await;
+    let busy = || {
+        Reply::json(
+            503,
+            r#"{"error":{"code":503,"message":"Loading model","type":"unavailable_error"}}"#,
+        )
+    };
+    let server = Server::start(vec![
+        busy(),
+        busy(),
+        Reply::sse().sends(openai_stream(V1, 2)),
+    ])
+    .await;
     let mut s = settings(&server, Dialect::OpenAi);
     s.retries = 2;
     let start = Instant::now();
     let (result, _) = chat(&backend(&s)).await;
     assert_eq!(result.unwrap().text, V1);
     // 0.5 s then 1 s.
-    assert!(start.elapsed() >= Duration::from_millis(1500), "{:?}", start.elapsed());
+    assert!(
+        start.elapsed() >= Duration::from_millis(1500),
+        "{:?}",
+        start.elapsed()
+    );
     assert!(start.elapsed() < Duration::from_secs(3));
     assert_eq!(server.seen().len(), 3);
 }
 
 #[tokio::test]
 async fn retries_run_out_and_return_the_last_error() {
-    let busy = || Reply::json(503, r#"{"error":{"code":503,"message":"Loading model","type":"unavailable_error"}}"#);
+    let busy = || {
+        Reply::json(
+            503,
+            r#"{"error":{"code":503,"message":"Loading model","type":"unavailable_error"}}"#,
+        )
+    };
     let server = Server::start(vec![busy(), busy(), busy()]).await;
     let mut s = settings(&server, Dialect::OpenAi);
     s.retries = 1;
     let (result, _) = chat(&backend(&s)).await;
-    assert!(matches!(result, Err(VlmError::Http { status: 503, .. })), "{result:?}");
+    assert!(
+        matches!(result, Err(VlmError::Http { status: 503, .. })),
+        "{result:?}"
+    );
     assert_eq!(server.seen().len(), 2);
 }
 
 #[tokio::test]
 async fn errors_other_than_429_and_503_are_not_retried() {
-    let server = Server::start(vec![Reply::json(500, r#"{"error":"boom"}"#), Reply::sse().sends(openai_stream(V1, 2))]).await;
+    let server = Server::start(vec![
+        Reply::json(500, r#"{"error":"boom"}"#),
+        Reply::sse().sends(openai_stream(V1, 2)),
+    ])
+    .await;
     let mut s = settings(&server, Dialect::OpenAi);
     s.retries = 3;
     let (result, _) = chat(&backend(&s)).await;
-    assert!(matches!(result, Err(VlmError::Http { status: 500, .. })), "{result:?}");
+    assert!(
+        matches!(result, Err(VlmError::Http { status: 500, .. })),
+        "{result:?}"
+    );
     assert_eq!(server.seen().len(), 1);
 }
 
@@ -1039,7 +1241,10 @@ async fn a_server_that_comes_up_is_reached_on_retry() {
     let start = Instant::now();
     let (result, _) = chat(&backend(&s)).await;
     assert_eq!(result.unwrap().text, V1);
-    assert!(start.elapsed() >= Duration::from_millis(500), "waited the first backoff");
+    assert!(
+        start.elapsed() >= Duration::from_millis(500),
+        "waited the first backoff"
+    );
     assert_eq!(restart.await.unwrap().seen().len(), 1);
 }
 
@@ -1057,7 +1262,10 @@ async fn configuration_errors_name_the_problem() {
         ..VlmSettings::default()
     };
     let unset = HttpBackend::new(&s).unwrap_err();
-    assert!(matches!(&unset, VlmError::Config(m) if m.contains("QWENGRASP_TEST_KEY_NEVER_SET")), "{unset:?}");
+    assert!(
+        matches!(&unset, VlmError::Config(m) if m.contains("QWENGRASP_TEST_KEY_NEVER_SET")),
+        "{unset:?}"
+    );
 
     let s = VlmSettings {
         endpoint: Some("not a url".into()),
@@ -1075,7 +1283,9 @@ async fn the_api_key_never_leaks() {
     let mid_stream = format!("data: {{\"error\":{{\"message\":\"key {secret} revoked\"}}}}\n\n");
     let server = Server::start(vec![
         Reply::json(401, &echo),
-        Reply::sse().send(openai_chunk(Some("a"), None)).send(mid_stream),
+        Reply::sse()
+            .send(openai_chunk(Some("a"), None))
+            .send(mid_stream),
     ])
     .await;
     let mut s = settings(&server, Dialect::OpenAi);
@@ -1101,6 +1311,9 @@ async fn the_api_key_never_leaks() {
     assert!(!format!("{error} {error:?}").contains(secret));
 
     for seen in server.seen() {
-        assert_eq!(seen.header("authorization"), Some(format!("Bearer {secret}").as_str()));
+        assert_eq!(
+            seen.header("authorization"),
+            Some(format!("Bearer {secret}").as_str())
+        );
     }
 }

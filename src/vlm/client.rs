@@ -81,7 +81,9 @@ impl HttpBackend {
             .as_deref()
             .map(str::trim)
             .filter(|e| !e.is_empty())
-            .ok_or_else(|| VlmError::Config("no endpoint configured for the model server".into()))?;
+            .ok_or_else(|| {
+                VlmError::Config("no endpoint configured for the model server".into())
+            })?;
         let endpoint = raw.trim_end_matches('/').to_string();
         let parsed = reqwest::Url::parse(&endpoint).map_err(|e| {
             VlmError::Config(format!("the endpoint {endpoint:?} is not a valid URL: {e}"))
@@ -135,7 +137,10 @@ impl HttpBackend {
             api_key_env: settings.api_key_env.clone(),
             send_skip_special_tokens,
             timeout: positive_secs("timeout_s", settings.timeout_s)?,
-            first_byte_timeout: positive_secs("first_byte_timeout_s", settings.first_byte_timeout_s)?,
+            first_byte_timeout: positive_secs(
+                "first_byte_timeout_s",
+                settings.first_byte_timeout_s,
+            )?,
             retries: settings.retries,
             retry_budget: non_negative_secs("retry_budget_s", settings.retry_budget_s)?,
         })
@@ -182,7 +187,11 @@ impl HttpBackend {
             };
             let retryable = matches!(
                 failure.error,
-                VlmError::Unreachable { .. } | VlmError::Http { status: 429 | 503, .. }
+                VlmError::Unreachable { .. }
+                    | VlmError::Http {
+                        status: 429 | 503,
+                        ..
+                    }
             );
             if !retryable || failure.delivered || attempt >= self.retries {
                 return Err(failure.error);
@@ -191,9 +200,7 @@ impl HttpBackend {
                 .retry_after
                 .unwrap_or_else(|| backoff(attempt) + jitter());
             // Give up now rather than sleep past the budget or the whole-request deadline.
-            if waited + wait > self.retry_budget
-                || Instant::now() + wait >= clock.deadline
-            {
+            if waited + wait > self.retry_budget || Instant::now() + wait >= clock.deadline {
                 return Err(failure.error);
             }
             tokio::select! {
@@ -267,7 +274,11 @@ impl HttpBackend {
 
         let mut decoder = Decoder::new(framing);
         loop {
-            let chunk = match clock.guard(cancel, stream.next()).await.map_err(|f| f.after(&reply))? {
+            let chunk = match clock
+                .guard(cancel, stream.next())
+                .await
+                .map_err(|f| f.after(&reply))?
+            {
                 None => break,
                 Some(Ok(chunk)) => chunk,
                 Some(Err(e)) => {
@@ -576,7 +587,12 @@ impl SseDecoder {
     }
 
     fn finish(&mut self) -> Vec<Event> {
-        let mut events: Vec<Event> = self.lines.finish().and_then(|l| self.line(&l)).into_iter().collect();
+        let mut events: Vec<Event> = self
+            .lines
+            .finish()
+            .and_then(|l| self.line(&l))
+            .into_iter()
+            .collect();
         events.extend(self.dispatch());
         events
     }
@@ -703,10 +719,12 @@ fn server_message(v: &Value) -> Option<String> {
         Some(Value::String(s)) if !s.is_empty() => return Some(s.clone()),
         Some(e @ Value::Object(_)) => {
             let message = str_field(e, "message").unwrap_or_else(|| one_line(&e.to_string(), 120));
-            return Some(match str_field(e, "type").or_else(|| str_field(e, "code")) {
-                Some(kind) => format!("{message} ({kind})"),
-                None => message,
-            });
+            return Some(
+                match str_field(e, "type").or_else(|| str_field(e, "code")) {
+                    Some(kind) => format!("{message} ({kind})"),
+                    None => message,
+                },
+            );
         }
         _ => {}
     }
@@ -813,7 +831,11 @@ fn dashscope_event(data: &str, so_far: &str) -> Result<Piece, VlmError> {
         }
         // result_format "text": `output.text`, `output.finish_reason`.
         None => (
-            output.get("text").and_then(Value::as_str).unwrap_or("").to_string(),
+            output
+                .get("text")
+                .and_then(Value::as_str)
+                .unwrap_or("")
+                .to_string(),
             output.get("finish_reason"),
         ),
     };
@@ -1095,11 +1117,14 @@ fn hint(status: u16, message: &str, api_key_env: Option<&str>) -> Option<String>
     Some(match status {
         401 | 403 => match api_key_env {
             Some(var) => format!("check the API key in ${var}"),
-            None => "the server wants an API key: set api_key_env to the variable holding it"
-                .into(),
+            None => {
+                "the server wants an API key: set api_key_env to the variable holding it".into()
+            }
         },
-        404 => "check the model name and the endpoint (the OpenAI dialect wants the base URL with /v1)"
-            .into(),
+        404 => {
+            "check the model name and the endpoint (the OpenAI dialect wants the base URL with /v1)"
+                .into()
+        }
         413 => "the image is too large: lower image.max_pixels".into(),
         429 => "rate limited: wait a little and try again".into(),
         400 if lower.contains("context length")
@@ -1203,7 +1228,10 @@ mod tests {
         let mut events = d.push(b"{\"a\":1}\r\n\n{\"b\"");
         events.extend(d.push(b":2}"));
         events.extend(d.finish());
-        assert_eq!(events, vec![Event::data("{\"a\":1}"), Event::data("{\"b\":2}")]);
+        assert_eq!(
+            events,
+            vec![Event::data("{\"a\":1}"), Event::data("{\"b\":2}")]
+        );
     }
 
     #[test]
@@ -1211,27 +1239,42 @@ mod tests {
         let p = openai_event(r#"{"model":"m","choices":[{"index":0,"delta":{"role":"assistant","content":null},"finish_reason":null}]}"#).unwrap();
         assert_eq!(p.text, "");
         assert_eq!(p.model.as_deref(), Some("m"));
-        let p = openai_event(r#"{"choices":[{"delta":{"content":"hi"},"finish_reason":"length"}]}"#).unwrap();
-        assert_eq!((p.text.as_str(), p.finish), ("hi", Some(FinishReason::Length)));
+        let p =
+            openai_event(r#"{"choices":[{"delta":{"content":"hi"},"finish_reason":"length"}]}"#)
+                .unwrap();
+        assert_eq!(
+            (p.text.as_str(), p.finish),
+            ("hi", Some(FinishReason::Length))
+        );
         let p = openai_event(r#"{"choices":[],"usage":{"prompt_tokens":3}}"#).unwrap();
         assert_eq!(p, Piece::default());
         assert!(openai_event("[DONE]").unwrap().done);
-        let e = openai_event(r#"{"error":{"message":"boom","type":"InternalServerError"}}"#).unwrap_err();
+        let e = openai_event(r#"{"error":{"message":"boom","type":"InternalServerError"}}"#)
+            .unwrap_err();
         assert!(matches!(e, VlmError::Stream { reason } if reason.contains("boom")));
     }
 
     #[test]
     fn dashscope_frames_become_increments() {
         let frame = |text: &str, finish: &str| {
-            format!(r#"{{"output":{{"choices":[{{"message":{{"role":"assistant","content":[{{"text":"{text}"}}]}},"finish_reason":"{finish}"}}]}},"request_id":"r"}}"#)
+            format!(
+                r#"{{"output":{{"choices":[{{"message":{{"role":"assistant","content":[{{"text":"{text}"}}]}},"finish_reason":"{finish}"}}]}},"request_id":"r"}}"#
+            )
         };
         let p = dashscope_event(&frame("Hel", "null"), "").unwrap();
         assert_eq!((p.text.as_str(), p.finish), ("Hel", None));
         let p = dashscope_event(&frame("Hello", "stop"), "Hel").unwrap();
-        assert_eq!((p.text.as_str(), p.finish), ("lo", Some(FinishReason::Stop)));
+        assert_eq!(
+            (p.text.as_str(), p.finish),
+            ("lo", Some(FinishReason::Stop))
+        );
         let p = dashscope_event(&frame("!", "null"), "Hello").unwrap();
         assert_eq!(p.text, "!");
-        let e = dashscope_event(r#"{"code":"InvalidApiKey","message":"Invalid API-key provided.","request_id":"x"}"#, "").unwrap_err();
+        let e = dashscope_event(
+            r#"{"code":"InvalidApiKey","message":"Invalid API-key provided.","request_id":"x"}"#,
+            "",
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("Invalid API-key provided."));
     }
 
@@ -1246,18 +1289,35 @@ mod tests {
 
     #[test]
     fn error_reasons_are_one_line_with_hints() {
-        let r = error_reason(401, Some("Unauthorized"), "application/json", br#"{"error":"Unauthorized"}"#, Some("MY_KEY"));
+        let r = error_reason(
+            401,
+            Some("Unauthorized"),
+            "application/json",
+            br#"{"error":"Unauthorized"}"#,
+            Some("MY_KEY"),
+        );
         assert_eq!(r, "Unauthorized; check the API key in $MY_KEY");
         let r = error_reason(400, None, "application/json", br#"{"object":"error","message":"This model's maximum context length is 32768 tokens.\nPlease reduce","type":"BadRequestError","param":null,"code":400}"#, None);
         assert!(r.contains("maximum context length is 32768 tokens. Please reduce"));
         assert!(r.ends_with("/reset"));
         assert!(!r.contains('\n'));
-        let r = error_reason(502, Some("Bad Gateway"), "text/html", b"<html><head><title>502 Bad Gateway</title></head>\n<body>nginx</body></html>", None);
+        let r = error_reason(
+            502,
+            Some("Bad Gateway"),
+            "text/html",
+            b"<html><head><title>502 Bad Gateway</title></head>\n<body>nginx</body></html>",
+            None,
+        );
         assert!(r.starts_with("502 Bad Gateway;"));
         let r = error_reason(500, Some("Internal Server Error"), "", b"", None);
         assert!(r.starts_with("Internal Server Error"));
         let long = "x".repeat(5000);
-        assert!(error_reason(500, None, "text/plain", long.as_bytes(), None).chars().count() <= MAX_REASON_CHARS);
+        assert!(
+            error_reason(500, None, "text/plain", long.as_bytes(), None)
+                .chars()
+                .count()
+                <= MAX_REASON_CHARS
+        );
     }
 
     #[test]
@@ -1270,8 +1330,14 @@ mod tests {
 
     #[test]
     fn urls_per_dialect() {
-        assert_eq!(request_url(Dialect::OpenAi, "http://h:8000/v1"), "http://h:8000/v1/chat/completions");
-        assert_eq!(request_url(Dialect::Ollama, "http://h:11434"), "http://h:11434/api/chat");
+        assert_eq!(
+            request_url(Dialect::OpenAi, "http://h:8000/v1"),
+            "http://h:8000/v1/chat/completions"
+        );
+        assert_eq!(
+            request_url(Dialect::Ollama, "http://h:11434"),
+            "http://h:11434/api/chat"
+        );
         assert_eq!(
             request_url(Dialect::DashScope, "https://dashscope.aliyuncs.com"),
             "https://dashscope.aliyuncs.com/api/v1/services/aigc/multimodal-generation/generation"
@@ -1279,7 +1345,43 @@ mod tests {
     }
 
     #[test]
+    fn hosted_apis_get_no_skip_special_tokens_field() {
+        for (endpoint, expect) in [
+            (
+                "https://dashscope-intl.aliyuncs.com/compatible-mode/v1",
+                false,
+            ),
+            ("https://api.openai.com/v1", false),
+            ("http://127.0.0.1:8000/v1", true),
+        ] {
+            let settings = VlmSettings {
+                endpoint: Some(endpoint.into()),
+                ..VlmSettings::default()
+            };
+            let backend = HttpBackend::new(&settings).unwrap();
+            let request = ChatRequest {
+                model: "m".into(),
+                messages: vec![ChatMessage::user("hi", None)],
+                max_tokens: 8,
+            };
+            let body = backend.body(&request);
+            assert_eq!(
+                body.get("skip_special_tokens").is_some(),
+                expect,
+                "{endpoint}"
+            );
+            assert_eq!(
+                body["messages"][0],
+                json!({"role": "user", "content": "hi"})
+            );
+        }
+    }
+
+    #[test]
     fn scrub_replaces_the_key() {
-        assert_eq!(scrub("bad key sk-123 given", "sk-123"), "bad key [redacted] given");
+        assert_eq!(
+            scrub("bad key sk-123 given", "sk-123"),
+            "bad key [redacted] given"
+        );
     }
 }
