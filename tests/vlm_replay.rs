@@ -797,7 +797,7 @@ async fn error_bodies_become_one_line_reasons_with_hints() {
             "application/json",
             r#"{"error":{"message":"This model's maximum context length is 32768 tokens. However, you requested 40960 tokens (40896 in the messages, 64 in the completion).","type":"BadRequestError","param":null,"code":400}}"#,
             "maximum context length is 32768 tokens",
-            "/reset",
+            "(BadRequestError); the conversation is too long: /reset",
         ),
         (
             Dialect::OpenAi,
@@ -893,7 +893,7 @@ async fn error_bodies_become_one_line_reasons_with_hints() {
             "text/html",
             "<html>\r\n<head><title>502 Bad Gateway</title></head>\r\n<body>\r\n<center><h1>502 Bad Gateway</h1></center>\r\n<hr><center>nginx</center>\r\n</body>\r\n</html>\r\n",
             "502 Bad Gateway",
-            "see its log",
+            "got no answer",
         ),
     ];
     for &(dialect, status, content_type, body, message, hint) in cases {

@@ -39,6 +39,11 @@ const REDACTED: &str = "[redacted]";
 
 /// An HTTP model backend. Holds the API key in memory only; its `Debug` output and every
 /// error it returns are scrubbed of it.
+///
+/// Limits of one [`Backend::chat`] call: `timeout_s` is a deadline for the whole call,
+/// retries and their waits included (a retry wait that would pass it is not taken);
+/// `first_byte_timeout_s` bounds each wait for headers or for the next body bytes;
+/// retry waits together stay within `retry_budget_s`.
 pub struct HttpBackend {
     client: reqwest::Client,
     dialect: Dialect,
@@ -718,27 +723,20 @@ fn server_message(v: &Value) -> Option<String> {
     match v.get("error") {
         Some(Value::String(s)) if !s.is_empty() => return Some(s.clone()),
         Some(e @ Value::Object(_)) => {
-            let message = str_field(e, "message").unwrap_or_else(|| one_line(&e.to_string(), 120));
-            return Some(
-                match str_field(e, "type").or_else(|| str_field(e, "code")) {
-                    Some(kind) => format!("{message} ({kind})"),
-                    None => message,
-                },
-            );
+            let message = str_field(e, "message").unwrap_or_else(|| e.to_string());
+            let kind = str_field(e, "type").or_else(|| str_field(e, "code"));
+            return Some(with_kind(&message, kind));
         }
         _ => {}
     }
     if v.get("object").and_then(Value::as_str) == Some("error") {
         let message = str_field(v, "message").unwrap_or_else(|| "error".into());
-        return Some(match str_field(v, "type") {
-            Some(kind) => format!("{message} ({kind})"),
-            None => message,
-        });
+        return Some(with_kind(&message, str_field(v, "type")));
     }
     if v.get("output").is_none() && v.get("choices").is_none() {
         if let Some(code) = str_field(v, "code") {
             return Some(match str_field(v, "message") {
-                Some(message) => format!("{message} ({code})"),
+                Some(message) => with_kind(&message, Some(code)),
                 None => code,
             });
         }
@@ -747,6 +745,14 @@ fn server_message(v: &Value) -> Option<String> {
         }
     }
     None
+}
+
+/// `message (kind)`, the message shortened first so the kind survives.
+fn with_kind(message: &str, kind: Option<String>) -> String {
+    match kind {
+        Some(kind) => format!("{} ({})", one_line(message, 110), one_line(&kind, 30)),
+        None => message.to_string(),
+    }
 }
 
 fn stream_error(message: String) -> VlmError {
@@ -1135,6 +1141,7 @@ fn hint(status: u16, message: &str, api_key_env: Option<&str>) -> Option<String>
             "the conversation is too long: /reset".into()
         }
         503 => "the server is busy or still loading the model: try again shortly".into(),
+        502 | 504 => "a proxy in front of the model server got no answer from it".into(),
         500..=599 => "the server failed: see its log".into(),
         _ => return None,
     })
