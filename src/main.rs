@@ -250,7 +250,13 @@ fn ask_summary(out: &ask::AskOutcome) -> String {
     }
     if let Some(p) = &out.plan {
         match p.get("grasp").filter(|g| !g.is_null()) {
-            Some(g) => s += &format!("  plan: grasp, score {}, width {} m\n", g["score"], g["width"]),
+            Some(g) => {
+                s += &format!(
+                    "  plan: grasp, score {:.2}, width {:.1} mm\n",
+                    g["score"].as_f64().unwrap_or(f64::NAN),
+                    g["width"].as_f64().unwrap_or(f64::NAN) * 1e3
+                )
+            }
             None => s += &format!("  plan: no grasp: {}\n", p["reason"].as_str().unwrap_or("?")),
         }
     }
