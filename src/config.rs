@@ -52,7 +52,9 @@ impl AppConfig {
         }
         let base = std::env::var_os("XDG_CONFIG_HOME")
             .map(std::path::PathBuf::from)
-            .or_else(|| std::env::var_os("HOME").map(|h| std::path::PathBuf::from(h).join(".config")))?;
+            .or_else(|| {
+                std::env::var_os("HOME").map(|h| std::path::PathBuf::from(h).join(".config"))
+            })?;
         let p = base.join("qwengrasp").join("config.toml");
         p.is_file().then_some(p)
     }
@@ -68,7 +70,10 @@ impl AppConfig {
             anyhow::anyhow!(
                 "config {}: {}",
                 path.display(),
-                e.to_string().split_whitespace().collect::<Vec<_>>().join(" ")
+                e.to_string()
+                    .split_whitespace()
+                    .collect::<Vec<_>>()
+                    .join(" ")
             )
         })
     }

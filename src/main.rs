@@ -7,10 +7,10 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 
-use qwengrasp::grasp::output::{plan_json, plan_summary};
-use qwengrasp::grasp::{GripperProfile, Pipeline, PlannerConfig};
 use qwengrasp::ask;
 use qwengrasp::config::AppConfig;
+use qwengrasp::grasp::output::{plan_json, plan_summary};
+use qwengrasp::grasp::{GripperProfile, Pipeline, PlannerConfig};
 use qwengrasp::scene::{PixelBox, Scene, graspnet, synth};
 use qwengrasp::vlm::prompts::{self, Prompts};
 use qwengrasp::vlm::{Dialect, Generation};
@@ -191,11 +191,17 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let rt = tokio::runtime::Builder::new_current_thread()
                 .enable_all()
                 .build()?;
-            let out = rt.block_on(ask::ask(&scene, &instruction, &settings, &prompts, |piece| {
-                if stream {
-                    eprint!("{piece}");
-                }
-            }))?;
+            let out = rt.block_on(ask::ask(
+                &scene,
+                &instruction,
+                &settings,
+                &prompts,
+                |piece| {
+                    if stream {
+                        eprint!("{piece}");
+                    }
+                },
+            ))?;
             if stream && out.raw_text.is_some() {
                 eprintln!();
             }
@@ -242,7 +248,14 @@ fn ask_summary(out: &ask::AskOutcome) -> String {
     }
     for (i, b) in v.candidates.iter().enumerate() {
         if v.box_px != Some(*b) {
-            s += &format!("  candidate {}: [{}, {}, {}, {}] px\n", i + 1, b.x1, b.y1, b.x2, b.y2);
+            s += &format!(
+                "  candidate {}: [{}, {}, {}, {}] px\n",
+                i + 1,
+                b.x1,
+                b.y1,
+                b.x2,
+                b.y2
+            );
         }
     }
     if let Some(n) = &v.note {
@@ -257,9 +270,17 @@ fn ask_summary(out: &ask::AskOutcome) -> String {
                     g["width"].as_f64().unwrap_or(f64::NAN) * 1e3
                 )
             }
-            None => s += &format!("  plan: no grasp: {}\n", p["reason"].as_str().unwrap_or("?")),
+            None => {
+                s += &format!(
+                    "  plan: no grasp: {}\n",
+                    p["reason"].as_str().unwrap_or("?")
+                )
+            }
         }
     }
-    s += &format!("  {} / {}, {:.0} ms\n", out.backend, out.model, out.latency_ms);
+    s += &format!(
+        "  {} / {}, {:.0} ms\n",
+        out.backend, out.model, out.latency_ms
+    );
     s
 }

@@ -41,8 +41,13 @@ fn serve_once(status: u16, body: String, sse: bool) -> (String, mpsc::Receiver<(
         }
         let mut req = vec![0u8; len];
         r.read_exact(&mut req).unwrap();
-        tx.send((head, String::from_utf8_lossy(&req).into_owned())).unwrap();
-        let ctype = if sse { "text/event-stream" } else { "application/json" };
+        tx.send((head, String::from_utf8_lossy(&req).into_owned()))
+            .unwrap();
+        let ctype = if sse {
+            "text/event-stream"
+        } else {
+            "application/json"
+        };
         let reason = if status == 200 { "OK" } else { "Error" };
         write!(
             s,
@@ -76,7 +81,11 @@ fn sse(text_pieces: &[&str]) -> String {
 fn no_retry_config() -> (tempfile::TempDir, PathBuf) {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("config.toml");
-    std::fs::write(&p, "[vlm]\nretries = 0\ntimeout_s = 10.0\nfirst_byte_timeout_s = 5.0\n").unwrap();
+    std::fs::write(
+        &p,
+        "[vlm]\nretries = 0\ntimeout_s = 10.0\nfirst_byte_timeout_s = 5.0\n",
+    )
+    .unwrap();
     (dir, p)
 }
 
@@ -96,7 +105,11 @@ fn grasp_over_openai_sse_maps_the_box_and_plans() {
         .arg(&cfg)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["kind"], "grasp");
     assert_eq!(v["target"], "red box");
@@ -106,7 +119,17 @@ fn grasp_over_openai_sse_maps_the_box_and_plans() {
     assert_eq!(v["model"], "Qwen/Qwen2.5-VL-7B-Instruct");
     assert!(v["latency_ms"].as_f64().unwrap() > 0.0);
     assert!(v["plan"]["grasp"].is_object(), "{}", v["plan"]);
-    for k in ["kind", "target", "box", "candidates", "reply", "backend", "model", "latency_ms", "plan"] {
+    for k in [
+        "kind",
+        "target",
+        "box",
+        "candidates",
+        "reply",
+        "backend",
+        "model",
+        "latency_ms",
+        "plan",
+    ] {
         assert!(v.get(k).is_some(), "missing {k}");
     }
     // The request: the scene image resized to 756x560 as a data URL, the system prompt
@@ -116,11 +139,16 @@ fn grasp_over_openai_sse_maps_the_box_and_plans() {
     let req: serde_json::Value = serde_json::from_str(&body).unwrap();
     assert_eq!(req["stream"], true);
     let sys = req["messages"][0]["content"].as_str().unwrap();
-    assert!(sys.contains("756x560") && sys.contains("absolute pixel"), "{sys}");
+    assert!(
+        sys.contains("756x560") && sys.contains("absolute pixel"),
+        "{sys}"
+    );
     let last = req["messages"].as_array().unwrap().last().unwrap();
     let parts = last["content"].as_array().unwrap();
     assert!(
-        parts.iter().any(|p| p["image_url"]["url"].as_str().is_some_and(|u| u.starts_with("data:image/jpeg;base64,"))),
+        parts.iter().any(|p| p["image_url"]["url"]
+            .as_str()
+            .is_some_and(|u| u.starts_with("data:image/jpeg;base64,"))),
         "{last}"
     );
     assert!(parts.iter().any(|p| p["text"] == "grasp the red box"));
@@ -128,13 +156,22 @@ fn grasp_over_openai_sse_maps_the_box_and_plans() {
 
 #[test]
 fn an_error_reply_is_one_line_naming_the_reason() {
-    let body = r#"{"error":{"code":401,"message":"Invalid API Key","type":"authentication_error"}}"#;
+    let body =
+        r#"{"error":{"code":401,"message":"Invalid API Key","type":"authentication_error"}}"#;
     let (url, _rx) = serve_once(401, body.to_string(), false);
     let (_d, cfg) = no_retry_config();
     let out = Command::new(bin())
         .arg("ask")
         .arg(scene())
-        .args(["grasp the red box", "--json", "--endpoint", &url, "--model", "qwen3-vl-8b-instruct", "--config"])
+        .args([
+            "grasp the red box",
+            "--json",
+            "--endpoint",
+            &url,
+            "--model",
+            "qwen3-vl-8b-instruct",
+            "--config",
+        ])
         .arg(&cfg)
         .output()
         .unwrap();
@@ -142,18 +179,29 @@ fn an_error_reply_is_one_line_naming_the_reason() {
     assert!(out.stdout.is_empty());
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");
-    assert!(err.contains("401") && err.contains("Invalid API Key"), "{err}");
+    assert!(
+        err.contains("401") && err.contains("Invalid API Key"),
+        "{err}"
+    );
 }
 
 #[test]
 fn an_unreachable_server_is_one_line() {
     // A port that was just free: nothing listens there.
-    let port = TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
     let (_d, cfg) = no_retry_config();
     let out = Command::new(bin())
         .arg("ask")
         .arg(scene())
-        .args(["grasp the red box", "--endpoint", &format!("http://127.0.0.1:{port}/v1")])
+        .args([
+            "grasp the red box",
+            "--endpoint",
+            &format!("http://127.0.0.1:{port}/v1"),
+        ])
         .args(["--model", "qwen3-vl-8b-instruct", "--config"])
         .arg(&cfg)
         .output()
@@ -169,12 +217,21 @@ fn an_unknown_model_generation_is_refused_before_sending() {
     let out = Command::new(bin())
         .arg("ask")
         .arg(scene())
-        .args(["grasp the red box", "--endpoint", "http://127.0.0.1:9/v1", "--model", "my-finetune"])
+        .args([
+            "grasp the red box",
+            "--endpoint",
+            "http://127.0.0.1:9/v1",
+            "--model",
+            "my-finetune",
+        ])
         .output()
         .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("generation") && err.contains("my-finetune"), "{err}");
+    assert!(
+        err.contains("generation") && err.contains("my-finetune"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -185,7 +242,11 @@ fn offline_ask_grounds_plans_and_says_offline() {
         .args(["please grasp the red box", "--json", "--offline"])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["kind"], "grasp");
     assert_eq!(v["target"], "red box");
