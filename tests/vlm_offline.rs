@@ -550,32 +550,48 @@ fn acceptance_forty_instructions_on_recorded_scenes() {
         return;
     }
     assert_eq!(CASES.len(), 40);
-    let g = grounder();
+    // Through the command a user runs: `qwengrasp ask SCENE "..." --offline --json`.
     let mut hits = 0usize;
     let mut misses = Vec::new();
     for &(scene, instr, kind, want, target) in CASES {
-        let s = Scene::load(&root.join(scene)).unwrap_or_else(|e| panic!("{e}"));
-        let v = g.ground(&s, instr, None);
-        assert!(v.reply.starts_with("[offline] "), "{}", v.reply);
-        if v.kind != VerdictKind::Grasp {
-            assert!(v.box_px.is_none(), "{v:?}");
+        let dir = root.join(scene);
+        let s = Scene::load(&dir).unwrap_or_else(|e| panic!("{e}"));
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_qwengrasp"))
+            .arg("ask")
+            .arg(&dir)
+            .args([instr, "--offline", "--json"])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{scene} '{instr}': {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let got_kind = v["kind"].as_str().unwrap_or("?");
+        let reply = v["reply"].as_str().unwrap_or("");
+        assert!(reply.starts_with("[offline] "), "{reply}");
+        assert_eq!(v["backend"], "offline");
+        if got_kind != "grasp" {
+            assert!(v["box"].is_null() && v["plan"].is_null(), "{v}");
         }
-        if v.kind == VerdictKind::Irrelevant {
-            assert!(v.candidates.is_empty() && v.target.is_none(), "{v:?}");
+        if got_kind == "irrelevant" {
+            assert!(v["target"].is_null(), "{v}");
         }
-        let ok = v.kind == want
-            && (want != VerdictKind::Grasp || v.target.as_deref() == target)
-            && (want != VerdictKind::Grasp || v.box_px == Some(box_of(&s, target.unwrap())));
+        let got_target = v["target"].as_str();
+        let ok = got_kind == want.as_str()
+            && (want != VerdictKind::Grasp
+                || (got_target == target && {
+                    let b = box_of(&s, target.unwrap());
+                    v["box"] == serde_json::json!([b.x1, b.y1, b.x2, b.y2]) && v["plan"].is_object()
+                }));
         if ok {
             hits += 1;
         } else {
             misses.push(format!(
-                "  [{kind}] {scene}: '{instr}': want {} {:?}, got {} {:?}: {}",
+                "  [{kind}] {scene}: '{instr}': want {} {:?}, got {got_kind} {got_target:?}: {reply}",
                 want.as_str(),
                 target,
-                v.kind.as_str(),
-                v.target,
-                v.reply
             ));
         }
     }
