@@ -1838,30 +1838,11 @@ impl Ctx<'_> {
             cand = keep.into_iter().map(|(i, _, _)| i).collect();
         }
         let mut score: Vec<f64> = vec![0.0; cand.len()];
-        for group in &np.colours {
-            let mut next = Vec::new();
-            let mut next_score = Vec::new();
-            for (k, &i) in cand.iter().enumerate() {
-                if let Some(s) = self.vocab[i].colour_match(group) {
-                    next.push(i);
-                    next_score.push(score[k] + 2.0 * s as f64);
-                }
-            }
-            cand = next;
-            score = next_score;
-        }
-        for group in &np.materials {
-            let mut next = Vec::new();
-            let mut next_score = Vec::new();
-            for (k, &i) in cand.iter().enumerate() {
-                if let Some(s) = self.vocab[i].material_match(group) {
-                    next.push(i);
-                    next_score.push(score[k] + 2.0 * s as f64);
-                }
-            }
-            cand = next;
-            score = next_score;
-        }
+        // Colours and materials rule objects out; each match adds to the score.
+        let colour = |i: usize, g: &[String]| self.vocab[i].colour_match(g);
+        let material = |i: usize, g: &[String]| self.vocab[i].material_match(g);
+        (cand, score) = keep_matching(cand, score, &np.colours, colour);
+        (cand, score) = keep_matching(cand, score, &np.materials, material);
         if cand.is_empty() {
             return Filtered::Missing(np.describe());
         }
@@ -2494,6 +2475,29 @@ fn join_and(items: &[String]) -> String {
 
 fn join_or(items: &[String]) -> String {
     join_with(items, "or")
+}
+
+/// Keeps the candidates that match every group (in order), adding 2 x the match
+/// strength to their scores.
+fn keep_matching(
+    mut cand: Vec<usize>,
+    mut score: Vec<f64>,
+    groups: &[Vec<String>],
+    matches: impl Fn(usize, &[String]) -> Option<u8>,
+) -> (Vec<usize>, Vec<f64>) {
+    for group in groups {
+        let mut next = Vec::new();
+        let mut next_score = Vec::new();
+        for (k, &i) in cand.iter().enumerate() {
+            if let Some(s) = matches(i, group) {
+                next.push(i);
+                next_score.push(score[k] + 2.0 * s as f64);
+            }
+        }
+        cand = next;
+        score = next_score;
+    }
+    (cand, score)
 }
 
 #[cfg(test)]
