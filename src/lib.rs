@@ -3,6 +3,7 @@
 //! Data flow: [`scene`] (recorded RGB-D) -> [`cloud`] (points in the camera frame)
 //! -> [`grasp`] (Score -> box filter -> Grasp Region -> Refine) -> a plan.
 
+pub mod arm;
 pub mod ask;
 pub mod cloud;
 pub mod config;

@@ -1,0 +1,1 @@
+//! Arm backends (being written): the simulated arm first.
