@@ -39,6 +39,46 @@ pub struct AppConfig {
     pub vlm: crate::vlm::VlmSettings,
     /// Folder of the prompt files (default: see [`crate::vlm::prompts::default_dir`]).
     pub prompts_dir: Option<std::path::PathBuf>,
+    pub tui: TuiSettings,
+    pub arm: crate::arm::ArmSettings,
+}
+
+/// The `[tui]` section.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TuiSettings {
+    /// A theme in the themes folder: dark, light, high-contrast.
+    pub theme: String,
+    pub themes_dir: Option<std::path::PathBuf>,
+    /// Sends the plan on the confirm card; a Ctrl/Alt chord or a function key, never
+    /// Enter or a printable key.
+    pub confirm_key: String,
+    /// Stops a motion in progress.
+    pub halt_key: String,
+    /// A confirm card expires after this long, seconds.
+    pub card_expiry_s: f64,
+}
+
+impl Default for TuiSettings {
+    fn default() -> Self {
+        TuiSettings {
+            theme: "dark".into(),
+            themes_dir: None,
+            confirm_key: "ctrl+y".into(),
+            halt_key: "ctrl+x".into(),
+            card_expiry_s: 30.0,
+        }
+    }
+}
+
+/// The XDG state folder of this app (`$XDG_STATE_HOME/qwengrasp`, else
+/// `~/.local/state/qwengrasp`): transcripts, exports, recordings.
+pub fn state_dir() -> std::path::PathBuf {
+    std::env::var_os("XDG_STATE_HOME")
+        .map(std::path::PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| std::path::PathBuf::from(h).join(".local/state")))
+        .unwrap_or_else(std::env::temp_dir)
+        .join("qwengrasp")
 }
 
 impl AppConfig {

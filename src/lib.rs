@@ -9,4 +9,5 @@ pub mod cloud;
 pub mod config;
 pub mod grasp;
 pub mod scene;
+pub mod tui;
 pub mod vlm;

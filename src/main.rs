@@ -21,9 +21,39 @@ use qwengrasp::vlm::{Dialect, Generation};
     version,
     about = "Language-driven robot grasping (Qwen-VL + REGNet-style planning)"
 )]
+#[command(args_conflicts_with_subcommands = true)]
 struct Cli {
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
+    /// Without a command: open the operator's terminal on a folder of scenes (default:
+    /// the repository's fixtures/scenes).
+    scenes_dir: Option<PathBuf>,
+    #[command(flatten)]
+    tui: TuiArgs,
+}
+
+/// Options of the terminal UI (over the config file).
+#[derive(clap::Args)]
+struct TuiArgs {
+    /// Config file (default: $QWENGRASP_CONFIG, then $XDG_CONFIG_HOME/qwengrasp/config.toml).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Model server (see `ask --help`); none = the offline grounder.
+    #[arg(long)]
+    endpoint: Option<String>,
+    #[arg(long)]
+    model: Option<String>,
+    #[arg(long, value_enum)]
+    dialect: Option<Dialect>,
+    /// Use the offline grounder even if an endpoint is configured.
+    #[arg(long)]
+    offline: bool,
+    /// Colour theme: dark, light, high-contrast.
+    #[arg(long)]
+    theme: Option<String>,
+    /// Simulated arm model (models/arms/NAME.toml): cobotta, ur5e.
+    #[arg(long)]
+    arm_model: Option<String>,
 }
 
 #[derive(Subcommand)]
@@ -113,7 +143,10 @@ fn main() -> ExitCode {
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
-    match cli.command {
+    let Some(command) = cli.command else {
+        return open_tui(cli.scenes_dir, cli.tui);
+    };
+    match command {
         Command::Plan {
             scene,
             bbox,
@@ -234,6 +267,37 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
     }
+}
+
+fn open_tui(scenes_dir: Option<PathBuf>, a: TuiArgs) -> anyhow::Result<()> {
+    let mut config = AppConfig::load(a.config.as_deref())?;
+    if a.endpoint.is_some() {
+        config.vlm.endpoint = a.endpoint;
+    }
+    if let Some(m) = a.model {
+        config.vlm.model = m;
+    }
+    if let Some(d) = a.dialect {
+        config.vlm.dialect = d;
+    }
+    if a.offline {
+        config.vlm.endpoint = None;
+    }
+    if let Some(t) = a.theme {
+        config.tui.theme = t;
+    }
+    if let Some(m) = a.arm_model {
+        config.arm.model = m;
+    }
+    let prompts = Prompts::load(&config.prompts_dir.clone().unwrap_or_else(prompts::default_dir))?;
+    let scenes_dir = scenes_dir
+        .unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/scenes"));
+    qwengrasp::tui::run::run(qwengrasp::tui::run::TuiOptions {
+        scenes_dir,
+        config,
+        prompts,
+        transcript: true,
+    })
 }
 
 /// The readable form of an `ask`.

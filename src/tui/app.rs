@@ -1,0 +1,851 @@
+//! The operator session as a state machine: events in, state changes and effects out.
+//! Nothing here does I/O: the runtime ([`super::run`]) performs the [`Effect`]s (model
+//! calls, planning, the arm) as tasks that report back as [`Event`]s, and the render
+//! pass ([`super::ui`]) only reads [`App`]. That keeps the one rule that matters
+//! testable: no path sends a pose without the confirm key, for the card on screen.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use chrono::{DateTime, Local};
+use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use nalgebra::Isometry3;
+use serde_json::{Value, json};
+use tui_textarea::TextArea;
+
+use super::keymap::Keymap;
+use super::theme::Theme;
+use crate::scene::{PixelBox, Scene};
+use crate::vlm::verdict::{Verdict, VerdictKind};
+
+/// Who wrote a transcript line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Who {
+    Operator,
+    Assistant,
+    System,
+    Arm,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChatEntry {
+    pub at: DateTime<Local>,
+    pub who: Who,
+    pub text: String,
+    pub badge: Option<VerdictKind>,
+    /// Still receiving text.
+    pub streaming: bool,
+}
+
+/// A loaded scene with what the panel draws.
+#[derive(Debug, Clone)]
+pub struct LoadedScene {
+    pub index: usize,
+    pub scene: Arc<Scene>,
+    pub color: Arc<image::RgbImage>,
+}
+
+/// What the grasp looks like on the image: the target box and the gripper's outline
+/// projected into original-image pixels.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Overlay {
+    pub target_box: Option<PixelBox>,
+    pub gripper_segments_px: Vec<[(f64, f64); 2]>,
+}
+
+/// A planned grasp waiting for the operator's confirmation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConfirmCard {
+    pub id: u64,
+    /// The scene it was planned on; a scene change voids it.
+    pub scene_index: usize,
+    pub scene_name: String,
+    pub target: String,
+    pub box_px: PixelBox,
+    /// Grasp pose in the arm's base frame, metres.
+    pub t_base_grasp: Isometry3<f64>,
+    pub width_m: f64,
+    pub score: f64,
+    /// The base frame was derived from the support plane (no calibration).
+    pub assumed_frame: bool,
+    pub reachable: bool,
+    pub reach_text: String,
+    /// Fraction of the arm's top speed.
+    pub speed: f64,
+    pub created: Instant,
+    pub expires: Instant,
+}
+
+impl ConfirmCard {
+    pub fn expired(&self, now: Instant) -> bool {
+        now >= self.expires
+    }
+}
+
+/// What a planning task returns for a grasp verdict.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannedGrasp {
+    pub t_base_grasp: Isometry3<f64>,
+    pub width_m: f64,
+    pub score: f64,
+    pub assumed_frame: bool,
+    pub reachable: bool,
+    pub reach_text: String,
+    pub overlay: Overlay,
+    /// The `plan` contract JSON, for the transcript.
+    pub plan_json: Value,
+}
+
+/// Something that happened.
+#[derive(Debug, Clone)]
+pub enum Event {
+    Key(KeyEvent),
+    Paste(String),
+    /// Time passes (spinner, card expiry).
+    Tick(Instant),
+    SceneLoaded(Result<LoadedScene, (usize, String)>),
+    /// A piece of streamed model text for request `req`.
+    VlmDelta { req: u64, text: String },
+    /// The verdict for request `req` (or why there is none).
+    VlmDone {
+        req: u64,
+        result: Result<(Verdict, String), String>,
+    },
+    PlanDone {
+        req: u64,
+        result: Result<PlannedGrasp, String>,
+    },
+    /// A step, the end or a failure of the motion.
+    Arm(ArmReport),
+    /// A file was written (/save) or could not be.
+    Saved(Result<PathBuf, String>),
+    /// The runtime's model conversation for the current scene (the app ignores it).
+    ConversationReady(Box<crate::vlm::conversation::Conversation>),
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum ArmReport {
+    Step { index: usize, total: usize, name: String, detail: String },
+    Done,
+    Halted,
+    Failed(String),
+}
+
+/// What the runtime must do.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Effect {
+    LoadScene(usize),
+    /// Ask the model (or the offline grounder) about `instruction` on the current scene.
+    Ask { req: u64, instruction: String },
+    Cancel { req: u64 },
+    /// Plan a grasp for a grasp verdict's box.
+    Plan { req: u64, target: String, bbox: PixelBox },
+    /// Send the confirmed plan to the arm. Only [`App::confirm`] emits this.
+    Execute(ConfirmCard),
+    Halt,
+    /// Start a fresh model conversation for the current scene.
+    ResetConversation,
+    SetModel(String),
+    /// Append to the session's JSONL transcript.
+    Log(Value),
+    SaveMarkdown(String),
+    Quit,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum Phase {
+    Idle,
+    Asking { req: u64, since: Instant },
+    Planning { req: u64, since: Instant },
+    Moving { since: Instant },
+}
+
+/// Labels for the status bar.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StatusInfo {
+    /// "offline" or "openai · Qwen/Qwen2.5-VL-7B-Instruct".
+    pub vlm: String,
+    /// "SIM cobotta" / "REAL ...".
+    pub arm: String,
+    pub arm_connected: bool,
+    pub viewer: String,
+}
+
+pub struct App {
+    pub scenes: Vec<PathBuf>,
+    pub index: usize,
+    pub scene: Option<LoadedScene>,
+    pub scene_error: Option<String>,
+    pub chat: Vec<ChatEntry>,
+    /// Lines scrolled up from the bottom; 0 = follow new output.
+    pub scroll_up: u16,
+    pub input: TextArea<'static>,
+    pub history: Vec<String>,
+    history_pos: Option<usize>,
+    pub phase: Phase,
+    next_id: u64,
+    pub card: Option<ConfirmCard>,
+    pub overlay: Overlay,
+    pub help: bool,
+    quit_armed: Option<Instant>,
+    pub should_quit: bool,
+    pub keymap: Keymap,
+    pub theme: Theme,
+    pub status: StatusInfo,
+    pub card_ttl: Duration,
+    pub speed: f64,
+    /// The current time as the app last saw it (from events), for expiry and elapsed.
+    pub now: Instant,
+    pub spinner: usize,
+    /// Themes the `/theme` command may switch to, loaded by the runtime.
+    pub themes: Vec<Theme>,
+    /// The grasp verdict's target while its plan is computed.
+    pending_target: Option<String>,
+}
+
+const QUIT_WINDOW: Duration = Duration::from_millis(1500);
+
+impl App {
+    pub fn new(scenes: Vec<PathBuf>, keymap: Keymap, theme: Theme, status: StatusInfo, now: Instant) -> App {
+        let mut input = TextArea::default();
+        input.set_placeholder_text("Type an instruction (\"give me the blue mug\") or /help");
+        App {
+            scenes,
+            index: 0,
+            scene: None,
+            scene_error: None,
+            chat: Vec::new(),
+            scroll_up: 0,
+            input,
+            history: Vec::new(),
+            history_pos: None,
+            phase: Phase::Idle,
+            next_id: 1,
+            card: None,
+            overlay: Overlay::default(),
+            help: false,
+            quit_armed: None,
+            should_quit: false,
+            keymap,
+            theme,
+            status,
+            card_ttl: Duration::from_secs(30),
+            speed: 0.25,
+            now,
+            spinner: 0,
+            themes: Vec::new(),
+            pending_target: None,
+        }
+    }
+
+    /// The first effects: load the first scene.
+    pub fn start(&mut self) -> Vec<Effect> {
+        if self.scenes.is_empty() {
+            self.say(Who::System, "No scenes found: start with `qwengrasp SCENES_DIR`.");
+            return Vec::new();
+        }
+        vec![Effect::LoadScene(0)]
+    }
+
+    pub fn input_text(&self) -> String {
+        self.input.lines().join("\n")
+    }
+
+    fn input_is_empty(&self) -> bool {
+        self.input.lines().iter().all(|l| l.is_empty())
+    }
+
+    fn id(&mut self) -> u64 {
+        let id = self.next_id;
+        self.next_id += 1;
+        id
+    }
+
+    pub fn say(&mut self, who: Who, text: impl Into<String>) {
+        self.chat.push(ChatEntry {
+            at: Local::now(),
+            who,
+            text: text.into(),
+            badge: None,
+            streaming: false,
+        });
+    }
+
+    fn log(&self, kind: &str, mut v: Value) -> Effect {
+        v["kind"] = json!(kind);
+        v["time"] = json!(Local::now().to_rfc3339());
+        v["scene"] = json!(self.scene.as_ref().map(|s| s.scene.name().to_string()));
+        Effect::Log(v)
+    }
+
+    /// Handles one event.
+    pub fn handle(&mut self, ev: Event) -> Vec<Effect> {
+        match ev {
+            Event::Tick(now) => self.tick(now),
+            Event::Key(k) => self.key(k),
+            Event::Paste(s) => {
+                self.input.insert_str(s.replace("\r\n", "\n").replace('\r', "\n"));
+                Vec::new()
+            }
+            Event::SceneLoaded(r) => self.scene_loaded(r),
+            Event::VlmDelta { req, text } => {
+                if matches!(self.phase, Phase::Asking { req: r, .. } if r == req)
+                    && let Some(e) = self.chat.last_mut()
+                    && e.streaming
+                {
+                    e.text.push_str(&text);
+                }
+                Vec::new()
+            }
+            Event::VlmDone { req, result } => self.vlm_done(req, result),
+            Event::PlanDone { req, result } => self.plan_done(req, result),
+            Event::Arm(r) => self.arm_report(r),
+            Event::ConversationReady(_) => Vec::new(),
+            Event::Saved(r) => {
+                match r {
+                    Ok(p) => self.say(Who::System, format!("Saved the session to {}", p.display())),
+                    Err(e) => self.say(Who::System, format!("Could not save: {e}")),
+                }
+                Vec::new()
+            }
+        }
+    }
+
+    fn tick(&mut self, now: Instant) -> Vec<Effect> {
+        self.now = now;
+        self.spinner = self.spinner.wrapping_add(1);
+        let mut fx = Vec::new();
+        if let Some(c) = &self.card
+            && c.expired(now)
+        {
+            let id = c.id;
+            self.card = None;
+            self.say(Who::System, "The confirm card expired; nothing was sent. Ask again to re-plan.");
+            fx.push(self.log("card_expired", json!({ "card": id })));
+        }
+        if let Some(t) = self.quit_armed
+            && now.duration_since(t) > QUIT_WINDOW
+        {
+            self.quit_armed = None;
+        }
+        fx
+    }
+
+    fn key(&mut self, k: KeyEvent) -> Vec<Effect> {
+        if k.kind == crossterm::event::KeyEventKind::Release {
+            return Vec::new();
+        }
+        let ctrl = k.modifiers.contains(KeyModifiers::CONTROL);
+        let alt = k.modifiers.contains(KeyModifiers::ALT);
+        // Motion keys first: they work in every state, never as text.
+        if self.keymap.confirm.matches(&k) {
+            return self.confirm();
+        }
+        if self.keymap.halt.matches(&k) {
+            return self.halt();
+        }
+        if ctrl && k.code == KeyCode::Char('c') {
+            if self.quit_armed.is_some() {
+                self.should_quit = true;
+                return vec![Effect::Quit];
+            }
+            self.quit_armed = Some(self.now);
+            self.say(Who::System, "Press Ctrl+C again to quit.");
+            return Vec::new();
+        }
+        self.quit_armed = None;
+        if self.help {
+            // Any key closes the help.
+            if matches!(k.code, KeyCode::Esc | KeyCode::F(1) | KeyCode::Char('?') | KeyCode::Enter | KeyCode::Char('q')) {
+                self.help = false;
+            }
+            return Vec::new();
+        }
+        match k.code {
+            KeyCode::F(1) => {
+                self.help = true;
+                Vec::new()
+            }
+            KeyCode::Char('?') if self.input_is_empty() && !ctrl && !alt => {
+                self.help = true;
+                Vec::new()
+            }
+            KeyCode::Enter if alt => {
+                self.input.insert_newline();
+                Vec::new()
+            }
+            KeyCode::Char('j') if ctrl => {
+                self.input.insert_newline();
+                Vec::new()
+            }
+            KeyCode::Enter => self.submit(),
+            KeyCode::Esc => self.escape(),
+            KeyCode::Left if alt => self.step_scene(-1),
+            KeyCode::Right if alt => self.step_scene(1),
+            KeyCode::Left if self.input_is_empty() => self.step_scene(-1),
+            KeyCode::Right if self.input_is_empty() => self.step_scene(1),
+            KeyCode::PageUp => {
+                self.scroll_up = self.scroll_up.saturating_add(10);
+                Vec::new()
+            }
+            KeyCode::PageDown => {
+                self.scroll_up = self.scroll_up.saturating_sub(10);
+                Vec::new()
+            }
+            KeyCode::Up if self.input.lines().len() <= 1 => {
+                self.history_back();
+                Vec::new()
+            }
+            KeyCode::Down if self.input.lines().len() <= 1 => {
+                self.history_forward();
+                Vec::new()
+            }
+            _ => {
+                self.input.input(k);
+                Vec::new()
+            }
+        }
+    }
+
+    fn set_input(&mut self, s: &str) {
+        self.input = TextArea::new(s.split('\n').map(str::to_string).collect());
+        self.input.set_placeholder_text("Type an instruction (\"give me the blue mug\") or /help");
+        self.input.move_cursor(tui_textarea::CursorMove::End);
+    }
+
+    fn history_back(&mut self) {
+        if self.history.is_empty() {
+            return;
+        }
+        let pos = match self.history_pos {
+            None => self.history.len() - 1,
+            Some(0) => 0,
+            Some(p) => p - 1,
+        };
+        self.history_pos = Some(pos);
+        let s = self.history[pos].clone();
+        self.set_input(&s);
+    }
+
+    fn history_forward(&mut self) {
+        match self.history_pos {
+            None => {}
+            Some(p) if p + 1 >= self.history.len() => {
+                self.history_pos = None;
+                self.set_input("");
+            }
+            Some(p) => {
+                self.history_pos = Some(p + 1);
+                let s = self.history[p + 1].clone();
+                self.set_input(&s);
+            }
+        }
+    }
+
+    /// Enter: a slash command or an instruction. An empty line sends nothing.
+    fn submit(&mut self) -> Vec<Effect> {
+        let text = self.input_text().trim().to_string();
+        if text.is_empty() {
+            return Vec::new();
+        }
+        self.set_input("");
+        self.history_pos = None;
+        if self.history.last() != Some(&text) {
+            self.history.push(text.clone());
+        }
+        self.scroll_up = 0;
+        if let Some(cmd) = text.strip_prefix('/') {
+            return self.command(cmd.trim());
+        }
+        if !matches!(self.phase, Phase::Idle) {
+            self.say(
+                Who::System,
+                "Busy: wait for the current request, or press Esc to cancel it.",
+            );
+            return Vec::new();
+        }
+        if self.scene.is_none() {
+            self.say(Who::System, "No scene is loaded; nothing was sent.");
+            return Vec::new();
+        }
+        let mut fx = Vec::new();
+        // A new instruction voids the card on screen.
+        if let Some(c) = self.card.take() {
+            self.say(Who::System, "The previous confirm card was voided by the new instruction.");
+            fx.push(self.log("card_voided", json!({ "card": c.id, "why": "new instruction" })));
+        }
+        self.overlay = Overlay::default();
+        let req = self.id();
+        self.chat.push(ChatEntry {
+            at: Local::now(),
+            who: Who::Operator,
+            text: text.clone(),
+            badge: None,
+            streaming: false,
+        });
+        self.chat.push(ChatEntry {
+            at: Local::now(),
+            who: Who::Assistant,
+            text: String::new(),
+            badge: None,
+            streaming: true,
+        });
+        self.phase = Phase::Asking { req, since: self.now };
+        fx.push(self.log("turn", json!({ "req": req, "instruction": text })));
+        fx.push(Effect::Ask { req, instruction: text });
+        fx
+    }
+
+    fn command(&mut self, cmd: &str) -> Vec<Effect> {
+        let (name, arg) = cmd.split_once(char::is_whitespace).unwrap_or((cmd, ""));
+        let arg = arg.trim();
+        match name {
+            "help" => {
+                self.help = true;
+                Vec::new()
+            }
+            "quit" | "q" => {
+                self.should_quit = true;
+                vec![Effect::Quit]
+            }
+            "reset" => {
+                let mut fx = self.void_card("reset");
+                self.overlay = Overlay::default();
+                self.say(Who::System, "Fresh conversation on this scene.");
+                fx.push(Effect::ResetConversation);
+                fx
+            }
+            "save" => vec![Effect::SaveMarkdown(self.markdown())],
+            "scene" => {
+                if arg.is_empty() {
+                    self.say(Who::System, "Usage: /scene N or /scene NAME");
+                    return Vec::new();
+                }
+                let target = arg
+                    .parse::<usize>()
+                    .ok()
+                    .filter(|n| (1..=self.scenes.len()).contains(n))
+                    .map(|n| n - 1)
+                    .or_else(|| {
+                        self.scenes.iter().position(|p| {
+                            p.file_name().and_then(|n| n.to_str()) == Some(arg)
+                        })
+                    });
+                match target {
+                    Some(i) => self.go_to_scene(i),
+                    None => {
+                        self.say(Who::System, format!("No scene '{arg}' (1..{}).", self.scenes.len()));
+                        Vec::new()
+                    }
+                }
+            }
+            "model" => {
+                if arg.is_empty() {
+                    self.say(Who::System, format!("Model: {}", self.status.vlm));
+                    return Vec::new();
+                }
+                vec![Effect::SetModel(arg.to_string())]
+            }
+            "theme" => {
+                match self.themes.iter().find(|t| t.name == arg) {
+                    Some(t) => {
+                        self.theme = t.clone();
+                        self.say(Who::System, format!("Theme: {arg}"));
+                    }
+                    None => {
+                        let names: Vec<&str> = self.themes.iter().map(|t| t.name.as_str()).collect();
+                        self.say(Who::System, format!("No theme '{arg}'; themes: {}", names.join(", ")));
+                    }
+                }
+                Vec::new()
+            }
+            other => {
+                self.say(Who::System, format!("Unknown command /{other}; /help lists them."));
+                Vec::new()
+            }
+        }
+    }
+
+    fn void_card(&mut self, why: &str) -> Vec<Effect> {
+        match self.card.take() {
+            Some(c) => {
+                self.say(Who::System, format!("Confirm card voided ({why}); nothing was sent."));
+                vec![self.log("card_voided", json!({ "card": c.id, "why": why }))]
+            }
+            None => Vec::new(),
+        }
+    }
+
+    fn escape(&mut self) -> Vec<Effect> {
+        match self.phase.clone() {
+            Phase::Asking { req, .. } | Phase::Planning { req, .. } => {
+                self.phase = Phase::Idle;
+                if let Some(e) = self.chat.last_mut()
+                    && e.streaming
+                {
+                    e.streaming = false;
+                    e.text.push_str(" [cancelled]");
+                }
+                self.say(Who::System, "Cancelled.");
+                vec![Effect::Cancel { req }, self.log("cancel", json!({ "req": req }))]
+            }
+            _ => {
+                let fx = self.void_card("Esc");
+                if fx.is_empty() {
+                    self.set_input("");
+                }
+                fx
+            }
+        }
+    }
+
+    fn step_scene(&mut self, d: i64) -> Vec<Effect> {
+        if self.scenes.is_empty() {
+            return Vec::new();
+        }
+        let n = self.scenes.len() as i64;
+        let i = ((self.index as i64 + d).rem_euclid(n)) as usize;
+        self.go_to_scene(i)
+    }
+
+    fn go_to_scene(&mut self, i: usize) -> Vec<Effect> {
+        let mut fx = self.void_card("scene changed");
+        if let Phase::Asking { req, .. } | Phase::Planning { req, .. } = self.phase {
+            fx.push(Effect::Cancel { req });
+            if let Some(e) = self.chat.last_mut()
+                && e.streaming
+            {
+                e.streaming = false;
+                e.text.push_str(" [cancelled: scene changed]");
+            }
+            self.phase = Phase::Idle;
+        }
+        self.index = i;
+        self.overlay = Overlay::default();
+        fx.push(Effect::LoadScene(i));
+        fx
+    }
+
+    fn scene_loaded(&mut self, r: Result<LoadedScene, (usize, String)>) -> Vec<Effect> {
+        match r {
+            Ok(s) if s.index == self.index => {
+                let name = s.scene.name().to_string();
+                self.scene = Some(s);
+                self.scene_error = None;
+                vec![self.log("scene", json!({ "index": self.index, "name": name }))]
+            }
+            Ok(_) => Vec::new(), // a scene the operator already left
+            Err((i, e)) if i == self.index => {
+                self.scene = None;
+                self.scene_error = Some(e.clone());
+                self.say(Who::System, format!("Cannot load scene {}: {e}", i + 1));
+                Vec::new()
+            }
+            Err(_) => Vec::new(),
+        }
+    }
+
+    fn vlm_done(&mut self, req: u64, result: Result<(Verdict, String), String>) -> Vec<Effect> {
+        if !matches!(self.phase, Phase::Asking { req: r, .. } if r == req) {
+            return Vec::new(); // cancelled or superseded
+        }
+        let mut fx = Vec::new();
+        match result {
+            Ok((v, raw)) => {
+                if let Some(e) = self.chat.last_mut()
+                    && e.streaming
+                {
+                    e.streaming = false;
+                    e.text = v.reply.clone();
+                    e.badge = Some(v.kind);
+                }
+                fx.push(self.log(
+                    "verdict",
+                    json!({ "req": req, "verdict": v, "raw": raw }),
+                ));
+                match (v.kind, v.box_px) {
+                    (VerdictKind::Grasp, Some(b)) => {
+                        self.overlay = Overlay {
+                            target_box: Some(b),
+                            gripper_segments_px: Vec::new(),
+                        };
+                        self.phase = Phase::Planning { req, since: self.now };
+                        self.pending_target = v.target.clone();
+                        fx.push(Effect::Plan {
+                            req,
+                            target: v.target.clone().unwrap_or_else(|| "target".into()),
+                            bbox: b,
+                        });
+                    }
+                    _ => self.phase = Phase::Idle,
+                }
+            }
+            Err(e) => {
+                if let Some(en) = self.chat.last_mut()
+                    && en.streaming
+                {
+                    en.streaming = false;
+                    if en.text.is_empty() {
+                        en.text = "(no reply)".into();
+                    }
+                }
+                self.say(Who::System, format!("Model error: {e}"));
+                fx.push(self.log("error", json!({ "req": req, "error": e })));
+                self.phase = Phase::Idle;
+            }
+        }
+        fx
+    }
+
+    fn plan_done(&mut self, req: u64, result: Result<PlannedGrasp, String>) -> Vec<Effect> {
+        if !matches!(self.phase, Phase::Planning { req: r, .. } if r == req) {
+            return Vec::new();
+        }
+        self.phase = Phase::Idle;
+        match result {
+            Ok(p) => {
+                self.overlay = p.overlay.clone();
+                let Some(scene_name) = self.scene.as_ref().map(|s| s.scene.name().to_string()) else {
+                    return Vec::new();
+                };
+                let box_px = self.overlay.target_box.unwrap_or(PixelBox { x1: 0, y1: 0, x2: 1, y2: 1 });
+                let target = self.pending_target.take().unwrap_or_else(|| "target".into());
+                let id = self.id();
+                let card = ConfirmCard {
+                    id,
+                    scene_index: self.index,
+                    scene_name,
+                    target,
+                    box_px,
+                    t_base_grasp: p.t_base_grasp,
+                    width_m: p.width_m,
+                    score: p.score,
+                    assumed_frame: p.assumed_frame,
+                    reachable: p.reachable,
+                    reach_text: p.reach_text.clone(),
+                    speed: self.speed,
+                    created: self.now,
+                    expires: self.now + self.card_ttl,
+                };
+                let t = p.t_base_grasp.translation.vector;
+                let log = self.log(
+                    "plan",
+                    json!({
+                        "req": req, "card": id, "plan": p.plan_json,
+                        "pose_base_m": [t.x, t.y, t.z], "width_m": p.width_m,
+                        "assumed_frame": p.assumed_frame, "reachable": p.reachable,
+                        "reach": p.reach_text,
+                    }),
+                );
+                if p.reachable {
+                    self.say(
+                        Who::System,
+                        format!(
+                            "Grasp planned (score {:.2}). Press {} to send it to the arm, Esc to drop it.",
+                            p.score, self.keymap.confirm
+                        ),
+                    );
+                } else {
+                    self.say(Who::System, format!("Grasp planned but not reachable: {}", p.reach_text));
+                }
+                self.card = Some(card);
+                vec![log]
+            }
+            Err(reason) => {
+                self.say(Who::System, format!("No grasp: {reason}"));
+                vec![self.log("plan", json!({ "req": req, "error": reason }))]
+            }
+        }
+    }
+
+    /// The confirm key: sends the card's plan, if it is the current scene's, unexpired,
+    /// reachable, and nothing else is running. The only place an `Execute` is made.
+    pub fn confirm(&mut self) -> Vec<Effect> {
+        let Some(card) = self.card.clone() else {
+            self.say(Who::System, "Nothing to confirm.");
+            return Vec::new();
+        };
+        let refuse = if card.expired(self.now) {
+            Some("the confirm card has expired")
+        } else if card.scene_index != self.index {
+            Some("the card belongs to another scene")
+        } else if !card.reachable {
+            Some("the grasp is not reachable")
+        } else if !matches!(self.phase, Phase::Idle) {
+            Some("something else is running")
+        } else {
+            None
+        };
+        if let Some(why) = refuse {
+            self.card = None;
+            self.say(Who::System, format!("Not sent: {why}."));
+            return vec![self.log("confirm_refused", json!({ "card": card.id, "why": why }))];
+        }
+        self.card = None;
+        self.phase = Phase::Moving { since: self.now };
+        let t = card.t_base_grasp.translation.vector;
+        self.say(
+            Who::Arm,
+            format!(
+                "Confirmed with {}: sending the grasp on {} to the {} arm (base frame ({:.3}, {:.3}, {:.3}) m, width {:.1} mm{}).",
+                self.keymap.confirm,
+                card.scene_name,
+                self.status.arm,
+                t.x,
+                t.y,
+                t.z,
+                card.width_m * 1e3,
+                if card.assumed_frame { ", assumed frame" } else { "" }
+            ),
+        );
+        let log = self.log(
+            "confirm",
+            json!({ "card": card.id, "pose_base_m": [t.x, t.y, t.z], "width_m": card.width_m,
+                    "assumed_frame": card.assumed_frame, "arm": self.status.arm }),
+        );
+        vec![log, Effect::Execute(card)]
+    }
+
+    fn halt(&mut self) -> Vec<Effect> {
+        if matches!(self.phase, Phase::Moving { .. }) {
+            self.say(Who::Arm, format!("HALT ({}) sent.", self.keymap.halt));
+            vec![Effect::Halt, self.log("halt", json!({}))]
+        } else {
+            self.say(Who::System, "No motion to halt.");
+            Vec::new()
+        }
+    }
+
+    fn arm_report(&mut self, r: ArmReport) -> Vec<Effect> {
+        let text = match &r {
+            ArmReport::Step { index, total, name, detail } => {
+                format!("step {index}/{total} {name}: {detail}")
+            }
+            ArmReport::Done => "done: the grasp was executed.".into(),
+            ArmReport::Halted => "halted.".into(),
+            ArmReport::Failed(e) => format!("failed: {e}"),
+        };
+        if !matches!(r, ArmReport::Step { .. }) {
+            self.phase = Phase::Idle;
+        }
+        self.say(Who::Arm, format!("arm: {text}"));
+        vec![self.log("arm", json!({ "event": text }))]
+    }
+
+    /// The session as Markdown (for /save).
+    pub fn markdown(&self) -> String {
+        let mut s = String::from("# qwengrasp session\n\n");
+        for e in &self.chat {
+            let who = match e.who {
+                Who::Operator => "**operator**",
+                Who::Assistant => "**assistant**",
+                Who::System => "_system_",
+                Who::Arm => "**arm**",
+            };
+            let badge = e.badge.map(|b| format!(" `{}`", b.as_str().to_uppercase())).unwrap_or_default();
+            s += &format!("- {} {who}{badge}: {}\n", e.at.format("%H:%M:%S"), e.text.replace('\n', "  \n  "));
+        }
+        s
+    }
+}

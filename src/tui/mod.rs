@@ -1,0 +1,8 @@
+//! The operator's terminal: a chat session over recorded scenes, grasp preview, and an
+//! explicit confirm that sends the pose to the arm.
+
+pub mod app;
+pub mod keymap;
+pub mod theme;
+pub mod run;
+pub mod ui;

@@ -1,0 +1,565 @@
+//! The runtime: terminal setup and restore, the event loop, and the tasks that perform
+//! the app's effects (scene loading, model calls, planning, the arm) and report back.
+//! The loop never waits on any of them: it only reads events and redraws.
+
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crossterm::event::{
+    DisableBracketedPaste, EnableBracketedPaste, Event as CtEvent, EventStream, KeyEventKind,
+};
+use futures_util::StreamExt;
+use nalgebra::{Isometry3, Point3};
+use serde_json::Value;
+use tokio::sync::mpsc::{UnboundedReceiver, UnboundedSender, unbounded_channel};
+use tokio_util::sync::CancellationToken;
+
+use super::app::{App, ArmReport, Effect, Event, LoadedScene, Overlay, PlannedGrasp, StatusInfo};
+use super::keymap::Keymap;
+use super::theme::{self, Theme};
+use crate::arm::frames::assumed_t_base_cam;
+use crate::arm::model::ArmModel;
+use crate::arm::sim::SimArm;
+use crate::arm::{ArmBackend, ArmEvent, ArmSettings, WorkspaceBox};
+use crate::config::{AppConfig, state_dir};
+use crate::grasp::gripper::GripperProfile;
+use crate::grasp::output::plan_json;
+use crate::grasp::{Pipeline, PlannerConfig};
+use crate::scene::{PixelBox, Scene, scene_list};
+use crate::vlm::client::HttpBackend;
+use crate::vlm::conversation::Conversation;
+use crate::vlm::offline::OfflineGrounder;
+use crate::vlm::parse::parse_reply;
+use crate::vlm::prompts::Prompts;
+use crate::vlm::verdict::{Verdict, decide};
+use crate::vlm::{Backend, VlmSettings, image};
+
+/// Everything the session needs, from config and flags.
+pub struct TuiOptions {
+    pub scenes_dir: PathBuf,
+    pub config: AppConfig,
+    pub prompts: Prompts,
+    /// Write the session's JSONL transcript to the state folder.
+    pub transcript: bool,
+}
+
+/// Effects are performed here; results come back on `tx` as events.
+struct Runtime {
+    tx: UnboundedSender<Event>,
+    settings: VlmSettings,
+    prompts: Arc<Prompts>,
+    grounder: Arc<OfflineGrounder>,
+    scenes: Vec<PathBuf>,
+    scene: Option<Arc<Scene>>,
+    /// The model conversation of the current scene (reset on a scene change).
+    conversation: Option<Conversation>,
+    /// The offline grounder's previous verdict on this scene (for follow-ups).
+    offline_previous: Option<Verdict>,
+    pending: HashMap<u64, (CancellationToken, String)>,
+    arm: Arc<SimArm>,
+    arm_settings: ArmSettings,
+    halt: Option<CancellationToken>,
+    log: Option<std::sync::mpsc::Sender<Value>>,
+}
+
+/// A session ready to run: the app state, the runtime that performs its effects, and
+/// the channel the runtime's tasks report on.
+pub struct Session {
+    pub app: App,
+    runtime: Runtime,
+    rx: UnboundedReceiver<Event>,
+}
+
+impl Session {
+    /// Builds the session (scenes, keymap, theme, arm, transcript) from the options.
+    pub fn new(opts: TuiOptions) -> anyhow::Result<Session> {
+        let scenes = scene_list(&opts.scenes_dir)?;
+        let tui = &opts.config.tui;
+        let keymap = Keymap::from_config(&tui.confirm_key, &tui.halt_key)
+            .map_err(|e| anyhow::anyhow!("config [tui]: {e}"))?;
+        let themes_dir = tui.themes_dir.clone().unwrap_or_else(theme::default_dir);
+        let theme = Theme::load(&themes_dir, &tui.theme)?;
+        let themes: Vec<Theme> = Theme::list(&themes_dir)
+            .iter()
+            .filter_map(|n| Theme::load(&themes_dir, n).ok())
+            .collect();
+        let arm = build_arm(&opts.config.arm)?;
+        let settings = opts.config.vlm.clone();
+        let status = StatusInfo {
+            vlm: vlm_label(&settings),
+            arm: format!("SIM {}", arm.model().name),
+            arm_connected: true,
+            viewer: "off".into(),
+        };
+        let mut app = App::new(scenes.clone(), keymap, theme, status, Instant::now());
+        app.themes = themes;
+        app.card_ttl = Duration::from_secs_f64(tui.card_expiry_s.max(1.0));
+        app.speed = opts.config.arm.speed_fraction;
+        let (tx, rx) = unbounded_channel();
+        let log = if opts.transcript {
+            start_transcript()
+        } else {
+            None
+        };
+        if let Some((path, _)) = &log {
+            app.say(super::app::Who::System, format!("Transcript: {}", path.display()));
+        }
+        let prompts = Arc::new(opts.prompts);
+        let runtime = Runtime {
+            tx,
+            settings,
+            grounder: Arc::new(OfflineGrounder::new(prompts.self_description.clone())),
+            prompts,
+            scenes,
+            scene: None,
+            conversation: None,
+            offline_previous: None,
+            pending: HashMap::new(),
+            arm: Arc::new(arm),
+            arm_settings: opts.config.arm.clone(),
+            halt: None,
+            log: log.map(|(_, s)| s),
+        };
+        Ok(Session { app, runtime, rx })
+    }
+
+    /// Runs the event loop on `terminal` with key events from `keys` until the operator
+    /// quits (or `keys` ends). Must be called inside a tokio runtime.
+    pub async fn run<B: ratatui::backend::Backend, K>(
+        &mut self,
+        terminal: &mut ratatui::Terminal<B>,
+        mut keys: K,
+    ) -> anyhow::Result<()>
+    where
+        K: futures_util::Stream<Item = std::io::Result<CtEvent>> + Unpin,
+        B::Error: Send + Sync + 'static,
+    {
+        let mut tick = tokio::time::interval(Duration::from_millis(100));
+        let fx = self.app.start();
+        self.runtime.perform(&mut self.app, fx);
+        loop {
+            terminal.draw(|f| super::ui::render(&self.app, f))?;
+            let ev = tokio::select! {
+                ct = keys.next() => match ct {
+                    Some(Ok(CtEvent::Key(k))) if k.kind != KeyEventKind::Release => Some(Event::Key(k)),
+                    Some(Ok(CtEvent::Paste(s))) => Some(Event::Paste(s)),
+                    Some(_) => None, // resize: the next draw adapts
+                    None => return Ok(()),
+                },
+                Some(ev) = self.rx.recv() => Some(ev),
+                _ = tick.tick() => Some(Event::Tick(Instant::now())),
+            };
+            if let Some(ev) = ev {
+                self.step(ev);
+            }
+            // Drain what else arrived, then draw once.
+            while let Ok(ev) = self.rx.try_recv() {
+                self.step(ev);
+            }
+            if self.app.should_quit {
+                return Ok(());
+            }
+        }
+    }
+
+    fn step(&mut self, ev: Event) {
+        self.runtime.intercept(&ev);
+        let fx = self.app.handle(ev);
+        self.runtime.perform(&mut self.app, fx);
+    }
+}
+
+/// Opens the TUI on `opts.scenes_dir` and runs until the operator quits. The terminal
+/// is restored on exit and on panic.
+pub fn run(opts: TuiOptions) -> anyhow::Result<()> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let mut session = {
+        let _guard = rt.enter();
+        Session::new(opts)?
+    };
+    let mut terminal = ratatui::init();
+    let _ = crossterm::execute!(std::io::stdout(), EnableBracketedPaste);
+    let result = rt.block_on(session.run(&mut terminal, EventStream::new()));
+    let _ = crossterm::execute!(std::io::stdout(), DisableBracketedPaste);
+    ratatui::restore();
+    // Tasks still running (a model call, a motion) are dropped, not waited for.
+    rt.shutdown_timeout(Duration::from_millis(200));
+    result
+}
+
+fn vlm_label(s: &VlmSettings) -> String {
+    match &s.endpoint {
+        None => "offline".into(),
+        Some(_) => format!("{} · {}", dialect_name(s), s.model),
+    }
+}
+
+fn dialect_name(s: &VlmSettings) -> &'static str {
+    match s.dialect {
+        crate::vlm::Dialect::OpenAi => "openai",
+        crate::vlm::Dialect::Ollama => "ollama",
+        crate::vlm::Dialect::DashScope => "dashscope",
+    }
+}
+
+fn build_arm(s: &ArmSettings) -> anyhow::Result<SimArm> {
+    let model = if s.model.ends_with(".toml") {
+        ArmModel::load(std::path::Path::new(&s.model))?
+    } else {
+        ArmModel::builtin(&s.model)?
+    };
+    let mut arm = SimArm::new(model)
+        .with_speed_fraction(s.speed_fraction)
+        .with_waypoints(s.waypoints);
+    if let Some(w) = &s.workspace {
+        let w: WorkspaceBox = w.parse().map_err(|e| anyhow::anyhow!("arm.workspace: {e}"))?;
+        arm = arm.with_workspace(w);
+    }
+    Ok(arm)
+}
+
+/// The JSONL transcript: a writer thread, so the loop never waits on the disk.
+fn start_transcript() -> Option<(PathBuf, std::sync::mpsc::Sender<Value>)> {
+    let dir = state_dir().join("transcripts");
+    std::fs::create_dir_all(&dir).ok()?;
+    let path = dir.join(format!("{}.jsonl", chrono::Local::now().format("%Y%m%d-%H%M%S")));
+    let mut file = std::fs::File::create(&path).ok()?;
+    let (tx, rx) = std::sync::mpsc::channel::<Value>();
+    std::thread::spawn(move || {
+        for v in rx {
+            if writeln!(file, "{v}").and_then(|_| file.flush()).is_err() {
+                break;
+            }
+        }
+    });
+    Some((path, tx))
+}
+
+impl Runtime {
+    /// Keeps the runtime's side of an event: the scene for tasks, the conversation.
+    fn intercept(&mut self, ev: &Event) {
+        match ev {
+            Event::SceneLoaded(Ok(s)) => {
+                self.scene = Some(s.scene.clone());
+                self.conversation = None;
+                self.offline_previous = None;
+            }
+            Event::ConversationReady(c) => {
+                if self.scene.as_ref().is_some_and(|s| s.name() == c.scene) {
+                    self.conversation = Some((**c).clone());
+                }
+            }
+            Event::VlmDone { req, result } => {
+                if let Some((_, instruction)) = self.pending.remove(req)
+                    && let Ok((verdict, raw)) = result
+                {
+                    if let Some(c) = &mut self.conversation {
+                        c.record(instruction, raw.clone(), verdict.clone());
+                    }
+                    self.offline_previous = Some(verdict.clone());
+                }
+            }
+            Event::Arm(ArmReport::Done | ArmReport::Halted | ArmReport::Failed(_)) => {
+                self.halt = None;
+            }
+            _ => {}
+        }
+    }
+
+    fn perform(&mut self, app: &mut App, fx: Vec<Effect>) {
+        for e in fx {
+            match e {
+                Effect::LoadScene(i) => self.load_scene(i),
+                Effect::Ask { req, instruction } => self.ask(req, instruction),
+                Effect::Cancel { req } => {
+                    if let Some((tok, _)) = self.pending.remove(&req) {
+                        tok.cancel();
+                    }
+                }
+                Effect::Plan { req, target: _, bbox } => self.plan(req, bbox),
+                Effect::Execute(card) => self.execute(card.t_base_grasp, card.width_m, card.assumed_frame),
+                Effect::Halt => {
+                    if let Some(h) = &self.halt {
+                        h.cancel();
+                    }
+                }
+                Effect::ResetConversation => {
+                    self.conversation = None;
+                    self.offline_previous = None;
+                }
+                Effect::SetModel(name) => {
+                    if self.settings.endpoint.is_none() {
+                        app.say(super::app::Who::System, "No model endpoint is configured (offline); set [vlm] endpoint in the config.");
+                    } else {
+                        self.settings.model = name;
+                        self.conversation = None;
+                        app.status.vlm = vlm_label(&self.settings);
+                        app.say(super::app::Who::System, format!("Model: {}", app.status.vlm));
+                    }
+                }
+                Effect::Log(v) => {
+                    if let Some(l) = &self.log {
+                        let _ = l.send(v);
+                    }
+                }
+                Effect::SaveMarkdown(md) => {
+                    let tx = self.tx.clone();
+                    tokio::task::spawn_blocking(move || {
+                        let dir = state_dir().join("sessions");
+                        let path = dir.join(format!("{}.md", chrono::Local::now().format("%Y%m%d-%H%M%S")));
+                        let r = std::fs::create_dir_all(&dir)
+                            .and_then(|_| std::fs::write(&path, md))
+                            .map(|_| path)
+                            .map_err(|e| e.to_string());
+                        let _ = tx.send(Event::Saved(r));
+                    });
+                }
+                Effect::Quit => {}
+            }
+        }
+    }
+
+    fn load_scene(&mut self, index: usize) {
+        let Some(path) = self.scenes.get(index).cloned() else {
+            return;
+        };
+        let tx = self.tx.clone();
+        tokio::task::spawn_blocking(move || {
+            let r = Scene::load(&path)
+                .map_err(|e| e.to_string())
+                .and_then(|s| {
+                    let color = s.load_color().map_err(|e| e.to_string())?;
+                    Ok(LoadedScene {
+                        index,
+                        scene: Arc::new(s),
+                        color: Arc::new(color),
+                    })
+                });
+            let _ = tx.send(Event::SceneLoaded(r.map_err(|e| (index, e))));
+        });
+    }
+
+    fn ask(&mut self, req: u64, instruction: String) {
+        let Some(scene) = self.scene.clone() else {
+            return;
+        };
+        let tok = CancellationToken::new();
+        self.pending.insert(req, (tok.clone(), instruction.clone()));
+        let tx = self.tx.clone();
+        if self.settings.endpoint.is_none() {
+            let g = self.grounder.clone();
+            let prev = self.offline_previous.clone();
+            tokio::task::spawn_blocking(move || {
+                let v = g.ground(&scene, &instruction, prev.as_ref());
+                let _ = tx.send(Event::VlmDone { req, result: Ok((v, String::new())) });
+            });
+            return;
+        }
+        let settings = self.settings.clone();
+        let generation = match crate::ask::generation_for(&settings) {
+            Ok(g) => g,
+            Err(e) => {
+                let _ = tx.send(Event::VlmDone { req, result: Err(e.to_string()) });
+                return;
+            }
+        };
+        // The conversation is made on the first turn of a scene (the image is encoded
+        // in the task) and kept for the follow-ups.
+        let conversation = self
+            .conversation
+            .clone()
+            .filter(|c| c.scene == scene.name());
+        let prompts = self.prompts.clone();
+        tokio::spawn(async move {
+            let conv = match conversation {
+                Some(c) => c,
+                None => {
+                    let sc = scene.clone();
+                    let policy = settings.image;
+                    let made = tokio::task::spawn_blocking(move || {
+                        let color = sc.load_color().map_err(|e| e.to_string())?;
+                        image::prepare(&color, &policy).map_err(|e| e.to_string())
+                    })
+                    .await
+                    .unwrap_or_else(|e| Err(format!("image task failed: {e}")));
+                    match made {
+                        Ok(sent) => Conversation::new(scene.name(), Arc::new(sent), generation),
+                        Err(e) => {
+                            let _ = tx.send(Event::VlmDone { req, result: Err(e) });
+                            return;
+                        }
+                    }
+                }
+            };
+            let request = conv.request(&prompts, &settings.model, settings.max_tokens, &instruction);
+            let backend = match HttpBackend::new(&settings) {
+                Ok(b) => b,
+                Err(e) => {
+                    let _ = tx.send(Event::VlmDone { req, result: Err(e.to_string()) });
+                    return;
+                }
+            };
+            let (dtx, mut drx) = unbounded_channel::<String>();
+            let fwd = tx.clone();
+            let forward = tokio::spawn(async move {
+                while let Some(text) = drx.recv().await {
+                    let _ = fwd.send(Event::VlmDelta { req, text });
+                }
+            });
+            let r = backend.chat(request, dtx, tok).await;
+            let _ = forward.await;
+            let result = r
+                .map(|c| {
+                    let v = decide(&parse_reply(&c.text), &c.finish, &conv.frame());
+                    (v, c.text)
+                })
+                .map_err(|e| e.to_string());
+            let _ = tx.send(Event::ConversationReady(Box::new(conv)));
+            let _ = tx.send(Event::VlmDone { req, result });
+        });
+    }
+
+    fn plan(&mut self, req: u64, bbox: PixelBox) {
+        let Some(scene) = self.scene.clone() else {
+            return;
+        };
+        let tx = self.tx.clone();
+        let arm = self.arm.clone();
+        let offset = self.arm_settings.assumed_base;
+        tokio::task::spawn_blocking(move || {
+            let r = plan_for_card(&scene, bbox, &*arm, &offset);
+            let _ = tx.send(Event::PlanDone { req, result: r });
+        });
+    }
+
+    fn execute(&mut self, t_base_grasp: Isometry3<f64>, width_m: f64, assumed: bool) {
+        let tx = self.tx.clone();
+        let arm = self.arm.clone();
+        let halt = CancellationToken::new();
+        self.halt = Some(halt.clone());
+        tokio::spawn(async move {
+            // Re-checked right before sending: the plan executed is the one shown.
+            let reach = arm.check(&t_base_grasp, width_m, assumed);
+            let plan = match reach.plan {
+                Ok(p) => p,
+                Err(e) => {
+                    let _ = tx.send(Event::Arm(ArmReport::Failed(e.to_string())));
+                    return;
+                }
+            };
+            let (etx, mut erx) = unbounded_channel::<ArmEvent>();
+            let fwd = tx.clone();
+            let forward = tokio::spawn(async move {
+                while let Some(ev) = erx.recv().await {
+                    let r = match ev {
+                        ArmEvent::Step { index, total, name, detail } => ArmReport::Step {
+                            index: index + 1,
+                            total,
+                            name,
+                            detail,
+                        },
+                        ArmEvent::Done => ArmReport::Done,
+                        ArmEvent::Halted => ArmReport::Halted,
+                        ArmEvent::Failed(e) => ArmReport::Failed(e),
+                    };
+                    let _ = fwd.send(Event::Arm(r));
+                }
+            });
+            let r = arm.execute(plan, etx, halt).await;
+            let _ = forward.await;
+            if let Err(e) = r
+                && !matches!(e, crate::arm::ArmError::Halted)
+            {
+                let _ = tx.send(Event::Arm(ArmReport::Failed(e.to_string())));
+            }
+        });
+    }
+}
+
+/// Plans the grasp for a card: the pose in the base frame (the scene's calibration, or
+/// a frame assumed from the support plane), the arm's reach and the drawing.
+pub fn plan_for_card(
+    scene: &Scene,
+    bbox: PixelBox,
+    arm: &dyn ArmBackend,
+    offset: &crate::arm::frames::AssumedBaseOffset,
+) -> Result<PlannedGrasp, String> {
+    let t0 = Instant::now();
+    let pipeline = Pipeline::geometric(PlannerConfig::default());
+    let outcome = pipeline.plan(scene, bbox);
+    let json = plan_json(
+        &outcome,
+        scene.t_base_cam.as_ref(),
+        &pipeline.config.gripper.name,
+        1,
+        t0.elapsed().as_secs_f64() * 1e3,
+    );
+    let Some(g) = outcome.grasp else {
+        return Err(outcome.reason.unwrap_or_else(|| "no grasp".into()));
+    };
+    let (t_base_cam, assumed) = match (scene.t_base_cam, outcome.plane) {
+        (Some(t), _) => (t, false),
+        (None, Some(plane)) => {
+            let p = Point3::from(g.t_cam_grasp.translation.vector);
+            (assumed_t_base_cam(&plane, &p, offset), true)
+        }
+        (None, None) => return Err("no support plane to assume a base frame from".into()),
+    };
+    let t_base_grasp = t_base_cam * g.t_cam_grasp;
+    let reach = arm.check(&t_base_grasp, g.width_m, assumed);
+    let mut reach_text = match reach.reason() {
+        None => "reachable".to_string(),
+        Some(r) => r,
+    };
+    if !reach.notes.is_empty() {
+        reach_text = format!("{reach_text} ({})", reach.notes.join("; "));
+    }
+    let overlay = Overlay {
+        target_box: Some(bbox),
+        gripper_segments_px: gripper_outline_px(scene, &pipeline.config.gripper, &g.t_cam_grasp, g.width_m),
+    };
+    Ok(PlannedGrasp {
+        t_base_grasp,
+        width_m: g.width_m,
+        score: g.score,
+        assumed_frame: assumed,
+        reachable: reach.is_reachable(),
+        reach_text,
+        overlay,
+        plan_json: json,
+    })
+}
+
+/// The gripper's boxes (palm and fingers, at the planned opening) as image segments.
+fn gripper_outline_px(
+    scene: &Scene,
+    gripper: &GripperProfile,
+    t_cam_grasp: &Isometry3<f64>,
+    width_m: f64,
+) -> Vec<[(f64, f64); 2]> {
+    let opening = (width_m + gripper.preopen_margin_m).min(gripper.max_opening_m);
+    let cam = scene.camera();
+    let mut out = Vec::new();
+    for b in gripper.collision_boxes(opening, 0.0) {
+        let c = b.corners();
+        // Corners are ordered by (x, y, z) bits; edges join corners one bit apart.
+        for i in 0..8usize {
+            for bit in [1usize, 2, 4] {
+                let j = i ^ bit;
+                if j > i {
+                    let (pa, pb) = (t_cam_grasp * c[i], t_cam_grasp * c[j]);
+                    if let (Some(a), Some(b)) = (cam.project(&pa), cam.project(&pb)) {
+                        out.push([a, b]);
+                    }
+                }
+            }
+        }
+    }
+    out
+}

@@ -1,0 +1,476 @@
+//! The render pass: draws [`App`] and changes nothing.
+
+use ratatui::Frame;
+use ratatui::buffer::Buffer;
+use ratatui::layout::{Constraint, Direction, Layout, Rect};
+use ratatui::style::{Color, Modifier, Style};
+use ratatui::text::{Line, Span};
+use ratatui::widgets::{Block, Borders, Clear, Paragraph, Widget, Wrap};
+use unicode_width::UnicodeWidthStr;
+
+use super::app::{App, ConfirmCard, Overlay, Phase, Who};
+use super::theme::Theme;
+use crate::vlm::verdict::VerdictKind;
+
+/// Smallest usable window, cells.
+pub const MIN_COLS: u16 = 80;
+pub const MIN_ROWS: u16 = 20;
+
+const SPINNER: [&str; 10] = ["⠋", "⠙", "⠹", "⠸", "⠼", "⠴", "⠦", "⠧", "⠇", "⠏"];
+
+pub fn render(app: &App, f: &mut Frame) {
+    let area = f.area();
+    let t = &app.theme;
+    let base = Style::default().fg(t.fg).bg(t.bg);
+    f.buffer_mut().set_style(area, base);
+    if area.width < MIN_COLS || area.height < MIN_ROWS {
+        let msg = format!(
+            "The window is too small: {}x{} cells. qwengrasp needs at least {MIN_COLS}x{MIN_ROWS}; enlarge it (Ctrl+C twice quits).",
+            area.width, area.height
+        );
+        f.render_widget(
+            Paragraph::new(msg)
+                .style(Style::default().fg(t.warning))
+                .wrap(Wrap { trim: true }),
+            area,
+        );
+        return;
+    }
+    let input_rows = (app.input.lines().len() as u16).clamp(1, 5) + 2;
+    let rows = Layout::default()
+        .direction(Direction::Vertical)
+        .constraints([
+            Constraint::Length(1),
+            Constraint::Min(5),
+            Constraint::Length(input_rows),
+            Constraint::Length(1),
+        ])
+        .split(area);
+    render_scene_bar(app, f, rows[0]);
+    let cols = Layout::default()
+        .direction(Direction::Horizontal)
+        .constraints([Constraint::Percentage(55), Constraint::Percentage(45)])
+        .split(rows[1]);
+    render_chat(app, f, cols[0]);
+    render_scene_panel(app, f, cols[1]);
+    let input_block = Block::default()
+        .borders(Borders::ALL)
+        .border_style(Style::default().fg(t.border))
+        .title(Span::styled(" instruction ", Style::default().fg(t.muted)));
+    let inner = input_block.inner(rows[2]);
+    f.render_widget(input_block, rows[2]);
+    f.render_widget(&app.input, inner);
+    render_status(app, f, rows[3]);
+    if app.help {
+        render_help(app, f, area);
+    }
+}
+
+fn render_scene_bar(app: &App, f: &mut Frame, area: Rect) {
+    let t = &app.theme;
+    let n = app.scenes.len();
+    let mut spans = vec![Span::styled(
+        format!(" scene {}/{} ", if n == 0 { 0 } else { app.index + 1 }, n),
+        Style::default().fg(Color::Black).bg(t.accent).add_modifier(Modifier::BOLD),
+    )];
+    match &app.scene {
+        Some(s) => {
+            spans.push(Span::styled(
+                format!(" {} ", s.scene.name()),
+                Style::default().fg(t.fg).add_modifier(Modifier::BOLD),
+            ));
+            let labels: Vec<&str> = s.scene.meta.objects.iter().map(|o| o.label.as_str()).collect();
+            let objs = if labels.is_empty() {
+                "no labelled objects".to_string()
+            } else {
+                labels.join(", ")
+            };
+            spans.push(Span::styled(format!(" · {objs}"), Style::default().fg(t.muted)));
+            if s.scene.t_base_cam.is_none() {
+                spans.push(Span::styled("  (no camera_to_base)", Style::default().fg(t.muted)));
+            }
+        }
+        None => spans.push(Span::styled(
+            match &app.scene_error {
+                Some(e) => format!(" {e}"),
+                None => " loading...".into(),
+            },
+            Style::default().fg(t.muted),
+        )),
+    }
+    f.render_widget(Paragraph::new(Line::from(spans)), area);
+}
+
+fn badge(kind: VerdictKind, t: &Theme) -> Span<'static> {
+    let c = match kind {
+        VerdictKind::Grasp => t.grasp,
+        VerdictKind::Erroneous => t.erroneous,
+        VerdictKind::Irrelevant => t.irrelevant,
+        VerdictKind::Clarify => t.clarify,
+    };
+    Span::styled(
+        format!(" {} ", kind.as_str().to_uppercase()),
+        Style::default().fg(Color::Black).bg(c).add_modifier(Modifier::BOLD),
+    )
+}
+
+/// The transcript as wrapped lines of `width` cells.
+fn chat_lines(app: &App, width: usize) -> Vec<Line<'static>> {
+    let t = &app.theme;
+    let mut out = Vec::new();
+    for e in &app.chat {
+        let (who, color) = match e.who {
+            Who::Operator => ("you", t.operator),
+            Who::Assistant => ("qwen", t.assistant),
+            Who::System => ("sys", t.system),
+            Who::Arm => ("arm", t.arm),
+        };
+        let mut head = vec![
+            Span::styled(format!("{} ", e.at.format("%H:%M:%S")), Style::default().fg(t.muted)),
+            Span::styled(format!("{who:<4} "), Style::default().fg(color).add_modifier(Modifier::BOLD)),
+        ];
+        if let Some(b) = e.badge {
+            head.push(badge(b, t));
+            head.push(Span::raw(" "));
+        }
+        let indent = 14usize;
+        let head_w: usize = head.iter().map(|s| s.content.width()).sum();
+        let mut text = e.text.clone();
+        if e.streaming {
+            text.push_str(&format!(" {}", SPINNER[app.spinner % SPINNER.len()]));
+        }
+        let style = Style::default().fg(if e.who == Who::System { t.system } else { t.fg });
+        let first_w = width.saturating_sub(head_w).max(10);
+        let rest_w = width.saturating_sub(indent).max(10);
+        let wrapped = wrap(&text, first_w, rest_w);
+        for (i, piece) in wrapped.into_iter().enumerate() {
+            if i == 0 {
+                let mut l = head.clone();
+                l.push(Span::styled(piece, style));
+                out.push(Line::from(l));
+            } else {
+                out.push(Line::from(vec![Span::raw(" ".repeat(indent)), Span::styled(piece, style)]));
+            }
+        }
+    }
+    out
+}
+
+/// Word wrap by display width: the first line `first` cells, the others `rest`.
+pub fn wrap(text: &str, first: usize, rest: usize) -> Vec<String> {
+    let mut lines = Vec::new();
+    for para in text.split('\n') {
+        let mut cur = String::new();
+        let mut limit = if lines.is_empty() { first } else { rest };
+        for word in para.split(' ') {
+            let ww = word.width();
+            let cw = cur.width();
+            if cw > 0 && cw + 1 + ww > limit {
+                lines.push(std::mem::take(&mut cur));
+                limit = rest;
+            }
+            if !cur.is_empty() {
+                cur.push(' ');
+            }
+            // A word longer than the line is cut.
+            let mut w = word.to_string();
+            while w.width() > limit {
+                let mut head = String::new();
+                for ch in w.chars() {
+                    if (head.clone() + &ch.to_string()).width() > limit.saturating_sub(cur.width()) {
+                        break;
+                    }
+                    head.push(ch);
+                }
+                if head.is_empty() {
+                    break;
+                }
+                cur.push_str(&head);
+                lines.push(std::mem::take(&mut cur));
+                limit = rest;
+                w = w[head.len()..].to_string();
+            }
+            cur.push_str(&w);
+        }
+        lines.push(cur);
+    }
+    lines
+}
+
+fn render_chat(app: &App, f: &mut Frame, area: Rect) {
+    let t = &app.theme;
+    let title = if app.scroll_up > 0 {
+        format!(" transcript (scrolled up {}; PgDn to follow) ", app.scroll_up)
+    } else {
+        " transcript ".to_string()
+    };
+    let block = Block::default()
+        .borders(Borders::ALL)
+        .border_style(Style::default().fg(t.border))
+        .title(Span::styled(title, Style::default().fg(t.muted)));
+    let inner = block.inner(area);
+    f.render_widget(block, area);
+    let lines = chat_lines(app, inner.width as usize);
+    let h = inner.height as usize;
+    let max_up = lines.len().saturating_sub(h);
+    let up = (app.scroll_up as usize).min(max_up);
+    let end = lines.len() - up;
+    let start = end.saturating_sub(h);
+    let shown: Vec<Line> = lines[start..end].to_vec();
+    if app.chat.is_empty() {
+        f.render_widget(
+            Paragraph::new(vec![
+                Line::from(Span::styled("Type what to pick up, e.g. \"give me the blue mug\",", Style::default().fg(t.muted))),
+                Line::from(Span::styled("or ask \"what can you do?\". ? shows the keys.", Style::default().fg(t.muted))),
+            ]),
+            inner,
+        );
+    } else {
+        f.render_widget(Paragraph::new(shown), inner);
+    }
+}
+
+fn render_scene_panel(app: &App, f: &mut Frame, area: Rect) {
+    let t = &app.theme;
+    let block = Block::default()
+        .borders(Borders::ALL)
+        .border_style(Style::default().fg(t.border))
+        .title(Span::styled(" scene ", Style::default().fg(t.muted)));
+    let inner = block.inner(area);
+    f.render_widget(block, area);
+    let (img_area, card_area) = match &app.card {
+        Some(_) => {
+            let parts = Layout::default()
+                .direction(Direction::Vertical)
+                .constraints([Constraint::Min(3), Constraint::Length(9)])
+                .split(inner);
+            (parts[0], Some(parts[1]))
+        }
+        None => (inner, None),
+    };
+    if let Some(s) = &app.scene {
+        SceneView {
+            image: &s.color,
+            overlay: &app.overlay,
+            box_color: t.box_color,
+            gripper_color: t.gripper,
+        }
+        .render(img_area, f.buffer_mut());
+    }
+    if let (Some(card), Some(a)) = (&app.card, card_area) {
+        render_card(app, card, f, a);
+    }
+}
+
+fn render_card(app: &App, c: &ConfirmCard, f: &mut Frame, area: Rect) {
+    let t = &app.theme;
+    let p = c.t_base_grasp.translation.vector;
+    let (r, pi, y) = c.t_base_grasp.rotation.euler_angles();
+    let left = c.expires.saturating_duration_since(app.now).as_secs();
+    let reach = if c.reachable {
+        Span::styled(format!("reach: {}", c.reach_text), Style::default().fg(t.grasp))
+    } else {
+        Span::styled(format!("NOT reachable: {}", c.reach_text), Style::default().fg(t.error))
+    };
+    let frame = if c.assumed_frame {
+        Span::styled("frame: ASSUMED (from the table plane)", Style::default().fg(t.warning))
+    } else {
+        Span::styled("frame: calibrated (camera_to_base)", Style::default().fg(t.muted))
+    };
+    let lines = vec![
+        Line::from(vec![
+            Span::styled("target ", Style::default().fg(t.muted)),
+            Span::styled(c.target.clone(), Style::default().add_modifier(Modifier::BOLD)),
+            Span::styled(
+                format!("  box [{}, {}, {}, {}]", c.box_px.x1, c.box_px.y1, c.box_px.x2, c.box_px.y2),
+                Style::default().fg(t.muted),
+            ),
+        ]),
+        Line::from(format!(
+            "pose (base) {:.3} {:.3} {:.3} m  rpy {:.0} {:.0} {:.0} deg",
+            p.x,
+            p.y,
+            p.z,
+            r.to_degrees(),
+            pi.to_degrees(),
+            y.to_degrees()
+        )),
+        Line::from(format!(
+            "width {:.1} mm  score {:.2}  speed {:.0}%",
+            c.width_m * 1e3,
+            c.score,
+            c.speed * 100.0
+        )),
+        Line::from(reach),
+        Line::from(frame),
+        Line::from(vec![
+            Span::styled(
+                format!(" {} ", app.keymap.confirm),
+                Style::default().fg(Color::Black).bg(t.grasp).add_modifier(Modifier::BOLD),
+            ),
+            Span::raw(" send to arm  "),
+            Span::styled(" Esc ", Style::default().fg(Color::Black).bg(t.muted)),
+            Span::raw(format!(" drop   expires in {left} s")),
+        ]),
+    ];
+    let block = Block::default()
+        .borders(Borders::ALL)
+        .border_style(Style::default().fg(t.grasp))
+        .title(Span::styled(" CONFIRM GRASP ", Style::default().fg(t.grasp).add_modifier(Modifier::BOLD)))
+        .style(Style::default().bg(t.card_bg));
+    f.render_widget(Clear, area);
+    f.render_widget(Paragraph::new(lines).block(block).wrap(Wrap { trim: false }), area);
+}
+
+fn render_status(app: &App, f: &mut Frame, area: Rect) {
+    let t = &app.theme;
+    let spin = SPINNER[app.spinner % SPINNER.len()];
+    let state = match &app.phase {
+        Phase::Idle => match &app.card {
+            Some(_) => format!("awaiting {} ", app.keymap.confirm),
+            None => "ready".into(),
+        },
+        Phase::Asking { since, .. } => {
+            format!("{spin} asking {:.1}s", app.now.saturating_duration_since(*since).as_secs_f64())
+        }
+        Phase::Planning { since, .. } => {
+            format!("{spin} planning {:.1}s", app.now.saturating_duration_since(*since).as_secs_f64())
+        }
+        Phase::Moving { since } => format!(
+            "{spin} MOVING {:.1}s ({} halts)",
+            app.now.saturating_duration_since(*since).as_secs_f64(),
+            app.keymap.halt
+        ),
+    };
+    let sep = Span::styled(" │ ", Style::default().fg(t.border));
+    let line = Line::from(vec![
+        Span::styled(" VLM ", Style::default().fg(t.muted)),
+        Span::raw(app.status.vlm.clone()),
+        sep.clone(),
+        Span::styled(state, Style::default().fg(t.accent)),
+        sep.clone(),
+        Span::styled("arm ", Style::default().fg(t.muted)),
+        Span::raw(format!(
+            "{} {}",
+            app.status.arm,
+            if app.status.arm_connected { "connected" } else { "disconnected" }
+        )),
+        sep.clone(),
+        Span::styled("viewer ", Style::default().fg(t.muted)),
+        Span::raw(app.status.viewer.clone()),
+        sep,
+        Span::styled("? help", Style::default().fg(t.muted)),
+    ]);
+    f.render_widget(Paragraph::new(line), area);
+}
+
+fn render_help(app: &App, f: &mut Frame, area: Rect) {
+    let t = &app.theme;
+    let items = app.keymap.help();
+    let w = 72.min(area.width.saturating_sub(4));
+    let h = (items.len() as u16 + 4).min(area.height.saturating_sub(2));
+    let r = Rect {
+        x: area.x + (area.width - w) / 2,
+        y: area.y + (area.height - h) / 2,
+        width: w,
+        height: h,
+    };
+    let lines: Vec<Line> = items
+        .into_iter()
+        .map(|(k, what)| {
+            Line::from(vec![
+                Span::styled(format!(" {k:<22}"), Style::default().fg(t.accent).add_modifier(Modifier::BOLD)),
+                Span::raw(what),
+            ])
+        })
+        .collect();
+    let block = Block::default()
+        .borders(Borders::ALL)
+        .border_style(Style::default().fg(t.accent))
+        .title(" keys (Esc closes) ")
+        .style(Style::default().bg(t.card_bg).fg(t.fg));
+    f.render_widget(Clear, r);
+    f.render_widget(Paragraph::new(lines).block(block), r);
+}
+
+/// The scene image in half-blocks (each cell two pixels tall), with the target box and
+/// the gripper drawn over it.
+pub struct SceneView<'a> {
+    pub image: &'a image::RgbImage,
+    pub overlay: &'a Overlay,
+    pub box_color: Color,
+    pub gripper_color: Color,
+}
+
+impl Widget for SceneView<'_> {
+    fn render(self, area: Rect, buf: &mut Buffer) {
+        let (iw, ih) = self.image.dimensions();
+        if area.width == 0 || area.height == 0 || iw == 0 || ih == 0 {
+            return;
+        }
+        // Canvas pixels: one per cell across, two per cell down.
+        let scale = (area.width as f64 / iw as f64).min(2.0 * area.height as f64 / ih as f64);
+        let cw = ((iw as f64 * scale).floor() as usize).max(1);
+        let ch = ((ih as f64 * scale).floor() as usize).max(2);
+        let mut canvas = vec![[0u8; 3]; cw * ch];
+        for y in 0..ch {
+            for x in 0..cw {
+                // The mean of the source pixels this canvas pixel covers (sampled 2x2).
+                let mut acc = [0u32; 3];
+                for (dx, dy) in [(0.25, 0.25), (0.75, 0.25), (0.25, 0.75), (0.75, 0.75)] {
+                    let sx = (((x as f64 + dx) / scale) as u32).min(iw - 1);
+                    let sy = (((y as f64 + dy) / scale) as u32).min(ih - 1);
+                    let p = self.image.get_pixel(sx, sy).0;
+                    for k in 0..3 {
+                        acc[k] += p[k] as u32;
+                    }
+                }
+                canvas[y * cw + x] = [(acc[0] / 4) as u8, (acc[1] / 4) as u8, (acc[2] / 4) as u8];
+            }
+        }
+        let rgb = |c: Color| match c {
+            Color::Rgb(r, g, b) => [r, g, b],
+            Color::Yellow | Color::LightYellow => [255, 215, 0],
+            Color::Green | Color::LightGreen => [0, 255, 0],
+            Color::Red | Color::LightRed => [255, 60, 60],
+            Color::Cyan | Color::LightCyan => [0, 255, 255],
+            _ => [255, 255, 255],
+        };
+        let mut line = |a: (f64, f64), b: (f64, f64), color: [u8; 3]| {
+            let (x0, y0) = (a.0 * scale, a.1 * scale);
+            let (x1, y1) = (b.0 * scale, b.1 * scale);
+            let n = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as usize).max(1);
+            for i in 0..=n {
+                let s = i as f64 / n as f64;
+                let x = x0 + (x1 - x0) * s;
+                let y = y0 + (y1 - y0) * s;
+                if x >= 0.0 && y >= 0.0 && (x as usize) < cw && (y as usize) < ch {
+                    canvas[y as usize * cw + x as usize] = color;
+                }
+            }
+        };
+        if let Some(b) = self.overlay.target_box {
+            let c = rgb(self.box_color);
+            let (x1, y1, x2, y2) = (b.x1 as f64, b.y1 as f64, b.x2 as f64 - 1.0, b.y2 as f64 - 1.0);
+            line((x1, y1), (x2, y1), c);
+            line((x2, y1), (x2, y2), c);
+            line((x2, y2), (x1, y2), c);
+            line((x1, y2), (x1, y1), c);
+        }
+        for seg in &self.overlay.gripper_segments_px {
+            line(seg[0], seg[1], rgb(self.gripper_color));
+        }
+        let x_off = area.x + (area.width - cw as u16) / 2;
+        for cy in 0..(ch / 2).min(area.height as usize) {
+            for cx in 0..cw.min(area.width as usize) {
+                let top = canvas[(2 * cy) * cw + cx];
+                let bot = canvas[(2 * cy + 1) * cw + cx];
+                if let Some(cell) = buf.cell_mut((x_off + cx as u16, area.y + cy as u16)) {
+                    cell.set_symbol("▀")
+                        .set_fg(Color::Rgb(top[0], top[1], top[2]))
+                        .set_bg(Color::Rgb(bot[0], bot[1], bot[2]));
+                }
+            }
+        }
+    }
+}

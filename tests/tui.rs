@@ -1,0 +1,595 @@
+//! The operator's terminal: the state machine's safety rules, snapshots of the screens
+//! (ratatui `TestBackend` + insta), render time, and a live session whose model reply
+//! streams slowly while the operator keeps typing.
+
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use crossterm::event::{Event as CtEvent, KeyCode, KeyEvent, KeyModifiers};
+use nalgebra::Isometry3;
+use proptest::prelude::*;
+use ratatui::Terminal;
+use ratatui::backend::{Backend, TestBackend};
+use ratatui::buffer::Cell;
+use ratatui::layout::{Position, Size};
+
+use qwengrasp::scene::{PixelBox, Scene, scene_list};
+use qwengrasp::tui::app::{App, ConfirmCard, Effect, Event, LoadedScene, Overlay, PlannedGrasp, StatusInfo};
+use qwengrasp::tui::keymap::Keymap;
+use qwengrasp::tui::theme::{Theme, default_dir};
+use qwengrasp::tui::ui;
+use qwengrasp::vlm::{Verdict, VerdictKind};
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/scenes")
+}
+
+fn key(c: KeyCode) -> Event {
+    Event::Key(KeyEvent::new(c, KeyModifiers::NONE))
+}
+
+fn ctrl(c: char) -> Event {
+    Event::Key(KeyEvent::new(KeyCode::Char(c), KeyModifiers::CONTROL))
+}
+
+fn typed(app: &mut App, s: &str) -> Vec<Effect> {
+    let mut fx = Vec::new();
+    for c in s.chars() {
+        fx.extend(app.handle(key(KeyCode::Char(c))));
+    }
+    fx
+}
+
+fn status() -> StatusInfo {
+    StatusInfo {
+        vlm: "offline".into(),
+        arm: "SIM cobotta".into(),
+        arm_connected: true,
+        viewer: "off".into(),
+    }
+}
+
+/// An app on the fixture scenes with the first one loaded; `t0` is its clock.
+fn app_with_scene() -> (App, Instant) {
+    let t0 = Instant::now();
+    let theme = Theme::load(&default_dir(), "dark").unwrap();
+    let scenes = scene_list(&fixtures()).unwrap();
+    let mut app = App::new(scenes.clone(), Keymap::default(), theme, status(), t0);
+    let fx = app.start();
+    assert_eq!(fx, vec![Effect::LoadScene(0)]);
+    // synth-table-three, the second in name order.
+    assert_eq!(app.handle(key(KeyCode::Right)), vec![Effect::LoadScene(1)]);
+    let s = Scene::load(&scenes[1]).unwrap();
+    let color = s.load_color().unwrap();
+    app.handle(Event::SceneLoaded(Ok(LoadedScene {
+        index: 1,
+        scene: Arc::new(s),
+        color: Arc::new(color),
+    })));
+    (app, t0)
+}
+
+fn grasp_verdict() -> Verdict {
+    Verdict {
+        kind: VerdictKind::Grasp,
+        target: Some("red box".into()),
+        box_px: Some(PixelBox { x1: 375, y1: 202, x2: 446, y2: 294 }),
+        candidates: vec![PixelBox { x1: 375, y1: 202, x2: 446, y2: 294 }],
+        reply: "[offline] Grasping the red box.".into(),
+        note: None,
+    }
+}
+
+fn planned(reachable: bool) -> PlannedGrasp {
+    PlannedGrasp {
+        t_base_grasp: Isometry3::translation(0.45, -0.08, 0.03),
+        width_m: 0.045,
+        score: 0.81,
+        assumed_frame: false,
+        reachable,
+        reach_text: if reachable { "reachable".into() } else { "IK failed for grasp".into() },
+        overlay: Overlay {
+            target_box: Some(PixelBox { x1: 375, y1: 202, x2: 446, y2: 294 }),
+            gripper_segments_px: vec![[(380.0, 240.0), (440.0, 240.0)]],
+        },
+        plan_json: serde_json::json!({}),
+    }
+}
+
+fn req_of(fx: &[Effect]) -> u64 {
+    fx.iter()
+        .find_map(|e| match e {
+            Effect::Ask { req, .. } => Some(*req),
+            _ => None,
+        })
+        .expect("an Ask effect")
+}
+
+/// Types an instruction and answers it with a grasp and a plan: a card is on screen.
+fn app_with_card(reachable: bool) -> (App, Instant) {
+    let (mut app, t0) = app_with_scene();
+    typed(&mut app, "grasp the red box");
+    let fx = app.handle(key(KeyCode::Enter));
+    let req = req_of(&fx);
+    let fx = app.handle(Event::VlmDone { req, result: Ok((grasp_verdict(), String::new())) });
+    assert!(fx.iter().any(|e| matches!(e, Effect::Plan { .. })));
+    app.handle(Event::PlanDone { req, result: Ok(planned(reachable)) });
+    assert!(app.card.is_some());
+    (app, t0)
+}
+
+fn executes(fx: &[Effect]) -> bool {
+    fx.iter().any(|e| matches!(e, Effect::Execute(_)))
+}
+
+// ---------------------------------------------------------------- state machine
+
+#[test]
+fn enter_on_an_empty_line_sends_nothing() {
+    let (mut app, _) = app_with_scene();
+    assert!(app.handle(key(KeyCode::Enter)).is_empty());
+    typed(&mut app, "   ");
+    assert!(app.handle(key(KeyCode::Enter)).is_empty());
+    assert!(app.chat.iter().all(|e| e.text.trim().is_empty() || e.text.contains("Transcript")));
+}
+
+#[test]
+fn the_confirm_key_sends_the_card_on_screen_once() {
+    let (mut app, _) = app_with_card(true);
+    let card = app.card.clone().unwrap();
+    let fx = app.handle(ctrl('y'));
+    let sent: Vec<&ConfirmCard> = fx
+        .iter()
+        .filter_map(|e| match e {
+            Effect::Execute(c) => Some(c),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(sent, vec![&card]);
+    assert!(app.card.is_none());
+    // A second press sends nothing.
+    assert!(!executes(&app.handle(ctrl('y'))));
+    assert!(app.chat.iter().any(|e| e.text.contains("Confirmed with Ctrl+Y")));
+}
+
+#[test]
+fn enter_and_printable_keys_never_confirm() {
+    let (mut app, _) = app_with_card(true);
+    for c in ['y', 'Y', ' ', '\n'] {
+        assert!(!executes(&app.handle(key(KeyCode::Char(c)))));
+    }
+    // Enter on the typed text sends it as a new instruction: the card is voided.
+    let fx = app.handle(key(KeyCode::Enter));
+    assert!(!executes(&fx));
+    assert!(app.card.is_none());
+    assert!(!executes(&app.handle(ctrl('y'))));
+}
+
+#[test]
+fn a_scene_change_voids_the_card() {
+    let (mut app, _) = app_with_card(true);
+    let fx = app.handle(key(KeyCode::Right));
+    assert!(fx.contains(&Effect::LoadScene(2)));
+    assert!(app.card.is_none());
+    assert!(!executes(&app.handle(ctrl('y'))));
+    assert!(app.chat.iter().any(|e| e.text.contains("voided (scene changed)")));
+}
+
+#[test]
+fn an_expired_card_cannot_be_confirmed() {
+    let (mut app, t0) = app_with_card(true);
+    // Past the expiry but before any tick removed it: still refused.
+    app.now = t0 + Duration::from_secs(31);
+    assert!(!executes(&app.handle(ctrl('y'))));
+    let (mut app, t0) = app_with_card(true);
+    app.handle(Event::Tick(t0 + Duration::from_secs(31)));
+    assert!(app.card.is_none());
+    assert!(!executes(&app.handle(ctrl('y'))));
+}
+
+#[test]
+fn an_unreachable_plan_is_never_sent() {
+    let (mut app, _) = app_with_card(false);
+    assert!(!executes(&app.handle(ctrl('y'))));
+    assert!(app.chat.iter().any(|e| e.text.contains("not reachable")));
+}
+
+#[test]
+fn esc_cancels_the_request_and_a_late_reply_is_ignored() {
+    let (mut app, _) = app_with_scene();
+    typed(&mut app, "grasp the red box");
+    let req = req_of(&app.handle(key(KeyCode::Enter)));
+    let fx = app.handle(key(KeyCode::Esc));
+    assert!(fx.contains(&Effect::Cancel { req }));
+    let fx = app.handle(Event::VlmDone { req, result: Ok((grasp_verdict(), String::new())) });
+    assert!(fx.is_empty());
+    assert!(app.card.is_none());
+}
+
+#[test]
+fn halt_stops_a_motion_and_ctrl_c_twice_quits() {
+    let (mut app, _) = app_with_card(true);
+    app.handle(ctrl('y'));
+    assert!(app.handle(ctrl('x')).contains(&Effect::Halt));
+    assert!(!app.handle(ctrl('c')).contains(&Effect::Quit));
+    assert!(app.handle(ctrl('c')).contains(&Effect::Quit));
+}
+
+/// Random operator sessions: an `Execute` only ever follows the confirm key, for the
+/// card that was on screen, on the current scene, before it expired.
+#[derive(Debug, Clone)]
+enum Op {
+    Type(char),
+    Enter,
+    Esc,
+    Left,
+    Right,
+    Confirm,
+    Halt,
+    Tick(u64),
+    VlmGrasp,
+    VlmOther,
+    Plan(bool),
+    ArmDone,
+}
+
+fn op() -> impl Strategy<Value = Op> {
+    prop_oneof![
+        prop::char::range('a', 'z').prop_map(Op::Type),
+        Just(Op::Enter),
+        Just(Op::Esc),
+        Just(Op::Left),
+        Just(Op::Right),
+        Just(Op::Confirm),
+        Just(Op::Halt),
+        (0u64..40).prop_map(Op::Tick),
+        Just(Op::VlmGrasp),
+        Just(Op::VlmOther),
+        any::<bool>().prop_map(Op::Plan),
+        Just(Op::ArmDone),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
+    #[test]
+    fn no_path_sends_a_pose_without_the_confirm_key(ops in prop::collection::vec(op(), 1..60)) {
+        let (mut app, t0) = app_with_scene();
+        let mut last_req = 0u64;
+        let mut t = t0;
+        for o in ops {
+            let card_before = app.card.clone();
+            let index_before = app.index;
+            let now_before = app.now;
+            let is_confirm = matches!(o, Op::Confirm);
+            let fx = match o {
+                Op::Type(c) => app.handle(key(KeyCode::Char(c))),
+                Op::Enter => app.handle(key(KeyCode::Enter)),
+                Op::Esc => app.handle(key(KeyCode::Esc)),
+                Op::Left => app.handle(key(KeyCode::Left)),
+                Op::Right => app.handle(key(KeyCode::Right)),
+                Op::Confirm => app.handle(ctrl('y')),
+                Op::Halt => app.handle(ctrl('x')),
+                Op::Tick(s) => { t += Duration::from_secs(s); app.handle(Event::Tick(t)) }
+                Op::VlmGrasp => app.handle(Event::VlmDone { req: last_req, result: Ok((grasp_verdict(), String::new())) }),
+                Op::VlmOther => app.handle(Event::VlmDone { req: last_req, result: Err("x".into()) }),
+                Op::Plan(r) => app.handle(Event::PlanDone { req: last_req, result: Ok(planned(r)) }),
+                Op::ArmDone => app.handle(Event::Arm(qwengrasp::tui::app::ArmReport::Done)),
+            };
+            for e in &fx {
+                if let Effect::Ask { req, .. } = e {
+                    last_req = *req;
+                }
+                if let Effect::Execute(c) = e {
+                    prop_assert!(is_confirm, "Execute without the confirm key");
+                    let before = card_before.as_ref().expect("a card was on screen");
+                    prop_assert_eq!(c, before);
+                    prop_assert_eq!(c.scene_index, index_before);
+                    prop_assert!(!c.expired(now_before));
+                    prop_assert!(c.reachable);
+                }
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------- snapshots
+
+/// Fixed timestamps so snapshots do not depend on the clock.
+fn freeze(app: &mut App) {
+    let at = chrono::DateTime::parse_from_rfc3339("2026-12-13T10:00:00+00:00")
+        .unwrap()
+        .with_timezone(&chrono::Local);
+    let at = chrono::Local
+        .from_local_datetime(&chrono::NaiveDate::from_ymd_opt(2026, 12, 13).unwrap().and_hms_opt(10, 0, 0).unwrap())
+        .single()
+        .unwrap_or(at);
+    for e in &mut app.chat {
+        e.at = at;
+    }
+    app.spinner = 0;
+}
+
+use chrono::TimeZone;
+
+fn screen(app: &mut App, w: u16, h: u16) -> Terminal<TestBackend> {
+    freeze(app);
+    let mut t = Terminal::new(TestBackend::new(w, h)).unwrap();
+    t.draw(|f| ui::render(app, f)).unwrap();
+    t
+}
+
+/// The screen as text, the image's half-blocks replaced by '.' (colours are not text).
+fn text(t: &Terminal<TestBackend>) -> String {
+    let buf = t.backend().buffer();
+    let mut s = String::new();
+    for y in 0..buf.area.height {
+        for x in 0..buf.area.width {
+            let sym = buf[(x, y)].symbol();
+            s.push_str(if sym == "▀" { "." } else { sym });
+        }
+        s.push('\n');
+    }
+    s
+}
+
+#[test]
+fn snapshot_empty_session() {
+    let (mut app, _) = app_with_scene();
+    insta::assert_snapshot!(text(&screen(&mut app, 120, 32)));
+}
+
+#[test]
+fn snapshot_streaming_reply() {
+    let (mut app, _) = app_with_scene();
+    typed(&mut app, "grasp the red box");
+    let req = req_of(&app.handle(key(KeyCode::Enter)));
+    app.handle(Event::VlmDelta { req, text: "{\"kind\":\"grasp\",\"target\":\"red".into() });
+    insta::assert_snapshot!(text(&screen(&mut app, 120, 32)));
+}
+
+#[test]
+fn snapshot_grasp_with_confirm_card() {
+    let (mut app, t0) = app_with_card(true);
+    app.now = t0 + Duration::from_secs(3);
+    let t = screen(&mut app, 120, 32);
+    insta::assert_snapshot!(text(&t));
+    // The box and the gripper are drawn over the image in their theme colours.
+    let buf = t.backend().buffer();
+    let has = |c: ratatui::style::Color| {
+        buf.content().iter().any(|cell: &Cell| cell.symbol() == "▀" && (cell.fg == c || cell.bg == c))
+    };
+    assert!(has(app.theme.box_color), "target box not drawn");
+    assert!(has(app.theme.gripper), "gripper not drawn");
+}
+
+#[test]
+fn snapshot_erroneous_verdict() {
+    let (mut app, _) = app_with_scene();
+    typed(&mut app, "give me the banana");
+    let req = req_of(&app.handle(key(KeyCode::Enter)));
+    let v = Verdict {
+        kind: VerdictKind::Erroneous,
+        target: Some("banana".into()),
+        box_px: None,
+        candidates: vec![],
+        reply: "[offline] I cannot find a banana in this scene. I can see the red box, the blue can and the green ball. Please check the request.".into(),
+        note: None,
+    };
+    app.handle(Event::VlmDone { req, result: Ok((v, String::new())) });
+    insta::assert_snapshot!(text(&screen(&mut app, 120, 32)));
+}
+
+#[test]
+fn snapshot_help_overlay() {
+    let (mut app, _) = app_with_scene();
+    app.handle(key(KeyCode::Char('?')));
+    assert!(app.help);
+    insta::assert_snapshot!(text(&screen(&mut app, 120, 32)));
+}
+
+#[test]
+fn snapshot_too_small_window() {
+    let (mut app, _) = app_with_scene();
+    insta::assert_snapshot!(text(&screen(&mut app, 60, 12)));
+}
+
+// ---------------------------------------------------------------- render time
+
+#[test]
+fn a_frame_renders_in_under_16_ms_at_200x60() {
+    let (mut app, t0) = app_with_card(true);
+    for i in 0..200 {
+        app.say(qwengrasp::tui::app::Who::System, format!("line {i}: a fairly long transcript line that wraps around the panel once or twice for good measure"));
+    }
+    app.now = t0;
+    let mut t = Terminal::new(TestBackend::new(200, 60)).unwrap();
+    t.draw(|f| ui::render(&app, f)).unwrap();
+    let n = 50;
+    let start = Instant::now();
+    for _ in 0..n {
+        t.draw(|f| ui::render(&app, f)).unwrap();
+    }
+    let per_frame = start.elapsed() / n;
+    println!("render 200x60: {:.2} ms per frame", per_frame.as_secs_f64() * 1e3);
+    assert!(per_frame < Duration::from_millis(16), "{per_frame:?} per frame");
+}
+
+// ---------------------------------------------------------------- live session
+
+/// A backend that keeps the text of every frame it flushes, for watching a running
+/// session from the test.
+struct Recording {
+    inner: TestBackend,
+    frames: Arc<Mutex<Vec<(Instant, String)>>>,
+}
+
+impl Backend for Recording {
+    type Error = <TestBackend as Backend>::Error;
+    fn draw<'a, I>(&mut self, content: I) -> Result<(), Self::Error>
+    where
+        I: Iterator<Item = (u16, u16, &'a Cell)>,
+    {
+        self.inner.draw(content)
+    }
+    fn hide_cursor(&mut self) -> Result<(), Self::Error> {
+        self.inner.hide_cursor()
+    }
+    fn show_cursor(&mut self) -> Result<(), Self::Error> {
+        self.inner.show_cursor()
+    }
+    fn get_cursor_position(&mut self) -> Result<Position, Self::Error> {
+        self.inner.get_cursor_position()
+    }
+    fn set_cursor_position<P: Into<Position>>(&mut self, p: P) -> Result<(), Self::Error> {
+        self.inner.set_cursor_position(p)
+    }
+    fn clear(&mut self) -> Result<(), Self::Error> {
+        self.inner.clear()
+    }
+    fn clear_region(&mut self, c: ratatui::backend::ClearType) -> Result<(), Self::Error> {
+        self.inner.clear_region(c)
+    }
+    fn size(&self) -> Result<Size, Self::Error> {
+        self.inner.size()
+    }
+    fn window_size(&mut self) -> Result<ratatui::backend::WindowSize, Self::Error> {
+        self.inner.window_size()
+    }
+    fn flush(&mut self) -> Result<(), Self::Error> {
+        let buf = self.inner.buffer();
+        let mut s = String::new();
+        for y in 0..buf.area.height {
+            for x in 0..buf.area.width {
+                s.push_str(buf[(x, y)].symbol());
+            }
+            s.push('\n');
+        }
+        self.frames.lock().unwrap().push((Instant::now(), s));
+        self.inner.flush()
+    }
+}
+
+/// An OpenAI-compatible server that streams `pieces` one every `gap`.
+async fn slow_server(pieces: Vec<String>, gap: Duration) -> String {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = l.local_addr().unwrap();
+    tokio::spawn(async move {
+        let (mut s, _) = l.accept().await.unwrap();
+        // Read the head and the body (by Content-Length).
+        let mut buf = Vec::new();
+        let mut tmp = [0u8; 8192];
+        loop {
+            let n = s.read(&mut tmp).await.unwrap();
+            buf.extend_from_slice(&tmp[..n]);
+            if let Some(i) = buf.windows(4).position(|w| w == b"\r\n\r\n") {
+                let head = String::from_utf8_lossy(&buf[..i]).to_ascii_lowercase();
+                let len: usize = head
+                    .lines()
+                    .find_map(|l| l.strip_prefix("content-length:").map(|v| v.trim().parse().unwrap()))
+                    .unwrap_or(0);
+                while buf.len() < i + 4 + len {
+                    let n = s.read(&mut tmp).await.unwrap();
+                    buf.extend_from_slice(&tmp[..n]);
+                }
+                break;
+            }
+        }
+        s.write_all(b"HTTP/1.1 200 OK\r\nContent-Type: text/event-stream\r\nConnection: close\r\n\r\n")
+            .await
+            .unwrap();
+        for p in pieces {
+            let chunk = serde_json::json!({"choices":[{"index":0,"delta":{"content":p},"finish_reason":null}]});
+            s.write_all(format!("data: {chunk}\n\n").as_bytes()).await.unwrap();
+            s.flush().await.unwrap();
+            tokio::time::sleep(gap).await;
+        }
+        let end = serde_json::json!({"choices":[{"index":0,"delta":{},"finish_reason":"stop"}]});
+        s.write_all(format!("data: {end}\n\ndata: [DONE]\n\n").as_bytes()).await.unwrap();
+        let _ = s.shutdown().await;
+    });
+    format!("http://{addr}/v1")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn keys_echo_and_frames_redraw_while_a_reply_streams() {
+    // Qwen3-VL answers on 0..1000: the red box of synth-table-three.
+    let reply = r#"{"kind":"irrelevant","target":null,"bbox_2d":null,"reply":"I pick up objects for you."}"#;
+    let pieces: Vec<String> = reply
+        .as_bytes()
+        .chunks(12)
+        .map(|c| String::from_utf8(c.to_vec()).unwrap())
+        .collect();
+    let n_pieces = pieces.len();
+    let url = slow_server(pieces, Duration::from_millis(150)).await;
+    let mut config = qwengrasp::config::AppConfig::default();
+    config.vlm.endpoint = Some(url);
+    config.vlm.model = "qwen3-vl-8b-instruct".into();
+    config.vlm.retries = 0;
+    let opts = qwengrasp::tui::run::TuiOptions {
+        scenes_dir: fixtures(),
+        config,
+        prompts: qwengrasp::vlm::prompts::Prompts::load(&qwengrasp::vlm::prompts::default_dir()).unwrap(),
+        transcript: false,
+    };
+    let mut session = qwengrasp::tui::run::Session::new(opts).unwrap();
+    let frames = Arc::new(Mutex::new(Vec::new()));
+    let backend = Recording {
+        inner: TestBackend::new(140, 36),
+        frames: frames.clone(),
+    };
+    let (ktx, mut krx) = tokio::sync::mpsc::unbounded_channel::<std::io::Result<CtEvent>>();
+    let keys = futures_util::stream::poll_fn(move |cx| krx.poll_recv(cx));
+    let task = tokio::spawn(async move {
+        let mut terminal = Terminal::new(backend).unwrap();
+        session.run(&mut terminal, keys).await.unwrap();
+    });
+    let send = |c: KeyCode, m: KeyModifiers| ktx.send(Ok(CtEvent::Key(KeyEvent::new(c, m)))).unwrap();
+    tokio::time::sleep(Duration::from_millis(400)).await; // the scene loads
+    for c in "who are you?".chars() {
+        send(KeyCode::Char(c), KeyModifiers::NONE);
+    }
+    send(KeyCode::Enter, KeyModifiers::NONE);
+    let asked = Instant::now();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    // Typing while the reply streams.
+    for c in "next: grasp".chars() {
+        send(KeyCode::Char(c), KeyModifiers::NONE);
+    }
+    let typed_at = Instant::now();
+    let stream_time = Duration::from_millis(150) * n_pieces as u32;
+    tokio::time::sleep(stream_time + Duration::from_millis(800)).await;
+    send(KeyCode::Char('c'), KeyModifiers::CONTROL);
+    send(KeyCode::Char('c'), KeyModifiers::CONTROL);
+    tokio::time::timeout(Duration::from_secs(5), task).await.unwrap().unwrap();
+
+    let frames = frames.lock().unwrap();
+    let done_at = frames
+        .iter()
+        .find(|(_, s)| s.contains("IRRELEVANT"))
+        .map(|(t, _)| *t)
+        .expect("the verdict was shown");
+    // The typed text was on screen, with the reply still streaming, before it ended.
+    let echoed = frames
+        .iter()
+        .find(|(t, s)| *t >= typed_at && s.contains("next: grasp"))
+        .map(|(t, _)| *t)
+        .expect("typed keys were echoed");
+    assert!(echoed < done_at, "keys echoed only after the reply ended");
+    assert!(
+        echoed.duration_since(typed_at) < Duration::from_millis(200),
+        "echo took {:?}",
+        echoed.duration_since(typed_at)
+    );
+    // Partial text was shown before the whole reply arrived.
+    assert!(
+        frames.iter().any(|(t, s)| *t < done_at && s.contains("\"kind\"")),
+        "no partial text before the end"
+    );
+    let during = frames.iter().filter(|(t, _)| *t > asked && *t < done_at).count();
+    assert!(during >= 5, "only {during} frames while streaming");
+    let last = &frames.last().unwrap().1;
+    assert!(last.contains("I pick up objects for you."), "{last}");
+}
