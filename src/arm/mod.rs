@@ -1,1 +1,190 @@
-//! Arm backends (being written): the simulated arm first.
+//! Arm backends: the simulated arm (`sim`, the default) behind the [`ArmBackend`] trait.
+//!
+//! Frames and units: every pose is `t_<to>_<from>` (`t_base_tcp` maps TCP-frame points
+//! into the arm's base frame), metres and radians. The TCP frame is the grasp frame G of
+//! [`crate::grasp::gripper`]: origin between the pads, z = approach (from the gripper
+//! toward the object), x = closing axis.
+//!
+//! * [`ArmModel`]: the arm description (`models/arms/*.toml`), FK and IK.
+//! * [`plan_grasp`] / [`ArmBackend::check`]: pre-grasp, grasp, lift waypoints and their
+//!   joint solutions, or why not ([`Reach`]).
+//! * [`assumed_t_base_cam`]: a base frame for scenes without a calibration.
+//! * [`SimArm`]: executes a [`MotionPlan`] in simulated time, reporting [`ArmEvent`]s.
+
+pub mod frames;
+pub mod ik;
+pub mod kinematics;
+pub mod model;
+pub mod plan;
+pub mod sim;
+
+use std::fmt;
+use std::str::FromStr;
+
+use nalgebra::{Isometry3, Point3};
+use serde::{Deserialize, Serialize};
+use tokio::sync::mpsc::UnboundedSender;
+use tokio_util::sync::CancellationToken;
+
+pub use frames::{AssumedBaseOffset, assumed_t_base_cam};
+pub use ik::{IkFailure, IkOptions, IkSolution};
+pub use model::{ArmModel, GripperSpec, Joint};
+pub use plan::{MotionPlan, Reach, Unreachable, Waypoint, WaypointOffsets, plan_grasp};
+pub use sim::SimArm;
+
+pub use crate::vlm::BoxFuture;
+
+/// An axis-aligned box in the arm's base frame, metres.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WorkspaceBox {
+    pub x0: f64,
+    pub x1: f64,
+    pub y0: f64,
+    pub y1: f64,
+    pub z0: f64,
+    pub z1: f64,
+}
+
+impl WorkspaceBox {
+    /// A box with `x0 < x1`, `y0 < y1`, `z0 < z1`, all finite.
+    pub fn new(x0: f64, x1: f64, y0: f64, y1: f64, z0: f64, z1: f64) -> Result<Self, String> {
+        for (a, b, k) in [(x0, x1, "x"), (y0, y1, "y"), (z0, z1, "z")] {
+            if !(a.is_finite() && b.is_finite() && a < b) {
+                return Err(format!("{k}0 ({a}) must be below {k}1 ({b})"));
+            }
+        }
+        Ok(WorkspaceBox {
+            x0,
+            x1,
+            y0,
+            y1,
+            z0,
+            z1,
+        })
+    }
+
+    /// True when `p_base` (base frame) is inside, faces included.
+    pub fn contains(&self, p_base: &Point3<f64>) -> bool {
+        (self.x0..=self.x1).contains(&p_base.x)
+            && (self.y0..=self.y1).contains(&p_base.y)
+            && (self.z0..=self.z1).contains(&p_base.z)
+    }
+}
+
+impl FromStr for WorkspaceBox {
+    type Err = String;
+
+    /// `X0,X1,Y0,Y1,Z0,Z1` in metres.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let v: Vec<f64> = s
+            .split(',')
+            .map(|t| {
+                t.trim()
+                    .parse::<f64>()
+                    .map_err(|_| format!("workspace box {s:?}: {:?} is not a number", t.trim()))
+            })
+            .collect::<Result<_, _>>()?;
+        if v.len() != 6 {
+            return Err(format!(
+                "workspace box {s:?}: expected X0,X1,Y0,Y1,Z0,Z1 (6 numbers), got {}",
+                v.len()
+            ));
+        }
+        WorkspaceBox::new(v[0], v[1], v[2], v[3], v[4], v[5])
+            .map_err(|e| format!("workspace box {s:?}: {e}"))
+    }
+}
+
+impl fmt::Display for WorkspaceBox {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{},{},{},{},{},{}",
+            self.x0, self.x1, self.y0, self.y1, self.z0, self.z1
+        )
+    }
+}
+
+/// Simulated or a real arm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ArmMode {
+    Sim,
+    Real,
+}
+
+/// Progress of an execution.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ArmEvent {
+    /// Step `index` (0-based) of `total` has started: `name` ("pre-grasp", "approach",
+    /// "close", "lift") and a human-readable `detail` (joints, TCP position, duration).
+    Step {
+        index: usize,
+        total: usize,
+        name: String,
+        detail: String,
+    },
+    Done,
+    /// Stopped by the halt token; no further steps follow.
+    Halted,
+    Failed(String),
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ArmError {
+    #[error("halted by the operator")]
+    Halted,
+    #[error("invalid plan: {0}")]
+    InvalidPlan(String),
+    #[error("refused: {0}")]
+    Refused(String),
+    #[error("arm failure: {0}")]
+    Failed(String),
+}
+
+/// An arm that can check and execute grasps. `execute` never blocks the caller's event
+/// loop: it is a future, reports progress on `events` and stops at once when `halt`
+/// is cancelled (an [`ArmEvent::Halted`] event, then `Err(ArmError::Halted)`).
+pub trait ArmBackend: Send + Sync {
+    /// "sim", ...
+    fn name(&self) -> &str;
+    fn mode(&self) -> ArmMode;
+    /// Can the grasp `t_base_grasp` (grasp frame G in the base frame) with jaw gap
+    /// `width_m` be executed? `assumed_frame`: the base frame is a guess
+    /// ([`assumed_t_base_cam`]); a real backend refuses such grasps.
+    fn check(&self, t_base_grasp: &Isometry3<f64>, width_m: f64, assumed_frame: bool) -> Reach;
+    /// Executes a plan step by step, reporting each step; `halt` stops it at once (Halted).
+    fn execute<'a>(
+        &'a self,
+        plan: MotionPlan,
+        events: UnboundedSender<ArmEvent>,
+        halt: CancellationToken,
+    ) -> BoxFuture<'a, Result<(), ArmError>>;
+}
+
+/// Settings for the `[arm]` section of a config file (not wired into
+/// [`crate::config::AppConfig`] yet).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ArmSettings {
+    /// A built-in arm name (`models/arms/<name>.toml`) or a path to an arm file.
+    pub model: String,
+    /// `X0,X1,Y0,Y1,Z0,Z1` (metres, base frame); absent = the arm file's box.
+    pub workspace: Option<String>,
+    /// Fraction of the joint velocity limits the simulated arm moves at, (0, 1].
+    pub speed_fraction: f64,
+    pub waypoints: WaypointOffsets,
+    pub assumed_base: AssumedBaseOffset,
+}
+
+impl Default for ArmSettings {
+    fn default() -> Self {
+        ArmSettings {
+            model: "cobotta".into(),
+            workspace: None,
+            speed_fraction: 0.5,
+            waypoints: WaypointOffsets::default(),
+            assumed_base: AssumedBaseOffset::default(),
+        }
+    }
+}

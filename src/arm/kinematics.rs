@@ -1,0 +1,70 @@
+//! Forward kinematics and the geometric Jacobian of an [`ArmModel`].
+
+use nalgebra::{DMatrix, Isometry3, Translation3, UnitQuaternion, Vector3};
+
+use super::ArmModel;
+
+impl ArmModel {
+    /// `t_base_flange` at joint angles `q_rad` (one value per joint; extra values are
+    /// ignored, missing ones read as 0).
+    pub fn fk_flange(&self, q_rad: &[f64]) -> Isometry3<f64> {
+        let mut t = Isometry3::identity();
+        for (i, j) in self.joints.iter().enumerate() {
+            let q = q_rad.get(i).copied().unwrap_or(0.0) + j.offset_rad;
+            t = t
+                * j.t_parent_joint
+                * Isometry3::from_parts(
+                    Translation3::identity(),
+                    UnitQuaternion::from_axis_angle(&j.axis, q),
+                )
+                * j.t_post;
+        }
+        t * self.t_last_flange
+    }
+
+    /// `t_base_tcp` at `q_rad`: the gripper's grasp point, z = approach, x = closing axis.
+    pub fn fk_tcp(&self, q_rad: &[f64]) -> Isometry3<f64> {
+        self.fk_flange(q_rad) * self.gripper.t_flange_tcp
+    }
+
+    /// `t_base_tcp` and the 6 x n geometric Jacobian at the TCP, base frame: rows
+    /// 0-2 linear velocity (m/rad), rows 3-5 angular velocity.
+    pub fn tcp_jacobian(&self, q_rad: &[f64]) -> (Isometry3<f64>, DMatrix<f64>) {
+        let n = self.dof();
+        let mut axes: Vec<(Vector3<f64>, Vector3<f64>)> = Vec::with_capacity(n);
+        let mut t = Isometry3::identity();
+        for (i, j) in self.joints.iter().enumerate() {
+            let q = q_rad.get(i).copied().unwrap_or(0.0) + j.offset_rad;
+            t *= j.t_parent_joint;
+            axes.push((t.rotation * j.axis.into_inner(), t.translation.vector));
+            t = t
+                * Isometry3::from_parts(
+                    Translation3::identity(),
+                    UnitQuaternion::from_axis_angle(&j.axis, q),
+                )
+                * j.t_post;
+        }
+        let tcp = t * self.t_last_flange * self.gripper.t_flange_tcp;
+        let p = tcp.translation.vector;
+        let mut jac = DMatrix::zeros(6, n);
+        for (i, (w, o)) in axes.iter().enumerate() {
+            let v = w.cross(&(p - o));
+            for r in 0..3 {
+                jac[(r, i)] = v[r];
+                jac[(r + 3, i)] = w[r];
+            }
+        }
+        (tcp, jac)
+    }
+}
+
+/// Position and orientation error from `t_current` to `t_target` (base frame): the
+/// translation difference (m) and the rotation vector of `R_target * R_current^T` (rad).
+pub fn pose_error(
+    t_target: &Isometry3<f64>,
+    t_current: &Isometry3<f64>,
+) -> (Vector3<f64>, Vector3<f64>) {
+    let dp = t_target.translation.vector - t_current.translation.vector;
+    let dr = (t_target.rotation * t_current.rotation.inverse()).scaled_axis();
+    (dp, dr)
+}

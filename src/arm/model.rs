@@ -1,0 +1,550 @@
+//! Arm descriptions (`models/arms/<name>.toml`): the joint chain, its limits, the
+//! flange-to-TCP transform of the mounted gripper and a default workspace box.
+//!
+//! Every chain convention of `shared/arm/kinematics.md` section 0 is turned into one
+//! form, a product over the joints of `pre_i * Rot(axis_i, q_i + offset_i) * post_i`,
+//! followed by a fixed last-joint-to-flange transform and the flange-to-TCP transform:
+//!
+//! * `urdf`: `pre = Trans(xyz) * Rz(yaw) * Ry(pitch) * Rx(roll)`, `post = I`.
+//! * `standard_dh` (`dh = [[a, d, alpha, offset], ..]`): `pre = I`, axis z,
+//!   `post = Tz(d) * Tx(a) * Rx(alpha)`.
+//! * `modified_dh` (`mdh = [[a_{i-1}, d_i, alpha_{i-1}(, offset)], ..]`):
+//!   `pre = Rx(alpha) * Tx(a)`, axis z, `post = Tz(d)`.
+//!
+//! The TCP frame: origin at the gripper's grasp point, z = approach axis (out of the
+//! flange toward the object), x = closing axis, y = z x x. It coincides with the grasp
+//! frame G of [`crate::grasp::gripper`] when the arm executes a grasp.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3};
+use serde::Deserialize;
+
+use super::WorkspaceBox;
+
+/// One revolute joint in the `pre * Rot(axis, q + offset) * post` form.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Joint {
+    pub name: String,
+    /// Parent frame to the joint frame (before the rotation).
+    pub t_parent_joint: Isometry3<f64>,
+    /// Rotation axis in the joint frame.
+    pub axis: Unit<Vector3<f64>>,
+    /// Added to q before the rotation (DH theta offsets), radians.
+    pub offset_rad: f64,
+    /// Fixed transform after the rotation (DH d/a/alpha), identity for URDF.
+    pub t_post: Isometry3<f64>,
+    pub lower_rad: f64,
+    pub upper_rad: f64,
+    pub velocity_rad_s: f64,
+}
+
+/// The parallel gripper mounted on the flange.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GripperSpec {
+    pub name: String,
+    pub source: String,
+    /// Largest jaw gap, metres.
+    pub max_opening_m: f64,
+    /// Jaw speed (total gap change), metres per second.
+    pub speed_m_s: f64,
+    /// Flange to TCP (grasp point, z = approach, x = closing axis).
+    pub t_flange_tcp: Isometry3<f64>,
+}
+
+/// A forward-kinematics check value carried by the arm file (verified on load).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CheckValue {
+    pub q: Vec<f64>,
+    /// Flange position, base frame, metres.
+    pub flange_xyz: [f64; 3],
+    /// Flange z axis in the base frame (optional).
+    #[serde(default)]
+    pub flange_z: Option<[f64; 3]>,
+    /// Rows of the base <- flange rotation (optional).
+    #[serde(default)]
+    pub flange_rot: Option<[[f64; 3]; 3]>,
+}
+
+/// A loaded, validated arm.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArmModel {
+    /// Short name ("cobotta", "ur5e").
+    pub name: String,
+    /// Manufacturer model designation.
+    pub model: String,
+    /// Where the numbers come from.
+    pub source: String,
+    /// The file it was read from, if any.
+    pub path: Option<PathBuf>,
+    pub joints: Vec<Joint>,
+    /// Last joint frame to flange (identity unless the description has a fixed flange joint).
+    pub t_last_flange: Isometry3<f64>,
+    pub gripper: GripperSpec,
+    /// Ready pose, radians, within the limits; the first IK seed.
+    pub home_rad: Vec<f64>,
+    /// Default workspace, base frame.
+    pub workspace: WorkspaceBox,
+    pub checks: Vec<CheckValue>,
+}
+
+// ---- file layout -------------------------------------------------------------
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ArmFile {
+    arm: ArmSection,
+    gripper: GripperSection,
+    workspace: WorkspaceSection,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ArmSection {
+    name: String,
+    #[serde(default)]
+    model: String,
+    source: String,
+    convention: String,
+    #[serde(default)]
+    base: String,
+    #[serde(default)]
+    flange: String,
+    home: Vec<f64>,
+    /// `urdf` only.
+    #[serde(default)]
+    joints: Vec<UrdfJoint>,
+    /// `standard_dh` only: `[a, d, alpha, offset]` rows.
+    #[serde(default)]
+    dh: Vec<Vec<f64>>,
+    /// `modified_dh` only: `[a_{i-1}, d_i, alpha_{i-1}]` or with a fourth `offset`.
+    #[serde(default)]
+    mdh: Vec<Vec<f64>>,
+    /// Fixed last-joint-to-flange transform (modified DH: Panda's `d = 0.107`).
+    #[serde(default)]
+    flange_xyz: Option<[f64; 3]>,
+    #[serde(default)]
+    flange_rpy: Option<[f64; 3]>,
+    /// DH forms: per-joint limits.
+    #[serde(default)]
+    lower: Vec<f64>,
+    #[serde(default)]
+    upper: Vec<f64>,
+    #[serde(default)]
+    velocity: Vec<f64>,
+    /// Informational (not used as torque limits).
+    #[serde(default)]
+    effort: Vec<f64>,
+    #[serde(default)]
+    check: Vec<CheckValue>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct UrdfJoint {
+    name: String,
+    #[serde(default)]
+    parent: String,
+    #[serde(default)]
+    child: String,
+    xyz: [f64; 3],
+    #[serde(default)]
+    rpy: [f64; 3],
+    axis: [f64; 3],
+    lower: f64,
+    upper: f64,
+    velocity: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GripperSection {
+    name: String,
+    #[serde(default)]
+    source: String,
+    /// Closing axis, flange frame (becomes TCP x).
+    closing_axis: [f64; 3],
+    /// Approach axis, flange frame (becomes TCP z).
+    approach_axis: [f64; 3],
+    /// TCP origin, flange frame, metres.
+    tcp_xyz: [f64; 3],
+    max_gap: f64,
+    speed_m_s: f64,
+    #[serde(default)]
+    finger_travel: Option<[f64; 2]>,
+    #[serde(default)]
+    force_range_n: Option<[f64; 2]>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WorkspaceSection {
+    /// `[x0, x1, y0, y1, z0, z1]`, base frame, metres.
+    box_m: [f64; 6],
+}
+
+fn rpy(r: [f64; 3]) -> UnitQuaternion<f64> {
+    UnitQuaternion::from_euler_angles(r[0], r[1], r[2])
+}
+
+fn rx(a: f64) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::identity(),
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), a),
+    )
+}
+
+impl ArmModel {
+    /// Reads and validates an arm file; errors name the file and the field.
+    pub fn load(path: &Path) -> anyhow::Result<ArmModel> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| anyhow::anyhow!("cannot read arm file {}: {e}", path.display()))?;
+        let mut m = Self::from_toml_str(&text).map_err(|e| {
+            anyhow::anyhow!(
+                "arm file {}: {}",
+                path.display(),
+                e.to_string()
+                    .split_whitespace()
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            )
+        })?;
+        m.path = Some(path.to_path_buf());
+        Ok(m)
+    }
+
+    /// A built-in arm: `models/arms/<name>.toml` of this crate ("cobotta", "ur5e").
+    pub fn builtin(name: &str) -> anyhow::Result<ArmModel> {
+        anyhow::ensure!(
+            !name.is_empty()
+                && name
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_'),
+            "arm name {name:?}: only letters, digits, '-' and '_'"
+        );
+        Self::load(&Self::builtin_dir().join(format!("{name}.toml")))
+    }
+
+    /// The folder of the built-in arm files.
+    pub fn builtin_dir() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("models")
+            .join("arms")
+    }
+
+    /// Parses and validates an arm description (no file name in the errors).
+    pub fn from_toml_str(text: &str) -> anyhow::Result<ArmModel> {
+        let f: ArmFile = toml::from_str(text)?;
+        Self::from_file(f)
+    }
+
+    fn from_file(f: ArmFile) -> anyhow::Result<ArmModel> {
+        use anyhow::{bail, ensure};
+        let a = &f.arm;
+        let mut joints = Vec::new();
+        let mut t_last_flange = Isometry3::identity();
+        let lim = |i: usize| -> anyhow::Result<(f64, f64, f64)> {
+            let get = |v: &Vec<f64>, k: &str| {
+                v.get(i)
+                    .copied()
+                    .ok_or_else(|| anyhow::anyhow!("arm.{k}: no value for joint {}", i + 1))
+            };
+            Ok((
+                get(&a.lower, "lower")?,
+                get(&a.upper, "upper")?,
+                get(&a.velocity, "velocity")?,
+            ))
+        };
+        match a.convention.as_str() {
+            "urdf" => {
+                ensure!(!a.joints.is_empty(), "arm.joints: empty for convention urdf");
+                ensure!(
+                    a.dh.is_empty() && a.mdh.is_empty(),
+                    "arm.dh / arm.mdh: not allowed with convention urdf"
+                );
+                for (i, j) in a.joints.iter().enumerate() {
+                    let expected_parent = match i {
+                        0 => a.base.as_str(),
+                        _ => a.joints[i - 1].child.as_str(),
+                    };
+                    ensure!(
+                        j.parent.is_empty() || expected_parent.is_empty() || j.parent == expected_parent,
+                        "arm.joints[{i}].parent: {:?} does not continue the chain ({:?})",
+                        j.parent,
+                        expected_parent
+                    );
+                    let axis = Vector3::from(j.axis);
+                    ensure!(
+                        axis.norm() > 1e-9 && axis.iter().all(|v| v.is_finite()),
+                        "arm.joints[{i}].axis: must be a non-zero vector"
+                    );
+                    joints.push(Joint {
+                        name: j.name.clone(),
+                        t_parent_joint: Isometry3::from_parts(
+                            Translation3::from(Vector3::from(j.xyz)),
+                            rpy(j.rpy),
+                        ),
+                        axis: Unit::new_normalize(axis),
+                        offset_rad: 0.0,
+                        t_post: Isometry3::identity(),
+                        lower_rad: j.lower,
+                        upper_rad: j.upper,
+                        velocity_rad_s: j.velocity,
+                    });
+                }
+            }
+            "standard_dh" => {
+                ensure!(
+                    !a.dh.is_empty(),
+                    "arm.dh: empty for convention standard_dh"
+                );
+                for (i, row) in a.dh.iter().enumerate() {
+                    ensure!(
+                        row.len() == 4,
+                        "arm.dh[{i}]: expected [a, d, alpha, offset]"
+                    );
+                    let (lo, hi, v) = lim(i)?;
+                    joints.push(Joint {
+                        name: format!("joint_{}", i + 1),
+                        t_parent_joint: Isometry3::identity(),
+                        axis: Vector3::z_axis(),
+                        offset_rad: row[3],
+                        t_post: Isometry3::translation(0.0, 0.0, row[1])
+                            * Isometry3::translation(row[0], 0.0, 0.0)
+                            * rx(row[2]),
+                        lower_rad: lo,
+                        upper_rad: hi,
+                        velocity_rad_s: v,
+                    });
+                }
+            }
+            "modified_dh" => {
+                ensure!(
+                    !a.mdh.is_empty(),
+                    "arm.mdh: empty for convention modified_dh"
+                );
+                for (i, row) in a.mdh.iter().enumerate() {
+                    ensure!(
+                        row.len() == 3 || row.len() == 4,
+                        "arm.mdh[{i}]: expected [a, d, alpha] or [a, d, alpha, offset]"
+                    );
+                    let (lo, hi, v) = lim(i)?;
+                    joints.push(Joint {
+                        name: format!("joint_{}", i + 1),
+                        t_parent_joint: rx(row[2]) * Isometry3::translation(row[0], 0.0, 0.0),
+                        axis: Vector3::z_axis(),
+                        offset_rad: row.get(3).copied().unwrap_or(0.0),
+                        t_post: Isometry3::translation(0.0, 0.0, row[1]),
+                        lower_rad: lo,
+                        upper_rad: hi,
+                        velocity_rad_s: v,
+                    });
+                }
+            }
+            other => bail!("arm.convention: {other:?} is not urdf, standard_dh or modified_dh"),
+        }
+        if let Some(xyz) = a.flange_xyz {
+            t_last_flange = Isometry3::from_parts(
+                Translation3::from(Vector3::from(xyz)),
+                rpy(a.flange_rpy.unwrap_or([0.0; 3])),
+            );
+        }
+        for (k, v) in [("lower", &a.lower), ("upper", &a.upper), ("velocity", &a.velocity)] {
+            if a.convention != "urdf" {
+                ensure!(
+                    v.len() == joints.len(),
+                    "arm.{k}: {} values for {} joints",
+                    v.len(),
+                    joints.len()
+                );
+            }
+        }
+        for (i, j) in joints.iter().enumerate() {
+            let field = if a.convention == "urdf" {
+                format!("arm.joints[{i}]")
+            } else {
+                format!("arm.lower/upper/velocity[{i}]")
+            };
+            ensure!(
+                j.lower_rad.is_finite() && j.upper_rad.is_finite() && j.lower_rad < j.upper_rad,
+                "{field}: lower ({}) must be below upper ({})",
+                j.lower_rad,
+                j.upper_rad
+            );
+            ensure!(
+                j.velocity_rad_s.is_finite() && j.velocity_rad_s > 0.0,
+                "{field}: velocity must be positive, got {}",
+                j.velocity_rad_s
+            );
+        }
+        ensure!(
+            a.home.len() == joints.len(),
+            "arm.home: {} values for {} joints",
+            a.home.len(),
+            joints.len()
+        );
+        for (i, (q, j)) in a.home.iter().zip(&joints).enumerate() {
+            ensure!(
+                *q >= j.lower_rad && *q <= j.upper_rad,
+                "arm.home[{i}]: {q} outside the limits [{}, {}]",
+                j.lower_rad,
+                j.upper_rad
+            );
+        }
+
+        let g = &f.gripper;
+        let z = Vector3::from(g.approach_axis);
+        let x = Vector3::from(g.closing_axis);
+        ensure!(
+            z.norm() > 1e-9 && x.norm() > 1e-9,
+            "gripper.approach_axis / closing_axis: must be non-zero"
+        );
+        let (z, x) = (z.normalize(), x.normalize());
+        ensure!(
+            z.dot(&x).abs() < 1e-6,
+            "gripper.closing_axis: must be perpendicular to approach_axis"
+        );
+        let y = z.cross(&x);
+        let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
+            Matrix3::from_columns(&[x, y, z]),
+        ));
+        ensure!(
+            g.max_gap.is_finite() && g.max_gap > 0.0,
+            "gripper.max_gap: must be positive, got {}",
+            g.max_gap
+        );
+        ensure!(
+            g.speed_m_s.is_finite() && g.speed_m_s > 0.0,
+            "gripper.speed_m_s: must be positive, got {}",
+            g.speed_m_s
+        );
+        if let Some([lo, hi]) = g.finger_travel {
+            ensure!(
+                ((hi - lo) * 2.0 - g.max_gap).abs() < 1e-9,
+                "gripper.finger_travel: 2 x travel ({}) differs from max_gap ({})",
+                2.0 * (hi - lo),
+                g.max_gap
+            );
+        }
+        if let Some([lo, hi]) = g.force_range_n {
+            ensure!(lo <= hi, "gripper.force_range_n: lower above upper");
+        }
+        let gripper = GripperSpec {
+            name: g.name.clone(),
+            source: g.source.clone(),
+            max_opening_m: g.max_gap,
+            speed_m_s: g.speed_m_s,
+            t_flange_tcp: Isometry3::from_parts(Translation3::from(Vector3::from(g.tcp_xyz)), rot),
+        };
+        let b = f.workspace.box_m;
+        let workspace = WorkspaceBox::new(b[0], b[1], b[2], b[3], b[4], b[5])
+            .map_err(|e| anyhow::anyhow!("workspace.box_m: {e}"))?;
+
+        if a.convention == "urdf"
+            && let Some(last) = a.joints.last()
+        {
+            ensure!(
+                a.flange.is_empty() || last.child.is_empty() || last.child == a.flange,
+                "arm.flange: {:?} is not the last joint's child {:?}",
+                a.flange,
+                last.child
+            );
+        }
+        let _ = &a.effort;
+        let model = ArmModel {
+            name: a.name.clone(),
+            model: a.model.clone(),
+            source: a.source.clone(),
+            path: None,
+            joints,
+            t_last_flange,
+            gripper,
+            home_rad: a.home.clone(),
+            workspace,
+            checks: a.check.clone(),
+        };
+        for (i, c) in model.checks.iter().enumerate() {
+            model
+                .verify_check(c)
+                .map_err(|e| anyhow::anyhow!("arm.check[{i}]: {e}"))?;
+        }
+        Ok(model)
+    }
+
+    /// Compares FK with a check value (1e-5 on positions and rotation entries).
+    pub fn verify_check(&self, c: &CheckValue) -> anyhow::Result<()> {
+        anyhow::ensure!(
+            c.q.len() == self.dof(),
+            "q has {} values for {} joints",
+            c.q.len(),
+            self.dof()
+        );
+        let t = self.fk_flange(&c.q);
+        let p = t.translation.vector;
+        let want = Vector3::from(c.flange_xyz);
+        anyhow::ensure!(
+            (p - want).amax() < 1e-5,
+            "flange at {:?}, expected {:?}",
+            p.as_slice(),
+            c.flange_xyz
+        );
+        let r = t.rotation.to_rotation_matrix().into_inner();
+        if let Some(zw) = c.flange_z {
+            let z = r.column(2).into_owned();
+            anyhow::ensure!(
+                (z - Vector3::from(zw)).amax() < 1e-5,
+                "flange z axis {:?}, expected {zw:?}",
+                z.as_slice()
+            );
+        }
+        if let Some(rows) = c.flange_rot {
+            for (i, row) in rows.iter().enumerate() {
+                for (j, v) in row.iter().enumerate() {
+                    anyhow::ensure!(
+                        (r[(i, j)] - v).abs() < 1e-5,
+                        "flange rotation [{i}][{j}] = {}, expected {v}",
+                        r[(i, j)]
+                    );
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Number of joints.
+    pub fn dof(&self) -> usize {
+        self.joints.len()
+    }
+
+    pub fn lower_rad(&self) -> Vec<f64> {
+        self.joints.iter().map(|j| j.lower_rad).collect()
+    }
+
+    pub fn upper_rad(&self) -> Vec<f64> {
+        self.joints.iter().map(|j| j.upper_rad).collect()
+    }
+
+    /// True when every joint is within its position limits (and `q` has `dof` values).
+    pub fn within_limits(&self, q_rad: &[f64]) -> bool {
+        q_rad.len() == self.dof()
+            && q_rad
+                .iter()
+                .zip(&self.joints)
+                .all(|(q, j)| *q >= j.lower_rad && *q <= j.upper_rad)
+    }
+
+    /// Clamps `q` into the position limits.
+    pub fn clamp(&self, q_rad: &mut [f64]) {
+        for (q, j) in q_rad.iter_mut().zip(&self.joints) {
+            *q = q.clamp(j.lower_rad, j.upper_rad);
+        }
+    }
+
+    /// Replaces the flange-to-TCP offset (the COBOTTA TCP is UNVERIFIED: 0.048 / 0.050 /
+    /// 0.060 m); keeps the TCP orientation.
+    pub fn with_tcp_offset_m(mut self, tcp_xyz_m: Vector3<f64>) -> ArmModel {
+        self.gripper.t_flange_tcp.translation = Translation3::from(tcp_xyz_m);
+        self
+    }
+}
