@@ -76,7 +76,9 @@ impl Default for TuiSettings {
 pub fn state_dir() -> std::path::PathBuf {
     std::env::var_os("XDG_STATE_HOME")
         .map(std::path::PathBuf::from)
-        .or_else(|| std::env::var_os("HOME").map(|h| std::path::PathBuf::from(h).join(".local/state")))
+        .or_else(|| {
+            std::env::var_os("HOME").map(|h| std::path::PathBuf::from(h).join(".local/state"))
+        })
         .unwrap_or_else(std::env::temp_dir)
         .join("qwengrasp")
 }

@@ -289,9 +289,15 @@ fn open_tui(scenes_dir: Option<PathBuf>, a: TuiArgs) -> anyhow::Result<()> {
     if let Some(m) = a.arm_model {
         config.arm.model = m;
     }
-    let prompts = Prompts::load(&config.prompts_dir.clone().unwrap_or_else(prompts::default_dir))?;
-    let scenes_dir = scenes_dir
-        .unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/scenes"));
+    let prompts = Prompts::load(
+        &config
+            .prompts_dir
+            .clone()
+            .unwrap_or_else(prompts::default_dir),
+    )?;
+    let scenes_dir = scenes_dir.unwrap_or_else(|| {
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/scenes")
+    });
     qwengrasp::tui::run::run(qwengrasp::tui::run::TuiOptions {
         scenes_dir,
         config,

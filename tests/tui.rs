@@ -15,7 +15,9 @@ use ratatui::buffer::Cell;
 use ratatui::layout::{Position, Size};
 
 use qwengrasp::scene::{PixelBox, Scene, scene_list};
-use qwengrasp::tui::app::{App, ConfirmCard, Effect, Event, LoadedScene, Overlay, PlannedGrasp, StatusInfo};
+use qwengrasp::tui::app::{
+    App, ConfirmCard, Effect, Event, LoadedScene, Overlay, PlannedGrasp, StatusInfo,
+};
 use qwengrasp::tui::keymap::Keymap;
 use qwengrasp::tui::theme::{Theme, default_dir};
 use qwengrasp::tui::ui;
@@ -74,8 +76,18 @@ fn grasp_verdict() -> Verdict {
     Verdict {
         kind: VerdictKind::Grasp,
         target: Some("red box".into()),
-        box_px: Some(PixelBox { x1: 375, y1: 202, x2: 446, y2: 294 }),
-        candidates: vec![PixelBox { x1: 375, y1: 202, x2: 446, y2: 294 }],
+        box_px: Some(PixelBox {
+            x1: 375,
+            y1: 202,
+            x2: 446,
+            y2: 294,
+        }),
+        candidates: vec![PixelBox {
+            x1: 375,
+            y1: 202,
+            x2: 446,
+            y2: 294,
+        }],
         reply: "[offline] Grasping the red box.".into(),
         note: None,
     }
@@ -88,9 +100,18 @@ fn planned(reachable: bool) -> PlannedGrasp {
         score: 0.81,
         assumed_frame: false,
         reachable,
-        reach_text: if reachable { "reachable".into() } else { "IK failed for grasp".into() },
+        reach_text: if reachable {
+            "reachable".into()
+        } else {
+            "IK failed for grasp".into()
+        },
         overlay: Overlay {
-            target_box: Some(PixelBox { x1: 375, y1: 202, x2: 446, y2: 294 }),
+            target_box: Some(PixelBox {
+                x1: 375,
+                y1: 202,
+                x2: 446,
+                y2: 294,
+            }),
             gripper_segments_px: vec![[(380.0, 240.0), (440.0, 240.0)]],
         },
         plan_json: serde_json::json!({}),
@@ -112,9 +133,15 @@ fn app_with_card(reachable: bool) -> (App, Instant) {
     typed(&mut app, "grasp the red box");
     let fx = app.handle(key(KeyCode::Enter));
     let req = req_of(&fx);
-    let fx = app.handle(Event::VlmDone { req, result: Ok((grasp_verdict(), String::new())) });
+    let fx = app.handle(Event::VlmDone {
+        req,
+        result: Ok((grasp_verdict(), String::new())),
+    });
     assert!(fx.iter().any(|e| matches!(e, Effect::Plan { .. })));
-    app.handle(Event::PlanDone { req, result: Ok(planned(reachable)) });
+    app.handle(Event::PlanDone {
+        req,
+        result: Ok(planned(reachable)),
+    });
     assert!(app.card.is_some());
     (app, t0)
 }
@@ -131,7 +158,11 @@ fn enter_on_an_empty_line_sends_nothing() {
     assert!(app.handle(key(KeyCode::Enter)).is_empty());
     typed(&mut app, "   ");
     assert!(app.handle(key(KeyCode::Enter)).is_empty());
-    assert!(app.chat.iter().all(|e| e.text.trim().is_empty() || e.text.contains("Transcript")));
+    assert!(
+        app.chat
+            .iter()
+            .all(|e| e.text.trim().is_empty() || e.text.contains("Transcript"))
+    );
 }
 
 #[test]
@@ -150,7 +181,11 @@ fn the_confirm_key_sends_the_card_on_screen_once() {
     assert!(app.card.is_none());
     // A second press sends nothing.
     assert!(!executes(&app.handle(ctrl('y'))));
-    assert!(app.chat.iter().any(|e| e.text.contains("Confirmed with Ctrl+Y")));
+    assert!(
+        app.chat
+            .iter()
+            .any(|e| e.text.contains("Confirmed with Ctrl+Y"))
+    );
 }
 
 #[test]
@@ -173,7 +208,11 @@ fn a_scene_change_voids_the_card() {
     assert!(fx.contains(&Effect::LoadScene(2)));
     assert!(app.card.is_none());
     assert!(!executes(&app.handle(ctrl('y'))));
-    assert!(app.chat.iter().any(|e| e.text.contains("voided (scene changed)")));
+    assert!(
+        app.chat
+            .iter()
+            .any(|e| e.text.contains("voided (scene changed)"))
+    );
 }
 
 #[test]
@@ -202,7 +241,10 @@ fn esc_cancels_the_request_and_a_late_reply_is_ignored() {
     let req = req_of(&app.handle(key(KeyCode::Enter)));
     let fx = app.handle(key(KeyCode::Esc));
     assert!(fx.contains(&Effect::Cancel { req }));
-    let fx = app.handle(Event::VlmDone { req, result: Ok((grasp_verdict(), String::new())) });
+    let fx = app.handle(Event::VlmDone {
+        req,
+        result: Ok((grasp_verdict(), String::new())),
+    });
     assert!(fx.is_empty());
     assert!(app.card.is_none());
 }
@@ -302,7 +344,12 @@ fn freeze(app: &mut App) {
         .unwrap()
         .with_timezone(&chrono::Local);
     let at = chrono::Local
-        .from_local_datetime(&chrono::NaiveDate::from_ymd_opt(2026, 12, 13).unwrap().and_hms_opt(10, 0, 0).unwrap())
+        .from_local_datetime(
+            &chrono::NaiveDate::from_ymd_opt(2026, 12, 13)
+                .unwrap()
+                .and_hms_opt(10, 0, 0)
+                .unwrap(),
+        )
         .single()
         .unwrap_or(at);
     for e in &mut app.chat {
@@ -345,7 +392,10 @@ fn snapshot_streaming_reply() {
     let (mut app, _) = app_with_scene();
     typed(&mut app, "grasp the red box");
     let req = req_of(&app.handle(key(KeyCode::Enter)));
-    app.handle(Event::VlmDelta { req, text: "{\"kind\":\"grasp\",\"target\":\"red".into() });
+    app.handle(Event::VlmDelta {
+        req,
+        text: "{\"kind\":\"grasp\",\"target\":\"red".into(),
+    });
     insta::assert_snapshot!(text(&screen(&mut app, 120, 32)));
 }
 
@@ -358,7 +408,9 @@ fn snapshot_grasp_with_confirm_card() {
     // The box and the gripper are drawn over the image in their theme colours.
     let buf = t.backend().buffer();
     let has = |c: ratatui::style::Color| {
-        buf.content().iter().any(|cell: &Cell| cell.symbol() == "▀" && (cell.fg == c || cell.bg == c))
+        buf.content()
+            .iter()
+            .any(|cell: &Cell| cell.symbol() == "▀" && (cell.fg == c || cell.bg == c))
     };
     assert!(has(app.theme.box_color), "target box not drawn");
     assert!(has(app.theme.gripper), "gripper not drawn");
@@ -377,7 +429,10 @@ fn snapshot_erroneous_verdict() {
         reply: "[offline] I cannot find a banana in this scene. I can see the red box, the blue can and the green ball. Please check the request.".into(),
         note: None,
     };
-    app.handle(Event::VlmDone { req, result: Ok((v, String::new())) });
+    app.handle(Event::VlmDone {
+        req,
+        result: Ok((v, String::new())),
+    });
     insta::assert_snapshot!(text(&screen(&mut app, 120, 32)));
 }
 
@@ -412,8 +467,14 @@ fn a_frame_renders_in_under_16_ms_at_200x60() {
         t.draw(|f| ui::render(&app, f)).unwrap();
     }
     let per_frame = start.elapsed() / n;
-    println!("render 200x60: {:.2} ms per frame", per_frame.as_secs_f64() * 1e3);
-    assert!(per_frame < Duration::from_millis(16), "{per_frame:?} per frame");
+    println!(
+        "render 200x60: {:.2} ms per frame",
+        per_frame.as_secs_f64() * 1e3
+    );
+    assert!(
+        per_frame < Duration::from_millis(16),
+        "{per_frame:?} per frame"
+    );
 }
 
 // ---------------------------------------------------------------- live session
@@ -488,7 +549,10 @@ async fn slow_server(pieces: Vec<String>, gap: Duration) -> String {
                 let head = String::from_utf8_lossy(&buf[..i]).to_ascii_lowercase();
                 let len: usize = head
                     .lines()
-                    .find_map(|l| l.strip_prefix("content-length:").map(|v| v.trim().parse().unwrap()))
+                    .find_map(|l| {
+                        l.strip_prefix("content-length:")
+                            .map(|v| v.trim().parse().unwrap())
+                    })
                     .unwrap_or(0);
                 while buf.len() < i + 4 + len {
                     let n = s.read(&mut tmp).await.unwrap();
@@ -497,17 +561,23 @@ async fn slow_server(pieces: Vec<String>, gap: Duration) -> String {
                 break;
             }
         }
-        s.write_all(b"HTTP/1.1 200 OK\r\nContent-Type: text/event-stream\r\nConnection: close\r\n\r\n")
-            .await
-            .unwrap();
+        s.write_all(
+            b"HTTP/1.1 200 OK\r\nContent-Type: text/event-stream\r\nConnection: close\r\n\r\n",
+        )
+        .await
+        .unwrap();
         for p in pieces {
             let chunk = serde_json::json!({"choices":[{"index":0,"delta":{"content":p},"finish_reason":null}]});
-            s.write_all(format!("data: {chunk}\n\n").as_bytes()).await.unwrap();
+            s.write_all(format!("data: {chunk}\n\n").as_bytes())
+                .await
+                .unwrap();
             s.flush().await.unwrap();
             tokio::time::sleep(gap).await;
         }
         let end = serde_json::json!({"choices":[{"index":0,"delta":{},"finish_reason":"stop"}]});
-        s.write_all(format!("data: {end}\n\ndata: [DONE]\n\n").as_bytes()).await.unwrap();
+        s.write_all(format!("data: {end}\n\ndata: [DONE]\n\n").as_bytes())
+            .await
+            .unwrap();
         let _ = s.shutdown().await;
     });
     format!("http://{addr}/v1")
@@ -531,7 +601,8 @@ async fn keys_echo_and_frames_redraw_while_a_reply_streams() {
     let opts = qwengrasp::tui::run::TuiOptions {
         scenes_dir: fixtures(),
         config,
-        prompts: qwengrasp::vlm::prompts::Prompts::load(&qwengrasp::vlm::prompts::default_dir()).unwrap(),
+        prompts: qwengrasp::vlm::prompts::Prompts::load(&qwengrasp::vlm::prompts::default_dir())
+            .unwrap(),
         transcript: false,
     };
     let mut session = qwengrasp::tui::run::Session::new(opts).unwrap();
@@ -546,7 +617,8 @@ async fn keys_echo_and_frames_redraw_while_a_reply_streams() {
         let mut terminal = Terminal::new(backend).unwrap();
         session.run(&mut terminal, keys).await.unwrap();
     });
-    let send = |c: KeyCode, m: KeyModifiers| ktx.send(Ok(CtEvent::Key(KeyEvent::new(c, m)))).unwrap();
+    let send =
+        |c: KeyCode, m: KeyModifiers| ktx.send(Ok(CtEvent::Key(KeyEvent::new(c, m)))).unwrap();
     tokio::time::sleep(Duration::from_millis(400)).await; // the scene loads
     for c in "who are you?".chars() {
         send(KeyCode::Char(c), KeyModifiers::NONE);
@@ -563,7 +635,10 @@ async fn keys_echo_and_frames_redraw_while_a_reply_streams() {
     tokio::time::sleep(stream_time + Duration::from_millis(800)).await;
     send(KeyCode::Char('c'), KeyModifiers::CONTROL);
     send(KeyCode::Char('c'), KeyModifiers::CONTROL);
-    tokio::time::timeout(Duration::from_secs(5), task).await.unwrap().unwrap();
+    tokio::time::timeout(Duration::from_secs(5), task)
+        .await
+        .unwrap()
+        .unwrap();
 
     let frames = frames.lock().unwrap();
     let done_at = frames
@@ -585,10 +660,15 @@ async fn keys_echo_and_frames_redraw_while_a_reply_streams() {
     );
     // Partial text was shown before the whole reply arrived.
     assert!(
-        frames.iter().any(|(t, s)| *t < done_at && s.contains("\"kind\"")),
+        frames
+            .iter()
+            .any(|(t, s)| *t < done_at && s.contains("\"kind\"")),
         "no partial text before the end"
     );
-    let during = frames.iter().filter(|(t, _)| *t > asked && *t < done_at).count();
+    let during = frames
+        .iter()
+        .filter(|(t, _)| *t > asked && *t < done_at)
+        .count();
     assert!(during >= 5, "only {during} frames while streaming");
     let last = &frames.last().unwrap().1;
     assert!(last.contains("I pick up objects for you."), "{last}");

@@ -63,7 +63,9 @@ impl ArmModel {
     pub fn reach_bound_m(&self) -> f64 {
         self.joints
             .iter()
-            .map(|j| j.t_parent_joint.translation.vector.norm() + j.t_post.translation.vector.norm())
+            .map(|j| {
+                j.t_parent_joint.translation.vector.norm() + j.t_post.translation.vector.norm()
+            })
             .sum::<f64>()
             + self.t_last_flange.translation.vector.norm()
             + self.gripper.t_flange_tcp.translation.vector.norm()

@@ -180,7 +180,7 @@ pub struct ArmSettings {
 impl Default for ArmSettings {
     fn default() -> Self {
         ArmSettings {
-            model: "cobotta".into(),
+            model: "ur5e".into(),
             workspace: None,
             speed_fraction: 0.5,
             waypoints: WaypointOffsets::default(),

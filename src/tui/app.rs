@@ -106,7 +106,10 @@ pub enum Event {
     Tick(Instant),
     SceneLoaded(Result<LoadedScene, (usize, String)>),
     /// A piece of streamed model text for request `req`.
-    VlmDelta { req: u64, text: String },
+    VlmDelta {
+        req: u64,
+        text: String,
+    },
     /// The verdict for request `req` (or why there is none).
     VlmDone {
         req: u64,
@@ -126,7 +129,12 @@ pub enum Event {
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum ArmReport {
-    Step { index: usize, total: usize, name: String, detail: String },
+    Step {
+        index: usize,
+        total: usize,
+        name: String,
+        detail: String,
+    },
     Done,
     Halted,
     Failed(String),
@@ -137,10 +145,19 @@ pub enum ArmReport {
 pub enum Effect {
     LoadScene(usize),
     /// Ask the model (or the offline grounder) about `instruction` on the current scene.
-    Ask { req: u64, instruction: String },
-    Cancel { req: u64 },
+    Ask {
+        req: u64,
+        instruction: String,
+    },
+    Cancel {
+        req: u64,
+    },
     /// Plan a grasp for a grasp verdict's box.
-    Plan { req: u64, target: String, bbox: PixelBox },
+    Plan {
+        req: u64,
+        target: String,
+        bbox: PixelBox,
+    },
     /// Send the confirmed plan to the arm. Only [`App::confirm`] emits this.
     Execute(ConfirmCard),
     Halt,
@@ -207,7 +224,13 @@ pub struct App {
 const QUIT_WINDOW: Duration = Duration::from_millis(1500);
 
 impl App {
-    pub fn new(scenes: Vec<PathBuf>, keymap: Keymap, theme: Theme, status: StatusInfo, now: Instant) -> App {
+    pub fn new(
+        scenes: Vec<PathBuf>,
+        keymap: Keymap,
+        theme: Theme,
+        status: StatusInfo,
+        now: Instant,
+    ) -> App {
         let mut input = TextArea::default();
         input.set_placeholder_text("Type an instruction (\"give me the blue mug\") or /help");
         App {
@@ -242,7 +265,10 @@ impl App {
     /// The first effects: load the first scene.
     pub fn start(&mut self) -> Vec<Effect> {
         if self.scenes.is_empty() {
-            self.say(Who::System, "No scenes found: start with `qwengrasp SCENES_DIR`.");
+            self.say(
+                Who::System,
+                "No scenes found: start with `qwengrasp SCENES_DIR`.",
+            );
             return Vec::new();
         }
         vec![Effect::LoadScene(0)]
@@ -285,7 +311,8 @@ impl App {
             Event::Tick(now) => self.tick(now),
             Event::Key(k) => self.key(k),
             Event::Paste(s) => {
-                self.input.insert_str(s.replace("\r\n", "\n").replace('\r', "\n"));
+                self.input
+                    .insert_str(s.replace("\r\n", "\n").replace('\r', "\n"));
                 Vec::new()
             }
             Event::SceneLoaded(r) => self.scene_loaded(r),
@@ -321,7 +348,10 @@ impl App {
         {
             let id = c.id;
             self.card = None;
-            self.say(Who::System, "The confirm card expired; nothing was sent. Ask again to re-plan.");
+            self.say(
+                Who::System,
+                "The confirm card expired; nothing was sent. Ask again to re-plan.",
+            );
             fx.push(self.log("card_expired", json!({ "card": id })));
         }
         if let Some(t) = self.quit_armed
@@ -357,7 +387,14 @@ impl App {
         self.quit_armed = None;
         if self.help {
             // Any key closes the help.
-            if matches!(k.code, KeyCode::Esc | KeyCode::F(1) | KeyCode::Char('?') | KeyCode::Enter | KeyCode::Char('q')) {
+            if matches!(
+                k.code,
+                KeyCode::Esc
+                    | KeyCode::F(1)
+                    | KeyCode::Char('?')
+                    | KeyCode::Enter
+                    | KeyCode::Char('q')
+            ) {
                 self.help = false;
             }
             return Vec::new();
@@ -410,7 +447,8 @@ impl App {
 
     fn set_input(&mut self, s: &str) {
         self.input = TextArea::new(s.split('\n').map(str::to_string).collect());
-        self.input.set_placeholder_text("Type an instruction (\"give me the blue mug\") or /help");
+        self.input
+            .set_placeholder_text("Type an instruction (\"give me the blue mug\") or /help");
         self.input.move_cursor(tui_textarea::CursorMove::End);
     }
 
@@ -472,8 +510,14 @@ impl App {
         let mut fx = Vec::new();
         // A new instruction voids the card on screen.
         if let Some(c) = self.card.take() {
-            self.say(Who::System, "The previous confirm card was voided by the new instruction.");
-            fx.push(self.log("card_voided", json!({ "card": c.id, "why": "new instruction" })));
+            self.say(
+                Who::System,
+                "The previous confirm card was voided by the new instruction.",
+            );
+            fx.push(self.log(
+                "card_voided",
+                json!({ "card": c.id, "why": "new instruction" }),
+            ));
         }
         self.overlay = Overlay::default();
         let req = self.id();
@@ -491,9 +535,15 @@ impl App {
             badge: None,
             streaming: true,
         });
-        self.phase = Phase::Asking { req, since: self.now };
+        self.phase = Phase::Asking {
+            req,
+            since: self.now,
+        };
         fx.push(self.log("turn", json!({ "req": req, "instruction": text })));
-        fx.push(Effect::Ask { req, instruction: text });
+        fx.push(Effect::Ask {
+            req,
+            instruction: text,
+        });
         fx
     }
 
@@ -528,14 +578,17 @@ impl App {
                     .filter(|n| (1..=self.scenes.len()).contains(n))
                     .map(|n| n - 1)
                     .or_else(|| {
-                        self.scenes.iter().position(|p| {
-                            p.file_name().and_then(|n| n.to_str()) == Some(arg)
-                        })
+                        self.scenes
+                            .iter()
+                            .position(|p| p.file_name().and_then(|n| n.to_str()) == Some(arg))
                     });
                 match target {
                     Some(i) => self.go_to_scene(i),
                     None => {
-                        self.say(Who::System, format!("No scene '{arg}' (1..{}).", self.scenes.len()));
+                        self.say(
+                            Who::System,
+                            format!("No scene '{arg}' (1..{}).", self.scenes.len()),
+                        );
                         Vec::new()
                     }
                 }
@@ -554,14 +607,21 @@ impl App {
                         self.say(Who::System, format!("Theme: {arg}"));
                     }
                     None => {
-                        let names: Vec<&str> = self.themes.iter().map(|t| t.name.as_str()).collect();
-                        self.say(Who::System, format!("No theme '{arg}'; themes: {}", names.join(", ")));
+                        let names: Vec<&str> =
+                            self.themes.iter().map(|t| t.name.as_str()).collect();
+                        self.say(
+                            Who::System,
+                            format!("No theme '{arg}'; themes: {}", names.join(", ")),
+                        );
                     }
                 }
                 Vec::new()
             }
             other => {
-                self.say(Who::System, format!("Unknown command /{other}; /help lists them."));
+                self.say(
+                    Who::System,
+                    format!("Unknown command /{other}; /help lists them."),
+                );
                 Vec::new()
             }
         }
@@ -570,7 +630,10 @@ impl App {
     fn void_card(&mut self, why: &str) -> Vec<Effect> {
         match self.card.take() {
             Some(c) => {
-                self.say(Who::System, format!("Confirm card voided ({why}); nothing was sent."));
+                self.say(
+                    Who::System,
+                    format!("Confirm card voided ({why}); nothing was sent."),
+                );
                 vec![self.log("card_voided", json!({ "card": c.id, "why": why }))]
             }
             None => Vec::new(),
@@ -588,7 +651,10 @@ impl App {
                     e.text.push_str(" [cancelled]");
                 }
                 self.say(Who::System, "Cancelled.");
-                vec![Effect::Cancel { req }, self.log("cancel", json!({ "req": req }))]
+                vec![
+                    Effect::Cancel { req },
+                    self.log("cancel", json!({ "req": req })),
+                ]
             }
             _ => {
                 let fx = self.void_card("Esc");
@@ -660,17 +726,17 @@ impl App {
                     e.text = v.reply.clone();
                     e.badge = Some(v.kind);
                 }
-                fx.push(self.log(
-                    "verdict",
-                    json!({ "req": req, "verdict": v, "raw": raw }),
-                ));
+                fx.push(self.log("verdict", json!({ "req": req, "verdict": v, "raw": raw })));
                 match (v.kind, v.box_px) {
                     (VerdictKind::Grasp, Some(b)) => {
                         self.overlay = Overlay {
                             target_box: Some(b),
                             gripper_segments_px: Vec::new(),
                         };
-                        self.phase = Phase::Planning { req, since: self.now };
+                        self.phase = Phase::Planning {
+                            req,
+                            since: self.now,
+                        };
                         self.pending_target = v.target.clone();
                         fx.push(Effect::Plan {
                             req,
@@ -706,11 +772,20 @@ impl App {
         match result {
             Ok(p) => {
                 self.overlay = p.overlay.clone();
-                let Some(scene_name) = self.scene.as_ref().map(|s| s.scene.name().to_string()) else {
+                let Some(scene_name) = self.scene.as_ref().map(|s| s.scene.name().to_string())
+                else {
                     return Vec::new();
                 };
-                let box_px = self.overlay.target_box.unwrap_or(PixelBox { x1: 0, y1: 0, x2: 1, y2: 1 });
-                let target = self.pending_target.take().unwrap_or_else(|| "target".into());
+                let box_px = self.overlay.target_box.unwrap_or(PixelBox {
+                    x1: 0,
+                    y1: 0,
+                    x2: 1,
+                    y2: 1,
+                });
+                let target = self
+                    .pending_target
+                    .take()
+                    .unwrap_or_else(|| "target".into());
                 let id = self.id();
                 let card = ConfirmCard {
                     id,
@@ -747,7 +822,10 @@ impl App {
                         ),
                     );
                 } else {
-                    self.say(Who::System, format!("Grasp planned but not reachable: {}", p.reach_text));
+                    self.say(
+                        Who::System,
+                        format!("Grasp planned but not reachable: {}", p.reach_text),
+                    );
                 }
                 self.card = Some(card);
                 vec![log]
@@ -819,7 +897,12 @@ impl App {
 
     fn arm_report(&mut self, r: ArmReport) -> Vec<Effect> {
         let text = match &r {
-            ArmReport::Step { index, total, name, detail } => {
+            ArmReport::Step {
+                index,
+                total,
+                name,
+                detail,
+            } => {
                 format!("step {index}/{total} {name}: {detail}")
             }
             ArmReport::Done => "done: the grasp was executed.".into(),
@@ -843,8 +926,15 @@ impl App {
                 Who::System => "_system_",
                 Who::Arm => "**arm**",
             };
-            let badge = e.badge.map(|b| format!(" `{}`", b.as_str().to_uppercase())).unwrap_or_default();
-            s += &format!("- {} {who}{badge}: {}\n", e.at.format("%H:%M:%S"), e.text.replace('\n', "  \n  "));
+            let badge = e
+                .badge
+                .map(|b| format!(" `{}`", b.as_str().to_uppercase()))
+                .unwrap_or_default();
+            s += &format!(
+                "- {} {who}{badge}: {}\n",
+                e.at.format("%H:%M:%S"),
+                e.text.replace('\n', "  \n  ")
+            );
         }
         s
     }

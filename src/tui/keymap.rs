@@ -24,7 +24,10 @@ impl KeyBinding {
     /// Parses `ctrl+y`, `alt+enter`, `f2`, `ctrl+shift+g`.
     pub fn parse(s: &str) -> Result<KeyBinding, String> {
         let mut mods = KeyModifiers::NONE;
-        let parts: Vec<String> = s.split('+').map(|p| p.trim().to_ascii_lowercase()).collect();
+        let parts: Vec<String> = s
+            .split('+')
+            .map(|p| p.trim().to_ascii_lowercase())
+            .collect();
         let (key, rest) = parts.split_last().ok_or("empty key")?;
         for m in rest {
             mods |= match m.as_str() {
@@ -62,15 +65,23 @@ impl KeyBinding {
     /// printable key without Ctrl or Alt.
     pub fn check_safe_for_motion(&self) -> Result<(), String> {
         if self.code == KeyCode::Enter {
-            return Err(format!("{self} cannot confirm a motion: Enter sends instructions"));
+            return Err(format!(
+                "{self} cannot confirm a motion: Enter sends instructions"
+            ));
         }
-        let chord = self.mods.intersects(KeyModifiers::CONTROL | KeyModifiers::ALT);
+        let chord = self
+            .mods
+            .intersects(KeyModifiers::CONTROL | KeyModifiers::ALT);
         let printable = matches!(self.code, KeyCode::Char(_));
         if printable && !chord {
-            return Err(format!("{self} is a printable key; use Ctrl or Alt with it"));
+            return Err(format!(
+                "{self} is a printable key; use Ctrl or Alt with it"
+            ));
         }
         if !chord && !matches!(self.code, KeyCode::F(_)) {
-            return Err(format!("{self} is too easy to hit; use a Ctrl/Alt chord or a function key"));
+            return Err(format!(
+                "{self} is too easy to hit; use a Ctrl/Alt chord or a function key"
+            ));
         }
         Ok(())
     }
@@ -136,11 +147,23 @@ impl Keymap {
             ("Enter".into(), "send the instruction".into()),
             ("Alt+Enter, Ctrl+J".into(), "new line in the input".into()),
             ("Up / Down".into(), "input history".into()),
-            ("Left / Right".into(), "previous / next scene (input empty)".into()),
-            ("Alt+Left / Alt+Right".into(), "previous / next scene (always)".into()),
+            (
+                "Left / Right".into(),
+                "previous / next scene (input empty)".into(),
+            ),
+            (
+                "Alt+Left / Alt+Right".into(),
+                "previous / next scene (always)".into(),
+            ),
             ("PgUp / PgDn".into(), "scroll the transcript".into()),
-            ("Esc".into(), "cancel the request in flight, or void the confirm card".into()),
-            (self.confirm.to_string(), "CONFIRM: send the plan on the card to the arm".into()),
+            (
+                "Esc".into(),
+                "cancel the request in flight, or void the confirm card".into(),
+            ),
+            (
+                self.confirm.to_string(),
+                "CONFIRM: send the plan on the card to the arm".into(),
+            ),
             (self.halt.to_string(), "HALT the motion in progress".into()),
             ("? or F1".into(), "this help (input empty)".into()),
             ("Ctrl+C twice".into(), "quit".into()),

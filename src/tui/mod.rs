@@ -3,6 +3,6 @@
 
 pub mod app;
 pub mod keymap;
-pub mod theme;
 pub mod run;
+pub mod theme;
 pub mod ui;

@@ -61,6 +61,8 @@ struct Runtime {
     pending: HashMap<u64, (CancellationToken, String)>,
     arm: Arc<SimArm>,
     arm_settings: ArmSettings,
+    /// The gripper the planner plans for: the arm's (so plans fit its opening).
+    gripper: Arc<GripperProfile>,
     halt: Option<CancellationToken>,
     log: Option<std::sync::mpsc::Sender<Value>>,
 }
@@ -87,6 +89,7 @@ impl Session {
             .filter_map(|n| Theme::load(&themes_dir, n).ok())
             .collect();
         let arm = build_arm(&opts.config.arm)?;
+        let gripper = planner_gripper(&opts.config.arm)?;
         let settings = opts.config.vlm.clone();
         let status = StatusInfo {
             vlm: vlm_label(&settings),
@@ -105,7 +108,10 @@ impl Session {
             None
         };
         if let Some((path, _)) = &log {
-            app.say(super::app::Who::System, format!("Transcript: {}", path.display()));
+            app.say(
+                super::app::Who::System,
+                format!("Transcript: {}", path.display()),
+            );
         }
         let prompts = Arc::new(opts.prompts);
         let runtime = Runtime {
@@ -120,6 +126,7 @@ impl Session {
             pending: HashMap::new(),
             arm: Arc::new(arm),
             arm_settings: opts.config.arm.clone(),
+            gripper: Arc::new(gripper),
             halt: None,
             log: log.map(|(_, s)| s),
         };
@@ -183,7 +190,13 @@ pub fn run(opts: TuiOptions) -> anyhow::Result<()> {
         let _guard = rt.enter();
         Session::new(opts)?
     };
+    // ratatui's hook restores the terminal on a panic; paste mode is ours to undo.
     let mut terminal = ratatui::init();
+    let restore = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let _ = crossterm::execute!(std::io::stdout(), DisableBracketedPaste);
+        restore(info);
+    }));
     let _ = crossterm::execute!(std::io::stdout(), EnableBracketedPaste);
     let result = rt.block_on(session.run(&mut terminal, EventStream::new()));
     let _ = crossterm::execute!(std::io::stdout(), DisableBracketedPaste);
@@ -218,17 +231,39 @@ fn build_arm(s: &ArmSettings) -> anyhow::Result<SimArm> {
         .with_speed_fraction(s.speed_fraction)
         .with_waypoints(s.waypoints);
     if let Some(w) = &s.workspace {
-        let w: WorkspaceBox = w.parse().map_err(|e| anyhow::anyhow!("arm.workspace: {e}"))?;
+        let w: WorkspaceBox = w
+            .parse()
+            .map_err(|e| anyhow::anyhow!("arm.workspace: {e}"))?;
         arm = arm.with_workspace(w);
     }
     Ok(arm)
+}
+
+/// The gripper profile for the arm: `models/grippers/<arm>.toml` when the repository
+/// has one (the COBOTTA's 30 mm gripper), else the default 80 mm parallel jaw.
+fn planner_gripper(s: &ArmSettings) -> anyhow::Result<GripperProfile> {
+    let name = std::path::Path::new(&s.model)
+        .file_stem()
+        .and_then(|n| n.to_str())
+        .unwrap_or("");
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("models/grippers")
+        .join(format!("{name}.toml"));
+    if p.is_file() {
+        GripperProfile::load(&p)
+    } else {
+        Ok(GripperProfile::default_parallel())
+    }
 }
 
 /// The JSONL transcript: a writer thread, so the loop never waits on the disk.
 fn start_transcript() -> Option<(PathBuf, std::sync::mpsc::Sender<Value>)> {
     let dir = state_dir().join("transcripts");
     std::fs::create_dir_all(&dir).ok()?;
-    let path = dir.join(format!("{}.jsonl", chrono::Local::now().format("%Y%m%d-%H%M%S")));
+    let path = dir.join(format!(
+        "{}.jsonl",
+        chrono::Local::now().format("%Y%m%d-%H%M%S")
+    ));
     let mut file = std::fs::File::create(&path).ok()?;
     let (tx, rx) = std::sync::mpsc::channel::<Value>();
     std::thread::spawn(move || {
@@ -250,10 +285,10 @@ impl Runtime {
                 self.conversation = None;
                 self.offline_previous = None;
             }
-            Event::ConversationReady(c) => {
-                if self.scene.as_ref().is_some_and(|s| s.name() == c.scene) {
-                    self.conversation = Some((**c).clone());
-                }
+            Event::ConversationReady(c)
+                if self.scene.as_ref().is_some_and(|s| s.name() == c.scene) =>
+            {
+                self.conversation = Some((**c).clone());
             }
             Event::VlmDone { req, result } => {
                 if let Some((_, instruction)) = self.pending.remove(req)
@@ -282,8 +317,14 @@ impl Runtime {
                         tok.cancel();
                     }
                 }
-                Effect::Plan { req, target: _, bbox } => self.plan(req, bbox),
-                Effect::Execute(card) => self.execute(card.t_base_grasp, card.width_m, card.assumed_frame),
+                Effect::Plan {
+                    req,
+                    target: _,
+                    bbox,
+                } => self.plan(req, bbox),
+                Effect::Execute(card) => {
+                    self.execute(card.t_base_grasp, card.width_m, card.assumed_frame)
+                }
                 Effect::Halt => {
                     if let Some(h) = &self.halt {
                         h.cancel();
@@ -300,7 +341,10 @@ impl Runtime {
                         self.settings.model = name;
                         self.conversation = None;
                         app.status.vlm = vlm_label(&self.settings);
-                        app.say(super::app::Who::System, format!("Model: {}", app.status.vlm));
+                        app.say(
+                            super::app::Who::System,
+                            format!("Model: {}", app.status.vlm),
+                        );
                     }
                 }
                 Effect::Log(v) => {
@@ -312,7 +356,10 @@ impl Runtime {
                     let tx = self.tx.clone();
                     tokio::task::spawn_blocking(move || {
                         let dir = state_dir().join("sessions");
-                        let path = dir.join(format!("{}.md", chrono::Local::now().format("%Y%m%d-%H%M%S")));
+                        let path = dir.join(format!(
+                            "{}.md",
+                            chrono::Local::now().format("%Y%m%d-%H%M%S")
+                        ));
                         let r = std::fs::create_dir_all(&dir)
                             .and_then(|_| std::fs::write(&path, md))
                             .map(|_| path)
@@ -331,16 +378,14 @@ impl Runtime {
         };
         let tx = self.tx.clone();
         tokio::task::spawn_blocking(move || {
-            let r = Scene::load(&path)
-                .map_err(|e| e.to_string())
-                .and_then(|s| {
-                    let color = s.load_color().map_err(|e| e.to_string())?;
-                    Ok(LoadedScene {
-                        index,
-                        scene: Arc::new(s),
-                        color: Arc::new(color),
-                    })
-                });
+            let r = Scene::load(&path).map_err(|e| e.to_string()).and_then(|s| {
+                let color = s.load_color().map_err(|e| e.to_string())?;
+                Ok(LoadedScene {
+                    index,
+                    scene: Arc::new(s),
+                    color: Arc::new(color),
+                })
+            });
             let _ = tx.send(Event::SceneLoaded(r.map_err(|e| (index, e))));
         });
     }
@@ -357,7 +402,10 @@ impl Runtime {
             let prev = self.offline_previous.clone();
             tokio::task::spawn_blocking(move || {
                 let v = g.ground(&scene, &instruction, prev.as_ref());
-                let _ = tx.send(Event::VlmDone { req, result: Ok((v, String::new())) });
+                let _ = tx.send(Event::VlmDone {
+                    req,
+                    result: Ok((v, String::new())),
+                });
             });
             return;
         }
@@ -365,7 +413,10 @@ impl Runtime {
         let generation = match crate::ask::generation_for(&settings) {
             Ok(g) => g,
             Err(e) => {
-                let _ = tx.send(Event::VlmDone { req, result: Err(e.to_string()) });
+                let _ = tx.send(Event::VlmDone {
+                    req,
+                    result: Err(e.to_string()),
+                });
                 return;
             }
         };
@@ -391,17 +442,24 @@ impl Runtime {
                     match made {
                         Ok(sent) => Conversation::new(scene.name(), Arc::new(sent), generation),
                         Err(e) => {
-                            let _ = tx.send(Event::VlmDone { req, result: Err(e) });
+                            let _ = tx.send(Event::VlmDone {
+                                req,
+                                result: Err(e),
+                            });
                             return;
                         }
                     }
                 }
             };
-            let request = conv.request(&prompts, &settings.model, settings.max_tokens, &instruction);
+            let request =
+                conv.request(&prompts, &settings.model, settings.max_tokens, &instruction);
             let backend = match HttpBackend::new(&settings) {
                 Ok(b) => b,
                 Err(e) => {
-                    let _ = tx.send(Event::VlmDone { req, result: Err(e.to_string()) });
+                    let _ = tx.send(Event::VlmDone {
+                        req,
+                        result: Err(e.to_string()),
+                    });
                     return;
                 }
             };
@@ -432,8 +490,9 @@ impl Runtime {
         let tx = self.tx.clone();
         let arm = self.arm.clone();
         let offset = self.arm_settings.assumed_base;
+        let gripper = (*self.gripper).clone();
         tokio::task::spawn_blocking(move || {
-            let r = plan_for_card(&scene, bbox, &*arm, &offset);
+            let r = plan_for_card(&scene, bbox, &*arm, &gripper, &offset);
             let _ = tx.send(Event::PlanDone { req, result: r });
         });
     }
@@ -458,7 +517,12 @@ impl Runtime {
             let forward = tokio::spawn(async move {
                 while let Some(ev) = erx.recv().await {
                     let r = match ev {
-                        ArmEvent::Step { index, total, name, detail } => ArmReport::Step {
+                        ArmEvent::Step {
+                            index,
+                            total,
+                            name,
+                            detail,
+                        } => ArmReport::Step {
                             index: index + 1,
                             total,
                             name,
@@ -488,10 +552,14 @@ pub fn plan_for_card(
     scene: &Scene,
     bbox: PixelBox,
     arm: &dyn ArmBackend,
+    gripper: &GripperProfile,
     offset: &crate::arm::frames::AssumedBaseOffset,
 ) -> Result<PlannedGrasp, String> {
     let t0 = Instant::now();
-    let pipeline = Pipeline::geometric(PlannerConfig::default());
+    let pipeline = Pipeline::geometric(PlannerConfig {
+        gripper: gripper.clone(),
+        ..PlannerConfig::default()
+    });
     let outcome = pipeline.plan(scene, bbox);
     let json = plan_json(
         &outcome,
@@ -522,7 +590,12 @@ pub fn plan_for_card(
     }
     let overlay = Overlay {
         target_box: Some(bbox),
-        gripper_segments_px: gripper_outline_px(scene, &pipeline.config.gripper, &g.t_cam_grasp, g.width_m),
+        gripper_segments_px: gripper_outline_px(
+            scene,
+            &pipeline.config.gripper,
+            &g.t_cam_grasp,
+            g.width_m,
+        ),
     };
     Ok(PlannedGrasp {
         t_base_grasp,

@@ -75,11 +75,13 @@ impl Theme {
                 Self::list(dir).join(", ")
             )
         })?;
-        let f: ThemeFile = toml::from_str(&text)
-            .map_err(|e| anyhow::anyhow!("theme {}: {}", path.display(), one_line(&e.to_string())))?;
+        let f: ThemeFile = toml::from_str(&text).map_err(|e| {
+            anyhow::anyhow!("theme {}: {}", path.display(), one_line(&e.to_string()))
+        })?;
         let c = |field: &str, v: &str| {
-            Color::from_str(v)
-                .map_err(|_| anyhow::anyhow!("theme {}: {field} = {v:?} is not a colour", path.display()))
+            Color::from_str(v).map_err(|_| {
+                anyhow::anyhow!("theme {}: {field} = {v:?} is not a colour", path.display())
+            })
         };
         Ok(Theme {
             name: f.name,

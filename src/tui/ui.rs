@@ -71,7 +71,10 @@ fn render_scene_bar(app: &App, f: &mut Frame, area: Rect) {
     let n = app.scenes.len();
     let mut spans = vec![Span::styled(
         format!(" scene {}/{} ", if n == 0 { 0 } else { app.index + 1 }, n),
-        Style::default().fg(Color::Black).bg(t.accent).add_modifier(Modifier::BOLD),
+        Style::default()
+            .fg(Color::Black)
+            .bg(t.accent)
+            .add_modifier(Modifier::BOLD),
     )];
     match &app.scene {
         Some(s) => {
@@ -79,15 +82,27 @@ fn render_scene_bar(app: &App, f: &mut Frame, area: Rect) {
                 format!(" {} ", s.scene.name()),
                 Style::default().fg(t.fg).add_modifier(Modifier::BOLD),
             ));
-            let labels: Vec<&str> = s.scene.meta.objects.iter().map(|o| o.label.as_str()).collect();
+            let labels: Vec<&str> = s
+                .scene
+                .meta
+                .objects
+                .iter()
+                .map(|o| o.label.as_str())
+                .collect();
             let objs = if labels.is_empty() {
                 "no labelled objects".to_string()
             } else {
                 labels.join(", ")
             };
-            spans.push(Span::styled(format!(" · {objs}"), Style::default().fg(t.muted)));
+            spans.push(Span::styled(
+                format!(" · {objs}"),
+                Style::default().fg(t.muted),
+            ));
             if s.scene.t_base_cam.is_none() {
-                spans.push(Span::styled("  (no camera_to_base)", Style::default().fg(t.muted)));
+                spans.push(Span::styled(
+                    "  (no camera_to_base)",
+                    Style::default().fg(t.muted),
+                ));
             }
         }
         None => spans.push(Span::styled(
@@ -110,7 +125,10 @@ fn badge(kind: VerdictKind, t: &Theme) -> Span<'static> {
     };
     Span::styled(
         format!(" {} ", kind.as_str().to_uppercase()),
-        Style::default().fg(Color::Black).bg(c).add_modifier(Modifier::BOLD),
+        Style::default()
+            .fg(Color::Black)
+            .bg(c)
+            .add_modifier(Modifier::BOLD),
     )
 }
 
@@ -126,8 +144,14 @@ fn chat_lines(app: &App, width: usize) -> Vec<Line<'static>> {
             Who::Arm => ("arm", t.arm),
         };
         let mut head = vec![
-            Span::styled(format!("{} ", e.at.format("%H:%M:%S")), Style::default().fg(t.muted)),
-            Span::styled(format!("{who:<4} "), Style::default().fg(color).add_modifier(Modifier::BOLD)),
+            Span::styled(
+                format!("{} ", e.at.format("%H:%M:%S")),
+                Style::default().fg(t.muted),
+            ),
+            Span::styled(
+                format!("{who:<4} "),
+                Style::default().fg(color).add_modifier(Modifier::BOLD),
+            ),
         ];
         if let Some(b) = e.badge {
             head.push(badge(b, t));
@@ -149,7 +173,10 @@ fn chat_lines(app: &App, width: usize) -> Vec<Line<'static>> {
                 l.push(Span::styled(piece, style));
                 out.push(Line::from(l));
             } else {
-                out.push(Line::from(vec![Span::raw(" ".repeat(indent)), Span::styled(piece, style)]));
+                out.push(Line::from(vec![
+                    Span::raw(" ".repeat(indent)),
+                    Span::styled(piece, style),
+                ]));
             }
         }
     }
@@ -177,7 +204,8 @@ pub fn wrap(text: &str, first: usize, rest: usize) -> Vec<String> {
             while w.width() > limit {
                 let mut head = String::new();
                 for ch in w.chars() {
-                    if (head.clone() + &ch.to_string()).width() > limit.saturating_sub(cur.width()) {
+                    if (head.clone() + &ch.to_string()).width() > limit.saturating_sub(cur.width())
+                    {
                         break;
                     }
                     head.push(ch);
@@ -200,7 +228,10 @@ pub fn wrap(text: &str, first: usize, rest: usize) -> Vec<String> {
 fn render_chat(app: &App, f: &mut Frame, area: Rect) {
     let t = &app.theme;
     let title = if app.scroll_up > 0 {
-        format!(" transcript (scrolled up {}; PgDn to follow) ", app.scroll_up)
+        format!(
+            " transcript (scrolled up {}; PgDn to follow) ",
+            app.scroll_up
+        )
     } else {
         " transcript ".to_string()
     };
@@ -220,8 +251,14 @@ fn render_chat(app: &App, f: &mut Frame, area: Rect) {
     if app.chat.is_empty() {
         f.render_widget(
             Paragraph::new(vec![
-                Line::from(Span::styled("Type what to pick up, e.g. \"give me the blue mug\",", Style::default().fg(t.muted))),
-                Line::from(Span::styled("or ask \"what can you do?\". ? shows the keys.", Style::default().fg(t.muted))),
+                Line::from(Span::styled(
+                    "Type what to pick up, e.g. \"give me the blue mug\",",
+                    Style::default().fg(t.muted),
+                )),
+                Line::from(Span::styled(
+                    "or ask \"what can you do?\". ? shows the keys.",
+                    Style::default().fg(t.muted),
+                )),
             ]),
             inner,
         );
@@ -268,21 +305,39 @@ fn render_card(app: &App, c: &ConfirmCard, f: &mut Frame, area: Rect) {
     let (r, pi, y) = c.t_base_grasp.rotation.euler_angles();
     let left = c.expires.saturating_duration_since(app.now).as_secs();
     let reach = if c.reachable {
-        Span::styled(format!("reach: {}", c.reach_text), Style::default().fg(t.grasp))
+        Span::styled(
+            format!("reach: {}", c.reach_text),
+            Style::default().fg(t.grasp),
+        )
     } else {
-        Span::styled(format!("NOT reachable: {}", c.reach_text), Style::default().fg(t.error))
+        Span::styled(
+            format!("NOT reachable: {}", c.reach_text),
+            Style::default().fg(t.error),
+        )
     };
     let frame = if c.assumed_frame {
-        Span::styled("frame: ASSUMED (from the table plane)", Style::default().fg(t.warning))
+        Span::styled(
+            "frame: ASSUMED (from the table plane)",
+            Style::default().fg(t.warning),
+        )
     } else {
-        Span::styled("frame: calibrated (camera_to_base)", Style::default().fg(t.muted))
+        Span::styled(
+            "frame: calibrated (camera_to_base)",
+            Style::default().fg(t.muted),
+        )
     };
     let lines = vec![
         Line::from(vec![
             Span::styled("target ", Style::default().fg(t.muted)),
-            Span::styled(c.target.clone(), Style::default().add_modifier(Modifier::BOLD)),
             Span::styled(
-                format!("  box [{}, {}, {}, {}]", c.box_px.x1, c.box_px.y1, c.box_px.x2, c.box_px.y2),
+                c.target.clone(),
+                Style::default().add_modifier(Modifier::BOLD),
+            ),
+            Span::styled(
+                format!(
+                    "  box [{}, {}, {}, {}]",
+                    c.box_px.x1, c.box_px.y1, c.box_px.x2, c.box_px.y2
+                ),
                 Style::default().fg(t.muted),
             ),
         ]),
@@ -306,7 +361,10 @@ fn render_card(app: &App, c: &ConfirmCard, f: &mut Frame, area: Rect) {
         Line::from(vec![
             Span::styled(
                 format!(" {} ", app.keymap.confirm),
-                Style::default().fg(Color::Black).bg(t.grasp).add_modifier(Modifier::BOLD),
+                Style::default()
+                    .fg(Color::Black)
+                    .bg(t.grasp)
+                    .add_modifier(Modifier::BOLD),
             ),
             Span::raw(" send to arm  "),
             Span::styled(" Esc ", Style::default().fg(Color::Black).bg(t.muted)),
@@ -316,10 +374,18 @@ fn render_card(app: &App, c: &ConfirmCard, f: &mut Frame, area: Rect) {
     let block = Block::default()
         .borders(Borders::ALL)
         .border_style(Style::default().fg(t.grasp))
-        .title(Span::styled(" CONFIRM GRASP ", Style::default().fg(t.grasp).add_modifier(Modifier::BOLD)))
+        .title(Span::styled(
+            " CONFIRM GRASP ",
+            Style::default().fg(t.grasp).add_modifier(Modifier::BOLD),
+        ))
         .style(Style::default().bg(t.card_bg));
     f.render_widget(Clear, area);
-    f.render_widget(Paragraph::new(lines).block(block).wrap(Wrap { trim: false }), area);
+    f.render_widget(
+        Paragraph::new(lines)
+            .block(block)
+            .wrap(Wrap { trim: false }),
+        area,
+    );
 }
 
 fn render_status(app: &App, f: &mut Frame, area: Rect) {
@@ -331,10 +397,16 @@ fn render_status(app: &App, f: &mut Frame, area: Rect) {
             None => "ready".into(),
         },
         Phase::Asking { since, .. } => {
-            format!("{spin} asking {:.1}s", app.now.saturating_duration_since(*since).as_secs_f64())
+            format!(
+                "{spin} asking {:.1}s",
+                app.now.saturating_duration_since(*since).as_secs_f64()
+            )
         }
         Phase::Planning { since, .. } => {
-            format!("{spin} planning {:.1}s", app.now.saturating_duration_since(*since).as_secs_f64())
+            format!(
+                "{spin} planning {:.1}s",
+                app.now.saturating_duration_since(*since).as_secs_f64()
+            )
         }
         Phase::Moving { since } => format!(
             "{spin} MOVING {:.1}s ({} halts)",
@@ -353,7 +425,11 @@ fn render_status(app: &App, f: &mut Frame, area: Rect) {
         Span::raw(format!(
             "{} {}",
             app.status.arm,
-            if app.status.arm_connected { "connected" } else { "disconnected" }
+            if app.status.arm_connected {
+                "connected"
+            } else {
+                "disconnected"
+            }
         )),
         sep.clone(),
         Span::styled("viewer ", Style::default().fg(t.muted)),
@@ -379,7 +455,10 @@ fn render_help(app: &App, f: &mut Frame, area: Rect) {
         .into_iter()
         .map(|(k, what)| {
             Line::from(vec![
-                Span::styled(format!(" {k:<22}"), Style::default().fg(t.accent).add_modifier(Modifier::BOLD)),
+                Span::styled(
+                    format!(" {k:<22}"),
+                    Style::default().fg(t.accent).add_modifier(Modifier::BOLD),
+                ),
                 Span::raw(what),
             ])
         })
@@ -451,7 +530,12 @@ impl Widget for SceneView<'_> {
         };
         if let Some(b) = self.overlay.target_box {
             let c = rgb(self.box_color);
-            let (x1, y1, x2, y2) = (b.x1 as f64, b.y1 as f64, b.x2 as f64 - 1.0, b.y2 as f64 - 1.0);
+            let (x1, y1, x2, y2) = (
+                b.x1 as f64,
+                b.y1 as f64,
+                b.x2 as f64 - 1.0,
+                b.y2 as f64 - 1.0,
+            );
             line((x1, y1), (x2, y1), c);
             line((x2, y1), (x2, y2), c);
             line((x2, y2), (x1, y2), c);
