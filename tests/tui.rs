@@ -49,6 +49,7 @@ fn status() -> StatusInfo {
         arm: "SIM cobotta".into(),
         arm_connected: true,
         viewer: "off".into(),
+        image: "half-blocks".into(),
     }
 }
 
@@ -448,6 +449,26 @@ fn snapshot_help_overlay() {
 fn snapshot_too_small_window() {
     let (mut app, _) = app_with_scene();
     insta::assert_snapshot!(text(&screen(&mut app, 60, 12)));
+}
+
+#[test]
+fn kitty_and_sixel_terminals_get_the_image_as_graphics() {
+    use ratatui_image::picker::ProtocolType;
+    for (proto, marker) in [
+        (ProtocolType::Kitty, "\x1b_G"),
+        (ProtocolType::Sixel, "\x1bP"),
+    ] {
+        let (mut app, t0) = app_with_card(true);
+        app.now = t0;
+        let mut gfx = ui::Graphics::with_protocol(proto, (8, 16));
+        let mut t = Terminal::new(TestBackend::new(120, 32)).unwrap();
+        t.draw(|f| ui::render_with(&app, f, &mut gfx)).unwrap();
+        let buf = t.backend().buffer();
+        let found = buf.content().iter().any(|c| c.symbol().contains(marker));
+        assert!(found, "{proto:?}: no graphics escape in the buffer");
+        // No half-blocks drawn in that case.
+        assert!(!buf.content().iter().any(|c| c.symbol() == "▀"));
+    }
 }
 
 // ---------------------------------------------------------------- render time

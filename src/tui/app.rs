@@ -187,6 +187,8 @@ pub struct StatusInfo {
     pub arm: String,
     pub arm_connected: bool,
     pub viewer: String,
+    /// How the scene image is drawn: half-blocks, kitty, sixel, iterm2.
+    pub image: String,
 }
 
 pub struct App {

@@ -71,6 +71,8 @@ struct Runtime {
 /// the channel the runtime's tasks report on.
 pub struct Session {
     pub app: App,
+    /// Terminal graphics for the scene image (none: half-blocks).
+    pub graphics: super::ui::Graphics,
     runtime: Runtime,
     rx: UnboundedReceiver<Event>,
 }
@@ -96,6 +98,7 @@ impl Session {
             arm: format!("SIM {}", arm.model().name),
             arm_connected: true,
             viewer: "off".into(),
+            image: "half-blocks".into(),
         };
         let mut app = App::new(scenes.clone(), keymap, theme, status, Instant::now());
         app.themes = themes;
@@ -130,7 +133,12 @@ impl Session {
             halt: None,
             log: log.map(|(_, s)| s),
         };
-        Ok(Session { app, runtime, rx })
+        Ok(Session {
+            app,
+            graphics: super::ui::Graphics::default(),
+            runtime,
+            rx,
+        })
     }
 
     /// Runs the event loop on `terminal` with key events from `keys` until the operator
@@ -148,7 +156,8 @@ impl Session {
         let fx = self.app.start();
         self.runtime.perform(&mut self.app, fx);
         loop {
-            terminal.draw(|f| super::ui::render(&self.app, f))?;
+            let (app, gfx) = (&self.app, &mut self.graphics);
+            terminal.draw(|f| super::ui::render_with(app, f, gfx))?;
             let ev = tokio::select! {
                 ct = keys.next() => match ct {
                     Some(Ok(CtEvent::Key(k))) if k.kind != KeyEventKind::Release => Some(Event::Key(k)),
@@ -198,6 +207,8 @@ pub fn run(opts: TuiOptions) -> anyhow::Result<()> {
         restore(info);
     }));
     let _ = crossterm::execute!(std::io::stdout(), EnableBracketedPaste);
+    session.graphics = super::ui::Graphics::detect();
+    session.app.status.image = session.graphics.name().to_string();
     let result = rt.block_on(session.run(&mut terminal, EventStream::new()));
     let _ = crossterm::execute!(std::io::stdout(), DisableBracketedPaste);
     ratatui::restore();

@@ -18,7 +18,66 @@ pub const MIN_ROWS: u16 = 20;
 
 const SPINNER: [&str; 10] = ["⠋", "⠙", "⠹", "⠸", "⠼", "⠴", "⠦", "⠧", "⠇", "⠏"];
 
+/// Terminal graphics (kitty, sixel, iTerm2) when the terminal has them; half-blocks
+/// otherwise. The encoded image is the one piece of render state: it is rebuilt only
+/// when the scene or its overlay changes.
+#[derive(Default)]
+pub struct Graphics {
+    pub picker: Option<ratatui_image::picker::Picker>,
+    protocol: Option<(usize, Overlay, ratatui_image::protocol::StatefulProtocol)>,
+}
+
+impl Graphics {
+    /// Asks the terminal which graphics protocol it speaks (call after entering the
+    /// alternate screen, before reading events). Half-blocks need nothing from here.
+    pub fn detect() -> Graphics {
+        // A terminal that does not answer costs this long at start-up.
+        let options = ratatui_image::picker::cap_parser::QueryStdioOptions {
+            timeout_ms: 200,
+            ..Default::default()
+        };
+        let picker = ratatui_image::picker::Picker::from_query_stdio_with_options(options)
+            .ok()
+            .filter(|p| p.protocol_type() != ratatui_image::picker::ProtocolType::Halfblocks);
+        Graphics {
+            picker,
+            protocol: None,
+        }
+    }
+
+    /// Graphics with a given protocol and cell size (tests, or a terminal known ahead).
+    pub fn with_protocol(
+        protocol: ratatui_image::picker::ProtocolType,
+        cell_px: (u16, u16),
+    ) -> Graphics {
+        let mut p = ratatui_image::picker::Picker::from_fontsize(ratatui_image::FontSize {
+            width: cell_px.0,
+            height: cell_px.1,
+        });
+        p.set_protocol_type(protocol);
+        Graphics {
+            picker: Some(p),
+            protocol: None,
+        }
+    }
+
+    pub fn name(&self) -> &'static str {
+        use ratatui_image::picker::ProtocolType::*;
+        match self.picker.as_ref().map(|p| p.protocol_type()) {
+            Some(Kitty) => "kitty",
+            Some(Sixel) => "sixel",
+            Some(Iterm2) => "iterm2",
+            _ => "half-blocks",
+        }
+    }
+}
+
 pub fn render(app: &App, f: &mut Frame) {
+    render_with(app, f, &mut Graphics::default());
+}
+
+/// Renders `app`; `gfx` only caches the encoded scene image.
+pub fn render_with(app: &App, f: &mut Frame, gfx: &mut Graphics) {
     let area = f.area();
     let t = &app.theme;
     let base = Style::default().fg(t.fg).bg(t.bg);
@@ -52,7 +111,7 @@ pub fn render(app: &App, f: &mut Frame) {
         .constraints([Constraint::Percentage(55), Constraint::Percentage(45)])
         .split(rows[1]);
     render_chat(app, f, cols[0]);
-    render_scene_panel(app, f, cols[1]);
+    render_scene_panel(app, f, cols[1], gfx);
     let input_block = Block::default()
         .borders(Borders::ALL)
         .border_style(Style::default().fg(t.border))
@@ -267,7 +326,7 @@ fn render_chat(app: &App, f: &mut Frame, area: Rect) {
     }
 }
 
-fn render_scene_panel(app: &App, f: &mut Frame, area: Rect) {
+fn render_scene_panel(app: &App, f: &mut Frame, area: Rect, gfx: &mut Graphics) {
     let t = &app.theme;
     let block = Block::default()
         .borders(Borders::ALL)
@@ -285,7 +344,17 @@ fn render_scene_panel(app: &App, f: &mut Frame, area: Rect) {
         }
         None => (inner, None),
     };
-    if let Some(s) = &app.scene {
+    if let (Some(s), Some(picker)) = (&app.scene, &gfx.picker) {
+        let stale = !matches!(&gfx.protocol, Some((i, o, _)) if *i == s.index && *o == app.overlay);
+        if stale {
+            let img = with_overlay(&s.color, &app.overlay, t);
+            let proto = picker.new_resize_protocol(image::DynamicImage::ImageRgb8(img));
+            gfx.protocol = Some((s.index, app.overlay.clone(), proto));
+        }
+        if let Some((_, _, proto)) = &mut gfx.protocol {
+            f.render_stateful_widget(ratatui_image::StatefulImage::default(), img_area, proto);
+        }
+    } else if let Some(s) = &app.scene {
         SceneView {
             image: &s.color,
             overlay: &app.overlay,
@@ -434,6 +503,9 @@ fn render_status(app: &App, f: &mut Frame, area: Rect) {
         sep.clone(),
         Span::styled("viewer ", Style::default().fg(t.muted)),
         Span::raw(app.status.viewer.clone()),
+        sep.clone(),
+        Span::styled("image ", Style::default().fg(t.muted)),
+        Span::raw(app.status.image.clone()),
         sep,
         Span::styled("? help", Style::default().fg(t.muted)),
     ]);
@@ -557,4 +629,44 @@ impl Widget for SceneView<'_> {
             }
         }
     }
+}
+
+/// The scene image with the target box and the gripper drawn in (for graphics protocols).
+fn with_overlay(img: &image::RgbImage, o: &Overlay, t: &Theme) -> image::RgbImage {
+    let mut out = img.clone();
+    let (w, h) = out.dimensions();
+    let rgb = |c: Color| match c {
+        Color::Rgb(r, g, b) => image::Rgb([r, g, b]),
+        _ => image::Rgb([255, 215, 0]),
+    };
+    let mut line = |a: (f64, f64), b: (f64, f64), c: image::Rgb<u8>| {
+        let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
+        for i in 0..=n {
+            let s = i as f64 / n as f64;
+            let (x, y) = (a.0 + (b.0 - a.0) * s, a.1 + (b.1 - a.1) * s);
+            for (dx, dy) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)] {
+                let (px, py) = (x + dx, y + dy);
+                if px >= 0.0 && py >= 0.0 && (px as u32) < w && (py as u32) < h {
+                    out.put_pixel(px as u32, py as u32, c);
+                }
+            }
+        }
+    };
+    if let Some(b) = o.target_box {
+        let c = rgb(t.box_color);
+        let (x1, y1, x2, y2) = (
+            b.x1 as f64,
+            b.y1 as f64,
+            b.x2 as f64 - 2.0,
+            b.y2 as f64 - 2.0,
+        );
+        line((x1, y1), (x2, y1), c);
+        line((x2, y1), (x2, y2), c);
+        line((x2, y2), (x1, y2), c);
+        line((x1, y2), (x1, y1), c);
+    }
+    for seg in &o.gripper_segments_px {
+        line(seg[0], seg[1], rgb(t.gripper));
+    }
+    out
 }
