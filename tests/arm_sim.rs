@@ -110,8 +110,14 @@ fn ur5e_fk_matches_kinematics_md_2_5() {
     // UR base frame (DH), then ROS base_link = base turned pi about z (tool0 positions).
     let cases: [([f64; 6], [f64; 3]); 3] = [
         ([0.0; 6], [-0.8172, -0.2329, 0.0628]),
-        ([0.0, -FRAC_PI_2, 0.0, -FRAC_PI_2, 0.0, 0.0], [0.0, -0.2329, 1.0794]),
-        ([0.3, -1.2, 1.0, -0.8, 0.5, 0.7], [-0.55391, -0.40237, 0.622847]),
+        (
+            [0.0, -FRAC_PI_2, 0.0, -FRAC_PI_2, 0.0, 0.0],
+            [0.0, -0.2329, 1.0794],
+        ),
+        (
+            [0.3, -1.2, 1.0, -0.8, 0.5, 0.7],
+            [-0.55391, -0.40237, 0.622847],
+        ),
     ];
     let t_baselink_base = Isometry3::from_parts(
         Translation3::identity(),
@@ -129,9 +135,19 @@ fn ur5e_fk_matches_kinematics_md_2_5() {
         );
     }
     let r0 = m.fk_flange(&[0.0; 6]).rotation.to_rotation_matrix();
-    assert_vec(r0.matrix().column(2).into_owned(), [0.0, -1.0, 0.0], 1e-9, "z at q=0");
+    assert_vec(
+        r0.matrix().column(2).into_owned(),
+        [0.0, -1.0, 0.0],
+        1e-9,
+        "z at q=0",
+    );
     let r0_ros = (t_baselink_base.rotation * m.fk_flange(&[0.0; 6]).rotation).to_rotation_matrix();
-    assert_vec(r0_ros.matrix().column(2).into_owned(), [0.0, 1.0, 0.0], 1e-9, "ROS z");
+    assert_vec(
+        r0_ros.matrix().column(2).into_owned(),
+        [0.0, 1.0, 0.0],
+        1e-9,
+        "ROS z",
+    );
     let want = [
         [0.972702, 0.231756, 0.011878],
         [-0.082936, 0.394984, -0.914937],
@@ -155,9 +171,24 @@ fn tcp_frames_follow_the_grasp_convention() {
     let m = cobotta();
     let t = m.gripper.t_flange_tcp;
     let r = t.rotation.to_rotation_matrix().into_inner();
-    assert_vec(r.column(0).into_owned(), [0.0, 1.0, 0.0], 1e-12, "cobotta TCP x");
-    assert_vec(r.column(2).into_owned(), [0.0, 0.0, 1.0], 1e-12, "cobotta TCP z");
-    assert_vec(t.translation.vector, [0.0, 0.0, 0.05], 1e-12, "cobotta TCP offset");
+    assert_vec(
+        r.column(0).into_owned(),
+        [0.0, 1.0, 0.0],
+        1e-12,
+        "cobotta TCP x",
+    );
+    assert_vec(
+        r.column(2).into_owned(),
+        [0.0, 0.0, 1.0],
+        1e-12,
+        "cobotta TCP z",
+    );
+    assert_vec(
+        t.translation.vector,
+        [0.0, 0.0, 0.05],
+        1e-12,
+        "cobotta TCP offset",
+    );
     assert!((m.gripper.max_opening_m - 0.030).abs() < 1e-12);
     // At home the flange points down, so the TCP is 0.05 m below it.
     let home_tcp = m.fk_tcp(&m.home_rad).translation.vector;
@@ -175,18 +206,30 @@ fn tcp_frames_follow_the_grasp_convention() {
 fn arm_files_are_validated_with_file_and_field_in_errors() {
     let text = std::fs::read_to_string(ArmModel::builtin_dir().join("cobotta.toml")).unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let bad_limits = text.replace("lower = -1.047198, upper = 1.745329", "lower = 1.9, upper = 1.745329");
+    let bad_limits = text.replace(
+        "lower = -1.047198, upper = 1.745329",
+        "lower = 1.9, upper = 1.745329",
+    );
     assert_ne!(bad_limits, text);
     let p = dir.path().join("bad-limits.toml");
     std::fs::write(&p, bad_limits).unwrap();
     let e = ArmModel::load(&p).unwrap_err().to_string();
-    assert!(e.contains("bad-limits.toml") && e.contains("arm.joints[1]"), "{e}");
+    assert!(
+        e.contains("bad-limits.toml") && e.contains("arm.joints[1]"),
+        "{e}"
+    );
 
-    let bad_check = text.replace("flange_xyz = [0.1775, -0.0445, 0.315]", "flange_xyz = [0.1775, -0.0445, 0.316]");
+    let bad_check = text.replace(
+        "flange_xyz = [0.1775, -0.0445, 0.315]",
+        "flange_xyz = [0.1775, -0.0445, 0.316]",
+    );
     let p = dir.path().join("bad-check.toml");
     std::fs::write(&p, bad_check).unwrap();
     let e = ArmModel::load(&p).unwrap_err().to_string();
-    assert!(e.contains("bad-check.toml") && e.contains("arm.check[1]"), "{e}");
+    assert!(
+        e.contains("bad-check.toml") && e.contains("arm.check[1]"),
+        "{e}"
+    );
 
     let unknown = text.replace("max_gap = 0.030", "max_gap = 0.030\nmax_gapp = 1.0");
     let p = dir.path().join("unknown.toml");
@@ -194,17 +237,22 @@ fn arm_files_are_validated_with_file_and_field_in_errors() {
     let e = ArmModel::load(&p).unwrap_err().to_string();
     assert!(e.contains("unknown.toml") && e.contains("max_gapp"), "{e}");
 
-    let bad_box = text.replace(
-        "box_m = [0.05, 0.42,",
-        "box_m = [0.5, 0.42,",
-    );
+    let bad_box = text.replace("box_m = [0.05, 0.42,", "box_m = [0.5, 0.42,");
     let p = dir.path().join("bad-box.toml");
     std::fs::write(&p, bad_box).unwrap();
     let e = ArmModel::load(&p).unwrap_err().to_string();
-    assert!(e.contains("bad-box.toml") && e.contains("workspace.box_m"), "{e}");
+    assert!(
+        e.contains("bad-box.toml") && e.contains("workspace.box_m"),
+        "{e}"
+    );
 
     assert!(ArmModel::builtin("../etc/passwd").is_err());
-    assert!(ArmModel::builtin("no-such-arm").unwrap_err().to_string().contains("no-such-arm.toml"));
+    assert!(
+        ArmModel::builtin("no-such-arm")
+            .unwrap_err()
+            .to_string()
+            .contains("no-such-arm.toml")
+    );
 }
 
 // ---- inverse kinematics ------------------------------------------------------
@@ -233,7 +281,10 @@ fn round_trip(m: &ArmModel, seed: u64) -> (usize, Duration) {
 fn ik_round_trips_cobotta() {
     let m = cobotta();
     let (ok, t) = round_trip(&m, 1);
-    eprintln!("cobotta IK: {ok}/200 solved, {:.2} ms per solve", t.as_secs_f64() * 1e3 / 200.0);
+    eprintln!(
+        "cobotta IK: {ok}/200 solved, {:.2} ms per solve",
+        t.as_secs_f64() * 1e3 / 200.0
+    );
     assert!(ok >= 190, "only {ok}/200 solved");
 }
 
@@ -241,7 +292,10 @@ fn ik_round_trips_cobotta() {
 fn ik_round_trips_ur5e() {
     let m = ur5e();
     let (ok, t) = round_trip(&m, 2);
-    eprintln!("ur5e IK: {ok}/200 solved, {:.2} ms per solve", t.as_secs_f64() * 1e3 / 200.0);
+    eprintln!(
+        "ur5e IK: {ok}/200 solved, {:.2} ms per solve",
+        t.as_secs_f64() * 1e3 / 200.0
+    );
     assert!(ok >= 190, "only {ok}/200 solved");
 }
 
@@ -249,7 +303,9 @@ fn ik_round_trips_ur5e() {
 fn ik_fails_with_a_reason_for_unreachable_targets() {
     for m in [cobotta(), ur5e()] {
         let target = top_down(2.0, 0.0, 0.1, 0.0);
-        let e = m.solve_ik(&target, None, &IkOptions::default()).unwrap_err();
+        let e = m
+            .solve_ik(&target, None, &IkOptions::default())
+            .unwrap_err();
         assert!(e.beyond_reach, "{e}");
         assert!(e.to_string().contains("beyond"), "{e}");
     }
@@ -279,13 +335,34 @@ fn top_down_grasp_in_front_of_cobotta_is_reachable() {
     for (w, t, q) in plan.waypoints() {
         assert!(m.within_limits(q), "{w}");
         let got = m.fk_tcp(q);
-        assert!((got.translation.vector - t.translation.vector).norm() < 1e-3, "{w}");
-        assert!(got.rotation.angle_to(&t.rotation) < 1f64.to_radians(), "{w}");
+        assert!(
+            (got.translation.vector - t.translation.vector).norm() < 1e-3,
+            "{w}"
+        );
+        assert!(
+            got.rotation.angle_to(&t.rotation) < 1f64.to_radians(),
+            "{w}"
+        );
     }
     // Waypoints: pre-grasp 0.10 m back along the approach (= up), lift 0.15 m up.
-    assert_vec(plan.grasp.translation.vector, [0.30, 0.0, 0.02], 1e-12, "grasp");
-    assert_vec(plan.pre_grasp.translation.vector, [0.30, 0.0, 0.12], 1e-12, "pre-grasp");
-    assert_vec(plan.lift.translation.vector, [0.30, 0.0, 0.17], 1e-12, "lift");
+    assert_vec(
+        plan.grasp.translation.vector,
+        [0.30, 0.0, 0.02],
+        1e-12,
+        "grasp",
+    );
+    assert_vec(
+        plan.pre_grasp.translation.vector,
+        [0.30, 0.0, 0.12],
+        1e-12,
+        "pre-grasp",
+    );
+    assert_vec(
+        plan.lift.translation.vector,
+        [0.30, 0.0, 0.17],
+        1e-12,
+        "lift",
+    );
     assert!((plan.width_m - 0.02).abs() < 1e-12);
 }
 
@@ -307,7 +384,10 @@ fn far_grasps_are_not_reachable() {
     let arm = SimArm::new(cobotta()).with_workspace(big);
     let started = Instant::now();
     let reach = arm.check(&top_down(1.0, 0.0, 0.02, 0.0), 0.02, false);
-    eprintln!("cobotta unreachable check: {:.3} ms", started.elapsed().as_secs_f64() * 1e3);
+    eprintln!(
+        "cobotta unreachable check: {:.3} ms",
+        started.elapsed().as_secs_f64() * 1e3
+    );
     match &reach.plan {
         Err(Unreachable::IkFailed { waypoint, failure }) => {
             assert_eq!(*waypoint, Waypoint::PreGrasp);
@@ -316,9 +396,18 @@ fn far_grasps_are_not_reachable() {
         other => panic!("{other:?}"),
     }
     assert!(reach.reason().unwrap().contains("IK failed for pre-grasp"));
-    // Within the bound but too far for the COBOTTA (0.5 m out): IK fails too.
+    // Within the bound but too far for the COBOTTA (0.5 m out): IK fails too, after
+    // every seed and both grasp orientations (the slowest kind of check).
+    let started = Instant::now();
     let reach = arm.check(&top_down(0.5, 0.0, 0.02, 0.0), 0.02, false);
-    assert!(matches!(reach.plan, Err(Unreachable::IkFailed { .. })), "{:?}", reach.plan);
+    let dt = started.elapsed().as_secs_f64() * 1e3;
+    eprintln!("cobotta IK-failure check (0.5 m): {dt:.2} ms");
+    assert!(dt < 200.0, "{dt} ms");
+    assert!(
+        matches!(reach.plan, Err(Unreachable::IkFailed { .. })),
+        "{:?}",
+        reach.plan
+    );
 }
 
 #[test]
@@ -326,8 +415,15 @@ fn too_wide_grasps_are_refused() {
     let arm = SimArm::new(cobotta());
     let reach = arm.check(&top_down(0.30, 0.0, 0.02, 0.0), 0.035, false);
     assert!(matches!(reach.plan, Err(Unreachable::TooWide { .. })));
-    assert!(reach.reason().unwrap().contains("30.0 mm"), "{:?}", reach.reason());
-    assert!(!arm.check(&top_down(0.30, 0.0, 0.02, 0.0), f64::NAN, false).is_reachable());
+    assert!(
+        reach.reason().unwrap().contains("30.0 mm"),
+        "{:?}",
+        reach.reason()
+    );
+    assert!(
+        !arm.check(&top_down(0.30, 0.0, 0.02, 0.0), f64::NAN, false)
+            .is_reachable()
+    );
 }
 
 #[test]
@@ -364,7 +460,11 @@ fn reach_checks_are_fast() {
     let mut reachable = 0;
     for i in 0..20 {
         let a = 0.3 * i as f64;
-        let r = arm.check(&top_down(0.5 * a.cos(), 0.5 * a.sin(), 0.05, a), 0.05, false);
+        let r = arm.check(
+            &top_down(0.5 * a.cos(), 0.5 * a.sin(), 0.05, a),
+            0.05,
+            false,
+        );
         reachable += r.is_reachable() as usize;
     }
     let mean = started.elapsed().as_secs_f64() * 1e3 / 20.0;
@@ -384,11 +484,25 @@ fn grasps_are_turned_about_the_approach_when_only_that_solves() {
     let ws = m.workspace;
     let offsets = WaypointOffsets::default();
     let ik = IkOptions::default();
-    let direct = plan_grasp(&m, &ws, &offsets, &top_down(0.28, 0.0, 0.03, FRAC_PI_2), 0.02, &ik)
-        .expect("direct grasp reachable");
+    let direct = plan_grasp(
+        &m,
+        &ws,
+        &offsets,
+        &top_down(0.28, 0.0, 0.03, FRAC_PI_2),
+        0.02,
+        &ik,
+    )
+    .expect("direct grasp reachable");
     assert!(!direct.flipped);
-    let turned = plan_grasp(&m, &ws, &offsets, &top_down(0.28, 0.0, 0.03, -FRAC_PI_2), 0.02, &ik)
-        .expect("turned grasp reachable");
+    let turned = plan_grasp(
+        &m,
+        &ws,
+        &offsets,
+        &top_down(0.28, 0.0, 0.03, -FRAC_PI_2),
+        0.02,
+        &ik,
+    )
+    .expect("turned grasp reachable");
     assert!(turned.flipped);
     // The plan's grasp is the requested one turned by pi about its z (approach).
     let want = top_down(0.28, 0.0, 0.03, FRAC_PI_2);
@@ -410,9 +524,24 @@ fn workspace_box_parses_and_refuses() {
     assert!(!b.contains(&Point3::new(0.2, 0.31, 0.1)));
     assert!(!b.contains(&Point3::new(0.2, 0.0, 0.6)));
     assert_eq!(b.to_string().parse::<WorkspaceBox>().unwrap(), b);
-    assert!("0.1,0.4,-0.3,0.3,0".parse::<WorkspaceBox>().unwrap_err().contains("6 numbers"));
-    assert!("0.4,0.1,-0.3,0.3,0,0.5".parse::<WorkspaceBox>().unwrap_err().contains("x0"));
-    assert!("a,0.1,-0.3,0.3,0,0.5".parse::<WorkspaceBox>().unwrap_err().contains("\"a\""));
+    assert!(
+        "0.1,0.4,-0.3,0.3,0"
+            .parse::<WorkspaceBox>()
+            .unwrap_err()
+            .contains("6 numbers")
+    );
+    assert!(
+        "0.4,0.1,-0.3,0.3,0,0.5"
+            .parse::<WorkspaceBox>()
+            .unwrap_err()
+            .contains("x0")
+    );
+    assert!(
+        "a,0.1,-0.3,0.3,0,0.5"
+            .parse::<WorkspaceBox>()
+            .unwrap_err()
+            .contains("\"a\"")
+    );
 
     // A grasp inside the arm's reach but outside a tight box is refused by the box,
     // naming the waypoint that leaves it (here the lift, 0.15 m up).
@@ -427,7 +556,13 @@ fn workspace_box_parses_and_refuses() {
     }
     assert!(r.reason().unwrap().contains("outside the workspace box"));
     let r = arm.check(&top_down(0.3, 0.35, 0.02, FRAC_PI_2), 0.02, false);
-    assert!(matches!(r.plan, Err(Unreachable::OutsideWorkspace { waypoint: Waypoint::PreGrasp, .. })));
+    assert!(matches!(
+        r.plan,
+        Err(Unreachable::OutsideWorkspace {
+            waypoint: Waypoint::PreGrasp,
+            ..
+        })
+    ));
 }
 
 // ---- simulated execution -----------------------------------------------------
@@ -463,7 +598,10 @@ async fn sim_execution_reports_four_steps_then_done() {
                 detail,
             } => {
                 assert_eq!((*index, *total, n.as_str()), (i, 4, *name));
-                assert!(detail.contains("tcp = (") && detail.contains(" s"), "{detail}");
+                assert!(
+                    detail.contains("tcp = (") && detail.contains(" s"),
+                    "{detail}"
+                );
             }
             other => panic!("{other:?}"),
         }
@@ -518,7 +656,10 @@ async fn invalid_plans_fail_without_moving() {
     plan.q_grasp_rad[2] = 3.0; // outside joint_3's limits
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
     let r = arm.execute(plan, tx, CancellationToken::new()).await;
-    assert!(matches!(r, Err(qwengrasp::arm::ArmError::InvalidPlan(_))), "{r:?}");
+    assert!(
+        matches!(r, Err(qwengrasp::arm::ArmError::InvalidPlan(_))),
+        "{r:?}"
+    );
     assert!(matches!(rx.try_recv(), Ok(ArmEvent::Failed(_))));
     assert_eq!(arm.state().q_rad, arm.model().home_rad);
 }
@@ -543,7 +684,10 @@ fn assumed_frame_stands_on_the_plane() {
     // The grasp point on the plane is at height 0, 0.25 m along the base's +x.
     let p = t_base_cam * on_table;
     assert!(p.z.abs() < 1e-12, "{p}");
-    assert!((p.coords - Vector3::new(0.25, 0.0, 0.0)).norm() < 1e-12, "{p}");
+    assert!(
+        (p.coords - Vector3::new(0.25, 0.0, 0.0)).norm() < 1e-12,
+        "{p}"
+    );
     // A point 5 cm above the plane is 5 cm up in the base frame.
     let above = t_base_cam * (on_table + n.into_inner() * 0.05);
     assert!((above.z - 0.05).abs() < 1e-12);
@@ -586,5 +730,9 @@ fn sim_accepts_assumed_frames_and_says_so() {
     let r = arm.check(&g, 0.02, true);
     assert!(r.is_reachable(), "{:?}", r.reason());
     assert!(r.assumed_frame);
-    assert!(r.notes.iter().any(|n| n.contains("assumed frame")), "{:?}", r.notes);
+    assert!(
+        r.notes.iter().any(|n| n.contains("assumed frame")),
+        "{:?}",
+        r.notes
+    );
 }

@@ -2,6 +2,8 @@
 //! (Sugihara 2011) on position + orientation, joint limits enforced by clamping after
 //! every step, from a fixed list of deterministic seeds.
 
+use std::f64::consts::PI;
+
 use nalgebra::{DMatrix, DVector, Isometry3};
 
 use super::ArmModel;
@@ -26,7 +28,7 @@ impl Default for IkOptions {
             position_tol_m: 1e-3,
             orientation_tol_rad: 1f64.to_radians(),
             max_iterations: 80,
-            max_seeds: 8,
+            max_seeds: 32,
         }
     }
 }
@@ -63,7 +65,9 @@ impl ArmModel {
     pub fn reach_bound_m(&self) -> f64 {
         self.joints
             .iter()
-            .map(|j| j.t_parent_joint.translation.vector.norm() + j.t_post.translation.vector.norm())
+            .map(|j| {
+                j.t_parent_joint.translation.vector.norm() + j.t_post.translation.vector.norm()
+            })
             .sum::<f64>()
             + self.t_last_flange.translation.vector.norm()
             + self.gripper.t_flange_tcp.translation.vector.norm()
@@ -71,7 +75,8 @@ impl ArmModel {
 
     /// The deterministic IK seeds for a target: the home pose with the first joint turned
     /// toward the target, the plain home pose, then that yaw-aligned home pose with fixed
-    /// quasi-random perturbations (golden-ratio sequence, up to +-0.6 rad), clamped.
+    /// quasi-random seeds (golden-ratio sequence), alternately within +-0.6 rad of that
+    /// pose and anywhere in the limits, clamped. The same target gives the same seeds.
     pub fn ik_seeds(&self, t_base_tcp: &Isometry3<f64>, count: usize) -> Vec<Vec<f64>> {
         let home = self.home_rad.clone();
         let mut aligned = home.clone();
@@ -93,9 +98,21 @@ impl ArmModel {
         let mut k = 1usize;
         while seeds.len() < count {
             let mut s = aligned.clone();
-            for (i, v) in s.iter_mut().enumerate().skip(1) {
+            for (i, (v, j)) in s.iter_mut().zip(&self.joints).enumerate() {
+                // A fixed low-discrepancy value in [0, 1) per (seed, joint).
                 let u = ((k * (i + 1)) as f64 * PHI + 0.5 * i as f64 * PHI).fract();
-                *v += (u - 0.5) * 1.2;
+                if k % 2 == 1 {
+                    // Near the yaw-aligned home pose (the first joint kept).
+                    if i > 0 {
+                        *v += (u - 0.5) * 1.2;
+                    }
+                } else {
+                    // Anywhere in the limits (ranges wider than 2 pi are cut to +-pi
+                    // around home).
+                    let lo = j.lower_rad.max(*v - PI);
+                    let hi = j.upper_rad.min(*v + PI);
+                    *v = lo + u * (hi - lo);
+                }
             }
             self.clamp(&mut s);
             seeds.push(s);
@@ -184,15 +201,43 @@ impl ArmModel {
                     jw[(r, c)] *= w[r];
                 }
             }
-            let jt = jw.transpose();
-            let mut a: DMatrix<f64> = &jt * &jw;
             let damp = 0.5 * e2 + lambda_bias;
-            for i in 0..n {
-                a[(i, i)] += damp;
+            // Projected step: a joint at a limit that the step pushes further out is
+            // locked (its column removed) and the step solved again.
+            let mut locked = vec![false; n];
+            let mut dq = DVector::zeros(n);
+            for _pass in 0..3 {
+                for (c, l) in locked.iter().enumerate() {
+                    if *l {
+                        jw.column_mut(c).fill(0.0);
+                    }
+                }
+                let jt = jw.transpose();
+                let mut a: DMatrix<f64> = &jt * &jw;
+                for i in 0..n {
+                    a[(i, i)] += damp;
+                }
+                let g: DVector<f64> = &jt * &err;
+                let Some(ch) = a.cholesky() else { break };
+                dq = ch.solve(&g);
+                let mut more = false;
+                for (i, j) in self.joints.iter().enumerate() {
+                    let out = (q[i] <= j.lower_rad + 1e-12 && dq[i] < 0.0)
+                        || (q[i] >= j.upper_rad - 1e-12 && dq[i] > 0.0);
+                    if out && !locked[i] {
+                        locked[i] = true;
+                        more = true;
+                    }
+                }
+                if !more {
+                    break;
+                }
+                for (i, l) in locked.iter().enumerate() {
+                    if *l {
+                        dq[i] = 0.0;
+                    }
+                }
             }
-            let g: DVector<f64> = &jt * &err;
-            let Some(ch) = a.cholesky() else { break };
-            let mut dq = ch.solve(&g);
             let m = dq.amax();
             if m > 0.5 {
                 dq *= 0.5 / m;
@@ -206,7 +251,11 @@ impl ArmModel {
             let err_new = weighted_error(target, &tcp_new, &w);
             let e2_new = err_new.norm_squared();
             if e2_new < e2 {
-                stalled = if e2 - e2_new < 1e-12 { stalled + 1 } else { 0 };
+                stalled = if e2 - e2_new < 1e-4 * e2 {
+                    stalled + 1
+                } else {
+                    0
+                };
                 q = q_new;
                 jac = jac_new;
                 err = err_new;
@@ -217,7 +266,7 @@ impl ArmModel {
                 lambda_bias *= 10.0;
                 stalled += 1;
             }
-            if stalled > 6 {
+            if stalled > 10 {
                 break;
             }
         }

@@ -37,12 +37,11 @@ impl ArmModel {
             let q = q_rad.get(i).copied().unwrap_or(0.0) + j.offset_rad;
             t *= j.t_parent_joint;
             axes.push((t.rotation * j.axis.into_inner(), t.translation.vector));
-            t = t
-                * Isometry3::from_parts(
+            t =
+                t * Isometry3::from_parts(
                     Translation3::identity(),
                     UnitQuaternion::from_axis_angle(&j.axis, q),
-                )
-                * j.t_post;
+                ) * j.t_post;
         }
         let tcp = t * self.t_last_flange * self.gripper.t_flange_tcp;
         let p = tcp.translation.vector;

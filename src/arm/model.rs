@@ -258,7 +258,10 @@ impl ArmModel {
         };
         match a.convention.as_str() {
             "urdf" => {
-                ensure!(!a.joints.is_empty(), "arm.joints: empty for convention urdf");
+                ensure!(
+                    !a.joints.is_empty(),
+                    "arm.joints: empty for convention urdf"
+                );
                 ensure!(
                     a.dh.is_empty() && a.mdh.is_empty(),
                     "arm.dh / arm.mdh: not allowed with convention urdf"
@@ -269,7 +272,9 @@ impl ArmModel {
                         _ => a.joints[i - 1].child.as_str(),
                     };
                     ensure!(
-                        j.parent.is_empty() || expected_parent.is_empty() || j.parent == expected_parent,
+                        j.parent.is_empty()
+                            || expected_parent.is_empty()
+                            || j.parent == expected_parent,
                         "arm.joints[{i}].parent: {:?} does not continue the chain ({:?})",
                         j.parent,
                         expected_parent
@@ -295,10 +300,7 @@ impl ArmModel {
                 }
             }
             "standard_dh" => {
-                ensure!(
-                    !a.dh.is_empty(),
-                    "arm.dh: empty for convention standard_dh"
-                );
+                ensure!(!a.dh.is_empty(), "arm.dh: empty for convention standard_dh");
                 for (i, row) in a.dh.iter().enumerate() {
                     ensure!(
                         row.len() == 4,
@@ -350,7 +352,11 @@ impl ArmModel {
                 rpy(a.flange_rpy.unwrap_or([0.0; 3])),
             );
         }
-        for (k, v) in [("lower", &a.lower), ("upper", &a.upper), ("velocity", &a.velocity)] {
+        for (k, v) in [
+            ("lower", &a.lower),
+            ("upper", &a.upper),
+            ("velocity", &a.velocity),
+        ] {
             if a.convention != "urdf" {
                 ensure!(
                     v.len() == joints.len(),

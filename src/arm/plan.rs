@@ -204,7 +204,8 @@ pub fn plan_grasp(
             Ok(p) => return Ok(p),
             Err(e) => {
                 // Beyond the reach bound: the flipped pose is no nearer.
-                let beyond = matches!(&e, Unreachable::IkFailed { failure, .. } if failure.beyond_reach);
+                let beyond =
+                    matches!(&e, Unreachable::IkFailed { failure, .. } if failure.beyond_reach);
                 first_err.get_or_insert(e);
                 if beyond {
                     break;

@@ -71,7 +71,11 @@ impl SimArm {
     /// Wall-clock seconds per simulated second (1 = real time, 0 = no waiting; tests use
     /// small values).
     pub fn with_time_scale(mut self, scale: f64) -> SimArm {
-        self.time_scale = if scale.is_finite() { scale.max(0.0) } else { 1.0 };
+        self.time_scale = if scale.is_finite() {
+            scale.max(0.0)
+        } else {
+            1.0
+        };
         self
     }
 
@@ -190,11 +194,10 @@ impl SimArm {
                 .move_duration_s(&q_from, s.q)
                 .max(self.gripper_duration_s(open_from, s.opening_m));
             let p = s.t.translation.vector;
-            let q_deg: Vec<String> = s
-                .q
-                .iter()
-                .map(|v| format!("{:.1}", v.to_degrees()))
-                .collect();
+            let q_deg: Vec<String> =
+                s.q.iter()
+                    .map(|v| format!("{:.1}", v.to_degrees()))
+                    .collect();
             let detail = format!(
                 "q = [{}] deg, tcp = ({:.3}, {:.3}, {:.3}) m, gap {:.1} mm, {:.2} s",
                 q_deg.join(", "),
