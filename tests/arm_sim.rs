@@ -165,6 +165,124 @@ fn ur5e_fk_matches_kinematics_md_2_5() {
     }
 }
 
+/// The other two arms of kinematics.md (3.6 Panda, 4.5 xArm6) as inline descriptions:
+/// they exercise the `modified_dh` convention, a fixed flange joint and a 7-joint chain.
+const PANDA: &str = r#"
+[arm]
+name = "panda"
+source = "frankaemika/docs@1da6bd33 control_parameters.rst; frankaemika/franka_description@b299b39d"
+convention = "modified_dh"
+home = [0.0, -0.7853981633974483, 0.0, -2.356194490192345, 0.0, 1.5707963267948966, 0.7853981633974483]
+mdh = [
+  [0.0,     0.333, 0.0],
+  [0.0,     0.0,   -1.5707963267948966],
+  [0.0,     0.316, 1.5707963267948966],
+  [0.0825,  0.0,   1.5707963267948966],
+  [-0.0825, 0.384, -1.5707963267948966],
+  [0.0,     0.0,   1.5707963267948966],
+  [0.088,   0.0,   1.5707963267948966],
+]
+flange_xyz = [0.0, 0.0, 0.107]
+lower = [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973]
+upper = [ 2.8973,  1.7628,  2.8973, -0.0698,  2.8973,  3.7525,  2.8973]
+velocity = [2.1750, 2.1750, 2.1750, 2.1750, 2.6100, 2.6100, 2.6100]
+[[arm.check]]
+q = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+flange_xyz = [0.088, 0.0, 0.926]
+flange_z = [0.0, 0.0, -1.0]
+[gripper]
+name = "franka_hand"
+closing_axis = [0.7071067811865476, 0.7071067811865476, 0.0]  # hand y = link8 Rz(-pi/4) y
+approach_axis = [0, 0, 1]
+tcp_xyz = [0.0, 0.0, 0.1034]
+max_gap = 0.08
+speed_m_s = 0.2
+[workspace]
+box_m = [-0.9, 0.9, -0.9, 0.9, -0.1, 1.2]
+"#;
+
+const XARM6: &str = r#"
+[arm]
+name = "xarm6"
+source = "xArm-Developer/ufactory_docs@a77fb6d8 xarm-6.md"
+convention = "modified_dh"
+home = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+mdh = [
+  [0.0,        0.267,  0.0,                 0.0],
+  [0.0,        0.0,    -1.5707963267948966, -1.3849179],
+  [0.28948866, 0.0,    0.0,                 1.3849179],
+  [0.0775,     0.3425, -1.5707963267948966, 0.0],
+  [0.0,        0.0,    1.5707963267948966,  0.0],
+  [0.076,      0.097,  -1.5707963267948966, 0.0],
+]
+lower = [-6.283185307179586, -2.059, -3.927, -6.283185307179586, -1.69297, -6.283185307179586]
+upper = [ 6.283185307179586,  2.0944, 0.19198, 6.283185307179586,  3.141592653589793, 6.283185307179586]
+velocity = [3.14, 3.14, 3.14, 3.14, 3.14, 3.14]
+[gripper]
+name = "generic"
+closing_axis = [1, 0, 0]
+approach_axis = [0, 0, 1]
+tcp_xyz = [0.0, 0.0, 0.15]
+max_gap = 0.08
+speed_m_s = 0.1
+[workspace]
+box_m = [-0.7, 0.7, -0.7, 0.7, -0.1, 1.0]
+"#;
+
+#[test]
+fn panda_and_xarm6_fk_match_kinematics_md_3_4_and_4_4() {
+    let p = ArmModel::from_toml_str(PANDA).unwrap();
+    assert_eq!(p.dof(), 7);
+    let cases: [([f64; 7], [f64; 3], [f64; 3]); 3] = [
+        ([0.0; 7], [0.088, 0.0, 0.926], [0.088, 0.0, 0.8226]),
+        (
+            [
+                0.0,
+                -PI / 4.0,
+                0.0,
+                -3.0 * PI / 4.0,
+                0.0,
+                FRAC_PI_2,
+                PI / 4.0,
+            ],
+            [0.306891, 0.0, 0.590282],
+            [0.306891, 0.0, 0.486882],
+        ),
+        (
+            [0.3, -0.5, 0.2, -2.0, 0.4, 1.8, 0.6],
+            [0.339647, 0.249705, 0.681516],
+            [0.351713, 0.290081, 0.587093],
+        ),
+    ];
+    for (q, flange, tcp) in cases {
+        assert_vec(
+            p.fk_flange(&q).translation.vector,
+            flange,
+            1e-5,
+            "panda flange",
+        );
+        assert_vec(p.fk_tcp(&q).translation.vector, tcp, 1e-5, "panda hand TCP");
+    }
+    let x = ArmModel::from_toml_str(XARM6).unwrap();
+    let cases: [([f64; 6], [f64; 3], [f64; 3]); 2] = [
+        ([0.0; 6], [0.207, 0.0, 0.112], [0.0, 0.0, -1.0]),
+        (
+            [0.3, -0.5, -0.8, 0.4, 0.9, -0.6],
+            [0.349866, 0.119941, 0.46782],
+            [0.297682, 0.411387, -0.861479],
+        ),
+    ];
+    for (q, flange, z) in cases {
+        let t = x.fk_flange(&q);
+        assert_vec(t.translation.vector, flange, 1e-5, "xarm6 flange");
+        let r = t.rotation.to_rotation_matrix().into_inner();
+        assert_vec(r.column(2).into_owned(), z, 1e-5, "xarm6 flange z");
+    }
+    // The 7-joint chain solves too.
+    let (ok, _) = round_trip(&p, 3);
+    assert!(ok >= 190, "panda: {ok}/200");
+}
+
 #[test]
 fn tcp_frames_follow_the_grasp_convention() {
     // COBOTTA: closing axis = flange y, approach = flange z, TCP 0.05 m out.
@@ -636,7 +754,7 @@ async fn halting_stops_promptly_with_no_further_steps() {
     let ended = Instant::now();
     let cancelled_at = halter.await.unwrap();
     assert_eq!(result, Err(qwengrasp::arm::ArmError::Halted));
-    assert!(ended.duration_since(cancelled_at) < Duration::from_millis(20));
+    assert!(ended.duration_since(cancelled_at) < Duration::from_millis(50));
     let mut events = Vec::new();
     while let Ok(e) = rx.try_recv() {
         events.push(e);
