@@ -460,7 +460,7 @@ fn kitty_and_sixel_terminals_get_the_image_as_graphics() {
     ] {
         let (mut app, t0) = app_with_card(true);
         app.now = t0;
-        let mut gfx = ui::Graphics::with_protocol(proto, (8, 16));
+        let mut gfx = ui::Graphics::with_protocol(proto);
         let mut t = Terminal::new(TestBackend::new(120, 32)).unwrap();
         t.draw(|f| ui::render_with(&app, f, &mut gfx)).unwrap();
         let buf = t.backend().buffer();

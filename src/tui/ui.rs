@@ -45,15 +45,9 @@ impl Graphics {
         }
     }
 
-    /// Graphics with a given protocol and cell size (tests, or a terminal known ahead).
-    pub fn with_protocol(
-        protocol: ratatui_image::picker::ProtocolType,
-        cell_px: (u16, u16),
-    ) -> Graphics {
-        let mut p = ratatui_image::picker::Picker::from_fontsize(ratatui_image::FontSize {
-            width: cell_px.0,
-            height: cell_px.1,
-        });
+    /// Graphics with a given protocol (tests, or a terminal known ahead).
+    pub fn with_protocol(protocol: ratatui_image::picker::ProtocolType) -> Graphics {
+        let mut p = ratatui_image::picker::Picker::halfblocks();
         p.set_protocol_type(protocol);
         Graphics {
             picker: Some(p),
