@@ -100,6 +100,8 @@ fn planned(reachable: bool) -> PlannedGrasp {
         width_m: 0.045,
         score: 0.81,
         assumed_frame: false,
+        frame: "camera_to_base of the scene".into(),
+        waypoints: "pre-grasp (0.450, -0.080, 0.130), grasp (0.450, -0.080, 0.030), lift (0.450, -0.080, 0.180)".into(),
         reachable,
         reach_text: if reachable {
             "reachable".into()

@@ -62,3 +62,74 @@ pub fn assumed_t_base_cam(
     );
     t_cam_base.inverse()
 }
+
+/// A hand-eye calibration from the config, for scenes without `camera_to_base`.
+/// Eye-to-hand (a fixed camera): `t_base_cam`. Eye-in-hand (a wrist camera): the flange
+/// pose when the image was taken, `t_base_flange`, times `t_flange_cam`. Matrices are
+/// row-major 4x4 rigid transforms, metres.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Calibration {
+    pub t_base_cam: Option<[[f64; 4]; 4]>,
+    pub t_base_flange: Option<[[f64; 4]; 4]>,
+    pub t_flange_cam: Option<[[f64; 4]; 4]>,
+}
+
+impl Calibration {
+    /// `t_base_cam`, or why the calibration cannot give one.
+    pub fn t_base_cam(&self) -> Result<Isometry3<f64>, String> {
+        let rigid = |name: &str, m: &[[f64; 4]; 4]| {
+            crate::scene::rigid_from_rows(m).map_err(|e| format!("arm.calibration.{name}: {e}"))
+        };
+        match (&self.t_base_cam, &self.t_base_flange, &self.t_flange_cam) {
+            (Some(m), None, None) => rigid("t_base_cam", m),
+            (None, Some(a), Some(b)) => Ok(rigid("t_base_flange", a)? * rigid("t_flange_cam", b)?),
+            (None, None, None) => Err("arm.calibration is empty".into()),
+            _ => Err(
+                "arm.calibration: give either t_base_cam (eye-to-hand) or both t_base_flange and t_flange_cam (eye-in-hand)"
+                    .into(),
+            ),
+        }
+    }
+}
+
+#[cfg(test)]
+mod calibration_tests {
+    use super::*;
+
+    #[test]
+    fn eye_in_hand_composes_and_bad_input_is_named() {
+        let flange = [
+            [1.0, 0.0, 0.0, 0.3],
+            [0.0, -1.0, 0.0, 0.0],
+            [0.0, 0.0, -1.0, 0.5],
+            [0.0, 0.0, 0.0, 1.0],
+        ];
+        let cam = [
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.05],
+            [0.0, 0.0, 1.0, 0.02],
+            [0.0, 0.0, 0.0, 1.0],
+        ];
+        let c = Calibration {
+            t_base_flange: Some(flange),
+            t_flange_cam: Some(cam),
+            ..Default::default()
+        };
+        let t = c.t_base_cam().unwrap();
+        // Camera origin: flange origin + R_flange * (0, 0.05, 0.02) = (0.3, -0.05, 0.48).
+        assert!((t.translation.vector - Vector3::new(0.3, -0.05, 0.48)).norm() < 1e-12);
+        let half = Calibration {
+            t_base_flange: Some(flange),
+            ..Default::default()
+        };
+        assert!(half.t_base_cam().unwrap_err().contains("eye-in-hand"));
+        let mut skew = cam;
+        skew[0][0] = 2.0;
+        let bad = Calibration {
+            t_base_cam: Some(skew),
+            ..Default::default()
+        };
+        assert!(bad.t_base_cam().unwrap_err().contains("t_base_cam"));
+    }
+}

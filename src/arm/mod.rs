@@ -162,8 +162,7 @@ pub trait ArmBackend: Send + Sync {
     ) -> BoxFuture<'a, Result<(), ArmError>>;
 }
 
-/// Settings for the `[arm]` section of a config file (not wired into
-/// [`crate::config::AppConfig`] yet).
+/// The `[arm]` section of the config file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ArmSettings {
@@ -175,6 +174,8 @@ pub struct ArmSettings {
     pub speed_fraction: f64,
     pub waypoints: WaypointOffsets,
     pub assumed_base: AssumedBaseOffset,
+    /// Hand-eye calibration for scenes without `camera_to_base`.
+    pub calibration: Option<frames::Calibration>,
 }
 
 impl Default for ArmSettings {
@@ -185,6 +186,7 @@ impl Default for ArmSettings {
             speed_fraction: 0.5,
             waypoints: WaypointOffsets::default(),
             assumed_base: AssumedBaseOffset::default(),
+            calibration: None,
         }
     }
 }

@@ -69,6 +69,8 @@ pub struct ConfirmCard {
     pub score: f64,
     /// The base frame was derived from the support plane (no calibration).
     pub assumed_frame: bool,
+    pub frame: String,
+    pub waypoints: String,
     pub reachable: bool,
     pub reach_text: String,
     /// Fraction of the arm's top speed.
@@ -90,6 +92,10 @@ pub struct PlannedGrasp {
     pub width_m: f64,
     pub score: f64,
     pub assumed_frame: bool,
+    /// Where the base frame came from, for the card.
+    pub frame: String,
+    /// The waypoints the arm will receive (base frame, metres), for the card.
+    pub waypoints: String,
     pub reachable: bool,
     pub reach_text: String,
     pub overlay: Overlay,
@@ -799,6 +805,8 @@ impl App {
                     width_m: p.width_m,
                     score: p.score,
                     assumed_frame: p.assumed_frame,
+                    frame: p.frame.clone(),
+                    waypoints: p.waypoints.clone(),
                     reachable: p.reachable,
                     reach_text: p.reach_text.clone(),
                     speed: self.speed,

@@ -500,10 +500,10 @@ impl Runtime {
         };
         let tx = self.tx.clone();
         let arm = self.arm.clone();
-        let offset = self.arm_settings.assumed_base;
+        let settings = self.arm_settings.clone();
         let gripper = (*self.gripper).clone();
         tokio::task::spawn_blocking(move || {
-            let r = plan_for_card(&scene, bbox, &*arm, &gripper, &offset);
+            let r = plan_for_card(&scene, bbox, &*arm, &gripper, &settings);
             let _ = tx.send(Event::PlanDone { req, result: r });
         });
     }
@@ -564,7 +564,7 @@ pub fn plan_for_card(
     bbox: PixelBox,
     arm: &dyn ArmBackend,
     gripper: &GripperProfile,
-    offset: &crate::arm::frames::AssumedBaseOffset,
+    arm_settings: &ArmSettings,
 ) -> Result<PlannedGrasp, String> {
     let t0 = Instant::now();
     let pipeline = Pipeline::geometric(PlannerConfig {
@@ -582,13 +582,25 @@ pub fn plan_for_card(
     let Some(g) = outcome.grasp else {
         return Err(outcome.reason.unwrap_or_else(|| "no grasp".into()));
     };
-    let (t_base_cam, assumed) = match (scene.t_base_cam, outcome.plane) {
-        (Some(t), _) => (t, false),
-        (None, Some(plane)) => {
+    // The base frame: the scene's calibration, else the config's hand-eye
+    // calibration, else one assumed from the table (marked; real arms refuse it).
+    let calibration = arm_settings
+        .calibration
+        .as_ref()
+        .map(|c| c.t_base_cam())
+        .transpose()?;
+    let (t_base_cam, assumed, frame) = match (scene.t_base_cam, calibration, outcome.plane) {
+        (Some(t), _, _) => (t, false, "camera_to_base of the scene"),
+        (None, Some(t), _) => (t, false, "hand-eye calibration (config)"),
+        (None, None, Some(plane)) => {
             let p = Point3::from(g.t_cam_grasp.translation.vector);
-            (assumed_t_base_cam(&plane, &p, offset), true)
+            (
+                assumed_t_base_cam(&plane, &p, &arm_settings.assumed_base),
+                true,
+                "ASSUMED from the table plane",
+            )
         }
-        (None, None) => return Err("no support plane to assume a base frame from".into()),
+        (None, None, None) => return Err("no support plane to assume a base frame from".into()),
     };
     let t_base_grasp = t_base_cam * g.t_cam_grasp;
     let reach = arm.check(&t_base_grasp, g.width_m, assumed);
@@ -608,11 +620,21 @@ pub fn plan_for_card(
             g.width_m,
         ),
     };
+    let waypoints = crate::arm::plan::waypoint_poses(&t_base_grasp, &arm_settings.waypoints)
+        .iter()
+        .map(|(w, t)| {
+            let p = t.translation.vector;
+            format!("{w} ({:.3}, {:.3}, {:.3})", p.x, p.y, p.z)
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
     Ok(PlannedGrasp {
         t_base_grasp,
         width_m: g.width_m,
         score: g.score,
         assumed_frame: assumed,
+        frame: frame.to_string(),
+        waypoints,
         reachable: reach.is_reachable(),
         reach_text,
         overlay,

@@ -332,7 +332,7 @@ fn render_scene_panel(app: &App, f: &mut Frame, area: Rect, gfx: &mut Graphics) 
         Some(_) => {
             let parts = Layout::default()
                 .direction(Direction::Vertical)
-                .constraints([Constraint::Min(3), Constraint::Length(9)])
+                .constraints([Constraint::Min(3), Constraint::Length(10)])
                 .split(inner);
             (parts[0], Some(parts[1]))
         }
@@ -378,17 +378,11 @@ fn render_card(app: &App, c: &ConfirmCard, f: &mut Frame, area: Rect) {
             Style::default().fg(t.error),
         )
     };
-    let frame = if c.assumed_frame {
-        Span::styled(
-            "frame: ASSUMED (from the table plane)",
-            Style::default().fg(t.warning),
-        )
-    } else {
-        Span::styled(
-            "frame: calibrated (camera_to_base)",
-            Style::default().fg(t.muted),
-        )
-    };
+    let frame_color = if c.assumed_frame { t.warning } else { t.muted };
+    let frame = Span::styled(
+        format!("frame: {}", c.frame),
+        Style::default().fg(frame_color),
+    );
     let lines = vec![
         Line::from(vec![
             Span::styled("target ", Style::default().fg(t.muted)),
@@ -421,6 +415,10 @@ fn render_card(app: &App, c: &ConfirmCard, f: &mut Frame, area: Rect) {
         )),
         Line::from(reach),
         Line::from(frame),
+        Line::from(Span::styled(
+            c.waypoints.clone(),
+            Style::default().fg(t.muted),
+        )),
         Line::from(vec![
             Span::styled(
                 format!(" {} ", app.keymap.confirm),
