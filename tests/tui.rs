@@ -176,7 +176,7 @@ fn the_confirm_key_sends_the_card_on_screen_once() {
     let sent: Vec<&ConfirmCard> = fx
         .iter()
         .filter_map(|e| match e {
-            Effect::Execute(c) => Some(c),
+            Effect::Execute(c) => Some(&**c),
             _ => None,
         })
         .collect();
@@ -329,7 +329,7 @@ proptest! {
                 if let Effect::Execute(c) = e {
                     prop_assert!(is_confirm, "Execute without the confirm key");
                     let before = card_before.as_ref().expect("a card was on screen");
-                    prop_assert_eq!(c, before);
+                    prop_assert_eq!(&**c, before);
                     prop_assert_eq!(c.scene_index, index_before);
                     prop_assert!(!c.expired(now_before));
                     prop_assert!(c.reachable);

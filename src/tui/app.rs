@@ -165,7 +165,7 @@ pub enum Effect {
         bbox: PixelBox,
     },
     /// Send the confirmed plan to the arm. Only [`App::confirm`] emits this.
-    Execute(ConfirmCard),
+    Execute(Box<ConfirmCard>),
     Halt,
     /// Start a fresh model conversation for the current scene.
     ResetConversation,
@@ -892,7 +892,7 @@ impl App {
             json!({ "card": card.id, "pose_base_m": [t.x, t.y, t.z], "width_m": card.width_m,
                     "assumed_frame": card.assumed_frame, "arm": self.status.arm }),
         );
-        vec![log, Effect::Execute(card)]
+        vec![log, Effect::Execute(Box::new(card))]
     }
 
     fn halt(&mut self) -> Vec<Effect> {
