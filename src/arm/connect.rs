@@ -1,0 +1,82 @@
+//! `--arm sim | bcap://HOST[:PORT] | urscript://HOST[:PORT] | rosbridge://HOST[:PORT]`.
+
+use std::fmt;
+use std::str::FromStr;
+
+/// Which arm backend to drive, and where.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ArmUrl {
+    Sim,
+    /// Denso b-CAP (COBOTTA, RC8), TCP 5007 by default.
+    Bcap { host: String, port: u16 },
+    /// Universal Robots secondary interface, 30002 by default.
+    UrScript { host: String, port: u16 },
+    /// ROS 2 through rosbridge (WebSocket), 9090 by default.
+    Rosbridge { host: String, port: u16 },
+}
+
+impl FromStr for ArmUrl {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let s = s.trim();
+        if s == "sim" {
+            return Ok(ArmUrl::Sim);
+        }
+        let (scheme, rest) = s
+            .split_once("://")
+            .ok_or_else(|| format!("'{s}': expected sim, bcap://HOST[:PORT], urscript://HOST[:PORT] or rosbridge://HOST[:PORT]"))?;
+        let rest = rest.trim_end_matches('/');
+        let (host, port) = match rest.rsplit_once(':') {
+            Some((h, p)) => (
+                h.to_string(),
+                Some(p.parse::<u16>().map_err(|_| format!("'{s}': bad port '{p}'"))?),
+            ),
+            None => (rest.to_string(), None),
+        };
+        if host.is_empty() {
+            return Err(format!("'{s}': no host"));
+        }
+        match scheme {
+            "bcap" => Ok(ArmUrl::Bcap { host, port: port.unwrap_or(5007) }),
+            "urscript" => Ok(ArmUrl::UrScript { host, port: port.unwrap_or(30002) }),
+            "rosbridge" | "ws" => Ok(ArmUrl::Rosbridge { host, port: port.unwrap_or(9090) }),
+            other => Err(format!("'{s}': unknown arm scheme '{other}' (sim, bcap, urscript, rosbridge)")),
+        }
+    }
+}
+
+impl fmt::Display for ArmUrl {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ArmUrl::Sim => write!(f, "sim"),
+            ArmUrl::Bcap { host, port } => write!(f, "bcap://{host}:{port}"),
+            ArmUrl::UrScript { host, port } => write!(f, "urscript://{host}:{port}"),
+            ArmUrl::Rosbridge { host, port } => write!(f, "rosbridge://{host}:{port}"),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn urls_parse_with_default_ports() {
+        assert_eq!("sim".parse::<ArmUrl>(), Ok(ArmUrl::Sim));
+        assert_eq!(
+            "bcap://192.168.0.1".parse::<ArmUrl>(),
+            Ok(ArmUrl::Bcap { host: "192.168.0.1".into(), port: 5007 })
+        );
+        assert_eq!(
+            "urscript://ur:30003".parse::<ArmUrl>(),
+            Ok(ArmUrl::UrScript { host: "ur".into(), port: 30003 })
+        );
+        assert_eq!(
+            "rosbridge://localhost".parse::<ArmUrl>().unwrap().to_string(),
+            "rosbridge://localhost:9090"
+        );
+        for bad in ["", "bcap://", "ftp://x", "bcap://h:99999", "robot"] {
+            assert!(bad.parse::<ArmUrl>().is_err(), "{bad}");
+        }
+    }
+}
