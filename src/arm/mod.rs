@@ -16,7 +16,9 @@ pub mod ik;
 pub mod kinematics;
 pub mod model;
 pub mod plan;
+pub mod rosbridge;
 pub mod sim;
+pub mod urscript;
 
 use std::fmt;
 use std::str::FromStr;
