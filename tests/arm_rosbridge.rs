@@ -1,0 +1,520 @@
+//! The `rosbridge` backend against an in-process WebSocket server (its own RFC 6455
+//! framing, independent of the crate's client): op sequence, topics, types, PoseStamped
+//! values, action results, halt, refusals.
+
+use std::f64::consts::PI;
+use std::time::{Duration, Instant};
+
+use nalgebra::{Isometry3, Matrix3, Quaternion, Rotation3, Translation3, UnitQuaternion, Vector3};
+use qwengrasp::arm::rosbridge::{
+    ASSUMED_FRAME_REFUSAL, ActionSpec, RosbridgeArm, RosbridgeConfig, TopicSpec, ws,
+};
+use qwengrasp::arm::{
+    ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, IkOptions, MotionPlan, WaypointOffsets,
+    WorkspaceBox, plan_grasp,
+};
+use serde_json::{Value, json};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::TcpListener;
+use tokio::sync::mpsc::{UnboundedReceiver, unbounded_channel};
+use tokio_util::sync::CancellationToken;
+
+fn ur5e() -> ArmModel {
+    ArmModel::builtin("ur5e").expect("ur5e.toml loads")
+}
+
+fn top_down(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
+    let gx = Vector3::new(yaw.cos(), yaw.sin(), 0.0);
+    let gz = -Vector3::z();
+    let gy = gz.cross(&gx);
+    let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[gx, gy, gz]));
+    Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        UnitQuaternion::from_rotation_matrix(&r),
+    )
+}
+
+fn grasp_pose() -> Isometry3<f64> {
+    top_down(0.4, 0.0, 0.05, 0.3)
+}
+
+fn plan() -> MotionPlan {
+    let m = ur5e();
+    plan_grasp(
+        &m,
+        &m.workspace,
+        &WaypointOffsets::default(),
+        &grasp_pose(),
+        0.05,
+        &IkOptions::default(),
+    )
+    .expect("reachable")
+}
+
+#[test]
+fn accept_key_matches_rfc6455() {
+    // RFC 6455 section 1.3.
+    assert_eq!(
+        ws::accept_key("dGhlIHNhbXBsZSBub25jZQ=="),
+        "s3pPLMBiTxaQ9kYGzzhZRbK+xOo="
+    );
+    // FIPS 180 "abc".
+    let h: String = ws::sha1(b"abc")
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    assert_eq!(h, "a9993e364706816aba3e25717850c26c9cd0d89d");
+}
+
+// ---- the stand-in rosbridge server --------------------------------------------
+
+#[derive(Clone, Copy, PartialEq)]
+enum Behaviour {
+    /// Record only.
+    Record,
+    /// Answer `send_action_goal` with an `action_result` (result, status).
+    Answer(bool, i64),
+    /// Close the TCP socket after the goal arrives.
+    DropOnGoal,
+}
+
+/// Server frames: unmasked, FIN.
+fn server_frame(opcode: u8, payload: &[u8]) -> Vec<u8> {
+    let mut f = vec![0x80 | opcode];
+    if payload.len() < 126 {
+        f.push(payload.len() as u8);
+    } else {
+        f.push(126);
+        f.extend_from_slice(&(payload.len() as u16).to_be_bytes());
+    }
+    f.extend_from_slice(payload);
+    f
+}
+
+/// Reads one client frame: must be masked; returns (opcode, payload).
+async fn client_frame<R: AsyncReadExt + Unpin>(r: &mut R) -> Option<(u8, Vec<u8>)> {
+    let mut h = [0u8; 2];
+    r.read_exact(&mut h).await.ok()?;
+    assert!(h[0] & 0x80 != 0, "fragmented client frame");
+    assert!(h[1] & 0x80 != 0, "client frames must be masked");
+    let len = match h[1] & 0x7F {
+        126 => {
+            let mut b = [0u8; 2];
+            r.read_exact(&mut b).await.ok()?;
+            u16::from_be_bytes(b) as usize
+        }
+        127 => {
+            let mut b = [0u8; 8];
+            r.read_exact(&mut b).await.ok()?;
+            u64::from_be_bytes(b) as usize
+        }
+        n => n as usize,
+    };
+    let mut key = [0u8; 4];
+    r.read_exact(&mut key).await.ok()?;
+    let mut p = vec![0u8; len];
+    r.read_exact(&mut p).await.ok()?;
+    for (i, b) in p.iter_mut().enumerate() {
+        *b ^= key[i % 4];
+    }
+    Some((h[0] & 0x0F, p))
+}
+
+struct Server {
+    port: u16,
+    /// Every JSON message received, plus `{"pong": ...}` for pongs.
+    msgs: UnboundedReceiver<Value>,
+}
+
+async fn server(behaviour: Behaviour) -> Server {
+    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let (tx, msgs) = unbounded_channel();
+    tokio::spawn(async move {
+        let (mut sock, _) = listener.accept().await.unwrap();
+        let mut head = Vec::new();
+        let mut b = [0u8; 1];
+        while !head.ends_with(b"\r\n\r\n") {
+            sock.read_exact(&mut b).await.unwrap();
+            head.push(b[0]);
+        }
+        let head = String::from_utf8(head).unwrap();
+        assert!(head.starts_with("GET / HTTP/1.1\r\n"), "{head}");
+        let key = head
+            .lines()
+            .find_map(|l| l.strip_prefix("Sec-WebSocket-Key: "))
+            .expect("key")
+            .trim()
+            .to_string();
+        assert!(head.contains("Sec-WebSocket-Version: 13"));
+        let resp = format!(
+            "HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+             Sec-WebSocket-Accept: {}\r\nServer: TornadoServer/6.1\r\n\r\n",
+            ws::accept_key(&key)
+        );
+        sock.write_all(resp.as_bytes()).await.unwrap();
+        sock.write_all(&server_frame(0x9, b"hi")).await.unwrap();
+        while let Some((op, p)) = client_frame(&mut sock).await {
+            match op {
+                0x1 => {
+                    let v: Value = serde_json::from_slice(&p).expect("JSON text");
+                    let _ = tx.send(v.clone());
+                    if v["op"] == "send_action_goal" {
+                        match behaviour {
+                            Behaviour::Answer(ok, status) => {
+                                let r = json!({
+                                    "op": "action_result", "id": v["id"], "action": v["action"],
+                                    "values": {"success": ok, "message": "test"},
+                                    "status": status, "result": ok,
+                                });
+                                // Another goal's result first: must be ignored.
+                                let other = json!({"op": "action_result", "id": "other",
+                                    "status": 6, "result": false, "values": {}});
+                                sock.write_all(&server_frame(0x1, other.to_string().as_bytes()))
+                                    .await
+                                    .unwrap();
+                                sock.write_all(&server_frame(0x1, r.to_string().as_bytes()))
+                                    .await
+                                    .unwrap();
+                            }
+                            Behaviour::DropOnGoal => return,
+                            Behaviour::Record => {}
+                        }
+                    }
+                }
+                0xA => {
+                    let _ = tx.send(json!({"pong": String::from_utf8_lossy(&p)}));
+                }
+                0x8 => return,
+                _ => {}
+            }
+        }
+    });
+    Server { port, msgs }
+}
+
+fn config(port: u16) -> RosbridgeConfig {
+    let mut c = RosbridgeConfig::new("127.0.0.1", &ur5e());
+    c.port = port;
+    c
+}
+
+fn arm(c: RosbridgeConfig) -> RosbridgeArm {
+    let m = ur5e();
+    let ws = m.workspace;
+    RosbridgeArm::new(c, m, ws)
+}
+
+fn drain(rx: &mut UnboundedReceiver<Value>) -> Vec<Value> {
+    let mut v = Vec::new();
+    while let Ok(e) = rx.try_recv() {
+        if e.get("pong").is_none() {
+            v.push(e);
+        }
+    }
+    v
+}
+
+async fn wait_for(rx: &mut UnboundedReceiver<Value>, n: usize) -> Vec<Value> {
+    let mut v = Vec::new();
+    while v.len() < n {
+        let e = tokio::time::timeout(Duration::from_secs(3), rx.recv())
+            .await
+            .expect("message arrives")
+            .expect("server alive");
+        if e.get("pong").is_none() {
+            v.push(e);
+        }
+    }
+    v
+}
+
+fn assert_pose_stamped(msg: &Value, want: &Isometry3<f64>, frame: &str) {
+    assert_eq!(msg["header"]["frame_id"], frame);
+    let p = &msg["pose"]["position"];
+    let o = &msg["pose"]["orientation"];
+    let f = |v: &Value| v.as_f64().expect("number");
+    let pos = Vector3::new(f(&p["x"]), f(&p["y"]), f(&p["z"]));
+    let dp = (pos - want.translation.vector).amax();
+    assert!(dp < 1e-6, "position off by {dp:e}: {msg}");
+    let q = Quaternion::new(f(&o["w"]), f(&o["x"]), f(&o["y"]), f(&o["z"]));
+    assert!((q.norm() - 1.0).abs() < 1e-9);
+    let w = want.rotation.quaternion();
+    // Sign-insensitive: q and -q are the same rotation.
+    let d = (q.coords - w.coords)
+        .amax()
+        .min((q.coords + w.coords).amax());
+    assert!(d < 1e-6, "quaternion off by {d:e}: {msg}");
+}
+
+fn ops(v: &[Value]) -> Vec<String> {
+    v.iter()
+        .map(|m| {
+            format!(
+                "{} {}",
+                m["op"].as_str().unwrap(),
+                m["topic"].as_str().unwrap_or("")
+            )
+        })
+        .collect()
+}
+
+#[tokio::test]
+async fn topic_mode_advertises_then_publishes_the_poses() {
+    let mut srv = server(Behaviour::Record).await;
+    let mut c = config(srv.port);
+    c.gripper = Some(TopicSpec::new("/gripper/width", "std_msgs/msg/Float64"));
+    let a = arm(c.clone());
+    assert_eq!((a.name(), a.mode()), ("rosbridge", ArmMode::Real));
+    let info = a.check_connection().await.unwrap();
+    assert_eq!(
+        info.identity.as_deref(),
+        Some("WebSocket server TornadoServer/6.1")
+    );
+    let p = plan();
+    let (tx, mut ev) = unbounded_channel();
+    a.execute(p.clone(), tx, CancellationToken::new())
+        .await
+        .unwrap();
+    let got = wait_for(&mut srv.msgs, 6).await;
+    assert_eq!(
+        ops(&got),
+        [
+            "advertise /qwengrasp/pregrasp_pose",
+            "advertise /qwengrasp/grasp_pose",
+            "advertise /gripper/width",
+            "publish /qwengrasp/pregrasp_pose",
+            "publish /qwengrasp/grasp_pose",
+            "publish /gripper/width",
+        ]
+    );
+    for m in &got[..2] {
+        assert_eq!(m["type"], "geometry_msgs/msg/PoseStamped");
+    }
+    assert_eq!(got[2]["type"], "std_msgs/msg/Float64");
+    // UR's base frame is base_link turned pi about z: x and y change sign.
+    let rz = Isometry3::rotation(Vector3::z() * PI);
+    assert_pose_stamped(&got[3]["msg"], &(rz * p.pre_grasp), "base_link");
+    assert_pose_stamped(&got[4]["msg"], &(rz * p.grasp), "base_link");
+    let gx = got[4]["msg"]["pose"]["position"]["x"].as_f64().unwrap();
+    assert!((gx + p.grasp.translation.x).abs() < 1e-9);
+    assert_eq!(got[5]["msg"]["data"].as_f64(), Some(0.05));
+    let mut evs = Vec::new();
+    while let Ok(e) = ev.try_recv() {
+        evs.push(e);
+    }
+    assert_eq!(evs.last(), Some(&ArmEvent::Done));
+    assert_eq!(evs.len(), 4, "{evs:?}");
+    // The log has every message, with the poses.
+    let log = a.sent();
+    assert_eq!(log.len(), 6);
+    assert_eq!(log[4].poses.len(), 1);
+    assert!(
+        (log[4].poses[0].1.translation.vector - (rz * p.grasp).translation.vector).norm() < 1e-12
+    );
+}
+
+#[tokio::test]
+async fn topic_mode_in_the_model_frame_and_ros1_type() {
+    let mut srv = server(Behaviour::Record).await;
+    let mut c = config(srv.port);
+    c.frame_id = "base".into();
+    c.t_frame_base = Isometry3::identity();
+    c.pose_type = "geometry_msgs/PoseStamped".into();
+    c.lift_topic = Some("/qwengrasp/lift_pose".into());
+    let a = arm(c);
+    a.connect().await.unwrap();
+    let p = plan();
+    let (tx, _ev) = unbounded_channel();
+    a.execute(p.clone(), tx, CancellationToken::new())
+        .await
+        .unwrap();
+    let got = wait_for(&mut srv.msgs, 6).await;
+    assert_eq!(
+        ops(&got)[3..],
+        [
+            "publish /qwengrasp/pregrasp_pose",
+            "publish /qwengrasp/grasp_pose",
+            "publish /qwengrasp/lift_pose",
+        ]
+    );
+    assert!(
+        got[..3]
+            .iter()
+            .all(|m| m["type"] == "geometry_msgs/PoseStamped")
+    );
+    assert_pose_stamped(&got[3]["msg"], &p.pre_grasp, "base");
+    assert_pose_stamped(&got[4]["msg"], &p.grasp, "base");
+    assert_pose_stamped(&got[5]["msg"], &p.lift, "base");
+}
+
+fn action_config(port: u16) -> RosbridgeConfig {
+    let mut c = config(port);
+    c.action = Some(ActionSpec {
+        name: "/qwengrasp/execute_grasp".into(),
+        action_type: "qwengrasp_msgs/action/ExecuteGrasp".into(),
+        result_timeout: Duration::from_secs(20),
+    });
+    c
+}
+
+#[tokio::test]
+async fn action_mode_success_and_failure() {
+    for (ok, status) in [(true, 4), (false, 6), (true, 5)] {
+        let mut srv = server(Behaviour::Answer(ok, status)).await;
+        let a = arm(action_config(srv.port));
+        a.connect().await.unwrap();
+        let p = plan();
+        let (tx, mut ev) = unbounded_channel();
+        let r = tokio::time::timeout(
+            Duration::from_secs(5),
+            a.execute(p.clone(), tx, CancellationToken::new()),
+        )
+        .await
+        .expect("result in time");
+        let got = wait_for(&mut srv.msgs, 1).await;
+        let g = &got[0];
+        assert_eq!(g["op"], "send_action_goal");
+        assert_eq!(g["action"], "/qwengrasp/execute_grasp");
+        assert_eq!(g["action_type"], "qwengrasp_msgs/action/ExecuteGrasp");
+        let rz = Isometry3::rotation(Vector3::z() * PI);
+        assert_pose_stamped(&g["args"]["pre_grasp"], &(rz * p.pre_grasp), "base_link");
+        assert_pose_stamped(&g["args"]["grasp"], &(rz * p.grasp), "base_link");
+        assert_pose_stamped(&g["args"]["lift"], &(rz * p.lift), "base_link");
+        assert_eq!(g["args"]["width_m"].as_f64(), Some(0.05));
+        let mut evs = Vec::new();
+        while let Ok(e) = ev.try_recv() {
+            evs.push(e);
+        }
+        if ok && status == 4 {
+            assert_eq!(r, Ok(()));
+            assert_eq!(evs.last(), Some(&ArmEvent::Done));
+        } else {
+            match r {
+                Err(ArmError::Failed(e)) => {
+                    let want = if status == 6 { "aborted" } else { "canceled" };
+                    assert!(e.contains(want), "{e}");
+                }
+                other => panic!("{other:?}"),
+            }
+            assert!(matches!(evs.last(), Some(ArmEvent::Failed(_))));
+        }
+    }
+}
+
+#[tokio::test]
+async fn halt_cancels_the_action_goal() {
+    let mut srv = server(Behaviour::Record).await;
+    let a = arm(action_config(srv.port));
+    a.connect().await.unwrap();
+    let (tx, mut ev) = unbounded_channel();
+    let halt = CancellationToken::new();
+    let h = halt.clone();
+    let run = a.execute(plan(), tx, halt);
+    let test = async {
+        let goal = wait_for(&mut srv.msgs, 1).await.remove(0);
+        let t0 = Instant::now();
+        h.cancel();
+        let cancel = wait_for(&mut srv.msgs, 1).await.remove(0);
+        (goal, cancel, t0.elapsed())
+    };
+    let (r, (goal, cancel, dt)) = tokio::join!(run, test);
+    assert_eq!(r, Err(ArmError::Halted));
+    assert_eq!(cancel["op"], "cancel_action_goal");
+    assert_eq!(cancel["id"], goal["id"]);
+    assert_eq!(cancel["action"], "/qwengrasp/execute_grasp");
+    assert!(dt < Duration::from_millis(500));
+    let mut evs = Vec::new();
+    while let Ok(e) = ev.try_recv() {
+        evs.push(e);
+    }
+    assert_eq!(evs.last(), Some(&ArmEvent::Halted));
+}
+
+#[tokio::test]
+async fn halt_in_topic_mode_publishes_the_stop_message() {
+    let mut srv = server(Behaviour::Record).await;
+    let a = arm(config(srv.port));
+    a.connect().await.unwrap();
+    let halt = CancellationToken::new();
+    halt.cancel();
+    let (tx, _ev) = unbounded_channel();
+    let r = a.execute(plan(), tx, halt).await;
+    assert_eq!(r, Err(ArmError::Halted));
+    let got = wait_for(&mut srv.msgs, 2).await;
+    assert_eq!(
+        ops(&got),
+        ["advertise /qwengrasp/stop", "publish /qwengrasp/stop"]
+    );
+    assert_eq!(got[0]["type"], "std_msgs/msg/Bool");
+    assert_eq!(got[1]["msg"], json!({"data": true}));
+    // Nothing else (no pose) was sent.
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    assert!(drain(&mut srv.msgs).is_empty());
+    // stop() on its own sends it too.
+    a.stop().await.unwrap();
+    assert_eq!(
+        ops(&wait_for(&mut srv.msgs, 2).await)[1],
+        "publish /qwengrasp/stop"
+    );
+}
+
+#[tokio::test]
+async fn ping_is_answered_with_pong() {
+    let mut srv = server(Behaviour::Record).await;
+    let a = arm(config(srv.port));
+    a.connect().await.unwrap();
+    let pong = tokio::time::timeout(Duration::from_secs(3), srv.msgs.recv())
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(pong, json!({"pong": "hi"}));
+}
+
+#[tokio::test]
+async fn connection_lost_during_the_action_fails_at_once() {
+    let srv = server(Behaviour::DropOnGoal).await;
+    let a = arm(action_config(srv.port));
+    a.connect().await.unwrap();
+    let (tx, _ev) = unbounded_channel();
+    let t0 = Instant::now();
+    let r = tokio::time::timeout(
+        Duration::from_secs(5),
+        a.execute(plan(), tx, CancellationToken::new()),
+    )
+    .await
+    .expect("well before the 20 s result timeout");
+    assert!(matches!(r, Err(ArmError::Failed(_))), "{r:?}");
+    assert!(t0.elapsed() < Duration::from_secs(2));
+    assert!(!a.is_connected());
+}
+
+#[tokio::test]
+async fn refusals() {
+    let m = ur5e();
+    let a = arm(config(1));
+    let r = a.check(&grasp_pose(), 0.05, true);
+    assert!(r.reason().unwrap().contains(ASSUMED_FRAME_REFUSAL));
+    assert!(a.check(&grasp_pose(), 0.05, false).is_reachable());
+    let small = WorkspaceBox::new(-0.2, 0.2, -0.2, 0.2, 0.0, 0.5).unwrap();
+    let b = RosbridgeArm::new(config(1), m.clone(), small);
+    assert!(
+        b.check(&grasp_pose(), 0.05, false)
+            .reason()
+            .unwrap()
+            .contains("outside the workspace box")
+    );
+    let (tx, _ev) = unbounded_channel();
+    let r = a.execute(plan(), tx, CancellationToken::new()).await;
+    assert!(matches!(r, Err(ArmError::Refused(e)) if e.contains("not connected")));
+    // Out of the box at execution: nothing is sent.
+    let mut srv = server(Behaviour::Record).await;
+    let c = RosbridgeArm::new(config(srv.port), m, small);
+    c.connect().await.unwrap();
+    let (tx, _ev) = unbounded_channel();
+    let r = c.execute(plan(), tx, CancellationToken::new()).await;
+    assert!(matches!(r, Err(ArmError::InvalidPlan(_))), "{r:?}");
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    assert!(drain(&mut srv.msgs).is_empty());
+    assert!(c.sent().is_empty());
+}
