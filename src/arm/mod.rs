@@ -11,6 +11,7 @@
 //! * [`assumed_t_base_cam`]: a base frame for scenes without a calibration.
 //! * [`SimArm`]: executes a [`MotionPlan`] in simulated time, reporting [`ArmEvent`]s.
 
+pub mod connect;
 pub mod frames;
 pub mod ik;
 pub mod kinematics;
