@@ -15,6 +15,7 @@ pub mod frames;
 pub mod ik;
 pub mod kinematics;
 pub mod model;
+pub mod bcap;
 pub mod plan;
 pub mod sim;
 

@@ -1,0 +1,653 @@
+//! The `bcap` backend: a DENSO RC8 controller (COBOTTA) over b-CAP (TCP, port 5007).
+//!
+//! * [`codec`]: VARIANT values and frames (pure).
+//! * [`client`]: request/reply over TCP, interim replies skipped, every command logged.
+//! * [`fake`]: an in-process controller for tests and `examples/fake_bcap.rs`.
+//! * [`BcapArm`]: the [`ArmBackend`].
+//!
+//! Sources: DENSORobot/orin_bcap `Python/bCAPClient/bcapclient.py` (MIT; frame layout,
+//! VARIANT encoding, function ids and argument orders: `controller_connect(name,
+//! provider, machine, option)`, `controller_getrobot(handle, name, option)`,
+//! `robot_execute(handle, command, param)`, `robot_move(handle, comp, pose, option)`,
+//! `robot_halt(handle, option)`, `robot_getvariable(handle, name, option)`,
+//! `variable_putvalue(handle, value)`), and `shared/arm/protocols.md`.
+//!
+//! Choices (check them against the RC8 manuals before the first real run):
+//!
+//! * **Pose**: a string `"P(x, y, z, rx, ry, rz)"`: millimetres and degrees, six
+//!   decimals, base frame, the figure left out (the controller picks it). The angles are
+//!   roll-pitch-yaw about the fixed base axes: `R = Rz(rz) * Ry(ry) * Rx(rx)`
+//!   (nalgebra's `euler_angles()`); UNVERIFIED against DENSO's definition. The pose is
+//!   the plan's TCP (grasp frame G): the controller's active tool must be that TCP.
+//! * **Interpolation**: `comp` 1 (`MOVE P`, PTP) to the pre-grasp, 2 (`MOVE L`, line)
+//!   for the approach and the lift.
+//! * **Gripper**: `Robot_Execute(robot, "HandMoveA", [width_mm (VT_R8), speed_pct
+//!   (VT_I4)])` (a VT_VARIANT array): open to the gripper's maximum before the pre-grasp,
+//!   close to the plan's width after the approach.
+//! * **Speed**: `Robot_Execute(robot, "ExtSpeed", speed_pct as VT_R4)`; the speed is
+//!   capped (`max_speed_pct`), a higher one is refused.
+//! * **Dry run**: `Robot_GetVariable(robot, "@LOCK", "")` then
+//!   `Variable_PutValue(var, true)` (machine lock) right after TakeArm, before the motor.
+//! * **Halt**: the client matches replies by serial, so a `Robot_Halt(robot, "")` goes
+//!   out on the same connection at once while the Robot_Move waits for its final reply;
+//!   the move's reply is then ignored. If a controller serialises requests per
+//!   connection, a second connection for the halt is the fallback (not built).
+//! * After a halt or a failure nothing more is sent (no GiveArm): the next execute
+//!   starts with TakeArm again.
+
+pub mod client;
+pub mod codec;
+pub mod fake;
+
+use std::sync::Mutex;
+use std::time::Duration;
+
+use nalgebra::Isometry3;
+use tokio::sync::mpsc::UnboundedSender;
+use tokio_util::sync::CancellationToken;
+
+use super::ik::{IkFailure, IkOptions};
+use super::plan::{MotionPlan, Reach, Unreachable, Waypoint, WaypointOffsets, plan_grasp};
+use super::{ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, BoxFuture, WorkspaceBox};
+pub use client::{BcapClient, BcapError, InFlight, SentCommand};
+pub use codec::{DecodeError, Packet, Variant, func};
+
+/// Why `check` refuses grasps in an assumed base frame.
+pub const ASSUMED_FRAME_REASON: &str = "assumed frame: calibrate camera_to_base first";
+
+/// Robot_Move interpolation: `MOVE P` (point to point).
+pub const COMP_PTP: i32 = 1;
+/// Robot_Move interpolation: `MOVE L` (straight line).
+pub const COMP_LINE: i32 = 2;
+
+/// Connection and safety settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BcapSettings {
+    /// `host:port`, port 5007 on a real RC8.
+    pub addr: String,
+    /// External speed, percent.
+    pub speed_pct: f64,
+    /// Speeds above this are refused.
+    pub max_speed_pct: f64,
+    /// Machine lock (`@LOCK` = true) before moving: the controller runs the motion
+    /// without driving the motors.
+    pub dry_run: bool,
+    /// The watchdog sent with Service_Start (`WDT=<ms>`).
+    pub wdt_ms: u32,
+    /// Timeout of a call (connect, execute commands, halt).
+    pub call_timeout: Duration,
+    /// Timeout of a Robot_Move or HandMoveA (final reply).
+    pub move_timeout: Duration,
+    /// Jaw speed for HandMoveA, percent.
+    pub hand_speed_pct: i32,
+}
+
+impl BcapSettings {
+    pub fn new(addr: &str) -> BcapSettings {
+        BcapSettings {
+            addr: addr.to_string(),
+            speed_pct: 10.0,
+            max_speed_pct: 25.0,
+            dry_run: false,
+            wdt_ms: 400,
+            call_timeout: Duration::from_secs(5),
+            move_timeout: Duration::from_secs(60),
+            hand_speed_pct: 50,
+        }
+    }
+}
+
+/// What the controller said about itself.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BcapIdentity {
+    pub controller_handle: i32,
+    pub robot_handle: i32,
+    /// The robot variable `@TYPE_NAME` (after [`BcapArm::identify`]).
+    pub type_name: Option<String>,
+}
+
+#[derive(Debug, Clone)]
+struct Connection {
+    client: std::sync::Arc<BcapClient>,
+    controller: i32,
+    robot: i32,
+}
+
+/// The `bcap` backend.
+#[derive(Debug)]
+pub struct BcapArm {
+    settings: BcapSettings,
+    model: ArmModel,
+    workspace: WorkspaceBox,
+    offsets: WaypointOffsets,
+    ik: IkOptions,
+    log_tx: Option<UnboundedSender<SentCommand>>,
+    conn: Mutex<Option<Connection>>,
+}
+
+/// Millimetres and degrees as sent in the pose string: `[x, y, z, rx, ry, rz]`.
+pub fn pose_mm_deg(t: &Isometry3<f64>) -> [f64; 6] {
+    let p = t.translation.vector * 1e3;
+    let (rx, ry, rz) = t.rotation.euler_angles();
+    [
+        p.x,
+        p.y,
+        p.z,
+        rx.to_degrees(),
+        ry.to_degrees(),
+        rz.to_degrees(),
+    ]
+}
+
+/// `"P(x, y, z, rx, ry, rz)"`, millimetres and degrees, six decimals.
+pub fn pose_string(t: &Isometry3<f64>) -> String {
+    let v = pose_mm_deg(t);
+    format!(
+        "P({:.6}, {:.6}, {:.6}, {:.6}, {:.6}, {:.6})",
+        v[0], v[1], v[2], v[3], v[4], v[5]
+    )
+}
+
+impl BcapArm {
+    /// A COBOTTA (`models/arms/cobotta.toml`) with its workspace box.
+    pub fn cobotta(settings: BcapSettings) -> anyhow::Result<BcapArm> {
+        BcapArm::new(settings, ArmModel::builtin("cobotta")?)
+    }
+
+    /// Refuses a speed outside (0, max_speed_pct] or a cap above 100 %.
+    pub fn new(settings: BcapSettings, model: ArmModel) -> anyhow::Result<BcapArm> {
+        check_speed(&settings).map_err(anyhow::Error::msg)?;
+        Ok(BcapArm {
+            workspace: model.workspace,
+            model,
+            settings,
+            offsets: WaypointOffsets::default(),
+            ik: IkOptions::default(),
+            log_tx: None,
+            conn: Mutex::new(None),
+        })
+    }
+
+    pub fn with_workspace(mut self, workspace: WorkspaceBox) -> BcapArm {
+        self.workspace = workspace;
+        self
+    }
+
+    pub fn with_waypoints(mut self, offsets: WaypointOffsets) -> BcapArm {
+        self.offsets = offsets;
+        self
+    }
+
+    /// Every command sent is also sent here (for the UI), from the next connect on.
+    pub fn with_command_log(mut self, tx: UnboundedSender<SentCommand>) -> BcapArm {
+        self.log_tx = Some(tx);
+        self
+    }
+
+    pub fn settings(&self) -> &BcapSettings {
+        &self.settings
+    }
+
+    pub fn model(&self) -> &ArmModel {
+        &self.model
+    }
+
+    pub fn workspace(&self) -> &WorkspaceBox {
+        &self.workspace
+    }
+
+    fn is_cobotta(&self) -> bool {
+        self.model.name.to_ascii_lowercase().contains("cobotta")
+    }
+
+    fn connection(&self) -> Option<Connection> {
+        let c = self.conn.lock().expect("bcap connection").clone()?;
+        if c.client.closed().is_some() {
+            return None;
+        }
+        Some(c)
+    }
+
+    pub fn is_connected(&self) -> bool {
+        self.connection().is_some()
+    }
+
+    /// Every command sent on the current (or last) connection, in order.
+    pub fn sent(&self) -> Vec<SentCommand> {
+        self.conn
+            .lock()
+            .expect("bcap connection")
+            .as_ref()
+            .map(|c| c.client.sent())
+            .unwrap_or_default()
+    }
+
+    /// Service_Start("WDT=<ms>"), Controller_Connect("", "CaoProv.DENSO.RC8",
+    /// "localhost", ""), Controller_GetRobot(controller, "Arm", ""). Nothing else.
+    pub async fn connect(&self) -> Result<BcapIdentity, ArmError> {
+        let s = &self.settings;
+        let fail = |e: BcapError| ArmError::Failed(format!("connect: {e}"));
+        let client = BcapClient::connect(&s.addr, s.call_timeout, self.log_tx.clone())
+            .await
+            .map_err(fail)?;
+        client
+            .call(
+                func::SERVICE_START,
+                vec![Variant::Bstr(format!("WDT={}", s.wdt_ms))],
+            )
+            .await
+            .map_err(fail)?;
+        let controller = client
+            .call_handle(
+                func::CONTROLLER_CONNECT,
+                vec![
+                    Variant::str(""),
+                    Variant::str("CaoProv.DENSO.RC8"),
+                    Variant::str("localhost"),
+                    Variant::str(""),
+                ],
+            )
+            .await
+            .map_err(fail)?;
+        let robot = client
+            .call_handle(
+                func::CONTROLLER_GET_ROBOT,
+                vec![Variant::I4(controller), Variant::str("Arm"), Variant::str("")],
+            )
+            .await
+            .map_err(fail)?;
+        *self.conn.lock().expect("bcap connection") = Some(Connection {
+            client: std::sync::Arc::new(client),
+            controller,
+            robot,
+        });
+        Ok(BcapIdentity {
+            controller_handle: controller,
+            robot_handle: robot,
+            type_name: None,
+        })
+    }
+
+    /// The handles and the robot's `@TYPE_NAME` (Robot_GetVariable, Variable_GetValue,
+    /// Variable_Release).
+    pub async fn identify(&self) -> Result<BcapIdentity, ArmError> {
+        let c = self
+            .connection()
+            .ok_or_else(|| ArmError::Refused("not connected".into()))?;
+        let fail = |e: BcapError| ArmError::Failed(format!("identify: {e}"));
+        let var = c
+            .client
+            .call_handle(
+                func::ROBOT_GET_VARIABLE,
+                vec![
+                    Variant::I4(c.robot),
+                    Variant::str("@TYPE_NAME"),
+                    Variant::str(""),
+                ],
+            )
+            .await
+            .map_err(fail)?;
+        let value = c
+            .client
+            .call(func::VARIABLE_GET_VALUE, vec![Variant::I4(var)])
+            .await
+            .map_err(fail)?;
+        c.client
+            .call(func::VARIABLE_RELEASE, vec![Variant::I4(var)])
+            .await
+            .map_err(fail)?;
+        Ok(BcapIdentity {
+            controller_handle: c.controller,
+            robot_handle: c.robot,
+            type_name: value.first().map(|v| match v {
+                Variant::Bstr(s) => s.clone(),
+                other => other.to_string(),
+            }),
+        })
+    }
+
+    /// Robot_Release, Controller_Disconnect, Service_Stop; forgets the connection.
+    pub async fn disconnect(&self) -> Result<(), ArmError> {
+        let Some(c) = self.conn.lock().expect("bcap connection").take() else {
+            return Ok(());
+        };
+        let fail = |e: BcapError| ArmError::Failed(format!("disconnect: {e}"));
+        c.client
+            .call(func::ROBOT_RELEASE, vec![Variant::I4(c.robot)])
+            .await
+            .map_err(fail)?;
+        c.client
+            .call(func::CONTROLLER_DISCONNECT, vec![Variant::I4(c.controller)])
+            .await
+            .map_err(fail)?;
+        c.client
+            .call(func::SERVICE_STOP, vec![])
+            .await
+            .map_err(fail)?;
+        Ok(())
+    }
+
+    fn validate(&self, plan: &MotionPlan) -> Result<(), String> {
+        check_speed(&self.settings)?;
+        let max = self.model.gripper.max_opening_m;
+        if !(plan.width_m.is_finite() && plan.width_m >= 0.0 && plan.width_m <= max + 1e-9) {
+            return Err(format!("width {} m outside 0 ... {max} m", plan.width_m));
+        }
+        for (w, t, _) in plan.waypoints() {
+            let p = nalgebra::Point3::from(t.translation.vector);
+            if !self.workspace.contains(&p) {
+                return Err(format!(
+                    "{w} at ({:.3}, {:.3}, {:.3}) m outside the workspace box {}",
+                    p.x, p.y, p.z, self.workspace
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    async fn run(
+        &self,
+        plan: MotionPlan,
+        events: UnboundedSender<ArmEvent>,
+        halt: CancellationToken,
+    ) -> Result<(), ArmError> {
+        let Some(c) = self.connection() else {
+            return Err(ArmError::Refused("not connected".into()));
+        };
+        if let Err(e) = self.validate(&plan) {
+            let _ = events.send(ArmEvent::Failed(e.clone()));
+            return Err(ArmError::InvalidPlan(e));
+        }
+        let s = &self.settings;
+        let robot = Variant::I4(c.robot);
+        let exec = |command: &str, param: Variant| {
+            (
+                func::ROBOT_EXECUTE,
+                vec![robot.clone(), Variant::str(command), param],
+            )
+        };
+        let hand = |width_m: f64| {
+            exec(
+                "HandMoveA",
+                Variant::ArrayVariant(vec![
+                    Variant::R8(width_m * 1e3),
+                    Variant::I4(s.hand_speed_pct),
+                ]),
+            )
+        };
+        let mv = |comp: i32, t: &Isometry3<f64>| {
+            (
+                func::ROBOT_MOVE,
+                vec![
+                    robot.clone(),
+                    Variant::I4(comp),
+                    Variant::Bstr(pose_string(t)),
+                    Variant::str(""),
+                ],
+            )
+        };
+        let r = Runner {
+            c: &c,
+            events: &events,
+            halt: &halt,
+            settings: s,
+        };
+
+        // Setup: no step events.
+        r.send("take arm", exec("TakeArm", Variant::Empty), None, false)
+            .await?;
+        if s.dry_run {
+            let var = r
+                .send(
+                    "machine lock",
+                    (
+                        func::ROBOT_GET_VARIABLE,
+                        vec![robot.clone(), Variant::str("@LOCK"), Variant::str("")],
+                    ),
+                    None,
+                    false,
+                )
+                .await?;
+            let Some(h) = var.first().and_then(Variant::as_i32) else {
+                let e = format!("Robot_GetVariable(@LOCK) returned {var:?}, not a handle");
+                let _ = events.send(ArmEvent::Failed(e.clone()));
+                return Err(ArmError::Failed(e));
+            };
+            r.send(
+                "machine lock",
+                (
+                    func::VARIABLE_PUT_VALUE,
+                    vec![Variant::I4(h), Variant::Bool(true)],
+                ),
+                None,
+                false,
+            )
+            .await?;
+        }
+        r.send("motor on", exec("Motor", Variant::I4(1)), None, false)
+            .await?;
+        r.send(
+            "external speed",
+            exec("ExtSpeed", Variant::R4(s.speed_pct as f32)),
+            None,
+            false,
+        )
+        .await?;
+        if self.is_cobotta() {
+            r.send(
+                "motion preparation",
+                exec("MotionPreparation", Variant::Empty),
+                None,
+                false,
+            )
+            .await?;
+        }
+
+        let total = 4;
+        let step = |index: usize, name: &str, t: &Isometry3<f64>, extra: String| {
+            let v = pose_mm_deg(t);
+            let _ = events.send(ArmEvent::Step {
+                index,
+                total,
+                name: name.to_string(),
+                detail: format!(
+                    "tcp = ({:.1}, {:.1}, {:.1}) mm, rpy = ({:.1}, {:.1}, {:.1}) deg{extra}, {}%{}",
+                    v[0],
+                    v[1],
+                    v[2],
+                    v[3],
+                    v[4],
+                    v[5],
+                    s.speed_pct,
+                    if s.dry_run { ", machine lock" } else { "" }
+                ),
+            });
+        };
+        let open_m = self.model.gripper.max_opening_m;
+        step(0, "pre-grasp", &plan.pre_grasp, format!(", open {:.1} mm", open_m * 1e3));
+        r.send("pre-grasp", hand(open_m), None, true).await?;
+        r.send(
+            "pre-grasp",
+            mv(COMP_PTP, &plan.pre_grasp),
+            Some(plan.pre_grasp),
+            true,
+        )
+        .await?;
+        step(1, "approach", &plan.grasp, String::new());
+        r.send("approach", mv(COMP_LINE, &plan.grasp), Some(plan.grasp), true)
+            .await?;
+        step(
+            2,
+            "close",
+            &plan.grasp,
+            format!(", close to {:.1} mm", plan.width_m * 1e3),
+        );
+        r.send("close", hand(plan.width_m), None, true).await?;
+        step(3, "lift", &plan.lift, String::new());
+        r.send("lift", mv(COMP_LINE, &plan.lift), Some(plan.lift), true)
+            .await?;
+        r.send("give arm", exec("GiveArm", Variant::Empty), None, false)
+            .await?;
+        let _ = events.send(ArmEvent::Done);
+        Ok(())
+    }
+}
+
+fn check_speed(s: &BcapSettings) -> Result<(), String> {
+    if !(s.max_speed_pct.is_finite() && s.max_speed_pct > 0.0 && s.max_speed_pct <= 100.0) {
+        return Err(format!("speed cap {} % outside (0, 100]", s.max_speed_pct));
+    }
+    if !(s.speed_pct.is_finite() && s.speed_pct > 0.0 && s.speed_pct <= s.max_speed_pct) {
+        return Err(format!(
+            "speed {} % outside (0, {}] (the configured cap)",
+            s.speed_pct, s.max_speed_pct
+        ));
+    }
+    Ok(())
+}
+
+struct Runner<'r> {
+    c: &'r Connection,
+    events: &'r UnboundedSender<ArmEvent>,
+    halt: &'r CancellationToken,
+    settings: &'r BcapSettings,
+}
+
+impl Runner<'_> {
+    /// Sends one command and waits for its final reply, sending Robot_Halt at once when
+    /// `halt` fires meanwhile.
+    async fn send(
+        &self,
+        step: &str,
+        (function, args): (i32, Vec<Variant>),
+        pose_m: Option<Isometry3<f64>>,
+        long: bool,
+    ) -> Result<Vec<Variant>, ArmError> {
+        if self.halt.is_cancelled() {
+            return self.halt_now().await;
+        }
+        let name = codec::function_name(function);
+        let command = args
+            .get(1)
+            .and_then(Variant::as_str)
+            .filter(|_| function == func::ROBOT_EXECUTE)
+            .map(|c| format!("{name}({c})"))
+            .unwrap_or(name);
+        let timeout = if long {
+            self.settings.move_timeout
+        } else {
+            self.settings.call_timeout
+        };
+        let reply = async {
+            self.c
+                .client
+                .start(function, args, pose_m)
+                .await?
+                .reply(timeout)
+                .await
+        };
+        let result = tokio::select! {
+            biased;
+            _ = self.halt.cancelled() => return self.halt_now().await,
+            r = reply => r,
+        };
+        match result {
+            Ok(v) => Ok(v),
+            Err(e) => {
+                let msg = match &e {
+                    BcapError::ConnectionLost(why) => {
+                        format!("connection lost during {step} ({command}: {why})")
+                    }
+                    BcapError::Remote { code, .. } => {
+                        format!("{command} failed with 0x{:08X} during {step}", *code as u32)
+                    }
+                    other => format!("{command} during {step}: {other}"),
+                };
+                let _ = self.events.send(ArmEvent::Failed(msg.clone()));
+                Err(ArmError::Failed(msg))
+            }
+        }
+    }
+
+    async fn halt_now(&self) -> Result<Vec<Variant>, ArmError> {
+        let sent = self
+            .c
+            .client
+            .call(
+                func::ROBOT_HALT,
+                vec![Variant::I4(self.c.robot), Variant::str("")],
+            )
+            .await;
+        if let Err(e) = sent {
+            // The operator asked for a stop: report it, and that the halt did not get
+            // through (the hardware stop stays authoritative).
+            let _ = self
+                .events
+                .send(ArmEvent::Failed(format!("Robot_Halt not confirmed: {e}")));
+        }
+        let _ = self.events.send(ArmEvent::Halted);
+        Err(ArmError::Halted)
+    }
+}
+
+impl ArmBackend for BcapArm {
+    fn name(&self) -> &str {
+        "bcap"
+    }
+
+    fn mode(&self) -> ArmMode {
+        ArmMode::Real
+    }
+
+    /// Refuses assumed frames (no plan, `reason()` says so) and grasps outside the
+    /// workspace box; otherwise [`plan_grasp`] with the arm model's IK.
+    fn check(&self, t_base_grasp: &Isometry3<f64>, width_m: f64, assumed_frame: bool) -> Reach {
+        if assumed_frame {
+            // No Unreachable variant for this: IkFailed with IK not attempted, so
+            // `reason()` names the cause.
+            return Reach {
+                plan: Err(Unreachable::IkFailed {
+                    waypoint: Waypoint::Grasp,
+                    failure: IkFailure {
+                        reason: format!("not attempted: {ASSUMED_FRAME_REASON}"),
+                        best_position_error_m: 0.0,
+                        best_orientation_error_rad: 0.0,
+                        beyond_reach: false,
+                    },
+                }),
+                assumed_frame,
+                notes: vec![format!(
+                    "{ASSUMED_FRAME_REASON} (a real arm never moves in a guessed frame)"
+                )],
+            };
+        }
+        let plan = plan_grasp(
+            &self.model,
+            &self.workspace,
+            &self.offsets,
+            t_base_grasp,
+            width_m,
+            &self.ik,
+        );
+        let mut notes = Vec::new();
+        if let Ok(p) = &plan
+            && p.flipped
+        {
+            notes.push("grasp turned 180 degrees about the approach axis".to_string());
+        }
+        Reach {
+            plan,
+            assumed_frame,
+            notes,
+        }
+    }
+
+    fn execute<'a>(
+        &'a self,
+        plan: MotionPlan,
+        events: UnboundedSender<ArmEvent>,
+        halt: CancellationToken,
+    ) -> BoxFuture<'a, Result<(), ArmError>> {
+        Box::pin(self.run(plan, events, halt))
+    }
+}
