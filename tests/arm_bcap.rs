@@ -96,7 +96,11 @@ fn golden_service_start_hex() {
                     04");
     let got = Packet::request(1, 1, vec![Variant::str("WDT=400")]).encode();
     assert_eq!(got, want);
-    assert_eq!(frame(1, 1, &[bstr("WDT=400")]), want, "the test's writer agrees");
+    assert_eq!(
+        frame(1, 1, &[bstr("WDT=400")]),
+        want,
+        "the test's writer agrees"
+    );
 }
 
 #[test]
@@ -105,8 +109,21 @@ fn golden_request_frames() {
     let rob = ROBOT_HANDLE;
     let cases: Vec<(Packet, Vec<u8>)> = vec![
         (
-            Packet::request(2, 3, vec![s(""), s("CaoProv.DENSO.RC8"), s("localhost"), s("")]),
-            frame(2, 3, &[bstr(""), bstr("CaoProv.DENSO.RC8"), bstr("localhost"), bstr("")]),
+            Packet::request(
+                2,
+                3,
+                vec![s(""), s("CaoProv.DENSO.RC8"), s("localhost"), s("")],
+            ),
+            frame(
+                2,
+                3,
+                &[
+                    bstr(""),
+                    bstr("CaoProv.DENSO.RC8"),
+                    bstr("localhost"),
+                    bstr(""),
+                ],
+            ),
         ),
         (
             Packet::request(3, 7, vec![Variant::I4(CONTROLLER_HANDLE), s("Arm"), s("")]),
@@ -121,11 +138,19 @@ fn golden_request_frames() {
             frame(5, 64, &[i4(rob), bstr("Motor"), i4(1)]),
         ),
         (
-            Packet::request(6, 64, vec![Variant::I4(rob), s("ExtSpeed"), Variant::R4(10.0)]),
+            Packet::request(
+                6,
+                64,
+                vec![Variant::I4(rob), s("ExtSpeed"), Variant::R4(10.0)],
+            ),
             frame(6, 64, &[i4(rob), bstr("ExtSpeed"), r4(10.0)]),
         ),
         (
-            Packet::request(7, 64, vec![Variant::I4(rob), s("MotionPreparation"), Variant::Empty]),
+            Packet::request(
+                7,
+                64,
+                vec![Variant::I4(rob), s("MotionPreparation"), Variant::Empty],
+            ),
             frame(7, 64, &[i4(rob), bstr("MotionPreparation"), empty()]),
         ),
         (
@@ -138,15 +163,32 @@ fn golden_request_frames() {
                     Variant::ArrayVariant(vec![Variant::R8(20.5), Variant::I4(50)]),
                 ],
             ),
-            frame(8, 64, &[i4(rob), bstr("HandMoveA"), variant_array(&[r8(20.5), i4(50)])]),
+            frame(
+                8,
+                64,
+                &[
+                    i4(rob),
+                    bstr("HandMoveA"),
+                    variant_array(&[r8(20.5), i4(50)]),
+                ],
+            ),
         ),
         (
             Packet::request(
                 9,
                 72,
-                vec![Variant::I4(rob), Variant::I4(2), s("P(250, 0, 150, 180, 0, 90)"), s("")],
+                vec![
+                    Variant::I4(rob),
+                    Variant::I4(2),
+                    s("P(250, 0, 150, 180, 0, 90)"),
+                    s(""),
+                ],
             ),
-            frame(9, 72, &[i4(rob), i4(2), bstr("P(250, 0, 150, 180, 0, 90)"), bstr("")]),
+            frame(
+                9,
+                72,
+                &[i4(rob), i4(2), bstr("P(250, 0, 150, 180, 0, 90)"), bstr("")],
+            ),
         ),
         (
             Packet::request(10, 70, vec![Variant::I4(rob), s("")]),
@@ -185,7 +227,10 @@ fn decode_hand_written_replies() {
     let b = hex("01 1e000000 0200 0000 00000000 0100 0a000000 0300 01000000 010c0000 04");
     let (p, n) = Packet::decode(&b).unwrap().unwrap();
     assert_eq!(n, b.len());
-    assert_eq!((p.serial, p.id, p.args.clone()), (2, 0, vec![Variant::I4(0x0C01)]));
+    assert_eq!(
+        (p.serial, p.id, p.args.clone()),
+        (2, 0, vec![Variant::I4(0x0C01)])
+    );
     assert!(!p.is_interim() && !p.is_error());
     // An interim reply: serial 9, S_EXECUTING (0x900), no arguments.
     let b = hex("01 10000000 0900 0000 00090000 0000 04");
@@ -264,8 +309,14 @@ fn drain(rx: &mut UnboundedReceiver<ArmEvent>) -> Vec<ArmEvent> {
 /// Parses "P(x, y, z, rx, ry, rz)" and rebuilds the pose (mm, deg,
 /// R = Rz(rz) Ry(ry) Rx(rx)) independently of the backend's conversion.
 fn parse_pose(s: &str) -> Isometry3<f64> {
-    let inner = s.strip_prefix("P(").and_then(|s| s.strip_suffix(')')).unwrap();
-    let v: Vec<f64> = inner.split(',').map(|t| t.trim().parse().unwrap()).collect();
+    let inner = s
+        .strip_prefix("P(")
+        .and_then(|s| s.strip_suffix(')'))
+        .unwrap();
+    let v: Vec<f64> = inner
+        .split(',')
+        .map(|t| t.trim().parse().unwrap())
+        .collect();
     assert_eq!(v.len(), 6, "{s}");
     let rot = |axis: Vector3<f64>, deg: f64| {
         UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(axis), deg.to_radians())
@@ -298,7 +349,11 @@ async fn connect_sends_only_connection_traffic() {
     );
     assert_eq!(
         r[2].packet.args,
-        vec![Variant::I4(CONTROLLER_HANDLE), Variant::str("Arm"), Variant::str("")]
+        vec![
+            Variant::I4(CONTROLLER_HANDLE),
+            Variant::str("Arm"),
+            Variant::str("")
+        ]
     );
     // check() talks to nobody.
     let _ = plan_for(&arm);
@@ -324,7 +379,7 @@ async fn full_grasp_sequence() {
     let width = plan.width_m * 1e3;
     let want_prefix = [
         "Service_Start(\"WDT=400\")".to_string(),
-        format!("Controller_Connect(\"\", \"CaoProv.DENSO.RC8\", \"localhost\", \"\")"),
+        "Controller_Connect(\"\", \"CaoProv.DENSO.RC8\", \"localhost\", \"\")".to_string(),
         format!("Controller_GetRobot({CONTROLLER_HANDLE}, \"Arm\", \"\")"),
         format!("Robot_Execute({rob}, \"TakeArm\", EMPTY)"),
         format!("Robot_Execute({rob}, \"Motor\", 1)"),
@@ -335,8 +390,14 @@ async fn full_grasp_sequence() {
     assert_eq!(&cmds[..8], &want_prefix[..], "{cmds:#?}");
     let ids = fake.function_ids();
     assert_eq!(ids, vec![1, 3, 7, 64, 64, 64, 64, 64, 72, 72, 64, 72, 64]);
-    assert_eq!(cmds[10], format!("Robot_Execute({rob}, \"HandMoveA\", [{width}, 50])"));
-    assert_eq!(cmds[12], format!("Robot_Execute({rob}, \"GiveArm\", EMPTY)"));
+    assert_eq!(
+        cmds[10],
+        format!("Robot_Execute({rob}, \"HandMoveA\", [{width}, 50])")
+    );
+    assert_eq!(
+        cmds[12],
+        format!("Robot_Execute({rob}, \"GiveArm\", EMPTY)")
+    );
     // Moves: PTP to pre-grasp, lines to the grasp and the lift, poses as planned.
     let r = fake.received();
     let moves: Vec<&Packet> = r.iter().map(|r| &r.packet).filter(|p| p.id == 72).collect();
@@ -408,14 +469,27 @@ async fn halt_mid_move_sends_robot_halt_at_once() {
     halt.cancel();
     let (result, _arm) = run.await.unwrap();
     assert_eq!(result, Err(ArmError::Halted));
-    assert!(halted_at.elapsed() < Duration::from_secs(1), "halt took {:?}", halted_at.elapsed());
+    assert!(
+        halted_at.elapsed() < Duration::from_secs(1),
+        "halt took {:?}",
+        halted_at.elapsed()
+    );
     let ev = drain(&mut rx);
     assert_eq!(ev.last(), Some(&ArmEvent::Halted), "{ev:?}");
     tokio::time::sleep(Duration::from_millis(100)).await;
     let r = fake.received();
-    let i = r.iter().position(|r| r.packet.id == 70).expect("Robot_Halt sent");
-    assert!(r[i].moves_pending >= 1, "halt arrived while the move was pending");
-    assert_eq!(r[i].packet.args, vec![Variant::I4(ROBOT_HANDLE), Variant::str("")]);
+    let i = r
+        .iter()
+        .position(|r| r.packet.id == 70)
+        .expect("Robot_Halt sent");
+    assert!(
+        r[i].moves_pending >= 1,
+        "halt arrived while the move was pending"
+    );
+    assert_eq!(
+        r[i].packet.args,
+        vec![Variant::I4(ROBOT_HANDLE), Variant::str("")]
+    );
     assert_eq!(r.iter().filter(|r| r.packet.id == 72).count(), 1);
     assert_eq!(i, r.len() - 1, "nothing after the halt");
 }
@@ -432,14 +506,23 @@ async fn error_reply_fails_naming_it_and_stops() {
     };
     let (fake, arm) = connected(cfg, false).await;
     let (tx, mut rx) = unbounded_channel();
-    let r = arm.execute(plan_for(&arm), tx, CancellationToken::new()).await;
+    let r = arm
+        .execute(plan_for(&arm), tx, CancellationToken::new())
+        .await;
     let Err(ArmError::Failed(msg)) = r else {
         panic!("expected Failed, got {r:?}");
     };
-    assert!(msg.contains("Robot_Execute(Motor)") && msg.contains("0x80004005"), "{msg}");
+    assert!(
+        msg.contains("Robot_Execute(Motor)") && msg.contains("0x80004005"),
+        "{msg}"
+    );
     assert_eq!(drain(&mut rx), vec![ArmEvent::Failed(msg)]);
     tokio::time::sleep(Duration::from_millis(100)).await;
-    assert_eq!(fake.function_ids(), vec![1, 3, 7, 64, 64], "nothing after the error");
+    assert_eq!(
+        fake.function_ids(),
+        vec![1, 3, 7, 64, 64],
+        "nothing after the error"
+    );
 }
 
 #[tokio::test]
@@ -474,7 +557,9 @@ async fn dropped_connection_during_the_first_move() {
     };
     let (_fake, arm) = connected(cfg, false).await;
     let (tx, _rx) = unbounded_channel();
-    let r = arm.execute(plan_for(&arm), tx, CancellationToken::new()).await;
+    let r = arm
+        .execute(plan_for(&arm), tx, CancellationToken::new())
+        .await;
     assert!(
         matches!(&r, Err(ArmError::Failed(m)) if m.contains("connection lost during pre-grasp")),
         "{r:?}"
@@ -517,15 +602,22 @@ fn check_refuses_assumed_frames() {
     assert!(!r.is_reachable());
     assert!(r.assumed_frame);
     let why = r.reason().unwrap();
-    assert!(why.contains("assumed frame: calibrate camera_to_base first"), "{why}");
+    assert!(
+        why.contains("assumed frame: calibrate camera_to_base first"),
+        "{why}"
+    );
 }
 
 #[test]
 fn check_refuses_grasps_outside_the_box() {
-    let arm = offline_arm().with_workspace(WorkspaceBox::new(0.3, 0.4, -0.1, 0.1, 0.0, 0.4).unwrap());
+    let arm =
+        offline_arm().with_workspace(WorkspaceBox::new(0.3, 0.4, -0.1, 0.1, 0.0, 0.4).unwrap());
     let r = arm.check(&top_down(0.25, 0.0, 0.05, 0.0), 0.01, false);
     assert!(
-        matches!(r.plan, Err(qwengrasp::arm::Unreachable::OutsideWorkspace { .. })),
+        matches!(
+            r.plan,
+            Err(qwengrasp::arm::Unreachable::OutsideWorkspace { .. })
+        ),
         "{:?}",
         r.reason()
     );

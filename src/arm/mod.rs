@@ -11,11 +11,11 @@
 //! * [`assumed_t_base_cam`]: a base frame for scenes without a calibration.
 //! * [`SimArm`]: executes a [`MotionPlan`] in simulated time, reporting [`ArmEvent`]s.
 
+pub mod bcap;
 pub mod frames;
 pub mod ik;
 pub mod kinematics;
 pub mod model;
-pub mod bcap;
 pub mod plan;
 pub mod sim;
 

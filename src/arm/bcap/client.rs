@@ -99,7 +99,10 @@ impl InFlight {
             }),
             Ok(Err(_)) => Err(BcapError::ConnectionLost("reader stopped".into())),
             Ok(Ok(Err(e))) => Err(e),
-            Ok(Ok(Ok(p))) if p.is_error() => Err(BcapError::Remote { function, code: p.id }),
+            Ok(Ok(Ok(p))) if p.is_error() => Err(BcapError::Remote {
+                function,
+                code: p.id,
+            }),
             Ok(Ok(Ok(p))) => Ok(p.args),
         }
     }
@@ -194,7 +197,7 @@ impl BcapClient {
         let serial = {
             let mut s = self.serial.lock().expect("serial");
             let v = *s;
-            *s = if v >= 0xFFFF { 1 } else { v + 1 };
+            *s = if v == u16::MAX { 1 } else { v + 1 };
             v
         };
         let packet = Packet::request(serial, function, args);
@@ -227,7 +230,11 @@ impl BcapClient {
             }),
         };
         if let Some(e) = fail {
-            self.pending.lock().expect("pending").waiting.remove(&serial);
+            self.pending
+                .lock()
+                .expect("pending")
+                .waiting
+                .remove(&serial);
             return Err(e);
         }
         self.log.lock().expect("log").push(cmd.clone());

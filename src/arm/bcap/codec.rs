@@ -197,19 +197,23 @@ impl Variant {
             }
             Variant::ArrayI2(v) => {
                 count(out, v.len());
-                v.iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes()));
+                v.iter()
+                    .for_each(|x| out.extend_from_slice(&x.to_le_bytes()));
             }
             Variant::ArrayI4(v) => {
                 count(out, v.len());
-                v.iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes()));
+                v.iter()
+                    .for_each(|x| out.extend_from_slice(&x.to_le_bytes()));
             }
             Variant::ArrayR4(v) => {
                 count(out, v.len());
-                v.iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes()));
+                v.iter()
+                    .for_each(|x| out.extend_from_slice(&x.to_le_bytes()));
             }
             Variant::ArrayR8(v) => {
                 count(out, v.len());
-                v.iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes()));
+                v.iter()
+                    .for_each(|x| out.extend_from_slice(&x.to_le_bytes()));
             }
             Variant::ArrayBstr(v) => {
                 count(out, v.len());
@@ -343,10 +347,14 @@ impl<'a> Reader<'a> {
         Ok(i32::from_le_bytes(self.take(4, what)?.try_into().unwrap()))
     }
     fn f32(&mut self) -> Result<f32, DecodeError> {
-        Ok(f32::from_le_bytes(self.take(4, "VT_R4")?.try_into().unwrap()))
+        Ok(f32::from_le_bytes(
+            self.take(4, "VT_R4")?.try_into().unwrap(),
+        ))
     }
     fn f64(&mut self) -> Result<f64, DecodeError> {
-        Ok(f64::from_le_bytes(self.take(8, "VT_R8")?.try_into().unwrap()))
+        Ok(f64::from_le_bytes(
+            self.take(8, "VT_R8")?.try_into().unwrap(),
+        ))
     }
     fn bstr(&mut self) -> Result<String, DecodeError> {
         let n = self.u32("VT_BSTR length")? as usize;
@@ -354,7 +362,7 @@ impl<'a> Reader<'a> {
         if n > have {
             return Err(DecodeError::TruncatedString { need: n, have });
         }
-        if n % 2 != 0 {
+        if !n.is_multiple_of(2) {
             return Err(DecodeError::OddString(n));
         }
         let bytes = self.take(n, "VT_BSTR")?;
@@ -384,11 +392,19 @@ impl<'a> Reader<'a> {
             let v = match base {
                 VT_I2 => {
                     let n = self.count(2)?;
-                    Variant::ArrayI2((0..n).map(|_| self.i16("VT_I2")).collect::<Result<_, _>>()?)
+                    Variant::ArrayI2(
+                        (0..n)
+                            .map(|_| self.i16("VT_I2"))
+                            .collect::<Result<_, _>>()?,
+                    )
                 }
                 VT_I4 => {
                     let n = self.count(4)?;
-                    Variant::ArrayI4((0..n).map(|_| self.i32("VT_I4")).collect::<Result<_, _>>()?)
+                    Variant::ArrayI4(
+                        (0..n)
+                            .map(|_| self.i32("VT_I4"))
+                            .collect::<Result<_, _>>()?,
+                    )
                 }
                 VT_R4 => {
                     let n = self.count(4)?;
@@ -614,7 +630,10 @@ mod tests {
         let mut b = good.clone();
         // argument's VARIANT type -> unknown
         b[19] = 0x63;
-        assert!(matches!(Packet::decode(&b), Err(DecodeError::UnknownType(0x63))));
+        assert!(matches!(
+            Packet::decode(&b),
+            Err(DecodeError::UnknownType(0x63))
+        ));
         let mut b = good.clone();
         // string byte length 4 -> 40
         b[25] = 40;
@@ -625,7 +644,10 @@ mod tests {
         let mut b = good.clone();
         // argument length 14 -> 16 (past the frame's end)
         b[15] = 16;
-        assert!(matches!(Packet::decode(&b), Err(DecodeError::LengthMismatch { .. })));
+        assert!(matches!(
+            Packet::decode(&b),
+            Err(DecodeError::LengthMismatch { .. })
+        ));
         let mut b = good;
         b[1] = 3;
         assert_eq!(Packet::decode(&b), Err(DecodeError::BadLength(3)));

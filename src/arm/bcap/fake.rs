@@ -214,10 +214,7 @@ async fn serve(sock: TcpStream, cfg: FakeConfig, state: Arc<Mutex<State>>) {
             };
             let command = p.args.get(1).and_then(Variant::as_str);
             if let Some(rule) = cfg.fail.iter().find(|r| {
-                r.function == p.id
-                    && r.command
-                        .as_deref()
-                        .is_none_or(|c| command == Some(c))
+                r.function == p.id && r.command.as_deref().is_none_or(|c| command == Some(c))
             }) {
                 let _ = tx.send(reply(p.serial, rule.code, vec![]));
                 continue;
@@ -229,8 +226,13 @@ async fn serve(sock: TcpStream, cfg: FakeConfig, state: Arc<Mutex<State>>) {
                         break 'conn;
                     }
                     pending.fetch_add(1, Ordering::SeqCst);
-                    let (tx, pending, halt, dur, serial) =
-                        (tx.clone(), pending.clone(), halt.clone(), cfg.move_duration, p.serial);
+                    let (tx, pending, halt, dur, serial) = (
+                        tx.clone(),
+                        pending.clone(),
+                        halt.clone(),
+                        cfg.move_duration,
+                        p.serial,
+                    );
                     movers.push(tokio::spawn(async move {
                         let code = tokio::select! {
                             _ = tokio::time::sleep(dur) => S_OK,
@@ -268,7 +270,12 @@ async fn serve(sock: TcpStream, cfg: FakeConfig, state: Arc<Mutex<State>>) {
                 }
                 func::VARIABLE_GET_VALUE => {
                     let h = p.args.first().and_then(Variant::as_i32).unwrap_or(-1);
-                    let v = state.lock().expect("fake state").vars.get(&h).map(|v| v.1.clone());
+                    let v = state
+                        .lock()
+                        .expect("fake state")
+                        .vars
+                        .get(&h)
+                        .map(|v| v.1.clone());
                     let _ = tx.send(match v {
                         Some(v) => reply(p.serial, S_OK, vec![v]),
                         None => reply(p.serial, super::codec::E_FAIL, vec![]),

@@ -252,7 +252,11 @@ impl BcapArm {
         let robot = client
             .call_handle(
                 func::CONTROLLER_GET_ROBOT,
-                vec![Variant::I4(controller), Variant::str("Arm"), Variant::str("")],
+                vec![
+                    Variant::I4(controller),
+                    Variant::str("Arm"),
+                    Variant::str(""),
+                ],
             )
             .await
             .map_err(fail)?;
@@ -464,7 +468,12 @@ impl BcapArm {
             });
         };
         let open_m = self.model.gripper.max_opening_m;
-        step(0, "pre-grasp", &plan.pre_grasp, format!(", open {:.1} mm", open_m * 1e3));
+        step(
+            0,
+            "pre-grasp",
+            &plan.pre_grasp,
+            format!(", open {:.1} mm", open_m * 1e3),
+        );
         r.send("pre-grasp", hand(open_m), None, true).await?;
         r.send(
             "pre-grasp",
@@ -474,8 +483,13 @@ impl BcapArm {
         )
         .await?;
         step(1, "approach", &plan.grasp, String::new());
-        r.send("approach", mv(COMP_LINE, &plan.grasp), Some(plan.grasp), true)
-            .await?;
+        r.send(
+            "approach",
+            mv(COMP_LINE, &plan.grasp),
+            Some(plan.grasp),
+            true,
+        )
+        .await?;
         step(
             2,
             "close",

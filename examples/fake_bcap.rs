@@ -1,0 +1,38 @@
+//! A fake DENSO b-CAP controller for manual tests of the `bcap` arm backend:
+//! `cargo run --release --example fake_bcap -- --port 5007 [--move-ms 1500]`.
+//! Logs every received command with its decoded arguments, one line each.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use qwengrasp::arm::bcap::fake::{FakeConfig, FakeController};
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    let mut port = 5007u16;
+    let mut move_ms = 1500u64;
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
+        match a.as_str() {
+            "--port" => port = args.next().unwrap_or_default().parse()?,
+            "--move-ms" => move_ms = args.next().unwrap_or_default().parse()?,
+            other => anyhow::bail!("unknown argument {other:?} (--port N, --move-ms N)"),
+        }
+    }
+    let cfg = FakeConfig {
+        move_duration: Duration::from_millis(move_ms),
+        on_packet: Some(Arc::new(|p| {
+            println!("#{:<5} {}", p.serial, p.describe_request());
+        })),
+        ..FakeConfig::default()
+    };
+    let fake = FakeController::bind(&format!("127.0.0.1:{port}"), cfg).await?;
+    println!(
+        "fake b-CAP controller on {} (moves take {move_ms} ms)",
+        fake.addr()
+    );
+    // Serve until killed (Ctrl-C).
+    std::future::pending::<()>().await;
+    drop(fake);
+    Ok(())
+}
