@@ -51,9 +51,15 @@ struct TuiArgs {
     /// Colour theme: dark, light, high-contrast.
     #[arg(long)]
     theme: Option<String>,
-    /// Simulated arm model (models/arms/NAME.toml): cobotta, ur5e.
+    /// Arm model (models/arms/NAME.toml or a path): ur5e, cobotta.
     #[arg(long)]
     arm_model: Option<String>,
+    /// The arm: sim, bcap://HOST[:PORT], urscript://HOST[:PORT], rosbridge://HOST[:PORT].
+    #[arg(long)]
+    arm: Option<String>,
+    /// Workspace box X0,X1,Y0,Y1,Z0,Z1 (metres, base frame): nothing is sent outside it.
+    #[arg(long)]
+    workspace: Option<String>,
 }
 
 #[derive(Subcommand)]
@@ -113,6 +119,11 @@ enum Command {
         #[arg(long)]
         stream: bool,
     },
+    /// Arm tools.
+    Arm {
+        #[command(subcommand)]
+        kind: ArmCommand,
+    },
     /// Import recordings of other layouts as scenes.
     Import {
         #[command(subcommand)]
@@ -122,6 +133,21 @@ enum Command {
     Synth {
         /// Output folder; one scene folder per preset is written inside.
         out: PathBuf,
+    },
+}
+
+#[derive(Subcommand)]
+enum ArmCommand {
+    /// Connect to the arm, report the controller's identity and state; moves nothing.
+    Check {
+        /// sim, bcap://HOST[:PORT], urscript://HOST[:PORT], rosbridge://HOST[:PORT].
+        #[arg(long)]
+        arm: Option<String>,
+        /// Arm model (models/arms/NAME.toml or a path).
+        #[arg(long)]
+        arm_model: Option<String>,
+        #[arg(long)]
+        config: Option<PathBuf>,
     },
 }
 
@@ -245,6 +271,32 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Command::Arm {
+            kind:
+                ArmCommand::Check {
+                    arm,
+                    arm_model,
+                    config,
+                },
+        } => {
+            let mut cfg = AppConfig::load(config.as_deref())?;
+            if let Some(u) = arm {
+                cfg.arm.url = u;
+            }
+            if let Some(m) = arm_model {
+                cfg.arm.model = m;
+            }
+            let backend = qwengrasp::arm::connect::open(&cfg.arm)?;
+            let rt = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()?;
+            let who = rt
+                .block_on(backend.connect_and_identify())
+                .map_err(|e| anyhow::anyhow!("{}: {e}", cfg.arm.url))?;
+            println!("{}: {who}", cfg.arm.url);
+            println!("nothing was moved");
+            Ok(())
+        }
         Command::Import {
             kind: ImportKind::Graspnet { src, out },
         } => {
@@ -288,6 +340,12 @@ fn open_tui(scenes_dir: Option<PathBuf>, a: TuiArgs) -> anyhow::Result<()> {
     }
     if let Some(m) = a.arm_model {
         config.arm.model = m;
+    }
+    if let Some(u) = a.arm {
+        config.arm.url = u;
+    }
+    if a.workspace.is_some() {
+        config.arm.workspace = a.workspace;
     }
     let prompts = Prompts::load(
         &config

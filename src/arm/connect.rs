@@ -2,17 +2,34 @@
 
 use std::fmt;
 use std::str::FromStr;
+use std::sync::Arc;
+
+use super::bcap::{BcapArm, BcapSettings};
+use super::model::ArmModel;
+use super::rosbridge::{RosbridgeArm, RosbridgeConfig};
+use super::sim::SimArm;
+use super::urscript::UrScriptArm;
+use super::{ArmBackend, ArmSettings, WorkspaceBox};
 
 /// Which arm backend to drive, and where.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum ArmUrl {
     Sim,
     /// Denso b-CAP (COBOTTA, RC8), TCP 5007 by default.
-    Bcap { host: String, port: u16 },
+    Bcap {
+        host: String,
+        port: u16,
+    },
     /// Universal Robots secondary interface, 30002 by default.
-    UrScript { host: String, port: u16 },
+    UrScript {
+        host: String,
+        port: u16,
+    },
     /// ROS 2 through rosbridge (WebSocket), 9090 by default.
-    Rosbridge { host: String, port: u16 },
+    Rosbridge {
+        host: String,
+        port: u16,
+    },
 }
 
 impl FromStr for ArmUrl {
@@ -29,7 +46,10 @@ impl FromStr for ArmUrl {
         let (host, port) = match rest.rsplit_once(':') {
             Some((h, p)) => (
                 h.to_string(),
-                Some(p.parse::<u16>().map_err(|_| format!("'{s}': bad port '{p}'"))?),
+                Some(
+                    p.parse::<u16>()
+                        .map_err(|_| format!("'{s}': bad port '{p}'"))?,
+                ),
             ),
             None => (rest.to_string(), None),
         };
@@ -37,10 +57,21 @@ impl FromStr for ArmUrl {
             return Err(format!("'{s}': no host"));
         }
         match scheme {
-            "bcap" => Ok(ArmUrl::Bcap { host, port: port.unwrap_or(5007) }),
-            "urscript" => Ok(ArmUrl::UrScript { host, port: port.unwrap_or(30002) }),
-            "rosbridge" | "ws" => Ok(ArmUrl::Rosbridge { host, port: port.unwrap_or(9090) }),
-            other => Err(format!("'{s}': unknown arm scheme '{other}' (sim, bcap, urscript, rosbridge)")),
+            "bcap" => Ok(ArmUrl::Bcap {
+                host,
+                port: port.unwrap_or(5007),
+            }),
+            "urscript" => Ok(ArmUrl::UrScript {
+                host,
+                port: port.unwrap_or(30002),
+            }),
+            "rosbridge" | "ws" => Ok(ArmUrl::Rosbridge {
+                host,
+                port: port.unwrap_or(9090),
+            }),
+            other => Err(format!(
+                "'{s}': unknown arm scheme '{other}' (sim, bcap, urscript, rosbridge)"
+            )),
         }
     }
 }
@@ -56,6 +87,61 @@ impl fmt::Display for ArmUrl {
     }
 }
 
+/// The arm model for a backend: the configured one, or when none is named the
+/// backend's usual arm (b-CAP: the COBOTTA; the others and the sim: the UR5e).
+pub fn model_for(url: &ArmUrl, s: &ArmSettings) -> anyhow::Result<ArmModel> {
+    let name = match (url, s.model.as_str()) {
+        (ArmUrl::Bcap { .. }, "") => "cobotta",
+        (_, "") => "ur5e",
+        (_, m) => m,
+    };
+    if name.ends_with(".toml") {
+        ArmModel::load(std::path::Path::new(name))
+    } else {
+        ArmModel::builtin(name)
+    }
+}
+
+/// Builds the backend `s.url` names. Nothing is sent yet: call
+/// [`ArmBackend::connect_and_identify`] to open the session.
+pub fn open(s: &ArmSettings) -> anyhow::Result<Arc<dyn ArmBackend>> {
+    let url: ArmUrl = s.url.parse().map_err(|e| anyhow::anyhow!("arm url: {e}"))?;
+    let model = model_for(&url, s)?;
+    let workspace: WorkspaceBox = match &s.workspace {
+        Some(w) => w
+            .parse()
+            .map_err(|e| anyhow::anyhow!("arm.workspace: {e}"))?,
+        None => model.workspace,
+    };
+    Ok(match url {
+        ArmUrl::Sim => Arc::new(
+            SimArm::new(model)
+                .with_workspace(workspace)
+                .with_speed_fraction(s.speed_fraction)
+                .with_waypoints(s.waypoints),
+        ),
+        ArmUrl::Bcap { host, port } => {
+            let mut b = BcapSettings::new(&format!("{host}:{port}"));
+            b.speed_pct = s.real_speed_percent;
+            b.max_speed_pct = s.real_speed_cap_percent;
+            b.dry_run = s.dry_run;
+            Arc::new(
+                BcapArm::new(b, model)?
+                    .with_workspace(workspace)
+                    .with_waypoints(s.waypoints),
+            )
+        }
+        ArmUrl::UrScript { host, port } => {
+            Arc::new(UrScriptArm::new(&host, port, model, workspace).with_waypoints(s.waypoints))
+        }
+        ArmUrl::Rosbridge { host, port } => {
+            let mut c = RosbridgeConfig::new(&host, &model);
+            c.port = port;
+            Arc::new(RosbridgeArm::new(c, model, workspace))
+        }
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -65,14 +151,23 @@ mod tests {
         assert_eq!("sim".parse::<ArmUrl>(), Ok(ArmUrl::Sim));
         assert_eq!(
             "bcap://192.168.0.1".parse::<ArmUrl>(),
-            Ok(ArmUrl::Bcap { host: "192.168.0.1".into(), port: 5007 })
+            Ok(ArmUrl::Bcap {
+                host: "192.168.0.1".into(),
+                port: 5007
+            })
         );
         assert_eq!(
             "urscript://ur:30003".parse::<ArmUrl>(),
-            Ok(ArmUrl::UrScript { host: "ur".into(), port: 30003 })
+            Ok(ArmUrl::UrScript {
+                host: "ur".into(),
+                port: 30003
+            })
         );
         assert_eq!(
-            "rosbridge://localhost".parse::<ArmUrl>().unwrap().to_string(),
+            "rosbridge://localhost"
+                .parse::<ArmUrl>()
+                .unwrap()
+                .to_string(),
             "rosbridge://localhost:9090"
         );
         for bad in ["", "bcap://", "ftp://x", "bcap://h:99999", "robot"] {

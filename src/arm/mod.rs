@@ -157,6 +157,10 @@ pub trait ArmBackend: Send + Sync {
     /// `width_m` be executed? `assumed_frame`: the base frame is a guess
     /// ([`assumed_t_base_cam`]); a real backend refuses such grasps.
     fn check(&self, t_base_grasp: &Isometry3<f64>, width_m: f64, assumed_frame: bool) -> Reach;
+    /// Connects (real arms: opens the session) and says who answered; moves nothing.
+    fn connect_and_identify<'a>(&'a self) -> BoxFuture<'a, Result<String, ArmError>> {
+        Box::pin(async move { Ok(format!("{} ({:?})", self.name(), self.mode())) })
+    }
     /// Executes a plan step by step, reporting each step; `halt` stops it at once (Halted).
     fn execute<'a>(
         &'a self,
@@ -170,7 +174,8 @@ pub trait ArmBackend: Send + Sync {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ArmSettings {
-    /// A built-in arm name (`models/arms/<name>.toml`) or a path to an arm file.
+    /// A built-in arm name (`models/arms/<name>.toml`) or a path to an arm file; empty =
+    /// the backend's usual arm (b-CAP: cobotta, else ur5e).
     pub model: String,
     /// `X0,X1,Y0,Y1,Z0,Z1` (metres, base frame); absent = the arm file's box.
     pub workspace: Option<String>,
@@ -180,17 +185,29 @@ pub struct ArmSettings {
     pub assumed_base: AssumedBaseOffset,
     /// Hand-eye calibration for scenes without `camera_to_base`.
     pub calibration: Option<frames::Calibration>,
+    /// `sim`, `bcap://HOST[:PORT]`, `urscript://HOST[:PORT]`, `rosbridge://HOST[:PORT]`.
+    pub url: String,
+    /// Speed of a real arm, percent of its maximum (b-CAP ExtSpeed); refused above the cap.
+    pub real_speed_percent: f64,
+    pub real_speed_cap_percent: f64,
+    /// b-CAP: run with the controller's machine lock (`@LOCK`): the program runs, the
+    /// motors do not move.
+    pub dry_run: bool,
 }
 
 impl Default for ArmSettings {
     fn default() -> Self {
         ArmSettings {
-            model: "ur5e".into(),
+            model: String::new(),
             workspace: None,
             speed_fraction: 0.5,
             waypoints: WaypointOffsets::default(),
             assumed_base: AssumedBaseOffset::default(),
             calibration: None,
+            url: "sim".into(),
+            real_speed_percent: 10.0,
+            real_speed_cap_percent: 25.0,
+            dry_run: false,
         }
     }
 }

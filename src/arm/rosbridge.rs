@@ -950,6 +950,17 @@ impl ArmBackend for RosbridgeArm {
         ArmMode::Real
     }
 
+    fn connect_and_identify<'a>(&'a self) -> crate::vlm::BoxFuture<'a, Result<String, ArmError>> {
+        Box::pin(async move {
+            let info = if self.is_connected() {
+                self.identify()
+            } else {
+                RosbridgeArm::connect(self).await?
+            };
+            Ok(info.to_string())
+        })
+    }
+
     fn check(&self, t_base_grasp: &Isometry3<f64>, width_m: f64, assumed_frame: bool) -> Reach {
         if assumed_frame {
             return refused_reach(ASSUMED_FRAME_REFUSAL, true);

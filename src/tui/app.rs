@@ -129,6 +129,8 @@ pub enum Event {
     Arm(ArmReport),
     /// A file was written (/save) or could not be.
     Saved(Result<PathBuf, String>),
+    /// A real arm's session opened (with who answered) or failed.
+    ArmConnected(Result<String, String>),
     /// The runtime's model conversation for the current scene (the app ignores it).
     ConversationReady(Box<crate::vlm::conversation::Conversation>),
 }
@@ -337,6 +339,19 @@ impl App {
             Event::PlanDone { req, result } => self.plan_done(req, result),
             Event::Arm(r) => self.arm_report(r),
             Event::ConversationReady(_) => Vec::new(),
+            Event::ArmConnected(r) => {
+                match r {
+                    Ok(who) => {
+                        self.status.arm_connected = true;
+                        self.say(Who::Arm, format!("arm connected: {who}"));
+                    }
+                    Err(e) => {
+                        self.status.arm_connected = false;
+                        self.say(Who::Arm, format!("arm not connected: {e}. Nothing can be sent; check the controller and restart."));
+                    }
+                }
+                Vec::new()
+            }
             Event::Saved(r) => {
                 match r {
                     Ok(p) => self.say(Who::System, format!("Saved the session to {}", p.display())),
@@ -860,6 +875,8 @@ impl App {
             Some("the card belongs to another scene")
         } else if !card.reachable {
             Some("the grasp is not reachable")
+        } else if !self.status.arm_connected {
+            Some("the arm is not connected")
         } else if !matches!(self.phase, Phase::Idle) {
             Some("something else is running")
         } else {
@@ -921,6 +938,11 @@ impl App {
         };
         if !matches!(r, ArmReport::Step { .. }) {
             self.phase = Phase::Idle;
+        }
+        if let ArmReport::Failed(e) = &r
+            && e.contains("connection")
+        {
+            self.status.arm_connected = false;
         }
         self.say(Who::Arm, format!("arm: {text}"));
         vec![self.log("arm", json!({ "event": text }))]

@@ -21,9 +21,7 @@ use super::app::{App, ArmReport, Effect, Event, LoadedScene, Overlay, PlannedGra
 use super::keymap::Keymap;
 use super::theme::{self, Theme};
 use crate::arm::frames::assumed_t_base_cam;
-use crate::arm::model::ArmModel;
-use crate::arm::sim::SimArm;
-use crate::arm::{ArmBackend, ArmEvent, ArmSettings, WorkspaceBox};
+use crate::arm::{ArmBackend, ArmEvent, ArmSettings};
 use crate::config::{AppConfig, state_dir};
 use crate::grasp::gripper::GripperProfile;
 use crate::grasp::output::plan_json;
@@ -59,7 +57,7 @@ struct Runtime {
     /// The offline grounder's previous verdict on this scene (for follow-ups).
     offline_previous: Option<Verdict>,
     pending: HashMap<u64, (CancellationToken, String)>,
-    arm: Arc<SimArm>,
+    arm: Arc<dyn ArmBackend>,
     arm_settings: ArmSettings,
     /// The gripper the planner plans for: the arm's (so plans fit its opening).
     gripper: Arc<GripperProfile>,
@@ -90,13 +88,16 @@ impl Session {
             .iter()
             .filter_map(|n| Theme::load(&themes_dir, n).ok())
             .collect();
-        let arm = build_arm(&opts.config.arm)?;
+        let arm = crate::arm::connect::open(&opts.config.arm)?;
         let gripper = planner_gripper(&opts.config.arm)?;
         let settings = opts.config.vlm.clone();
         let status = StatusInfo {
             vlm: vlm_label(&settings),
-            arm: format!("SIM {}", arm.model().name),
-            arm_connected: true,
+            arm: match arm.mode() {
+                crate::arm::ArmMode::Sim => format!("SIM {}", arm_model_name(&opts.config.arm)),
+                crate::arm::ArmMode::Real => format!("REAL {}", opts.config.arm.url),
+            },
+            arm_connected: arm.mode() == crate::arm::ArmMode::Sim,
             viewer: "off".into(),
             image: "half-blocks".into(),
         };
@@ -127,7 +128,7 @@ impl Session {
             conversation: None,
             offline_previous: None,
             pending: HashMap::new(),
-            arm: Arc::new(arm),
+            arm,
             arm_settings: opts.config.arm.clone(),
             gripper: Arc::new(gripper),
             halt: None,
@@ -155,6 +156,15 @@ impl Session {
         let mut tick = tokio::time::interval(Duration::from_millis(100));
         let fx = self.app.start();
         self.runtime.perform(&mut self.app, fx);
+        // A real arm's session is opened in the background; until it answers, the status
+        // bar says disconnected and nothing can be sent.
+        if self.runtime.arm.mode() == crate::arm::ArmMode::Real {
+            let (arm, tx) = (self.runtime.arm.clone(), self.runtime.tx.clone());
+            tokio::spawn(async move {
+                let r = arm.connect_and_identify().await.map_err(|e| e.to_string());
+                let _ = tx.send(Event::ArmConnected(r));
+            });
+        }
         loop {
             let (app, gfx) = (&self.app, &mut self.graphics);
             terminal.draw(|f| super::ui::render_with(app, f, gfx))?;
@@ -232,31 +242,29 @@ fn dialect_name(s: &VlmSettings) -> &'static str {
     }
 }
 
-fn build_arm(s: &ArmSettings) -> anyhow::Result<SimArm> {
-    let model = if s.model.ends_with(".toml") {
-        ArmModel::load(std::path::Path::new(&s.model))?
-    } else {
-        ArmModel::builtin(&s.model)?
-    };
-    let mut arm = SimArm::new(model)
-        .with_speed_fraction(s.speed_fraction)
-        .with_waypoints(s.waypoints);
-    if let Some(w) = &s.workspace {
-        let w: WorkspaceBox = w
-            .parse()
-            .map_err(|e| anyhow::anyhow!("arm.workspace: {e}"))?;
-        arm = arm.with_workspace(w);
-    }
-    Ok(arm)
+fn arm_model_name(s: &ArmSettings) -> String {
+    s.url
+        .parse::<crate::arm::connect::ArmUrl>()
+        .ok()
+        .and_then(|u| crate::arm::connect::model_for(&u, s).ok())
+        .map(|m| m.name)
+        .unwrap_or_else(|| s.model.clone())
 }
 
 /// The gripper profile for the arm: `models/grippers/<arm>.toml` when the repository
 /// has one (the COBOTTA's 30 mm gripper), else the default 80 mm parallel jaw.
 fn planner_gripper(s: &ArmSettings) -> anyhow::Result<GripperProfile> {
-    let name = std::path::Path::new(&s.model)
-        .file_stem()
+    let url: crate::arm::connect::ArmUrl =
+        s.url.parse().map_err(|e| anyhow::anyhow!("arm url: {e}"))?;
+    let model = crate::arm::connect::model_for(&url, s)?;
+    let name = model
+        .path
+        .as_ref()
+        .and_then(|p| p.file_stem())
         .and_then(|n| n.to_str())
-        .unwrap_or("");
+        .map(str::to_string)
+        .unwrap_or_else(|| model.name.clone());
+    let name = name.as_str();
     let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("models/grippers")
         .join(format!("{name}.toml"));

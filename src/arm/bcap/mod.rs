@@ -613,6 +613,30 @@ impl ArmBackend for BcapArm {
         ArmMode::Real
     }
 
+    fn connect_and_identify<'a>(&'a self) -> crate::vlm::BoxFuture<'a, Result<String, ArmError>> {
+        Box::pin(async move {
+            if !self.is_connected() {
+                BcapArm::connect(self).await?;
+            }
+            let id = self.identify().await?;
+            Ok(format!(
+                "b-CAP controller at {} (controller handle {}, robot handle {}{}{})",
+                self.settings.addr,
+                id.controller_handle,
+                id.robot_handle,
+                id.type_name
+                    .as_deref()
+                    .map(|t| format!(", type {t}"))
+                    .unwrap_or_default(),
+                if self.settings.dry_run {
+                    ", DRY RUN: machine lock"
+                } else {
+                    ""
+                }
+            ))
+        })
+    }
+
     /// Refuses assumed frames (no plan, `reason()` says so) and grasps outside the
     /// workspace box; otherwise [`plan_grasp`] with the arm model's IK.
     fn check(&self, t_base_grasp: &Isometry3<f64>, width_m: f64, assumed_frame: bool) -> Reach {
