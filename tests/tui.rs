@@ -696,3 +696,110 @@ async fn keys_echo_and_frames_redraw_while_a_reply_streams() {
     let last = &frames.last().unwrap().1;
     assert!(last.contains("I pick up objects for you."), "{last}");
 }
+
+/// Issue 6's operator check, automated: the TUI on a scene with `camera_to_base`,
+/// driving the b-CAP backend against the fake controller. Without the confirm key
+/// only connection traffic reaches the controller; Ctrl+Y sends exactly one move
+/// sequence; Ctrl+X during it sends Robot_Halt.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bcap_moves_only_after_ctrl_y_and_halts_on_ctrl_x() {
+    use qwengrasp::arm::bcap::fake::{FakeConfig, FakeController};
+    use qwengrasp::arm::bcap::func;
+    let fake = FakeController::start(FakeConfig {
+        move_duration: Duration::from_millis(1500),
+        ..FakeConfig::default()
+    })
+    .await
+    .unwrap();
+    let mut config = qwengrasp::config::AppConfig::default();
+    config.arm.url = format!("bcap://{}", fake.addr());
+    // The fixture objects stand 0.5 m from the base: beyond the COBOTTA, within a UR5e.
+    config.arm.model = "ur5e".into();
+    let opts = qwengrasp::tui::run::TuiOptions {
+        scenes_dir: fixtures(),
+        config,
+        prompts: qwengrasp::vlm::prompts::Prompts::load(&qwengrasp::vlm::prompts::default_dir())
+            .unwrap(),
+        transcript: false,
+    };
+    let mut session = qwengrasp::tui::run::Session::new(opts).unwrap();
+    let frames = Arc::new(Mutex::new(Vec::new()));
+    let backend = Recording {
+        inner: TestBackend::new(140, 40),
+        frames: frames.clone(),
+    };
+    let (ktx, mut krx) = tokio::sync::mpsc::unbounded_channel::<std::io::Result<CtEvent>>();
+    let keys = futures_util::stream::poll_fn(move |cx| krx.poll_recv(cx));
+    let task = tokio::spawn(async move {
+        let mut terminal = Terminal::new(backend).unwrap();
+        session.run(&mut terminal, keys).await.unwrap();
+    });
+    let send =
+        |c: KeyCode, m: KeyModifiers| ktx.send(Ok(CtEvent::Key(KeyEvent::new(c, m)))).unwrap();
+    let motion = |ids: &[i32]| {
+        ids.iter()
+            .filter(|&&i| {
+                i == func::ROBOT_EXECUTE || i == func::ROBOT_MOVE || i == func::ROBOT_HALT
+            })
+            .count()
+    };
+    tokio::time::sleep(Duration::from_millis(400)).await;
+    send(KeyCode::Right, KeyModifiers::NONE); // synth-table-three
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    for c in "grasp the red box".chars() {
+        send(KeyCode::Char(c), KeyModifiers::NONE);
+    }
+    send(KeyCode::Enter, KeyModifiers::NONE);
+    tokio::time::sleep(Duration::from_millis(1200)).await;
+    // A card is on screen; keys that are not the confirm key send nothing.
+    assert!(
+        frames
+            .lock()
+            .unwrap()
+            .last()
+            .unwrap()
+            .1
+            .contains("CONFIRM GRASP")
+    );
+    for c in "yes".chars() {
+        send(KeyCode::Char(c), KeyModifiers::NONE);
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert_eq!(
+        motion(&fake.function_ids()),
+        0,
+        "moved without Ctrl+Y: {:?}",
+        fake.commands()
+    );
+    send(KeyCode::Char('u'), KeyModifiers::CONTROL); // clear the typed "yes"
+    send(KeyCode::Char('y'), KeyModifiers::CONTROL);
+    tokio::time::sleep(Duration::from_millis(2200)).await; // into the second move
+    send(KeyCode::Char('x'), KeyModifiers::CONTROL);
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    send(KeyCode::Char('c'), KeyModifiers::CONTROL);
+    send(KeyCode::Char('c'), KeyModifiers::CONTROL);
+    tokio::time::timeout(Duration::from_secs(5), task)
+        .await
+        .unwrap()
+        .unwrap();
+
+    let ids = fake.function_ids();
+    let take_arm = fake
+        .commands()
+        .iter()
+        .filter(|c| c.contains("TakeArm"))
+        .count();
+    assert_eq!(take_arm, 1, "{:?}", fake.commands());
+    let moves = ids.iter().filter(|&&i| i == func::ROBOT_MOVE).count();
+    assert!((1..=2).contains(&moves), "{:?}", fake.commands());
+    let halt_at = ids
+        .iter()
+        .position(|&i| i == func::ROBOT_HALT)
+        .expect("Robot_Halt sent");
+    assert!(
+        !ids[halt_at..].contains(&func::ROBOT_MOVE),
+        "a move after the halt"
+    );
+    let last = frames.lock().unwrap().last().unwrap().1.clone();
+    assert!(last.contains("halted"), "{last}");
+}
