@@ -107,6 +107,10 @@ pub enum Unreachable {
         waypoint: Waypoint,
         failure: IkFailure,
     },
+    /// The backend will not send it at all (an assumed frame to a real arm, a speed above
+    /// the cap...).
+    #[error("refused: {0}")]
+    Refused(String),
 }
 
 /// The verdict of a reachability check.
@@ -121,6 +125,34 @@ pub struct Reach {
 }
 
 impl Reach {
+    /// The verdict for a plan (or its failure), with `notes` and a note when the grasp
+    /// had to be turned about its approach axis.
+    pub fn of(
+        plan: Result<MotionPlan, Unreachable>,
+        assumed_frame: bool,
+        mut notes: Vec<String>,
+    ) -> Reach {
+        if let Ok(p) = &plan
+            && p.flipped
+        {
+            notes.push("grasp turned 180 degrees about the approach axis".to_string());
+        }
+        Reach {
+            plan,
+            assumed_frame,
+            notes,
+        }
+    }
+
+    /// A grasp the backend refuses outright, and why.
+    pub fn refused(reason: &str, assumed_frame: bool) -> Reach {
+        Reach {
+            plan: Err(Unreachable::Refused(reason.to_string())),
+            assumed_frame,
+            notes: vec![reason.to_string()],
+        }
+    }
+
     pub fn is_reachable(&self) -> bool {
         self.plan.is_ok()
     }

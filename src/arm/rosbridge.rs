@@ -35,8 +35,8 @@ use tokio_util::sync::CancellationToken;
 
 use super::ik::IkOptions;
 use super::plan::{MotionPlan, Reach, WaypointOffsets, plan_grasp};
+use super::urscript::validate_plan;
 pub use super::urscript::{ASSUMED_FRAME_REFUSAL, ControllerInfo, SentCommand};
-use super::urscript::{refused_reach, validate_plan};
 use super::{ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, BoxFuture, WorkspaceBox};
 
 /// rosbridge_server's default port.
@@ -963,7 +963,7 @@ impl ArmBackend for RosbridgeArm {
 
     fn check(&self, t_base_grasp: &Isometry3<f64>, width_m: f64, assumed_frame: bool) -> Reach {
         if assumed_frame {
-            return refused_reach(ASSUMED_FRAME_REFUSAL, true);
+            return Reach::refused(ASSUMED_FRAME_REFUSAL, true);
         }
         let plan = plan_grasp(
             &self.model,
@@ -973,20 +973,11 @@ impl ArmBackend for RosbridgeArm {
             width_m,
             &self.ik,
         );
-        let mut notes = vec![format!(
+        let notes = vec![format!(
             "poses published in {} ({})",
             self.config.frame_id, self.config.pose_type
         )];
-        if let Ok(p) = &plan
-            && p.flipped
-        {
-            notes.push("grasp turned 180 degrees about the approach axis".to_string());
-        }
-        Reach {
-            plan,
-            assumed_frame,
-            notes,
-        }
+        Reach::of(plan, assumed_frame, notes)
     }
 
     fn execute<'a>(

@@ -264,16 +264,7 @@ impl ArmBackend for SimArm {
         if assumed_frame {
             notes.push("assumed frame: no camera-to-base calibration".to_string());
         }
-        if let Ok(p) = &plan
-            && p.flipped
-        {
-            notes.push("grasp turned 180 degrees about the approach axis".to_string());
-        }
-        Reach {
-            plan,
-            assumed_frame,
-            notes,
-        }
+        Reach::of(plan, assumed_frame, notes)
     }
 
     fn execute<'a>(

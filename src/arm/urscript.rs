@@ -32,8 +32,8 @@ use tokio::sync::mpsc::UnboundedSender;
 use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
-use super::ik::{IkFailure, IkOptions};
-use super::plan::{MotionPlan, Reach, Unreachable, Waypoint, WaypointOffsets, plan_grasp};
+use super::ik::IkOptions;
+use super::plan::{MotionPlan, Reach, WaypointOffsets, plan_grasp};
 use super::{ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, BoxFuture, WorkspaceBox};
 
 /// The secondary interface's port.
@@ -90,24 +90,6 @@ impl fmt::Display for ControllerInfo {
 }
 
 /// The `Reach` of a grasp that a real backend refuses before planning.
-pub(crate) fn refused_reach(reason: &str, assumed_frame: bool) -> Reach {
-    // `Unreachable` has no free-text variant; the IK failure carries the reason so that
-    // `Reach::reason()` names it.
-    Reach {
-        plan: Err(Unreachable::IkFailed {
-            waypoint: Waypoint::Grasp,
-            failure: IkFailure {
-                reason: format!("refused: {reason}"),
-                best_position_error_m: 0.0,
-                best_orientation_error_rad: 0.0,
-                beyond_reach: false,
-            },
-        }),
-        assumed_frame,
-        notes: vec![reason.to_string()],
-    }
-}
-
 /// Checks a plan's waypoints against the workspace box and the gripper's opening.
 pub(crate) fn validate_plan(
     plan: &MotionPlan,
@@ -1069,10 +1051,10 @@ impl ArmBackend for UrScriptArm {
 
     fn check(&self, t_base_grasp: &Isometry3<f64>, width_m: f64, assumed_frame: bool) -> Reach {
         if assumed_frame {
-            return refused_reach(ASSUMED_FRAME_REFUSAL, true);
+            return Reach::refused(ASSUMED_FRAME_REFUSAL, true);
         }
         if let Err(ArmError::Refused(e)) = self.check_limits(&self.limits) {
-            return refused_reach(&e, false);
+            return Reach::refused(&e, false);
         }
         let plan = plan_grasp(
             &self.model,
@@ -1082,20 +1064,11 @@ impl ArmBackend for UrScriptArm {
             width_m,
             &self.ik,
         );
-        let mut notes = vec![format!(
+        let notes = vec![format!(
             "movel at {} m/s, {} m/s^2 (cap {} m/s)",
             self.limits.speed_m_s, self.limits.accel_m_s2, self.speed_cap_m_s
         )];
-        if let Ok(p) = &plan
-            && p.flipped
-        {
-            notes.push("grasp turned 180 degrees about the approach axis".to_string());
-        }
-        Reach {
-            plan,
-            assumed_frame,
-            notes,
-        }
+        Reach::of(plan, assumed_frame, notes)
     }
 
     fn execute<'a>(

@@ -46,8 +46,8 @@ use nalgebra::Isometry3;
 use tokio::sync::mpsc::UnboundedSender;
 use tokio_util::sync::CancellationToken;
 
-use super::ik::{IkFailure, IkOptions};
-use super::plan::{MotionPlan, Reach, Unreachable, Waypoint, WaypointOffsets, plan_grasp};
+use super::ik::IkOptions;
+use super::plan::{MotionPlan, Reach, WaypointOffsets, plan_grasp};
 use super::{ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, BoxFuture, WorkspaceBox};
 pub use client::{BcapClient, BcapError, InFlight, SentCommand};
 pub use codec::{DecodeError, Packet, Variant, func};
@@ -641,23 +641,10 @@ impl ArmBackend for BcapArm {
     /// workspace box; otherwise [`plan_grasp`] with the arm model's IK.
     fn check(&self, t_base_grasp: &Isometry3<f64>, width_m: f64, assumed_frame: bool) -> Reach {
         if assumed_frame {
-            // No Unreachable variant for this: IkFailed with IK not attempted, so
-            // `reason()` names the cause.
-            return Reach {
-                plan: Err(Unreachable::IkFailed {
-                    waypoint: Waypoint::Grasp,
-                    failure: IkFailure {
-                        reason: format!("not attempted: {ASSUMED_FRAME_REASON}"),
-                        best_position_error_m: 0.0,
-                        best_orientation_error_rad: 0.0,
-                        beyond_reach: false,
-                    },
-                }),
-                assumed_frame,
-                notes: vec![format!(
-                    "{ASSUMED_FRAME_REASON} (a real arm never moves in a guessed frame)"
-                )],
-            };
+            return Reach::refused(
+                &format!("{ASSUMED_FRAME_REASON} (a real arm never moves in a guessed frame)"),
+                true,
+            );
         }
         let plan = plan_grasp(
             &self.model,
@@ -667,17 +654,8 @@ impl ArmBackend for BcapArm {
             width_m,
             &self.ik,
         );
-        let mut notes = Vec::new();
-        if let Ok(p) = &plan
-            && p.flipped
-        {
-            notes.push("grasp turned 180 degrees about the approach axis".to_string());
-        }
-        Reach {
-            plan,
-            assumed_frame,
-            notes,
-        }
+        let notes = Vec::new();
+        Reach::of(plan, assumed_frame, notes)
     }
 
     fn execute<'a>(
