@@ -555,6 +555,40 @@ impl Backend for Recording {
     }
 }
 
+/// A running session on the fixture scenes with `config`, drawn on a recording
+/// backend of `w` x `h` cells: its task, the key sender and the frames drawn.
+#[allow(clippy::type_complexity)]
+fn live_session(
+    config: qwengrasp::config::AppConfig,
+    w: u16,
+    h: u16,
+) -> (
+    tokio::task::JoinHandle<()>,
+    tokio::sync::mpsc::UnboundedSender<std::io::Result<CtEvent>>,
+    Arc<Mutex<Vec<(Instant, String)>>>,
+) {
+    let opts = qwengrasp::tui::run::TuiOptions {
+        scenes_dir: fixtures(),
+        config,
+        prompts: qwengrasp::vlm::prompts::Prompts::load(&qwengrasp::vlm::prompts::default_dir())
+            .unwrap(),
+        transcript: false,
+    };
+    let mut session = qwengrasp::tui::run::Session::new(opts).unwrap();
+    let frames = Arc::new(Mutex::new(Vec::new()));
+    let backend = Recording {
+        inner: TestBackend::new(w, h),
+        frames: frames.clone(),
+    };
+    let (ktx, mut krx) = tokio::sync::mpsc::unbounded_channel::<std::io::Result<CtEvent>>();
+    let keys = futures_util::stream::poll_fn(move |cx| krx.poll_recv(cx));
+    let task = tokio::spawn(async move {
+        let mut terminal = Terminal::new(backend).unwrap();
+        session.run(&mut terminal, keys).await.unwrap();
+    });
+    (task, ktx, frames)
+}
+
 /// An OpenAI-compatible server that streams `pieces` one every `gap`.
 async fn slow_server(pieces: Vec<String>, gap: Duration) -> String {
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -621,25 +655,7 @@ async fn keys_echo_and_frames_redraw_while_a_reply_streams() {
     config.vlm.endpoint = Some(url);
     config.vlm.model = "qwen3-vl-8b-instruct".into();
     config.vlm.retries = 0;
-    let opts = qwengrasp::tui::run::TuiOptions {
-        scenes_dir: fixtures(),
-        config,
-        prompts: qwengrasp::vlm::prompts::Prompts::load(&qwengrasp::vlm::prompts::default_dir())
-            .unwrap(),
-        transcript: false,
-    };
-    let mut session = qwengrasp::tui::run::Session::new(opts).unwrap();
-    let frames = Arc::new(Mutex::new(Vec::new()));
-    let backend = Recording {
-        inner: TestBackend::new(140, 36),
-        frames: frames.clone(),
-    };
-    let (ktx, mut krx) = tokio::sync::mpsc::unbounded_channel::<std::io::Result<CtEvent>>();
-    let keys = futures_util::stream::poll_fn(move |cx| krx.poll_recv(cx));
-    let task = tokio::spawn(async move {
-        let mut terminal = Terminal::new(backend).unwrap();
-        session.run(&mut terminal, keys).await.unwrap();
-    });
+    let (task, ktx, frames) = live_session(config, 140, 36);
     let send =
         |c: KeyCode, m: KeyModifiers| ktx.send(Ok(CtEvent::Key(KeyEvent::new(c, m)))).unwrap();
     tokio::time::sleep(Duration::from_millis(400)).await; // the scene loads
@@ -715,25 +731,7 @@ async fn bcap_moves_only_after_ctrl_y_and_halts_on_ctrl_x() {
     config.arm.url = format!("bcap://{}", fake.addr());
     // The fixture objects stand 0.5 m from the base: beyond the COBOTTA, within a UR5e.
     config.arm.model = "ur5e".into();
-    let opts = qwengrasp::tui::run::TuiOptions {
-        scenes_dir: fixtures(),
-        config,
-        prompts: qwengrasp::vlm::prompts::Prompts::load(&qwengrasp::vlm::prompts::default_dir())
-            .unwrap(),
-        transcript: false,
-    };
-    let mut session = qwengrasp::tui::run::Session::new(opts).unwrap();
-    let frames = Arc::new(Mutex::new(Vec::new()));
-    let backend = Recording {
-        inner: TestBackend::new(140, 40),
-        frames: frames.clone(),
-    };
-    let (ktx, mut krx) = tokio::sync::mpsc::unbounded_channel::<std::io::Result<CtEvent>>();
-    let keys = futures_util::stream::poll_fn(move |cx| krx.poll_recv(cx));
-    let task = tokio::spawn(async move {
-        let mut terminal = Terminal::new(backend).unwrap();
-        session.run(&mut terminal, keys).await.unwrap();
-    });
+    let (task, ktx, frames) = live_session(config, 140, 40);
     let send =
         |c: KeyCode, m: KeyModifiers| ktx.send(Ok(CtEvent::Key(KeyEvent::new(c, m)))).unwrap();
     let motion = |ids: &[i32]| {
