@@ -41,8 +41,10 @@ struct TuiArgs {
     /// Model server (see `ask --help`); none = the offline grounder.
     #[arg(long)]
     endpoint: Option<String>,
+    /// Model name as the server knows it (e.g. Qwen/Qwen2.5-VL-7B-Instruct).
     #[arg(long)]
     model: Option<String>,
+    /// How to talk to the server.
     #[arg(long, value_enum)]
     dialect: Option<Dialect>,
     /// Use the offline grounder even if an endpoint is configured.
