@@ -115,6 +115,7 @@ fn planned(reachable: bool) -> PlannedGrasp {
                 x2: 446,
                 y2: 294,
             }),
+            candidate_boxes: vec![],
             gripper_segments_px: vec![[(380.0, 240.0), (440.0, 240.0)]],
         },
         plan_json: serde_json::json!({}),
@@ -437,6 +438,54 @@ fn snapshot_erroneous_verdict() {
         result: Ok((v, String::new())),
     });
     insta::assert_snapshot!(text(&screen(&mut app, 120, 32)));
+}
+
+#[test]
+fn a_clarify_verdict_draws_its_candidates() {
+    let (mut app, _) = app_with_scene();
+    typed(&mut app, "grasp the thing");
+    let req = req_of(&app.handle(key(KeyCode::Enter)));
+    let boxes = vec![
+        PixelBox {
+            x1: 375,
+            y1: 202,
+            x2: 446,
+            y2: 294,
+        },
+        PixelBox {
+            x1: 288,
+            y1: 107,
+            x2: 353,
+            y2: 216,
+        },
+    ];
+    let v = Verdict {
+        kind: VerdictKind::Clarify,
+        target: Some("thing".into()),
+        box_px: None,
+        candidates: boxes.clone(),
+        reply: "Which one: the red box or the blue can?".into(),
+        note: None,
+    };
+    let fx = app.handle(Event::VlmDone {
+        req,
+        result: Ok((v, String::new())),
+    });
+    assert!(
+        !fx.iter().any(|e| matches!(e, Effect::Plan { .. })),
+        "a clarify is never planned"
+    );
+    assert_eq!(app.overlay.candidate_boxes, boxes);
+    let t = screen(&mut app, 120, 32);
+    let c = app.theme.clarify;
+    assert!(
+        t.backend()
+            .buffer()
+            .content()
+            .iter()
+            .any(|cell| cell.symbol() == "▀" && (cell.fg == c || cell.bg == c)),
+        "candidates not drawn"
+    );
 }
 
 #[test]

@@ -51,6 +51,8 @@ pub struct LoadedScene {
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Overlay {
     pub target_box: Option<PixelBox>,
+    /// The objects a clarify verdict asks the operator to choose from.
+    pub candidate_boxes: Vec<PixelBox>,
     pub gripper_segments_px: Vec<[(f64, f64); 2]>,
 }
 
@@ -754,7 +756,7 @@ impl App {
                     (VerdictKind::Grasp, Some(b)) => {
                         self.overlay = Overlay {
                             target_box: Some(b),
-                            gripper_segments_px: Vec::new(),
+                            ..Overlay::default()
                         };
                         self.phase = Phase::Planning {
                             req,
@@ -767,7 +769,20 @@ impl App {
                             bbox: b,
                         });
                     }
+                    (VerdictKind::Clarify, _) => {
+                        self.overlay = Overlay {
+                            candidate_boxes: v.candidates.clone(),
+                            ..Overlay::default()
+                        };
+                        self.phase = Phase::Idle;
+                    }
                     _ => self.phase = Phase::Idle,
+                }
+                // Why the verdict differs from what the model said, if it does.
+                if let Some(n) = &v.note
+                    && self.status.vlm != "offline"
+                {
+                    self.say(Who::System, format!("note: {n}"));
                 }
             }
             Err(e) => {

@@ -621,6 +621,7 @@ pub fn plan_for_card(
     }
     let overlay = Overlay {
         target_box: Some(bbox),
+        candidate_boxes: Vec::new(),
         gripper_segments_px: gripper_outline_px(
             scene,
             &pipeline.config.gripper,

@@ -10,6 +10,7 @@ use unicode_width::UnicodeWidthStr;
 
 use super::app::{App, ConfirmCard, Overlay, Phase, Who};
 use super::theme::Theme;
+use crate::scene::PixelBox;
 use crate::vlm::verdict::VerdictKind;
 
 /// Smallest usable window, cells.
@@ -353,6 +354,7 @@ fn render_scene_panel(app: &App, f: &mut Frame, area: Rect, gfx: &mut Graphics) 
             image: &s.color,
             overlay: &app.overlay,
             box_color: t.box_color,
+            candidate_color: t.clarify,
             gripper_color: t.gripper,
         }
         .render(img_area, f.buffer_mut());
@@ -542,6 +544,8 @@ pub struct SceneView<'a> {
     pub image: &'a image::RgbImage,
     pub overlay: &'a Overlay,
     pub box_color: Color,
+    /// Boxes a clarify verdict lists.
+    pub candidate_color: Color,
     pub gripper_color: Color,
 }
 
@@ -592,18 +596,10 @@ impl Widget for SceneView<'_> {
                 }
             }
         };
-        if let Some(b) = self.overlay.target_box {
-            let c = rgb(self.box_color);
-            let (x1, y1, x2, y2) = (
-                b.x1 as f64,
-                b.y1 as f64,
-                b.x2 as f64 - 1.0,
-                b.y2 as f64 - 1.0,
-            );
-            line((x1, y1), (x2, y1), c);
-            line((x2, y1), (x2, y2), c);
-            line((x2, y2), (x1, y2), c);
-            line((x1, y2), (x1, y1), c);
+        for (b, c) in overlay_boxes(self.overlay, self.candidate_color, self.box_color) {
+            for [p, q] in box_edges(b, 1.0) {
+                line(p, q, rgb(c));
+            }
         }
         for seg in &self.overlay.gripper_segments_px {
             line(seg[0], seg[1], rgb(self.gripper_color));
@@ -644,21 +640,39 @@ fn with_overlay(img: &image::RgbImage, o: &Overlay, t: &Theme) -> image::RgbImag
             }
         }
     };
-    if let Some(b) = o.target_box {
-        let c = rgb(t.box_color);
-        let (x1, y1, x2, y2) = (
-            b.x1 as f64,
-            b.y1 as f64,
-            b.x2 as f64 - 2.0,
-            b.y2 as f64 - 2.0,
-        );
-        line((x1, y1), (x2, y1), c);
-        line((x2, y1), (x2, y2), c);
-        line((x2, y2), (x1, y2), c);
-        line((x1, y2), (x1, y1), c);
+    for (b, c) in overlay_boxes(o, t.clarify, t.box_color) {
+        for [p, q] in box_edges(b, 2.0) {
+            line(p, q, rgb(c));
+        }
     }
     for seg in &o.gripper_segments_px {
         line(seg[0], seg[1], rgb(t.gripper));
     }
     out
+}
+
+/// The boxes to draw: a clarify's candidates, then the target on top.
+fn overlay_boxes(o: &Overlay, candidate: Color, target: Color) -> Vec<(&PixelBox, Color)> {
+    o.candidate_boxes
+        .iter()
+        .map(|b| (b, candidate))
+        .chain(o.target_box.iter().map(|b| (b, target)))
+        .collect()
+}
+
+/// The four edges of a pixel box, `inset` pixels in from its exclusive right and
+/// bottom sides so a line of that width stays inside.
+fn box_edges(b: &PixelBox, inset: f64) -> [[(f64, f64); 2]; 4] {
+    let (x1, y1, x2, y2) = (
+        b.x1 as f64,
+        b.y1 as f64,
+        b.x2 as f64 - inset,
+        b.y2 as f64 - inset,
+    );
+    [
+        [(x1, y1), (x2, y1)],
+        [(x2, y1), (x2, y2)],
+        [(x2, y2), (x1, y2)],
+        [(x1, y2), (x1, y1)],
+    ]
 }
