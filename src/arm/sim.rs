@@ -251,6 +251,18 @@ impl ArmBackend for SimArm {
         ArmMode::Sim
     }
 
+    fn connect_and_identify<'a>(&'a self) -> BoxFuture<'a, Result<String, ArmError>> {
+        Box::pin(async move {
+            Ok(format!(
+                "simulated {} ({} joints), workspace box {} m, speed {:.0}% of its joint limits",
+                self.model.name,
+                self.model.dof(),
+                self.workspace,
+                self.speed_fraction * 100.0
+            ))
+        })
+    }
+
     fn check(&self, t_base_grasp: &Isometry3<f64>, width_m: f64, assumed_frame: bool) -> Reach {
         let plan = plan_grasp(
             &self.model,
