@@ -447,57 +447,25 @@ impl Runtime {
             .filter(|c| c.scene == scene.name());
         let prompts = self.prompts.clone();
         tokio::spawn(async move {
-            let conv = match conversation {
-                Some(c) => c,
-                None => {
-                    let sc = scene.clone();
-                    let policy = settings.image;
-                    let made = tokio::task::spawn_blocking(move || {
-                        let color = sc.load_color().map_err(|e| e.to_string())?;
-                        image::prepare(&color, &policy).map_err(|e| e.to_string())
-                    })
-                    .await
-                    .unwrap_or_else(|e| Err(format!("image task failed: {e}")));
-                    match made {
-                        Ok(sent) => Conversation::new(scene.name(), Arc::new(sent), generation),
-                        Err(e) => {
-                            let _ = tx.send(Event::VlmDone {
-                                req,
-                                result: Err(e),
-                            });
-                            return;
-                        }
-                    }
+            let turn = model_turn(
+                scene,
+                conversation,
+                generation,
+                settings,
+                prompts,
+                instruction,
+                req,
+                tx.clone(),
+                tok,
+            )
+            .await;
+            let result = match turn {
+                Ok((verdict, text, conv)) => {
+                    let _ = tx.send(Event::ConversationReady(Box::new(conv)));
+                    Ok((verdict, text))
                 }
+                Err(e) => Err(e),
             };
-            let request =
-                conv.request(&prompts, &settings.model, settings.max_tokens, &instruction);
-            let backend = match HttpBackend::new(&settings) {
-                Ok(b) => b,
-                Err(e) => {
-                    let _ = tx.send(Event::VlmDone {
-                        req,
-                        result: Err(e.to_string()),
-                    });
-                    return;
-                }
-            };
-            let (dtx, mut drx) = unbounded_channel::<String>();
-            let fwd = tx.clone();
-            let forward = tokio::spawn(async move {
-                while let Some(text) = drx.recv().await {
-                    let _ = fwd.send(Event::VlmDelta { req, text });
-                }
-            });
-            let r = backend.chat(request, dtx, tok).await;
-            let _ = forward.await;
-            let result = r
-                .map(|c| {
-                    let v = decide(&parse_reply(&c.text), &c.finish, &conv.frame());
-                    (v, c.text)
-                })
-                .map_err(|e| e.to_string());
-            let _ = tx.send(Event::ConversationReady(Box::new(conv)));
             let _ = tx.send(Event::VlmDone { req, result });
         });
     }
@@ -563,6 +531,49 @@ impl Runtime {
             }
         });
     }
+}
+
+/// One model turn: the conversation (made on the first turn of a scene, the image
+/// encoded here), the streamed reply (pieces forwarded as `VlmDelta`), the verdict.
+#[allow(clippy::too_many_arguments)]
+async fn model_turn(
+    scene: Arc<Scene>,
+    conversation: Option<Conversation>,
+    generation: crate::vlm::Generation,
+    settings: VlmSettings,
+    prompts: Arc<Prompts>,
+    instruction: String,
+    req: u64,
+    tx: UnboundedSender<Event>,
+    cancel: CancellationToken,
+) -> Result<(Verdict, String, Conversation), String> {
+    let conv = match conversation {
+        Some(c) => c,
+        None => {
+            let sc = scene.clone();
+            let policy = settings.image;
+            let sent = tokio::task::spawn_blocking(move || {
+                let color = sc.load_color().map_err(|e| e.to_string())?;
+                image::prepare(&color, &policy).map_err(|e| e.to_string())
+            })
+            .await
+            .unwrap_or_else(|e| Err(format!("image task failed: {e}")))?;
+            Conversation::new(scene.name(), Arc::new(sent), generation)
+        }
+    };
+    let request = conv.request(&prompts, &settings.model, settings.max_tokens, &instruction);
+    let backend = HttpBackend::new(&settings).map_err(|e| e.to_string())?;
+    let (dtx, mut drx) = unbounded_channel::<String>();
+    let forward = tokio::spawn(async move {
+        while let Some(text) = drx.recv().await {
+            let _ = tx.send(Event::VlmDelta { req, text });
+        }
+    });
+    let reply = backend.chat(request, dtx, cancel).await;
+    let _ = forward.await;
+    let c = reply.map_err(|e| e.to_string())?;
+    let verdict = decide(&parse_reply(&c.text), &c.finish, &conv.frame());
+    Ok((verdict, c.text, conv))
 }
 
 /// Plans the grasp for a card: the pose in the base frame (the scene's calibration, or
