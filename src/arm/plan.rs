@@ -113,6 +113,9 @@ pub enum Unreachable {
     Refused(String),
 }
 
+/// Why a real arm refuses a grasp in a base frame assumed from the table.
+pub const ASSUMED_FRAME_REFUSAL: &str = "assumed frame: calibrate camera_to_base first";
+
 /// The verdict of a reachability check.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Reach {
@@ -142,6 +145,11 @@ impl Reach {
             assumed_frame,
             notes,
         }
+    }
+
+    /// A real arm's answer to a grasp in an assumed frame: it never moves in a guess.
+    pub fn refused_assumed_frame() -> Reach {
+        Reach::refused(ASSUMED_FRAME_REFUSAL, true)
     }
 
     /// A grasp the backend refuses outright, and why.

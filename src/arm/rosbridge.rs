@@ -963,7 +963,7 @@ impl ArmBackend for RosbridgeArm {
 
     fn check(&self, t_base_grasp: &Isometry3<f64>, width_m: f64, assumed_frame: bool) -> Reach {
         if assumed_frame {
-            return Reach::refused(ASSUMED_FRAME_REFUSAL, true);
+            return Reach::refused_assumed_frame();
         }
         let plan = plan_grasp(
             &self.model,

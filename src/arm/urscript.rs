@@ -40,7 +40,7 @@ use super::{ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, BoxFuture, Worksp
 pub const DEFAULT_PORT: u16 = 30002;
 
 /// The reason text of a grasp refused because its base frame is a guess.
-pub const ASSUMED_FRAME_REFUSAL: &str = "assumed frame: calibrate camera_to_base first";
+pub use super::plan::ASSUMED_FRAME_REFUSAL;
 
 /// Prefix of the `textmsg` markers in the generated programs.
 pub const MARKER_PREFIX: &str = "qwengrasp: ";
@@ -1051,7 +1051,7 @@ impl ArmBackend for UrScriptArm {
 
     fn check(&self, t_base_grasp: &Isometry3<f64>, width_m: f64, assumed_frame: bool) -> Reach {
         if assumed_frame {
-            return Reach::refused(ASSUMED_FRAME_REFUSAL, true);
+            return Reach::refused_assumed_frame();
         }
         if let Err(ArmError::Refused(e)) = self.check_limits(&self.limits) {
             return Reach::refused(&e, false);

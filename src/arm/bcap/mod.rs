@@ -52,9 +52,6 @@ use super::{ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, BoxFuture, Worksp
 pub use client::{BcapClient, BcapError, InFlight, SentCommand};
 pub use codec::{DecodeError, Packet, Variant, func};
 
-/// Why `check` refuses grasps in an assumed base frame.
-pub const ASSUMED_FRAME_REASON: &str = "assumed frame: calibrate camera_to_base first";
-
 /// Robot_Move interpolation: `MOVE P` (point to point).
 pub const COMP_PTP: i32 = 1;
 /// Robot_Move interpolation: `MOVE L` (straight line).
@@ -641,10 +638,7 @@ impl ArmBackend for BcapArm {
     /// workspace box; otherwise [`plan_grasp`] with the arm model's IK.
     fn check(&self, t_base_grasp: &Isometry3<f64>, width_m: f64, assumed_frame: bool) -> Reach {
         if assumed_frame {
-            return Reach::refused(
-                &format!("{ASSUMED_FRAME_REASON} (a real arm never moves in a guessed frame)"),
-                true,
-            );
+            return Reach::refused_assumed_frame();
         }
         let plan = plan_grasp(
             &self.model,
@@ -654,8 +648,7 @@ impl ArmBackend for BcapArm {
             width_m,
             &self.ik,
         );
-        let notes = Vec::new();
-        Reach::of(plan, assumed_frame, notes)
+        Reach::of(plan, assumed_frame, Vec::new())
     }
 
     fn execute<'a>(
