@@ -165,7 +165,6 @@ pub enum Effect {
     /// Plan a grasp for a grasp verdict's box.
     Plan {
         req: u64,
-        target: String,
         bbox: PixelBox,
     },
     /// Send the confirmed plan to the arm. Only [`App::confirm`] emits this.
@@ -183,9 +182,20 @@ pub enum Effect {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Phase {
     Idle,
-    Asking { req: u64, since: Instant },
-    Planning { req: u64, since: Instant },
-    Moving { since: Instant },
+    Asking {
+        req: u64,
+        since: Instant,
+    },
+    /// A grasp verdict's plan is being computed: for `target` in `bbox`.
+    Planning {
+        req: u64,
+        since: Instant,
+        target: String,
+        bbox: PixelBox,
+    },
+    Moving {
+        since: Instant,
+    },
 }
 
 /// Labels for the status bar.
@@ -229,8 +239,6 @@ pub struct App {
     pub spinner: usize,
     /// Themes the `/theme` command may switch to, loaded by the runtime.
     pub themes: Vec<Theme>,
-    /// The grasp verdict's target while its plan is computed.
-    pending_target: Option<String>,
 }
 
 const QUIT_WINDOW: Duration = Duration::from_millis(1500);
@@ -270,7 +278,6 @@ impl App {
             now,
             spinner: 0,
             themes: Vec::new(),
-            pending_target: None,
         }
     }
 
@@ -761,13 +768,10 @@ impl App {
                         self.phase = Phase::Planning {
                             req,
                             since: self.now,
-                        };
-                        self.pending_target = v.target.clone();
-                        fx.push(Effect::Plan {
-                            req,
                             target: v.target.clone().unwrap_or_else(|| "target".into()),
                             bbox: b,
-                        });
+                        };
+                        fx.push(Effect::Plan { req, bbox: b });
                     }
                     (VerdictKind::Clarify, _) => {
                         self.overlay = Overlay {
@@ -803,7 +807,16 @@ impl App {
     }
 
     fn plan_done(&mut self, req: u64, result: Result<PlannedGrasp, String>) -> Vec<Effect> {
-        if !matches!(self.phase, Phase::Planning { req: r, .. } if r == req) {
+        let Phase::Planning {
+            req: r,
+            target,
+            bbox: box_px,
+            ..
+        } = self.phase.clone()
+        else {
+            return Vec::new();
+        };
+        if r != req {
             return Vec::new();
         }
         self.phase = Phase::Idle;
@@ -814,16 +827,6 @@ impl App {
                 else {
                     return Vec::new();
                 };
-                let box_px = self.overlay.target_box.unwrap_or(PixelBox {
-                    x1: 0,
-                    y1: 0,
-                    x2: 1,
-                    y2: 1,
-                });
-                let target = self
-                    .pending_target
-                    .take()
-                    .unwrap_or_else(|| "target".into());
                 let id = self.id();
                 let card = ConfirmCard {
                     id,

@@ -336,11 +336,7 @@ impl Runtime {
                         tok.cancel();
                     }
                 }
-                Effect::Plan {
-                    req,
-                    target: _,
-                    bbox,
-                } => self.plan(req, bbox),
+                Effect::Plan { req, bbox } => self.plan(req, bbox),
                 Effect::Execute(card) => {
                     self.execute(card.t_base_grasp, card.width_m, card.assumed_frame)
                 }
