@@ -141,17 +141,30 @@ async fn ask_model(
     })
 }
 
-/// The `plan` contract JSON for the verdict's box.
-fn plan(scene: &Scene, bbox: crate::scene::PixelBox) -> Value {
+/// Plans a grasp in `bbox` for `gripper`: the outcome and its `plan` contract JSON
+/// (what `qwengrasp plan --json` prints). Shared by `ask` and the terminal.
+pub fn plan_with_json(
+    scene: &Scene,
+    bbox: crate::scene::PixelBox,
+    gripper: &crate::grasp::GripperProfile,
+) -> (crate::grasp::PlanOutcome, Value) {
     let t0 = Instant::now();
-    let pipeline = Pipeline::geometric(PlannerConfig::default());
+    let pipeline = Pipeline::geometric(PlannerConfig {
+        gripper: gripper.clone(),
+        ..PlannerConfig::default()
+    });
     let outcome = pipeline.plan(scene, bbox);
-    let total_ms = t0.elapsed().as_secs_f64() * 1e3;
-    plan_json(
+    let json = plan_json(
         &outcome,
         scene.t_base_cam.as_ref(),
-        &pipeline.config.gripper.name,
+        &gripper.name,
         1,
-        total_ms,
-    )
+        t0.elapsed().as_secs_f64() * 1e3,
+    );
+    (outcome, json)
+}
+
+/// The `plan` contract JSON for the verdict's box, with the default gripper.
+fn plan(scene: &Scene, bbox: crate::scene::PixelBox) -> Value {
+    plan_with_json(scene, bbox, &PlannerConfig::default().gripper).1
 }

@@ -24,8 +24,6 @@ use crate::arm::frames::assumed_t_base_cam;
 use crate::arm::{ArmBackend, ArmEvent, ArmSettings};
 use crate::config::{AppConfig, state_dir};
 use crate::grasp::gripper::GripperProfile;
-use crate::grasp::output::plan_json;
-use crate::grasp::{Pipeline, PlannerConfig};
 use crate::scene::{PixelBox, Scene, scene_list};
 use crate::vlm::client::HttpBackend;
 use crate::vlm::conversation::Conversation;
@@ -581,19 +579,7 @@ pub fn plan_for_card(
     gripper: &GripperProfile,
     arm_settings: &ArmSettings,
 ) -> Result<PlannedGrasp, String> {
-    let t0 = Instant::now();
-    let pipeline = Pipeline::geometric(PlannerConfig {
-        gripper: gripper.clone(),
-        ..PlannerConfig::default()
-    });
-    let outcome = pipeline.plan(scene, bbox);
-    let json = plan_json(
-        &outcome,
-        scene.t_base_cam.as_ref(),
-        &pipeline.config.gripper.name,
-        1,
-        t0.elapsed().as_secs_f64() * 1e3,
-    );
+    let (outcome, json) = crate::ask::plan_with_json(scene, bbox, gripper);
     let Some(g) = outcome.grasp else {
         return Err(outcome.reason.unwrap_or_else(|| "no grasp".into()));
     };
@@ -629,12 +615,7 @@ pub fn plan_for_card(
     let overlay = Overlay {
         target_box: Some(bbox),
         candidate_boxes: Vec::new(),
-        gripper_segments_px: gripper_outline_px(
-            scene,
-            &pipeline.config.gripper,
-            &g.t_cam_grasp,
-            g.width_m,
-        ),
+        gripper_segments_px: gripper_outline_px(scene, gripper, &g.t_cam_grasp, g.width_m),
     };
     let waypoints = crate::arm::plan::waypoint_poses(&t_base_grasp, &arm_settings.waypoints)
         .iter()
