@@ -31,6 +31,8 @@ pub struct AskOutcome {
     pub latency_ms: f64,
     /// The `plan` contract JSON, for a grasp.
     pub plan: Option<Value>,
+    /// The planner's outcome behind `plan` (for the viewer).
+    pub plan_outcome: Option<crate::grasp::PlanOutcome>,
     /// What the model wrote, verbatim (None offline).
     pub raw_text: Option<String>,
 }
@@ -85,6 +87,7 @@ pub async fn ask(
             model: "offline".into(),
             latency_ms: t0.elapsed().as_secs_f64() * 1e3,
             plan: None,
+            plan_outcome: None,
             raw_text: None,
         }
     } else {
@@ -93,7 +96,9 @@ pub async fn ask(
     if out.verdict.kind == VerdictKind::Grasp
         && let Some(bbox) = out.verdict.box_px
     {
-        out.plan = Some(plan(scene, bbox));
+        let (outcome, json) = plan_with_json(scene, bbox, &PlannerConfig::default().gripper);
+        out.plan = Some(json);
+        out.plan_outcome = Some(outcome);
     }
     Ok(out)
 }
@@ -137,6 +142,7 @@ async fn ask_model(
         model: completion.model,
         latency_ms,
         plan: None,
+        plan_outcome: None,
         raw_text: Some(completion.text),
     })
 }
@@ -162,9 +168,4 @@ pub fn plan_with_json(
         t0.elapsed().as_secs_f64() * 1e3,
     );
     (outcome, json)
-}
-
-/// The `plan` contract JSON for the verdict's box, with the default gripper.
-fn plan(scene: &Scene, bbox: crate::scene::PixelBox) -> Value {
-    plan_with_json(scene, bbox, &PlannerConfig::default().gripper).1
 }

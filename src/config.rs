@@ -57,6 +57,9 @@ pub struct TuiSettings {
     pub halt_key: String,
     /// A confirm card expires after this long, seconds.
     pub card_expiry_s: f64,
+    /// Where the Rerun log goes: auto (a viewer on the default port, else the session's
+    /// .rrd in the state folder), off, spawn, connect[=URL], save=FILE.rrd.
+    pub rerun: String,
 }
 
 impl Default for TuiSettings {
@@ -67,6 +70,7 @@ impl Default for TuiSettings {
             confirm_key: "ctrl+y".into(),
             halt_key: "ctrl+x".into(),
             card_expiry_s: 30.0,
+            rerun: "auto".into(),
         }
     }
 }

@@ -2,7 +2,9 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Instant;
+use std::str::FromStr;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
@@ -12,7 +14,9 @@ use qwengrasp::config::AppConfig;
 use qwengrasp::grasp::output::{plan_json, plan_summary};
 use qwengrasp::grasp::{GripperProfile, Pipeline, PlannerConfig};
 use qwengrasp::scene::{PixelBox, Scene, graspnet, synth};
+use qwengrasp::viz::{PlanDrawing, RerunSink, Viz};
 use qwengrasp::vlm::prompts::{self, Prompts};
+use qwengrasp::vlm::verdict::{Verdict, VerdictKind};
 use qwengrasp::vlm::{Dialect, Generation};
 
 #[derive(Parser)]
@@ -62,6 +66,10 @@ struct TuiArgs {
     /// Workspace box X0,X1,Y0,Y1,Z0,Z1 (metres, base frame): nothing is sent outside it.
     #[arg(long)]
     workspace: Option<String>,
+    /// Rerun log: auto (a viewer on 127.0.0.1:9876, else the session's .rrd in the
+    /// state folder), off, spawn, connect[=URL], save=FILE.rrd. Default: config [tui] rerun.
+    #[arg(long, value_parser = RerunSink::from_str)]
+    rerun: Option<RerunSink>,
 }
 
 #[derive(Subcommand)]
@@ -82,6 +90,10 @@ enum Command {
         /// Gripper profile (TOML, see models/grippers/); default: the 80 mm parallel jaw.
         #[arg(long)]
         gripper: Option<PathBuf>,
+        /// Log the scene, box and grasps to Rerun: off, spawn, connect[=URL],
+        /// save=FILE.rrd, auto.
+        #[arg(long, default_value = "off", value_parser = RerunSink::from_str)]
+        rerun: RerunSink,
     },
     /// Ask the vision-language model (or the offline grounder) about one instruction on
     /// a scene: prints its verdict, box and, for a grasp, the plan.
@@ -120,6 +132,10 @@ enum Command {
         /// Print the model's text to stderr as it streams in.
         #[arg(long)]
         stream: bool,
+        /// Log the scene, verdict and grasps to Rerun: off, spawn, connect[=URL],
+        /// save=FILE.rrd, auto.
+        #[arg(long, default_value = "off", value_parser = RerunSink::from_str)]
+        rerun: RerunSink,
     },
     /// Arm tools.
     Arm {
@@ -181,7 +197,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             json,
             top,
             gripper,
+            rerun,
         } => {
+            let viz = Viz::open(&rerun, qwengrasp::viz::session_rrd_path)?;
             let t0 = Instant::now();
             let gripper = match gripper {
                 Some(p) => GripperProfile::load(&p)?,
@@ -212,6 +230,18 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             } else {
                 print!("{}", plan_summary(&outcome, t_base_cam, top, total_ms));
             }
+            if viz.is_on() {
+                let verdict = Verdict {
+                    kind: VerdictKind::Grasp,
+                    target: Some("box".into()),
+                    box_px: Some(bbox),
+                    candidates: vec![bbox],
+                    reply: format!("plan --box {},{},{},{}", bbox.x1, bbox.y1, bbox.x2, bbox.y2),
+                    note: None,
+                };
+                let drawing = PlanDrawing::of(&scene, &outcome, &pipeline.config.gripper);
+                log_headless(viz, scene, &verdict.reply.clone(), &verdict, Some(drawing))?;
+            }
             Ok(())
         }
         Command::Ask {
@@ -226,7 +256,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             offline,
             config,
             stream,
+            rerun,
         } => {
+            let viz = Viz::open(&rerun, qwengrasp::viz::session_rrd_path)?;
             let cfg = AppConfig::load(config.as_deref())?;
             let mut settings = cfg.vlm;
             if endpoint.is_some() {
@@ -270,6 +302,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("{}", serde_json::to_string(&out.to_json())?);
             } else {
                 print!("{}", ask_summary(&out));
+            }
+            if viz.is_on() {
+                let drawing = out.plan_outcome.as_ref().map(|o| {
+                    PlanDrawing::of(
+                        &scene,
+                        o,
+                        &qwengrasp::grasp::PlannerConfig::default().gripper,
+                    )
+                });
+                log_headless(viz, scene, &instruction, &out.verdict, drawing)?;
             }
             Ok(())
         }
@@ -349,6 +391,11 @@ fn open_tui(scenes_dir: Option<PathBuf>, a: TuiArgs) -> anyhow::Result<()> {
     if a.workspace.is_some() {
         config.arm.workspace = a.workspace;
     }
+    let rerun = match a.rerun {
+        Some(r) => r,
+        None => RerunSink::from_str(&config.tui.rerun)
+            .map_err(|e| anyhow::anyhow!("config [tui] rerun: {e}"))?,
+    };
     let prompts = Prompts::load(
         &config
             .prompts_dir
@@ -363,7 +410,33 @@ fn open_tui(scenes_dir: Option<PathBuf>, a: TuiArgs) -> anyhow::Result<()> {
         config,
         prompts,
         transcript: true,
+        rerun,
     })
+}
+
+/// One turn of a headless command to the Rerun log, then the log closed (its file
+/// complete) before the process exits.
+fn log_headless(
+    viz: Viz,
+    scene: Scene,
+    instruction: &str,
+    verdict: &Verdict,
+    drawing: Option<PlanDrawing>,
+) -> anyhow::Result<()> {
+    let color = scene.load_color()?;
+    viz.scene(0, Arc::new(scene), Arc::new(color));
+    viz.turn(1, instruction);
+    viz.verdict(1, verdict);
+    if let Some(d) = drawing {
+        viz.plan(1, d);
+    }
+    let label = viz.label().to_string();
+    if !viz.close(Duration::from_secs(10)) {
+        eprintln!(
+            "qwengrasp: the Rerun log ({label}) did not finish within 10 s; some of it may be missing"
+        );
+    }
+    Ok(())
 }
 
 /// The readable form of an `ask`.

@@ -854,3 +854,25 @@ fn sim_accepts_assumed_frames_and_says_so() {
         r.notes
     );
 }
+
+/// The viewer's drawing of the arm: base, one point per joint, flange, TCP; the last two
+/// are FK's flange and TCP, and every link keeps its length whatever the joint angles.
+#[test]
+fn link_polyline_ends_at_the_flange_and_tcp() {
+    for m in [cobotta(), ur5e()] {
+        let q0 = vec![0.0; m.dof()];
+        let q = [0.3, -0.4, 1.2, 0.5, 0.8, -0.6];
+        let p0 = m.link_points_base_m(&q0);
+        let p = m.link_points_base_m(&q);
+        assert_eq!(p.len(), m.dof() + 3);
+        assert_eq!(p[0], nalgebra::Point3::origin());
+        let n = p.len();
+        assert!((p[n - 2].coords - m.fk_flange(&q).translation.vector).norm() < 1e-12);
+        assert!((p[n - 1].coords - m.fk_tcp(&q).translation.vector).norm() < 1e-12);
+        for i in 1..n {
+            let a = (p[i] - p[i - 1]).norm();
+            let b = (p0[i] - p0[i - 1]).norm();
+            assert!((a - b).abs() < 1e-9, "{}: link {i} {a} vs {b}", m.name);
+        }
+    }
+}

@@ -612,7 +612,22 @@ fn live_session(
     w: u16,
     h: u16,
 ) -> (
-    tokio::task::JoinHandle<()>,
+    tokio::task::JoinHandle<qwengrasp::tui::run::Session>,
+    tokio::sync::mpsc::UnboundedSender<std::io::Result<CtEvent>>,
+    Arc<Mutex<Vec<(Instant, String)>>>,
+) {
+    live_session_with(config, w, h, qwengrasp::viz::RerunSink::Off)
+}
+
+/// [`live_session`] with a Rerun sink; the task returns the session when the keys end.
+#[allow(clippy::type_complexity)]
+fn live_session_with(
+    config: qwengrasp::config::AppConfig,
+    w: u16,
+    h: u16,
+    rerun: qwengrasp::viz::RerunSink,
+) -> (
+    tokio::task::JoinHandle<qwengrasp::tui::run::Session>,
     tokio::sync::mpsc::UnboundedSender<std::io::Result<CtEvent>>,
     Arc<Mutex<Vec<(Instant, String)>>>,
 ) {
@@ -622,6 +637,7 @@ fn live_session(
         prompts: qwengrasp::vlm::prompts::Prompts::load(&qwengrasp::vlm::prompts::default_dir())
             .unwrap(),
         transcript: false,
+        rerun,
     };
     let mut session = qwengrasp::tui::run::Session::new(opts).unwrap();
     let frames = Arc::new(Mutex::new(Vec::new()));
@@ -634,6 +650,7 @@ fn live_session(
     let task = tokio::spawn(async move {
         let mut terminal = Terminal::new(backend).unwrap();
         session.run(&mut terminal, keys).await.unwrap();
+        session
     });
     (task, ktx, frames)
 }
@@ -849,4 +866,189 @@ async fn bcap_moves_only_after_ctrl_y_and_halts_on_ctrl_x() {
     );
     let last = frames.lock().unwrap().last().unwrap().1.clone();
     assert!(last.contains("halted"), "{last}");
+}
+
+#[path = "common/rrd.rs"]
+mod rrd;
+
+/// Waits (up to 15 s) until a frame drawn after `since` contains `needle`.
+async fn wait_for_frame(frames: &Arc<Mutex<Vec<(Instant, String)>>>, since: Instant, needle: &str) {
+    let t0 = Instant::now();
+    loop {
+        if frames
+            .lock()
+            .unwrap()
+            .iter()
+            .any(|(t, s)| *t >= since && s.contains(needle))
+        {
+            return;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(15),
+            "no frame with '{needle}'; last frame:\n{}",
+            frames
+                .lock()
+                .unwrap()
+                .last()
+                .map(|f| f.1.clone())
+                .unwrap_or_default()
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// Issue 5: a two-scene, three-turn terminal session (offline grounder, sim UR5e)
+/// logged to an `.rrd`, read back with rerun's query engine: the entity paths, both
+/// timelines, and the grasp turns' boxes and labels as the verdicts gave them.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rerun_log_of_a_two_scene_three_turn_session_reads_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let rrd_path = dir.path().join("session.rrd");
+    let mut config = qwengrasp::config::AppConfig::default();
+    config.arm.model = "ur5e".into();
+    let (task, ktx, frames) = live_session_with(
+        config,
+        140,
+        40,
+        qwengrasp::viz::RerunSink::Save(rrd_path.clone()),
+    );
+    let send =
+        |c: KeyCode, m: KeyModifiers| ktx.send(Ok(CtEvent::Key(KeyEvent::new(c, m)))).unwrap();
+    let type_line = |s: &str| {
+        for c in s.chars() {
+            send(KeyCode::Char(c), KeyModifiers::NONE);
+        }
+        send(KeyCode::Enter, KeyModifiers::NONE);
+    };
+    let t = Instant::now();
+    wait_for_frame(&frames, t, "yellow box, white bottle").await;
+    // Turn 1 (scene 1): a grasp; turn 2 (scene 1): not a grasp request.
+    type_line("give me the yellow box");
+    wait_for_frame(&frames, t, "CONFIRM GRASP").await;
+    let t = Instant::now();
+    type_line("who are you?");
+    wait_for_frame(&frames, t, "IRRELEVANT").await;
+    // Scene 2, turn 3: a grasp.
+    send(KeyCode::Right, KeyModifiers::NONE);
+    let t = Instant::now();
+    wait_for_frame(&frames, t, "red box, blue can").await;
+    type_line("give me the blue can");
+    wait_for_frame(&frames, t, "CONFIRM GRASP").await;
+    let last = frames.lock().unwrap().last().unwrap().1.clone();
+    assert!(
+        last.contains("viewer rrd "),
+        "status bar names the file:\n{last}"
+    );
+    send(KeyCode::Char('c'), KeyModifiers::CONTROL);
+    send(KeyCode::Char('c'), KeyModifiers::CONTROL);
+    let mut session = tokio::time::timeout(Duration::from_secs(5), task)
+        .await
+        .unwrap()
+        .unwrap();
+    assert!(session.finish(), "the file sink closed within the bound");
+
+    let log = rrd::read(&rrd_path);
+    for e in [
+        "world",
+        "world/camera",
+        "world/camera/image",
+        "world/camera/image/rgb",
+        "world/camera/image/depth",
+        "world/camera/image/detections",
+        "world/points",
+        "world/grasp/candidates",
+        "world/grasp/chosen",
+        "world/arm/links",
+        "world/arm/path",
+        "chat",
+    ] {
+        assert!(log.entities.contains(e), "no {e} in {:?}", log.entities);
+    }
+    for tl in ["scene", "turn", "log_time"] {
+        assert!(
+            log.timelines.contains(tl),
+            "no timeline {tl} in {:?}",
+            log.timelines
+        );
+    }
+    // The boxes the offline grounder gives for the two grasp instructions.
+    let grounder = qwengrasp::vlm::offline::OfflineGrounder::new(String::new());
+    let scenes = scene_list(&fixtures()).unwrap();
+    let expect = |scene: &Path, what: &str| {
+        let s = Scene::load(scene).unwrap();
+        let v = grounder.ground(&s, what, None);
+        assert_eq!(v.kind, VerdictKind::Grasp);
+        v.box_px.unwrap()
+    };
+    let b1 = expect(&scenes[0], "give me the yellow box");
+    let b3 = expect(&scenes[1], "give me the blue can");
+    let rows = rrd::boxes(&log, "world/camera/image/detections");
+    assert_eq!(rows.len(), 2, "two grasp turns drew boxes: {rows:?}");
+    let as_f = |b: PixelBox| [b.x1 as f32, b.y1 as f32, b.x2 as f32, b.y2 as f32];
+    assert_eq!((rows[0].scene, rows[0].turn), (0, 1));
+    assert_eq!(
+        rows[0].boxes,
+        vec![(as_f(b1), "yellow box · grasp".to_string())]
+    );
+    assert_eq!((rows[1].scene, rows[1].turn), (1, 3));
+    assert_eq!(
+        rows[1].boxes,
+        vec![(as_f(b3), "blue can · grasp".to_string())]
+    );
+    // The chat has every turn and verdict, on its turn.
+    let chat = rrd::texts(&log, "chat");
+    for (turn, needle) in [
+        (1, "operator: give me the yellow box"),
+        (1, "GRASP"),
+        (2, "operator: who are you?"),
+        (2, "IRRELEVANT"),
+        (3, "operator: give me the blue can"),
+        (3, "plan: score"),
+    ] {
+        assert!(
+            chat.iter().any(|(t, s)| *t == turn && s.contains(needle)),
+            "no '{needle}' at turn {turn} in {chat:#?}"
+        );
+    }
+    // The chosen grasp carries its score and width.
+    assert!(rrd::has(
+        &log,
+        "world/grasp/chosen",
+        rerun::LineStrips3D::descriptor_labels().component
+    ));
+}
+
+/// Issue 5: with a gRPC sink that cannot connect, quitting is not held up: the log
+/// closes within its 500 ms bound after the event loop ends.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn quitting_with_an_unreachable_viewer_takes_under_a_second() {
+    // A port with nothing behind it.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+    let config = qwengrasp::config::AppConfig::default();
+    let (task, ktx, frames) =
+        live_session_with(config, 140, 40, qwengrasp::viz::RerunSink::Connect(url));
+    let send =
+        |c: KeyCode, m: KeyModifiers| ktx.send(Ok(CtEvent::Key(KeyEvent::new(c, m)))).unwrap();
+    let t = Instant::now();
+    wait_for_frame(&frames, t, "yellow box, white bottle").await;
+    for c in "give me the yellow box".chars() {
+        send(KeyCode::Char(c), KeyModifiers::NONE);
+    }
+    send(KeyCode::Enter, KeyModifiers::NONE);
+    wait_for_frame(&frames, t, "CONFIRM GRASP").await;
+    let quit = Instant::now();
+    send(KeyCode::Char('c'), KeyModifiers::CONTROL);
+    send(KeyCode::Char('c'), KeyModifiers::CONTROL);
+    let mut session = tokio::time::timeout(Duration::from_secs(5), task)
+        .await
+        .unwrap()
+        .unwrap();
+    session.finish();
+    let took = quit.elapsed();
+    assert!(took < Duration::from_secs(1), "quitting took {took:?}");
 }

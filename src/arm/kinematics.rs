@@ -22,6 +22,28 @@ impl ArmModel {
         t * self.t_last_flange
     }
 
+    /// The arm drawn as a polyline (base frame, metres): the base, each joint's origin,
+    /// the flange and the TCP, at `q_rad`.
+    pub fn link_points_base_m(&self, q_rad: &[f64]) -> Vec<nalgebra::Point3<f64>> {
+        let mut pts = vec![nalgebra::Point3::origin()];
+        let mut t = Isometry3::identity();
+        for (i, j) in self.joints.iter().enumerate() {
+            let q = q_rad.get(i).copied().unwrap_or(0.0) + j.offset_rad;
+            t *= j.t_parent_joint;
+            pts.push(nalgebra::Point3::from(t.translation.vector));
+            t =
+                t * Isometry3::from_parts(
+                    Translation3::identity(),
+                    UnitQuaternion::from_axis_angle(&j.axis, q),
+                ) * j.t_post;
+        }
+        let flange = t * self.t_last_flange;
+        pts.push(nalgebra::Point3::from(flange.translation.vector));
+        let tcp = flange * self.gripper.t_flange_tcp;
+        pts.push(nalgebra::Point3::from(tcp.translation.vector));
+        pts
+    }
+
     /// `t_base_tcp` at `q_rad`: the gripper's grasp point, z = approach, x = closing axis.
     pub fn fk_tcp(&self, q_rad: &[f64]) -> Isometry3<f64> {
         self.fk_flange(q_rad) * self.gripper.t_flange_tcp

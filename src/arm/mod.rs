@@ -153,6 +153,8 @@ pub trait ArmBackend: Send + Sync {
     /// "sim", ...
     fn name(&self) -> &str;
     fn mode(&self) -> ArmMode;
+    /// The kinematic model the backend plans with (for drawing the arm).
+    fn model(&self) -> &ArmModel;
     /// Can the grasp `t_base_grasp` (grasp frame G in the base frame) with jaw gap
     /// `width_m` be executed? `assumed_frame`: the base frame is a guess
     /// ([`assumed_t_base_cam`]); a real backend refuses such grasps.

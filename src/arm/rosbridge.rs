@@ -942,6 +942,9 @@ impl RosbridgeArm {
 }
 
 impl ArmBackend for RosbridgeArm {
+    fn model(&self) -> &ArmModel {
+        &self.model
+    }
     fn name(&self) -> &str {
         "rosbridge"
     }

@@ -243,6 +243,9 @@ impl SimArm {
 }
 
 impl ArmBackend for SimArm {
+    fn model(&self) -> &ArmModel {
+        &self.model
+    }
     fn name(&self) -> &str {
         "sim"
     }

@@ -1030,6 +1030,9 @@ impl UrScriptArm {
 }
 
 impl ArmBackend for UrScriptArm {
+    fn model(&self) -> &ArmModel {
+        &self.model
+    }
     fn name(&self) -> &str {
         "urscript"
     }

@@ -139,6 +139,31 @@ impl GripperProfile {
             },
         ]
     }
+
+    /// The gripper drawn as line segments in G (the 12 edges of each box, no approach
+    /// sweep), with the jaws `opening_m` apart: for the terminal's overlay and the viewer.
+    pub fn wireframe_g(&self, opening_m: f64) -> Vec<[Point3<f64>; 2]> {
+        let mut out = Vec::with_capacity(36);
+        for b in self.collision_boxes(opening_m, 0.0) {
+            let c = b.corners();
+            // Corners are ordered by (x, y, z) bits; edges join corners one bit apart.
+            for i in 0..8usize {
+                for bit in [1usize, 2, 4] {
+                    let j = i ^ bit;
+                    if j > i {
+                        out.push([c[i], c[j]]);
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// The jaw opening drawn for a grasp of width `width_m` (the pre-open margin added,
+    /// capped at the stroke).
+    pub fn drawn_opening_m(&self, width_m: f64) -> f64 {
+        (width_m + self.preopen_margin_m).min(self.max_opening_m)
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]

@@ -25,6 +25,7 @@ use crate::arm::{ArmBackend, ArmEvent, ArmSettings};
 use crate::config::{AppConfig, state_dir};
 use crate::grasp::gripper::GripperProfile;
 use crate::scene::{PixelBox, Scene, scene_list};
+use crate::viz::{ArmDrawing, PlanDrawing, Viz};
 use crate::vlm::client::HttpBackend;
 use crate::vlm::conversation::Conversation;
 use crate::vlm::offline::OfflineGrounder;
@@ -40,6 +41,8 @@ pub struct TuiOptions {
     pub prompts: Prompts,
     /// Write the session's JSONL transcript to the state folder.
     pub transcript: bool,
+    /// Where the Rerun log goes.
+    pub rerun: crate::viz::RerunSink,
 }
 
 /// Effects are performed here; results come back on `tx` as events.
@@ -61,6 +64,12 @@ struct Runtime {
     gripper: Arc<GripperProfile>,
     halt: Option<CancellationToken>,
     log: Option<std::sync::mpsc::Sender<Value>>,
+    /// The Rerun log (a channel to its thread; `Viz::off()` when off).
+    viz: Viz,
+    /// Instructions sent so far (the log's `turn` timeline), and the turn of each
+    /// request id (the app's ids also number cards, so they are not turns).
+    turns: u64,
+    turn_of_req: HashMap<u64, u64>,
 }
 
 /// A session ready to run: the app state, the runtime that performs its effects, and
@@ -115,6 +124,20 @@ impl Session {
                 format!("Transcript: {}", path.display()),
             );
         }
+        // The viewer is optional: a sink that cannot open is reported, the session goes on.
+        let viz = match Viz::open(&opts.rerun, crate::viz::session_rrd_path) {
+            Ok(v) => {
+                if v.is_on() {
+                    app.say(super::app::Who::System, format!("Rerun log: {}", v.label()));
+                }
+                v
+            }
+            Err(e) => {
+                app.say(super::app::Who::System, format!("Rerun log off: {e}"));
+                Viz::off()
+            }
+        };
+        app.status.viewer = short_label(viz.label());
         let prompts = Arc::new(opts.prompts);
         let runtime = Runtime {
             tx,
@@ -131,6 +154,9 @@ impl Session {
             gripper: Arc::new(gripper),
             halt: None,
             log: log.map(|(_, s)| s),
+            viz,
+            turns: 0,
+            turn_of_req: HashMap::new(),
         };
         Ok(Session {
             app,
@@ -189,6 +215,12 @@ impl Session {
         }
     }
 
+    /// Closes the Rerun log, waiting at most 500 ms (a viewer that does not answer
+    /// cannot hold the exit); true when it closed in time.
+    pub fn finish(&mut self) -> bool {
+        std::mem::replace(&mut self.runtime.viz, Viz::off()).close(Duration::from_millis(500))
+    }
+
     fn step(&mut self, ev: Event) {
         self.runtime.intercept(&ev);
         let fx = self.app.handle(ev);
@@ -220,9 +252,18 @@ pub fn run(opts: TuiOptions) -> anyhow::Result<()> {
     let result = rt.block_on(session.run(&mut terminal, EventStream::new()));
     let _ = crossterm::execute!(std::io::stdout(), DisableBracketedPaste);
     ratatui::restore();
+    session.finish();
     // Tasks still running (a model call, a motion) are dropped, not waited for.
     rt.shutdown_timeout(Duration::from_millis(200));
     result
+}
+
+/// The status bar's viewer label: the home folder written as `~`.
+fn short_label(label: &str) -> String {
+    match std::env::var("HOME") {
+        Ok(h) if !h.is_empty() => label.replacen(&h, "~", 1),
+        _ => label.to_string(),
+    }
 }
 
 fn vlm_label(s: &VlmSettings) -> String {
@@ -298,6 +339,7 @@ impl Runtime {
     fn intercept(&mut self, ev: &Event) {
         match ev {
             Event::SceneLoaded(Ok(s)) => {
+                self.viz.scene(s.index, s.scene.clone(), s.color.clone());
                 self.scene = Some(s.scene.clone());
                 self.conversation = None;
                 self.offline_previous = None;
@@ -311,6 +353,9 @@ impl Runtime {
                 if let Some((_, instruction)) = self.pending.remove(req)
                     && let Ok((verdict, raw)) = result
                 {
+                    if let Some(turn) = self.turn_of_req.get(req) {
+                        self.viz.verdict(*turn, verdict);
+                    }
                     if let Some(c) = &mut self.conversation {
                         c.record(instruction, raw.clone(), verdict.clone());
                     }
@@ -328,7 +373,12 @@ impl Runtime {
         for e in fx {
             match e {
                 Effect::LoadScene(i) => self.load_scene(i),
-                Effect::Ask { req, instruction } => self.ask(req, instruction),
+                Effect::Ask { req, instruction } => {
+                    self.turns += 1;
+                    self.turn_of_req.insert(req, self.turns);
+                    self.viz.turn(self.turns, &instruction);
+                    self.ask(req, instruction)
+                }
                 Effect::Cancel { req } => {
                     if let Some((tok, _)) = self.pending.remove(&req) {
                         tok.cancel();
@@ -361,6 +411,9 @@ impl Runtime {
                     }
                 }
                 Effect::Log(v) => {
+                    if self.viz.is_on() {
+                        self.viz.chat(v.clone());
+                    }
                     if let Some(l) = &self.log {
                         let _ = l.send(v);
                     }
@@ -472,8 +525,13 @@ impl Runtime {
         let arm = self.arm.clone();
         let settings = self.arm_settings.clone();
         let gripper = (*self.gripper).clone();
+        let viz = self.viz.clone();
+        let turn = self.turn_of_req.get(&req).copied().unwrap_or(self.turns);
         tokio::task::spawn_blocking(move || {
-            let r = plan_for_card(&scene, bbox, &*arm, &gripper, &settings);
+            let r = plan_for_card(&scene, bbox, &*arm, &gripper, &settings).map(|(p, d)| {
+                viz.plan(turn, d);
+                p
+            });
             let _ = tx.send(Event::PlanDone { req, result: r });
         });
     }
@@ -571,15 +629,17 @@ async fn model_turn(
 }
 
 /// Plans the grasp for a card: the pose in the base frame (the scene's calibration, or
-/// a frame assumed from the support plane), the arm's reach and the drawing.
+/// a frame assumed from the support plane), the arm's reach, the overlay on the image
+/// and the viewer's drawing (candidates, chosen grasp, the arm at its waypoints).
 pub fn plan_for_card(
     scene: &Scene,
     bbox: PixelBox,
     arm: &dyn ArmBackend,
     gripper: &GripperProfile,
     arm_settings: &ArmSettings,
-) -> Result<PlannedGrasp, String> {
+) -> Result<(PlannedGrasp, PlanDrawing), String> {
     let (outcome, json) = crate::ask::plan_with_json(scene, bbox, gripper);
+    let mut drawing = PlanDrawing::of(scene, &outcome, gripper);
     let Some(g) = outcome.grasp else {
         return Err(outcome.reason.unwrap_or_else(|| "no grasp".into()));
     };
@@ -605,6 +665,25 @@ pub fn plan_for_card(
     };
     let t_base_grasp = t_base_cam * g.t_cam_grasp;
     let reach = arm.check(&t_base_grasp, g.width_m, assumed);
+    if let Ok(plan) = &reach.plan {
+        let model = arm.model();
+        drawing.arm = Some(ArmDrawing {
+            t_cam_base: t_base_cam.inverse(),
+            links_base_m: [
+                ("pre-grasp", &plan.q_pre_grasp_rad),
+                ("grasp", &plan.q_grasp_rad),
+                ("lift", &plan.q_lift_rad),
+            ]
+            .iter()
+            .map(|(n, q)| (n.to_string(), model.link_points_base_m(q)))
+            .collect(),
+            tcp_path_base_m: [plan.pre_grasp, plan.grasp, plan.lift]
+                .iter()
+                .map(|t| Point3::from(t.translation.vector))
+                .collect(),
+            assumed_frame: assumed,
+        });
+    }
     let mut reach_text = match reach.reason() {
         None => "reachable".to_string(),
         Some(r) => r,
@@ -625,18 +704,21 @@ pub fn plan_for_card(
         })
         .collect::<Vec<_>>()
         .join(", ");
-    Ok(PlannedGrasp {
-        t_base_grasp,
-        width_m: g.width_m,
-        score: g.score,
-        assumed_frame: assumed,
-        frame: frame.to_string(),
-        waypoints,
-        reachable: reach.is_reachable(),
-        reach_text,
-        overlay,
-        plan_json: json,
-    })
+    Ok((
+        PlannedGrasp {
+            t_base_grasp,
+            width_m: g.width_m,
+            score: g.score,
+            assumed_frame: assumed,
+            frame: frame.to_string(),
+            waypoints,
+            reachable: reach.is_reachable(),
+            reach_text,
+            overlay,
+            plan_json: json,
+        },
+        drawing,
+    ))
 }
 
 /// The gripper's boxes (palm and fingers, at the planned opening) as image segments.
@@ -646,23 +728,15 @@ fn gripper_outline_px(
     t_cam_grasp: &Isometry3<f64>,
     width_m: f64,
 ) -> Vec<[(f64, f64); 2]> {
-    let opening = (width_m + gripper.preopen_margin_m).min(gripper.max_opening_m);
     let cam = scene.camera();
-    let mut out = Vec::new();
-    for b in gripper.collision_boxes(opening, 0.0) {
-        let c = b.corners();
-        // Corners are ordered by (x, y, z) bits; edges join corners one bit apart.
-        for i in 0..8usize {
-            for bit in [1usize, 2, 4] {
-                let j = i ^ bit;
-                if j > i {
-                    let (pa, pb) = (t_cam_grasp * c[i], t_cam_grasp * c[j]);
-                    if let (Some(a), Some(b)) = (cam.project(&pa), cam.project(&pb)) {
-                        out.push([a, b]);
-                    }
-                }
-            }
-        }
-    }
-    out
+    gripper
+        .wireframe_g(gripper.drawn_opening_m(width_m))
+        .iter()
+        .filter_map(|[a, b]| {
+            Some([
+                cam.project(&(t_cam_grasp * a))?,
+                cam.project(&(t_cam_grasp * b))?,
+            ])
+        })
+        .collect()
 }

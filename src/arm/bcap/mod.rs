@@ -602,6 +602,9 @@ impl Runner<'_> {
 }
 
 impl ArmBackend for BcapArm {
+    fn model(&self) -> &ArmModel {
+        &self.model
+    }
     fn name(&self) -> &str {
         "bcap"
     }

@@ -1,0 +1,463 @@
+//! What is drawn for each message, on the log thread.
+
+use std::time::Duration;
+
+use image::RgbImage;
+use nalgebra::{Isometry3, Point3};
+use serde_json::Value;
+
+use super::to_world;
+use crate::cloud;
+use crate::config::Workspace;
+use crate::grasp::gripper::GripperProfile;
+use crate::scene::{PixelBox, Scene};
+use crate::vlm::verdict::{Verdict, VerdictKind};
+
+/// Edge of the voxels the logged cloud is thinned to, metres (a viewer does not need
+/// every pixel; the planner's own cloud is 3 mm).
+const POINTS_VOXEL_M: f64 = 0.004;
+
+/// One gripper pose to draw: pose in the camera frame, jaw gap and score.
+#[derive(Debug, Clone)]
+pub struct GraspWire {
+    pub t_cam_grasp: Isometry3<f64>,
+    pub width_m: f64,
+    pub score: f64,
+}
+
+/// The sim arm at the grasp's waypoints, in its base frame.
+#[derive(Debug, Clone)]
+pub struct ArmDrawing {
+    /// Camera pose in the arm's base frame inverted: where the base sits in the camera
+    /// frame (the calibration, or the frame assumed from the table).
+    pub t_cam_base: Isometry3<f64>,
+    /// (waypoint name, polyline base -> joints -> flange -> TCP), metres, base frame.
+    pub links_base_m: Vec<(String, Vec<Point3<f64>>)>,
+    /// The TCP's path through the waypoints, metres, base frame.
+    pub tcp_path_base_m: Vec<Point3<f64>>,
+    /// The frame is assumed (no calibration): drawn, and labelled so.
+    pub assumed_frame: bool,
+}
+
+/// A plan, ready to draw: best grasp first.
+#[derive(Debug, Clone)]
+pub struct PlanDrawing {
+    /// The scene it was planned on (a plan that arrives after a scene change is dropped).
+    pub scene: String,
+    pub grasps: Vec<GraspWire>,
+    pub gripper: GripperProfile,
+    /// Why there is no grasp.
+    pub reason: Option<String>,
+    pub arm: Option<ArmDrawing>,
+}
+
+impl PlanDrawing {
+    /// The drawing of a planner outcome (no arm).
+    pub fn of(
+        scene: &Scene,
+        outcome: &crate::grasp::PlanOutcome,
+        gripper: &GripperProfile,
+    ) -> PlanDrawing {
+        PlanDrawing {
+            scene: scene.name().to_string(),
+            grasps: outcome
+                .candidates
+                .iter()
+                .map(|g| GraspWire {
+                    t_cam_grasp: g.t_cam_grasp,
+                    width_m: g.width_m,
+                    score: g.score,
+                })
+                .collect(),
+            gripper: gripper.clone(),
+            reason: outcome.reason.clone(),
+            arm: None,
+        }
+    }
+}
+
+pub(super) struct Logger {
+    rec: rerun::RecordingStream,
+    scene_index: i64,
+    turn: i64,
+    /// The current scene's name and camera pose in the world frame.
+    scene: Option<(String, Isometry3<f64>)>,
+}
+
+fn rgb(c: [u8; 3]) -> rerun::Color {
+    rerun::Color::from_rgb(c[0], c[1], c[2])
+}
+
+/// Red (0) through yellow to green (1).
+fn score_colour(score: f64) -> rerun::Color {
+    let s = score.clamp(0.0, 1.0);
+    let r = (255.0 * (1.0 - s).min(0.5) * 2.0) as u8;
+    let g = (255.0 * s.min(0.5) * 2.0) as u8;
+    rgb([r, g, 40])
+}
+
+fn verdict_colour(kind: VerdictKind) -> rerun::Color {
+    match kind {
+        VerdictKind::Grasp => rgb([40, 220, 90]),
+        VerdictKind::Clarify => rgb([240, 200, 40]),
+        VerdictKind::Erroneous => rgb([230, 70, 60]),
+        VerdictKind::Irrelevant => rgb([140, 140, 140]),
+    }
+}
+
+impl Logger {
+    pub(super) fn new(rec: rerun::RecordingStream) -> Logger {
+        Logger {
+            rec,
+            scene_index: 0,
+            turn: 0,
+            scene: None,
+        }
+    }
+
+    fn set_time(&self) {
+        self.rec.set_time_sequence("scene", self.scene_index);
+        self.rec.set_time_sequence("turn", self.turn);
+    }
+
+    /// Logging errors are the SDK's (a closed sink): never the session's problem.
+    fn log<AS: ?Sized + rerun::AsComponents>(&self, path: &str, what: &AS) {
+        let _ = self.rec.log(path, what);
+    }
+
+    fn clear_turn(&self) {
+        self.log("world/camera/image/detections", &rerun::Clear::flat());
+        self.log("world/grasp", &rerun::Clear::recursive());
+        self.log("world/arm", &rerun::Clear::recursive());
+    }
+
+    pub(super) fn scene(&mut self, index: usize, scene: &Scene, color: &RgbImage) {
+        self.scene_index = index as i64;
+        self.set_time();
+        self.clear_turn();
+        let (t_world_cam, base) = match scene.t_base_cam {
+            Some(t) => (t, true),
+            None => (Isometry3::identity(), false),
+        };
+        self.scene = Some((scene.name().to_string(), t_world_cam));
+        self.log(
+            "world",
+            &if base {
+                rerun::ViewCoordinates::RIGHT_HAND_Z_UP()
+            } else {
+                rerun::ViewCoordinates::RDF()
+            },
+        );
+        let t = t_world_cam.translation.vector;
+        let q = t_world_cam.rotation.coords; // (i, j, k, w)
+        self.log(
+            "world/camera",
+            &rerun::Transform3D::from_translation([t.x as f32, t.y as f32, t.z as f32])
+                .with_quaternion(rerun::Quaternion::from_xyzw([
+                    q.x as f32, q.y as f32, q.z as f32, q.w as f32,
+                ])),
+        );
+        let cam = scene.camera();
+        self.log(
+            "world/camera/image",
+            &rerun::Pinhole::from_focal_length_and_resolution(
+                [cam.fx as f32, cam.fy as f32],
+                [cam.width as f32, cam.height as f32],
+            )
+            .with_principal_point([cam.cx as f32, cam.cy as f32])
+            .with_image_plane_distance(0.1),
+        );
+        self.log(
+            "world/camera/image/rgb",
+            &rerun::Image::from_rgb24(color.as_raw().clone(), [color.width(), color.height()]),
+        );
+        let d = &scene.depth;
+        let bytes: Vec<u8> = d.raw.iter().flat_map(|v| v.to_le_bytes()).collect();
+        self.log(
+            "world/camera/image/depth",
+            &rerun::DepthImage::from_gray16(bytes, [d.width, d.height])
+                .with_meter((1.0 / d.scale_m) as f32),
+        );
+        // The whole image, every second pixel, thinned to voxels and coloured.
+        let full = PixelBox {
+            x1: 0,
+            y1: 0,
+            x2: d.width,
+            y2: d.height,
+        };
+        let cloud = cloud::voxel_downsample(
+            &cloud::deproject(d, cam, full, 2, &Workspace::default()),
+            POINTS_VOXEL_M,
+        );
+        let positions: Vec<[f32; 3]> = cloud
+            .p_cam_m
+            .iter()
+            .map(|p| to_world(&t_world_cam, p))
+            .collect();
+        let colours: Vec<rerun::Color> = cloud
+            .pixel
+            .iter()
+            .map(|&(u, v)| {
+                if u < color.width() && v < color.height() {
+                    rgb(color.get_pixel(u, v).0)
+                } else {
+                    rgb([128, 128, 128])
+                }
+            })
+            .collect();
+        self.log(
+            "world/points",
+            &rerun::Points3D::new(positions)
+                .with_colors(colours)
+                .with_radii([rerun::Radius::new_scene_units(0.0015)]),
+        );
+        self.log(
+            "chat",
+            &rerun::TextLog::new(format!(
+                "scene {}: {} ({}x{}, {} frame)",
+                index + 1,
+                scene.name(),
+                cam.width,
+                cam.height,
+                if base { "base" } else { "camera" }
+            ))
+            .with_level(rerun::TextLogLevel::INFO),
+        );
+    }
+
+    pub(super) fn turn(&mut self, turn: u64, instruction: &str) {
+        self.turn = turn as i64;
+        self.set_time();
+        self.clear_turn();
+        self.log(
+            "chat",
+            &rerun::TextLog::new(format!("turn {turn}: operator: {instruction}"))
+                .with_level(rerun::TextLogLevel::INFO),
+        );
+    }
+
+    pub(super) fn verdict(&mut self, turn: u64, v: &Verdict) {
+        self.turn = turn as i64;
+        self.set_time();
+        let kind = v.kind.as_str();
+        let target = v.target.as_deref().unwrap_or("?");
+        let boxes: Vec<(PixelBox, String)> = match (v.kind, v.box_px) {
+            (VerdictKind::Grasp, Some(b)) => vec![(b, format!("{target} · {kind}"))],
+            (VerdictKind::Clarify, _) => v
+                .candidates
+                .iter()
+                .enumerate()
+                .map(|(i, b)| (*b, format!("{} · {kind} {}", target, i + 1)))
+                .collect(),
+            _ => Vec::new(),
+        };
+        if boxes.is_empty() {
+            self.log("world/camera/image/detections", &rerun::Clear::flat());
+        } else {
+            self.log(
+                "world/camera/image/detections",
+                &rerun::Boxes2D::from_mins_and_sizes(
+                    boxes.iter().map(|(b, _)| [b.x1 as f32, b.y1 as f32]),
+                    boxes
+                        .iter()
+                        .map(|(b, _)| [b.width() as f32, b.height() as f32]),
+                )
+                .with_labels(boxes.iter().map(|(_, l)| l.clone()))
+                .with_colors(std::iter::repeat_n(verdict_colour(v.kind), boxes.len())),
+            );
+        }
+        let mut line = format!("turn {turn}: {}: {}", kind.to_uppercase(), v.reply);
+        if let Some(b) = v.box_px {
+            line += &format!(" [box {}, {}, {}, {}]", b.x1, b.y1, b.x2, b.y2);
+        }
+        if let Some(n) = &v.note {
+            line += &format!(" (note: {n})");
+        }
+        let level = match v.kind {
+            VerdictKind::Erroneous => rerun::TextLogLevel::WARN,
+            _ => rerun::TextLogLevel::INFO,
+        };
+        self.log("chat", &rerun::TextLog::new(line).with_level(level));
+    }
+
+    pub(super) fn plan(&mut self, turn: u64, p: &PlanDrawing) {
+        let Some((name, t_world_cam)) = self.scene.clone() else {
+            return;
+        };
+        if name != p.scene {
+            return;
+        }
+        self.turn = turn as i64;
+        self.set_time();
+        let wire = |g: &GraspWire| -> Vec<Vec<[f32; 3]>> {
+            let t_world_grasp = t_world_cam * g.t_cam_grasp;
+            p.gripper
+                .wireframe_g(p.gripper.drawn_opening_m(g.width_m))
+                .iter()
+                .map(|[a, b]| vec![to_world(&t_world_grasp, a), to_world(&t_world_grasp, b)])
+                .collect()
+        };
+        let mut strips = Vec::new();
+        let mut colours = Vec::new();
+        for g in &p.grasps {
+            for s in wire(g) {
+                strips.push(s);
+                colours.push(score_colour(g.score));
+            }
+        }
+        if strips.is_empty() {
+            self.log("world/grasp/candidates", &rerun::Clear::flat());
+        } else {
+            self.log(
+                "world/grasp/candidates",
+                &rerun::LineStrips3D::new(strips)
+                    .with_colors(colours)
+                    .with_radii([rerun::Radius::new_ui_points(1.0)]),
+            );
+        }
+        match p.grasps.first() {
+            Some(best) => {
+                let strips = wire(best);
+                let label = format!(
+                    "score {:.2} · width {:.1} mm",
+                    best.score,
+                    best.width_m * 1e3
+                );
+                let n = strips.len();
+                let mut labels = vec![String::new(); n];
+                if let Some(first) = labels.first_mut() {
+                    *first = label.clone();
+                }
+                self.log(
+                    "world/grasp/chosen",
+                    &rerun::LineStrips3D::new(strips)
+                        .with_colors(std::iter::repeat_n(rgb([60, 160, 255]), n))
+                        .with_radii([rerun::Radius::new_ui_points(3.0)])
+                        .with_labels(labels),
+                );
+                let c = t_world_cam * best.t_cam_grasp;
+                let o = c.translation.vector;
+                let z = c.rotation * nalgebra::Vector3::z() * 0.08;
+                self.log(
+                    "world/grasp/chosen/approach",
+                    &rerun::Arrows3D::from_vectors([[z.x as f32, z.y as f32, z.z as f32]])
+                        .with_origins([[
+                            (o.x - z.x) as f32,
+                            (o.y - z.y) as f32,
+                            (o.z - z.z) as f32,
+                        ]])
+                        .with_colors([rgb([60, 160, 255])])
+                        .with_labels([label.clone()]),
+                );
+                self.log(
+                    "chat",
+                    &rerun::TextLog::new(format!(
+                        "turn {turn}: plan: {label}, {} candidates",
+                        p.grasps.len()
+                    ))
+                    .with_level(rerun::TextLogLevel::INFO),
+                );
+            }
+            None => {
+                self.log("world/grasp/chosen", &rerun::Clear::recursive());
+                self.log(
+                    "chat",
+                    &rerun::TextLog::new(format!(
+                        "turn {turn}: plan: no grasp: {}",
+                        p.reason.as_deref().unwrap_or("no reason given")
+                    ))
+                    .with_level(rerun::TextLogLevel::WARN),
+                );
+            }
+        }
+        if let Some(arm) = &p.arm {
+            let t_world_base = t_world_cam * arm.t_cam_base;
+            let strips: Vec<Vec<[f32; 3]>> = arm
+                .links_base_m
+                .iter()
+                .map(|(_, pts)| pts.iter().map(|q| to_world(&t_world_base, q)).collect())
+                .collect();
+            let labels: Vec<String> = arm
+                .links_base_m
+                .iter()
+                .map(|(n, _)| {
+                    if arm.assumed_frame {
+                        format!("{n} (ASSUMED base frame)")
+                    } else {
+                        n.clone()
+                    }
+                })
+                .collect();
+            let shades = [[200, 200, 200], [255, 170, 60], [160, 160, 220]];
+            self.log(
+                "world/arm/links",
+                &rerun::LineStrips3D::new(strips)
+                    .with_labels(labels)
+                    .with_colors((0..arm.links_base_m.len()).map(|i| rgb(shades[i % shades.len()])))
+                    .with_radii([rerun::Radius::new_scene_units(0.008)]),
+            );
+            let path: Vec<[f32; 3]> = arm
+                .tcp_path_base_m
+                .iter()
+                .map(|q| to_world(&t_world_base, q))
+                .collect();
+            self.log(
+                "world/arm/path",
+                &rerun::LineStrips3D::new([path])
+                    .with_colors([rgb([255, 220, 60])])
+                    .with_radii([rerun::Radius::new_ui_points(2.0)]),
+            );
+        }
+    }
+
+    /// A transcript record as one `chat` line: its kind, then its fields.
+    pub(super) fn chat(&mut self, v: &Value) {
+        let kind = v.get("kind").and_then(Value::as_str).unwrap_or("event");
+        // Turns, verdicts and plans have their own richer lines.
+        if matches!(kind, "turn" | "verdict" | "scene") {
+            return;
+        }
+        self.set_time();
+        let mut fields = Vec::new();
+        if let Some(o) = v.as_object() {
+            for (k, x) in o {
+                if matches!(k.as_str(), "kind" | "time" | "scene" | "plan" | "raw") {
+                    continue;
+                }
+                let s = match x {
+                    Value::String(s) => s.clone(),
+                    other => other.to_string(),
+                };
+                fields.push(format!("{k}={}", truncate(&s, 240)));
+            }
+        }
+        let level = match kind {
+            "halt" | "confirm_refused" | "card_voided" | "card_expired" => {
+                rerun::TextLogLevel::WARN
+            }
+            "error" => rerun::TextLogLevel::ERROR,
+            _ => rerun::TextLogLevel::INFO,
+        };
+        self.log(
+            "chat",
+            &rerun::TextLog::new(format!("{kind}: {}", fields.join(" "))).with_level(level),
+        );
+    }
+
+    /// Waits at most `timeout` for the sink to take what was logged. (Dropping the
+    /// logger closes the stream: a file sink writes its footer then; a gRPC sink with
+    /// nothing to talk to may take seconds.)
+    pub(super) fn flush(&self, timeout: Duration) {
+        let _ = self.rec.flush_with_timeout(timeout);
+    }
+}
+
+fn truncate(s: &str, max: usize) -> String {
+    if s.chars().count() <= max {
+        s.to_string()
+    } else {
+        let mut t: String = s.chars().take(max).collect();
+        t.push('…');
+        t
+    }
+}

@@ -1,0 +1,357 @@
+//! The Rerun log: why a grasp was chosen, turn by turn, in 3D.
+//!
+//! One dedicated thread owns the [`rerun::RecordingStream`] (its time context is per
+//! thread) and is fed by a channel, so the terminal's event loop only ever sends a
+//! message: it never logs, flushes or waits on a sink. [`Viz::close`] bounds the wait at
+//! exit, so a gRPC sink with no viewer behind it cannot hold the process.
+//!
+//! Entities (world = the robot base frame, z up, when the scene has `camera_to_base`;
+//! else the camera frame):
+//! `world/camera` (extrinsics) -> `world/camera/image` (pinhole) with `rgb`, `depth`
+//! (metric) and `detections` (the verdict's boxes); `world/points` (coloured,
+//! downsampled); `world/grasp/candidates` (gripper wireframes coloured by score);
+//! `world/grasp/chosen`; `world/arm` (`links` at the waypoints, `path` of the TCP);
+//! `chat` (every turn, verdict, confirmation and halt). Timelines: `scene`, `turn`
+//! (sequences) and rerun's own `log_time` (wall clock).
+
+mod draw;
+
+use std::path::PathBuf;
+use std::str::FromStr;
+use std::sync::Arc;
+use std::sync::mpsc::{self, Receiver, Sender};
+use std::time::Duration;
+
+use image::RgbImage;
+use nalgebra::{Isometry3, Point3};
+use serde_json::Value;
+
+use crate::scene::Scene;
+use crate::vlm::verdict::Verdict;
+
+pub use draw::{ArmDrawing, GraspWire, PlanDrawing};
+
+/// The viewer's default gRPC address (`rerun` listens there when started without
+/// arguments).
+pub const DEFAULT_URL: &str = "rerun+http://127.0.0.1:9876/proxy";
+
+/// Where the log goes: `--rerun off|spawn|connect[=URL]|save=FILE.rrd|auto`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum RerunSink {
+    Off,
+    /// Start a viewer (`rerun` on PATH) and stream to it.
+    Spawn,
+    /// Stream to a running viewer at this gRPC URL.
+    Connect(String),
+    /// Write an `.rrd` file.
+    Save(PathBuf),
+    /// Connect when a viewer listens on the default port, else save to the session's
+    /// `.rrd` in the state folder.
+    Auto,
+}
+
+impl FromStr for RerunSink {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let s = s.trim();
+        match s {
+            "off" | "none" => return Ok(RerunSink::Off),
+            "spawn" => return Ok(RerunSink::Spawn),
+            "connect" => return Ok(RerunSink::Connect(DEFAULT_URL.into())),
+            "auto" => return Ok(RerunSink::Auto),
+            _ => {}
+        }
+        if let Some(url) = s.strip_prefix("connect=") {
+            let url = if url.contains("://") {
+                url.to_string()
+            } else {
+                // HOST:PORT
+                format!("rerun+http://{url}/proxy")
+            };
+            return Ok(RerunSink::Connect(url));
+        }
+        if let Some(p) = s.strip_prefix("save=") {
+            if p.is_empty() {
+                return Err("save= needs a file name (save=session.rrd)".into());
+            }
+            return Ok(RerunSink::Save(PathBuf::from(p)));
+        }
+        Err(format!(
+            "'{s}' is not a Rerun sink: use off, spawn, connect, connect=URL, save=FILE.rrd or auto"
+        ))
+    }
+}
+
+/// Why the log could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum VizError {
+    #[error(
+        "cannot start the Rerun viewer: {0} (install it with `pip install rerun-sdk==0.36.3`, which provides the `rerun` command, or use --rerun save=FILE.rrd)"
+    )]
+    Spawn(String),
+    #[error("cannot use the Rerun viewer address '{url}': {why}")]
+    Url { url: String, why: String },
+    #[error("cannot write the Rerun recording {path}: {why}")]
+    Save { path: PathBuf, why: String },
+}
+
+enum Msg {
+    Scene {
+        index: usize,
+        scene: Arc<Scene>,
+        color: Arc<RgbImage>,
+    },
+    Turn {
+        turn: u64,
+        instruction: String,
+    },
+    Verdict {
+        turn: u64,
+        verdict: Verdict,
+    },
+    Plan {
+        turn: u64,
+        drawing: Box<PlanDrawing>,
+    },
+    Chat(Value),
+    /// Flush (bounded by the duration), drop the stream, then answer.
+    Close(Duration, Sender<()>),
+}
+
+/// A handle on the log thread; cheap to clone (tasks get their own). `Viz::off()` does
+/// nothing at all.
+#[derive(Clone)]
+pub struct Viz {
+    tx: Option<Sender<Msg>>,
+    label: String,
+}
+
+impl Viz {
+    /// No log: every call returns at once.
+    pub fn off() -> Viz {
+        Viz {
+            tx: None,
+            label: "off".into(),
+        }
+    }
+
+    /// Opens the sink and starts the log thread. `auto_save`: the `.rrd` to write when
+    /// `Auto` finds no viewer.
+    pub fn open(sink: &RerunSink, auto_save: impl FnOnce() -> PathBuf) -> Result<Viz, VizError> {
+        let builder = rerun::RecordingStreamBuilder::new("qwengrasp");
+        let (rec, label) = match sink {
+            RerunSink::Off => return Ok(Viz::off()),
+            RerunSink::Spawn => {
+                let rec = builder
+                    .spawn()
+                    .map_err(|e| VizError::Spawn(e.to_string()))?;
+                (rec, "spawned viewer".to_string())
+            }
+            RerunSink::Connect(url) => connect(builder, url)?,
+            RerunSink::Save(path) => save(builder, path)?,
+            RerunSink::Auto => {
+                if viewer_listening(Duration::from_millis(150)) {
+                    connect(builder, DEFAULT_URL)?
+                } else {
+                    let path = auto_save();
+                    if let Some(dir) = path.parent() {
+                        std::fs::create_dir_all(dir).map_err(|e| VizError::Save {
+                            path: path.clone(),
+                            why: e.to_string(),
+                        })?;
+                    }
+                    save(builder, &path)?
+                }
+            }
+        };
+        let file_sink = label.starts_with("rrd ");
+        let (tx, rx) = mpsc::channel();
+        std::thread::Builder::new()
+            .name("rerun-log".into())
+            .spawn(move || run(rec, rx, file_sink))
+            .map_err(|e| VizError::Save {
+                path: PathBuf::new(),
+                why: format!("cannot start the log thread: {e}"),
+            })?;
+        Ok(Viz {
+            tx: Some(tx),
+            label,
+        })
+    }
+
+    pub fn is_on(&self) -> bool {
+        self.tx.is_some()
+    }
+
+    /// For the status bar: "off", "rerun 127.0.0.1:9876", "rrd /path/x.rrd", ...
+    pub fn label(&self) -> &str {
+        &self.label
+    }
+
+    fn send(&self, m: Msg) {
+        if let Some(tx) = &self.tx {
+            // A dead log thread (a panic in the SDK) must not take the session down.
+            let _ = tx.send(m);
+        }
+    }
+
+    /// A scene was opened (scene index `index` on the `scene` timeline): camera, image,
+    /// depth, points; the previous scene's boxes and grasps are cleared.
+    pub fn scene(&self, index: usize, scene: Arc<Scene>, color: Arc<RgbImage>) {
+        self.send(Msg::Scene {
+            index,
+            scene,
+            color,
+        });
+    }
+
+    /// The operator's instruction of turn `turn` (clears the previous turn's boxes and
+    /// grasps).
+    pub fn turn(&self, turn: u64, instruction: &str) {
+        self.send(Msg::Turn {
+            turn,
+            instruction: instruction.to_string(),
+        });
+    }
+
+    pub fn verdict(&self, turn: u64, verdict: &Verdict) {
+        self.send(Msg::Verdict {
+            turn,
+            verdict: verdict.clone(),
+        });
+    }
+
+    pub fn plan(&self, turn: u64, drawing: PlanDrawing) {
+        self.send(Msg::Plan {
+            turn,
+            drawing: Box::new(drawing),
+        });
+    }
+
+    /// One transcript record (the terminal's JSONL entry) as a `chat` line.
+    pub fn chat(&self, record: Value) {
+        self.send(Msg::Chat(record));
+    }
+
+    /// Flushes what was logged and closes the sink, waiting at most `timeout`. Returns
+    /// whether the log thread finished in time (a gRPC sink with no viewer does not: its
+    /// data is dropped, and the caller goes on).
+    pub fn close(self, timeout: Duration) -> bool {
+        let Some(tx) = self.tx else {
+            return true;
+        };
+        let (ack_tx, ack_rx) = mpsc::channel();
+        // Most of the budget for the flush itself, the rest for the drop of a file sink.
+        if tx.send(Msg::Close(timeout.mul_f64(0.8), ack_tx)).is_err() {
+            return true;
+        }
+        ack_rx.recv_timeout(timeout).is_ok()
+    }
+}
+
+fn connect(
+    builder: rerun::RecordingStreamBuilder,
+    url: &str,
+) -> Result<(rerun::RecordingStream, String), VizError> {
+    let rec = builder
+        .connect_grpc_opts(url.to_string())
+        .map_err(|e| VizError::Url {
+            url: url.to_string(),
+            why: e.to_string(),
+        })?;
+    let short = url
+        .split("://")
+        .nth(1)
+        .unwrap_or(url)
+        .trim_end_matches("/proxy")
+        .to_string();
+    Ok((rec, format!("rerun {short}")))
+}
+
+fn save(
+    builder: rerun::RecordingStreamBuilder,
+    path: &std::path::Path,
+) -> Result<(rerun::RecordingStream, String), VizError> {
+    let rec = builder.save(path).map_err(|e| VizError::Save {
+        path: path.to_path_buf(),
+        why: e.to_string(),
+    })?;
+    Ok((rec, format!("rrd {}", path.display())))
+}
+
+/// Is something accepting connections on the viewer's default port?
+fn viewer_listening(timeout: Duration) -> bool {
+    let addr = std::net::SocketAddr::from(([127, 0, 0, 1], rerun::DEFAULT_SERVER_PORT));
+    std::net::TcpStream::connect_timeout(&addr, timeout).is_ok()
+}
+
+/// The session's `.rrd` in the state folder, named by the start time.
+pub fn session_rrd_path() -> PathBuf {
+    crate::config::state_dir().join("recordings").join(format!(
+        "{}.rrd",
+        chrono::Local::now().format("%Y%m%d-%H%M%S")
+    ))
+}
+
+/// The log thread: one message at a time, in order, with the time context set here.
+/// `file_sink`: the stream writes a file, whose footer is written when the stream is
+/// dropped, so `close` answers only after the drop; a gRPC stream answers first.
+fn run(rec: rerun::RecordingStream, rx: Receiver<Msg>, file_sink: bool) {
+    let mut log = draw::Logger::new(rec);
+    for m in rx {
+        match m {
+            Msg::Scene {
+                index,
+                scene,
+                color,
+            } => log.scene(index, &scene, &color),
+            Msg::Turn { turn, instruction } => log.turn(turn, &instruction),
+            Msg::Verdict { turn, verdict } => log.verdict(turn, &verdict),
+            Msg::Plan { turn, drawing } => log.plan(turn, &drawing),
+            Msg::Chat(v) => log.chat(&v),
+            Msg::Close(timeout, ack) => {
+                log.flush(timeout);
+                if file_sink {
+                    drop(log);
+                    let _ = ack.send(());
+                } else {
+                    let _ = ack.send(());
+                    drop(log);
+                }
+                return;
+            }
+        }
+    }
+    // Every handle dropped without close: flush what is there (no one waits).
+    log.flush(Duration::from_secs(2));
+}
+
+/// Camera-frame points to the log's world frame.
+pub(crate) fn to_world(t_world_cam: &Isometry3<f64>, p_cam: &Point3<f64>) -> [f32; 3] {
+    let p = t_world_cam * p_cam;
+    [p.x as f32, p.y as f32, p.z as f32]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sinks_parse() {
+        assert_eq!("off".parse::<RerunSink>().unwrap(), RerunSink::Off);
+        assert_eq!(
+            "connect".parse::<RerunSink>().unwrap(),
+            RerunSink::Connect(DEFAULT_URL.into())
+        );
+        assert_eq!(
+            "connect=10.0.0.2:9877".parse::<RerunSink>().unwrap(),
+            RerunSink::Connect("rerun+http://10.0.0.2:9877/proxy".into())
+        );
+        assert_eq!(
+            "save=a/b.rrd".parse::<RerunSink>().unwrap(),
+            RerunSink::Save("a/b.rrd".into())
+        );
+        assert!("save=".parse::<RerunSink>().is_err());
+        assert!("viewer".parse::<RerunSink>().is_err());
+    }
+}

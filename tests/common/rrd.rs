@@ -1,0 +1,136 @@
+//! Reading an `.rrd` back in tests: rerun's query engine (the `dataframe` feature, a
+//! dev-dependency) and the chunks it holds.
+
+use std::collections::BTreeSet;
+use std::path::Path;
+use std::sync::Arc;
+
+use rerun::dataframe::QueryEngine;
+use rerun::dataframe::external::re_chunk::Chunk;
+use rerun::dataframe::external::re_query::StorageEngineLike as _;
+
+/// Every chunk of the recording (one store), with its entity paths and timelines.
+pub struct Rrd {
+    pub chunks: Vec<Arc<Chunk>>,
+    pub entities: BTreeSet<String>,
+    pub timelines: BTreeSet<String>,
+}
+
+pub fn read(path: &Path) -> Rrd {
+    let engines = QueryEngine::from_rrd_filepath(&rerun::ChunkStoreConfig::DEFAULT, path).unwrap();
+    let recordings: Vec<_> = engines
+        .iter()
+        .filter(|(id, _)| id.kind() == rerun::StoreKind::Recording)
+        .collect();
+    assert_eq!(recordings.len(), 1, "one recording in {}", path.display());
+    let engine = recordings[0].1;
+    let chunks: Vec<Arc<Chunk>> = engine
+        .engine
+        .with(|store, _| store.iter_physical_chunks().cloned().collect());
+    let mut entities = BTreeSet::new();
+    let mut timelines = BTreeSet::new();
+    for c in &chunks {
+        entities.insert(path_of(c));
+        for t in c.timelines().keys() {
+            timelines.insert(t.to_string());
+        }
+    }
+    Rrd {
+        chunks,
+        entities,
+        timelines,
+    }
+}
+
+/// One logged row of 2D boxes: (scene, turn) and each box as (x1, y1, x2, y2, label).
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoxesRow {
+    pub scene: i64,
+    pub turn: i64,
+    pub boxes: Vec<([f32; 4], String)>,
+}
+
+/// The chunk's entity path without the leading `/` (`world/points`).
+fn path_of(c: &Chunk) -> String {
+    c.entity_path()
+        .to_string()
+        .trim_start_matches('/')
+        .to_string()
+}
+
+fn time_of(c: &Chunk, timeline: &'static str, row: usize) -> i64 {
+    c.timelines()
+        .get(&rerun::TimelineName::from(timeline))
+        .map(|t| t.times_raw()[row])
+        .unwrap_or(i64::MIN)
+}
+
+/// The `Boxes2D` rows logged at `entity`, in log order.
+pub fn boxes(rrd: &Rrd, entity: &str) -> Vec<BoxesRow> {
+    let centers = rerun::Boxes2D::descriptor_centers().component;
+    let halves = rerun::Boxes2D::descriptor_half_sizes().component;
+    let labels = rerun::Boxes2D::descriptor_labels().component;
+    let mut out = Vec::new();
+    for c in rrd.chunks.iter().filter(|c| path_of(c) == entity) {
+        let cs: Vec<_> = c
+            .iter_component::<rerun::components::Position2D>(centers)
+            .collect();
+        let hs: Vec<_> = c
+            .iter_component::<rerun::components::HalfSize2D>(halves)
+            .collect();
+        let ls: Vec<_> = c
+            .iter_component::<rerun::components::Text>(labels)
+            .collect();
+        for row in 0..cs.len().min(hs.len()) {
+            let boxes = cs[row]
+                .iter()
+                .zip(hs[row].iter())
+                .enumerate()
+                .map(|(i, (p, h))| {
+                    let label = ls
+                        .get(row)
+                        .and_then(|l| l.get(i))
+                        .map(|t| t.to_string())
+                        .unwrap_or_default();
+                    (
+                        [p.x() - h.x(), p.y() - h.y(), p.x() + h.x(), p.y() + h.y()],
+                        label,
+                    )
+                })
+                .collect();
+            out.push(BoxesRow {
+                scene: time_of(c, "scene", row),
+                turn: time_of(c, "turn", row),
+                boxes,
+            });
+        }
+    }
+    out.sort_by_key(|r| (r.turn, r.scene));
+    out
+}
+
+/// The `TextLog` lines logged at `entity`, in (turn, log) order.
+pub fn texts(rrd: &Rrd, entity: &str) -> Vec<(i64, String)> {
+    let text = rerun::TextLog::descriptor_text().component;
+    let mut out = Vec::new();
+    for c in rrd.chunks.iter().filter(|c| path_of(c) == entity) {
+        for (row, t) in c
+            .iter_component::<rerun::components::Text>(text)
+            .enumerate()
+        {
+            for s in t.iter() {
+                out.push((time_of(c, "turn", row), s.to_string()));
+            }
+        }
+    }
+    out.sort_by_key(|(turn, _)| *turn);
+    out
+}
+
+/// Whether any chunk of `entity` carries `component` (an archetype field's identifier).
+pub fn has(rrd: &Rrd, entity: &str, component: rerun::ComponentIdentifier) -> bool {
+    rrd.chunks
+        .iter()
+        .filter(|c| path_of(c) == entity)
+        .any(|c| c.components_identifiers().any(|id| id == component))
+}

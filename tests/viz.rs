@@ -1,0 +1,363 @@
+//! The Rerun log from the headless commands, as a user runs them: `ask`/`plan` with
+//! `--rerun save=FILE.rrd` read back with rerun's query engine and checked with the
+//! `rerun rrd verify` of rerun-sdk 0.36.3; `--rerun off` writes nothing; a bad sink is
+//! one clear line; a viewer that cannot be reached does not hold the log's close.
+
+mod common {
+    pub mod rrd;
+}
+use common::rrd;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use qwengrasp::scene::Scene;
+use qwengrasp::viz::{RerunSink, Viz};
+
+fn bin() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_qwengrasp"))
+}
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures/scenes")
+        .join(name)
+}
+
+/// Runs the binary with a private state folder; (status ok, stdout, stderr).
+fn run(args: &[&str], state: &Path) -> (bool, String, String) {
+    let out = Command::new(bin())
+        .args(args)
+        .env("XDG_STATE_HOME", state)
+        .env("XDG_CONFIG_HOME", state.join("no-config"))
+        .env_remove("QWENGRASP_CONFIG")
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// The `rerun` command of rerun-sdk (`pip install rerun-sdk==0.36.3`): `$RERUN_BIN` (the
+/// bundled binary itself, so a test can stop the process it started), else `rerun` on
+/// PATH. `.ci/run` installs it and sets QWENGRASP_REQUIRE_RERUN_CLI=1,
+/// so there a missing CLI fails the test instead of skipping the check.
+fn rerun_cli() -> Option<PathBuf> {
+    let found = std::env::var_os("RERUN_BIN")
+        .map(PathBuf::from)
+        .or_else(|| {
+            std::env::var_os("PATH").and_then(|p| {
+                std::env::split_paths(&p)
+                    .map(|d| d.join("rerun"))
+                    .find(|c| c.is_file())
+            })
+        });
+    if found.is_none() {
+        assert!(
+            std::env::var_os("QWENGRASP_REQUIRE_RERUN_CLI").is_none(),
+            "the rerun CLI is required here: pip install rerun-sdk==0.36.3"
+        );
+        eprintln!(
+            "rerun CLI not found: `rerun rrd verify` not run (pip install rerun-sdk==0.36.3)"
+        );
+    }
+    found
+}
+
+fn verify(rrd_path: &Path) {
+    let Some(cli) = rerun_cli() else { return };
+    let out = Command::new(cli)
+        .args(["rrd", "verify"])
+        .arg(rrd_path)
+        .env("RERUN_ANALYTICS", "0")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "rerun rrd verify rejected {}:\n{}\n{}",
+        rrd_path.display(),
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn ask_and_check(scene: &Path, instruction: &str, label: &str) {
+    let state = tempfile::tempdir().unwrap();
+    let rrd_path = state.path().join("ask.rrd");
+    let sink = format!("save={}", rrd_path.display());
+    let (ok, stdout, stderr) = run(
+        &[
+            "ask",
+            scene.to_str().unwrap(),
+            instruction,
+            "--offline",
+            "--json",
+            "--rerun",
+            &sink,
+        ],
+        state.path(),
+    );
+    assert!(ok, "ask failed: {stderr}");
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(v["kind"], "grasp", "{v}");
+    let b: Vec<f32> = v["box"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap() as f32)
+        .collect();
+    let log = rrd::read(&rrd_path);
+    for e in [
+        "world/camera",
+        "world/camera/image",
+        "world/camera/image/rgb",
+        "world/camera/image/depth",
+        "world/camera/image/detections",
+        "world/points",
+        "world/grasp/candidates",
+        "world/grasp/chosen",
+        "chat",
+    ] {
+        assert!(log.entities.contains(e), "no {e} in {:?}", log.entities);
+    }
+    for tl in ["scene", "turn", "log_time"] {
+        assert!(
+            log.timelines.contains(tl),
+            "no timeline {tl} in {:?}",
+            log.timelines
+        );
+    }
+    assert!(rrd::has(
+        &log,
+        "world/grasp/chosen",
+        rerun::LineStrips3D::descriptor_labels().component
+    ));
+    let rows = rrd::boxes(&log, "world/camera/image/detections");
+    assert_eq!(rows.len(), 1, "{rows:?}");
+    assert_eq!(rows[0].turn, 1);
+    assert_eq!(
+        rows[0].boxes,
+        vec![([b[0], b[1], b[2], b[3]], format!("{label} · grasp"))]
+    );
+    // The chosen grasp's label is the plan's score and width.
+    let g = &v["plan"]["grasp"];
+    let chat = rrd::texts(&log, "chat");
+    let want = format!(
+        "score {:.2} · width {:.1} mm",
+        g["score"].as_f64().unwrap(),
+        g["width"].as_f64().unwrap() * 1e3
+    );
+    assert!(
+        chat.iter().any(|(_, s)| s.contains(&want)),
+        "no '{want}' in {chat:#?}"
+    );
+    verify(&rrd_path);
+}
+
+#[test]
+fn ask_offline_saves_a_recording_that_reads_back_and_verifies() {
+    ask_and_check(
+        &fixture("synth-table-three"),
+        "give me the red box",
+        "red box",
+    );
+}
+
+/// The issue's own command, on the real scene of ../shared when it is there.
+#[test]
+fn ask_blue_mug_recording_verifies() {
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/scenes/6dof-blue-mug");
+    if !scene.is_dir() {
+        eprintln!("../shared not present: the blue-mug scene check is not run");
+        return;
+    }
+    ask_and_check(&scene, "give me the blue mug", "blue mug");
+}
+
+#[test]
+fn plan_saves_the_box_and_grasps() {
+    let state = tempfile::tempdir().unwrap();
+    let rrd_path = state.path().join("plan.rrd");
+    let sink = format!("save={}", rrd_path.display());
+    let scene = fixture("synth-table-three");
+    let (ok, _, stderr) = run(
+        &[
+            "plan",
+            scene.to_str().unwrap(),
+            "--box",
+            "375,202,446,294",
+            "--json",
+            "--rerun",
+            &sink,
+        ],
+        state.path(),
+    );
+    assert!(ok, "{stderr}");
+    let log = rrd::read(&rrd_path);
+    let rows = rrd::boxes(&log, "world/camera/image/detections");
+    assert_eq!(
+        rows[0].boxes,
+        vec![([375.0, 202.0, 446.0, 294.0], "box · grasp".to_string())]
+    );
+    assert!(log.entities.contains("world/grasp/chosen"));
+}
+
+/// `--rerun off` (the default of the headless commands) writes no recording anywhere.
+#[test]
+fn plan_and_ask_default_to_no_log() {
+    let state = tempfile::tempdir().unwrap();
+    let scene = fixture("synth-table-three");
+    let s = scene.to_str().unwrap();
+    assert!(run(&["plan", s, "--box", "375,202,446,294"], state.path()).0);
+    assert!(
+        run(
+            &["ask", s, "give me the red box", "--offline"],
+            state.path()
+        )
+        .0
+    );
+    assert!(
+        run(
+            &["plan", s, "--box", "375,202,446,294", "--rerun", "off"],
+            state.path()
+        )
+        .0
+    );
+    let files: Vec<_> = walk(state.path());
+    assert!(
+        files
+            .iter()
+            .all(|p| p.extension().is_none_or(|e| e != "rrd")),
+        "{files:?}"
+    );
+}
+
+fn walk(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    if let Ok(rd) = std::fs::read_dir(dir) {
+        for e in rd.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                out.extend(walk(&p));
+            } else {
+                out.push(p);
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn bad_sinks_are_one_clear_line() {
+    let state = tempfile::tempdir().unwrap();
+    let scene = fixture("synth-table-three");
+    let s = scene.to_str().unwrap();
+    let (ok, _, err) = run(
+        &["plan", s, "--box", "375,202,446,294", "--rerun", "viewer"],
+        state.path(),
+    );
+    assert!(!ok);
+    assert!(err.contains("not a Rerun sink"), "{err}");
+    let missing = state.path().join("no/such/dir/x.rrd");
+    let (ok, _, err) = run(
+        &[
+            "plan",
+            s,
+            "--box",
+            "375,202,446,294",
+            "--rerun",
+            &format!("save={}", missing.display()),
+        ],
+        state.path(),
+    );
+    assert!(!ok, "writing into a missing folder must fail");
+    assert!(err.contains("cannot write the Rerun recording"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+}
+
+/// A gRPC sink with nothing listening: logging never blocks the caller, and the close
+/// gives up within its bound.
+#[test]
+fn unreachable_viewer_never_blocks() {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let viz = Viz::open(
+        &RerunSink::Connect(format!("rerun+http://127.0.0.1:{port}/proxy")),
+        || unreachable!(),
+    )
+    .unwrap();
+    let scene = Scene::load(&fixture("synth-table-three")).unwrap();
+    let color = Arc::new(scene.load_color().unwrap());
+    let scene = Arc::new(scene);
+    let t0 = Instant::now();
+    for i in 0..5 {
+        viz.scene(i, scene.clone(), color.clone());
+        viz.turn(i as u64 + 1, "give me the red box");
+    }
+    let sent = t0.elapsed();
+    assert!(sent < Duration::from_millis(100), "logging took {sent:?}");
+    let t1 = Instant::now();
+    viz.close(Duration::from_millis(500));
+    let closed = t1.elapsed();
+    assert!(closed < Duration::from_secs(1), "close took {closed:?}");
+}
+
+/// A real gRPC sink: `rerun --save FILE --port P` (rerun-sdk's CLI, which listens like a
+/// viewer and writes what it receives) takes `ask --rerun connect=127.0.0.1:P`.
+#[test]
+fn connect_streams_to_a_listening_rerun() {
+    let Some(cli) = rerun_cli() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let got = dir.path().join("received.rrd");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let mut server = Command::new(cli)
+        .arg("--save")
+        .arg(&got)
+        .args(["--port", &port.to_string()])
+        .env("RERUN_ANALYTICS", "0")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "rerun did not listen"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let scene = fixture("synth-table-three");
+    let (ok, _, err) = run(
+        &[
+            "ask",
+            scene.to_str().unwrap(),
+            "give me the red box",
+            "--offline",
+            "--rerun",
+            &format!("connect=127.0.0.1:{port}"),
+        ],
+        dir.path(),
+    );
+    assert!(ok, "{err}");
+    // The server writes what it receives as it comes (no footer until it stops).
+    std::thread::sleep(Duration::from_millis(800));
+    let log = rrd::read(&got);
+    let _ = server.kill();
+    let _ = server.wait();
+    let rows = rrd::boxes(&log, "world/camera/image/detections");
+    assert_eq!(rows.len(), 1, "{rows:?}");
+    assert_eq!(rows[0].boxes[0].1, "red box · grasp");
+    assert!(log.entities.contains("world/grasp/chosen"));
+}
