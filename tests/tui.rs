@@ -871,6 +871,21 @@ async fn bcap_moves_only_after_ctrl_y_and_halts_on_ctrl_x() {
 #[path = "common/rrd.rs"]
 mod rrd;
 
+/// Ctrl+C twice, then the session back from its task (within 5 s).
+async fn quit_session(
+    ktx: &tokio::sync::mpsc::UnboundedSender<std::io::Result<CtEvent>>,
+    task: tokio::task::JoinHandle<qwengrasp::tui::run::Session>,
+) -> qwengrasp::tui::run::Session {
+    for _ in 0..2 {
+        let k = KeyEvent::new(KeyCode::Char('c'), KeyModifiers::CONTROL);
+        ktx.send(Ok(CtEvent::Key(k))).unwrap();
+    }
+    tokio::time::timeout(Duration::from_secs(5), task)
+        .await
+        .unwrap()
+        .unwrap()
+}
+
 /// Waits (up to 15 s) until a frame drawn after `since` contains `needle`.
 async fn wait_for_frame(frames: &Arc<Mutex<Vec<(Instant, String)>>>, since: Instant, needle: &str) {
     let t0 = Instant::now();
@@ -939,37 +954,13 @@ async fn rerun_log_of_a_two_scene_three_turn_session_reads_back() {
         last.contains("viewer rrd "),
         "status bar names the file:\n{last}"
     );
-    send(KeyCode::Char('c'), KeyModifiers::CONTROL);
-    send(KeyCode::Char('c'), KeyModifiers::CONTROL);
-    let mut session = tokio::time::timeout(Duration::from_secs(5), task)
-        .await
-        .unwrap()
-        .unwrap();
+    let mut session = quit_session(&ktx, task).await;
     assert!(session.finish(), "the file sink closed within the bound");
 
     let log = rrd::read(&rrd_path);
-    for e in [
-        "world",
-        "world/camera",
-        "world/camera/image",
-        "world/camera/image/rgb",
-        "world/camera/image/depth",
-        "world/camera/image/detections",
-        "world/points",
-        "world/grasp/candidates",
-        "world/grasp/chosen",
-        "world/arm/links",
-        "world/arm/path",
-        "chat",
-    ] {
+    rrd::assert_scene_and_grasp_logged(&log);
+    for e in ["world", "world/arm/links", "world/arm/path"] {
         assert!(log.entities.contains(e), "no {e} in {:?}", log.entities);
-    }
-    for tl in ["scene", "turn", "log_time"] {
-        assert!(
-            log.timelines.contains(tl),
-            "no timeline {tl} in {:?}",
-            log.timelines
-        );
     }
     // The boxes the offline grounder gives for the two grasp instructions.
     let grounder = qwengrasp::vlm::offline::OfflineGrounder::new(String::new());
@@ -1042,12 +1033,7 @@ async fn quitting_with_an_unreachable_viewer_takes_under_a_second() {
     send(KeyCode::Enter, KeyModifiers::NONE);
     wait_for_frame(&frames, t, "CONFIRM GRASP").await;
     let quit = Instant::now();
-    send(KeyCode::Char('c'), KeyModifiers::CONTROL);
-    send(KeyCode::Char('c'), KeyModifiers::CONTROL);
-    let mut session = tokio::time::timeout(Duration::from_secs(5), task)
-        .await
-        .unwrap()
-        .unwrap();
+    let mut session = quit_session(&ktx, task).await;
     session.finish();
     let took = quit.elapsed();
     assert!(took < Duration::from_secs(1), "quitting took {took:?}");

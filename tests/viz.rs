@@ -111,26 +111,7 @@ fn ask_and_check(scene: &Path, instruction: &str, label: &str) {
         .map(|x| x.as_f64().unwrap() as f32)
         .collect();
     let log = rrd::read(&rrd_path);
-    for e in [
-        "world/camera",
-        "world/camera/image",
-        "world/camera/image/rgb",
-        "world/camera/image/depth",
-        "world/camera/image/detections",
-        "world/points",
-        "world/grasp/candidates",
-        "world/grasp/chosen",
-        "chat",
-    ] {
-        assert!(log.entities.contains(e), "no {e} in {:?}", log.entities);
-    }
-    for tl in ["scene", "turn", "log_time"] {
-        assert!(
-            log.timelines.contains(tl),
-            "no timeline {tl} in {:?}",
-            log.timelines
-        );
-    }
+    rrd::assert_scene_and_grasp_logged(&log);
     assert!(rrd::has(
         &log,
         "world/grasp/chosen",
@@ -155,7 +136,42 @@ fn ask_and_check(scene: &Path, instruction: &str, label: &str) {
         chat.iter().any(|(_, s)| s.contains(&want)),
         "no '{want}' in {chat:#?}"
     );
+    // Frames: the approach arrow ends at the grasp, which is where the plan puts it in
+    // the log's world frame (the base frame when the scene knows camera_to_base), and
+    // the logged cloud has the target's surface within 2 cm of it.
+    let tip = rrd::arrow_tip(&log, "world/grasp/chosen/approach").expect("approach arrow");
+    let want = g_world(&v["plan"]);
+    let d = |a: [f32; 3], b: [f64; 3]| {
+        ((a[0] as f64 - b[0]).powi(2) + (a[1] as f64 - b[1]).powi(2) + (a[2] as f64 - b[2]).powi(2))
+            .sqrt()
+    };
+    assert!(d(tip, want) < 1e-4, "arrow tip {tip:?} vs grasp {want:?}");
+    let nearest = rrd::points(&log, "world/points")
+        .iter()
+        .map(|p| d(*p, want))
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        nearest < 0.02,
+        "nearest logged point {nearest} m from the grasp"
+    );
     verify(&rrd_path);
+}
+
+/// The chosen grasp's position in the log's world frame: `grasp_base` when the plan has
+/// it, else the camera-frame `grasp`.
+fn g_world(plan: &serde_json::Value) -> [f64; 3] {
+    let g = if plan["grasp_base"].is_object() {
+        &plan["grasp_base"]
+    } else {
+        &plan["grasp"]
+    };
+    let p: Vec<f64> = g["position"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    [p[0], p[1], p[2]]
 }
 
 #[test]

@@ -424,11 +424,7 @@ impl Logger {
                 if matches!(k.as_str(), "kind" | "time" | "scene" | "plan" | "raw") {
                     continue;
                 }
-                let s = match x {
-                    Value::String(s) => s.clone(),
-                    other => other.to_string(),
-                };
-                fields.push(format!("{k}={}", truncate(&s, 240)));
+                fields.push(format!("{k}={}", truncate(&compact(x), 240)));
             }
         }
         let level = match kind {
@@ -452,6 +448,21 @@ impl Logger {
     }
 }
 
+/// A JSON value for a text line: strings bare, numbers to 0.1 mm / 0.0001 rad.
+fn compact(v: &Value) -> String {
+    match v {
+        Value::String(s) => s.clone(),
+        Value::Number(n) if n.is_f64() => {
+            let x = n.as_f64().unwrap_or(f64::NAN);
+            let s = format!("{x:.4}");
+            let s = s.trim_end_matches('0').trim_end_matches('.');
+            if s == "-0" { "0".into() } else { s.to_string() }
+        }
+        Value::Array(a) => format!("[{}]", a.iter().map(compact).collect::<Vec<_>>().join(", ")),
+        other => other.to_string(),
+    }
+}
+
 fn truncate(s: &str, max: usize) -> String {
     if s.chars().count() <= max {
         s.to_string()
@@ -459,5 +470,24 @@ fn truncate(s: &str, max: usize) -> String {
         let mut t: String = s.chars().take(max).collect();
         t.push('…');
         t
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chat_numbers_are_short() {
+        let v = serde_json::json!([0.48102795736935355, -0.0000001, 2, "a", 0.5]);
+        assert_eq!(compact(&v), "[0.481, 0, 2, a, 0.5]");
+    }
+
+    #[test]
+    fn scores_go_red_to_green() {
+        let c = |s| score_colour(s).to_array();
+        assert_eq!(c(0.0)[..2], [255, 0]);
+        assert_eq!(c(1.0)[..2], [0, 255]);
+        assert_eq!(c(0.5)[..2], [255, 255]);
     }
 }

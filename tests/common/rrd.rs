@@ -1,6 +1,9 @@
 //! Reading an `.rrd` back in tests: rerun's query engine (the `dataframe` feature, a
 //! dev-dependency) and the chunks it holds.
 
+// Each test crate that includes this module uses only some of its helpers.
+#![allow(dead_code)]
+
 use std::collections::BTreeSet;
 use std::path::Path;
 use std::sync::Arc;
@@ -39,6 +42,30 @@ pub fn read(path: &Path) -> Rrd {
         chunks,
         entities,
         timelines,
+    }
+}
+
+/// The entities of a scene with a planned grasp, and the three timelines, are there.
+pub fn assert_scene_and_grasp_logged(rrd: &Rrd) {
+    for e in [
+        "world/camera",
+        "world/camera/image",
+        "world/camera/image/rgb",
+        "world/camera/image/depth",
+        "world/camera/image/detections",
+        "world/points",
+        "world/grasp/candidates",
+        "world/grasp/chosen",
+        "chat",
+    ] {
+        assert!(rrd.entities.contains(e), "no {e} in {:?}", rrd.entities);
+    }
+    for tl in ["scene", "turn", "log_time"] {
+        assert!(
+            rrd.timelines.contains(tl),
+            "no timeline {tl} in {:?}",
+            rrd.timelines
+        );
     }
 }
 
@@ -133,4 +160,31 @@ pub fn has(rrd: &Rrd, entity: &str, component: rerun::ComponentIdentifier) -> bo
         .iter()
         .filter(|c| path_of(c) == entity)
         .any(|c| c.components_identifiers().any(|id| id == component))
+}
+
+/// The `Points3D` positions of the last row logged at `entity`.
+pub fn points(rrd: &Rrd, entity: &str) -> Vec<[f32; 3]> {
+    let positions = rerun::Points3D::descriptor_positions().component;
+    let mut out = Vec::new();
+    for c in rrd.chunks.iter().filter(|c| path_of(c) == entity) {
+        for row in c.iter_component::<rerun::components::Position3D>(positions) {
+            out = row.iter().map(|p| [p.x(), p.y(), p.z()]).collect();
+        }
+    }
+    out
+}
+
+/// Where the first `Arrows3D` arrow logged at `entity` ends (origin + vector).
+pub fn arrow_tip(rrd: &Rrd, entity: &str) -> Option<[f32; 3]> {
+    let origins = rerun::Arrows3D::descriptor_origins().component;
+    let vectors = rerun::Arrows3D::descriptor_vectors().component;
+    let c = rrd.chunks.iter().find(|c| path_of(c) == entity)?;
+    let o = c
+        .iter_component::<rerun::components::Position3D>(origins)
+        .next()?;
+    let v = c
+        .iter_component::<rerun::components::Vector3D>(vectors)
+        .next()?;
+    let (o, v) = (o.first()?, v.first()?);
+    Some([o.x() + v.x(), o.y() + v.y(), o.z() + v.z()])
 }
