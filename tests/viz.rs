@@ -293,6 +293,19 @@ fn bad_sinks_are_one_clear_line() {
     assert!(!ok, "writing into a missing folder must fail");
     assert!(err.contains("cannot write the Rerun recording"), "{err}");
     assert_eq!(err.trim().lines().count(), 1, "{err}");
+    // spawn with no viewer to start: one line saying how to get it.
+    let out = Command::new(bin())
+        .args(["plan", s, "--box", "375,202,446,294", "--rerun", "spawn"])
+        .env("PATH", state.path().join("empty"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("no `rerun` on PATH") && err.contains("pip install rerun-sdk==0.36.3"),
+        "{err}"
+    );
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
 }
 
 /// A gRPC sink with nothing listening: logging never blocks the caller, and the close

@@ -138,13 +138,19 @@ impl Viz {
     /// Opens the sink and starts the log thread. `auto_save`: the `.rrd` to write when
     /// `Auto` finds no viewer.
     pub fn open(sink: &RerunSink, auto_save: impl FnOnce() -> PathBuf) -> Result<Viz, VizError> {
-        let builder = rerun::RecordingStreamBuilder::new("qwengrasp");
+        let builder = rerun::RecordingStreamBuilder::new("qwengrasp").with_blueprint(layout());
         let (rec, label) = match sink {
             RerunSink::Off => return Ok(Viz::off()),
             RerunSink::Spawn => {
-                let rec = builder
-                    .spawn()
-                    .map_err(|e| VizError::Spawn(e.to_string()))?;
+                let rec = builder.spawn().map_err(|e| {
+                    let e = e.to_string();
+                    // The SDK's own text spans many lines and quotes all of PATH.
+                    VizError::Spawn(if e.contains("Failed to find Rerun Viewer executable") {
+                        "no `rerun` on PATH".to_string()
+                    } else {
+                        e.lines().next().unwrap_or("unknown error").to_string()
+                    })
+                })?;
                 (rec, "spawned viewer".to_string())
             }
             RerunSink::Connect(url) => connect(builder, url)?,
@@ -247,6 +253,45 @@ impl Viz {
         }
         ack_rx.recv_timeout(timeout).is_ok()
     }
+}
+
+/// The viewer's layout: the 3D scene (the logged cloud, not the viewer's own cloud of
+/// the depth image on top of it), the camera image with the boxes (depth in its own
+/// tab), the chat, on the `turn` timeline; made active when the recording starts.
+fn layout() -> rerun::blueprint::Blueprint {
+    use rerun::blueprint::{
+        Blueprint, Horizontal, Spatial2DView, Spatial3DView, Tabs, TextLogView, TimePanel, Vertical,
+    };
+    let depth = "world/camera/image/depth";
+    Blueprint::new(
+        Horizontal::new([
+            Spatial3DView::new("scene and grasps")
+                .with_origin("world")
+                .with_contents(["+ world/**".to_string(), format!("- {depth}")])
+                .into(),
+            Vertical::new([
+                Tabs::new([
+                    Spatial2DView::new("camera")
+                        .with_origin("world/camera/image")
+                        .with_contents([
+                            "+ world/camera/image/**".to_string(),
+                            format!("- {depth}"),
+                        ])
+                        .into(),
+                    Spatial2DView::new("depth")
+                        .with_origin("world/camera/image")
+                        .with_contents([depth.to_string()])
+                        .into(),
+                ])
+                .into(),
+                TextLogView::new("chat").with_origin("chat").into(),
+            ])
+            .with_row_shares([0.6, 0.4])
+            .into(),
+        ])
+        .with_column_shares([0.6, 0.4]),
+    )
+    .with_time_panel(TimePanel::new().with_timeline("turn"))
 }
 
 fn connect(
