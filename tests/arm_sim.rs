@@ -707,6 +707,12 @@ async fn sim_execution_reports_four_steps_then_done() {
     }
     assert_eq!(events.len(), 5, "{events:?}");
     let names = ["pre-grasp", "approach", "close", "lift"];
+    let targets = [
+        &plan.q_pre_grasp_rad,
+        &plan.q_grasp_rad,
+        &plan.q_grasp_rad,
+        &plan.q_lift_rad,
+    ];
     for (i, name) in names.iter().enumerate() {
         match &events[i] {
             ArmEvent::Step {
@@ -714,8 +720,10 @@ async fn sim_execution_reports_four_steps_then_done() {
                 total,
                 name: n,
                 detail,
+                q_rad,
             } => {
                 assert_eq!((*index, *total, n.as_str()), (i, 4, *name));
+                assert_eq!(q_rad.as_ref(), Some(targets[i]), "step {name}");
                 assert!(
                     detail.contains("tcp = (") && detail.contains(" s"),
                     "{detail}"

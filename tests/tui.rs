@@ -940,6 +940,10 @@ async fn rerun_log_of_a_two_scene_three_turn_session_reads_back() {
     // Turn 1 (scene 1): a grasp; turn 2 (scene 1): not a grasp request.
     type_line("give me the yellow box");
     wait_for_frame(&frames, t, "CONFIRM GRASP").await;
+    // Confirmed: the sim arm runs its four steps.
+    let t = Instant::now();
+    send(KeyCode::Char('y'), KeyModifiers::CONTROL);
+    wait_for_frame(&frames, t, "the grasp was executed").await;
     let t = Instant::now();
     type_line("who are you?");
     wait_for_frame(&frames, t, "IRRELEVANT").await;
@@ -1001,6 +1005,22 @@ async fn rerun_log_of_a_two_scene_three_turn_session_reads_back() {
             "no '{needle}' at turn {turn} in {chat:#?}"
         );
     }
+    // The confirmed motion moved the drawn arm through its steps, in turn 1.
+    let steps = rrd::texts_of(
+        &log,
+        "world/arm/current",
+        rerun::LineStrips3D::descriptor_labels().component,
+    );
+    assert_eq!(
+        steps,
+        ["pre-grasp", "approach", "close", "lift"]
+            .map(|n| (1, n.to_string()))
+            .to_vec()
+    );
+    assert!(
+        chat.iter().any(|(t, s)| *t == 1 && s.contains("confirm")),
+        "no confirmation in {chat:#?}"
+    );
     // The chosen grasp carries its score and width.
     assert!(rrd::has(
         &log,

@@ -127,6 +127,9 @@ pub enum ArmEvent {
         total: usize,
         name: String,
         detail: String,
+        /// The joint angles this step moves to (radians), when the backend knows them
+        /// (the sim arm; a real controller solves its own IK): the viewer draws the arm.
+        q_rad: Option<Vec<f64>>,
     },
     Done,
     /// Stopped by the halt token; no further steps follow.

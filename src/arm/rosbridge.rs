@@ -787,6 +787,7 @@ impl RosbridgeArm {
                 index: 0,
                 total: 1,
                 name: "grasp goal".into(),
+                q_rad: None,
                 detail: format!("goal {id} sent to {}", a.name),
             });
             let deadline = tokio::time::sleep(a.result_timeout);
@@ -823,6 +824,7 @@ impl RosbridgeArm {
                                     index: 0,
                                     total: 1,
                                     name: "grasp goal".into(),
+                                    q_rad: None,
                                     detail: format!("feedback {}", v.get("values").unwrap_or(&Value::Null)),
                                 });
                             }
@@ -925,6 +927,7 @@ impl RosbridgeArm {
                 index,
                 total,
                 name: name.clone(),
+                q_rad: None,
                 detail,
             });
             let v = json!({"op": "publish", "topic": topic, "msg": msg});

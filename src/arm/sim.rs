@@ -212,6 +212,7 @@ impl SimArm {
                 total,
                 name: s.name.to_string(),
                 detail,
+                q_rad: Some(s.q.to_vec()),
             });
             let wall = Duration::from_secs_f64((dur_s * self.time_scale).min(3600.0));
             let began = tokio::time::Instant::now();

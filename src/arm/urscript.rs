@@ -934,6 +934,7 @@ impl UrScriptArm {
                     index: *next,
                     total,
                     name: name.into(),
+                    q_rad: None,
                     detail,
                 });
                 *next += 1;

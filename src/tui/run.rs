@@ -541,6 +541,8 @@ impl Runtime {
         let arm = self.arm.clone();
         let halt = CancellationToken::new();
         self.halt = Some(halt.clone());
+        // The card on screen belongs to the latest turn (a new instruction voids it).
+        let (viz, turn) = (self.viz.clone(), self.turns);
         tokio::spawn(async move {
             // Re-checked right before sending: the plan executed is the one shown.
             let reach = arm.check(&t_base_grasp, width_m, assumed);
@@ -553,6 +555,7 @@ impl Runtime {
             };
             let (etx, mut erx) = unbounded_channel::<ArmEvent>();
             let fwd = tx.clone();
+            let drawn = arm.clone();
             let forward = tokio::spawn(async move {
                 while let Some(ev) = erx.recv().await {
                     let r = match ev {
@@ -561,12 +564,18 @@ impl Runtime {
                             total,
                             name,
                             detail,
-                        } => ArmReport::Step {
-                            index: index + 1,
-                            total,
-                            name,
-                            detail,
-                        },
+                            q_rad,
+                        } => {
+                            if let Some(q) = q_rad {
+                                viz.arm_step(turn, &name, drawn.model().link_points_base_m(&q));
+                            }
+                            ArmReport::Step {
+                                index: index + 1,
+                                total,
+                                name,
+                                detail,
+                            }
+                        }
                         ArmEvent::Done => ArmReport::Done,
                         ArmEvent::Halted => ArmReport::Halted,
                         ArmEvent::Failed(e) => ArmReport::Failed(e),

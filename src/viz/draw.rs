@@ -82,6 +82,8 @@ pub(super) struct Logger {
     turn: i64,
     /// The current scene's name and camera pose in the world frame.
     scene: Option<(String, Isometry3<f64>)>,
+    /// The arm base of the last plan drawn on this scene, in the world frame.
+    t_world_base: Option<Isometry3<f64>>,
 }
 
 fn rgb(c: [u8; 3]) -> rerun::Color {
@@ -112,6 +114,7 @@ impl Logger {
             scene_index: 0,
             turn: 0,
             scene: None,
+            t_world_base: None,
         }
     }
 
@@ -140,6 +143,7 @@ impl Logger {
             None => (Isometry3::identity(), false),
         };
         self.scene = Some((scene.name().to_string(), t_world_cam));
+        self.t_world_base = None;
         self.log(
             "world",
             &if base {
@@ -370,12 +374,14 @@ impl Logger {
                 );
             }
         }
+        self.t_world_base = None;
         if let Some(arm) = &p.arm {
             let t_world_base = t_world_cam * arm.t_cam_base;
+            self.t_world_base = Some(t_world_base);
             let strips: Vec<Vec<[f32; 3]>> = arm
                 .links_base_m
                 .iter()
-                .map(|(_, pts)| pts.iter().map(|q| to_world(&t_world_base, q)).collect())
+                .map(|(_, pts)| in_world(&t_world_base, pts))
                 .collect();
             let labels: Vec<String> = arm
                 .links_base_m
@@ -396,18 +402,28 @@ impl Logger {
                     .with_colors((0..arm.links_base_m.len()).map(|i| rgb(shades[i % shades.len()])))
                     .with_radii([rerun::Radius::new_scene_units(0.008)]),
             );
-            let path: Vec<[f32; 3]> = arm
-                .tcp_path_base_m
-                .iter()
-                .map(|q| to_world(&t_world_base, q))
-                .collect();
             self.log(
                 "world/arm/path",
-                &rerun::LineStrips3D::new([path])
+                &rerun::LineStrips3D::new([in_world(&t_world_base, &arm.tcp_path_base_m)])
                     .with_colors([rgb([255, 220, 60])])
                     .with_radii([rerun::Radius::new_ui_points(2.0)]),
             );
         }
+    }
+
+    pub(super) fn arm_step(&mut self, turn: u64, name: &str, links_base_m: &[Point3<f64>]) {
+        let Some(t_world_base) = self.t_world_base else {
+            return;
+        };
+        self.turn = turn as i64;
+        self.set_time();
+        self.log(
+            "world/arm/current",
+            &rerun::LineStrips3D::new([in_world(&t_world_base, links_base_m)])
+                .with_labels([name.to_string()])
+                .with_colors([rgb([60, 160, 255])])
+                .with_radii([rerun::Radius::new_scene_units(0.012)]),
+        );
     }
 
     /// A transcript record as one `chat` line: its kind, then its fields.
@@ -446,6 +462,11 @@ impl Logger {
     pub(super) fn flush(&self, timeout: Duration) {
         let _ = self.rec.flush_with_timeout(timeout);
     }
+}
+
+/// Base-frame points (metres) in the log's world frame.
+fn in_world(t_world_base: &Isometry3<f64>, pts: &[Point3<f64>]) -> Vec<[f32; 3]> {
+    pts.iter().map(|q| to_world(t_world_base, q)).collect()
 }
 
 /// A JSON value for a text line: strings bare, numbers to 0.1 mm / 0.0001 rad.

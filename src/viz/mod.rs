@@ -10,7 +10,8 @@
 //! `world/camera` (extrinsics) -> `world/camera/image` (pinhole) with `rgb`, `depth`
 //! (metric) and `detections` (the verdict's boxes); `world/points` (coloured,
 //! downsampled); `world/grasp/candidates` (gripper wireframes coloured by score);
-//! `world/grasp/chosen`; `world/arm` (`links` at the waypoints, `path` of the TCP);
+//! `world/grasp/chosen`; `world/arm` (`links` at the waypoints, `path` of the TCP,
+//! `current`: the sim arm as a confirmed motion runs);
 //! `chat` (every turn, verdict, confirmation and halt). Timelines: `scene`, `turn`
 //! (sequences) and rerun's own `log_time` (wall clock).
 
@@ -112,6 +113,12 @@ enum Msg {
     Plan {
         turn: u64,
         drawing: Box<PlanDrawing>,
+    },
+    /// The sim arm reached (started towards) step `name`: its links, base frame.
+    ArmStep {
+        turn: u64,
+        name: String,
+        links_base_m: Vec<Point3<f64>>,
     },
     Chat(Value),
     /// Flush (bounded by the duration), drop the stream, then answer.
@@ -234,6 +241,17 @@ impl Viz {
         });
     }
 
+    /// The arm moving: its links (base frame) at the target of step `name` of the
+    /// motion confirmed in turn `turn`, drawn at `world/arm/current` in the frame of the
+    /// last plan's arm.
+    pub fn arm_step(&self, turn: u64, name: &str, links_base_m: Vec<Point3<f64>>) {
+        self.send(Msg::ArmStep {
+            turn,
+            name: name.to_string(),
+            links_base_m,
+        });
+    }
+
     /// One transcript record (the terminal's JSONL entry) as a `chat` line.
     pub fn chat(&self, record: Value) {
         self.send(Msg::Chat(record));
@@ -353,6 +371,11 @@ fn run(rec: rerun::RecordingStream, rx: Receiver<Msg>, file_sink: bool) {
             Msg::Turn { turn, instruction } => log.turn(turn, &instruction),
             Msg::Verdict { turn, verdict } => log.verdict(turn, &verdict),
             Msg::Plan { turn, drawing } => log.plan(turn, &drawing),
+            Msg::ArmStep {
+                turn,
+                name,
+                links_base_m,
+            } => log.arm_step(turn, &name, &links_base_m),
             Msg::Chat(v) => log.chat(&v),
             Msg::Close(timeout, ack) => {
                 log.flush(timeout);

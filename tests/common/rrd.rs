@@ -138,11 +138,20 @@ pub fn boxes(rrd: &Rrd, entity: &str) -> Vec<BoxesRow> {
 
 /// The `TextLog` lines logged at `entity`, in (turn, log) order.
 pub fn texts(rrd: &Rrd, entity: &str) -> Vec<(i64, String)> {
-    let text = rerun::TextLog::descriptor_text().component;
+    texts_of(rrd, entity, rerun::TextLog::descriptor_text().component)
+}
+
+/// The text values of `component` (a `Text` field: a log line, a label) logged at
+/// `entity`, with their turn, in (turn, log) order.
+pub fn texts_of(
+    rrd: &Rrd,
+    entity: &str,
+    component: rerun::ComponentIdentifier,
+) -> Vec<(i64, String)> {
     let mut out = Vec::new();
     for c in rrd.chunks.iter().filter(|c| path_of(c) == entity) {
         for (row, t) in c
-            .iter_component::<rerun::components::Text>(text)
+            .iter_component::<rerun::components::Text>(component)
             .enumerate()
         {
             for s in t.iter() {

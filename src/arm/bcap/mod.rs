@@ -451,6 +451,7 @@ impl BcapArm {
                 index,
                 total,
                 name: name.to_string(),
+                q_rad: None,
                 detail: format!(
                     "tcp = ({:.1}, {:.1}, {:.1}) mm, rpy = ({:.1}, {:.1}, {:.1}) deg{extra}, {}%{}",
                     v[0],
