@@ -380,12 +380,24 @@ fn connect_streams_to_a_listening_rerun() {
         dir.path(),
     );
     assert!(ok, "{err}");
-    // The server writes what it receives as it comes (no footer until it stops).
-    std::thread::sleep(Duration::from_millis(800));
-    let log = rrd::read(&got);
+    // The server writes what it receives as it comes (no footer until it stops): read
+    // the file until the grasp's box is in it.
+    let t1 = Instant::now();
+    let (log, rows) = loop {
+        if let Ok(log) = rrd::try_read(&got) {
+            let rows = rrd::boxes(&log, "world/camera/image/detections");
+            if !rows.is_empty() && log.entities.contains("world/grasp/chosen") {
+                break (log, rows);
+            }
+        }
+        assert!(
+            t1.elapsed() < Duration::from_secs(15),
+            "the listening rerun did not receive the grasp"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    };
     let _ = server.kill();
     let _ = server.wait();
-    let rows = rrd::boxes(&log, "world/camera/image/detections");
     assert_eq!(rows.len(), 1, "{rows:?}");
     assert_eq!(rows[0].boxes[0].1, "red box · grasp");
     assert!(log.entities.contains("world/grasp/chosen"));

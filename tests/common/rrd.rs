@@ -20,12 +20,22 @@ pub struct Rrd {
 }
 
 pub fn read(path: &Path) -> Rrd {
-    let engines = QueryEngine::from_rrd_filepath(&rerun::ChunkStoreConfig::DEFAULT, path).unwrap();
+    try_read(path).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()))
+}
+
+/// [`read`], or why the file does not decode (yet: one still being written).
+pub fn try_read(path: &Path) -> anyhow::Result<Rrd> {
+    let engines = QueryEngine::from_rrd_filepath(&rerun::ChunkStoreConfig::DEFAULT, path)?;
     let recordings: Vec<_> = engines
         .iter()
         .filter(|(id, _)| id.kind() == rerun::StoreKind::Recording)
         .collect();
-    assert_eq!(recordings.len(), 1, "one recording in {}", path.display());
+    anyhow::ensure!(
+        recordings.len() == 1,
+        "{} recordings in {}",
+        recordings.len(),
+        path.display()
+    );
     let engine = recordings[0].1;
     let chunks: Vec<Arc<Chunk>> = engine
         .engine
@@ -38,11 +48,11 @@ pub fn read(path: &Path) -> Rrd {
             timelines.insert(t.to_string());
         }
     }
-    Rrd {
+    Ok(Rrd {
         chunks,
         entities,
         timelines,
-    }
+    })
 }
 
 /// The entities of a scene with a planned grasp, and the three timelines, are there.
