@@ -779,6 +779,15 @@ async fn keys_echo_and_frames_redraw_while_a_reply_streams() {
     assert!(last.contains("I pick up objects for you."), "{last}");
 }
 
+/// The terminal on the b-CAP backend of `fake`. The fixture objects stand 0.5 m from
+/// the base: beyond the COBOTTA, within a UR5e.
+fn bcap_config(fake: &qwengrasp::arm::bcap::fake::FakeController) -> qwengrasp::config::AppConfig {
+    let mut config = qwengrasp::config::AppConfig::default();
+    config.arm.url = format!("bcap://{}", fake.addr());
+    config.arm.model = "ur5e".into();
+    config
+}
+
 /// Issue 6's operator check, automated: the TUI on a scene with `camera_to_base`,
 /// driving the b-CAP backend against the fake controller. Without the confirm key
 /// only connection traffic reaches the controller; Ctrl+Y sends exactly one move
@@ -793,11 +802,7 @@ async fn bcap_moves_only_after_ctrl_y_and_halts_on_ctrl_x() {
     })
     .await
     .unwrap();
-    let mut config = qwengrasp::config::AppConfig::default();
-    config.arm.url = format!("bcap://{}", fake.addr());
-    // The fixture objects stand 0.5 m from the base: beyond the COBOTTA, within a UR5e.
-    config.arm.model = "ur5e".into();
-    let (task, ktx, frames) = live_session(config, 140, 40);
+    let (task, ktx, frames) = live_session(bcap_config(&fake), 140, 40);
     let send =
         |c: KeyCode, m: KeyModifiers| ktx.send(Ok(CtEvent::Key(KeyEvent::new(c, m)))).unwrap();
     let motion = |ids: &[i32]| {
@@ -868,8 +873,50 @@ async fn bcap_moves_only_after_ctrl_y_and_halts_on_ctrl_x() {
     assert!(last.contains("halted"), "{last}");
 }
 
+/// A real arm's session lost while idle: the status bar says so within a tick or two,
+/// and the confirm key is refused (nothing can be sent).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_lost_arm_connection_shows_and_blocks_the_confirm_key() {
+    use qwengrasp::arm::bcap::fake::{FakeConfig, FakeController};
+    let fake = FakeController::start(FakeConfig::default()).await.unwrap();
+    let (task, ktx, frames) = live_session(bcap_config(&fake), 140, 40);
+    let send =
+        |c: KeyCode, m: KeyModifiers| ktx.send(Ok(CtEvent::Key(KeyEvent::new(c, m)))).unwrap();
+    let t = Instant::now();
+    wait_for_frame(&frames, t, "arm connected:").await;
+    send(KeyCode::Right, KeyModifiers::NONE); // synth-table-three
+    wait_for_frame(&frames, t, "red box, blue can").await;
+    type_and_wait(&ktx, &frames, "grasp the red box", "CONFIRM GRASP").await;
+    let dropped = Instant::now();
+    drop(fake); // the controller goes away
+    wait_for_frame(&frames, dropped, "connection lost").await;
+    let shown = dropped.elapsed();
+    let last = frames.lock().unwrap().last().unwrap().1.clone();
+    assert!(last.contains("disconnected"), "{last}");
+    let t = Instant::now();
+    send(KeyCode::Char('y'), KeyModifiers::CONTROL);
+    wait_for_frame(&frames, t, "the arm is not connected").await;
+    let _ = quit_session(&ktx, task).await;
+    assert!(shown < Duration::from_secs(2), "loss shown after {shown:?}");
+}
+
 #[path = "common/rrd.rs"]
 mod rrd;
+
+/// Types `line` and Enter, then waits for a frame with `needle` drawn after that.
+async fn type_and_wait(
+    ktx: &tokio::sync::mpsc::UnboundedSender<std::io::Result<CtEvent>>,
+    frames: &Arc<Mutex<Vec<(Instant, String)>>>,
+    line: &str,
+    needle: &str,
+) {
+    let t = Instant::now();
+    for c in line.chars().map(KeyCode::Char).chain([KeyCode::Enter]) {
+        let k = KeyEvent::new(c, KeyModifiers::NONE);
+        ktx.send(Ok(CtEvent::Key(k))).unwrap();
+    }
+    wait_for_frame(frames, t, needle).await;
+}
 
 /// Ctrl+C twice, then the session back from its task (within 5 s).
 async fn quit_session(
@@ -1043,15 +1090,9 @@ async fn quitting_with_an_unreachable_viewer_takes_under_a_second() {
     let config = qwengrasp::config::AppConfig::default();
     let (task, ktx, frames) =
         live_session_with(config, 140, 40, qwengrasp::viz::RerunSink::Connect(url));
-    let send =
-        |c: KeyCode, m: KeyModifiers| ktx.send(Ok(CtEvent::Key(KeyEvent::new(c, m)))).unwrap();
     let t = Instant::now();
     wait_for_frame(&frames, t, "yellow box, white bottle").await;
-    for c in "give me the yellow box".chars() {
-        send(KeyCode::Char(c), KeyModifiers::NONE);
-    }
-    send(KeyCode::Enter, KeyModifiers::NONE);
-    wait_for_frame(&frames, t, "CONFIRM GRASP").await;
+    type_and_wait(&ktx, &frames, "give me the yellow box", "CONFIRM GRASP").await;
     let quit = Instant::now();
     let mut session = quit_session(&ktx, task).await;
     session.finish();

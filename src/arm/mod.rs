@@ -162,6 +162,11 @@ pub trait ArmBackend: Send + Sync {
     /// `width_m` be executed? `assumed_frame`: the base frame is a guess
     /// ([`assumed_t_base_cam`]); a real backend refuses such grasps.
     fn check(&self, t_base_grasp: &Isometry3<f64>, width_m: f64, assumed_frame: bool) -> Reach;
+    /// Whether the session with the controller is open: `Err` says why not (never opened,
+    /// or lost and why). The sim arm is always connected. Cheap: the terminal polls it.
+    fn connection_state(&self) -> Result<(), String> {
+        Ok(())
+    }
     /// Connects (real arms: opens the session) and says who answered; moves nothing.
     fn connect_and_identify<'a>(&'a self) -> BoxFuture<'a, Result<String, ArmError>> {
         Box::pin(async move { Ok(format!("{} ({:?})", self.name(), self.mode())) })

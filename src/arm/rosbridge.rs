@@ -945,6 +945,13 @@ impl RosbridgeArm {
 }
 
 impl ArmBackend for RosbridgeArm {
+    fn connection_state(&self) -> Result<(), String> {
+        match self.conn.lock().expect("conn").as_ref() {
+            None => Err("not connected".into()),
+            Some(c) if c.closed.is_cancelled() => Err(c.lost_reason()),
+            Some(_) => Ok(()),
+        }
+    }
     fn model(&self) -> &ArmModel {
         &self.model
     }

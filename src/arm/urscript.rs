@@ -1031,6 +1031,13 @@ impl UrScriptArm {
 }
 
 impl ArmBackend for UrScriptArm {
+    fn connection_state(&self) -> Result<(), String> {
+        match self.conn.lock().expect("conn").as_ref() {
+            None => Err("not connected".into()),
+            Some(c) if c.closed.is_cancelled() => Err(c.lost_reason()),
+            Some(_) => Ok(()),
+        }
+    }
     fn model(&self) -> &ArmModel {
         &self.model
     }

@@ -131,7 +131,8 @@ pub enum Event {
     Arm(ArmReport),
     /// A file was written (/save) or could not be.
     Saved(Result<PathBuf, String>),
-    /// A real arm's session opened (with who answered) or failed.
+    /// A real arm's session opened (with who answered), failed to open, or was lost
+    /// (the runtime polls the backend's connection state).
     ArmConnected(Result<String, String>),
     /// The runtime's model conversation for the current scene (the app ignores it).
     ConversationReady(Box<crate::vlm::conversation::Conversation>),
@@ -956,11 +957,6 @@ impl App {
         };
         if !matches!(r, ArmReport::Step { .. }) {
             self.phase = Phase::Idle;
-        }
-        if let ArmReport::Failed(e) = &r
-            && e.contains("connection")
-        {
-            self.status.arm_connected = false;
         }
         self.say(Who::Arm, format!("arm: {text}"));
         vec![self.log("arm", json!({ "event": text }))]

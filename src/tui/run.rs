@@ -222,9 +222,18 @@ impl Session {
     }
 
     fn step(&mut self, ev: Event) {
+        let tick = matches!(ev, Event::Tick(_));
         self.runtime.intercept(&ev);
         let fx = self.app.handle(ev);
         self.runtime.perform(&mut self.app, fx);
+        // A real arm's session can drop while nothing is sent: polled each tick, so the
+        // status bar and the confirm rule follow within 100 ms.
+        if tick
+            && self.app.status.arm_connected
+            && let Err(why) = self.runtime.arm.connection_state()
+        {
+            self.step(Event::ArmConnected(Err(format!("connection lost: {why}"))));
+        }
     }
 }
 

@@ -90,16 +90,21 @@ struct State {
     vars: HashMap<i32, (String, Variant)>,
 }
 
-/// A running fake controller; stops when dropped.
+/// A running fake controller; stops when dropped, closing the connections it serves
+/// (as a controller that powers off would).
 pub struct FakeController {
     addr: SocketAddr,
     state: Arc<Mutex<State>>,
     task: JoinHandle<()>,
+    conns: Arc<Mutex<Vec<JoinHandle<()>>>>,
 }
 
 impl Drop for FakeController {
     fn drop(&mut self) {
         self.task.abort();
+        for c in self.conns.lock().expect("fake conns").drain(..) {
+            c.abort();
+        }
     }
 }
 
@@ -118,15 +123,22 @@ impl FakeController {
             ..State::default()
         }));
         let st = state.clone();
+        let conns = Arc::new(Mutex::new(Vec::new()));
+        let served = conns.clone();
         let task = tokio::spawn(async move {
-            let mut conns = Vec::new();
             while let Ok((sock, _)) = listener.accept().await {
                 let _ = sock.set_nodelay(true);
-                conns.push(tokio::spawn(serve(sock, config.clone(), st.clone())));
-                conns.retain(|c: &JoinHandle<()>| !c.is_finished());
+                let mut c = served.lock().expect("fake conns");
+                c.push(tokio::spawn(serve(sock, config.clone(), st.clone())));
+                c.retain(|c: &JoinHandle<()>| !c.is_finished());
             }
         });
-        Ok(FakeController { addr, state, task })
+        Ok(FakeController {
+            addr,
+            state,
+            task,
+            conns,
+        })
     }
 
     pub fn addr(&self) -> SocketAddr {

@@ -603,6 +603,15 @@ impl Runner<'_> {
 }
 
 impl ArmBackend for BcapArm {
+    fn connection_state(&self) -> Result<(), String> {
+        match self.conn.lock().expect("bcap connection").as_ref() {
+            None => Err("not connected".into()),
+            Some(c) => match c.client.closed() {
+                Some(why) => Err(why),
+                None => Ok(()),
+            },
+        }
+    }
     fn model(&self) -> &ArmModel {
         &self.model
     }
