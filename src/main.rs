@@ -63,8 +63,9 @@ struct TuiArgs {
     /// The arm: sim, bcap://HOST[:PORT], urscript://HOST[:PORT], rosbridge://HOST[:PORT].
     #[arg(long)]
     arm: Option<String>,
-    /// Workspace box X0,X1,Y0,Y1,Z0,Z1 (metres, base frame): nothing is sent outside it.
-    #[arg(long)]
+    /// Workspace box X0,X1,Y0,Y1,Z0,Z1 (metres, base frame; negative numbers welcome):
+    /// nothing is sent outside it.
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_workspace)]
     workspace: Option<String>,
     /// Rerun log: auto (a viewer on 127.0.0.1:9876, else the session's .rrd in the
     /// state folder), off, spawn, connect[=URL], save=FILE.rrd. Default: config [tui] rerun.
@@ -79,7 +80,7 @@ enum Command {
         /// Scene folder (qwengrasp-scene/1).
         scene: PathBuf,
         /// Pixel box X1,Y1,X2,Y2 (x2/y2 exclusive).
-        #[arg(long = "box", value_parser = PixelBox::parse)]
+        #[arg(long = "box", allow_hyphen_values = true, value_parser = PixelBox::parse)]
         bbox: PixelBox,
         /// Print the plan contract's JSON object instead of a summary.
         #[arg(long)]
@@ -164,9 +165,18 @@ enum ArmCommand {
         /// Arm model (models/arms/NAME.toml or a path).
         #[arg(long)]
         arm_model: Option<String>,
+        /// Workspace box X0,X1,Y0,Y1,Z0,Z1 (metres, base frame; negative numbers welcome).
+        #[arg(long, allow_hyphen_values = true, value_parser = parse_workspace)]
+        workspace: Option<String>,
         #[arg(long)]
         config: Option<PathBuf>,
     },
+}
+
+/// `--workspace`: checked as a box at parse time (a clear error), kept as its text.
+fn parse_workspace(s: &str) -> Result<String, String> {
+    s.parse::<qwengrasp::arm::WorkspaceBox>()?;
+    Ok(s.to_string())
 }
 
 #[derive(Subcommand)]
@@ -320,6 +330,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 ArmCommand::Check {
                     arm,
                     arm_model,
+                    workspace,
                     config,
                 },
         } => {
@@ -329,6 +340,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             if let Some(m) = arm_model {
                 cfg.arm.model = m;
+            }
+            if workspace.is_some() {
+                cfg.arm.workspace = workspace;
             }
             let backend = qwengrasp::arm::connect::open(&cfg.arm)?;
             let rt = tokio::runtime::Builder::new_current_thread()

@@ -10,7 +10,7 @@ use qwengrasp::arm::bcap::fake::{
     CONTROLLER_HANDLE, FailRule, FakeConfig, FakeController, ROBOT_HANDLE,
 };
 use qwengrasp::arm::bcap::{BcapArm, BcapSettings};
-use qwengrasp::arm::{ArmBackend, ArmError, ArmEvent, MotionPlan, WorkspaceBox};
+use qwengrasp::arm::{ArmBackend, ArmError, ArmEvent, FrameSource, MotionPlan, WorkspaceBox};
 use tokio::sync::mpsc::{UnboundedReceiver, unbounded_channel};
 use tokio_util::sync::CancellationToken;
 
@@ -283,7 +283,7 @@ fn settings(fake: &FakeController) -> BcapSettings {
 
 fn plan_for(arm: &BcapArm) -> MotionPlan {
     let width = arm.model().gripper.max_opening_m * 0.5;
-    let reach = arm.check(&top_down(0.25, 0.0, 0.05, 0.3), width, false);
+    let reach = arm.check(&top_down(0.25, 0.0, 0.05, 0.3), width, FrameSource::Scene);
     reach.plan.expect("reachable grasp")
 }
 
@@ -598,9 +598,9 @@ fn check_refuses_assumed_frames() {
     let arm = offline_arm();
     assert_eq!(arm.name(), "bcap");
     assert_eq!(arm.mode(), qwengrasp::arm::ArmMode::Real);
-    let r = arm.check(&top_down(0.25, 0.0, 0.05, 0.0), 0.01, true);
+    let r = arm.check(&top_down(0.25, 0.0, 0.05, 0.0), 0.01, FrameSource::Assumed);
     assert!(!r.is_reachable());
-    assert!(r.assumed_frame);
+    assert!(r.assumed_frame());
     let why = r.reason().unwrap();
     assert!(
         why.contains("assumed frame: calibrate camera_to_base first"),
@@ -612,7 +612,7 @@ fn check_refuses_assumed_frames() {
 fn check_refuses_grasps_outside_the_box() {
     let arm =
         offline_arm().with_workspace(WorkspaceBox::new(0.3, 0.4, -0.1, 0.1, 0.0, 0.4).unwrap());
-    let r = arm.check(&top_down(0.25, 0.0, 0.05, 0.0), 0.01, false);
+    let r = arm.check(&top_down(0.25, 0.0, 0.05, 0.0), 0.01, FrameSource::Scene);
     assert!(
         matches!(
             r.plan,
@@ -626,7 +626,7 @@ fn check_refuses_grasps_outside_the_box() {
 #[test]
 fn check_accepts_a_reachable_grasp() {
     let arm = offline_arm();
-    let r = arm.check(&top_down(0.25, 0.0, 0.05, 0.0), 0.01, false);
+    let r = arm.check(&top_down(0.25, 0.0, 0.05, 0.0), 0.01, FrameSource::Scene);
     assert!(r.is_reachable(), "{:?}", r.reason());
-    assert!(!r.assumed_frame);
+    assert!(!r.assumed_frame());
 }

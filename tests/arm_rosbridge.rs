@@ -10,8 +10,7 @@ use qwengrasp::arm::rosbridge::{
     ASSUMED_FRAME_REFUSAL, ActionSpec, RosbridgeArm, RosbridgeConfig, TopicSpec, ws,
 };
 use qwengrasp::arm::{
-    ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, IkOptions, MotionPlan, WaypointOffsets,
-    WorkspaceBox, plan_grasp,
+    ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, FrameSource, MotionPlan, WorkspaceBox,
 };
 use serde_json::{Value, json};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -38,17 +37,11 @@ fn grasp_pose() -> Isometry3<f64> {
     top_down(0.4, 0.0, 0.05, 0.3)
 }
 
-fn plan() -> MotionPlan {
-    let m = ur5e();
-    plan_grasp(
-        &m,
-        &m.workspace,
-        &WaypointOffsets::default(),
-        &grasp_pose(),
-        0.05,
-        &IkOptions::default(),
-    )
-    .expect("reachable")
+/// `a`'s plan of the grasp 0.4 m in front (its frame and gripper in it).
+fn plan_of(a: &RosbridgeArm) -> MotionPlan {
+    a.check(&grasp_pose(), 0.05, FrameSource::Scene)
+        .plan
+        .expect("reachable")
 }
 
 #[test]
@@ -271,46 +264,49 @@ async fn topic_mode_advertises_then_publishes_the_poses() {
         info.identity.as_deref(),
         Some("WebSocket server TornadoServer/6.1")
     );
-    let p = plan();
+    let p = plan_of(&a);
     let (tx, mut ev) = unbounded_channel();
     a.execute(p.clone(), tx, CancellationToken::new())
         .await
         .unwrap();
-    let got = wait_for(&mut srv.msgs, 6).await;
+    let got = wait_for(&mut srv.msgs, 8).await;
     assert_eq!(
         ops(&got),
         [
             "advertise /qwengrasp/pregrasp_pose",
             "advertise /qwengrasp/grasp_pose",
+            "advertise /qwengrasp/lift_pose",
             "advertise /gripper/width",
             "publish /qwengrasp/pregrasp_pose",
             "publish /qwengrasp/grasp_pose",
             "publish /gripper/width",
+            "publish /qwengrasp/lift_pose",
         ]
     );
-    for m in &got[..2] {
+    for m in &got[..3] {
         assert_eq!(m["type"], "geometry_msgs/msg/PoseStamped");
     }
-    assert_eq!(got[2]["type"], "std_msgs/msg/Float64");
+    assert_eq!(got[3]["type"], "std_msgs/msg/Float64");
     // UR's base frame is base_link turned pi about z: x and y change sign.
     let rz = Isometry3::rotation(Vector3::z() * PI);
-    assert_pose_stamped(&got[3]["msg"], &(rz * p.pre_grasp), "base_link");
-    assert_pose_stamped(&got[4]["msg"], &(rz * p.grasp), "base_link");
-    let gx = got[4]["msg"]["pose"]["position"]["x"].as_f64().unwrap();
+    assert_pose_stamped(&got[4]["msg"], &(rz * p.pre_grasp), "base_link");
+    assert_pose_stamped(&got[5]["msg"], &(rz * p.grasp), "base_link");
+    let gx = got[5]["msg"]["pose"]["position"]["x"].as_f64().unwrap();
     assert!((gx + p.grasp.translation.x).abs() < 1e-9);
-    assert_eq!(got[5]["msg"]["data"].as_f64(), Some(0.05));
+    assert_eq!(got[6]["msg"]["data"].as_f64(), Some(0.05));
+    assert_pose_stamped(&got[7]["msg"], &(rz * p.lift), "base_link");
     let mut evs = Vec::new();
     while let Ok(e) = ev.try_recv() {
         evs.push(e);
     }
     assert_eq!(evs.last(), Some(&ArmEvent::Done));
-    assert_eq!(evs.len(), 4, "{evs:?}");
+    assert_eq!(evs.len(), 5, "{evs:?}");
     // The log has every message, with the poses.
     let log = a.sent();
-    assert_eq!(log.len(), 6);
-    assert_eq!(log[4].poses.len(), 1);
+    assert_eq!(log.len(), 8);
+    assert_eq!(log[5].poses.len(), 1);
     assert!(
-        (log[4].poses[0].1.translation.vector - (rz * p.grasp).translation.vector).norm() < 1e-12
+        (log[5].poses[0].1.translation.vector - (rz * p.grasp).translation.vector).norm() < 1e-12
     );
 }
 
@@ -321,10 +317,10 @@ async fn topic_mode_in_the_model_frame_and_ros1_type() {
     c.frame_id = "base".into();
     c.t_frame_base = Isometry3::identity();
     c.pose_type = "geometry_msgs/PoseStamped".into();
-    c.lift_topic = Some("/qwengrasp/lift_pose".into());
+    c.lift_topic = "/qwengrasp/lift_pose".into();
     let a = arm(c);
     a.connect().await.unwrap();
-    let p = plan();
+    let p = plan_of(&a);
     let (tx, _ev) = unbounded_channel();
     a.execute(p.clone(), tx, CancellationToken::new())
         .await
@@ -364,7 +360,7 @@ async fn action_mode_success_and_failure() {
         let mut srv = server(Behaviour::Answer(ok, status)).await;
         let a = arm(action_config(srv.port));
         a.connect().await.unwrap();
-        let p = plan();
+        let p = plan_of(&a);
         let (tx, mut ev) = unbounded_channel();
         let r = tokio::time::timeout(
             Duration::from_secs(5),
@@ -410,7 +406,7 @@ async fn halt_cancels_the_action_goal() {
     let (tx, mut ev) = unbounded_channel();
     let halt = CancellationToken::new();
     let h = halt.clone();
-    let run = a.execute(plan(), tx, halt);
+    let run = a.execute(plan_of(&a), tx, halt);
     let test = async {
         let goal = wait_for(&mut srv.msgs, 1).await.remove(0);
         let t0 = Instant::now();
@@ -439,7 +435,7 @@ async fn halt_in_topic_mode_publishes_the_stop_message() {
     let halt = CancellationToken::new();
     halt.cancel();
     let (tx, _ev) = unbounded_channel();
-    let r = a.execute(plan(), tx, halt).await;
+    let r = a.execute(plan_of(&a), tx, halt).await;
     assert_eq!(r, Err(ArmError::Halted));
     let got = wait_for(&mut srv.msgs, 2).await;
     assert_eq!(
@@ -480,7 +476,7 @@ async fn connection_lost_during_the_action_fails_at_once() {
     let t0 = Instant::now();
     let r = tokio::time::timeout(
         Duration::from_secs(5),
-        a.execute(plan(), tx, CancellationToken::new()),
+        a.execute(plan_of(&a), tx, CancellationToken::new()),
     )
     .await
     .expect("well before the 20 s result timeout");
@@ -493,26 +489,29 @@ async fn connection_lost_during_the_action_fails_at_once() {
 async fn refusals() {
     let m = ur5e();
     let a = arm(config(1));
-    let r = a.check(&grasp_pose(), 0.05, true);
+    let r = a.check(&grasp_pose(), 0.05, FrameSource::Assumed);
     assert!(r.reason().unwrap().contains(ASSUMED_FRAME_REFUSAL));
-    assert!(a.check(&grasp_pose(), 0.05, false).is_reachable());
+    assert!(
+        a.check(&grasp_pose(), 0.05, FrameSource::Scene)
+            .is_reachable()
+    );
     let small = WorkspaceBox::new(-0.2, 0.2, -0.2, 0.2, 0.0, 0.5).unwrap();
     let b = RosbridgeArm::new(config(1), m.clone(), small);
     assert!(
-        b.check(&grasp_pose(), 0.05, false)
+        b.check(&grasp_pose(), 0.05, FrameSource::Scene)
             .reason()
             .unwrap()
             .contains("outside the workspace box")
     );
     let (tx, _ev) = unbounded_channel();
-    let r = a.execute(plan(), tx, CancellationToken::new()).await;
+    let r = a.execute(plan_of(&a), tx, CancellationToken::new()).await;
     assert!(matches!(r, Err(ArmError::Refused(e)) if e.contains("not connected")));
     // Out of the box at execution: nothing is sent.
     let mut srv = server(Behaviour::Record).await;
     let c = RosbridgeArm::new(config(srv.port), m, small);
     c.connect().await.unwrap();
     let (tx, _ev) = unbounded_channel();
-    let r = c.execute(plan(), tx, CancellationToken::new()).await;
+    let r = c.execute(plan_of(&a), tx, CancellationToken::new()).await;
     assert!(matches!(r, Err(ArmError::InvalidPlan(_))), "{r:?}");
     tokio::time::sleep(Duration::from_millis(50)).await;
     assert!(drain(&mut srv.msgs).is_empty());

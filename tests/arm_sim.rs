@@ -9,8 +9,8 @@ use nalgebra::{
     Isometry3, Matrix3, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3,
 };
 use qwengrasp::arm::{
-    ArmBackend, ArmEvent, ArmMode, ArmModel, AssumedBaseOffset, IkOptions, SimArm, Unreachable,
-    Waypoint, WaypointOffsets, WorkspaceBox, assumed_t_base_cam, plan_grasp,
+    ArmBackend, ArmEvent, ArmMode, ArmModel, ArmPlanning, AssumedBaseOffset, FrameSource,
+    IkOptions, SimArm, Unreachable, Waypoint, WorkspaceBox, assumed_t_base_cam, plan_grasp,
 };
 use qwengrasp::cloud::Plane;
 use tokio_util::sync::CancellationToken;
@@ -444,7 +444,7 @@ fn top_down_grasp_in_front_of_cobotta_is_reachable() {
     let arm = SimArm::new(cobotta());
     let g = top_down(0.30, 0.0, 0.02, FRAC_PI_2);
     let started = Instant::now();
-    let reach = arm.check(&g, 0.02, false);
+    let reach = arm.check(&g, 0.02, FrameSource::Scene);
     let dt = started.elapsed();
     eprintln!("cobotta reach check: {:.2} ms", dt.as_secs_f64() * 1e3);
     let plan = reach.plan.as_ref().unwrap_or_else(|e| panic!("{e}"));
@@ -488,20 +488,17 @@ fn top_down_grasp_in_front_of_cobotta_is_reachable() {
 fn far_grasps_are_not_reachable() {
     // The default box refuses it first...
     let arm = SimArm::new(cobotta());
-    let reach = arm.check(&top_down(1.0, 0.0, 0.02, 0.0), 0.02, false);
+    let reach = arm.check(&top_down(1.0, 0.0, 0.02, 0.0), 0.02, FrameSource::Scene);
     assert!(!reach.is_reachable());
     assert!(matches!(
         reach.plan,
-        Err(Unreachable::OutsideWorkspace {
-            waypoint: Waypoint::PreGrasp,
-            ..
-        })
+        Err(Unreachable::OutsideWorkspace { ref at, .. }) if at == "pre-grasp"
     ));
     // ... and with the box out of the way, the IK does.
     let big = WorkspaceBox::new(-2.0, 2.0, -2.0, 2.0, -1.0, 2.0).unwrap();
     let arm = SimArm::new(cobotta()).with_workspace(big);
     let started = Instant::now();
-    let reach = arm.check(&top_down(1.0, 0.0, 0.02, 0.0), 0.02, false);
+    let reach = arm.check(&top_down(1.0, 0.0, 0.02, 0.0), 0.02, FrameSource::Scene);
     eprintln!(
         "cobotta unreachable check: {:.3} ms",
         started.elapsed().as_secs_f64() * 1e3
@@ -517,7 +514,7 @@ fn far_grasps_are_not_reachable() {
     // Within the bound but too far for the COBOTTA (0.5 m out): IK fails too, after
     // every seed and both grasp orientations (the slowest kind of check).
     let started = Instant::now();
-    let reach = arm.check(&top_down(0.5, 0.0, 0.02, 0.0), 0.02, false);
+    let reach = arm.check(&top_down(0.5, 0.0, 0.02, 0.0), 0.02, FrameSource::Scene);
     let dt = started.elapsed().as_secs_f64() * 1e3;
     eprintln!("cobotta IK-failure check (0.5 m): {dt:.2} ms");
     assert!(dt < 200.0, "{dt} ms");
@@ -531,7 +528,7 @@ fn far_grasps_are_not_reachable() {
 #[test]
 fn too_wide_grasps_are_refused() {
     let arm = SimArm::new(cobotta());
-    let reach = arm.check(&top_down(0.30, 0.0, 0.02, 0.0), 0.035, false);
+    let reach = arm.check(&top_down(0.30, 0.0, 0.02, 0.0), 0.035, FrameSource::Scene);
     assert!(matches!(reach.plan, Err(Unreachable::TooWide { .. })));
     assert!(
         reach.reason().unwrap().contains("30.0 mm"),
@@ -539,8 +536,12 @@ fn too_wide_grasps_are_refused() {
         reach.reason()
     );
     assert!(
-        !arm.check(&top_down(0.30, 0.0, 0.02, 0.0), f64::NAN, false)
-            .is_reachable()
+        !arm.check(
+            &top_down(0.30, 0.0, 0.02, 0.0),
+            f64::NAN,
+            FrameSource::Scene
+        )
+        .is_reachable()
     );
 }
 
@@ -558,7 +559,7 @@ fn reach_checks_are_fast() {
             let y = -0.12 + 0.03 * k as f64;
             let yaw = 0.4 * (i * 8 + k) as f64;
             let t0 = Instant::now();
-            let r = arm.check(&top_down(x, y, 0.03, yaw), 0.02, false);
+            let r = arm.check(&top_down(x, y, 0.03, yaw), 0.02, FrameSource::Scene);
             worst = worst.max(t0.elapsed());
             n += 1;
             reachable += r.is_reachable() as usize;
@@ -581,7 +582,7 @@ fn reach_checks_are_fast() {
         let r = arm.check(
             &top_down(0.5 * a.cos(), 0.5 * a.sin(), 0.05, a),
             0.05,
-            false,
+            FrameSource::Scene,
         );
         reachable += r.is_reachable() as usize;
     }
@@ -599,26 +600,22 @@ fn grasps_are_turned_about_the_approach_when_only_that_solves() {
     m.joints[5].upper_rad = 0.5;
     m.joints[3].lower_rad = -0.3;
     m.joints[3].upper_rad = 0.3;
-    let ws = m.workspace;
-    let offsets = WaypointOffsets::default();
-    let ik = IkOptions::default();
+    let planning = ArmPlanning::new(m.clone());
     let direct = plan_grasp(
-        &m,
-        &ws,
-        &offsets,
+        &planning,
         &top_down(0.28, 0.0, 0.03, FRAC_PI_2),
         0.02,
-        &ik,
+        FrameSource::Scene,
+        SimArm::new(m.clone()).delivery(),
     )
     .expect("direct grasp reachable");
     assert!(!direct.flipped);
     let turned = plan_grasp(
-        &m,
-        &ws,
-        &offsets,
+        &planning,
         &top_down(0.28, 0.0, 0.03, -FRAC_PI_2),
         0.02,
-        &ik,
+        FrameSource::Scene,
+        SimArm::new(m.clone()).delivery(),
     )
     .expect("turned grasp reachable");
     assert!(turned.flipped);
@@ -626,7 +623,11 @@ fn grasps_are_turned_about_the_approach_when_only_that_solves() {
     let want = top_down(0.28, 0.0, 0.03, FRAC_PI_2);
     assert!(turned.grasp.rotation.angle_to(&want.rotation) < 1e-9);
     let arm = SimArm::new(m);
-    let r = arm.check(&top_down(0.28, 0.0, 0.03, -FRAC_PI_2), 0.02, false);
+    let r = arm.check(
+        &top_down(0.28, 0.0, 0.03, -FRAC_PI_2),
+        0.02,
+        FrameSource::Scene,
+    );
     assert!(r.notes.iter().any(|n| n.contains("180")), "{:?}", r.notes);
 }
 
@@ -665,30 +666,39 @@ fn workspace_box_parses_and_refuses() {
     // naming the waypoint that leaves it (here the lift, 0.15 m up).
     let tight: WorkspaceBox = "0.1,0.4,-0.3,0.3,-0.05,0.15".parse().unwrap();
     let arm = SimArm::new(cobotta()).with_workspace(tight);
-    let r = arm.check(&top_down(0.3, 0.0, 0.02, FRAC_PI_2), 0.02, false);
+    let r = arm.check(
+        &top_down(0.3, 0.0, 0.02, FRAC_PI_2),
+        0.02,
+        FrameSource::Scene,
+    );
     match &r.plan {
-        Err(Unreachable::OutsideWorkspace { waypoint, .. }) => {
-            assert_eq!(*waypoint, Waypoint::Lift)
+        Err(Unreachable::OutsideWorkspace { at, part, .. }) => {
+            assert_eq!((at.as_str(), part.as_str()), ("lift", "TCP"))
         }
         other => panic!("{other:?}"),
     }
     assert!(r.reason().unwrap().contains("outside the workspace box"));
-    let r = arm.check(&top_down(0.3, 0.35, 0.02, FRAC_PI_2), 0.02, false);
+    let r = arm.check(
+        &top_down(0.3, 0.35, 0.02, FRAC_PI_2),
+        0.02,
+        FrameSource::Scene,
+    );
     assert!(matches!(
         r.plan,
-        Err(Unreachable::OutsideWorkspace {
-            waypoint: Waypoint::PreGrasp,
-            ..
-        })
+        Err(Unreachable::OutsideWorkspace { ref at, .. }) if at == "pre-grasp"
     ));
 }
 
 // ---- simulated execution -----------------------------------------------------
 
 fn a_plan(arm: &SimArm) -> qwengrasp::arm::MotionPlan {
-    arm.check(&top_down(0.30, 0.05, 0.02, FRAC_PI_2), 0.02, false)
-        .plan
-        .expect("reachable")
+    arm.check(
+        &top_down(0.30, 0.05, 0.02, FRAC_PI_2),
+        0.02,
+        FrameSource::Scene,
+    )
+    .plan
+    .expect("reachable")
 }
 
 #[tokio::test]
@@ -853,9 +863,9 @@ fn sim_accepts_assumed_frames_and_says_so() {
     assert!((p.z - 0.02).abs() < 1e-12);
     let g = top_down(p.x, p.y, p.z, FRAC_PI_2);
     let arm = SimArm::new(cobotta());
-    let r = arm.check(&g, 0.02, true);
+    let r = arm.check(&g, 0.02, FrameSource::Assumed);
     assert!(r.is_reachable(), "{:?}", r.reason());
-    assert!(r.assumed_frame);
+    assert!(r.assumed_frame());
     assert!(
         r.notes.iter().any(|n| n.contains("assumed frame")),
         "{:?}",

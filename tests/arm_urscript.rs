@@ -10,8 +10,7 @@ use qwengrasp::arm::urscript::{
     script,
 };
 use qwengrasp::arm::{
-    ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, IkOptions, MotionPlan, WaypointOffsets,
-    WorkspaceBox, plan_grasp,
+    ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, FrameSource, MotionPlan, WorkspaceBox,
 };
 use regex::Regex;
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
@@ -39,17 +38,11 @@ fn grasp_pose() -> Isometry3<f64> {
     top_down(0.4, 0.0, 0.05, 0.3)
 }
 
-fn plan() -> MotionPlan {
-    let m = ur5e();
-    plan_grasp(
-        &m,
-        &m.workspace,
-        &WaypointOffsets::default(),
-        &grasp_pose(),
-        0.05,
-        &IkOptions::default(),
-    )
-    .expect("the UR5e reaches a top-down grasp 0.4 m in front")
+/// `a`'s plan of the grasp 0.4 m in front (its speed and gripper hooks in it).
+fn plan_of(a: &UrScriptArm) -> MotionPlan {
+    a.check(&grasp_pose(), 0.05, FrameSource::Scene)
+        .plan
+        .expect("the UR5e reaches a top-down grasp 0.4 m in front")
 }
 
 // ---- hand-written secondary-interface packets ---------------------------------
@@ -207,7 +200,7 @@ fn arm(port: u16) -> UrScriptArm {
             accel_m_s2: 0.4,
         })
         .unwrap()
-        .with_gripper_hooks(GripperHooks::robotiq(0.085))
+        .with_gripper_hooks(GripperHooks::robotiq())
         .with_start_timeout(Duration::from_secs(20))
 }
 
@@ -281,7 +274,7 @@ fn assert_program(program: &str, plan: &MotionPlan) {
         .expect("close hook with the plan's width in mm");
     let open = lines
         .iter()
-        .position(|l| l.trim() == "rq_move_and_wait_mm(85.000)")
+        .position(|l| l.trim() == "rq_move_and_wait_mm(80.000)")
         .expect("open hook with the full opening");
     assert!(open < m[0].line, "open before the pre-grasp move");
     assert!(m[0].line < m[1].line && m[1].line < close && close < m[2].line);
@@ -295,24 +288,33 @@ fn assert_program(program: &str, plan: &MotionPlan) {
 
 #[test]
 fn script_has_the_plan_poses_limits_and_order() {
-    let p = plan();
-    let s = script(
-        &p,
-        &UrMotionLimits {
-            speed_m_s: 0.08,
-            accel_m_s2: 0.4,
-        },
-        &GripperHooks::robotiq(0.085),
-    );
+    let p = plan_of(&arm(1));
+    let s = script(&p, "").unwrap();
     assert_program(&s, &p);
-    // The placeholder hooks are comments.
-    let s = script(
-        &p,
-        &UrMotionLimits::default(),
-        &GripperHooks::placeholder(0.08),
-    );
+    // No hooks configured: comments, and the plan (the card) says so.
+    let bare = UrScriptArm::new("127.0.0.1", 1, ur5e(), ur5e().workspace);
+    let p = plan_of(&bare);
+    let s = script(&p, "").unwrap();
     assert!(s.contains("# gripper close to 50.000 mm"), "{s}");
     assert!(!s.contains("rq_"));
+    assert_eq!(p.delivery.gripper, qwengrasp::arm::GripperCommand::None);
+    assert!(
+        p.delivery
+            .gripper
+            .describe(p.open_width_m, p.width_m)
+            .starts_with("none configured")
+    );
+    // A preamble goes first inside the program.
+    let s = bare
+        .with_preamble("def rq_move_and_wait_mm(w):\n  sleep(0.1)\nend")
+        .script(&p)
+        .unwrap();
+    let lines: Vec<&str> = s.lines().collect();
+    assert_eq!(lines[1].trim(), "def rq_move_and_wait_mm(w):", "{s}");
+    // A plan of another backend's delivery is refused.
+    let mut other = p.clone();
+    other.delivery.speed = qwengrasp::arm::MotionSpeed::RosNode;
+    assert!(script(&other, "").is_err());
 }
 
 #[tokio::test]
@@ -330,7 +332,7 @@ async fn connect_reads_version_and_state_then_executes_the_script() {
         info.state.as_deref().unwrap().contains("robot mode 7"),
         "{info}"
     );
-    let p = plan();
+    let p = plan_of(&a);
     let (tx, mut rx) = unbounded_channel();
     tokio::time::timeout(
         Duration::from_secs(10),
@@ -366,7 +368,7 @@ async fn halt_sends_stopl_at_once() {
     let (tx, mut rx) = unbounded_channel();
     let halt = CancellationToken::new();
     let h = halt.clone();
-    let run = a.execute(plan(), tx, halt);
+    let run = a.execute(plan_of(&a), tx, halt);
     let test = async {
         let program = srv.programs.recv().await.unwrap();
         assert!(program.starts_with("def qwengrasp_grasp"));
@@ -398,7 +400,7 @@ async fn connection_lost_during_execution_fails_at_once() {
     let t0 = Instant::now();
     let r = tokio::time::timeout(
         Duration::from_secs(5),
-        a.execute(plan(), tx, CancellationToken::new()),
+        a.execute(plan_of(&a), tx, CancellationToken::new()),
     )
     .await
     .expect("fails well before the 20 s start timeout");
@@ -427,7 +429,7 @@ async fn protective_stop_fails() {
     let (tx, _rx) = unbounded_channel();
     let r = tokio::time::timeout(
         Duration::from_secs(3),
-        a.execute(plan(), tx, CancellationToken::new()),
+        a.execute(plan_of(&a), tx, CancellationToken::new()),
     )
     .await
     .unwrap();
@@ -443,7 +445,7 @@ async fn refusals() {
     let ws = m.workspace;
     let a = UrScriptArm::new("127.0.0.1", 1, m.clone(), ws);
     // Assumed frame: refused before any planning.
-    let r = a.check(&grasp_pose(), 0.05, true);
+    let r = a.check(&grasp_pose(), 0.05, FrameSource::Assumed);
     assert!(!r.is_reachable());
     assert!(
         r.reason().unwrap().contains(ASSUMED_FRAME_REFUSAL),
@@ -451,11 +453,14 @@ async fn refusals() {
         r.reason()
     );
     // The same grasp in a calibrated frame is reachable.
-    assert!(a.check(&grasp_pose(), 0.05, false).is_reachable());
+    assert!(
+        a.check(&grasp_pose(), 0.05, FrameSource::Scene)
+            .is_reachable()
+    );
     // Outside the box.
     let small = WorkspaceBox::new(-0.2, 0.2, -0.2, 0.2, 0.0, 0.5).unwrap();
     let b = UrScriptArm::new("127.0.0.1", 1, m.clone(), small);
-    let r = b.check(&grasp_pose(), 0.05, false);
+    let r = b.check(&grasp_pose(), 0.05, FrameSource::Scene);
     assert!(r.reason().unwrap().contains("outside the workspace box"));
     // Above the speed cap.
     let too_fast = UrScriptArm::new("127.0.0.1", 1, m.clone(), ws).with_limits(UrMotionLimits {
@@ -473,7 +478,7 @@ async fn refusals() {
     assert!(capped.is_ok());
     // Disconnected.
     let (tx, mut rx) = unbounded_channel();
-    let r = a.execute(plan(), tx, CancellationToken::new()).await;
+    let r = a.execute(plan_of(&a), tx, CancellationToken::new()).await;
     assert!(matches!(r, Err(ArmError::Refused(e)) if e.contains("not connected")));
     assert!(matches!(drain(&mut rx).as_slice(), [ArmEvent::Failed(_)]));
     assert!(a.sent().is_empty());
@@ -482,7 +487,7 @@ async fn refusals() {
     let c = UrScriptArm::new("127.0.0.1", srv.port, m, small);
     c.connect().await.unwrap();
     let (tx, _rx) = unbounded_channel();
-    let r = c.execute(plan(), tx, CancellationToken::new()).await;
+    let r = c.execute(plan_of(&a), tx, CancellationToken::new()).await;
     assert!(matches!(r, Err(ArmError::InvalidPlan(e)) if e.contains("outside the workspace box")));
     assert!(c.sent().is_empty());
     assert!(srv.programs.try_recv().is_err());

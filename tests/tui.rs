@@ -14,9 +14,10 @@ use ratatui::backend::{Backend, TestBackend};
 use ratatui::buffer::Cell;
 use ratatui::layout::{Position, Size};
 
+use qwengrasp::arm::{ArmBackend, ArmModel, FrameSource, MotionPlan, SimArm};
 use qwengrasp::scene::{PixelBox, Scene, scene_list};
 use qwengrasp::tui::app::{
-    App, ConfirmCard, Effect, Event, LoadedScene, Overlay, PlannedGrasp, StatusInfo,
+    App, ConfirmCard, Effect, Event, FrameId, LoadedScene, Overlay, PlannedGrasp, StatusInfo,
 };
 use qwengrasp::tui::keymap::Keymap;
 use qwengrasp::tui::theme::{Theme, default_dir};
@@ -53,23 +54,59 @@ fn status() -> StatusInfo {
     }
 }
 
-/// An app on the fixture scenes with the first one loaded; `t0` is its clock.
+/// The fixture scenes, loaded once (the property test loads thousands of times).
+fn fixture_scene(index: usize) -> (Arc<Scene>, Arc<image::RgbImage>) {
+    static CACHE: std::sync::OnceLock<Vec<(Arc<Scene>, Arc<image::RgbImage>)>> =
+        std::sync::OnceLock::new();
+    CACHE.get_or_init(|| {
+        scene_list(&fixtures())
+            .unwrap()
+            .iter()
+            .map(|p| {
+                let s = Scene::load(p).unwrap();
+                let c = s.load_color().unwrap();
+                (Arc::new(s), Arc::new(c))
+            })
+            .collect()
+    })[index]
+        .clone()
+}
+
+/// The load a runtime would deliver for `frame`.
+fn loaded(frame: FrameId) -> LoadedScene {
+    let (scene, color) = fixture_scene(frame.scene_index);
+    LoadedScene {
+        frame,
+        scene,
+        color,
+    }
+}
+
+/// The frame of the `LoadScene` among `fx`.
+fn load_of(fx: &[Effect]) -> FrameId {
+    fx.iter()
+        .find_map(|e| match e {
+            Effect::LoadScene(f) => Some(*f),
+            _ => None,
+        })
+        .expect("a LoadScene effect")
+}
+
+/// An app on the fixture scenes with the second one loaded; `t0` is its clock.
 fn app_with_scene() -> (App, Instant) {
     let t0 = Instant::now();
     let theme = Theme::load(&default_dir(), "dark").unwrap();
     let scenes = scene_list(&fixtures()).unwrap();
     let mut app = App::new(scenes.clone(), Keymap::default(), theme, status(), t0);
-    let fx = app.start();
-    assert_eq!(fx, vec![Effect::LoadScene(0)]);
+    let first = load_of(&app.start());
+    assert_eq!(first.scene_index, 0);
     // synth-table-three, the second in name order.
-    assert_eq!(app.handle(key(KeyCode::Right)), vec![Effect::LoadScene(1)]);
-    let s = Scene::load(&scenes[1]).unwrap();
-    let color = s.load_color().unwrap();
-    app.handle(Event::SceneLoaded(Ok(LoadedScene {
-        index: 1,
-        scene: Arc::new(s),
-        color: Arc::new(color),
-    })));
+    let fx = app.handle(key(KeyCode::Right));
+    let second = load_of(&fx);
+    assert_eq!(second.scene_index, 1);
+    assert_ne!(first, second);
+    app.handle(Event::SceneLoaded(Ok(loaded(second))));
+    assert_eq!(app.frame_on_screen(), Some(second));
     (app, t0)
 }
 
@@ -94,20 +131,40 @@ fn grasp_verdict() -> Verdict {
     }
 }
 
-fn planned(reachable: bool) -> PlannedGrasp {
+/// The sim UR5e's plan of a top-down grasp 0.45 m in front (what a card sends).
+fn sim_motion() -> MotionPlan {
+    static PLAN: std::sync::OnceLock<MotionPlan> = std::sync::OnceLock::new();
+    PLAN.get_or_init(|| {
+        let arm = SimArm::new(ArmModel::builtin("ur5e").unwrap());
+        let t = Isometry3::from_parts(
+            nalgebra::Translation3::new(0.45, -0.08, 0.03),
+            nalgebra::UnitQuaternion::from_axis_angle(
+                &nalgebra::Vector3::x_axis(),
+                std::f64::consts::PI,
+            ),
+        );
+        arm.check(&t, 0.045, FrameSource::Scene)
+            .plan
+            .expect("the sim UR5e reaches it")
+    })
+    .clone()
+}
+
+/// A planning task's result, computed on frame `on`.
+fn planned(reachable: bool, on: FrameId) -> PlannedGrasp {
+    let motion = sim_motion();
     PlannedGrasp {
-        t_base_grasp: Isometry3::translation(0.45, -0.08, 0.03),
+        on,
+        t_base_grasp: motion.grasp,
         width_m: 0.045,
         score: 0.81,
-        assumed_frame: false,
-        frame: "camera_to_base of the scene".into(),
-        waypoints: "pre-grasp (0.450, -0.080, 0.130), grasp (0.450, -0.080, 0.030), lift (0.450, -0.080, 0.180)".into(),
-        reachable,
-        reach_text: if reachable {
-            "reachable".into()
+        frame: FrameSource::Scene,
+        motion: if reachable {
+            Ok(motion)
         } else {
-            "IK failed for grasp".into()
+            Err("IK failed for grasp".into())
         },
+        notes: Vec::new(),
         overlay: Overlay {
             target_box: Some(PixelBox {
                 x1: 375,
@@ -120,6 +177,16 @@ fn planned(reachable: bool) -> PlannedGrasp {
         },
         plan_json: serde_json::json!({}),
     }
+}
+
+/// The frame of the `Plan` among `fx`.
+fn plan_frame(fx: &[Effect]) -> FrameId {
+    fx.iter()
+        .find_map(|e| match e {
+            Effect::Plan { on, .. } => Some(on.frame),
+            _ => None,
+        })
+        .expect("a Plan effect")
 }
 
 fn req_of(fx: &[Effect]) -> u64 {
@@ -141,10 +208,11 @@ fn app_with_card(reachable: bool) -> (App, Instant) {
         req,
         result: Ok((grasp_verdict(), String::new())),
     });
-    assert!(fx.iter().any(|e| matches!(e, Effect::Plan { .. })));
+    let on = plan_frame(&fx);
+    assert_eq!(Some(on), app.frame_on_screen());
     app.handle(Event::PlanDone {
         req,
-        result: Ok(planned(reachable)),
+        result: Ok(planned(reachable, on)),
     });
     assert!(app.card.is_some());
     (app, t0)
@@ -209,7 +277,7 @@ fn enter_and_printable_keys_never_confirm() {
 fn a_scene_change_voids_the_card() {
     let (mut app, _) = app_with_card(true);
     let fx = app.handle(key(KeyCode::Right));
-    assert!(fx.contains(&Effect::LoadScene(2)));
+    assert_eq!(load_of(&fx).scene_index, 2);
     assert!(app.card.is_none());
     assert!(!executes(&app.handle(ctrl('y'))));
     assert!(
@@ -262,8 +330,83 @@ fn halt_stops_a_motion_and_ctrl_c_twice_quits() {
     assert!(app.handle(ctrl('c')).contains(&Effect::Quit));
 }
 
+/// Loads that finish out of order (fast Left/Right), a late load of the scene on screen,
+/// and a plan computed on another frame: the screen shows only the frame asked for
+/// last, a line sent while it loads is not sent, and a card of another frame is never
+/// made nor executed.
+#[test]
+fn loads_out_of_order_never_put_a_stale_frame_under_a_card() {
+    let (mut app, _) = app_with_scene();
+    let shown = app.frame_on_screen().unwrap(); // scene 2, the first load of it
+    let right = load_of(&app.handle(key(KeyCode::Right))); // scene 3
+    let back = load_of(&app.handle(key(KeyCode::Left))); // scene 2 again, a new load
+    assert_eq!(back.scene_index, shown.scene_index);
+    assert_ne!(back, shown);
+    // Nothing is on screen until the newest load arrives; a line is not sent.
+    assert_eq!(app.frame_on_screen(), None);
+    typed(&mut app, "grasp the red box");
+    let fx = app.handle(key(KeyCode::Enter));
+    assert!(
+        !fx.iter().any(|e| matches!(e, Effect::Ask { .. })),
+        "{fx:?}"
+    );
+    assert!(app.chat.iter().any(|e| e.text.contains("still loading")));
+    // The loads finish out of order, and an old load of scene 2 arrives late too.
+    assert!(
+        app.handle(Event::SceneLoaded(Ok(loaded(back))))
+            .iter()
+            .any(|e| matches!(e, Effect::SceneShown(s) if s.frame == back))
+    );
+    assert!(app.handle(Event::SceneLoaded(Ok(loaded(right)))).is_empty());
+    assert!(app.handle(Event::SceneLoaded(Ok(loaded(shown)))).is_empty());
+    assert_eq!(app.frame_on_screen(), Some(back));
+    assert_eq!(app.index, back.scene_index);
+    // The model is asked, and the plan made, on the frame on screen.
+    typed(&mut app, "grasp the red box");
+    let fx = app.handle(key(KeyCode::Enter));
+    let asked = fx
+        .iter()
+        .find_map(|e| match e {
+            Effect::Ask { on, .. } => Some(on.frame),
+            _ => None,
+        })
+        .unwrap();
+    assert_eq!(asked, back);
+    let req = req_of(&fx);
+    let fx = app.handle(Event::VlmDone {
+        req,
+        result: Ok((grasp_verdict(), String::new())),
+    });
+    assert_eq!(plan_frame(&fx), back);
+    // A plan that says it was computed on the older load is dropped: no card.
+    let fx = app.handle(Event::PlanDone {
+        req,
+        result: Ok(planned(true, shown)),
+    });
+    assert!(app.card.is_none(), "a card from a stale frame");
+    assert!(!executes(&fx) && !executes(&app.handle(ctrl('y'))));
+    assert!(app.chat.iter().any(|e| e.text.contains("Plan dropped")));
+    // The same plan on the frame on screen makes the card, and it executes.
+    let (mut app, _) = app_with_card(true);
+    let card = app.card.clone().unwrap();
+    assert_eq!(Some(card.on), app.frame_on_screen());
+    // A card whose frame is not the one on screen (however it got there) is refused.
+    let mut stale = card.clone();
+    stale.on.generation += 100;
+    app.card = Some(stale);
+    assert!(!executes(&app.handle(ctrl('y'))));
+    assert!(app.chat.iter().any(|e| e.text.contains("another frame")));
+    app.card = Some(card.clone());
+    let fx = app.handle(ctrl('y'));
+    assert!(
+        fx.iter()
+            .any(|e| matches!(e, Effect::Execute(c) if **c == card))
+    );
+}
+
 /// Random operator sessions: an `Execute` only ever follows the confirm key, for the
-/// card that was on screen, on the current scene, before it expired.
+/// card that was on screen, of the frame on screen, before it expired, carrying the
+/// plan the card showed. Loads finish in any order and plans may name stale frames.
 #[derive(Debug, Clone)]
 enum Op {
     Type(char),
@@ -274,70 +417,179 @@ enum Op {
     Confirm,
     Halt,
     Tick(u64),
+    /// Deliver one of the loads in flight (any of them: out of order).
+    Load(usize),
     VlmGrasp,
     VlmOther,
+    /// A plan for the last request, on the frame it was asked on.
     Plan(bool),
+    /// A plan for the last request that names an older frame.
+    StalePlan,
+    /// A whole ask: a line, Enter, a grasp verdict and a plan on the right frame.
+    AskAndPlan,
     ArmDone,
 }
 
 fn op() -> impl Strategy<Value = Op> {
     prop_oneof![
-        prop::char::range('a', 'z').prop_map(Op::Type),
-        Just(Op::Enter),
-        Just(Op::Esc),
-        Just(Op::Left),
-        Just(Op::Right),
-        Just(Op::Confirm),
-        Just(Op::Halt),
-        (0u64..40).prop_map(Op::Tick),
-        Just(Op::VlmGrasp),
-        Just(Op::VlmOther),
-        any::<bool>().prop_map(Op::Plan),
-        Just(Op::ArmDone),
+        3 => prop::char::range('a', 'z').prop_map(Op::Type),
+        1 => Just(Op::Enter),
+        1 => Just(Op::Esc),
+        1 => Just(Op::Left),
+        1 => Just(Op::Right),
+        4 => Just(Op::Confirm),
+        1 => Just(Op::Halt),
+        1 => (0u64..40).prop_map(Op::Tick),
+        3 => (0usize..4).prop_map(Op::Load),
+        1 => Just(Op::VlmGrasp),
+        1 => Just(Op::VlmOther),
+        1 => any::<bool>().prop_map(Op::Plan),
+        1 => Just(Op::StalePlan),
+        3 => Just(Op::AskAndPlan),
+        1 => Just(Op::ArmDone),
     ]
 }
 
-proptest! {
-    #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
-    #[test]
-    fn no_path_sends_a_pose_without_the_confirm_key(ops in prop::collection::vec(op(), 1..60)) {
-        let (mut app, t0) = app_with_scene();
-        let mut last_req = 0u64;
-        let mut t = t0;
-        for o in ops {
-            let card_before = app.card.clone();
-            let index_before = app.index;
-            let now_before = app.now;
-            let is_confirm = matches!(o, Op::Confirm);
-            let fx = match o {
-                Op::Type(c) => app.handle(key(KeyCode::Char(c))),
-                Op::Enter => app.handle(key(KeyCode::Enter)),
-                Op::Esc => app.handle(key(KeyCode::Esc)),
-                Op::Left => app.handle(key(KeyCode::Left)),
-                Op::Right => app.handle(key(KeyCode::Right)),
-                Op::Confirm => app.handle(ctrl('y')),
-                Op::Halt => app.handle(ctrl('x')),
-                Op::Tick(s) => { t += Duration::from_secs(s); app.handle(Event::Tick(t)) }
-                Op::VlmGrasp => app.handle(Event::VlmDone { req: last_req, result: Ok((grasp_verdict(), String::new())) }),
-                Op::VlmOther => app.handle(Event::VlmDone { req: last_req, result: Err("x".into()) }),
-                Op::Plan(r) => app.handle(Event::PlanDone { req: last_req, result: Ok(planned(r)) }),
-                Op::ArmDone => app.handle(Event::Arm(qwengrasp::tui::app::ArmReport::Done)),
-            };
-            for e in &fx {
-                if let Effect::Ask { req, .. } = e {
-                    last_req = *req;
+#[test]
+fn no_path_sends_a_pose_without_the_confirm_key() {
+    use proptest::test_runner::{Config, TestRunner};
+    const SESSIONS: u32 = 300;
+    let mut runner = TestRunner::new(Config {
+        cases: SESSIONS,
+        ..Config::default()
+    });
+    let executed = std::cell::Cell::new(0usize);
+    let executes_total = std::cell::Cell::new(0usize);
+    runner
+        .run(&prop::collection::vec(op(), 1..60), |ops| {
+            let (mut app, t0) = app_with_scene();
+            let mut last_req = 0u64;
+            let mut last_plan_on: Option<FrameId> = None;
+            let mut in_flight: Vec<FrameId> = Vec::new();
+            let mut t = t0;
+            let mut session_executed = false;
+            for o in ops {
+                let card_before = app.card.clone();
+                let shown_before = app.frame_on_screen();
+                let now_before = app.now;
+                let is_confirm = matches!(o, Op::Confirm);
+                let mut fx = Vec::new();
+                match o {
+                    Op::Type(c) => fx = app.handle(key(KeyCode::Char(c))),
+                    Op::Enter => fx = app.handle(key(KeyCode::Enter)),
+                    Op::Esc => fx = app.handle(key(KeyCode::Esc)),
+                    Op::Left => fx = app.handle(key(KeyCode::Left)),
+                    Op::Right => fx = app.handle(key(KeyCode::Right)),
+                    Op::Confirm => fx = app.handle(ctrl('y')),
+                    Op::Halt => fx = app.handle(ctrl('x')),
+                    Op::Tick(s) => {
+                        t += Duration::from_secs(s);
+                        fx = app.handle(Event::Tick(t))
+                    }
+                    Op::Load(k) if !in_flight.is_empty() => {
+                        let f = in_flight.remove(k % in_flight.len());
+                        fx = app.handle(Event::SceneLoaded(Ok(loaded(f))));
+                    }
+                    Op::Load(_) => {}
+                    Op::VlmGrasp => {
+                        fx = app.handle(Event::VlmDone {
+                            req: last_req,
+                            result: Ok((grasp_verdict(), String::new())),
+                        })
+                    }
+                    Op::VlmOther => {
+                        fx = app.handle(Event::VlmDone {
+                            req: last_req,
+                            result: Err("x".into()),
+                        })
+                    }
+                    Op::Plan(r) => {
+                        if let Some(on) = last_plan_on {
+                            fx = app.handle(Event::PlanDone {
+                                req: last_req,
+                                result: Ok(planned(r, on)),
+                            })
+                        }
+                    }
+                    Op::StalePlan => {
+                        if let Some(mut on) = last_plan_on {
+                            on.generation = on.generation.saturating_sub(1);
+                            fx = app.handle(Event::PlanDone {
+                                req: last_req,
+                                result: Ok(planned(true, on)),
+                            })
+                        }
+                    }
+                    Op::AskAndPlan => {
+                        // Only what a user and the runtime would do; effects checked below.
+                        app.handle(Event::Paste(" grasp it".into()));
+                        let mut f = app.handle(key(KeyCode::Enter));
+                        if let Some(req) = f.iter().find_map(|e| match e {
+                            Effect::Ask { req, .. } => Some(*req),
+                            _ => None,
+                        }) {
+                            f.extend(app.handle(Event::VlmDone {
+                                req,
+                                result: Ok((grasp_verdict(), String::new())),
+                            }));
+                            if let Some(on) = f.iter().find_map(|e| match e {
+                                Effect::Plan { on, .. } => Some(on.frame),
+                                _ => None,
+                            }) {
+                                f.extend(app.handle(Event::PlanDone {
+                                    req,
+                                    result: Ok(planned(true, on)),
+                                }));
+                            }
+                        }
+                        fx = f;
+                    }
+                    Op::ArmDone => {
+                        fx = app.handle(Event::Arm(qwengrasp::tui::app::ArmReport::Done))
+                    }
                 }
-                if let Effect::Execute(c) = e {
-                    prop_assert!(is_confirm, "Execute without the confirm key");
-                    let before = card_before.as_ref().expect("a card was on screen");
-                    prop_assert_eq!(&**c, before);
-                    prop_assert_eq!(c.scene_index, index_before);
-                    prop_assert!(!c.expired(now_before));
-                    prop_assert!(c.reachable);
+                for e in &fx {
+                    match e {
+                        Effect::Ask { req, on, .. } => {
+                            last_req = *req;
+                            prop_assert_eq!(Some(on.frame), app.frame_on_screen());
+                        }
+                        Effect::Plan { on, .. } => last_plan_on = Some(on.frame),
+                        Effect::LoadScene(f) => in_flight.push(*f),
+                        Effect::Execute(c) => {
+                            prop_assert!(is_confirm, "Execute without the confirm key");
+                            let before = card_before.as_ref().expect("a card was on screen");
+                            prop_assert_eq!(&**c, before);
+                            prop_assert_eq!(Some(c.on), shown_before, "a card of another frame");
+                            prop_assert!(!c.expired(now_before));
+                            prop_assert!(c.reachable());
+                            prop_assert_eq!(c.motion.as_ref().ok(), Some(&sim_motion()));
+                            session_executed = true;
+                            executes_total.set(executes_total.get() + 1);
+                        }
+                        _ => {}
+                    }
                 }
             }
-        }
-    }
+            if session_executed {
+                executed.set(executed.get() + 1);
+            }
+            Ok(())
+        })
+        .unwrap();
+    let n = executed.get();
+    println!(
+        "{n}/{SESSIONS} random sessions ({:.0}%) reached an Execute ({} in all); every one was checked",
+        100.0 * n as f64 / SESSIONS as f64,
+        executes_total.get()
+    );
+    // The checks above run only on Executes: a generator that never reaches one would
+    // test nothing.
+    assert!(n > 0, "no session reached an Execute");
+    assert!(
+        n * 5 >= SESSIONS as usize,
+        "only {n}/{SESSIONS} sessions reached an Execute"
+    );
 }
 
 // ---------------------------------------------------------------- snapshots

@@ -9,7 +9,7 @@ use super::model::ArmModel;
 use super::rosbridge::{RosbridgeArm, RosbridgeConfig};
 use super::sim::SimArm;
 use super::urscript::UrScriptArm;
-use super::{ArmBackend, ArmSettings, WorkspaceBox};
+use super::{ArmBackend, ArmPlanning, ArmSettings, WorkspaceBox};
 
 /// Which arm backend to drive, and where.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -102,42 +102,61 @@ pub fn model_for(url: &ArmUrl, s: &ArmSettings) -> anyhow::Result<ArmModel> {
     }
 }
 
-/// Builds the backend `s.url` names. Nothing is sent yet: call
-/// [`ArmBackend::connect_and_identify`] to open the session.
-pub fn open(s: &ArmSettings) -> anyhow::Result<Arc<dyn ArmBackend>> {
-    let url: ArmUrl = s.url.parse().map_err(|e| anyhow::anyhow!("arm url: {e}"))?;
-    let model = model_for(&url, s)?;
+/// What every backend plans with, from `[arm]`: the model, the workspace box
+/// (`workspace`, else the model's) and the waypoint offsets. One value, handed whole to
+/// the selected backend, so no backend can plan other waypoints than the card shows.
+pub fn planning_for(url: &ArmUrl, s: &ArmSettings) -> anyhow::Result<ArmPlanning> {
+    let model = model_for(url, s)?;
     let workspace: WorkspaceBox = match &s.workspace {
         Some(w) => w
             .parse()
             .map_err(|e| anyhow::anyhow!("arm.workspace: {e}"))?,
         None => model.workspace,
     };
+    for (k, v) in [
+        ("pregrasp_m", s.waypoints.pregrasp_m),
+        ("lift_m", s.waypoints.lift_m),
+    ] {
+        anyhow::ensure!(
+            v.is_finite() && v >= 0.0,
+            "arm.waypoints.{k} must be a non-negative number of metres, got {v}"
+        );
+    }
+    Ok(ArmPlanning::new(model)
+        .with_workspace(workspace)
+        .with_waypoints(s.waypoints))
+}
+
+/// Builds the backend `s.url` names. Nothing is sent yet: call
+/// [`ArmBackend::connect_and_identify`] to open the session.
+pub fn open(s: &ArmSettings) -> anyhow::Result<Arc<dyn ArmBackend>> {
+    let url: ArmUrl = s.url.parse().map_err(|e| anyhow::anyhow!("arm url: {e}"))?;
+    let planning = planning_for(&url, s)?;
     Ok(match url {
-        ArmUrl::Sim => Arc::new(
-            SimArm::new(model)
-                .with_workspace(workspace)
-                .with_speed_fraction(s.speed_fraction)
-                .with_waypoints(s.waypoints),
-        ),
+        ArmUrl::Sim => {
+            Arc::new(SimArm::from_planning(planning).with_speed_fraction(s.speed_fraction))
+        }
         ArmUrl::Bcap { host, port } => {
             let mut b = BcapSettings::new(&format!("{host}:{port}"));
             b.speed_pct = s.real_speed_percent;
             b.max_speed_pct = s.real_speed_cap_percent;
             b.dry_run = s.dry_run;
+            let model = planning.model.clone();
             Arc::new(
-                BcapArm::new(b, model)?
-                    .with_workspace(workspace)
-                    .with_waypoints(s.waypoints),
+                BcapArm::new(b, model)
+                    .map_err(|e| anyhow::anyhow!("[arm] real_speed_percent: {e}"))?
+                    .with_planning(planning),
             )
         }
-        ArmUrl::UrScript { host, port } => {
-            Arc::new(UrScriptArm::new(&host, port, model, workspace).with_waypoints(s.waypoints))
-        }
+        ArmUrl::UrScript { host, port } => Arc::new(
+            UrScriptArm::from_settings(&host, port, planning, &s.urscript)
+                .map_err(|e| anyhow::anyhow!("{e}"))?,
+        ),
         ArmUrl::Rosbridge { host, port } => {
-            let mut c = RosbridgeConfig::new(&host, &model);
-            c.port = port;
-            Arc::new(RosbridgeArm::new(c, model, workspace))
+            let c = RosbridgeConfig::from_settings(&host, port, &planning.model, &s.rosbridge)
+                .map_err(anyhow::Error::msg)?;
+            let model = planning.model.clone();
+            Arc::new(RosbridgeArm::new(c, model, planning.workspace).with_planning(planning))
         }
     })
 }

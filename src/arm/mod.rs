@@ -33,7 +33,10 @@ use tokio_util::sync::CancellationToken;
 pub use frames::{AssumedBaseOffset, assumed_t_base_cam};
 pub use ik::{IkFailure, IkOptions, IkSolution};
 pub use model::{ArmModel, GripperSpec, Joint};
-pub use plan::{MotionPlan, Reach, Unreachable, Waypoint, WaypointOffsets, plan_grasp};
+pub use plan::{
+    ArmPlanning, Delivery, FrameSource, GripperCommand, MotionPlan, MotionSpeed, PoseUnits, Reach,
+    Unreachable, Waypoint, WaypointOffsets, plan_grasp,
+};
 pub use sim::SimArm;
 
 pub use crate::vlm::BoxFuture;
@@ -152,16 +155,49 @@ pub enum ArmError {
 /// An arm that can check and execute grasps. `execute` never blocks the caller's event
 /// loop: it is a future, reports progress on `events` and stops at once when `halt`
 /// is cancelled (an [`ArmEvent::Halted`] event, then `Err(ArmError::Halted)`).
+///
+/// A backend says what it plans with ([`ArmBackend::planning`]) and how it sends a plan
+/// ([`ArmBackend::delivery`]); [`ArmBackend::check`] and [`ArmBackend::validate`] are
+/// the same for every backend, so the plan on the card is the plan every backend sends.
 pub trait ArmBackend: Send + Sync {
     /// "sim", ...
     fn name(&self) -> &str;
     fn mode(&self) -> ArmMode;
+    /// The model (with its gripper body), workspace box, waypoint offsets and IK options.
+    fn planning(&self) -> &ArmPlanning;
+    /// The speed (in this backend's unit), gripper commands and pose units it sends.
+    fn delivery(&self) -> Delivery;
     /// The kinematic model the backend plans with (for drawing the arm).
-    fn model(&self) -> &ArmModel;
+    fn model(&self) -> &ArmModel {
+        &self.planning().model
+    }
     /// Can the grasp `t_base_grasp` (grasp frame G in the base frame) with jaw gap
-    /// `width_m` be executed? `assumed_frame`: the base frame is a guess
-    /// ([`assumed_t_base_cam`]); a real backend refuses such grasps.
-    fn check(&self, t_base_grasp: &Isometry3<f64>, width_m: f64, assumed_frame: bool) -> Reach;
+    /// `width_m` be executed? `frame`: where the base frame came from; a real backend
+    /// refuses an assumed one. The plan carries this backend's delivery.
+    fn check(&self, t_base_grasp: &Isometry3<f64>, width_m: f64, frame: FrameSource) -> Reach {
+        if self.mode() == ArmMode::Real && frame.is_assumed() {
+            return Reach::refused_assumed_frame();
+        }
+        let delivery = self.delivery();
+        if let Err(e) = delivery.speed.check() {
+            return Reach::refused(&e, frame);
+        }
+        let mut notes = Vec::new();
+        if frame.is_assumed() {
+            notes.push("assumed frame: no camera-to-base calibration".to_string());
+        }
+        let plan = plan_grasp(self.planning(), t_base_grasp, width_m, frame, delivery);
+        Reach::of(plan, frame, notes)
+    }
+    /// What `execute` checks before sending anything ([`plan::validate_for`]).
+    fn validate(&self, plan: &MotionPlan) -> Result<(), ArmError> {
+        plan::validate_for(
+            plan,
+            self.planning(),
+            &self.delivery(),
+            self.mode() == ArmMode::Real,
+        )
+    }
     /// Whether the session with the controller is open: `Err` says why not (never opened,
     /// or lost and why). The sim arm is always connected. Cheap: the terminal polls it.
     fn connection_state(&self) -> Result<(), String> {
@@ -172,6 +208,7 @@ pub trait ArmBackend: Send + Sync {
         Box::pin(async move { Ok(format!("{} ({:?})", self.name(), self.mode())) })
     }
     /// Executes a plan step by step, reporting each step; `halt` stops it at once (Halted).
+    /// Sends nothing unless [`ArmBackend::validate`] passes.
     fn execute<'a>(
         &'a self,
         plan: MotionPlan,
@@ -203,6 +240,10 @@ pub struct ArmSettings {
     /// b-CAP: run with the controller's machine lock (`@LOCK`): the program runs, the
     /// motors do not move.
     pub dry_run: bool,
+    /// `[arm.urscript]`: gripper hooks, tool speed and caps of the UR backend.
+    pub urscript: urscript::UrScriptSettings,
+    /// `[arm.rosbridge]`: topics, action and frame of the rosbridge backend.
+    pub rosbridge: rosbridge::RosbridgeSettings,
 }
 
 impl Default for ArmSettings {
@@ -218,6 +259,8 @@ impl Default for ArmSettings {
             real_speed_percent: 10.0,
             real_speed_cap_percent: 25.0,
             dry_run: false,
+            urscript: urscript::UrScriptSettings::default(),
+            rosbridge: rosbridge::RosbridgeSettings::default(),
         }
     }
 }

@@ -21,6 +21,7 @@ use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, Unit, UnitQuaternion
 use serde::Deserialize;
 
 use super::WorkspaceBox;
+use crate::grasp::gripper::GripperProfile;
 
 /// One revolute joint in the `pre * Rot(axis, q + offset) * post` form.
 #[derive(Debug, Clone, PartialEq)]
@@ -50,6 +51,9 @@ pub struct GripperSpec {
     pub speed_m_s: f64,
     /// Flange to TCP (grasp point, z = approach, x = closing axis).
     pub t_flange_tcp: Isometry3<f64>,
+    /// The gripper's body (palm and fingers in the TCP frame G, `models/grippers/`):
+    /// the planner plans for it and the workspace check keeps all of it inside the box.
+    pub body: GripperProfile,
 }
 
 /// A forward-kinematics check value carried by the arm file (verified on load).
@@ -175,6 +179,10 @@ struct GripperSection {
     finger_travel: Option<[f64; 2]>,
     #[serde(default)]
     force_range_n: Option<[f64; 2]>,
+    /// The gripper profile (`models/grippers/<profile>.toml`) with the body's boxes;
+    /// default `parallel-jaw-80`. Its opening must equal `max_gap`.
+    #[serde(default)]
+    profile: Option<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -436,12 +444,25 @@ impl ArmModel {
         if let Some([lo, hi]) = g.force_range_n {
             ensure!(lo <= hi, "gripper.force_range_n: lower above upper");
         }
+        let body = match &g.profile {
+            None => GripperProfile::default_parallel(),
+            Some(name) => GripperProfile::builtin(name)
+                .map_err(|e| anyhow::anyhow!("gripper.profile: {e:#}"))?,
+        };
+        ensure!(
+            (body.max_opening_m - g.max_gap).abs() < 1e-9,
+            "gripper.profile {:?}: its opening {} m differs from max_gap {} m",
+            body.name,
+            body.max_opening_m,
+            g.max_gap
+        );
         let gripper = GripperSpec {
             name: g.name.clone(),
             source: g.source.clone(),
             max_opening_m: g.max_gap,
             speed_m_s: g.speed_m_s,
             t_flange_tcp: Isometry3::from_parts(Translation3::from(Vector3::from(g.tcp_xyz)), rot),
+            body,
         };
         let b = f.workspace.box_m;
         let workspace = WorkspaceBox::new(b[0], b[1], b[2], b[3], b[4], b[5])

@@ -33,11 +33,10 @@ use tokio::sync::mpsc::UnboundedSender;
 use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
-use super::ik::IkOptions;
-use super::plan::{MotionPlan, Reach, WaypointOffsets, plan_grasp};
-use super::urscript::validate_plan;
+use super::plan::{ArmPlanning, Delivery, GripperCommand, MotionPlan, MotionSpeed, PoseUnits};
 pub use super::urscript::{ASSUMED_FRAME_REFUSAL, ControllerInfo, SentCommand};
 use super::{ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, BoxFuture, WorkspaceBox};
+use serde::{Deserialize, Serialize};
 
 /// rosbridge_server's default port.
 pub const DEFAULT_PORT: u16 = 9090;
@@ -85,8 +84,8 @@ pub struct RosbridgeConfig {
     pub pose_type: String,
     pub pregrasp_topic: String,
     pub grasp_topic: String,
-    /// Also publish the lift pose here.
-    pub lift_topic: Option<String>,
+    /// The lift pose is published here (after the gripper command).
+    pub lift_topic: String,
     /// Publish `{data: width_m}` here after the grasp pose (e.g. `std_msgs/msg/Float64`).
     pub gripper: Option<TopicSpec>,
     /// Action mode instead of topics.
@@ -119,7 +118,7 @@ impl RosbridgeConfig {
             pose_type: "geometry_msgs/msg/PoseStamped".into(),
             pregrasp_topic: "/qwengrasp/pregrasp_pose".into(),
             grasp_topic: "/qwengrasp/grasp_pose".into(),
-            lift_topic: None,
+            lift_topic: "/qwengrasp/lift_pose".into(),
             gripper: None,
             action: None,
             stop: TopicSpec::new("/qwengrasp/stop", "std_msgs/msg/Bool"),
@@ -130,6 +129,106 @@ impl RosbridgeConfig {
 
     pub fn url(&self) -> String {
         format!("ws://{}:{}{}", self.host, self.port, self.path)
+    }
+
+    /// The defaults of [`RosbridgeConfig::new`] with `[arm.rosbridge]` applied.
+    pub fn from_settings(
+        host: &str,
+        port: u16,
+        model: &ArmModel,
+        s: &RosbridgeSettings,
+    ) -> Result<RosbridgeConfig, String> {
+        let mut c = RosbridgeConfig::new(host, model);
+        c.port = port;
+        let named = |k: &str, v: &str| {
+            if v.trim().is_empty() {
+                Err(format!("arm.rosbridge.{k} must not be empty"))
+            } else {
+                Ok(v.trim().to_string())
+            }
+        };
+        c.path = named("path", &s.path)?;
+        c.frame_id = named("frame_id", &s.frame_id)?;
+        if let Some(m) = &s.t_frame_base {
+            c.t_frame_base = crate::scene::rigid_from_rows(m)
+                .map_err(|e| format!("arm.rosbridge.t_frame_base: {e}"))?;
+        }
+        c.pose_type = named("pose_type", &s.pose_type)?;
+        c.pregrasp_topic = named("pregrasp_topic", &s.pregrasp_topic)?;
+        c.grasp_topic = named("grasp_topic", &s.grasp_topic)?;
+        c.lift_topic = named("lift_topic", &s.lift_topic)?;
+        c.gripper = (!s.gripper_topic.trim().is_empty())
+            .then(|| TopicSpec::new(s.gripper_topic.trim(), s.gripper_type.trim()));
+        if !s.action.trim().is_empty() {
+            if !(s.action_timeout_s.is_finite() && s.action_timeout_s > 0.0) {
+                return Err(format!(
+                    "arm.rosbridge.action_timeout_s must be positive, got {}",
+                    s.action_timeout_s
+                ));
+            }
+            c.action = Some(ActionSpec {
+                name: s.action.trim().to_string(),
+                action_type: named("action_type", &s.action_type)?,
+                result_timeout: Duration::from_secs_f64(s.action_timeout_s),
+            });
+        }
+        c.stop = TopicSpec::new(
+            &named("stop_topic", &s.stop_topic)?,
+            &named("stop_type", &s.stop_type)?,
+        );
+        Ok(c)
+    }
+}
+
+/// The `[arm.rosbridge]` section: where and how the poses are published.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RosbridgeSettings {
+    /// The WebSocket path ("/" for rosbridge_server).
+    pub path: String,
+    /// `header.frame_id` of the poses.
+    pub frame_id: String,
+    /// Row-major 4x4 rigid transform from the arm model's base frame into `frame_id`;
+    /// absent = UR models: UR `base` to ROS `base_link` (pi about z), others identity.
+    pub t_frame_base: Option<[[f64; 4]; 4]>,
+    /// `geometry_msgs/msg/PoseStamped` (ROS 1: `geometry_msgs/PoseStamped`).
+    pub pose_type: String,
+    pub pregrasp_topic: String,
+    pub grasp_topic: String,
+    pub lift_topic: String,
+    /// `{data: width_m}` is published here after the grasp pose; empty = no gripper
+    /// command (the card says "none configured").
+    pub gripper_topic: String,
+    pub gripper_type: String,
+    /// Action mode: one goal `{pre_grasp, grasp, lift, width_m}` to this action instead
+    /// of the topics; empty = topic mode.
+    pub action: String,
+    pub action_type: String,
+    /// How long to wait for the action's result, seconds.
+    pub action_timeout_s: f64,
+    /// Topic-mode halt: `{data: true}` on this topic.
+    pub stop_topic: String,
+    pub stop_type: String,
+}
+
+impl Default for RosbridgeSettings {
+    fn default() -> Self {
+        RosbridgeSettings {
+            path: "/".into(),
+            frame_id: "base_link".into(),
+            t_frame_base: None,
+            pose_type: "geometry_msgs/msg/PoseStamped".into(),
+            pregrasp_topic: "/qwengrasp/pregrasp_pose".into(),
+            grasp_topic: "/qwengrasp/grasp_pose".into(),
+            lift_topic: "/qwengrasp/lift_pose".into(),
+            gripper_topic: String::new(),
+            gripper_type: "std_msgs/msg/Float64".into(),
+            action: String::new(),
+            action_type: "qwengrasp_msgs/action/ExecuteGrasp".into(),
+            action_timeout_s: 60.0,
+            stop_topic: "/qwengrasp/stop".into(),
+            stop_type: "std_msgs/msg/Bool".into(),
+        }
     }
 }
 
@@ -489,10 +588,7 @@ async fn read_loop(
 /// The `rosbridge` backend.
 pub struct RosbridgeArm {
     config: RosbridgeConfig,
-    model: ArmModel,
-    workspace: WorkspaceBox,
-    offsets: WaypointOffsets,
-    ik: IkOptions,
+    planning: ArmPlanning,
     conn: Mutex<Option<Arc<Conn>>>,
     handshake: Mutex<Option<String>>,
     received: Arc<AtomicU64>,
@@ -504,8 +600,8 @@ impl fmt::Debug for RosbridgeArm {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_struct("RosbridgeArm")
             .field("url", &self.config.url())
-            .field("model", &self.model.name)
-            .field("workspace", &self.workspace)
+            .field("model", &self.planning.model.name)
+            .field("workspace", &self.planning.workspace)
             .field("connected", &self.is_connected())
             .finish()
     }
@@ -515,10 +611,7 @@ impl RosbridgeArm {
     pub fn new(config: RosbridgeConfig, model: ArmModel, workspace: WorkspaceBox) -> RosbridgeArm {
         RosbridgeArm {
             config,
-            model,
-            workspace,
-            offsets: WaypointOffsets::default(),
-            ik: IkOptions::default(),
+            planning: ArmPlanning::new(model).with_workspace(workspace),
             conn: Mutex::new(None),
             handshake: Mutex::new(None),
             received: Arc::new(AtomicU64::new(0)),
@@ -527,8 +620,14 @@ impl RosbridgeArm {
         }
     }
 
-    pub fn with_waypoints(mut self, offsets: WaypointOffsets) -> Self {
-        self.offsets = offsets;
+    pub fn with_waypoints(mut self, offsets: super::WaypointOffsets) -> Self {
+        self.planning.offsets = offsets;
+        self
+    }
+
+    /// The planning limits (model, workspace, waypoints, IK) as a whole.
+    pub fn with_planning(mut self, planning: ArmPlanning) -> Self {
+        self.planning = planning;
         self
     }
 
@@ -537,11 +636,11 @@ impl RosbridgeArm {
     }
 
     pub fn model(&self) -> &ArmModel {
-        &self.model
+        &self.planning.model
     }
 
     pub fn workspace(&self) -> &WorkspaceBox {
-        &self.workspace
+        &self.planning.workspace
     }
 
     pub fn is_connected(&self) -> bool {
@@ -704,10 +803,6 @@ impl RosbridgeArm {
             .await
     }
 
-    fn framed(&self, t: &Isometry3<f64>) -> Isometry3<f64> {
-        self.config.t_frame_base * t
-    }
-
     /// Halt: `cancel_action_goal` for a goal, else the stop message; then Halted.
     async fn halted(
         &self,
@@ -746,16 +841,23 @@ impl RosbridgeArm {
                 self.config.url()
             )));
         };
-        if let Err(e) = validate_plan(&plan, &self.workspace, self.model.gripper.max_opening_m) {
-            return fail(ArmError::InvalidPlan(e));
+        if let Err(e) = ArmBackend::validate(self, &plan) {
+            return fail(e);
         }
         if halt.is_cancelled() {
             return self.halted(&conn, None, &events).await;
         }
-        let fid = &self.config.frame_id;
-        let pre = self.framed(&plan.pre_grasp);
-        let grasp = self.framed(&plan.grasp);
-        let lift = self.framed(&plan.lift);
+        // The frame and poses are the plan's (the card's), checked above to be this
+        // backend's.
+        let PoseUnits::Ros { frame_id: fid, .. } = &plan.delivery.poses else {
+            return fail(ArmError::Refused(
+                "the plan was not made for a rosbridge arm".into(),
+            ));
+        };
+        let units = &plan.delivery.poses;
+        let pre = units.sent_pose(&plan.pre_grasp);
+        let grasp = units.sent_pose(&plan.grasp);
+        let lift = units.sent_pose(&plan.lift);
         if let Some(a) = &self.config.action {
             let id = self.id("goal");
             let goal = json!({
@@ -858,10 +960,8 @@ impl RosbridgeArm {
         let mut topics = vec![
             (c.pregrasp_topic.clone(), c.pose_type.clone()),
             (c.grasp_topic.clone(), c.pose_type.clone()),
+            (c.lift_topic.clone(), c.pose_type.clone()),
         ];
-        if let Some(t) = &c.lift_topic {
-            topics.push((t.clone(), c.pose_type.clone()));
-        }
         if let Some(g) = &c.gripper {
             topics.push((g.topic.clone(), g.msg_type.clone()));
         }
@@ -897,14 +997,12 @@ impl RosbridgeArm {
                 None,
             ));
         }
-        if let Some(t) = &c.lift_topic {
-            steps.push((
-                "lift".into(),
-                t.clone(),
-                pose_stamped(&lift, fid),
-                Some(lift),
-            ));
-        }
+        steps.push((
+            "lift".into(),
+            c.lift_topic.clone(),
+            pose_stamped(&lift, fid),
+            Some(lift),
+        ));
         let total = steps.len();
         for (index, (name, topic, msg, pose)) in steps.into_iter().enumerate() {
             if halt.is_cancelled() {
@@ -952,9 +1050,31 @@ impl ArmBackend for RosbridgeArm {
             Some(_) => Ok(()),
         }
     }
-    fn model(&self) -> &ArmModel {
-        &self.model
+    fn planning(&self) -> &ArmPlanning {
+        &self.planning
     }
+
+    fn delivery(&self) -> Delivery {
+        let c = &self.config;
+        Delivery {
+            speed: MotionSpeed::RosNode,
+            gripper: match (&c.action, &c.gripper) {
+                (Some(a), _) => GripperCommand::RosActionGoal {
+                    action: a.name.clone(),
+                },
+                (None, Some(g)) => GripperCommand::RosTopic {
+                    topic: g.topic.clone(),
+                    msg_type: g.msg_type.clone(),
+                },
+                (None, None) => GripperCommand::None,
+            },
+            poses: PoseUnits::Ros {
+                frame_id: c.frame_id.clone(),
+                t_frame_base: c.t_frame_base,
+            },
+        }
+    }
+
     fn name(&self) -> &str {
         "rosbridge"
     }
@@ -972,25 +1092,6 @@ impl ArmBackend for RosbridgeArm {
             };
             Ok(info.to_string())
         })
-    }
-
-    fn check(&self, t_base_grasp: &Isometry3<f64>, width_m: f64, assumed_frame: bool) -> Reach {
-        if assumed_frame {
-            return Reach::refused_assumed_frame();
-        }
-        let plan = plan_grasp(
-            &self.model,
-            &self.workspace,
-            &self.offsets,
-            t_base_grasp,
-            width_m,
-            &self.ik,
-        );
-        let notes = vec![format!(
-            "poses published in {} ({})",
-            self.config.frame_id, self.config.pose_type
-        )];
-        Reach::of(plan, assumed_frame, notes)
     }
 
     fn execute<'a>(

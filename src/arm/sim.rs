@@ -9,8 +9,9 @@ use nalgebra::Isometry3;
 use tokio::sync::mpsc::UnboundedSender;
 use tokio_util::sync::CancellationToken;
 
-use super::ik::IkOptions;
-use super::plan::{MotionPlan, Reach, WaypointOffsets, plan_grasp};
+use super::plan::{
+    ArmPlanning, Delivery, GripperCommand, MotionPlan, MotionSpeed, PoseUnits, WaypointOffsets,
+};
 use super::{ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, BoxFuture, WorkspaceBox};
 
 /// What the simulated arm is doing between calls.
@@ -25,12 +26,9 @@ pub struct SimState {
 /// The `sim` backend.
 #[derive(Debug)]
 pub struct SimArm {
-    model: ArmModel,
-    workspace: WorkspaceBox,
+    planning: ArmPlanning,
     speed_fraction: f64,
     time_scale: f64,
-    offsets: WaypointOffsets,
-    ik: IkOptions,
     state: Mutex<SimState>,
 }
 
@@ -43,18 +41,22 @@ impl SimArm {
             opening_m: model.gripper.max_opening_m,
         };
         SimArm {
-            workspace: model.workspace,
-            model,
+            planning: ArmPlanning::new(model),
             speed_fraction: 0.5,
             time_scale: 1.0,
-            offsets: WaypointOffsets::default(),
-            ik: IkOptions::default(),
             state: Mutex::new(state),
         }
     }
 
+    /// The planning limits (model, workspace, waypoints, IK) as a whole.
+    pub fn from_planning(planning: ArmPlanning) -> SimArm {
+        let mut arm = SimArm::new(planning.model.clone());
+        arm.planning = planning;
+        arm
+    }
+
     pub fn with_workspace(mut self, workspace: WorkspaceBox) -> SimArm {
-        self.workspace = workspace;
+        self.planning.workspace = workspace;
         self
     }
 
@@ -80,16 +82,16 @@ impl SimArm {
     }
 
     pub fn with_waypoints(mut self, offsets: WaypointOffsets) -> SimArm {
-        self.offsets = offsets;
+        self.planning.offsets = offsets;
         self
     }
 
     pub fn model(&self) -> &ArmModel {
-        &self.model
+        &self.planning.model
     }
 
     pub fn workspace(&self) -> &WorkspaceBox {
-        &self.workspace
+        &self.planning.workspace
     }
 
     /// The current simulated joints and jaw gap.
@@ -102,31 +104,25 @@ impl SimArm {
         from_rad
             .iter()
             .zip(to_rad)
-            .zip(&self.model.joints)
+            .zip(&self.planning.model.joints)
             .map(|((a, b), j)| (b - a).abs() / (j.velocity_rad_s * self.speed_fraction))
             .fold(0.0, f64::max)
     }
 
     /// Simulated seconds to change the jaw gap.
     pub fn gripper_duration_s(&self, from_m: f64, to_m: f64) -> f64 {
-        (to_m - from_m).abs() / (self.model.gripper.speed_m_s * self.speed_fraction)
+        (to_m - from_m).abs() / (self.planning.model.gripper.speed_m_s * self.speed_fraction)
     }
 
-    fn validate(&self, plan: &MotionPlan) -> Result<(), String> {
-        if !(plan.width_m.is_finite()
-            && plan.width_m >= 0.0
-            && plan.width_m <= self.model.gripper.max_opening_m + 1e-9)
-        {
-            return Err(format!(
-                "width {} m outside 0 ... {} m",
-                plan.width_m, self.model.gripper.max_opening_m
-            ));
-        }
+    /// The shared checks, then the joints: within the limits and reaching each pose.
+    fn validate_joints(&self, plan: &MotionPlan) -> Result<(), String> {
+        ArmBackend::validate(self, plan).map_err(|e| e.to_string())?;
+        let model = &self.planning.model;
         for (w, t, q) in plan.waypoints() {
-            if !self.model.within_limits(q) {
+            if !model.within_limits(q) {
                 return Err(format!("{w}: joints {q:?} outside the limits"));
             }
-            let (dp, dr) = super::kinematics::pose_error(t, &self.model.fk_tcp(q));
+            let (dp, dr) = super::kinematics::pose_error(t, &model.fk_tcp(q));
             if dp.norm() > 2e-3 || dr.norm() > 2f64.to_radians() {
                 return Err(format!(
                     "{w}: joints do not reach the pose ({:.1} mm, {:.1} deg off)",
@@ -144,12 +140,12 @@ impl SimArm {
         events: UnboundedSender<ArmEvent>,
         halt: CancellationToken,
     ) -> Result<(), ArmError> {
-        if let Err(e) = self.validate(&plan) {
+        if let Err(e) = self.validate_joints(&plan) {
             let _ = events.send(ArmEvent::Failed(e.clone()));
             return Err(ArmError::InvalidPlan(e));
         }
         let start = self.state();
-        let preopen = self.model.gripper.max_opening_m;
+        let preopen = plan.open_width_m;
         struct Step<'p> {
             name: &'static str,
             q: &'p [f64],
@@ -244,9 +240,20 @@ impl SimArm {
 }
 
 impl ArmBackend for SimArm {
-    fn model(&self) -> &ArmModel {
-        &self.model
+    fn planning(&self) -> &ArmPlanning {
+        &self.planning
     }
+
+    fn delivery(&self) -> Delivery {
+        Delivery {
+            speed: MotionSpeed::SimJointFraction {
+                fraction: self.speed_fraction,
+            },
+            gripper: GripperCommand::Sim,
+            poses: PoseUnits::Metres,
+        }
+    }
+
     fn name(&self) -> &str {
         "sim"
     }
@@ -259,28 +266,12 @@ impl ArmBackend for SimArm {
         Box::pin(async move {
             Ok(format!(
                 "simulated {} ({} joints), workspace box {} m, speed {:.0}% of its joint limits",
-                self.model.name,
-                self.model.dof(),
-                self.workspace,
+                self.planning.model.name,
+                self.planning.model.dof(),
+                self.planning.workspace,
                 self.speed_fraction * 100.0
             ))
         })
-    }
-
-    fn check(&self, t_base_grasp: &Isometry3<f64>, width_m: f64, assumed_frame: bool) -> Reach {
-        let plan = plan_grasp(
-            &self.model,
-            &self.workspace,
-            &self.offsets,
-            t_base_grasp,
-            width_m,
-            &self.ik,
-        );
-        let mut notes = Vec::new();
-        if assumed_frame {
-            notes.push("assumed frame: no camera-to-base calibration".to_string());
-        }
-        Reach::of(plan, assumed_frame, notes)
     }
 
     fn execute<'a>(

@@ -23,7 +23,8 @@ use std::fmt;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, SystemTime};
 
-use nalgebra::{Isometry3, Point3};
+use nalgebra::Isometry3;
+use serde::{Deserialize, Serialize};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 use tokio::net::tcp::OwnedWriteHalf;
@@ -32,8 +33,10 @@ use tokio::sync::mpsc::UnboundedSender;
 use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
-use super::ik::IkOptions;
-use super::plan::{MotionPlan, Reach, WaypointOffsets, plan_grasp};
+use super::plan::{
+    ArmPlanning, Delivery, GripperCommand, MotionPlan, MotionSpeed, PoseUnits, WaypointOffsets,
+    gripper_lines,
+};
 use super::{ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, BoxFuture, WorkspaceBox};
 
 /// The secondary interface's port.
@@ -89,36 +92,6 @@ impl fmt::Display for ControllerInfo {
     }
 }
 
-/// The `Reach` of a grasp that a real backend refuses before planning.
-/// Checks a plan's waypoints against the workspace box and the gripper's opening.
-pub(crate) fn validate_plan(
-    plan: &MotionPlan,
-    workspace: &WorkspaceBox,
-    max_opening_m: f64,
-) -> Result<(), String> {
-    if !(plan.width_m.is_finite() && plan.width_m >= 0.0 && plan.width_m <= max_opening_m + 1e-9) {
-        return Err(format!(
-            "width {} m outside 0 ... {} m",
-            plan.width_m, max_opening_m
-        ));
-    }
-    for (w, t, _) in plan.waypoints() {
-        let p = Point3::from(t.translation.vector);
-        let finite = p.coords.iter().all(|v| v.is_finite())
-            && t.rotation.coords.iter().all(|v| v.is_finite());
-        if !finite {
-            return Err(format!("{w}: pose is not finite"));
-        }
-        if !workspace.contains(&p) {
-            return Err(format!(
-                "{w} at ({:.3}, {:.3}, {:.3}) m is outside the workspace box {workspace}",
-                p.x, p.y, p.z
-            ));
-        }
-    }
-    Ok(())
-}
-
 /// Tool speed and acceleration of the `movel`s.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct UrMotionLimits {
@@ -137,35 +110,79 @@ impl Default for UrMotionLimits {
     }
 }
 
-/// Script lines that drive the gripper. `{width_m}` and `{width_mm}` are replaced by the
-/// jaw gap; several lines may be separated by `\n`.
-#[derive(Debug, Clone, PartialEq)]
+/// URScript lines that drive the gripper. `{width_m}` and `{width_mm}` are replaced by
+/// the jaw gap; several lines may be separated by `\n`. Both empty: none configured (the
+/// program carries comments and the card says so).
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct GripperHooks {
     /// Before the pre-grasp move, with the gripper's full opening.
     pub open: String,
     /// At the grasp, with the plan's width.
     pub close: String,
-    /// The width `open` is called with, metres.
-    pub open_width_m: f64,
 }
 
 impl GripperHooks {
-    /// Comment placeholders: no gripper command is sent.
-    pub fn placeholder(open_width_m: f64) -> GripperHooks {
-        GripperHooks {
-            open: "# gripper open to {width_mm} mm (no gripper command configured)".into(),
-            close: "# gripper close to {width_mm} mm (no gripper command configured)".into(),
-            open_width_m,
-        }
+    /// No gripper command: the gripper does not move.
+    pub fn none() -> GripperHooks {
+        GripperHooks::default()
     }
 
     /// Robotiq's URCap call (`rq_move_and_wait_mm`); the URCap's definitions must be
-    /// part of the controller's program preamble.
-    pub fn robotiq(open_width_m: f64) -> GripperHooks {
+    /// part of the program (see [`UrScriptSettings::preamble`]).
+    pub fn robotiq() -> GripperHooks {
         GripperHooks {
             open: "rq_move_and_wait_mm({width_mm})".into(),
             close: "rq_move_and_wait_mm({width_mm})".into(),
-            open_width_m,
+        }
+    }
+
+    /// What the plan carries: the hooks, or [`GripperCommand::None`] when both are empty.
+    pub fn command(&self) -> GripperCommand {
+        if self.open.trim().is_empty() && self.close.trim().is_empty() {
+            GripperCommand::None
+        } else {
+            GripperCommand::UrScript {
+                open: self.open.clone(),
+                close: self.close.clone(),
+            }
+        }
+    }
+}
+
+/// The `[arm.urscript]` section: the gripper hooks, the program preamble, the `movel`
+/// speed and acceleration and their caps.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct UrScriptSettings {
+    /// URScript run before the pre-grasp to open the gripper (`{width_m}`, `{width_mm}`),
+    /// e.g. `rq_move_and_wait_mm({width_mm})`; empty (and `gripper_close` empty) = none
+    /// configured.
+    pub gripper_open: String,
+    /// URScript run at the grasp to close the gripper to the plan's width.
+    pub gripper_close: String,
+    /// Lines at the top of every generated program (e.g. the Robotiq URCap's function
+    /// definitions, which a program sent over 30002 does not have otherwise).
+    pub preamble: String,
+    /// Tool speed of the `movel`s, m/s.
+    pub speed_m_s: f64,
+    /// Tool acceleration of the `movel`s, m/s^2.
+    pub accel_m_s2: f64,
+    /// Speeds and accelerations above these are refused.
+    pub speed_cap_m_s: f64,
+    pub accel_cap_m_s2: f64,
+}
+
+impl Default for UrScriptSettings {
+    fn default() -> Self {
+        let l = UrMotionLimits::default();
+        UrScriptSettings {
+            gripper_open: String::new(),
+            gripper_close: String::new(),
+            preamble: String::new(),
+            speed_m_s: l.speed_m_s,
+            accel_m_s2: l.accel_m_s2,
+            speed_cap_m_s: 0.25,
+            accel_cap_m_s2: 1.2,
         }
     }
 }
@@ -190,27 +207,49 @@ pub fn pose_literal(t: &Isometry3<f64>) -> String {
     )
 }
 
-fn hook_lines(template: &str, width_m: f64) -> Vec<String> {
-    let text = template
-        .replace("{width_mm}", &format!("{:.3}", width_m * 1e3))
-        .replace("{width_m}", &format!("{width_m:.6}"));
-    text.lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty())
-        .map(str::to_string)
-        .collect()
-}
-
-/// The grasp program: open hook, `movel` to pre-grasp and grasp, close hook, `movel` to
-/// lift, each step announced by `textmsg("qwengrasp: <step>")`; newline-terminated.
-pub fn script(plan: &MotionPlan, limits: &UrMotionLimits, hooks: &GripperHooks) -> String {
-    let a = num(limits.accel_m_s2);
-    let v = num(limits.speed_m_s);
+/// The grasp program of `plan`: `preamble`, the open hook, `movel` to pre-grasp and
+/// grasp, the close hook, `movel` to lift, each step announced by
+/// `textmsg("qwengrasp: <step>")`; newline-terminated. Speed, acceleration and gripper
+/// lines are the plan's (the card's); `Err` when the plan was not made for this backend.
+pub fn script(plan: &MotionPlan, preamble: &str) -> Result<String, String> {
+    let MotionSpeed::UrTool {
+        speed_m_s,
+        accel_m_s2,
+        ..
+    } = plan.delivery.speed
+    else {
+        return Err(format!(
+            "the plan's speed ({}) is not a URScript tool speed",
+            plan.delivery.speed
+        ));
+    };
+    let (open, close) = match &plan.delivery.gripper {
+        GripperCommand::UrScript { open, close } => (
+            gripper_lines(open, plan.open_width_m),
+            gripper_lines(close, plan.width_m),
+        ),
+        GripperCommand::None => (
+            vec![format!(
+                "# gripper open to {:.3} mm: no gripper command configured ([arm.urscript])",
+                plan.open_width_m * 1e3
+            )],
+            vec![format!(
+                "# gripper close to {:.3} mm: no gripper command configured ([arm.urscript])",
+                plan.width_m * 1e3
+            )],
+        ),
+        other => return Err(format!("gripper {other:?} is not a URScript gripper")),
+    };
+    let a = num(accel_m_s2);
+    let v = num(speed_m_s);
     let mut lines = vec!["def qwengrasp_grasp():".to_string()];
     let mut push = |l: String| lines.push(format!("  {l}"));
+    for l in preamble.lines().filter(|l| !l.trim().is_empty()) {
+        push(l.trim_end().to_string());
+    }
     let marker = |s: &str| format!("textmsg(\"{MARKER_PREFIX}{s}\")");
     push(marker("open"));
-    for l in hook_lines(&hooks.open, hooks.open_width_m) {
+    for l in open {
         push(l);
     }
     push(marker("pre-grasp"));
@@ -224,7 +263,7 @@ pub fn script(plan: &MotionPlan, limits: &UrMotionLimits, hooks: &GripperHooks) 
         pose_literal(&plan.grasp)
     ));
     push(marker("close"));
-    for l in hook_lines(&hooks.close, plan.width_m) {
+    for l in close {
         push(l);
     }
     push(marker("lift"));
@@ -233,7 +272,7 @@ pub fn script(plan: &MotionPlan, limits: &UrMotionLimits, hooks: &GripperHooks) 
     lines.push("end".to_string());
     let mut s = lines.join("\n");
     s.push('\n');
-    s
+    Ok(s)
 }
 
 /// The halt program: abort the running program, decelerate the tool at `accel_m_s2`.
@@ -582,15 +621,13 @@ async fn read_loop(
 pub struct UrScriptArm {
     host: String,
     port: u16,
-    model: ArmModel,
-    workspace: WorkspaceBox,
-    offsets: WaypointOffsets,
-    ik: IkOptions,
+    planning: ArmPlanning,
     limits: UrMotionLimits,
     speed_cap_m_s: f64,
     accel_cap_m_s2: f64,
     halt_accel_m_s2: f64,
     hooks: GripperHooks,
+    preamble: String,
     connect_timeout: Duration,
     hello_timeout: Duration,
     start_timeout: Duration,
@@ -603,8 +640,8 @@ impl fmt::Debug for UrScriptArm {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_struct("UrScriptArm")
             .field("address", &self.address())
-            .field("model", &self.model.name)
-            .field("workspace", &self.workspace)
+            .field("model", &self.planning.model.name)
+            .field("workspace", &self.planning.workspace)
             .field("limits", &self.limits)
             .field("speed_cap_m_s", &self.speed_cap_m_s)
             .field("connected", &self.is_connected())
@@ -614,21 +651,18 @@ impl fmt::Debug for UrScriptArm {
 
 impl UrScriptArm {
     /// A UR controller at `host:port` (port 0 = [`DEFAULT_PORT`]), not connected yet; 0.05
-    /// m/s and 0.5 m/s^2, capped at 0.25 m/s and 1.2 m/s^2; placeholder gripper hooks.
+    /// m/s and 0.5 m/s^2, capped at 0.25 m/s and 1.2 m/s^2; no gripper command.
     pub fn new(host: &str, port: u16, model: ArmModel, workspace: WorkspaceBox) -> UrScriptArm {
-        let hooks = GripperHooks::placeholder(model.gripper.max_opening_m);
         UrScriptArm {
             host: host.to_string(),
             port: if port == 0 { DEFAULT_PORT } else { port },
-            model,
-            workspace,
-            offsets: WaypointOffsets::default(),
-            ik: IkOptions::default(),
+            planning: ArmPlanning::new(model).with_workspace(workspace),
             limits: UrMotionLimits::default(),
             speed_cap_m_s: 0.25,
             accel_cap_m_s2: 1.2,
             halt_accel_m_s2: 2.0,
-            hooks,
+            hooks: GripperHooks::none(),
+            preamble: String::new(),
             connect_timeout: Duration::from_secs(3),
             hello_timeout: Duration::from_millis(500),
             start_timeout: Duration::from_secs(5),
@@ -679,9 +713,48 @@ impl UrScriptArm {
         self
     }
 
-    pub fn with_waypoints(mut self, offsets: WaypointOffsets) -> Self {
-        self.offsets = offsets;
+    /// URScript lines at the top of every program.
+    pub fn with_preamble(mut self, preamble: &str) -> Self {
+        self.preamble = preamble.to_string();
         self
+    }
+
+    pub fn with_waypoints(mut self, offsets: WaypointOffsets) -> Self {
+        self.planning.offsets = offsets;
+        self
+    }
+
+    /// The planning limits (model, workspace, waypoints, IK) as a whole.
+    pub fn with_planning(mut self, planning: ArmPlanning) -> Self {
+        self.planning = planning;
+        self
+    }
+
+    /// A UR arm at `host:port` from `[arm.urscript]`: hooks, preamble, speed and caps
+    /// (refused above the caps).
+    pub fn from_settings(
+        host: &str,
+        port: u16,
+        planning: ArmPlanning,
+        s: &UrScriptSettings,
+    ) -> Result<Self, ArmError> {
+        let model = planning.model.clone();
+        let mut arm = UrScriptArm::new(host, port, model, planning.workspace)
+            .with_planning(planning)
+            .with_gripper_hooks(GripperHooks {
+                open: s.gripper_open.clone(),
+                close: s.gripper_close.clone(),
+            })
+            .with_preamble(&s.preamble);
+        arm.speed_cap_m_s = s.speed_cap_m_s;
+        arm.accel_cap_m_s2 = s.accel_cap_m_s2;
+        arm.limits = UrMotionLimits {
+            speed_m_s: s.speed_m_s,
+            accel_m_s2: s.accel_m_s2,
+        };
+        arm.check_limits(&arm.limits)
+            .map_err(|e| ArmError::Refused(format!("[arm.urscript]: {e}")))?;
+        Ok(arm)
     }
 
     /// How long `execute` waits for the controller to start the program (a marker or
@@ -702,11 +775,11 @@ impl UrScriptArm {
     }
 
     pub fn model(&self) -> &ArmModel {
-        &self.model
+        &self.planning.model
     }
 
     pub fn workspace(&self) -> &WorkspaceBox {
-        &self.workspace
+        &self.planning.workspace
     }
 
     pub fn limits(&self) -> UrMotionLimits {
@@ -717,37 +790,22 @@ impl UrScriptArm {
         self.speed_cap_m_s
     }
 
+    fn speed_with(&self, l: &UrMotionLimits) -> MotionSpeed {
+        MotionSpeed::UrTool {
+            speed_m_s: l.speed_m_s,
+            accel_m_s2: l.accel_m_s2,
+            speed_cap_m_s: self.speed_cap_m_s,
+            accel_cap_m_s2: self.accel_cap_m_s2,
+        }
+    }
+
     fn check_limits(&self, l: &UrMotionLimits) -> Result<(), ArmError> {
-        if !(l.speed_m_s.is_finite() && l.speed_m_s > 0.0) {
-            return Err(ArmError::Refused(format!(
-                "tool speed {} m/s must be positive",
-                l.speed_m_s
-            )));
-        }
-        if l.speed_m_s > self.speed_cap_m_s {
-            return Err(ArmError::Refused(format!(
-                "tool speed {} m/s above the cap {} m/s",
-                l.speed_m_s, self.speed_cap_m_s
-            )));
-        }
-        if !(l.accel_m_s2.is_finite() && l.accel_m_s2 > 0.0) {
-            return Err(ArmError::Refused(format!(
-                "tool acceleration {} m/s^2 must be positive",
-                l.accel_m_s2
-            )));
-        }
-        if l.accel_m_s2 > self.accel_cap_m_s2 {
-            return Err(ArmError::Refused(format!(
-                "tool acceleration {} m/s^2 above the cap {} m/s^2",
-                l.accel_m_s2, self.accel_cap_m_s2
-            )));
-        }
-        Ok(())
+        self.speed_with(l).check().map_err(ArmError::Refused)
     }
 
     /// This arm's grasp program for `plan` (see [`script`]).
-    pub fn script(&self, plan: &MotionPlan) -> String {
-        script(plan, &self.limits, &self.hooks)
+    pub fn script(&self, plan: &MotionPlan) -> Result<String, String> {
+        script(plan, &self.preamble)
     }
 
     pub fn is_connected(&self) -> bool {
@@ -898,17 +956,18 @@ impl UrScriptArm {
                 self.address()
             )));
         };
-        if let Err(e) = self.check_limits(&self.limits) {
+        if let Err(e) = ArmBackend::validate(self, &plan) {
             return fail(e);
-        }
-        if let Err(e) = validate_plan(&plan, &self.workspace, self.model.gripper.max_opening_m) {
-            return fail(ArmError::InvalidPlan(e));
         }
         if halt.is_cancelled() {
             let _ = events.send(ArmEvent::Halted);
             return Err(ArmError::Halted);
         }
-        let text = self.script(&plan);
+        let text = match self.script(&plan) {
+            Ok(t) => t,
+            Err(e) => return fail(ArmError::Refused(e)),
+        };
+        let speed = plan.delivery.speed;
         let mut rx = conn.incoming.subscribe();
         let steps: [(&str, &str, &Isometry3<f64>); 4] = [
             ("pre-grasp", "pre-grasp", &plan.pre_grasp),
@@ -925,10 +984,7 @@ impl UrScriptArm {
                 let detail = if *next == 2 {
                     format!("gripper to {:.1} mm", plan.width_m * 1e3)
                 } else {
-                    format!(
-                        "movel to ({:.3}, {:.3}, {:.3}) m at {} m/s, {} m/s^2",
-                        p.x, p.y, p.z, self.limits.speed_m_s, self.limits.accel_m_s2
-                    )
+                    format!("movel to ({:.3}, {:.3}, {:.3}) m, {speed}", p.x, p.y, p.z)
                 };
                 let _ = events.send(ArmEvent::Step {
                     index: *next,
@@ -1038,9 +1094,18 @@ impl ArmBackend for UrScriptArm {
             Some(_) => Ok(()),
         }
     }
-    fn model(&self) -> &ArmModel {
-        &self.model
+    fn planning(&self) -> &ArmPlanning {
+        &self.planning
     }
+
+    fn delivery(&self) -> Delivery {
+        Delivery {
+            speed: self.speed_with(&self.limits),
+            gripper: self.hooks.command(),
+            poses: PoseUnits::UrAxisAngle,
+        }
+    }
+
     fn name(&self) -> &str {
         "urscript"
     }
@@ -1058,28 +1123,6 @@ impl ArmBackend for UrScriptArm {
             };
             Ok(info.to_string())
         })
-    }
-
-    fn check(&self, t_base_grasp: &Isometry3<f64>, width_m: f64, assumed_frame: bool) -> Reach {
-        if assumed_frame {
-            return Reach::refused_assumed_frame();
-        }
-        if let Err(ArmError::Refused(e)) = self.check_limits(&self.limits) {
-            return Reach::refused(&e, false);
-        }
-        let plan = plan_grasp(
-            &self.model,
-            &self.workspace,
-            &self.offsets,
-            t_base_grasp,
-            width_m,
-            &self.ik,
-        );
-        let notes = vec![format!(
-            "movel at {} m/s, {} m/s^2 (cap {} m/s)",
-            self.limits.speed_m_s, self.limits.accel_m_s2, self.speed_cap_m_s
-        )];
-        Reach::of(plan, assumed_frame, notes)
     }
 
     fn execute<'a>(

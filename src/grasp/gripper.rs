@@ -56,6 +56,22 @@ impl GripperProfile {
             .expect("the built-in gripper profile parses")
     }
 
+    /// A profile of this crate: `models/grippers/<name>.toml`.
+    pub fn builtin(name: &str) -> anyhow::Result<GripperProfile> {
+        anyhow::ensure!(
+            !name.is_empty()
+                && name
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_'),
+            "gripper name {name:?}: only letters, digits, '-' and '_'"
+        );
+        Self::load(
+            &Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("models/grippers")
+                .join(format!("{name}.toml")),
+        )
+    }
+
     pub fn load(path: &Path) -> anyhow::Result<GripperProfile> {
         let text =
             std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;

@@ -11,11 +11,13 @@ use std::time::{Duration, Instant};
 use chrono::{DateTime, Local};
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use nalgebra::Isometry3;
+use serde::Serialize;
 use serde_json::{Value, json};
 use tui_textarea::TextArea;
 
 use super::keymap::Keymap;
 use super::theme::Theme;
+use crate::arm::{FrameSource, MotionPlan};
 use crate::scene::{PixelBox, Scene};
 use crate::vlm::verdict::{Verdict, VerdictKind};
 
@@ -38,12 +40,42 @@ pub struct ChatEntry {
     pub streaming: bool,
 }
 
-/// A loaded scene with what the panel draws.
+/// Which load of which scene something was computed on. Every scene change asks for a
+/// new `generation`, so two loads of the same scene, or loads that finish out of order,
+/// are told apart: a model turn, a plan, a card and a motion each carry the frame they
+/// belong to, and the confirm key sends only a card of the frame on screen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+pub struct FrameId {
+    /// Index in the scene list (0-based).
+    pub scene_index: usize,
+    /// The app's load counter when this load was asked for.
+    pub generation: u64,
+}
+
+impl std::fmt::Display for FrameId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "scene {} (load {})",
+            self.scene_index + 1,
+            self.generation
+        )
+    }
+}
+
+/// A loaded scene with what the panel draws, and the frame it is.
 #[derive(Debug, Clone)]
 pub struct LoadedScene {
-    pub index: usize,
+    pub frame: FrameId,
     pub scene: Arc<Scene>,
     pub color: Arc<image::RgbImage>,
+}
+
+impl PartialEq for LoadedScene {
+    /// The same load: the frame and the very same scene data.
+    fn eq(&self, other: &LoadedScene) -> bool {
+        self.frame == other.frame && Arc::ptr_eq(&self.scene, &other.scene)
+    }
 }
 
 /// What the grasp looks like on the image: the target box and the gripper's outline
@@ -56,12 +88,13 @@ pub struct Overlay {
     pub gripper_segments_px: Vec<[(f64, f64); 2]>,
 }
 
-/// A planned grasp waiting for the operator's confirmation.
+/// A planned grasp waiting for the operator's confirmation. The card on screen is drawn
+/// from this value and the confirm key sends `motion` of this value: nothing else.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ConfirmCard {
     pub id: u64,
-    /// The scene it was planned on; a scene change voids it.
-    pub scene_index: usize,
+    /// The frame (scene load) it was planned on; confirm refuses it on any other.
+    pub on: FrameId,
     pub scene_name: String,
     pub target: String,
     pub box_px: PixelBox,
@@ -69,14 +102,13 @@ pub struct ConfirmCard {
     pub t_base_grasp: Isometry3<f64>,
     pub width_m: f64,
     pub score: f64,
-    /// The base frame was derived from the support plane (no calibration).
-    pub assumed_frame: bool,
-    pub frame: String,
-    pub waypoints: String,
-    pub reachable: bool,
-    pub reach_text: String,
-    /// Fraction of the arm's top speed.
-    pub speed: f64,
+    /// Where the base frame came from.
+    pub frame: FrameSource,
+    /// What the arm will execute (waypoints, speed, gripper commands in the backend's
+    /// units), or why it cannot.
+    pub motion: Result<MotionPlan, String>,
+    /// Remarks of the reach check.
+    pub notes: Vec<String>,
     pub created: Instant,
     pub expires: Instant,
 }
@@ -85,24 +117,45 @@ impl ConfirmCard {
     pub fn expired(&self, now: Instant) -> bool {
         now >= self.expires
     }
+
+    pub fn reachable(&self) -> bool {
+        self.motion.is_ok()
+    }
 }
 
 /// What a planning task returns for a grasp verdict.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlannedGrasp {
+    /// The frame (scene load) the plan was computed on.
+    pub on: FrameId,
     pub t_base_grasp: Isometry3<f64>,
     pub width_m: f64,
     pub score: f64,
-    pub assumed_frame: bool,
-    /// Where the base frame came from, for the card.
-    pub frame: String,
-    /// The waypoints the arm will receive (base frame, metres), for the card.
-    pub waypoints: String,
-    pub reachable: bool,
-    pub reach_text: String,
+    /// Where the base frame came from.
+    pub frame: FrameSource,
+    /// The arm's plan (see [`ConfirmCard::motion`]), or why there is none.
+    pub motion: Result<MotionPlan, String>,
+    pub notes: Vec<String>,
     pub overlay: Overlay,
     /// The `plan` contract JSON, for the transcript.
     pub plan_json: Value,
+}
+
+/// The motion a card sends, for the transcript: the poses in the backend's units, the
+/// speed and the gripper commands.
+pub fn motion_json(m: &MotionPlan) -> Value {
+    let d = &m.delivery;
+    json!({
+        "waypoints": m.waypoints().iter().map(|(w, t, _)| {
+            let p = t.translation.vector;
+            json!({ "name": w.to_string(), "base_m": [p.x, p.y, p.z], "sent": d.poses.show(t) })
+        }).collect::<Vec<_>>(),
+        "speed": d.speed,
+        "speed_text": d.speed.to_string(),
+        "gripper": d.gripper.describe(m.open_width_m, m.width_m),
+        "width_m": m.width_m,
+        "flipped": m.flipped,
+    })
 }
 
 /// Something that happened.
@@ -112,7 +165,8 @@ pub enum Event {
     Paste(String),
     /// Time passes (spinner, card expiry).
     Tick(Instant),
-    SceneLoaded(Result<LoadedScene, (usize, String)>),
+    /// A scene load finished (or failed) for the frame it was asked for.
+    SceneLoaded(Result<LoadedScene, (FrameId, String)>),
     /// A piece of streamed model text for request `req`.
     VlmDelta {
         req: u64,
@@ -134,8 +188,8 @@ pub enum Event {
     /// A real arm's session opened (with who answered), failed to open, or was lost
     /// (the runtime polls the backend's connection state).
     ArmConnected(Result<String, String>),
-    /// The runtime's model conversation for the current scene (the app ignores it).
-    ConversationReady(Box<crate::vlm::conversation::Conversation>),
+    /// The runtime's model conversation for a frame (the app ignores it).
+    ConversationReady(FrameId, Box<crate::vlm::conversation::Conversation>),
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -154,19 +208,24 @@ pub enum ArmReport {
 /// What the runtime must do.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Effect {
-    LoadScene(usize),
-    /// Ask the model (or the offline grounder) about `instruction` on the current scene.
+    /// Load a scene for this frame; the result comes back as [`Event::SceneLoaded`].
+    LoadScene(FrameId),
+    /// The frame now on screen: the runtime logs it and starts a fresh conversation.
+    SceneShown(LoadedScene),
+    /// Ask the model (or the offline grounder) about `instruction` on the scene `on`.
     Ask {
         req: u64,
         instruction: String,
+        on: LoadedScene,
     },
     Cancel {
         req: u64,
     },
-    /// Plan a grasp for a grasp verdict's box.
+    /// Plan a grasp for a grasp verdict's box on the scene `on`.
     Plan {
         req: u64,
         bbox: PixelBox,
+        on: LoadedScene,
     },
     /// Send the confirmed plan to the arm. Only [`App::confirm`] emits this.
     Execute(Box<ConfirmCard>),
@@ -186,6 +245,7 @@ pub enum Phase {
     Asking {
         req: u64,
         since: Instant,
+        on: FrameId,
     },
     /// A grasp verdict's plan is being computed: for `target` in `bbox`.
     Planning {
@@ -193,6 +253,7 @@ pub enum Phase {
         since: Instant,
         target: String,
         bbox: PixelBox,
+        on: FrameId,
     },
     Moving {
         since: Instant,
@@ -214,7 +275,11 @@ pub struct StatusInfo {
 
 pub struct App {
     pub scenes: Vec<PathBuf>,
+    /// The scene the operator chose (shown once loaded).
     pub index: usize,
+    /// The frame asked for last: only its load is shown.
+    pub wanted: FrameId,
+    /// The frame on screen; `None` while the chosen scene loads.
     pub scene: Option<LoadedScene>,
     pub scene_error: Option<String>,
     pub chat: Vec<ChatEntry>,
@@ -234,7 +299,6 @@ pub struct App {
     pub theme: Theme,
     pub status: StatusInfo,
     pub card_ttl: Duration,
-    pub speed: f64,
     /// The current time as the app last saw it (from events), for expiry and elapsed.
     pub now: Instant,
     pub spinner: usize,
@@ -257,6 +321,10 @@ impl App {
         App {
             scenes,
             index: 0,
+            wanted: FrameId {
+                scene_index: 0,
+                generation: 0,
+            },
             scene: None,
             scene_error: None,
             chat: Vec::new(),
@@ -275,7 +343,6 @@ impl App {
             theme,
             status,
             card_ttl: Duration::from_secs(30),
-            speed: 0.25,
             now,
             spinner: 0,
             themes: Vec::new(),
@@ -291,7 +358,24 @@ impl App {
             );
             return Vec::new();
         }
-        vec![Effect::LoadScene(0)]
+        vec![self.want_scene(0)]
+    }
+
+    /// Asks for a new load of scene `i` (a new generation) and takes what is on screen
+    /// off it: until that load arrives nothing is asked or planned.
+    fn want_scene(&mut self, i: usize) -> Effect {
+        self.index = i;
+        self.wanted = FrameId {
+            scene_index: i,
+            generation: self.wanted.generation + 1,
+        };
+        self.scene = None;
+        Effect::LoadScene(self.wanted)
+    }
+
+    /// The frame on screen, if a scene is shown.
+    pub fn frame_on_screen(&self) -> Option<FrameId> {
+        self.scene.as_ref().map(|s| s.frame)
     }
 
     pub fn input_text(&self) -> String {
@@ -348,7 +432,7 @@ impl App {
             Event::VlmDone { req, result } => self.vlm_done(req, result),
             Event::PlanDone { req, result } => self.plan_done(req, result),
             Event::Arm(r) => self.arm_report(r),
-            Event::ConversationReady(_) => Vec::new(),
+            Event::ConversationReady(..) => Vec::new(),
             Event::ArmConnected(r) => {
                 match r {
                     Ok(who) => {
@@ -536,10 +620,15 @@ impl App {
             );
             return Vec::new();
         }
-        if self.scene.is_none() {
-            self.say(Who::System, "No scene is loaded; nothing was sent.");
+        let Some(on) = self.scene.clone() else {
+            let why = if self.scene_error.is_some() {
+                "the scene could not be loaded"
+            } else {
+                "the scene is still loading"
+            };
+            self.say(Who::System, format!("Not sent: {why}."));
             return Vec::new();
-        }
+        };
         let mut fx = Vec::new();
         // A new instruction voids the card on screen.
         if let Some(c) = self.card.take() {
@@ -571,11 +660,16 @@ impl App {
         self.phase = Phase::Asking {
             req,
             since: self.now,
+            on: on.frame,
         };
-        fx.push(self.log("turn", json!({ "req": req, "instruction": text })));
+        fx.push(self.log(
+            "turn",
+            json!({ "req": req, "instruction": text, "frame": on.frame }),
+        ));
         fx.push(Effect::Ask {
             req,
             instruction: text,
+            on,
         });
         fx
     }
@@ -720,25 +814,34 @@ impl App {
             }
             self.phase = Phase::Idle;
         }
-        self.index = i;
         self.overlay = Overlay::default();
-        fx.push(Effect::LoadScene(i));
+        self.scene_error = None;
+        fx.push(self.want_scene(i));
         fx
     }
 
-    fn scene_loaded(&mut self, r: Result<LoadedScene, (usize, String)>) -> Vec<Effect> {
+    /// Only the load of the frame asked for last is shown; any other (a scene the
+    /// operator left, or an older load of this one finishing late) is dropped.
+    fn scene_loaded(&mut self, r: Result<LoadedScene, (FrameId, String)>) -> Vec<Effect> {
         match r {
-            Ok(s) if s.index == self.index => {
+            Ok(s) if s.frame == self.wanted => {
                 let name = s.scene.name().to_string();
-                self.scene = Some(s);
+                self.scene = Some(s.clone());
                 self.scene_error = None;
-                vec![self.log("scene", json!({ "index": self.index, "name": name }))]
+                let log = self.log(
+                    "scene",
+                    json!({ "index": self.index, "name": name, "frame": s.frame }),
+                );
+                vec![Effect::SceneShown(s), log]
             }
-            Ok(_) => Vec::new(), // a scene the operator already left
-            Err((i, e)) if i == self.index => {
+            Ok(_) => Vec::new(),
+            Err((f, e)) if f == self.wanted => {
                 self.scene = None;
                 self.scene_error = Some(e.clone());
-                self.say(Who::System, format!("Cannot load scene {}: {e}", i + 1));
+                self.say(
+                    Who::System,
+                    format!("Cannot load scene {}: {e}", f.scene_index + 1),
+                );
                 Vec::new()
             }
             Err(_) => Vec::new(),
@@ -746,8 +849,11 @@ impl App {
     }
 
     fn vlm_done(&mut self, req: u64, result: Result<(Verdict, String), String>) -> Vec<Effect> {
-        if !matches!(self.phase, Phase::Asking { req: r, .. } if r == req) {
+        let Phase::Asking { req: r, on, .. } = self.phase.clone() else {
             return Vec::new(); // cancelled or superseded
+        };
+        if r != req {
+            return Vec::new();
         }
         let mut fx = Vec::new();
         match result {
@@ -760,8 +866,9 @@ impl App {
                     e.badge = Some(v.kind);
                 }
                 fx.push(self.log("verdict", json!({ "req": req, "verdict": v, "raw": raw })));
-                match (v.kind, v.box_px) {
-                    (VerdictKind::Grasp, Some(b)) => {
+                let shown = self.scene.clone().filter(|s| s.frame == on);
+                match (v.kind, v.box_px, shown) {
+                    (VerdictKind::Grasp, Some(b), Some(shown)) => {
                         self.overlay = Overlay {
                             target_box: Some(b),
                             ..Overlay::default()
@@ -771,10 +878,22 @@ impl App {
                             since: self.now,
                             target: v.target.clone().unwrap_or_else(|| "target".into()),
                             bbox: b,
+                            on,
                         };
-                        fx.push(Effect::Plan { req, bbox: b });
+                        fx.push(Effect::Plan {
+                            req,
+                            bbox: b,
+                            on: shown,
+                        });
                     }
-                    (VerdictKind::Clarify, _) => {
+                    (VerdictKind::Grasp, Some(_), None) => {
+                        self.say(
+                            Who::System,
+                            format!("Not planned: the verdict was for {on}, which is no longer on screen."),
+                        );
+                        self.phase = Phase::Idle;
+                    }
+                    (VerdictKind::Clarify, _, _) => {
                         self.overlay = Overlay {
                             candidate_boxes: v.candidates.clone(),
                             ..Overlay::default()
@@ -812,6 +931,7 @@ impl App {
             req: r,
             target,
             bbox: box_px,
+            on,
             ..
         } = self.phase.clone()
         else {
@@ -823,52 +943,69 @@ impl App {
         self.phase = Phase::Idle;
         match result {
             Ok(p) => {
-                self.overlay = p.overlay.clone();
-                let Some(scene_name) = self.scene.as_ref().map(|s| s.scene.name().to_string())
-                else {
-                    return Vec::new();
+                // The plan names the frame it was computed on: it must be the one the
+                // request was made on and the one on screen now.
+                let shown = self
+                    .scene
+                    .as_ref()
+                    .filter(|s| s.frame == p.on && p.on == on);
+                let Some(scene_name) = shown.map(|s| s.scene.name().to_string()) else {
+                    self.say(
+                        Who::System,
+                        format!(
+                            "Plan dropped: it was computed on {}, the screen shows {}; nothing can be sent.",
+                            p.on,
+                            self.frame_on_screen()
+                                .map_or_else(|| "no scene".to_string(), |f| f.to_string())
+                        ),
+                    );
+                    return vec![self.log(
+                        "plan_dropped",
+                        json!({ "req": req, "frame": p.on, "wanted": on }),
+                    )];
                 };
+                self.overlay = p.overlay.clone();
                 let id = self.id();
                 let card = ConfirmCard {
                     id,
-                    scene_index: self.index,
+                    on: p.on,
                     scene_name,
                     target,
                     box_px,
                     t_base_grasp: p.t_base_grasp,
                     width_m: p.width_m,
                     score: p.score,
-                    assumed_frame: p.assumed_frame,
-                    frame: p.frame.clone(),
-                    waypoints: p.waypoints.clone(),
-                    reachable: p.reachable,
-                    reach_text: p.reach_text.clone(),
-                    speed: self.speed,
+                    frame: p.frame,
+                    motion: p.motion.clone(),
+                    notes: p.notes.clone(),
                     created: self.now,
                     expires: self.now + self.card_ttl,
                 };
                 let t = p.t_base_grasp.translation.vector;
+                let motion = match &p.motion {
+                    Ok(m) => motion_json(m),
+                    Err(e) => json!({ "unreachable": e }),
+                };
                 let log = self.log(
                     "plan",
                     json!({
-                        "req": req, "card": id, "plan": p.plan_json,
+                        "req": req, "card": id, "frame": p.on, "plan": p.plan_json,
                         "pose_base_m": [t.x, t.y, t.z], "width_m": p.width_m,
-                        "assumed_frame": p.assumed_frame, "reachable": p.reachable,
-                        "reach": p.reach_text,
+                        "base_frame": p.frame, "motion": motion, "notes": p.notes,
                     }),
                 );
-                if p.reachable {
+                if let Err(reason) = &p.motion {
+                    self.say(
+                        Who::System,
+                        format!("Grasp planned but not reachable: {reason}"),
+                    );
+                } else {
                     self.say(
                         Who::System,
                         format!(
                             "Grasp planned (score {:.2}). Press {} to send it to the arm, Esc to drop it.",
                             p.score, self.keymap.confirm
                         ),
-                    );
-                } else {
-                    self.say(
-                        Who::System,
-                        format!("Grasp planned but not reachable: {}", p.reach_text),
                     );
                 }
                 self.card = Some(card);
@@ -890,9 +1027,9 @@ impl App {
         };
         let refuse = if card.expired(self.now) {
             Some("the confirm card has expired")
-        } else if card.scene_index != self.index {
-            Some("the card belongs to another scene")
-        } else if !card.reachable {
+        } else if self.frame_on_screen() != Some(card.on) {
+            Some("the card was planned on another frame than the one on screen")
+        } else if !card.reachable() {
             Some("the grasp is not reachable")
         } else if !self.status.arm_connected {
             Some("the arm is not connected")
@@ -909,10 +1046,15 @@ impl App {
         self.card = None;
         self.phase = Phase::Moving { since: self.now };
         let t = card.t_base_grasp.translation.vector;
+        let speed = card
+            .motion
+            .as_ref()
+            .map(|m| m.delivery.speed.to_string())
+            .unwrap_or_default();
         self.say(
             Who::Arm,
             format!(
-                "Confirmed with {}: sending the grasp on {} to the {} arm (base frame ({:.3}, {:.3}, {:.3}) m, width {:.1} mm{}).",
+                "Confirmed with {}: sending the grasp on {} to the {} arm (base frame ({:.3}, {:.3}, {:.3}) m, width {:.1} mm, {speed}{}).",
                 self.keymap.confirm,
                 card.scene_name,
                 self.status.arm,
@@ -920,13 +1062,15 @@ impl App {
                 t.y,
                 t.z,
                 card.width_m * 1e3,
-                if card.assumed_frame { ", assumed frame" } else { "" }
+                if card.frame.is_assumed() { ", assumed frame" } else { "" }
             ),
         );
         let log = self.log(
             "confirm",
-            json!({ "card": card.id, "pose_base_m": [t.x, t.y, t.z], "width_m": card.width_m,
-                    "assumed_frame": card.assumed_frame, "arm": self.status.arm }),
+            json!({ "card": card.id, "frame": card.on, "pose_base_m": [t.x, t.y, t.z],
+                    "width_m": card.width_m, "base_frame": card.frame,
+                    "motion": card.motion.as_ref().map(motion_json).unwrap_or_default(),
+                    "arm": self.status.arm }),
         );
         vec![log, Effect::Execute(Box::new(card))]
     }

@@ -43,6 +43,16 @@ impl KeyBinding {
             "tab" => KeyCode::Tab,
             "space" => KeyCode::Char(' '),
             "backspace" => KeyCode::Backspace,
+            "left" => KeyCode::Left,
+            "right" => KeyCode::Right,
+            "up" => KeyCode::Up,
+            "down" => KeyCode::Down,
+            "pageup" | "pgup" => KeyCode::PageUp,
+            "pagedown" | "pgdn" => KeyCode::PageDown,
+            "home" => KeyCode::Home,
+            "end" => KeyCode::End,
+            "delete" | "del" => KeyCode::Delete,
+            "insert" | "ins" => KeyCode::Insert,
             k if k.len() > 1 && k.starts_with('f') && k[1..].parse::<u8>().is_ok() => {
                 KeyCode::F(k[1..].parse().unwrap())
             }
@@ -50,6 +60,11 @@ impl KeyBinding {
             other => return Err(format!("unknown key '{other}' in '{s}'")),
         };
         Ok(KeyBinding { code, mods })
+    }
+
+    /// The same key as `other` (letters in either case, Shift ignored as in [`Self::matches`]).
+    pub fn same_key(&self, other: &KeyBinding) -> bool {
+        self.matches(&KeyEvent::new(other.code, other.mods))
     }
 
     pub fn matches(&self, k: &KeyEvent) -> bool {
@@ -109,7 +124,104 @@ impl fmt::Display for KeyBinding {
     }
 }
 
-/// The configurable bindings; the rest are fixed and listed in [`Keymap::help`].
+const NONE: KeyModifiers = KeyModifiers::NONE;
+const CTRL: KeyModifiers = KeyModifiers::CONTROL;
+const ALT: KeyModifiers = KeyModifiers::ALT;
+
+/// The keys the terminal binds itself, with the help overlay's label (empty: not listed)
+/// and what they do: the help is generated from this table and neither motion key may
+/// be one of them.
+/// Ctrl+M, Ctrl+I and Ctrl+H are listed with Enter, Tab and Backspace: most terminals
+/// send the same byte for them.
+pub const FIXED_KEYS: &[(&[KeyBinding], &str, &str)] = &[
+    (
+        &[
+            KeyBinding::new(KeyCode::Enter, NONE),
+            KeyBinding::new(KeyCode::Char('m'), CTRL),
+        ],
+        "Enter",
+        "send the instruction",
+    ),
+    (
+        &[
+            KeyBinding::new(KeyCode::Enter, ALT),
+            KeyBinding::new(KeyCode::Char('j'), CTRL),
+        ],
+        "Alt+Enter, Ctrl+J",
+        "new line in the input",
+    ),
+    (
+        &[
+            KeyBinding::new(KeyCode::Up, NONE),
+            KeyBinding::new(KeyCode::Down, NONE),
+        ],
+        "Up / Down",
+        "input history",
+    ),
+    (
+        &[
+            KeyBinding::new(KeyCode::Left, NONE),
+            KeyBinding::new(KeyCode::Right, NONE),
+        ],
+        "Left / Right",
+        "previous / next scene (input empty)",
+    ),
+    (
+        &[
+            KeyBinding::new(KeyCode::Left, ALT),
+            KeyBinding::new(KeyCode::Right, ALT),
+        ],
+        "Alt+Left / Alt+Right",
+        "previous / next scene (always)",
+    ),
+    (
+        &[
+            KeyBinding::new(KeyCode::PageUp, NONE),
+            KeyBinding::new(KeyCode::PageDown, NONE),
+        ],
+        "PgUp / PgDn",
+        "scroll the transcript",
+    ),
+    (
+        &[KeyBinding::new(KeyCode::Esc, NONE)],
+        "Esc",
+        "cancel the request in flight, or void the confirm card",
+    ),
+    (
+        &[
+            KeyBinding::new(KeyCode::Char('?'), NONE),
+            KeyBinding::new(KeyCode::F(1), NONE),
+        ],
+        "? or F1",
+        "this help (input empty)",
+    ),
+    (
+        &[KeyBinding::new(KeyCode::Char('c'), CTRL)],
+        "Ctrl+C twice",
+        "quit",
+    ),
+    (
+        &[
+            KeyBinding::new(KeyCode::Tab, NONE),
+            KeyBinding::new(KeyCode::Char('i'), CTRL),
+            KeyBinding::new(KeyCode::Backspace, NONE),
+            KeyBinding::new(KeyCode::Char('h'), CTRL),
+        ],
+        "",
+        "editing the input",
+    ),
+];
+
+/// What the terminal already binds `k` to, if anything ([`FIXED_KEYS`]).
+pub fn fixed_binding(k: &KeyBinding) -> Option<&'static str> {
+    FIXED_KEYS
+        .iter()
+        .find(|(keys, _, _)| keys.iter().any(|b| b.same_key(k)))
+        .map(|(_, _, what)| *what)
+}
+
+/// The configurable bindings; the rest are fixed ([`FIXED_KEYS`]) and listed in
+/// [`Keymap::help`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Keymap {
     /// Sends the plan on the confirm card to the arm.
@@ -128,14 +240,22 @@ impl Default for Keymap {
 }
 
 impl Keymap {
-    /// Builds the keymap from config strings, refusing unsafe motion keys.
+    /// Builds the keymap from config strings, refusing unsafe motion keys and keys the
+    /// terminal already binds (Ctrl+J is "new line", Ctrl+C quits, F1 is help...).
     pub fn from_config(confirm: &str, halt: &str) -> Result<Keymap, String> {
         let confirm = KeyBinding::parse(confirm)?;
         confirm
             .check_safe_for_motion()
             .map_err(|e| format!("confirm key: {e}"))?;
         let halt = KeyBinding::parse(halt)?;
-        if halt == confirm {
+        for (which, k) in [("confirm", &confirm), ("halt", &halt)] {
+            if let Some(what) = fixed_binding(k) {
+                return Err(format!(
+                    "{which} key: {k} is already bound to \"{what}\"; choose another chord"
+                ));
+            }
+        }
+        if halt.same_key(&confirm) {
             return Err("the halt key must differ from the confirm key".into());
         }
         Ok(Keymap { confirm, halt })
@@ -143,31 +263,28 @@ impl Keymap {
 
     /// (keys, what they do), in the order the help overlay shows them.
     pub fn help(&self) -> Vec<(String, String)> {
-        let mut v: Vec<(String, String)> = vec![
-            ("Enter".into(), "send the instruction".into()),
-            ("Alt+Enter, Ctrl+J".into(), "new line in the input".into()),
-            ("Up / Down".into(), "input history".into()),
-            (
-                "Left / Right".into(),
-                "previous / next scene (input empty)".into(),
-            ),
-            (
-                "Alt+Left / Alt+Right".into(),
-                "previous / next scene (always)".into(),
-            ),
-            ("PgUp / PgDn".into(), "scroll the transcript".into()),
-            (
-                "Esc".into(),
-                "cancel the request in flight, or void the confirm card".into(),
-            ),
+        // An empty label: reserved (same byte as Enter, Tab, Backspace), not listed.
+        let mut v: Vec<(String, String)> = FIXED_KEYS
+            .iter()
+            .filter(|(_, label, _)| !label.is_empty())
+            .map(|(_, label, what)| (label.to_string(), what.to_string()))
+            .collect();
+        // The motion keys after Esc, where an operator looks for them.
+        let at = FIXED_KEYS
+            .iter()
+            .position(|(_, l, _)| *l == "Esc")
+            .map_or(0, |i| i + 1);
+        v.insert(
+            at,
             (
                 self.confirm.to_string(),
                 "CONFIRM: send the plan on the card to the arm".into(),
             ),
+        );
+        v.insert(
+            at + 1,
             (self.halt.to_string(), "HALT the motion in progress".into()),
-            ("? or F1".into(), "this help (input empty)".into()),
-            ("Ctrl+C twice".into(), "quit".into()),
-        ];
+        );
         for (c, what) in SLASH_COMMANDS {
             v.push((c.to_string(), what.to_string()));
         }
@@ -196,6 +313,30 @@ mod tests {
         for bad in ["enter", "y", "shift+y", "space", "ctrl+enter", "tab"] {
             assert!(Keymap::from_config(bad, "ctrl+x").is_err(), "{bad}");
         }
+        // Keys the terminal already binds, as confirm or as halt.
+        for bound in [
+            "ctrl+j",
+            "ctrl+J",
+            "alt+enter",
+            "ctrl+c",
+            "f1",
+            "ctrl+m",
+            "ctrl+i",
+            "ctrl+h",
+            "alt+left",
+        ] {
+            let e = Keymap::from_config(bound, "ctrl+x").unwrap_err();
+            assert!(
+                e.contains("already bound") || e.contains("Enter sends"),
+                "{bound}: {e}"
+            );
+            let e = Keymap::from_config("ctrl+y", bound).unwrap_err();
+            assert!(
+                e.contains("already bound") || e.contains("halt"),
+                "{bound}: {e}"
+            );
+        }
+        assert!(Keymap::from_config("ctrl+y", "ctrl+Y").is_err());
         assert!(Keymap::from_config("ctrl+x", "ctrl+x").is_err());
         let k = KeyBinding::parse("Ctrl+Y").unwrap();
         assert_eq!(k.to_string(), "Ctrl+Y");

@@ -17,11 +17,13 @@ use serde_json::Value;
 use tokio::sync::mpsc::{UnboundedReceiver, UnboundedSender, unbounded_channel};
 use tokio_util::sync::CancellationToken;
 
-use super::app::{App, ArmReport, Effect, Event, LoadedScene, Overlay, PlannedGrasp, StatusInfo};
+use super::app::{
+    App, ArmReport, Effect, Event, FrameId, LoadedScene, Overlay, PlannedGrasp, StatusInfo,
+};
 use super::keymap::Keymap;
 use super::theme::{self, Theme};
 use crate::arm::frames::assumed_t_base_cam;
-use crate::arm::{ArmBackend, ArmEvent, ArmSettings};
+use crate::arm::{ArmBackend, ArmEvent, ArmSettings, FrameSource, MotionPlan};
 use crate::config::{AppConfig, state_dir};
 use crate::grasp::gripper::GripperProfile;
 use crate::scene::{PixelBox, Scene, scene_list};
@@ -52,12 +54,13 @@ struct Runtime {
     prompts: Arc<Prompts>,
     grounder: Arc<OfflineGrounder>,
     scenes: Vec<PathBuf>,
-    scene: Option<Arc<Scene>>,
-    /// The model conversation of the current scene (reset on a scene change).
-    conversation: Option<Conversation>,
-    /// The offline grounder's previous verdict on this scene (for follow-ups).
-    offline_previous: Option<Verdict>,
-    pending: HashMap<u64, (CancellationToken, String)>,
+    /// The model conversation of a frame (used only for turns on that frame; reset when
+    /// a new frame is shown).
+    conversation: Option<(FrameId, Conversation)>,
+    /// The offline grounder's previous verdict on a frame (for follow-ups).
+    offline_previous: Option<(FrameId, Verdict)>,
+    /// Requests in flight: their cancel token, instruction and frame.
+    pending: HashMap<u64, (CancellationToken, String, FrameId)>,
     arm: Arc<dyn ArmBackend>,
     arm_settings: ArmSettings,
     /// The gripper the planner plans for: the arm's (so plans fit its opening).
@@ -96,7 +99,9 @@ impl Session {
             .filter_map(|n| Theme::load(&themes_dir, n).ok())
             .collect();
         let arm = crate::arm::connect::open(&opts.config.arm)?;
-        let gripper = planner_gripper(&opts.config.arm)?;
+        // The planner plans for the gripper the arm carries (the body its workspace check
+        // uses), so plans fit its opening.
+        let gripper = arm.model().gripper.body.clone();
         let settings = opts.config.vlm.clone();
         let status = StatusInfo {
             vlm: vlm_label(&settings),
@@ -111,7 +116,6 @@ impl Session {
         let mut app = App::new(scenes.clone(), keymap, theme, status, Instant::now());
         app.themes = themes;
         app.card_ttl = Duration::from_secs_f64(tui.card_expiry_s.max(1.0));
-        app.speed = opts.config.arm.speed_fraction;
         let (tx, rx) = unbounded_channel();
         let log = if opts.transcript {
             start_transcript()
@@ -145,7 +149,6 @@ impl Session {
             grounder: Arc::new(OfflineGrounder::new(prompts.self_description.clone())),
             prompts,
             scenes,
-            scene: None,
             conversation: None,
             offline_previous: None,
             pending: HashMap::new(),
@@ -299,30 +302,6 @@ fn arm_model_name(s: &ArmSettings) -> String {
         .unwrap_or_else(|| s.model.clone())
 }
 
-/// The gripper profile for the arm: `models/grippers/<arm>.toml` when the repository
-/// has one (the COBOTTA's 30 mm gripper), else the default 80 mm parallel jaw.
-fn planner_gripper(s: &ArmSettings) -> anyhow::Result<GripperProfile> {
-    let url: crate::arm::connect::ArmUrl =
-        s.url.parse().map_err(|e| anyhow::anyhow!("arm url: {e}"))?;
-    let model = crate::arm::connect::model_for(&url, s)?;
-    let name = model
-        .path
-        .as_ref()
-        .and_then(|p| p.file_stem())
-        .and_then(|n| n.to_str())
-        .map(str::to_string)
-        .unwrap_or_else(|| model.name.clone());
-    let name = name.as_str();
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("models/grippers")
-        .join(format!("{name}.toml"));
-    if p.is_file() {
-        GripperProfile::load(&p)
-    } else {
-        Ok(GripperProfile::default_parallel())
-    }
-}
-
 /// The JSONL transcript: a writer thread, so the loop never waits on the disk.
 fn start_transcript() -> Option<(PathBuf, std::sync::mpsc::Sender<Value>)> {
     let dir = state_dir().join("transcripts");
@@ -347,28 +326,22 @@ impl Runtime {
     /// Keeps the runtime's side of an event: the scene for tasks, the conversation.
     fn intercept(&mut self, ev: &Event) {
         match ev {
-            Event::SceneLoaded(Ok(s)) => {
-                self.viz.scene(s.index, s.scene.clone(), s.color.clone());
-                self.scene = Some(s.scene.clone());
-                self.conversation = None;
-                self.offline_previous = None;
-            }
-            Event::ConversationReady(c)
-                if self.scene.as_ref().is_some_and(|s| s.name() == c.scene) =>
-            {
-                self.conversation = Some((**c).clone());
+            Event::ConversationReady(frame, c) => {
+                self.conversation = Some((*frame, (**c).clone()));
             }
             Event::VlmDone { req, result } => {
-                if let Some((_, instruction)) = self.pending.remove(req)
+                if let Some((_, instruction, frame)) = self.pending.remove(req)
                     && let Ok((verdict, raw)) = result
                 {
                     if let Some(turn) = self.turn_of_req.get(req) {
                         self.viz.verdict(*turn, verdict);
                     }
-                    if let Some(c) = &mut self.conversation {
+                    if let Some((f, c)) = &mut self.conversation
+                        && *f == frame
+                    {
                         c.record(instruction, raw.clone(), verdict.clone());
                     }
-                    self.offline_previous = Some(verdict.clone());
+                    self.offline_previous = Some((frame, verdict.clone()));
                 }
             }
             Event::Arm(ArmReport::Done | ArmReport::Halted | ArmReport::Failed(_)) => {
@@ -381,21 +354,48 @@ impl Runtime {
     fn perform(&mut self, app: &mut App, fx: Vec<Effect>) {
         for e in fx {
             match e {
-                Effect::LoadScene(i) => self.load_scene(i),
-                Effect::Ask { req, instruction } => {
+                Effect::LoadScene(frame) => self.load_scene(frame),
+                Effect::SceneShown(s) => {
+                    self.viz
+                        .scene(s.frame.scene_index, s.scene.clone(), s.color.clone());
+                    self.conversation = None;
+                    self.offline_previous = None;
+                }
+                Effect::Ask {
+                    req,
+                    instruction,
+                    on,
+                } => {
                     self.turns += 1;
                     self.turn_of_req.insert(req, self.turns);
                     self.viz.turn(self.turns, &instruction);
-                    self.ask(req, instruction)
+                    self.ask(req, instruction, on)
                 }
                 Effect::Cancel { req } => {
-                    if let Some((tok, _)) = self.pending.remove(&req) {
+                    if let Some((tok, ..)) = self.pending.remove(&req) {
                         tok.cancel();
                     }
                 }
-                Effect::Plan { req, bbox } => self.plan(req, bbox),
+                Effect::Plan { req, bbox, on } => self.plan(req, bbox, on),
                 Effect::Execute(card) => {
-                    self.execute(card.t_base_grasp, card.width_m, card.assumed_frame)
+                    // Defence in depth: the card's frame is the one on screen, and what
+                    // is sent is the card's own plan.
+                    let on_screen = app.frame_on_screen();
+                    match &card.motion {
+                        Ok(plan) if on_screen == Some(card.on) => self.execute(plan.clone()),
+                        Ok(_) => {
+                            let _ = self.tx.send(Event::Arm(ArmReport::Failed(format!(
+                                "not sent: the card is for {}, the screen shows {}",
+                                card.on,
+                                on_screen.map_or_else(|| "no scene".into(), |f| f.to_string())
+                            ))));
+                        }
+                        Err(e) => {
+                            let _ = self
+                                .tx
+                                .send(Event::Arm(ArmReport::Failed(format!("not sent: {e}"))));
+                        }
+                    }
                 }
                 Effect::Halt => {
                     if let Some(h) = &self.halt {
@@ -447,8 +447,8 @@ impl Runtime {
         }
     }
 
-    fn load_scene(&mut self, index: usize) {
-        let Some(path) = self.scenes.get(index).cloned() else {
+    fn load_scene(&mut self, frame: FrameId) {
+        let Some(path) = self.scenes.get(frame.scene_index).cloned() else {
             return;
         };
         let tx = self.tx.clone();
@@ -456,25 +456,29 @@ impl Runtime {
             let r = Scene::load(&path).map_err(|e| e.to_string()).and_then(|s| {
                 let color = s.load_color().map_err(|e| e.to_string())?;
                 Ok(LoadedScene {
-                    index,
+                    frame,
                     scene: Arc::new(s),
                     color: Arc::new(color),
                 })
             });
-            let _ = tx.send(Event::SceneLoaded(r.map_err(|e| (index, e))));
+            let _ = tx.send(Event::SceneLoaded(r.map_err(|e| (frame, e))));
         });
     }
 
-    fn ask(&mut self, req: u64, instruction: String) {
-        let Some(scene) = self.scene.clone() else {
-            return;
-        };
+    /// One model turn on the scene the request was made on (never another).
+    fn ask(&mut self, req: u64, instruction: String, on: LoadedScene) {
+        let (frame, scene) = (on.frame, on.scene);
         let tok = CancellationToken::new();
-        self.pending.insert(req, (tok.clone(), instruction.clone()));
+        self.pending
+            .insert(req, (tok.clone(), instruction.clone(), frame));
         let tx = self.tx.clone();
         if self.settings.endpoint.is_none() {
             let g = self.grounder.clone();
-            let prev = self.offline_previous.clone();
+            let prev = self
+                .offline_previous
+                .clone()
+                .filter(|(f, _)| *f == frame)
+                .map(|(_, v)| v);
             tokio::task::spawn_blocking(move || {
                 let v = g.ground(&scene, &instruction, prev.as_ref());
                 let _ = tx.send(Event::VlmDone {
@@ -500,7 +504,8 @@ impl Runtime {
         let conversation = self
             .conversation
             .clone()
-            .filter(|c| c.scene == scene.name());
+            .filter(|(f, _)| *f == frame)
+            .map(|(_, c)| c);
         let prompts = self.prompts.clone();
         tokio::spawn(async move {
             let turn = model_turn(
@@ -517,7 +522,7 @@ impl Runtime {
             .await;
             let result = match turn {
                 Ok((verdict, text, conv)) => {
-                    let _ = tx.send(Event::ConversationReady(Box::new(conv)));
+                    let _ = tx.send(Event::ConversationReady(frame, Box::new(conv)));
                     Ok((verdict, text))
                 }
                 Err(e) => Err(e),
@@ -526,10 +531,9 @@ impl Runtime {
         });
     }
 
-    fn plan(&mut self, req: u64, bbox: PixelBox) {
-        let Some(scene) = self.scene.clone() else {
-            return;
-        };
+    /// Plans on the scene the verdict was made on; the result names that frame.
+    fn plan(&mut self, req: u64, bbox: PixelBox, on: LoadedScene) {
+        let (frame, scene) = (on.frame, on.scene);
         let tx = self.tx.clone();
         let arm = self.arm.clone();
         let settings = self.arm_settings.clone();
@@ -537,7 +541,7 @@ impl Runtime {
         let viz = self.viz.clone();
         let turn = self.turn_of_req.get(&req).copied().unwrap_or(self.turns);
         tokio::task::spawn_blocking(move || {
-            let r = plan_for_card(&scene, bbox, &*arm, &gripper, &settings).map(|(p, d)| {
+            let r = plan_for_card(&scene, frame, bbox, &*arm, &gripper, &settings).map(|(p, d)| {
                 viz.plan(turn, d);
                 p
             });
@@ -545,7 +549,9 @@ impl Runtime {
         });
     }
 
-    fn execute(&mut self, t_base_grasp: Isometry3<f64>, width_m: f64, assumed: bool) {
+    /// Sends the card's plan as it is: the backend re-checks it
+    /// ([`ArmBackend::validate`]) and refuses rather than re-plan.
+    fn execute(&mut self, plan: MotionPlan) {
         let tx = self.tx.clone();
         let arm = self.arm.clone();
         let halt = CancellationToken::new();
@@ -553,15 +559,6 @@ impl Runtime {
         // The card on screen belongs to the latest turn (a new instruction voids it).
         let (viz, turn) = (self.viz.clone(), self.turns);
         tokio::spawn(async move {
-            // Re-checked right before sending: the plan executed is the one shown.
-            let reach = arm.check(&t_base_grasp, width_m, assumed);
-            let plan = match reach.plan {
-                Ok(p) => p,
-                Err(e) => {
-                    let _ = tx.send(Event::Arm(ArmReport::Failed(e.to_string())));
-                    return;
-                }
-            };
             let (etx, mut erx) = unbounded_channel::<ArmEvent>();
             let fwd = tx.clone();
             let drawn = arm.clone();
@@ -646,11 +643,13 @@ async fn model_turn(
     Ok((verdict, c.text, conv))
 }
 
-/// Plans the grasp for a card: the pose in the base frame (the scene's calibration, or
-/// a frame assumed from the support plane), the arm's reach, the overlay on the image
-/// and the viewer's drawing (candidates, chosen grasp, the arm at its waypoints).
+/// Plans the grasp for a card on the scene of frame `on`: the pose in the base frame
+/// (the scene's calibration, or a frame assumed from the support plane), the arm's
+/// [`MotionPlan`] (what the card shows and the confirm key sends), the overlay on the
+/// image and the viewer's drawing (candidates, chosen grasp, the arm at its waypoints).
 pub fn plan_for_card(
     scene: &Scene,
+    on: FrameId,
     bbox: PixelBox,
     arm: &dyn ArmBackend,
     gripper: &GripperProfile,
@@ -668,21 +667,20 @@ pub fn plan_for_card(
         .as_ref()
         .map(|c| c.t_base_cam())
         .transpose()?;
-    let (t_base_cam, assumed, frame) = match (scene.t_base_cam, calibration, outcome.plane) {
-        (Some(t), _, _) => (t, false, "camera_to_base of the scene"),
-        (None, Some(t), _) => (t, false, "hand-eye calibration (config)"),
+    let (t_base_cam, frame) = match (scene.t_base_cam, calibration, outcome.plane) {
+        (Some(t), _, _) => (t, FrameSource::Scene),
+        (None, Some(t), _) => (t, FrameSource::Calibration),
         (None, None, Some(plane)) => {
             let p = Point3::from(g.t_cam_grasp.translation.vector);
             (
                 assumed_t_base_cam(&plane, &p, &arm_settings.assumed_base),
-                true,
-                "ASSUMED from the table plane",
+                FrameSource::Assumed,
             )
         }
         (None, None, None) => return Err("no support plane to assume a base frame from".into()),
     };
     let t_base_grasp = t_base_cam * g.t_cam_grasp;
-    let reach = arm.check(&t_base_grasp, g.width_m, assumed);
+    let reach = arm.check(&t_base_grasp, g.width_m, frame);
     if let Ok(plan) = &reach.plan {
         let model = arm.model();
         drawing.arm = Some(ArmDrawing {
@@ -699,39 +697,23 @@ pub fn plan_for_card(
                 .iter()
                 .map(|t| Point3::from(t.translation.vector))
                 .collect(),
-            assumed_frame: assumed,
+            assumed_frame: frame.is_assumed(),
         });
-    }
-    let mut reach_text = match reach.reason() {
-        None => "reachable".to_string(),
-        Some(r) => r,
-    };
-    if !reach.notes.is_empty() {
-        reach_text = format!("{reach_text} ({})", reach.notes.join("; "));
     }
     let overlay = Overlay {
         target_box: Some(bbox),
         candidate_boxes: Vec::new(),
         gripper_segments_px: gripper_outline_px(scene, gripper, &g.t_cam_grasp, g.width_m),
     };
-    let waypoints = crate::arm::plan::waypoint_poses(&t_base_grasp, &arm_settings.waypoints)
-        .iter()
-        .map(|(w, t)| {
-            let p = t.translation.vector;
-            format!("{w} ({:.3}, {:.3}, {:.3})", p.x, p.y, p.z)
-        })
-        .collect::<Vec<_>>()
-        .join(", ");
     Ok((
         PlannedGrasp {
+            on,
             t_base_grasp,
             width_m: g.width_m,
             score: g.score,
-            assumed_frame: assumed,
-            frame: frame.to_string(),
-            waypoints,
-            reachable: reach.is_reachable(),
-            reach_text,
+            frame,
+            motion: reach.plan.map_err(|e| e.to_string()),
+            notes: reach.notes,
             overlay,
             plan_json: json,
         },

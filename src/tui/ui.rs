@@ -8,7 +8,7 @@ use ratatui::text::{Line, Span};
 use ratatui::widgets::{Block, Borders, Clear, Paragraph, Widget, Wrap};
 use unicode_width::UnicodeWidthStr;
 
-use super::app::{App, ConfirmCard, Overlay, Phase, Who};
+use super::app::{App, ConfirmCard, FrameId, Overlay, Phase, Who};
 use super::theme::Theme;
 use crate::scene::PixelBox;
 use crate::vlm::verdict::VerdictKind;
@@ -25,7 +25,7 @@ const SPINNER: [&str; 10] = ["⠋", "⠙", "⠹", "⠸", "⠼", "⠴", "⠦", "�
 #[derive(Default)]
 pub struct Graphics {
     pub picker: Option<ratatui_image::picker::Picker>,
-    protocol: Option<(usize, Overlay, ratatui_image::protocol::StatefulProtocol)>,
+    protocol: Option<(FrameId, Overlay, ratatui_image::protocol::StatefulProtocol)>,
 }
 
 impl Graphics {
@@ -329,22 +329,30 @@ fn render_scene_panel(app: &App, f: &mut Frame, area: Rect, gfx: &mut Graphics) 
         .title(Span::styled(" scene ", Style::default().fg(t.muted)));
     let inner = block.inner(area);
     f.render_widget(block, area);
-    let (img_area, card_area) = match &app.card {
-        Some(_) => {
+    // The card takes the rows its lines need (wrapped at the panel's width), so every
+    // waypoint stays visible; the image keeps at least 3 rows.
+    let card = app.card.as_ref().map(|c| card_lines(app, c)).map(|lines| {
+        let w = inner.width.saturating_sub(2).max(1) as usize;
+        let rows: usize = lines.iter().map(|l| l.width().max(1).div_ceil(w)).sum();
+        let h = (rows as u16 + 2).min(inner.height.saturating_sub(3));
+        (lines, h)
+    });
+    let (img_area, card_area) = match &card {
+        Some((_, h)) => {
             let parts = Layout::default()
                 .direction(Direction::Vertical)
-                .constraints([Constraint::Min(3), Constraint::Length(10)])
+                .constraints([Constraint::Min(3), Constraint::Length(*h)])
                 .split(inner);
             (parts[0], Some(parts[1]))
         }
         None => (inner, None),
     };
     if let (Some(s), Some(picker)) = (&app.scene, &gfx.picker) {
-        let stale = !matches!(&gfx.protocol, Some((i, o, _)) if *i == s.index && *o == app.overlay);
+        let stale = !matches!(&gfx.protocol, Some((i, o, _)) if *i == s.frame && *o == app.overlay);
         if stale {
             let img = with_overlay(&s.color, &app.overlay, t);
             let proto = picker.new_resize_protocol(image::DynamicImage::ImageRgb8(img));
-            gfx.protocol = Some((s.index, app.overlay.clone(), proto));
+            gfx.protocol = Some((s.frame, app.overlay.clone(), proto));
         }
         if let Some((_, _, proto)) = &mut gfx.protocol {
             f.render_stateful_widget(ratatui_image::StatefulImage::default(), img_area, proto);
@@ -359,81 +367,104 @@ fn render_scene_panel(app: &App, f: &mut Frame, area: Rect, gfx: &mut Graphics) 
         }
         .render(img_area, f.buffer_mut());
     }
-    if let (Some(card), Some(a)) = (&app.card, card_area) {
-        render_card(app, card, f, a);
+    if let (Some((lines, _)), Some(a)) = (card, card_area) {
+        render_card(app, lines, f, a);
     }
 }
 
-fn render_card(app: &App, c: &ConfirmCard, f: &mut Frame, area: Rect) {
+/// The confirm card's lines: every line about the motion is read from the card's own
+/// plan (`c.motion`), the value the confirm key sends.
+fn card_lines(app: &App, c: &ConfirmCard) -> Vec<Line<'static>> {
     let t = &app.theme;
     let p = c.t_base_grasp.translation.vector;
     let (r, pi, y) = c.t_base_grasp.rotation.euler_angles();
     let left = c.expires.saturating_duration_since(app.now).as_secs();
-    let reach = if c.reachable {
-        Span::styled(
-            format!("reach: {}", c.reach_text),
-            Style::default().fg(t.grasp),
-        )
+    let frame_color = if c.frame.is_assumed() {
+        t.warning
     } else {
-        Span::styled(
-            format!("NOT reachable: {}", c.reach_text),
-            Style::default().fg(t.error),
-        )
+        t.muted
     };
-    let frame_color = if c.assumed_frame { t.warning } else { t.muted };
-    let frame = Span::styled(
-        format!("frame: {}", c.frame),
-        Style::default().fg(frame_color),
-    );
-    let lines = vec![
+    let mut lines = vec![
         Line::from(vec![
-            Span::styled("target ", Style::default().fg(t.muted)),
             Span::styled(
                 c.target.clone(),
                 Style::default().add_modifier(Modifier::BOLD),
             ),
             Span::styled(
                 format!(
-                    "  box [{}, {}, {}, {}]",
-                    c.box_px.x1, c.box_px.y1, c.box_px.x2, c.box_px.y2
+                    " [{}, {}, {}, {}] on {}",
+                    c.box_px.x1, c.box_px.y1, c.box_px.x2, c.box_px.y2, c.scene_name
                 ),
                 Style::default().fg(t.muted),
             ),
         ]),
         Line::from(format!(
-            "pose (base) {:.3} {:.3} {:.3} m  rpy {:.0} {:.0} {:.0} deg",
+            "grasp ({:.3}, {:.3}, {:.3}) m rpy ({:.0}, {:.0}, {:.0}) deg, width {:.1} mm, score {:.2}",
             p.x,
             p.y,
             p.z,
             r.to_degrees(),
             pi.to_degrees(),
-            y.to_degrees()
-        )),
-        Line::from(format!(
-            "width {:.1} mm  score {:.2}  speed {:.0}%",
+            y.to_degrees(),
             c.width_m * 1e3,
             c.score,
-            c.speed * 100.0
         )),
-        Line::from(reach),
-        Line::from(frame),
         Line::from(Span::styled(
-            c.waypoints.clone(),
-            Style::default().fg(t.muted),
+            format!("frame: {}", c.frame),
+            Style::default().fg(frame_color),
         )),
-        Line::from(vec![
-            Span::styled(
-                format!(" {} ", app.keymap.confirm),
-                Style::default()
-                    .fg(Color::Black)
-                    .bg(t.grasp)
-                    .add_modifier(Modifier::BOLD),
-            ),
-            Span::raw(" send to arm  "),
-            Span::styled(" Esc ", Style::default().fg(Color::Black).bg(t.muted)),
-            Span::raw(format!(" drop   expires in {left} s")),
-        ]),
     ];
+    let notes = if c.notes.is_empty() {
+        String::new()
+    } else {
+        format!(" ({})", c.notes.join("; "))
+    };
+    match &c.motion {
+        Ok(m) => {
+            let d = &m.delivery;
+            lines.push(Line::from(Span::styled(
+                format!("reach: reachable{notes}"),
+                Style::default().fg(t.grasp),
+            )));
+            lines.push(Line::from(format!("speed: {}", d.speed)));
+            let gripper_color = if d.gripper == crate::arm::GripperCommand::None {
+                t.warning
+            } else {
+                t.fg
+            };
+            lines.push(Line::from(Span::styled(
+                format!("gripper: {}", d.gripper.describe(m.open_width_m, m.width_m)),
+                Style::default().fg(gripper_color),
+            )));
+            for (w, pose, _) in m.waypoints() {
+                lines.push(Line::from(vec![
+                    Span::styled(format!("{w}: "), Style::default().fg(t.muted)),
+                    Span::raw(d.poses.show(pose)),
+                ]));
+            }
+        }
+        Err(e) => lines.push(Line::from(Span::styled(
+            format!("NOT reachable: {e}{notes}"),
+            Style::default().fg(t.error),
+        ))),
+    }
+    lines.push(Line::from(vec![
+        Span::styled(
+            format!(" {} ", app.keymap.confirm),
+            Style::default()
+                .fg(Color::Black)
+                .bg(t.grasp)
+                .add_modifier(Modifier::BOLD),
+        ),
+        Span::raw(" send to arm  "),
+        Span::styled(" Esc ", Style::default().fg(Color::Black).bg(t.muted)),
+        Span::raw(format!(" drop   expires in {left} s")),
+    ]));
+    lines
+}
+
+fn render_card(app: &App, lines: Vec<Line<'static>>, f: &mut Frame, area: Rect) {
+    let t = &app.theme;
     let block = Block::default()
         .borders(Borders::ALL)
         .border_style(Style::default().fg(t.grasp))

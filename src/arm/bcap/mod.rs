@@ -46,8 +46,9 @@ use nalgebra::Isometry3;
 use tokio::sync::mpsc::UnboundedSender;
 use tokio_util::sync::CancellationToken;
 
-use super::ik::IkOptions;
-use super::plan::{MotionPlan, Reach, WaypointOffsets, plan_grasp};
+use super::plan::{
+    ArmPlanning, Delivery, GripperCommand, MotionPlan, MotionSpeed, PoseUnits, WaypointOffsets,
+};
 use super::{ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, BoxFuture, WorkspaceBox};
 pub use client::{BcapClient, BcapError, InFlight, SentCommand};
 pub use codec::{DecodeError, Packet, Variant, func};
@@ -114,10 +115,7 @@ struct Connection {
 #[derive(Debug)]
 pub struct BcapArm {
     settings: BcapSettings,
-    model: ArmModel,
-    workspace: WorkspaceBox,
-    offsets: WaypointOffsets,
-    ik: IkOptions,
+    planning: ArmPlanning,
     log_tx: Option<UnboundedSender<SentCommand>>,
     conn: Mutex<Option<Connection>>,
 }
@@ -153,25 +151,28 @@ impl BcapArm {
 
     /// Refuses a speed outside (0, max_speed_pct] or a cap above 100 %.
     pub fn new(settings: BcapSettings, model: ArmModel) -> anyhow::Result<BcapArm> {
-        check_speed(&settings).map_err(anyhow::Error::msg)?;
+        speed_of(&settings).check().map_err(anyhow::Error::msg)?;
         Ok(BcapArm {
-            workspace: model.workspace,
-            model,
+            planning: ArmPlanning::new(model),
             settings,
-            offsets: WaypointOffsets::default(),
-            ik: IkOptions::default(),
             log_tx: None,
             conn: Mutex::new(None),
         })
     }
 
     pub fn with_workspace(mut self, workspace: WorkspaceBox) -> BcapArm {
-        self.workspace = workspace;
+        self.planning.workspace = workspace;
         self
     }
 
     pub fn with_waypoints(mut self, offsets: WaypointOffsets) -> BcapArm {
-        self.offsets = offsets;
+        self.planning.offsets = offsets;
+        self
+    }
+
+    /// The planning limits (model, workspace, waypoints, IK) as a whole.
+    pub fn with_planning(mut self, planning: ArmPlanning) -> BcapArm {
+        self.planning = planning;
         self
     }
 
@@ -186,15 +187,19 @@ impl BcapArm {
     }
 
     pub fn model(&self) -> &ArmModel {
-        &self.model
+        &self.planning.model
     }
 
     pub fn workspace(&self) -> &WorkspaceBox {
-        &self.workspace
+        &self.planning.workspace
     }
 
     fn is_cobotta(&self) -> bool {
-        self.model.name.to_ascii_lowercase().contains("cobotta")
+        self.planning
+            .model
+            .name
+            .to_ascii_lowercase()
+            .contains("cobotta")
     }
 
     fn connection(&self) -> Option<Connection> {
@@ -328,24 +333,6 @@ impl BcapArm {
         Ok(())
     }
 
-    fn validate(&self, plan: &MotionPlan) -> Result<(), String> {
-        check_speed(&self.settings)?;
-        let max = self.model.gripper.max_opening_m;
-        if !(plan.width_m.is_finite() && plan.width_m >= 0.0 && plan.width_m <= max + 1e-9) {
-            return Err(format!("width {} m outside 0 ... {max} m", plan.width_m));
-        }
-        for (w, t, _) in plan.waypoints() {
-            let p = nalgebra::Point3::from(t.translation.vector);
-            if !self.workspace.contains(&p) {
-                return Err(format!(
-                    "{w} at ({:.3}, {:.3}, {:.3}) m outside the workspace box {}",
-                    p.x, p.y, p.z, self.workspace
-                ));
-            }
-        }
-        Ok(())
-    }
-
     async fn run(
         &self,
         plan: MotionPlan,
@@ -355,10 +342,26 @@ impl BcapArm {
         let Some(c) = self.connection() else {
             return Err(ArmError::Refused("not connected".into()));
         };
-        if let Err(e) = self.validate(&plan) {
-            let _ = events.send(ArmEvent::Failed(e.clone()));
-            return Err(ArmError::InvalidPlan(e));
+        if let Err(e) = ArmBackend::validate(self, &plan) {
+            let _ = events.send(ArmEvent::Failed(e.to_string()));
+            return Err(e);
         }
+        // The speed and hand speed sent are the plan's (the card's), checked above to be
+        // this backend's.
+        let (
+            MotionSpeed::ExtSpeedPercent {
+                percent: speed_pct, ..
+            },
+            GripperCommand::HandMoveA {
+                speed_pct: hand_speed_pct,
+            },
+        ) = (plan.delivery.speed, &plan.delivery.gripper)
+        else {
+            let e = ArmError::Refused("the plan was not made for a b-CAP arm".into());
+            let _ = events.send(ArmEvent::Failed(e.to_string()));
+            return Err(e);
+        };
+        let hand_speed_pct = *hand_speed_pct;
         let s = &self.settings;
         let robot = Variant::I4(c.robot);
         let exec = |command: &str, param: Variant| {
@@ -372,7 +375,7 @@ impl BcapArm {
                 "HandMoveA",
                 Variant::ArrayVariant(vec![
                     Variant::R8(width_m * 1e3),
-                    Variant::I4(s.hand_speed_pct),
+                    Variant::I4(hand_speed_pct),
                 ]),
             )
         };
@@ -429,7 +432,7 @@ impl BcapArm {
             .await?;
         r.send(
             "external speed",
-            exec("ExtSpeed", Variant::R4(s.speed_pct as f32)),
+            exec("ExtSpeed", Variant::R4(speed_pct as f32)),
             None,
             false,
         )
@@ -460,12 +463,12 @@ impl BcapArm {
                     v[3],
                     v[4],
                     v[5],
-                    s.speed_pct,
+                    speed_pct,
                     if s.dry_run { ", machine lock" } else { "" }
                 ),
             });
         };
-        let open_m = self.model.gripper.max_opening_m;
+        let open_m = plan.open_width_m;
         step(
             0,
             "pre-grasp",
@@ -505,17 +508,12 @@ impl BcapArm {
     }
 }
 
-fn check_speed(s: &BcapSettings) -> Result<(), String> {
-    if !(s.max_speed_pct.is_finite() && s.max_speed_pct > 0.0 && s.max_speed_pct <= 100.0) {
-        return Err(format!("speed cap {} % outside (0, 100]", s.max_speed_pct));
+/// The speed the settings send, with their cap.
+fn speed_of(s: &BcapSettings) -> MotionSpeed {
+    MotionSpeed::ExtSpeedPercent {
+        percent: s.speed_pct,
+        cap_percent: s.max_speed_pct,
     }
-    if !(s.speed_pct.is_finite() && s.speed_pct > 0.0 && s.speed_pct <= s.max_speed_pct) {
-        return Err(format!(
-            "speed {} % outside (0, {}] (the configured cap)",
-            s.speed_pct, s.max_speed_pct
-        ));
-    }
-    Ok(())
 }
 
 struct Runner<'r> {
@@ -612,9 +610,20 @@ impl ArmBackend for BcapArm {
             },
         }
     }
-    fn model(&self) -> &ArmModel {
-        &self.model
+    fn planning(&self) -> &ArmPlanning {
+        &self.planning
     }
+
+    fn delivery(&self) -> Delivery {
+        Delivery {
+            speed: speed_of(&self.settings),
+            gripper: GripperCommand::HandMoveA {
+                speed_pct: self.settings.hand_speed_pct,
+            },
+            poses: PoseUnits::BcapMmDeg,
+        }
+    }
+
     fn name(&self) -> &str {
         "bcap"
     }
@@ -645,23 +654,6 @@ impl ArmBackend for BcapArm {
                 }
             ))
         })
-    }
-
-    /// Refuses assumed frames (no plan, `reason()` says so) and grasps outside the
-    /// workspace box; otherwise [`plan_grasp`] with the arm model's IK.
-    fn check(&self, t_base_grasp: &Isometry3<f64>, width_m: f64, assumed_frame: bool) -> Reach {
-        if assumed_frame {
-            return Reach::refused_assumed_frame();
-        }
-        let plan = plan_grasp(
-            &self.model,
-            &self.workspace,
-            &self.offsets,
-            t_base_grasp,
-            width_m,
-            &self.ik,
-        );
-        Reach::of(plan, assumed_frame, Vec::new())
     }
 
     fn execute<'a>(
