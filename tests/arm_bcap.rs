@@ -630,3 +630,85 @@ fn check_accepts_a_reachable_grasp() {
     assert!(r.is_reachable(), "{:?}", r.reason());
     assert!(!r.assumed_frame());
 }
+
+#[path = "common/card.rs"]
+mod card;
+
+/// Issue 11, points 2, 3 and 5 for b-CAP: the backend `connect::open` builds from
+/// `[arm]` (speed 12 %, waypoints 0.07 m back / 0.11 m up) plans the card, the card
+/// shows ExtSpeed 12 % in the controller's unit, and the controller receives exactly
+/// ExtSpeed 12 and the card's poses (mm/deg, 1e-6). The same plan marked as in an
+/// assumed frame is refused at execute with nothing sent.
+#[tokio::test]
+async fn the_controller_gets_the_cards_speed_and_poses() {
+    let fake = FakeController::start(FakeConfig {
+        move_duration: Duration::from_millis(10),
+        ..FakeConfig::default()
+    })
+    .await
+    .unwrap();
+    let mut s = card::settings(&format!("bcap://{}", fake.addr()));
+    s.real_speed_percent = 12.0;
+    let arm = qwengrasp::arm::connect::open(&s).unwrap();
+    arm.connect_and_identify().await.unwrap();
+    let card = card::card(&*arm, &s);
+    let m = card::motion(&card, &s);
+    assert_eq!(
+        m.delivery.speed,
+        qwengrasp::arm::MotionSpeed::ExtSpeedPercent {
+            percent: 12.0,
+            cap_percent: 25.0
+        }
+    );
+    assert!(m.delivery.speed.to_string().starts_with("ExtSpeed 12 %"));
+    // Refused in an assumed frame, before anything is sent.
+    let before = fake.function_ids().len();
+    let mut assumed = m.clone();
+    assumed.frame = FrameSource::Assumed;
+    let (tx, _rx) = unbounded_channel();
+    let r = arm.execute(assumed, tx, CancellationToken::new()).await;
+    assert!(
+        matches!(&r, Err(ArmError::Refused(e)) if e.contains("assumed frame")),
+        "{r:?}"
+    );
+    // A plan of other settings (a speed the card did not show) is refused too.
+    let mut faster = m.clone();
+    faster.delivery.speed = qwengrasp::arm::MotionSpeed::ExtSpeedPercent {
+        percent: 20.0,
+        cap_percent: 25.0,
+    };
+    let (tx, _rx) = unbounded_channel();
+    let r = arm.execute(faster, tx, CancellationToken::new()).await;
+    assert!(matches!(&r, Err(ArmError::Refused(_))), "{r:?}");
+    assert_eq!(fake.function_ids().len(), before, "{:?}", fake.commands());
+    // The card's plan: ExtSpeed 12 and its three poses.
+    let (tx, _rx) = unbounded_channel();
+    arm.execute(m.clone(), tx, CancellationToken::new())
+        .await
+        .unwrap();
+    let received = fake.received();
+    let speed: Vec<&Packet> = received
+        .iter()
+        .map(|r| &r.packet)
+        .filter(|p| p.args.get(1).and_then(Variant::as_str) == Some("ExtSpeed"))
+        .collect();
+    assert_eq!(speed.len(), 1);
+    assert_eq!(speed[0].args[2], Variant::R4(12.0));
+    let moves: Vec<&Packet> = received
+        .iter()
+        .map(|r| &r.packet)
+        .filter(|p| p.id == 72)
+        .collect();
+    assert_eq!(moves.len(), 3);
+    for (p, (w, want, _)) in moves.iter().zip(m.waypoints()) {
+        let sent = p.args[2].as_str().unwrap();
+        card::assert_close(&parse_pose(sent), want, &format!("{w}"));
+        // The card shows the same numbers (one decimal) in the same unit.
+        let shown = m.delivery.poses.show(want);
+        let v = qwengrasp::arm::bcap::pose_mm_deg(want);
+        assert!(
+            shown.starts_with(&format!("P({:.1}, {:.1}, {:.1}", v[0], v[1], v[2])),
+            "{shown}"
+        );
+    }
+}

@@ -57,3 +57,68 @@ fn arm_check_on_nothing_listening_is_one_line() {
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");
     assert!(err.contains("cannot connect"), "{err}");
 }
+
+/// Issue 11, point 7: a workspace with negative numbers (the normal case for a box
+/// centred on the base) is accepted by every option that takes coordinates; a bad one
+/// is a one-line error naming the box.
+#[test]
+fn negative_coordinates_are_accepted() {
+    let home = tempfile::tempdir().unwrap();
+    let run = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_qwengrasp"))
+            .args(args)
+            .env_remove("QWENGRASP_CONFIG")
+            .env("XDG_CONFIG_HOME", home.path())
+            .output()
+            .unwrap()
+    };
+    let out = run(&[
+        "arm",
+        "check",
+        "--arm",
+        "sim",
+        "--workspace",
+        "-0.4,0.4,-0.4,0.4,-0.05,0.5",
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("workspace box -0.4,0.4,-0.4,0.4,-0.05,0.5 m"),
+        "{stdout}"
+    );
+    let out = run(&[
+        "arm",
+        "check",
+        "--arm",
+        "sim",
+        "--workspace",
+        "0.4,-0.4,0,1,0,1",
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("x0 (0.4) must be below x1 (-0.4)"), "{err}");
+    // The terminal's flag: parsed (the error is about the missing scenes, not the flag).
+    let out = run(&[
+        "--workspace",
+        "-0.4,0.4,-0.4,0.4,-0.05,0.5",
+        "/nonexistent/scenes",
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("/nonexistent/scenes"), "{err}");
+    assert!(!err.contains("unexpected argument"), "{err}");
+    // A pixel box with a negative number is the box's own error, not a parser's.
+    let scene = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/fixtures/scenes/synth-table-three"
+    );
+    let out = run(&["plan", scene, "--box", "-5,10,100,200"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("unexpected argument"), "{err}");
+    assert!(err.contains("--box"), "{err}");
+}

@@ -517,3 +517,92 @@ async fn refusals() {
     assert!(drain(&mut srv.msgs).is_empty());
     assert!(c.sent().is_empty());
 }
+
+#[path = "common/card.rs"]
+mod card;
+
+/// Issue 11, points 3-5 for rosbridge: the backend `connect::open` builds from `[arm]`
+/// and `[arm.rosbridge]` (its own topics, a gripper topic, waypoints 0.07 m back / 0.11 m
+/// up; before, `open` dropped the waypoints) plans the card; the bridge receives exactly
+/// the card's three poses in `base_link` (1e-6), on the configured topics, and the
+/// gripper width the card names. In action mode the goal carries the same poses. An
+/// assumed frame is refused at execute, nothing sent.
+#[tokio::test]
+async fn the_bridge_gets_the_cards_poses_topics_and_gripper() {
+    let mut srv = server(Behaviour::Record).await;
+    let mut s = card::settings(&format!("rosbridge://127.0.0.1:{}", srv.port));
+    s.rosbridge.pregrasp_topic = "/cell/pre".into();
+    s.rosbridge.grasp_topic = "/cell/grasp".into();
+    s.rosbridge.lift_topic = "/cell/lift".into();
+    s.rosbridge.gripper_topic = "/cell/gripper".into();
+    let arm = qwengrasp::arm::connect::open(&s).unwrap();
+    arm.connect_and_identify().await.unwrap();
+    let card = card::card(&*arm, &s);
+    let m = card::motion(&card, &s);
+    let shown = m.delivery.gripper.describe(m.open_width_m, m.width_m);
+    assert!(shown.contains("/cell/gripper"), "{shown}");
+    assert_eq!(
+        m.delivery.speed.to_string(),
+        "set by the ROS node (none sent)"
+    );
+    let mut assumed = m.clone();
+    assumed.frame = FrameSource::Assumed;
+    let (tx, _ev) = unbounded_channel();
+    let r = arm.execute(assumed, tx, CancellationToken::new()).await;
+    assert!(
+        matches!(&r, Err(ArmError::Refused(e)) if e.contains(ASSUMED_FRAME_REFUSAL)),
+        "{r:?}"
+    );
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    assert!(
+        drain(&mut srv.msgs).is_empty(),
+        "nothing sent for an assumed frame"
+    );
+    let (tx, _ev) = unbounded_channel();
+    arm.execute(m.clone(), tx, CancellationToken::new())
+        .await
+        .unwrap();
+    let got = wait_for(&mut srv.msgs, 8).await;
+    let published: Vec<&Value> = got.iter().filter(|v| v["op"] == "publish").collect();
+    let topics: Vec<&str> = published
+        .iter()
+        .map(|v| v["topic"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        topics,
+        ["/cell/pre", "/cell/grasp", "/cell/gripper", "/cell/lift"]
+    );
+    // UR base -> base_link, as the card's units say.
+    let sent = |t: &Isometry3<f64>| m.delivery.poses.sent_pose(t);
+    let rz = Isometry3::rotation(Vector3::z() * PI);
+    card::assert_close(&sent(&m.grasp), &(rz * m.grasp), "base_link");
+    assert_pose_stamped(&published[0]["msg"], &sent(&m.pre_grasp), "base_link");
+    assert_pose_stamped(&published[1]["msg"], &sent(&m.grasp), "base_link");
+    assert_eq!(published[2]["msg"]["data"].as_f64(), Some(m.width_m));
+    assert_pose_stamped(&published[3]["msg"], &sent(&m.lift), "base_link");
+
+    // Action mode from the config: one goal with the same three poses.
+    let mut srv = server(Behaviour::Answer(true, 4)).await;
+    let mut s = card::settings(&format!("rosbridge://127.0.0.1:{}", srv.port));
+    s.rosbridge.action = "/cell/execute_grasp".into();
+    let arm = qwengrasp::arm::connect::open(&s).unwrap();
+    arm.connect_and_identify().await.unwrap();
+    let m = card::motion(&card::card(&*arm, &s), &s);
+    assert!(
+        m.delivery
+            .gripper
+            .describe(m.open_width_m, m.width_m)
+            .contains("/cell/execute_grasp")
+    );
+    let (tx, _ev) = unbounded_channel();
+    arm.execute(m.clone(), tx, CancellationToken::new())
+        .await
+        .unwrap();
+    let goal = wait_for(&mut srv.msgs, 1).await.remove(0);
+    assert_eq!(goal["action"], "/cell/execute_grasp");
+    let sent = |t: &Isometry3<f64>| m.delivery.poses.sent_pose(t);
+    assert_pose_stamped(&goal["args"]["pre_grasp"], &sent(&m.pre_grasp), "base_link");
+    assert_pose_stamped(&goal["args"]["grasp"], &sent(&m.grasp), "base_link");
+    assert_pose_stamped(&goal["args"]["lift"], &sent(&m.lift), "base_link");
+    assert_eq!(goal["args"]["width_m"].as_f64(), Some(m.width_m));
+}

@@ -894,3 +894,106 @@ fn link_polyline_ends_at_the_flange_and_tcp() {
         }
     }
 }
+
+#[path = "common/card.rs"]
+mod card;
+
+/// Issue 11, points 2 and 3 for the sim arm: the backend `connect::open` builds from
+/// `[arm]` (speed fraction 0.9, waypoints 0.07 m back / 0.11 m up) plans the card; the
+/// card shows 90 % of the joint limits, and the simulated motion steps to exactly the
+/// card's joint targets, whose TCP poses are the card's poses.
+#[tokio::test]
+async fn the_sim_moves_to_the_cards_waypoints_at_its_speed() {
+    let mut s = card::settings("sim");
+    s.speed_fraction = 0.9;
+    let arm = qwengrasp::arm::connect::open(&s).unwrap();
+    let card = card::card(&*arm, &s);
+    let m = card::motion(&card, &s);
+    assert_eq!(
+        m.delivery.speed.to_string(),
+        "90 % of the joint speed limits (sim)"
+    );
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+    tokio::time::timeout(
+        Duration::from_secs(20),
+        arm.execute(m.clone(), tx, CancellationToken::new()),
+    )
+    .await
+    .unwrap()
+    .unwrap();
+    let mut steps = Vec::new();
+    while let Ok(e) = rx.try_recv() {
+        if let ArmEvent::Step { name, q_rad, .. } = e {
+            steps.push((name, q_rad.unwrap()));
+        }
+    }
+    let want = [
+        ("pre-grasp", &m.q_pre_grasp_rad, &m.pre_grasp),
+        ("approach", &m.q_grasp_rad, &m.grasp),
+        ("close", &m.q_grasp_rad, &m.grasp),
+        ("lift", &m.q_lift_rad, &m.lift),
+    ];
+    assert_eq!(steps.len(), 4);
+    for ((name, q), (wn, wq, pose)) in steps.iter().zip(want) {
+        assert_eq!((name.as_str(), q), (wn, wq));
+        let (dp, dr) = qwengrasp::arm::kinematics::pose_error(pose, &arm.model().fk_tcp(q));
+        assert!(dp.norm() < 1e-4 && dr.norm() < 1e-3, "{wn}: {dp:?} {dr:?}");
+    }
+}
+
+/// Issue 11, point 6: the workspace box holds the gripper's body, not only the TCP. A
+/// lift whose TCP is inside but whose palm leaves the top of the box on the way up, and
+/// a grasp whose TCP
+/// is inside but whose fingertips go below the floor of the box, are refused, naming the
+/// part; a plan made under a looser box is refused at execute.
+#[tokio::test]
+async fn the_box_holds_the_gripper_body_at_every_waypoint() {
+    let model = ur5e();
+    let body = &model.gripper.body;
+    let g = top_down(0.45, 0.0, 0.03, 0.0);
+    // The lift TCP is at z = 0.18; the palm's top 0.075 m above it.
+    let palm_top = 0.18 + (body.finger_length_m - body.pad_length_m / 2.0) + body.palm_size_m[2];
+    assert!(palm_top > 0.22);
+    let low_roof: WorkspaceBox = "-0.85,0.85,-0.85,0.85,-0.05,0.22".parse().unwrap();
+    let arm = SimArm::new(model.clone()).with_workspace(low_roof);
+    match arm.check(&g, 0.03, FrameSource::Scene).plan {
+        Err(Unreachable::OutsideWorkspace {
+            at, part, p_base_m, ..
+        }) => {
+            // It leaves the box on the way up, before the lift waypoint itself.
+            assert_eq!(
+                (at.as_str(), part.as_str()),
+                ("grasp (closed) -> lift", "palm")
+            );
+            assert!(p_base_m.z > 0.22 && p_base_m.z < palm_top, "{p_base_m}");
+        }
+        other => panic!("{other:?}"),
+    }
+    // Fingertips 0.015 m below the TCP at z = 0.03: under a floor at 0.02.
+    let high_floor: WorkspaceBox = "-0.85,0.85,-0.85,0.85,0.02,1.0".parse().unwrap();
+    let arm = SimArm::new(model.clone()).with_workspace(high_floor);
+    match arm.check(&g, 0.03, FrameSource::Scene).plan {
+        Err(Unreachable::OutsideWorkspace { at, part, .. }) => {
+            assert_eq!(at, "grasp (open)");
+            assert!(part.starts_with("finger"), "{part}");
+        }
+        other => panic!("{other:?}"),
+    }
+    // Planned under the model's box, executed by an arm with the low roof: refused,
+    // nothing moves.
+    let plan = SimArm::new(model.clone())
+        .check(&g, 0.03, FrameSource::Scene)
+        .plan
+        .unwrap();
+    let arm = SimArm::new(model.clone())
+        .with_workspace(low_roof)
+        .with_time_scale(0.0);
+    let before = arm.state();
+    let (tx, _rx) = tokio::sync::mpsc::unbounded_channel();
+    let r = arm.execute(plan, tx, CancellationToken::new()).await;
+    assert!(
+        matches!(&r, Err(qwengrasp::arm::ArmError::InvalidPlan(e)) if e.contains("palm at grasp (closed) -> lift")),
+        "{r:?}"
+    );
+    assert_eq!(arm.state(), before);
+}

@@ -492,3 +492,130 @@ async fn refusals() {
     assert!(c.sent().is_empty());
     assert!(srv.programs.try_recv().is_err());
 }
+
+#[path = "common/card.rs"]
+mod card;
+
+/// Issue 11, points 2-5 for URScript: the backend `connect::open` builds from `[arm]`
+/// and `[arm.urscript]` (tool speed 0.07 m/s, 0.3 m/s^2, Robotiq hooks, waypoints 0.07 m
+/// back / 0.11 m up) plans the card; the card shows that speed and those hooks; the
+/// program the controller receives has exactly the card's poses (1e-6), speed and
+/// gripper lines. An assumed frame is refused at execute, nothing sent.
+#[tokio::test]
+async fn the_program_has_the_cards_speed_hooks_and_poses() {
+    let mut srv = server(Behaviour::Run).await;
+    let mut s = card::settings(&format!("urscript://127.0.0.1:{}", srv.port));
+    s.urscript.speed_m_s = 0.07;
+    s.urscript.accel_m_s2 = 0.3;
+    s.urscript.gripper_open = "rq_move_and_wait_mm({width_mm})".into();
+    s.urscript.gripper_close = "rq_move_and_wait_mm({width_mm})\nsleep(0.2)".into();
+    let arm = qwengrasp::arm::connect::open(&s).unwrap();
+    arm.connect_and_identify().await.unwrap();
+    let card = card::card(&*arm, &s);
+    let m = card::motion(&card, &s);
+    assert_eq!(
+        m.delivery.speed.to_string(),
+        "movel v = 0.07 m/s, a = 0.3 m/s^2"
+    );
+    let close_mm = format!("rq_move_and_wait_mm({:.3})", m.width_m * 1e3);
+    let shown = m.delivery.gripper.describe(m.open_width_m, m.width_m);
+    assert!(shown.contains("rq_move_and_wait_mm(80.000)"), "{shown}");
+    assert!(shown.contains(&close_mm), "{shown}");
+    let mut assumed = m.clone();
+    assumed.frame = FrameSource::Assumed;
+    let (tx, _rx) = unbounded_channel();
+    let r = arm.execute(assumed, tx, CancellationToken::new()).await;
+    assert!(
+        matches!(&r, Err(ArmError::Refused(e)) if e.contains(ASSUMED_FRAME_REFUSAL)),
+        "{r:?}"
+    );
+    assert!(
+        srv.programs.try_recv().is_err(),
+        "nothing sent for an assumed frame"
+    );
+    let (tx, _rx) = unbounded_channel();
+    tokio::time::timeout(
+        Duration::from_secs(10),
+        arm.execute(m.clone(), tx, CancellationToken::new()),
+    )
+    .await
+    .unwrap()
+    .unwrap();
+    let program = srv.programs.recv().await.unwrap();
+    let mv = movels(&program);
+    assert_eq!(mv.len(), 3, "{program}");
+    for (got, (w, want, _)) in mv.iter().zip(m.waypoints()) {
+        card::assert_close(&got.pose, want, &format!("{w}"));
+        assert!((got.v - 0.07).abs() < 1e-12 && (got.a - 0.3).abs() < 1e-12);
+    }
+    let lines: Vec<&str> = program.lines().map(str::trim).collect();
+    let open = lines
+        .iter()
+        .position(|l| *l == "rq_move_and_wait_mm(80.000)");
+    let close = lines.iter().position(|l| *l == close_mm);
+    assert!(
+        open.unwrap() < mv[0].line && mv[1].line < close.unwrap(),
+        "{program}"
+    );
+    assert_eq!(lines[close.unwrap() + 1], "sleep(0.2)");
+    // Without hooks in the config the card says so.
+    let mut bare = s.clone();
+    bare.urscript = Default::default();
+    let arm = qwengrasp::arm::connect::open(&bare).unwrap();
+    let m = card::motion(&card::card(&*arm, &bare), &bare);
+    assert!(
+        m.delivery
+            .gripper
+            .describe(m.open_width_m, m.width_m)
+            .starts_with("none configured")
+    );
+}
+
+/// `[arm.urscript]` and `[arm.rosbridge]` are read from the config file; an unknown key
+/// or a speed above its cap is a clear error.
+#[test]
+fn arm_sections_come_from_the_config_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("config.toml");
+    std::fs::write(
+        &path,
+        r#"
+[arm]
+url = "urscript://10.0.0.2"
+[arm.waypoints]
+pregrasp_m = 0.08
+lift_m = 0.2
+[arm.urscript]
+gripper_open = "rq_move_and_wait_mm({width_mm})"
+gripper_close = "rq_move_and_wait_mm({width_mm})"
+speed_m_s = 0.1
+[arm.rosbridge]
+pregrasp_topic = "/cell/pre"
+grasp_topic = "/cell/grasp"
+lift_topic = "/cell/lift"
+gripper_topic = "/cell/gripper"
+action = "/cell/execute_grasp"
+"#,
+    )
+    .unwrap();
+    let c = qwengrasp::config::AppConfig::load(Some(&path)).unwrap();
+    assert_eq!(
+        c.arm.urscript.gripper_open,
+        "rq_move_and_wait_mm({width_mm})"
+    );
+    assert_eq!(c.arm.urscript.speed_m_s, 0.1);
+    assert_eq!(c.arm.rosbridge.lift_topic, "/cell/lift");
+    assert_eq!(c.arm.rosbridge.gripper_topic, "/cell/gripper");
+    assert_eq!(c.arm.rosbridge.action, "/cell/execute_grasp");
+    assert_eq!(c.arm.waypoints.lift_m, 0.2);
+    std::fs::write(&path, "[arm.urscript]\ngripper = \"x\"\n").unwrap();
+    let e = qwengrasp::config::AppConfig::load(Some(&path)).unwrap_err();
+    assert!(e.to_string().contains("gripper"), "{e}");
+    let mut s = qwengrasp::arm::ArmSettings {
+        url: "urscript://127.0.0.1:1".into(),
+        ..Default::default()
+    };
+    s.urscript.speed_m_s = 0.5;
+    let e = qwengrasp::arm::connect::open(&s).err().unwrap();
+    assert!(e.to_string().contains("above the cap"), "{e}");
+}

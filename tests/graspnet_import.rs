@@ -1,23 +1,14 @@
 //! Imports the GraspNet-1Billion sample frame and checks it against the hand-made scene
 //! in `shared/data/scenes/graspnet-1billion-example` (same frame, intrinsics copied
-//! from its meta.mat). Skipped where the shared data is not checked out.
+//! from its meta.mat). Skipped where the shared data is not checked out (a failure with
+//! `QWENGRASP_REQUIRE_SHARED=1`, as in CI).
 
 use std::path::PathBuf;
 
 use qwengrasp::scene::{Scene, graspnet};
 
 fn sample_dir() -> Option<PathBuf> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data/raw/graspnet-1billion-example");
-    if p.is_dir() {
-        Some(p)
-    } else {
-        eprintln!(
-            "note: {} is missing; skipping the GraspNet import test",
-            p.display()
-        );
-        None
-    }
+    shared::shared("data/raw/graspnet-1billion-example")
 }
 
 #[test]
@@ -79,3 +70,6 @@ fn graspnet_sample_frame_imports() {
     assert!(scene.depth.raw.iter().any(|&d| d != 0));
     assert_eq!(scene.load_color().unwrap().dimensions(), (1280, 720));
 }
+
+#[path = "common/shared.rs"]
+mod shared;

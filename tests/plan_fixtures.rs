@@ -267,11 +267,9 @@ fn no_grasp_json_has_null_and_reason() {
 /// crash, and contract-valid JSON (skipped where ../shared is absent).
 #[test]
 fn shared_scenes_plan_or_explain() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/scenes");
-    if !root.is_dir() {
-        eprintln!("skipped: {} is missing", root.display());
+    let Some(root) = shared::shared("data/scenes") else {
         return;
-    }
+    };
     let pipeline = Pipeline::default();
     let (mut grasps, mut reasons) = (0, 0);
     for dir in qwengrasp::scene::scene_list(&root).unwrap() {
@@ -291,3 +289,6 @@ fn shared_scenes_plan_or_explain() {
     eprintln!("shared scenes: {grasps} grasps, {reasons} reasons");
     assert!(grasps > 0);
 }
+
+#[path = "common/shared.rs"]
+mod shared;

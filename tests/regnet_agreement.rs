@@ -1,6 +1,7 @@
 //! Agreement with REGNet: its published stage-3 grasps (world frame, table at
 //! z = 0.70 m), decoded by this crate, pass this crate's collision check with REGNet's
-//! own gripper. Needs `../shared/data/regnet-predictions` (skipped without it).
+//! own gripper. Needs `../shared/data/regnet-predictions` (skipped without it; a failure
+//! with `QWENGRASP_REQUIRE_SHARED=1`, as in CI).
 
 use std::path::{Path, PathBuf};
 
@@ -11,15 +12,7 @@ use qwengrasp::grasp::refine::gripper_collides;
 use qwengrasp::grasp::regnet::{decode, encode};
 
 fn fixture_dir(name: &str) -> Option<PathBuf> {
-    let d = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data/regnet-predictions")
-        .join(name);
-    if d.is_dir() {
-        Some(d)
-    } else {
-        eprintln!("skipped: {} is missing", d.display());
-        None
-    }
+    shared::shared(&format!("data/regnet-predictions/{name}"))
 }
 
 fn read_f32_rows(path: &Path, cols: usize) -> Vec<Vec<f64>> {
@@ -124,3 +117,6 @@ fn decode_then_encode_reproduces_every_published_vector() {
         }
     }
 }
+
+#[path = "common/shared.rs"]
+mod shared;

@@ -883,6 +883,24 @@ fn live_session_with(
     tokio::sync::mpsc::UnboundedSender<std::io::Result<CtEvent>>,
     Arc<Mutex<Vec<(Instant, String)>>>,
 ) {
+    let (task, keys, frames, _) = live_session_parts(config, w, h, rerun);
+    (task, keys, frames)
+}
+
+/// [`live_session_with`], with the channel the runtime's tasks report on (to deliver
+/// late results as a slow task would).
+#[allow(clippy::type_complexity)]
+fn live_session_parts(
+    config: qwengrasp::config::AppConfig,
+    w: u16,
+    h: u16,
+    rerun: qwengrasp::viz::RerunSink,
+) -> (
+    tokio::task::JoinHandle<qwengrasp::tui::run::Session>,
+    tokio::sync::mpsc::UnboundedSender<std::io::Result<CtEvent>>,
+    Arc<Mutex<Vec<(Instant, String)>>>,
+    tokio::sync::mpsc::UnboundedSender<Event>,
+) {
     let opts = qwengrasp::tui::run::TuiOptions {
         scenes_dir: fixtures(),
         config,
@@ -892,6 +910,7 @@ fn live_session_with(
         rerun,
     };
     let mut session = qwengrasp::tui::run::Session::new(opts).unwrap();
+    let events = session.events();
     let frames = Arc::new(Mutex::new(Vec::new()));
     let backend = Recording {
         inner: TestBackend::new(w, h),
@@ -904,7 +923,7 @@ fn live_session_with(
         session.run(&mut terminal, keys).await.unwrap();
         session
     });
-    (task, ktx, frames)
+    (task, ktx, frames, events)
 }
 
 /// An OpenAI-compatible server that streams `pieces` one every `gap`.
@@ -1150,6 +1169,74 @@ async fn a_lost_arm_connection_shows_and_blocks_the_confirm_key() {
     wait_for_frame(&frames, t, "the arm is not connected").await;
     let _ = quit_session(&ktx, task).await;
     assert!(shown < Duration::from_secs(2), "loss shown after {shown:?}");
+}
+
+/// Issue 11, point 1, through the runtime: loads that arrive late (a scene the operator
+/// left, an older load of the scene on screen) never become what the model grounds on
+/// or the planner plans on. The card names the scene on screen, its box is that scene's,
+/// and only that card executes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn late_scene_loads_never_ground_plan_or_move() {
+    let mut config = qwengrasp::config::AppConfig::default();
+    config.arm.model = "ur5e".into();
+    let (task, ktx, frames, events) =
+        live_session_parts(config, 140, 48, qwengrasp::viz::RerunSink::Off);
+    let send =
+        |c: KeyCode, m: KeyModifiers| ktx.send(Ok(CtEvent::Key(KeyEvent::new(c, m)))).unwrap();
+    let t = Instant::now();
+    wait_for_frame(&frames, t, "yellow box, white bottle").await; // scene 1: load 1
+    send(KeyCode::Right, KeyModifiers::NONE); // scene 2: load 2
+    wait_for_frame(&frames, t, "red box, blue can").await;
+    let t = Instant::now();
+    send(KeyCode::Left, KeyModifiers::NONE); // scene 1 again: load 3
+    wait_for_frame(&frames, t, "yellow box, white bottle").await;
+    // Late deliveries: scene 2's load, and the first load of scene 1.
+    for frame in [
+        FrameId {
+            scene_index: 1,
+            generation: 2,
+        },
+        FrameId {
+            scene_index: 0,
+            generation: 1,
+        },
+    ] {
+        events.send(Event::SceneLoaded(Ok(loaded(frame)))).unwrap();
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let last = frames.lock().unwrap().last().unwrap().1.clone();
+    assert!(last.contains("scene 1/3"), "{last}");
+    // The left scene's object is not on screen: no grasp, no card.
+    type_and_wait(&ktx, &frames, "give me the red box", "ERRONEOUS").await;
+    assert!(
+        !frames
+            .lock()
+            .unwrap()
+            .last()
+            .unwrap()
+            .1
+            .contains("CONFIRM GRASP")
+    );
+    // The scene on screen's object: the card has its box, on its scene.
+    type_and_wait(&ktx, &frames, "give me the yellow box", "CONFIRM GRASP").await;
+    let scenes = scene_list(&fixtures()).unwrap();
+    let want = qwengrasp::vlm::offline::OfflineGrounder::new(String::new())
+        .ground(
+            &Scene::load(&scenes[0]).unwrap(),
+            "give me the yellow box",
+            None,
+        )
+        .box_px
+        .unwrap();
+    let card = format!(
+        "[{}, {}, {}, {}] on synth-clutter-five",
+        want.x1, want.y1, want.x2, want.y2
+    );
+    wait_for_frame(&frames, t, &card).await;
+    let t = Instant::now();
+    send(KeyCode::Char('y'), KeyModifiers::CONTROL);
+    wait_for_frame(&frames, t, "the grasp was executed").await;
+    let _ = quit_session(&ktx, task).await;
 }
 
 #[path = "common/rrd.rs"]

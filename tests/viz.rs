@@ -186,11 +186,9 @@ fn ask_offline_saves_a_recording_that_reads_back_and_verifies() {
 /// The issue's own command, on the real scene of ../shared when it is there.
 #[test]
 fn ask_blue_mug_recording_verifies() {
-    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/scenes/6dof-blue-mug");
-    if !scene.is_dir() {
-        eprintln!("../shared not present: the blue-mug scene check is not run");
+    let Some(scene) = shared::shared("data/scenes/6dof-blue-mug") else {
         return;
-    }
+    };
     ask_and_check(&scene, "give me the blue mug", "blue mug");
 }
 
@@ -402,3 +400,6 @@ fn connect_streams_to_a_listening_rerun() {
     assert_eq!(rows[0].boxes[0].1, "red box · grasp");
     assert!(log.entities.contains("world/grasp/chosen"));
 }
+
+#[path = "common/shared.rs"]
+mod shared;

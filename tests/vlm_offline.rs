@@ -3,7 +3,7 @@
 //! operator instructions (the six instruction kinds of the QwenGrasp paper) on the
 //! recorded scenes in `../shared/data/scenes` and skips when those are absent.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use qwengrasp::scene::{PixelBox, Scene};
 use qwengrasp::vlm::offline::OfflineGrounder;
@@ -535,20 +535,15 @@ const CASES: &[(&str, &str, &str, VerdictKind, Option<&str>)] = {
     ]
 };
 
-fn shared_scenes() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/scenes")
-}
+/// What the README claims: the offline grounder is right on kind and target for 40
+/// of the 40 instructions.
+const README_RIGHT: usize = 40;
 
 #[test]
 fn acceptance_forty_instructions_on_recorded_scenes() {
-    let root = shared_scenes();
-    if !root.exists() {
-        eprintln!(
-            "skipping: {} does not exist (the shared recorded scenes)",
-            root.display()
-        );
+    let Some(root) = shared::shared("data/scenes") else {
         return;
-    }
+    };
     assert_eq!(CASES.len(), 40);
     // Through the command a user runs: `qwengrasp ask SCENE "..." --offline --json`.
     let mut hits = 0usize;
@@ -604,9 +599,14 @@ fn acceptance_forty_instructions_on_recorded_scenes() {
     for m in &misses {
         println!("{m}");
     }
-    assert!(
-        rate >= 0.90,
-        "rate {rate:.2} below 0.90; misses:\n{}",
+    assert_eq!(
+        hits,
+        README_RIGHT,
+        "the README says {README_RIGHT}/{}; misses:\n{}",
+        CASES.len(),
         misses.join("\n")
     );
 }
+
+#[path = "common/shared.rs"]
+mod shared;

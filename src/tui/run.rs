@@ -218,6 +218,13 @@ impl Session {
         }
     }
 
+    /// The channel the runtime's tasks report on (scene loads, model replies, plans, the
+    /// arm). Anything sent here is handled as those reports are: tests deliver late or
+    /// out-of-order results through it.
+    pub fn events(&self) -> UnboundedSender<Event> {
+        self.runtime.tx.clone()
+    }
+
     /// Closes the Rerun log, waiting at most 500 ms (a viewer that does not answer
     /// cannot hold the exit); true when it closed in time.
     pub fn finish(&mut self) -> bool {
