@@ -5,6 +5,16 @@ use std::process::Command;
 use qwengrasp::arm::bcap::fake::{FakeConfig, FakeController};
 use qwengrasp::arm::bcap::func;
 
+/// The command's stdout, after checking it exited 0 (else its stderr is the failure).
+fn succeeded(out: &std::process::Output) -> String {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn arm_check_reports_the_controller_and_moves_nothing() {
     let fake = FakeController::start(FakeConfig::default()).await.unwrap();
@@ -17,12 +27,7 @@ async fn arm_check_reports_the_controller_and_moves_nothing() {
     })
     .await
     .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let stdout = succeeded(&out);
     assert!(
         stdout.contains("COBOTTA") && stdout.contains("nothing was moved"),
         "{stdout}"
@@ -80,17 +85,18 @@ fn negative_coordinates_are_accepted() {
         "--workspace",
         "-0.4,0.4,-0.4,0.4,-0.05,0.5",
     ]);
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let stdout = succeeded(&out);
     assert!(
         stdout.contains("workspace box -0.4,0.4,-0.4,0.4,-0.05,0.5 m"),
         "{stdout}"
     );
-    let out = run(&[
+    // The stderr of a command that must fail.
+    let failed = |args: &[&str]| {
+        let out = run(args);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let err = failed(&[
         "arm",
         "check",
         "--arm",
@@ -98,17 +104,13 @@ fn negative_coordinates_are_accepted() {
         "--workspace",
         "0.4,-0.4,0,1,0,1",
     ]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("x0 (0.4) must be below x1 (-0.4)"), "{err}");
     // The terminal's flag: parsed (the error is about the missing scenes, not the flag).
-    let out = run(&[
+    let err = failed(&[
         "--workspace",
         "-0.4,0.4,-0.4,0.4,-0.05,0.5",
         "/nonexistent/scenes",
     ]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("/nonexistent/scenes"), "{err}");
     assert!(!err.contains("unexpected argument"), "{err}");
     // A pixel box with a negative number is the box's own error, not a parser's.
@@ -116,9 +118,7 @@ fn negative_coordinates_are_accepted() {
         env!("CARGO_MANIFEST_DIR"),
         "/fixtures/scenes/synth-table-three"
     );
-    let out = run(&["plan", scene, "--box", "-5,10,100,200"]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = failed(&["plan", scene, "--box", "-5,10,100,200"]);
     assert!(!err.contains("unexpected argument"), "{err}");
     assert!(err.contains("--box"), "{err}");
 }

@@ -212,7 +212,7 @@ fn app_with_card(reachable: bool) -> (App, Instant) {
     assert_eq!(Some(on), app.frame_on_screen());
     app.handle(Event::PlanDone {
         req,
-        result: Ok(planned(reachable, on)),
+        result: Ok(Box::new(planned(reachable, on))),
     });
     assert!(app.card.is_some());
     (app, t0)
@@ -381,7 +381,7 @@ fn loads_out_of_order_never_put_a_stale_frame_under_a_card() {
     // A plan that says it was computed on the older load is dropped: no card.
     let fx = app.handle(Event::PlanDone {
         req,
-        result: Ok(planned(true, shown)),
+        result: Ok(Box::new(planned(true, shown))),
     });
     assert!(app.card.is_none(), "a card from a stale frame");
     assert!(!executes(&fx) && !executes(&app.handle(ctrl('y'))));
@@ -507,7 +507,7 @@ fn no_path_sends_a_pose_without_the_confirm_key() {
                         if let Some(on) = last_plan_on {
                             fx = app.handle(Event::PlanDone {
                                 req: last_req,
-                                result: Ok(planned(r, on)),
+                                result: Ok(Box::new(planned(r, on))),
                             })
                         }
                     }
@@ -516,7 +516,7 @@ fn no_path_sends_a_pose_without_the_confirm_key() {
                             on.generation = on.generation.saturating_sub(1);
                             fx = app.handle(Event::PlanDone {
                                 req: last_req,
-                                result: Ok(planned(true, on)),
+                                result: Ok(Box::new(planned(true, on))),
                             })
                         }
                     }
@@ -538,7 +538,7 @@ fn no_path_sends_a_pose_without_the_confirm_key() {
                             }) {
                                 f.extend(app.handle(Event::PlanDone {
                                     req,
-                                    result: Ok(planned(true, on)),
+                                    result: Ok(Box::new(planned(true, on))),
                                 }));
                             }
                         }
@@ -868,29 +868,15 @@ fn live_session(
     tokio::sync::mpsc::UnboundedSender<std::io::Result<CtEvent>>,
     Arc<Mutex<Vec<(Instant, String)>>>,
 ) {
-    live_session_with(config, w, h, qwengrasp::viz::RerunSink::Off)
-}
-
-/// [`live_session`] with a Rerun sink; the task returns the session when the keys end.
-#[allow(clippy::type_complexity)]
-fn live_session_with(
-    config: qwengrasp::config::AppConfig,
-    w: u16,
-    h: u16,
-    rerun: qwengrasp::viz::RerunSink,
-) -> (
-    tokio::task::JoinHandle<qwengrasp::tui::run::Session>,
-    tokio::sync::mpsc::UnboundedSender<std::io::Result<CtEvent>>,
-    Arc<Mutex<Vec<(Instant, String)>>>,
-) {
-    let (task, keys, frames, _) = live_session_parts(config, w, h, rerun);
+    let (task, keys, frames, _) = live_session_with(config, w, h, qwengrasp::viz::RerunSink::Off);
     (task, keys, frames)
 }
 
-/// [`live_session_with`], with the channel the runtime's tasks report on (to deliver
-/// late results as a slow task would).
+/// [`live_session`] with a Rerun sink, and the channel the runtime's tasks report on
+/// (to deliver late results as a slow task would); the task returns the session when
+/// the keys end.
 #[allow(clippy::type_complexity)]
-fn live_session_parts(
+fn live_session_with(
     config: qwengrasp::config::AppConfig,
     w: u16,
     h: u16,
@@ -1180,7 +1166,7 @@ async fn late_scene_loads_never_ground_plan_or_move() {
     let mut config = qwengrasp::config::AppConfig::default();
     config.arm.model = "ur5e".into();
     let (task, ktx, frames, events) =
-        live_session_parts(config, 140, 48, qwengrasp::viz::RerunSink::Off);
+        live_session_with(config, 140, 48, qwengrasp::viz::RerunSink::Off);
     let send =
         |c: KeyCode, m: KeyModifiers| ktx.send(Ok(CtEvent::Key(KeyEvent::new(c, m)))).unwrap();
     let t = Instant::now();
@@ -1307,7 +1293,7 @@ async fn rerun_log_of_a_two_scene_three_turn_session_reads_back() {
     let rrd_path = dir.path().join("session.rrd");
     let mut config = qwengrasp::config::AppConfig::default();
     config.arm.model = "ur5e".into();
-    let (task, ktx, frames) = live_session_with(
+    let (task, ktx, frames, _) = live_session_with(
         config,
         140,
         40,
@@ -1427,7 +1413,7 @@ async fn quitting_with_an_unreachable_viewer_takes_under_a_second() {
         .port();
     let url = format!("rerun+http://127.0.0.1:{port}/proxy");
     let config = qwengrasp::config::AppConfig::default();
-    let (task, ktx, frames) =
+    let (task, ktx, frames, _) =
         live_session_with(config, 140, 40, qwengrasp::viz::RerunSink::Connect(url));
     let t = Instant::now();
     wait_for_frame(&frames, t, "yellow box, white bottle").await;

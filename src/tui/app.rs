@@ -179,7 +179,7 @@ pub enum Event {
     },
     PlanDone {
         req: u64,
-        result: Result<PlannedGrasp, String>,
+        result: Result<Box<PlannedGrasp>, String>,
     },
     /// A step, the end or a failure of the motion.
     Arm(ArmReport),
@@ -926,7 +926,7 @@ impl App {
         fx
     }
 
-    fn plan_done(&mut self, req: u64, result: Result<PlannedGrasp, String>) -> Vec<Effect> {
+    fn plan_done(&mut self, req: u64, result: Result<Box<PlannedGrasp>, String>) -> Vec<Effect> {
         let Phase::Planning {
             req: r,
             target,

@@ -552,7 +552,10 @@ impl Runtime {
                 viz.plan(turn, d);
                 p
             });
-            let _ = tx.send(Event::PlanDone { req, result: r });
+            let _ = tx.send(Event::PlanDone {
+                req,
+                result: r.map(Box::new),
+            });
         });
     }
 
