@@ -20,11 +20,12 @@ pub const SCENE_FORMAT: &str = "qwengrasp-scene/1";
 pub enum SceneError {
     #[error("{path}: {problem}")]
     Invalid { path: PathBuf, problem: String },
-    #[error("{path}: cannot read: {source}")]
+    /// The I/O error is part of the message (not a `source`), so `{:#}` chains say it
+    /// once.
+    #[error("{path}: cannot read: {error}")]
     Io {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
 }
 
@@ -225,7 +226,7 @@ impl Scene {
             }
             _ => SceneError::Io {
                 path: json_path.clone(),
-                source: e,
+                error: e,
             },
         })?;
         let meta: SceneMeta = serde_json::from_str(&text)
@@ -388,7 +389,7 @@ pub fn rigid_from_rows(m: &[[f64; 4]; 4]) -> Result<Isometry3<f64>, String> {
 fn image_reader(p: &Path) -> Result<ImageReader<std::io::BufReader<std::fs::File>>, SceneError> {
     let io = |e: std::io::Error| SceneError::Io {
         path: p.to_path_buf(),
-        source: e,
+        error: e,
     };
     ImageReader::open(p)
         .map_err(|e| match e.kind() {
@@ -502,7 +503,7 @@ pub fn scene_list(root: &Path) -> Result<Vec<PathBuf>, SceneError> {
     }
     let rd = fs::read_dir(root).map_err(|e| SceneError::Io {
         path: root.to_path_buf(),
-        source: e,
+        error: e,
     })?;
     let mut dirs: Vec<PathBuf> = rd
         .filter_map(|e| e.ok().map(|e| e.path()))
