@@ -389,10 +389,10 @@ fn loads_out_of_order_never_put_a_stale_frame_under_a_card() {
     // The same plan on the frame on screen makes the card, and it executes.
     let (mut app, _) = app_with_card(true);
     let card = app.card.clone().unwrap();
-    assert_eq!(Some(card.on), app.frame_on_screen());
+    assert_eq!(Some(card.plan.on), app.frame_on_screen());
     // A card whose frame is not the one on screen (however it got there) is refused.
     let mut stale = card.clone();
-    stale.on.generation += 100;
+    stale.plan.on.generation += 100;
     app.card = Some(stale);
     assert!(!executes(&app.handle(ctrl('y'))));
     assert!(app.chat.iter().any(|e| e.text.contains("another frame")));
@@ -560,10 +560,14 @@ fn no_path_sends_a_pose_without_the_confirm_key() {
                             prop_assert!(is_confirm, "Execute without the confirm key");
                             let before = card_before.as_ref().expect("a card was on screen");
                             prop_assert_eq!(&**c, before);
-                            prop_assert_eq!(Some(c.on), shown_before, "a card of another frame");
+                            prop_assert_eq!(
+                                Some(c.plan.on),
+                                shown_before,
+                                "a card of another frame"
+                            );
                             prop_assert!(!c.expired(now_before));
                             prop_assert!(c.reachable());
-                            prop_assert_eq!(c.motion.as_ref().ok(), Some(&sim_motion()));
+                            prop_assert_eq!(c.plan.motion.as_ref().ok(), Some(&sim_motion()));
                             session_executed = true;
                             executes_total.set(executes_total.get() + 1);
                         }

@@ -141,11 +141,9 @@ pub fn open(s: &ArmSettings) -> anyhow::Result<Arc<dyn ArmBackend>> {
             b.speed_pct = s.real_speed_percent;
             b.max_speed_pct = s.real_speed_cap_percent;
             b.dry_run = s.dry_run;
-            let model = planning.model.clone();
             Arc::new(
-                BcapArm::new(b, model)
-                    .map_err(|e| anyhow::anyhow!("[arm] real_speed_percent: {e}"))?
-                    .with_planning(planning),
+                BcapArm::from_planning(b, planning)
+                    .map_err(|e| anyhow::anyhow!("[arm] real_speed_percent: {e}"))?,
             )
         }
         ArmUrl::UrScript { host, port } => Arc::new(
@@ -155,8 +153,7 @@ pub fn open(s: &ArmSettings) -> anyhow::Result<Arc<dyn ArmBackend>> {
         ArmUrl::Rosbridge { host, port } => {
             let c = RosbridgeConfig::from_settings(&host, port, &planning.model, &s.rosbridge)
                 .map_err(anyhow::Error::msg)?;
-            let model = planning.model.clone();
-            Arc::new(RosbridgeArm::new(c, model, planning.workspace).with_planning(planning))
+            Arc::new(RosbridgeArm::from_planning(c, planning))
         }
     })
 }

@@ -224,14 +224,7 @@ impl ArmModel {
 
     /// A built-in arm: `models/arms/<name>.toml` of this crate ("cobotta", "ur5e").
     pub fn builtin(name: &str) -> anyhow::Result<ArmModel> {
-        anyhow::ensure!(
-            !name.is_empty()
-                && name
-                    .chars()
-                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_'),
-            "arm name {name:?}: only letters, digits, '-' and '_'"
-        );
-        Self::load(&Self::builtin_dir().join(format!("{name}.toml")))
+        Self::load(&crate::config::builtin_model_file("arms", name)?)
     }
 
     /// The folder of the built-in arm files.

@@ -412,13 +412,27 @@ impl MotionPlan {
     /// each waypoint and gripper change, in order; consecutive entries are joined by
     /// straight TCP segments (the approach and the lift are `movel`/`MOVE L`).
     pub fn body_path(&self) -> [(&'static str, &Isometry3<f64>, f64); 4] {
-        [
-            ("pre-grasp", &self.pre_grasp, self.open_width_m),
-            ("grasp (open)", &self.grasp, self.open_width_m),
-            ("grasp (closed)", &self.grasp, self.width_m),
-            ("lift", &self.lift, self.width_m),
-        ]
+        body_path(
+            [&self.pre_grasp, &self.grasp, &self.lift],
+            self.open_width_m,
+            self.width_m,
+        )
     }
+}
+
+/// See [`MotionPlan::body_path`]: open at pre-grasp and on the approach, closed at the
+/// grasp and on the lift.
+fn body_path(
+    [pre, grasp, lift]: [&Isometry3<f64>; 3],
+    open_m: f64,
+    closed_m: f64,
+) -> [(&'static str, &Isometry3<f64>, f64); 4] {
+    [
+        ("pre-grasp", pre, open_m),
+        ("grasp (open)", grasp, open_m),
+        ("grasp (closed)", grasp, closed_m),
+        ("lift", lift, closed_m),
+    ]
 }
 
 /// The gripper's body (palm and both fingers, at each step's jaw gap) must stay inside
@@ -469,19 +483,18 @@ pub fn check_body_in_workspace(
             .ceil()
             .max((angle / 2f64.to_radians()).ceil()) as usize)
             .max(1);
-        let label = format!("{a_at} -> {b_at}");
+        let between = format!("{a_at} -> {b_at}");
         for k in 0..=n {
-            let s = k as f64 / n as f64;
-            let t = a.lerp_slerp(b, s);
+            let t = a.lerp_slerp(b, k as f64 / n as f64);
+            let at = match k {
+                0 => a_at,
+                k if k == n => b_at,
+                _ => between.as_str(),
+            };
             // The jaw moves only at a fixed TCP (the close): its gap between the two is
             // inside the hull of both, so both ends cover it.
             for gap in [a_gap, b_gap] {
-                let at = match k {
-                    0 => a_at.to_string(),
-                    k if k == n => b_at.to_string(),
-                    _ => label.clone(),
-                };
-                inside(&at, &t, gap)?;
+                inside(at, &t, gap)?;
             }
         }
     }
@@ -603,13 +616,9 @@ pub fn plan_grasp(
     }
     let open_width_m = model.gripper.max_opening_m;
     {
+        // The body is symmetric about the approach: the turned grasp below has the same.
         let [(_, pre), (_, grasp), (_, lift)] = waypoint_poses(t_base_grasp, offsets);
-        let path = [
-            ("pre-grasp", &pre, open_width_m),
-            ("grasp (open)", &grasp, open_width_m),
-            ("grasp (closed)", t_base_grasp, width_m),
-            ("lift", &lift, width_m),
-        ];
+        let path = body_path([&pre, &grasp, &lift], open_width_m, width_m);
         check_body_in_workspace(&path, &model.gripper.body, &planning.workspace)?;
     }
     let flip = Isometry3::from_parts(

@@ -609,9 +609,14 @@ impl fmt::Debug for RosbridgeArm {
 
 impl RosbridgeArm {
     pub fn new(config: RosbridgeConfig, model: ArmModel, workspace: WorkspaceBox) -> RosbridgeArm {
+        RosbridgeArm::from_planning(config, ArmPlanning::new(model).with_workspace(workspace))
+    }
+
+    /// A rosbridge arm planning with `planning` (model, workspace, waypoints, IK).
+    pub fn from_planning(config: RosbridgeConfig, planning: ArmPlanning) -> RosbridgeArm {
         RosbridgeArm {
             config,
-            planning: ArmPlanning::new(model).with_workspace(workspace),
+            planning,
             conn: Mutex::new(None),
             handshake: Mutex::new(None),
             received: Arc::new(AtomicU64::new(0)),
@@ -622,12 +627,6 @@ impl RosbridgeArm {
 
     pub fn with_waypoints(mut self, offsets: super::WaypointOffsets) -> Self {
         self.planning.offsets = offsets;
-        self
-    }
-
-    /// The planning limits (model, workspace, waypoints, IK) as a whole.
-    pub fn with_planning(mut self, planning: ArmPlanning) -> Self {
-        self.planning = planning;
         self
     }
 

@@ -36,23 +36,22 @@ impl SimArm {
     /// A simulated `model` at its home pose with the gripper open, the model's workspace
     /// box, half speed, real time.
     pub fn new(model: ArmModel) -> SimArm {
+        SimArm::from_planning(ArmPlanning::new(model))
+    }
+
+    /// A simulated arm planning with `planning` (model, workspace, waypoints, IK), at the
+    /// model's home pose with the gripper open, half speed, real time.
+    pub fn from_planning(planning: ArmPlanning) -> SimArm {
         let state = SimState {
-            q_rad: model.home_rad.clone(),
-            opening_m: model.gripper.max_opening_m,
+            q_rad: planning.model.home_rad.clone(),
+            opening_m: planning.model.gripper.max_opening_m,
         };
         SimArm {
-            planning: ArmPlanning::new(model),
+            planning,
             speed_fraction: 0.5,
             time_scale: 1.0,
             state: Mutex::new(state),
         }
-    }
-
-    /// The planning limits (model, workspace, waypoints, IK) as a whole.
-    pub fn from_planning(planning: ArmPlanning) -> SimArm {
-        let mut arm = SimArm::new(planning.model.clone());
-        arm.planning = planning;
-        arm
     }
 
     pub fn with_workspace(mut self, workspace: WorkspaceBox) -> SimArm {

@@ -228,16 +228,15 @@ pub fn script(plan: &MotionPlan, preamble: &str) -> Result<String, String> {
             gripper_lines(open, plan.open_width_m),
             gripper_lines(close, plan.width_m),
         ),
-        GripperCommand::None => (
-            vec![format!(
-                "# gripper open to {:.3} mm: no gripper command configured ([arm.urscript])",
-                plan.open_width_m * 1e3
-            )],
-            vec![format!(
-                "# gripper close to {:.3} mm: no gripper command configured ([arm.urscript])",
-                plan.width_m * 1e3
-            )],
-        ),
+        GripperCommand::None => {
+            let none = |what: &str, width_m: f64| {
+                vec![format!(
+                    "# gripper {what} to {:.3} mm: no gripper command configured ([arm.urscript])",
+                    width_m * 1e3
+                )]
+            };
+            (none("open", plan.open_width_m), none("close", plan.width_m))
+        }
         other => return Err(format!("gripper {other:?} is not a URScript gripper")),
     };
     let a = num(accel_m_s2);
@@ -653,13 +652,23 @@ impl UrScriptArm {
     /// A UR controller at `host:port` (port 0 = [`DEFAULT_PORT`]), not connected yet; 0.05
     /// m/s and 0.5 m/s^2, capped at 0.25 m/s and 1.2 m/s^2; no gripper command.
     pub fn new(host: &str, port: u16, model: ArmModel, workspace: WorkspaceBox) -> UrScriptArm {
+        UrScriptArm::from_planning(
+            host,
+            port,
+            ArmPlanning::new(model).with_workspace(workspace),
+        )
+    }
+
+    /// [`UrScriptArm::new`] planning with `planning` (model, workspace, waypoints, IK).
+    pub fn from_planning(host: &str, port: u16, planning: ArmPlanning) -> UrScriptArm {
+        let s = UrScriptSettings::default();
         UrScriptArm {
             host: host.to_string(),
             port: if port == 0 { DEFAULT_PORT } else { port },
-            planning: ArmPlanning::new(model).with_workspace(workspace),
+            planning,
             limits: UrMotionLimits::default(),
-            speed_cap_m_s: 0.25,
-            accel_cap_m_s2: 1.2,
+            speed_cap_m_s: s.speed_cap_m_s,
+            accel_cap_m_s2: s.accel_cap_m_s2,
             halt_accel_m_s2: 2.0,
             hooks: GripperHooks::none(),
             preamble: String::new(),
@@ -724,12 +733,6 @@ impl UrScriptArm {
         self
     }
 
-    /// The planning limits (model, workspace, waypoints, IK) as a whole.
-    pub fn with_planning(mut self, planning: ArmPlanning) -> Self {
-        self.planning = planning;
-        self
-    }
-
     /// A UR arm at `host:port` from `[arm.urscript]`: hooks, preamble, speed and caps
     /// (refused above the caps).
     pub fn from_settings(
@@ -738,9 +741,7 @@ impl UrScriptArm {
         planning: ArmPlanning,
         s: &UrScriptSettings,
     ) -> Result<Self, ArmError> {
-        let model = planning.model.clone();
-        let mut arm = UrScriptArm::new(host, port, model, planning.workspace)
-            .with_planning(planning)
+        let mut arm = UrScriptArm::from_planning(host, port, planning)
             .with_gripper_hooks(GripperHooks {
                 open: s.gripper_open.clone(),
                 close: s.gripper_close.clone(),

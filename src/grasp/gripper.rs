@@ -58,18 +58,7 @@ impl GripperProfile {
 
     /// A profile of this crate: `models/grippers/<name>.toml`.
     pub fn builtin(name: &str) -> anyhow::Result<GripperProfile> {
-        anyhow::ensure!(
-            !name.is_empty()
-                && name
-                    .chars()
-                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_'),
-            "gripper name {name:?}: only letters, digits, '-' and '_'"
-        );
-        Self::load(
-            &Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("models/grippers")
-                .join(format!("{name}.toml")),
-        )
+        Self::load(&crate::config::builtin_model_file("grippers", name)?)
     }
 
     pub fn load(path: &Path) -> anyhow::Result<GripperProfile> {

@@ -5,20 +5,17 @@
 //! testable: no path sends a pose without the confirm key, for the card on screen.
 
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use chrono::{DateTime, Local};
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
-use nalgebra::Isometry3;
-use serde::Serialize;
 use serde_json::{Value, json};
 use tui_textarea::TextArea;
 
+pub use super::card::{ConfirmCard, FrameId, LoadedScene, Overlay, PlannedGrasp, motion_json};
 use super::keymap::Keymap;
 use super::theme::Theme;
-use crate::arm::{FrameSource, MotionPlan};
-use crate::scene::{PixelBox, Scene};
+use crate::scene::PixelBox;
 use crate::vlm::verdict::{Verdict, VerdictKind};
 
 /// Who wrote a transcript line.
@@ -38,124 +35,6 @@ pub struct ChatEntry {
     pub badge: Option<VerdictKind>,
     /// Still receiving text.
     pub streaming: bool,
-}
-
-/// Which load of which scene something was computed on. Every scene change asks for a
-/// new `generation`, so two loads of the same scene, or loads that finish out of order,
-/// are told apart: a model turn, a plan, a card and a motion each carry the frame they
-/// belong to, and the confirm key sends only a card of the frame on screen.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
-pub struct FrameId {
-    /// Index in the scene list (0-based).
-    pub scene_index: usize,
-    /// The app's load counter when this load was asked for.
-    pub generation: u64,
-}
-
-impl std::fmt::Display for FrameId {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "scene {} (load {})",
-            self.scene_index + 1,
-            self.generation
-        )
-    }
-}
-
-/// A loaded scene with what the panel draws, and the frame it is.
-#[derive(Debug, Clone)]
-pub struct LoadedScene {
-    pub frame: FrameId,
-    pub scene: Arc<Scene>,
-    pub color: Arc<image::RgbImage>,
-}
-
-impl PartialEq for LoadedScene {
-    /// The same load: the frame and the very same scene data.
-    fn eq(&self, other: &LoadedScene) -> bool {
-        self.frame == other.frame && Arc::ptr_eq(&self.scene, &other.scene)
-    }
-}
-
-/// What the grasp looks like on the image: the target box and the gripper's outline
-/// projected into original-image pixels.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct Overlay {
-    pub target_box: Option<PixelBox>,
-    /// The objects a clarify verdict asks the operator to choose from.
-    pub candidate_boxes: Vec<PixelBox>,
-    pub gripper_segments_px: Vec<[(f64, f64); 2]>,
-}
-
-/// A planned grasp waiting for the operator's confirmation. The card on screen is drawn
-/// from this value and the confirm key sends `motion` of this value: nothing else.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ConfirmCard {
-    pub id: u64,
-    /// The frame (scene load) it was planned on; confirm refuses it on any other.
-    pub on: FrameId,
-    pub scene_name: String,
-    pub target: String,
-    pub box_px: PixelBox,
-    /// Grasp pose in the arm's base frame, metres.
-    pub t_base_grasp: Isometry3<f64>,
-    pub width_m: f64,
-    pub score: f64,
-    /// Where the base frame came from.
-    pub frame: FrameSource,
-    /// What the arm will execute (waypoints, speed, gripper commands in the backend's
-    /// units), or why it cannot.
-    pub motion: Result<MotionPlan, String>,
-    /// Remarks of the reach check.
-    pub notes: Vec<String>,
-    pub created: Instant,
-    pub expires: Instant,
-}
-
-impl ConfirmCard {
-    pub fn expired(&self, now: Instant) -> bool {
-        now >= self.expires
-    }
-
-    pub fn reachable(&self) -> bool {
-        self.motion.is_ok()
-    }
-}
-
-/// What a planning task returns for a grasp verdict.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PlannedGrasp {
-    /// The frame (scene load) the plan was computed on.
-    pub on: FrameId,
-    pub t_base_grasp: Isometry3<f64>,
-    pub width_m: f64,
-    pub score: f64,
-    /// Where the base frame came from.
-    pub frame: FrameSource,
-    /// The arm's plan (see [`ConfirmCard::motion`]), or why there is none.
-    pub motion: Result<MotionPlan, String>,
-    pub notes: Vec<String>,
-    pub overlay: Overlay,
-    /// The `plan` contract JSON, for the transcript.
-    pub plan_json: Value,
-}
-
-/// The motion a card sends, for the transcript: the poses in the backend's units, the
-/// speed and the gripper commands.
-pub fn motion_json(m: &MotionPlan) -> Value {
-    let d = &m.delivery;
-    json!({
-        "waypoints": m.waypoints().iter().map(|(w, t, _)| {
-            let p = t.translation.vector;
-            json!({ "name": w.to_string(), "base_m": [p.x, p.y, p.z], "sent": d.poses.show(t) })
-        }).collect::<Vec<_>>(),
-        "speed": d.speed,
-        "speed_text": d.speed.to_string(),
-        "gripper": d.gripper.describe(m.open_width_m, m.width_m),
-        "width_m": m.width_m,
-        "flipped": m.flipped,
-    })
 }
 
 /// Something that happened.
@@ -966,21 +845,6 @@ impl App {
                 };
                 self.overlay = p.overlay.clone();
                 let id = self.id();
-                let card = ConfirmCard {
-                    id,
-                    on: p.on,
-                    scene_name,
-                    target,
-                    box_px,
-                    t_base_grasp: p.t_base_grasp,
-                    width_m: p.width_m,
-                    score: p.score,
-                    frame: p.frame,
-                    motion: p.motion.clone(),
-                    notes: p.notes.clone(),
-                    created: self.now,
-                    expires: self.now + self.card_ttl,
-                };
                 let t = p.t_base_grasp.translation.vector;
                 let motion = match &p.motion {
                     Ok(m) => motion_json(m),
@@ -1008,7 +872,15 @@ impl App {
                         ),
                     );
                 }
-                self.card = Some(card);
+                self.card = Some(ConfirmCard {
+                    id,
+                    scene_name,
+                    target,
+                    box_px,
+                    plan: *p,
+                    created: self.now,
+                    expires: self.now + self.card_ttl,
+                });
                 vec![log]
             }
             Err(reason) => {
@@ -1027,7 +899,7 @@ impl App {
         };
         let refuse = if card.expired(self.now) {
             Some("the confirm card has expired")
-        } else if self.frame_on_screen() != Some(card.on) {
+        } else if self.frame_on_screen() != Some(card.plan.on) {
             Some("the card was planned on another frame than the one on screen")
         } else if !card.reachable() {
             Some("the grasp is not reachable")
@@ -1045,8 +917,9 @@ impl App {
         }
         self.card = None;
         self.phase = Phase::Moving { since: self.now };
-        let t = card.t_base_grasp.translation.vector;
+        let t = card.plan.t_base_grasp.translation.vector;
         let speed = card
+            .plan
             .motion
             .as_ref()
             .map(|m| m.delivery.speed.to_string())
@@ -1061,15 +934,15 @@ impl App {
                 t.x,
                 t.y,
                 t.z,
-                card.width_m * 1e3,
-                if card.frame.is_assumed() { ", assumed frame" } else { "" }
+                card.plan.width_m * 1e3,
+                if card.plan.frame.is_assumed() { ", assumed frame" } else { "" }
             ),
         );
         let log = self.log(
             "confirm",
-            json!({ "card": card.id, "frame": card.on, "pose_base_m": [t.x, t.y, t.z],
-                    "width_m": card.width_m, "base_frame": card.frame,
-                    "motion": card.motion.as_ref().map(motion_json).unwrap_or_default(),
+            json!({ "card": card.id, "frame": card.plan.on, "pose_base_m": [t.x, t.y, t.z],
+                    "width_m": card.plan.width_m, "base_frame": card.plan.frame,
+                    "motion": card.plan.motion.as_ref().map(motion_json).unwrap_or_default(),
                     "arm": self.status.arm }),
         );
         vec![log, Effect::Execute(Box::new(card))]

@@ -2,6 +2,7 @@
 //! explicit confirm that sends the pose to the arm.
 
 pub mod app;
+pub mod card;
 pub mod keymap;
 pub mod run;
 pub mod theme;

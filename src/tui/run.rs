@@ -63,8 +63,6 @@ struct Runtime {
     pending: HashMap<u64, (CancellationToken, String, FrameId)>,
     arm: Arc<dyn ArmBackend>,
     arm_settings: ArmSettings,
-    /// The gripper the planner plans for: the arm's (so plans fit its opening).
-    gripper: Arc<GripperProfile>,
     halt: Option<CancellationToken>,
     log: Option<std::sync::mpsc::Sender<Value>>,
     /// The Rerun log (a channel to its thread; `Viz::off()` when off).
@@ -99,9 +97,6 @@ impl Session {
             .filter_map(|n| Theme::load(&themes_dir, n).ok())
             .collect();
         let arm = crate::arm::connect::open(&opts.config.arm)?;
-        // The planner plans for the gripper the arm carries (the body its workspace check
-        // uses), so plans fit its opening.
-        let gripper = arm.model().gripper.body.clone();
         let settings = opts.config.vlm.clone();
         let status = StatusInfo {
             vlm: vlm_label(&settings),
@@ -154,7 +149,6 @@ impl Session {
             pending: HashMap::new(),
             arm,
             arm_settings: opts.config.arm.clone(),
-            gripper: Arc::new(gripper),
             halt: None,
             log: log.map(|(_, s)| s),
             viz,
@@ -388,12 +382,12 @@ impl Runtime {
                     // Defence in depth: the card's frame is the one on screen, and what
                     // is sent is the card's own plan.
                     let on_screen = app.frame_on_screen();
-                    match &card.motion {
-                        Ok(plan) if on_screen == Some(card.on) => self.execute(plan.clone()),
+                    match &card.plan.motion {
+                        Ok(plan) if on_screen == Some(card.plan.on) => self.execute(plan.clone()),
                         Ok(_) => {
                             let _ = self.tx.send(Event::Arm(ArmReport::Failed(format!(
                                 "not sent: the card is for {}, the screen shows {}",
-                                card.on,
+                                card.plan.on,
                                 on_screen.map_or_else(|| "no scene".into(), |f| f.to_string())
                             ))));
                         }
@@ -544,11 +538,10 @@ impl Runtime {
         let tx = self.tx.clone();
         let arm = self.arm.clone();
         let settings = self.arm_settings.clone();
-        let gripper = (*self.gripper).clone();
         let viz = self.viz.clone();
         let turn = self.turn_of_req.get(&req).copied().unwrap_or(self.turns);
         tokio::task::spawn_blocking(move || {
-            let r = plan_for_card(&scene, frame, bbox, &*arm, &gripper, &settings).map(|(p, d)| {
+            let r = plan_for_card(&scene, frame, bbox, &*arm, &settings).map(|(p, d)| {
                 viz.plan(turn, d);
                 p
             });
@@ -657,14 +650,16 @@ async fn model_turn(
 /// (the scene's calibration, or a frame assumed from the support plane), the arm's
 /// [`MotionPlan`] (what the card shows and the confirm key sends), the overlay on the
 /// image and the viewer's drawing (candidates, chosen grasp, the arm at its waypoints).
+/// The planner plans for the gripper the arm carries (the body its workspace check
+/// uses), so plans fit its opening.
 pub fn plan_for_card(
     scene: &Scene,
     on: FrameId,
     bbox: PixelBox,
     arm: &dyn ArmBackend,
-    gripper: &GripperProfile,
     arm_settings: &ArmSettings,
 ) -> Result<(PlannedGrasp, PlanDrawing), String> {
+    let gripper = &arm.model().gripper.body;
     let (outcome, json) = crate::ask::plan_with_json(scene, bbox, gripper);
     let mut drawing = PlanDrawing::of(scene, &outcome, gripper);
     let Some(g) = outcome.grasp else {

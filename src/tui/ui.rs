@@ -373,12 +373,13 @@ fn render_scene_panel(app: &App, f: &mut Frame, area: Rect, gfx: &mut Graphics) 
 }
 
 /// The confirm card's lines: every line about the motion is read from the card's own
-/// plan (`c.motion`), the value the confirm key sends.
-fn card_lines(app: &App, c: &ConfirmCard) -> Vec<Line<'static>> {
+/// plan (`card.plan.motion`), the value the confirm key sends.
+fn card_lines(app: &App, card: &ConfirmCard) -> Vec<Line<'static>> {
     let t = &app.theme;
+    let c = &card.plan;
     let p = c.t_base_grasp.translation.vector;
     let (r, pi, y) = c.t_base_grasp.rotation.euler_angles();
-    let left = c.expires.saturating_duration_since(app.now).as_secs();
+    let left = card.expires.saturating_duration_since(app.now).as_secs();
     let frame_color = if c.frame.is_assumed() {
         t.warning
     } else {
@@ -387,13 +388,13 @@ fn card_lines(app: &App, c: &ConfirmCard) -> Vec<Line<'static>> {
     let mut lines = vec![
         Line::from(vec![
             Span::styled(
-                c.target.clone(),
+                card.target.clone(),
                 Style::default().add_modifier(Modifier::BOLD),
             ),
             Span::styled(
                 format!(
                     " [{}, {}, {}, {}] on {}",
-                    c.box_px.x1, c.box_px.y1, c.box_px.x2, c.box_px.y2, c.scene_name
+                    card.box_px.x1, card.box_px.y1, card.box_px.x2, card.box_px.y2, card.scene_name
                 ),
                 Style::default().fg(t.muted),
             ),

@@ -37,8 +37,7 @@ pub fn card(arm: &dyn ArmBackend, settings: &ArmSettings) -> PlannedGrasp {
         scene_index: 1,
         generation: 1,
     };
-    let gripper = arm.model().gripper.body.clone();
-    qwengrasp::tui::run::plan_for_card(&scene, on, bbox, arm, &gripper, settings)
+    qwengrasp::tui::run::plan_for_card(&scene, on, bbox, arm, settings)
         .unwrap()
         .0
 }

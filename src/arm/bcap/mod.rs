@@ -151,9 +151,14 @@ impl BcapArm {
 
     /// Refuses a speed outside (0, max_speed_pct] or a cap above 100 %.
     pub fn new(settings: BcapSettings, model: ArmModel) -> anyhow::Result<BcapArm> {
+        BcapArm::from_planning(settings, ArmPlanning::new(model))
+    }
+
+    /// [`BcapArm::new`] planning with `planning` (model, workspace, waypoints, IK).
+    pub fn from_planning(settings: BcapSettings, planning: ArmPlanning) -> anyhow::Result<BcapArm> {
         speed_of(&settings).check().map_err(anyhow::Error::msg)?;
         Ok(BcapArm {
-            planning: ArmPlanning::new(model),
+            planning,
             settings,
             log_tx: None,
             conn: Mutex::new(None),
@@ -167,12 +172,6 @@ impl BcapArm {
 
     pub fn with_waypoints(mut self, offsets: WaypointOffsets) -> BcapArm {
         self.planning.offsets = offsets;
-        self
-    }
-
-    /// The planning limits (model, workspace, waypoints, IK) as a whole.
-    pub fn with_planning(mut self, planning: ArmPlanning) -> BcapArm {
-        self.planning = planning;
         self
     }
 
