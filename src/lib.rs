@@ -9,6 +9,7 @@ pub mod ask;
 pub mod cloud;
 pub mod config;
 pub mod grasp;
+pub mod models;
 pub mod scene;
 pub mod tui;
 pub mod viz;

@@ -224,7 +224,7 @@ impl ArmModel {
 
     /// A built-in arm: `models/arms/<name>.toml` of this crate ("cobotta", "ur5e").
     pub fn builtin(name: &str) -> anyhow::Result<ArmModel> {
-        Self::load(&crate::config::builtin_model_file("arms", name)?)
+        Self::load(&crate::models::builtin_model_file("arms", name)?)
     }
 
     /// The folder of the built-in arm files.

@@ -58,7 +58,7 @@ impl GripperProfile {
 
     /// A profile of this crate: `models/grippers/<name>.toml`.
     pub fn builtin(name: &str) -> anyhow::Result<GripperProfile> {
-        Self::load(&crate::config::builtin_model_file("grippers", name)?)
+        Self::load(&crate::models::builtin_model_file("grippers", name)?)
     }
 
     pub fn load(path: &Path) -> anyhow::Result<GripperProfile> {
