@@ -97,10 +97,12 @@ pub struct RosbridgeConfig {
 }
 
 impl RosbridgeConfig {
-    /// `ws://host:9090/`, `base_link`, ROS 2 `PoseStamped`, the default topics, the stop
-    /// topic; `t_frame_base` turns UR's `base` into `base_link` for UR models (names
-    /// starting with "ur"), identity otherwise.
+    /// `ws://host:9090/` with the defaults of [`RosbridgeSettings`] (`base_link`, ROS 2
+    /// `PoseStamped`, the default topics, the stop topic); `t_frame_base` turns UR's
+    /// `base` into `base_link` for UR models (names starting with "ur"), identity
+    /// otherwise.
     pub fn new(host: &str, model: &ArmModel) -> RosbridgeConfig {
+        let s = RosbridgeSettings::default();
         let t_frame_base = if model.name.to_ascii_lowercase().starts_with("ur") {
             Isometry3::from_parts(
                 Translation3::identity(),
@@ -112,16 +114,16 @@ impl RosbridgeConfig {
         RosbridgeConfig {
             host: host.into(),
             port: DEFAULT_PORT,
-            path: "/".into(),
-            frame_id: "base_link".into(),
+            path: s.path,
+            frame_id: s.frame_id,
             t_frame_base,
-            pose_type: "geometry_msgs/msg/PoseStamped".into(),
-            pregrasp_topic: "/qwengrasp/pregrasp_pose".into(),
-            grasp_topic: "/qwengrasp/grasp_pose".into(),
-            lift_topic: "/qwengrasp/lift_pose".into(),
+            pose_type: s.pose_type,
+            pregrasp_topic: s.pregrasp_topic,
+            grasp_topic: s.grasp_topic,
+            lift_topic: s.lift_topic,
             gripper: None,
             action: None,
-            stop: TopicSpec::new("/qwengrasp/stop", "std_msgs/msg/Bool"),
+            stop: TopicSpec::new(&s.stop_topic, &s.stop_type),
             stop_msg: json!({"data": true}),
             connect_timeout: Duration::from_secs(3),
         }

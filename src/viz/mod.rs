@@ -177,11 +177,10 @@ impl Viz {
                 }
             }
         };
-        let file_sink = label.starts_with("rrd ");
         let (tx, rx) = mpsc::channel();
         std::thread::Builder::new()
             .name("rerun-log".into())
-            .spawn(move || run(rec, rx, file_sink))
+            .spawn(move || run(rec, rx))
             .map_err(|e| VizError::Save {
                 path: PathBuf::new(),
                 why: format!("cannot start the log thread: {e}"),
@@ -357,9 +356,9 @@ pub fn session_rrd_path() -> PathBuf {
 }
 
 /// The log thread: one message at a time, in order, with the time context set here.
-/// `file_sink`: the stream writes a file, whose footer is written when the stream is
-/// dropped, so `close` answers only after the drop; a gRPC stream answers first.
-fn run(rec: rerun::RecordingStream, rx: Receiver<Msg>, file_sink: bool) {
+/// `close` is answered after the stream is dropped (a file's footer, a gRPC sink's
+/// last send happen there).
+fn run(rec: rerun::RecordingStream, rx: Receiver<Msg>) {
     let mut log = draw::Logger::new(rec);
     for m in rx {
         match m {
@@ -378,14 +377,13 @@ fn run(rec: rerun::RecordingStream, rx: Receiver<Msg>, file_sink: bool) {
             } => log.arm_step(turn, &name, &links_base_m),
             Msg::Chat(v) => log.chat(&v),
             Msg::Close(timeout, ack) => {
+                // Dropping the stream is what completes a gRPC sink's send (and a file's
+                // footer): ack only after it, so `close` returns true only when all is
+                // out. A viewer that stalls cannot hold the caller: `close` waits for the
+                // ack no longer than its timeout.
                 log.flush(timeout);
-                if file_sink {
-                    drop(log);
-                    let _ = ack.send(());
-                } else {
-                    let _ = ack.send(());
-                    drop(log);
-                }
+                drop(log);
+                let _ = ack.send(());
                 return;
             }
         }
