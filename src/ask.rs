@@ -75,6 +75,7 @@ pub async fn ask(
     instruction: &str,
     settings: &VlmSettings,
     prompts: &Prompts,
+    grasp: &crate::config::GraspSettings,
     on_delta: impl FnMut(&str),
 ) -> anyhow::Result<AskOutcome> {
     let mut out = if settings.endpoint.is_none() {
@@ -96,7 +97,8 @@ pub async fn ask(
     if out.verdict.kind == VerdictKind::Grasp
         && let Some(bbox) = out.verdict.box_px
     {
-        let (outcome, json) = plan_with_json(scene, bbox, &PlannerConfig::default().gripper);
+        let (outcome, json) = plan_with_json(scene, bbox, &PlannerConfig::default().gripper, grasp)
+            .map_err(|e| anyhow::anyhow!(e))?;
         out.plan = Some(json);
         out.plan_outcome = Some(outcome);
     }
@@ -147,18 +149,24 @@ async fn ask_model(
     })
 }
 
-/// Plans a grasp in `bbox` for `gripper`: the outcome and its `plan` contract JSON
-/// (what `qwengrasp plan --json` prints). Shared by `ask` and the terminal.
+/// Plans a grasp in `bbox` for `gripper` with the configured planner: the outcome and
+/// its `plan` contract JSON (what `qwengrasp plan --json` prints). Shared by `ask` and
+/// the terminal. `Err` when the planner cannot be built (the learned model not set up).
 pub fn plan_with_json(
     scene: &Scene,
     bbox: crate::scene::PixelBox,
     gripper: &crate::grasp::GripperProfile,
-) -> (crate::grasp::PlanOutcome, Value) {
+    grasp: &crate::config::GraspSettings,
+) -> Result<(crate::grasp::PlanOutcome, Value), String> {
     let t0 = Instant::now();
-    let pipeline = Pipeline::geometric(PlannerConfig {
-        gripper: gripper.clone(),
-        ..PlannerConfig::default()
-    });
+    let pipeline = Pipeline::of_kind(
+        grasp.planner,
+        PlannerConfig {
+            gripper: gripper.clone(),
+            ..PlannerConfig::default()
+        },
+        Some(grasp.cgn_dir()),
+    )?;
     let outcome = pipeline.plan(scene, bbox);
     let json = plan_json(
         &outcome,
@@ -167,5 +175,5 @@ pub fn plan_with_json(
         1,
         t0.elapsed().as_secs_f64() * 1e3,
     );
-    (outcome, json)
+    Ok((outcome, json))
 }

@@ -12,7 +12,7 @@ use clap::{Parser, Subcommand};
 use qwengrasp::ask;
 use qwengrasp::config::AppConfig;
 use qwengrasp::grasp::output::{plan_json, plan_summary};
-use qwengrasp::grasp::{GripperProfile, Pipeline, PlannerConfig};
+use qwengrasp::grasp::{GripperProfile, Pipeline, PlannerConfig, PlannerKind};
 use qwengrasp::scene::{PixelBox, Scene, graspnet, synth};
 use qwengrasp::viz::{PlanDrawing, RerunSink, Viz};
 use qwengrasp::vlm::prompts::{self, Prompts};
@@ -71,6 +71,10 @@ struct TuiArgs {
     /// state folder), off, spawn, connect[=URL], save=FILE.rrd. Default: config [tui] rerun.
     #[arg(long, value_parser = RerunSink::from_str)]
     rerun: Option<RerunSink>,
+    /// Grasp planner: geometric or cgn (the learned network; set up once with
+    /// tools/setup_cgn.sh). Default: config [grasp] planner, else geometric.
+    #[arg(long, value_parser = PlannerKind::from_str)]
+    planner: Option<PlannerKind>,
 }
 
 #[derive(Subcommand)]
@@ -91,6 +95,14 @@ enum Command {
         /// Gripper profile (TOML, see models/grippers/); default: the 80 mm parallel jaw.
         #[arg(long)]
         gripper: Option<PathBuf>,
+        /// Grasp planner: geometric or cgn (the learned network; set up once with
+        /// tools/setup_cgn.sh). Default: config [grasp] planner, else geometric.
+        #[arg(long, value_parser = PlannerKind::from_str)]
+        planner: Option<PlannerKind>,
+        /// Config file (default: $QWENGRASP_CONFIG, then
+        /// $XDG_CONFIG_HOME/qwengrasp/config.toml); only [grasp] is read.
+        #[arg(long)]
+        config: Option<PathBuf>,
         /// Log the scene, box and grasps to Rerun: off, spawn, connect[=URL],
         /// save=FILE.rrd, auto.
         #[arg(long, default_value = "off", value_parser = RerunSink::from_str)]
@@ -130,6 +142,10 @@ enum Command {
         /// $XDG_CONFIG_HOME/qwengrasp/config.toml).
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Grasp planner: geometric or cgn (the learned network; set up once with
+        /// tools/setup_cgn.sh). Default: config [grasp] planner, else geometric.
+        #[arg(long, value_parser = PlannerKind::from_str)]
+        planner: Option<PlannerKind>,
         /// Print the model's text to stderr as it streams in.
         #[arg(long)]
         stream: bool,
@@ -207,10 +223,17 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             json,
             top,
             gripper,
+            planner,
+            config,
             rerun,
         } => {
-            let viz = Viz::open(&rerun, qwengrasp::viz::session_rrd_path)?;
             let t0 = Instant::now();
+            let mut grasp = AppConfig::load(config.as_deref())?.grasp;
+            if let Some(p) = planner {
+                grasp.planner = p;
+            }
+            grasp.check().map_err(anyhow::Error::msg)?;
+            let viz = Viz::open(&rerun, qwengrasp::viz::session_rrd_path)?;
             let gripper = match gripper {
                 Some(p) => GripperProfile::load(&p)?,
                 None => GripperProfile::default_parallel(),
@@ -219,11 +242,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             bbox.validate(scene.camera().width, scene.camera().height)
                 .map_err(|e| anyhow::anyhow!("--box: {e}"))?;
             let load_ms = t0.elapsed().as_secs_f64() * 1e3;
-            let pipeline = Pipeline::geometric(PlannerConfig {
-                gripper,
-                top_k: top.max(5),
-                ..PlannerConfig::default()
-            });
+            let pipeline = Pipeline::of_kind(
+                grasp.planner,
+                PlannerConfig {
+                    gripper,
+                    top_k: top.max(5),
+                    ..PlannerConfig::default()
+                },
+                Some(grasp.cgn_dir()),
+            )
+            .map_err(anyhow::Error::msg)?;
             let mut outcome = pipeline.plan(&scene, bbox);
             outcome.timings_ms.insert(0, ("load", load_ms));
             let total_ms = t0.elapsed().as_secs_f64() * 1e3;
@@ -265,11 +293,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             generation,
             offline,
             config,
+            planner,
             stream,
             rerun,
         } => {
+            let mut cfg = AppConfig::load(config.as_deref())?;
+            if let Some(p) = planner {
+                cfg.grasp.planner = p;
+            }
+            cfg.grasp.check().map_err(anyhow::Error::msg)?;
             let viz = Viz::open(&rerun, qwengrasp::viz::session_rrd_path)?;
-            let cfg = AppConfig::load(config.as_deref())?;
             let mut settings = cfg.vlm;
             if endpoint.is_some() {
                 settings.endpoint = endpoint;
@@ -299,6 +332,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 &instruction,
                 &settings,
                 &prompts,
+                &cfg.grasp,
                 |piece| {
                     if stream {
                         eprint!("{piece}");
@@ -405,6 +439,10 @@ fn open_tui(scenes_dir: Option<PathBuf>, a: TuiArgs) -> anyhow::Result<()> {
     if a.workspace.is_some() {
         config.arm.workspace = a.workspace;
     }
+    if let Some(p) = a.planner {
+        config.grasp.planner = p;
+    }
+    config.grasp.check().map_err(anyhow::Error::msg)?;
     let rerun = match a.rerun {
         Some(r) => r,
         None => RerunSink::from_str(&config.tui.rerun)

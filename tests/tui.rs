@@ -158,6 +158,7 @@ fn planned(reachable: bool, on: FrameId) -> PlannedGrasp {
         t_base_grasp: motion.grasp,
         width_m: 0.045,
         score: 0.81,
+        planner: qwengrasp::grasp::PlannerKind::Geometric,
         frame: FrameSource::Scene,
         motion: if reachable {
             Ok(motion)

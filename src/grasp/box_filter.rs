@@ -30,8 +30,10 @@ pub trait BoxFilterStage: Send + Sync {
 pub struct ClusterBoxFilter {
     /// Two points closer than this belong to the same object, metres.
     pub link_radius_m: f64,
-    /// Points scoring below this are table (from the Score stage).
-    pub min_score: f64,
+    /// Points lower than this above the support plane are table, metres. (The Score
+    /// stage's graspability does not decide what is object: a learned score is low on
+    /// most of an object's surface.)
+    pub table_margin_m: f64,
     /// Fewer target points than this: no grasp.
     pub min_points: usize,
     /// Points higher than this above the support plane are solid for the collision
@@ -45,7 +47,7 @@ impl Default for ClusterBoxFilter {
     fn default() -> Self {
         ClusterBoxFilter {
             link_radius_m: 0.0045,
-            min_score: 1e-6,
+            table_margin_m: 0.006,
             min_points: 12,
             normal_k: 12,
             solid_height_m: 0.003,
@@ -66,7 +68,11 @@ impl BoxFilterStage for ClusterBoxFilter {
         bbox: PixelBox,
     ) -> Result<Target, String> {
         let n = cloud.p_cam_m.len();
-        let above: Vec<bool> = scores.iter().map(|&s| s >= self.min_score).collect();
+        let above: Vec<bool> = cloud
+            .height_m
+            .iter()
+            .map(|&h| h > self.table_margin_m)
+            .collect();
         let in_box: Vec<bool> = cloud
             .pixel
             .iter()

@@ -7,6 +7,7 @@
 //! [`gripper`]).
 
 pub mod box_filter;
+pub mod cgn;
 pub mod gripper;
 pub mod output;
 pub mod pipeline;
@@ -21,7 +22,7 @@ use crate::cloud::{ImageBorder, Plane};
 use crate::scene::CameraIntrinsics;
 
 pub use gripper::GripperProfile;
-pub use pipeline::{Pipeline, PlanOutcome, PlannerConfig};
+pub use pipeline::{Pipeline, PlanOutcome, PlannerConfig, PlannerKind};
 
 /// The cloud around the target that every stage reads, camera frame.
 #[derive(Debug, Clone)]
@@ -38,6 +39,9 @@ pub struct SceneCloud {
     pub t_base_cam: Option<Isometry3<f64>>,
     /// What was seen along the image border (for gripper parts outside the view).
     pub border: ImageBorder,
+    /// The learned network's grasps on its own (1 m) cloud, when the planner is `cgn`:
+    /// what its Score and Grasp Region stages read.
+    pub learned: Option<cgn::LearnedGrasps>,
 }
 
 impl SceneCloud {
@@ -68,6 +72,10 @@ pub struct Target {
 #[derive(Debug, Clone, Copy)]
 pub struct Proposal {
     pub t_cam_grasp: Isometry3<f64>,
+    /// The learned network's confidence in this grasp, when a network proposed it.
+    pub confidence: Option<f64>,
+    /// Which of the network's contacts ([`cgn::LearnedGrasps::contacts`]) it came from.
+    pub contact: Option<usize>,
 }
 
 /// The parts of a grasp's score, each in [0, 1], so an operator can see why.
@@ -83,6 +91,9 @@ pub struct Quality {
     pub coverage: f64,
     /// Narrow grasps (across the object's thin side) are more stable.
     pub narrowness: f64,
+    /// The learned network's confidence in the proposal (planner `cgn` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub network: Option<f64>,
 }
 
 /// A refined, collision-free, scored grasp.

@@ -89,6 +89,7 @@ pub fn plan_json(
     m.insert("collision_free".into(), json!(outcome.collision_free));
     m.insert("target_points".into(), json!(outcome.target_points));
     m.insert("gripper".into(), json!(gripper));
+    m.insert("planner".into(), json!(outcome.planner.as_str()));
     if let Some(g) = &outcome.grasp {
         m.insert("quality".into(), quality_value(&g.quality));
     }

@@ -1,11 +1,14 @@
 //! The pipeline: scene + pixel box -> planning cloud -> stages -> best grasp, with the
 //! wall time of each stage.
 
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 use nalgebra::{Point3, Unit, Vector3};
 
 use super::box_filter::{BoxFilterStage, ClusterBoxFilter};
+use super::cgn::{self, CgnNetwork, LearnedGrasps, NetworkRegion, NetworkScore, RegionSettings};
 use super::gripper::GripperProfile;
 use super::refine::{GeometricRefine, RefineStage};
 use super::region::{GeometricRegion, RegionStage};
@@ -49,6 +52,50 @@ impl Default for PlannerConfig {
     }
 }
 
+/// Which Score and Grasp Region stages run: hand-written geometry, or the learned
+/// network (Contact-GraspNet through ONNX Runtime).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PlannerKind {
+    #[default]
+    Geometric,
+    Cgn,
+}
+
+impl PlannerKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            PlannerKind::Geometric => "geometric",
+            PlannerKind::Cgn => "cgn",
+        }
+    }
+}
+
+impl std::fmt::Display for PlannerKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for PlannerKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.trim() {
+            "geometric" => Ok(PlannerKind::Geometric),
+            "cgn" => Ok(PlannerKind::Cgn),
+            other => Err(format!("planner {other:?}: use geometric or cgn")),
+        }
+    }
+}
+
+/// What the learned stages saw and proposed, for the viewer.
+#[derive(Debug, Clone)]
+pub struct LearnedView {
+    pub grasps: LearnedGrasps,
+    /// Indices into `grasps.contacts` that the box filter kept (on the target).
+    pub on_target: Vec<usize>,
+}
+
 /// The result of one plan; `grasp` is `None` with a `reason` when nothing is safe.
 #[derive(Debug, Clone)]
 pub struct PlanOutcome {
@@ -63,6 +110,9 @@ pub struct PlanOutcome {
     pub reason: Option<String>,
     /// (stage, milliseconds), in pipeline order.
     pub timings_ms: Vec<(&'static str, f64)>,
+    pub planner: PlannerKind,
+    /// The learned stages' view (planner `cgn`).
+    pub learned: Option<Box<LearnedView>>,
 }
 
 impl PlanOutcome {
@@ -76,6 +126,8 @@ impl PlanOutcome {
             plane: None,
             reason: Some(reason),
             timings_ms,
+            planner: PlannerKind::Geometric,
+            learned: None,
         }
     }
 }
@@ -87,6 +139,8 @@ pub struct Pipeline {
     pub box_filter: Box<dyn BoxFilterStage>,
     pub region: Box<dyn RegionStage>,
     pub refine: Box<dyn RefineStage>,
+    /// The network behind the learned stages, and how its cloud is cut.
+    pub learned: Option<(Arc<CgnNetwork>, RegionSettings)>,
 }
 
 impl Default for Pipeline {
@@ -124,6 +178,44 @@ impl Pipeline {
             box_filter: Box::new(ClusterBoxFilter::default()),
             region: Box::new(GeometricRegion::default()),
             refine: Box::new(GeometricRefine::default()),
+            learned: None,
+        }
+    }
+
+    /// The learned Score and Grasp Region stages over the model in `model_dir`
+    /// (box filter and Refine as in [`Pipeline::geometric`]). The ONNX session is the
+    /// process's shared one. `Err` is one line naming the setup command.
+    pub fn cgn(config: PlannerConfig, model_dir: &Path) -> Result<Pipeline, String> {
+        let net = CgnNetwork::shared(model_dir)?;
+        Ok(Pipeline {
+            config,
+            score: Box::new(NetworkScore::default()),
+            box_filter: Box::new(ClusterBoxFilter::default()),
+            region: Box::new(NetworkRegion::default()),
+            refine: Box::new(GeometricRefine::default()),
+            learned: Some((net, RegionSettings::default())),
+        })
+    }
+
+    /// The pipeline of `kind`; `model_dir` defaults to `models/cgn`.
+    pub fn of_kind(
+        kind: PlannerKind,
+        config: PlannerConfig,
+        model_dir: Option<PathBuf>,
+    ) -> Result<Pipeline, String> {
+        match kind {
+            PlannerKind::Geometric => Ok(Pipeline::geometric(config)),
+            PlannerKind::Cgn => {
+                Pipeline::cgn(config, &model_dir.unwrap_or_else(cgn::network::default_dir))
+            }
+        }
+    }
+
+    pub fn kind(&self) -> PlannerKind {
+        if self.learned.is_some() {
+            PlannerKind::Cgn
+        } else {
+            PlannerKind::Geometric
         }
     }
 
@@ -131,26 +223,53 @@ impl Pipeline {
     /// `camera_to_base` and the box.
     pub fn plan(&self, scene: &Scene, bbox: PixelBox) -> PlanOutcome {
         let mut clock = Clock::new();
+        let kind = self.kind();
+        let with_kind = |mut o: PlanOutcome| {
+            o.planner = kind;
+            o
+        };
         let cam = *scene.camera();
         if let Err(e) = bbox.validate(cam.width, cam.height) {
-            return PlanOutcome::none(format!("bad box: {e}"), clock.laps);
+            return with_kind(PlanOutcome::none(format!("bad box: {e}"), clock.laps));
         }
-        let Some(cloud) = self.planning_cloud(scene, bbox, &mut clock) else {
-            return PlanOutcome::none(
+        let Some(mut cloud) = self.planning_cloud(scene, bbox, &mut clock) else {
+            return with_kind(PlanOutcome::none(
                 "no depth readings inside the box (the sensor saw nothing there)".into(),
                 clock.laps,
-            );
+            ));
         };
         let index = match PointIndex::new(&cloud.p_cam_m) {
             Some(i) => i,
             None => {
-                return PlanOutcome::none(
+                return with_kind(PlanOutcome::none(
                     "the planning cloud could not be indexed".into(),
                     clock.laps,
-                );
+                ));
             }
         };
         clock.lap("index");
+        if let Some((net, region)) = &self.learned {
+            let centre = target_centre(&cloud, bbox);
+            match LearnedGrasps::infer(
+                net,
+                scene,
+                &cloud.plane,
+                &centre,
+                &self.config.workspace,
+                region,
+            ) {
+                Ok(l) => {
+                    clock.laps.extend(l.timings_ms.iter().copied());
+                    clock.last = Instant::now();
+                    cloud.learned = Some(l);
+                }
+                Err(e) => {
+                    let mut out = PlanOutcome::none(format!("learned planner: {e}"), clock.laps);
+                    out.plane = Some(cloud.plane);
+                    return with_kind(out);
+                }
+            }
+        }
 
         let scores = self.score.score(&cloud);
         clock.lap("score");
@@ -159,12 +278,19 @@ impl Pipeline {
             Err(reason) => {
                 let mut out = PlanOutcome::none(reason, clock.laps);
                 out.plane = Some(cloud.plane);
-                return out;
+                return with_kind(out);
             }
         };
         clock.lap("box_filter");
         let proposals = self.region.propose(&cloud, &target, &self.config.gripper);
         clock.lap("region");
+        // The proposals after the box filter are exactly what the Region stage made.
+        let learned = cloud.learned.take().map(|grasps| {
+            Box::new(LearnedView {
+                grasps,
+                on_target: proposals.iter().filter_map(|p| p.contact).collect(),
+            })
+        });
         let report = self.refine.refine(
             &cloud,
             &target,
@@ -197,6 +323,8 @@ impl Pipeline {
             plane: Some(cloud.plane),
             reason,
             timings_ms: clock.laps,
+            planner: kind,
+            learned,
         }
     }
 
@@ -280,6 +408,7 @@ impl Pipeline {
             plane,
             t_base_cam: scene.t_base_cam,
             border: ImageBorder::new(depth, &cam, &self.config.workspace),
+            learned: None,
         })
     }
 
@@ -299,6 +428,42 @@ impl Pipeline {
         }
         Some(plane)
     }
+}
+
+/// Where the network's region is centred: the median of the points above the table
+/// inside the box (all points inside the box if none stands above it).
+fn target_centre(cloud: &SceneCloud, bbox: PixelBox) -> Point3<f64> {
+    let inside = |above: bool| -> Vec<Point3<f64>> {
+        cloud
+            .p_cam_m
+            .iter()
+            .zip(&cloud.pixel)
+            .zip(&cloud.height_m)
+            .filter(|((_, (u, v)), h)| {
+                bbox.contains(*u as f64, *v as f64) && (!above || **h > 0.006)
+            })
+            .map(|((p, _), _)| *p)
+            .collect()
+    };
+    let mut pts = inside(true);
+    if pts.is_empty() {
+        pts = inside(false);
+    }
+    if pts.is_empty() {
+        return Point3::from(
+            cloud
+                .p_cam_m
+                .iter()
+                .fold(Vector3::zeros(), |a, p| a + p.coords)
+                / cloud.p_cam_m.len().max(1) as f64,
+        );
+    }
+    let med = |k: usize| {
+        let mut v: Vec<f64> = pts.iter().map(|p| p[k]).collect();
+        let mid = v.len() / 2;
+        *v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1
+    };
+    Point3::new(med(0), med(1), med(2))
 }
 
 /// No table in view: take "up" from the base frame (or toward the camera) and put the

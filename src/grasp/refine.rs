@@ -150,7 +150,15 @@ impl RefineStage for GeometricRefine {
                     gripper,
                     &prop.t_cam_grasp,
                 ) {
-                    Ok(s) => scored.push(s),
+                    Ok(mut s) => {
+                        // A learned proposal keeps the network's judgement: half of
+                        // the rank is its confidence, half the geometric quality.
+                        if let Some(c) = prop.confidence {
+                            s.quality.network = Some(c);
+                            s.score = 0.5 * s.score + 0.5 * c.clamp(0.0, 1.0);
+                        }
+                        scored.push(s)
+                    }
                     Err(Reject::FewContacts) => report.too_few_contacts += 1,
                     Err(Reject::TooWide) => report.too_wide += 1,
                 }
@@ -323,6 +331,7 @@ impl GeometricRefine {
             centring,
             coverage,
             narrowness,
+            network: None,
         };
         let score = 0.30 * antipodal
             + 0.20 * verticality

@@ -168,6 +168,8 @@ impl RegionStage for GeometricRegion {
                     let th = std::f64::consts::PI * j as f64 / self.angles as f64;
                     let x = b1 * th.cos() + b2 * th.sin();
                     out.push(Proposal {
+                        confidence: None,
+                        contact: None,
                         t_cam_grasp: grasp_pose(&origin, &x, &a),
                     });
                 }

@@ -93,6 +93,8 @@ pub struct PlannedGrasp {
     pub t_base_grasp: Isometry3<f64>,
     pub width_m: f64,
     pub score: f64,
+    /// Which planner made it (shown on the card).
+    pub planner: crate::grasp::PlannerKind,
     /// Where the base frame came from.
     pub frame: FrameSource,
     /// The arm's plan (see [`ConfirmCard::motion`]), or why there is none.

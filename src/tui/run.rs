@@ -63,6 +63,7 @@ struct Runtime {
     pending: HashMap<u64, (CancellationToken, String, FrameId)>,
     arm: Arc<dyn ArmBackend>,
     arm_settings: ArmSettings,
+    grasp_settings: crate::config::GraspSettings,
     halt: Option<CancellationToken>,
     log: Option<std::sync::mpsc::Sender<Value>>,
     /// The Rerun log (a channel to its thread; `Viz::off()` when off).
@@ -149,6 +150,7 @@ impl Session {
             pending: HashMap::new(),
             arm,
             arm_settings: opts.config.arm.clone(),
+            grasp_settings: opts.config.grasp.clone(),
             halt: None,
             log: log.map(|(_, s)| s),
             viz,
@@ -538,10 +540,12 @@ impl Runtime {
         let tx = self.tx.clone();
         let arm = self.arm.clone();
         let settings = self.arm_settings.clone();
+        let grasp = self.grasp_settings.clone();
         let viz = self.viz.clone();
         let turn = self.turn_of_req.get(&req).copied().unwrap_or(self.turns);
+        // Off the event loop: the learned planner's network runs here.
         tokio::task::spawn_blocking(move || {
-            let r = plan_for_card(&scene, frame, bbox, &*arm, &settings).map(|(p, d)| {
+            let r = plan_for_card(&scene, frame, bbox, &*arm, &settings, &grasp).map(|(p, d)| {
                 viz.plan(turn, d);
                 p
             });
@@ -658,9 +662,10 @@ pub fn plan_for_card(
     bbox: PixelBox,
     arm: &dyn ArmBackend,
     arm_settings: &ArmSettings,
+    grasp: &crate::config::GraspSettings,
 ) -> Result<(PlannedGrasp, PlanDrawing), String> {
     let gripper = &arm.model().gripper.body;
-    let (outcome, json) = crate::ask::plan_with_json(scene, bbox, gripper);
+    let (outcome, json) = crate::ask::plan_with_json(scene, bbox, gripper, grasp)?;
     let mut drawing = PlanDrawing::of(scene, &outcome, gripper);
     let Some(g) = outcome.grasp else {
         return Err(outcome.reason.unwrap_or_else(|| "no grasp".into()));
@@ -716,6 +721,7 @@ pub fn plan_for_card(
             t_base_grasp,
             width_m: g.width_m,
             score: g.score,
+            planner: outcome.planner,
             frame,
             motion: reach.plan.map_err(|e| e.to_string()),
             notes: reach.notes,

@@ -400,7 +400,7 @@ fn card_lines(app: &App, card: &ConfirmCard) -> Vec<Line<'static>> {
             ),
         ]),
         Line::from(format!(
-            "grasp ({:.3}, {:.3}, {:.3}) m rpy ({:.0}, {:.0}, {:.0}) deg, width {:.1} mm, score {:.2}",
+            "grasp ({:.3}, {:.3}, {:.3}) m rpy ({:.0}, {:.0}, {:.0}) deg, width {:.1} mm, score {:.2} ({} planner)",
             p.x,
             p.y,
             p.z,
@@ -409,6 +409,7 @@ fn card_lines(app: &App, card: &ConfirmCard) -> Vec<Line<'static>> {
             y.to_degrees(),
             c.width_m * 1e3,
             c.score,
+            c.planner,
         )),
         Line::from(Span::styled(
             format!("frame: {}", c.frame),

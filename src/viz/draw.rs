@@ -49,6 +49,37 @@ pub struct PlanDrawing {
     /// Why there is no grasp.
     pub reason: Option<String>,
     pub arm: Option<ArmDrawing>,
+    /// The learned planner's view (planner `cgn`).
+    pub learned: Option<LearnedDrawing>,
+}
+
+/// What the network saw and proposed, camera frame.
+#[derive(Debug, Clone)]
+pub struct LearnedDrawing {
+    /// The network's input cloud and the confidence at each point (nearest contact
+    /// within 1 cm, else 0).
+    pub points_cam_m: Vec<Point3<f64>>,
+    pub confidence: Vec<f64>,
+    /// Every decoded grasp (before the box filter): pose and confidence.
+    pub proposals: Vec<(Isometry3<f64>, f64)>,
+    /// Indices into `proposals` the box filter kept (the target's).
+    pub on_target: Vec<usize>,
+}
+
+impl LearnedDrawing {
+    fn of(view: &crate::grasp::pipeline::LearnedView) -> LearnedDrawing {
+        let g = &view.grasps;
+        LearnedDrawing {
+            confidence: g.confidence_at(&g.input_cam_m, 0.01),
+            points_cam_m: g.input_cam_m.clone(),
+            proposals: g
+                .contacts
+                .iter()
+                .map(|c| (c.t_cam_grasp, c.confidence))
+                .collect(),
+            on_target: view.on_target.clone(),
+        }
+    }
 }
 
 impl PlanDrawing {
@@ -72,6 +103,7 @@ impl PlanDrawing {
             gripper: gripper.clone(),
             reason: outcome.reason.clone(),
             arm: None,
+            learned: outcome.learned.as_deref().map(LearnedDrawing::of),
         }
     }
 }
@@ -319,6 +351,9 @@ impl Logger {
                     .with_radii([rerun::Radius::new_ui_points(1.0)]),
             );
         }
+        if let Some(l) = &p.learned {
+            self.learned(&t_world_cam, l);
+        }
         match p.grasps.first() {
             Some(best) => {
                 let strips = wire(best);
@@ -409,6 +444,63 @@ impl Logger {
                     .with_radii([rerun::Radius::new_ui_points(2.0)]),
             );
         }
+    }
+
+    /// The network's confidence on `world/points` (red 0 .. green 1, grey where no
+    /// contact is near) and its proposals before and after the box filter, each drawn
+    /// as its approach (4 cm back from the pads) and closing line.
+    fn learned(&self, t_world_cam: &Isometry3<f64>, l: &LearnedDrawing) {
+        let positions: Vec<[f32; 3]> = l
+            .points_cam_m
+            .iter()
+            .map(|p| to_world(t_world_cam, p))
+            .collect();
+        let colours: Vec<rerun::Color> = l
+            .confidence
+            .iter()
+            .map(|&c| {
+                if c > 0.0 {
+                    score_colour(c)
+                } else {
+                    rgb([110, 110, 110])
+                }
+            })
+            .collect();
+        self.log(
+            "world/points",
+            &rerun::Points3D::new(positions)
+                .with_colors(colours)
+                .with_radii([rerun::Radius::new_scene_units(0.0015)]),
+        );
+        let strips_of = |which: &mut dyn Iterator<Item = &(Isometry3<f64>, f64)>| {
+            let mut strips = Vec::new();
+            let mut colours = Vec::new();
+            for (t_cam_grasp, c) in which {
+                let t = t_world_cam * t_cam_grasp;
+                let o = Point3::from(t.translation.vector);
+                let z = t.rotation * nalgebra::Vector3::z();
+                let x = t.rotation * nalgebra::Vector3::x();
+                let f = |p: Point3<f64>| [p.x as f32, p.y as f32, p.z as f32];
+                strips.push(vec![f(o - z * 0.04), f(o)]);
+                strips.push(vec![f(o - x * 0.02), f(o + x * 0.02)]);
+                colours.extend([score_colour(*c), score_colour(*c)]);
+            }
+            (strips, colours)
+        };
+        let (all, all_c) = strips_of(&mut l.proposals.iter());
+        self.log(
+            "world/grasp/proposals/network",
+            &rerun::LineStrips3D::new(all)
+                .with_colors(all_c)
+                .with_radii([rerun::Radius::new_ui_points(0.5)]),
+        );
+        let (kept, kept_c) = strips_of(&mut l.on_target.iter().filter_map(|&i| l.proposals.get(i)));
+        self.log(
+            "world/grasp/proposals/box_filter",
+            &rerun::LineStrips3D::new(kept)
+                .with_colors(kept_c)
+                .with_radii([rerun::Radius::new_ui_points(1.5)]),
+        );
     }
 
     pub(super) fn arm_step(&mut self, turn: u64, name: &str, links_base_m: &[Point3<f64>]) {
