@@ -53,5 +53,49 @@ fn stages(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, stages);
+/// The learned planner on a real 640x480 frame (`../shared/data/scenes/6dof-mustard`),
+/// when `tools/setup_cgn.sh` has exported the model: the network's cloud, the geometry
+/// pass, one session run, and the whole plan.
+fn learned(c: &mut Criterion) {
+    use qwengrasp::grasp::cgn::{self, geometry};
+    use qwengrasp::grasp::{PlannerConfig, PlannerKind};
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/scenes/6dof-mustard");
+    let Ok(p) = Pipeline::of_kind(PlannerKind::Cgn, PlannerConfig::default(), None) else {
+        eprintln!("skipped: the learned model is not set up (tools/setup_cgn.sh)");
+        return;
+    };
+    let Ok(scene) = Scene::load(&dir) else {
+        eprintln!("skipped: {} is missing", dir.display());
+        return;
+    };
+    let bbox = scene.meta.objects[0].bbox;
+    let cloud = p.cloud_for(&scene, bbox).unwrap();
+    let (net, region) = p.learned.clone().unwrap();
+    let centre = qwengrasp::grasp::pipeline::target_centre(&cloud, bbox);
+    let mut g = c.benchmark_group("cgn-640x480");
+    g.sample_size(10);
+    let nc = || {
+        cgn::network_cloud(
+            &scene,
+            &cloud.plane,
+            &centre,
+            &p.config.workspace,
+            &region,
+            20000,
+        )
+        .unwrap()
+    };
+    g.bench_function("network_cloud", |b| b.iter(nc));
+    let xyz = nc().xyz;
+    let sampling = net.model.manifest.sampling();
+    g.bench_function("geometry_pass", |b| {
+        b.iter(|| geometry::geometry_pass(black_box(xyz.clone()), &sampling))
+    });
+    let input = geometry::geometry_pass(xyz, &sampling);
+    g.bench_function("session_run", |b| b.iter(|| net.run(&input).unwrap()));
+    g.bench_function("plan_total", |b| b.iter(|| p.plan(&scene, bbox)));
+    g.finish();
+}
+
+criterion_group!(benches, stages, learned);
 criterion_main!(benches);

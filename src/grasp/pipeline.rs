@@ -248,16 +248,8 @@ impl Pipeline {
             }
         };
         clock.lap("index");
-        if let Some((net, region)) = &self.learned {
-            let centre = target_centre(&cloud, bbox);
-            match LearnedGrasps::infer(
-                net,
-                scene,
-                &cloud.plane,
-                &centre,
-                &self.config.workspace,
-                region,
-            ) {
+        if self.learned.is_some() {
+            match self.learn(scene, &cloud, bbox) {
                 Ok(l) => {
                     clock.laps.extend(l.timings_ms.iter().copied());
                     clock.last = Instant::now();
@@ -326,6 +318,27 @@ impl Pipeline {
             planner: kind,
             learned,
         }
+    }
+
+    /// The learned pass for the target in `bbox` on its planning cloud (what `plan`
+    /// puts into [`SceneCloud::learned`]); `Err` for the geometric planner.
+    pub fn learn(
+        &self,
+        scene: &Scene,
+        cloud: &SceneCloud,
+        bbox: PixelBox,
+    ) -> Result<LearnedGrasps, String> {
+        let Some((net, region)) = &self.learned else {
+            return Err("the geometric planner has no network".into());
+        };
+        LearnedGrasps::infer(
+            net,
+            scene,
+            &cloud.plane,
+            &target_centre(cloud, bbox),
+            &self.config.workspace,
+            region,
+        )
     }
 
     /// The planning cloud alone (the first stage of [`Pipeline::plan`]), for benchmarks
@@ -432,7 +445,7 @@ impl Pipeline {
 
 /// Where the network's region is centred: the median of the points above the table
 /// inside the box (all points inside the box if none stands above it).
-fn target_centre(cloud: &SceneCloud, bbox: PixelBox) -> Point3<f64> {
+pub fn target_centre(cloud: &SceneCloud, bbox: PixelBox) -> Point3<f64> {
     let inside = |above: bool| -> Vec<Point3<f64>> {
         cloud
             .p_cam_m

@@ -64,6 +64,9 @@ pub struct GeometricRefine {
     pub nms_angle_rad: f64,
     /// How many of the best-scored proposals get the (expensive) collision check.
     pub max_collision_checks: usize,
+    /// Share of a learned proposal's rank that is the network's confidence (the rest is
+    /// the geometric quality above).
+    pub network_weight: f64,
 }
 
 impl Default for GeometricRefine {
@@ -81,6 +84,7 @@ impl Default for GeometricRefine {
             nms_distance_m: 0.01,
             nms_angle_rad: 20f64.to_radians(),
             max_collision_checks: 2000,
+            network_weight: 0.25,
         }
     }
 }
@@ -151,11 +155,12 @@ impl RefineStage for GeometricRefine {
                     &prop.t_cam_grasp,
                 ) {
                     Ok(mut s) => {
-                        // A learned proposal keeps the network's judgement: half of
-                        // the rank is its confidence, half the geometric quality.
+                        // A learned proposal keeps the network's judgement as a part
+                        // of its rank.
                         if let Some(c) = prop.confidence {
                             s.quality.network = Some(c);
-                            s.score = 0.5 * s.score + 0.5 * c.clamp(0.0, 1.0);
+                            let w = self.network_weight;
+                            s.score = (1.0 - w) * s.score + w * c.clamp(0.0, 1.0);
                         }
                         scored.push(s)
                     }

@@ -124,15 +124,15 @@ pub fn farthest_point_sample(pts: &[[f32; 3]], k: usize, start: usize) -> Vec<us
     out.push(last);
     while out.len() < k {
         let (lx, ly, lz) = (xs[last], ys[last], zs[last]);
+        // Two passes (a vectorisable minimum, then the first argmax) give the same
+        // choice as one fused loop, faster.
+        for (((m, x), y), z) in min_d2.iter_mut().zip(&xs).zip(&ys).zip(&zs) {
+            let (dx, dy, dz) = (x - lx, y - ly, z - lz);
+            *m = m.min(dx * dx + dy * dy + dz * dz);
+        }
         let mut best = 0usize;
         let mut best_d = f64::NEG_INFINITY;
-        for i in 0..min_d2.len() {
-            let dx = xs[i] - lx;
-            let dy = ys[i] - ly;
-            let dz = zs[i] - lz;
-            let d = dx * dx + dy * dy + dz * dz;
-            let m = min_d2[i].min(d);
-            min_d2[i] = m;
+        for (i, &m) in min_d2.iter().enumerate() {
             if m > best_d {
                 best_d = m;
                 best = i;
@@ -163,35 +163,91 @@ pub fn ball_groups(
     max_neighbours: usize,
     group_size: usize,
 ) -> Vec<i64> {
+    ball_groups_multi(sources, centres, &[radius_m], max_neighbours, group_size)
+        .pop()
+        .unwrap_or_default()
+}
+
+/// [`ball_groups`] for several radii at once: one tree query per centre at the largest
+/// radius, the smaller balls filtered from it; the centres are split over the cores.
+pub fn ball_groups_multi(
+    sources: &[[f32; 3]],
+    centres: &[[f32; 3]],
+    radii_m: &[f64],
+    max_neighbours: usize,
+    group_size: usize,
+) -> Vec<Vec<i64>> {
     let index = tree(sources);
-    let r2 = radius_m * radius_m;
-    let mut out = Vec::with_capacity(centres.len() * group_size);
-    let mut found: Vec<usize> = Vec::new();
-    for (i, c) in centres.iter().enumerate() {
-        found.clear();
-        if let Some(t) = &index {
-            // The tree's own distance may round differently: ask a hair wider, then
-            // apply the exact rule.
-            found.extend(
-                t.query(&[c[0] as f64, c[1] as f64, c[2] as f64])
-                    .within::<SquaredEuclidean<f64>>(r2 * (1.0 + 1e-9) + 1e-18)
-                    .unsorted()
-                    .execute()
-                    .into_iter()
-                    .map(|r| r.item as usize)
-                    .filter(|&j| d2(&sources[j], c) < r2),
-            );
+    let r_max = radii_m.iter().copied().fold(0.0, f64::max);
+    let r2_max = r_max * r_max;
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .clamp(1, 8);
+    let chunk = centres.len().div_ceil(threads).max(1);
+    let rows = |first: usize, part: &[[f32; 3]]| -> Vec<Vec<i64>> {
+        let mut out: Vec<Vec<i64>> = radii_m
+            .iter()
+            .map(|_| Vec::with_capacity(part.len() * group_size))
+            .collect();
+        let mut near: Vec<(usize, f64)> = Vec::new();
+        let mut found: Vec<usize> = Vec::new();
+        for (k, c) in part.iter().enumerate() {
+            let i = first + k;
+            near.clear();
+            if let Some(t) = &index {
+                // The tree's own distance may round differently: ask a hair wider,
+                // then apply the exact rule.
+                near.extend(
+                    t.query(&[c[0] as f64, c[1] as f64, c[2] as f64])
+                        .within::<SquaredEuclidean<f64>>(r2_max * (1.0 + 1e-9) + 1e-18)
+                        .unsorted()
+                        .execute()
+                        .into_iter()
+                        .map(|r| (r.item as usize, d2(&sources[r.item as usize], c))),
+                );
+            }
+            near.sort_unstable_by_key(|e| e.0);
+            for (r, radius) in radii_m.iter().enumerate() {
+                let r2 = radius * radius;
+                found.clear();
+                found.extend(
+                    near.iter()
+                        .filter(|e| e.1 < r2)
+                        .map(|e| e.0)
+                        .take(max_neighbours),
+                );
+                found.retain(|&j| j != i);
+                if i < sources.len() {
+                    found.push(i);
+                }
+                let first_entry = found.first().copied().unwrap_or(0) as i64;
+                let row = &mut out[r];
+                let start = row.len();
+                row.extend(found.iter().take(group_size).map(|&j| j as i64));
+                row.resize(start + group_size, first_entry);
+            }
         }
-        found.sort_unstable();
-        found.truncate(max_neighbours);
-        found.retain(|&j| j != i);
-        if i < sources.len() {
-            found.push(i);
+        out
+    };
+    let parts: Vec<Vec<Vec<i64>>> = std::thread::scope(|s| {
+        let handles: Vec<_> = centres
+            .chunks(chunk)
+            .enumerate()
+            .map(|(n, part)| s.spawn(move || rows(n * chunk, part)))
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_default())
+            .collect()
+    });
+    let mut out: Vec<Vec<i64>> = radii_m
+        .iter()
+        .map(|_| Vec::with_capacity(centres.len() * group_size))
+        .collect();
+    for part in parts {
+        for (o, p) in out.iter_mut().zip(part) {
+            o.extend(p);
         }
-        let first = found.first().copied().unwrap_or(0);
-        let row_start = out.len();
-        out.extend(found.iter().take(group_size).map(|&j| j as i64));
-        out.resize(row_start + group_size, first as i64);
     }
     out
 }
@@ -241,14 +297,15 @@ pub fn geometry_pass(xyz: Vec<[f32; 3]>, sampling: &Sampling) -> NetworkInput {
     for level in 0..3 {
         let chosen = farthest_point_sample(&sources, sampling.centres[level], 0);
         let pos: Vec<[f32; 3]> = chosen.iter().map(|&i| sources[i]).collect();
-        for (r, radius) in sampling.radii_m[level].iter().enumerate() {
-            groups[level][r] = ball_groups(
-                &sources,
-                &pos,
-                *radius,
-                sampling.max_neighbours,
-                sampling.group_size,
-            );
+        let balls = ball_groups_multi(
+            &sources,
+            &pos,
+            &sampling.radii_m[level],
+            sampling.max_neighbours,
+            sampling.group_size,
+        );
+        for (r, g) in balls.into_iter().enumerate().take(3) {
+            groups[level][r] = g;
         }
         centres[level] = chosen.iter().map(|&i| i as i64).collect();
         level_pos.push(pos.clone());

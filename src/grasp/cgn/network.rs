@@ -136,7 +136,10 @@ impl std::fmt::Debug for CgnNetwork {
 /// Per-contact raw heads: `[logit, z1 (3), z2 (3), width]`.
 pub type Heads = [f32; 8];
 
-static SHARED: OnceLock<Mutex<Vec<(PathBuf, Arc<CgnNetwork>)>>> = OnceLock::new();
+/// The process's sessions, by model folder (one in practice).
+type SessionCache = Mutex<Vec<(PathBuf, Arc<CgnNetwork>)>>;
+
+static SHARED: OnceLock<SessionCache> = OnceLock::new();
 
 impl CgnNetwork {
     /// The process's session for the model in `dir`, built on first use and then

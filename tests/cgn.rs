@@ -1,0 +1,280 @@
+//! The learned planner (Contact-GraspNet through ONNX Runtime): the exported graph
+//! against the export script's numpy forward pass, the Rust geometry pass against the
+//! script's numpy geometry pass, plausibility on the shared real scenes, and the
+//! one-line error without the model.
+//!
+//! The model comes from `tools/setup_cgn.sh` (not committed). Without it these tests
+//! skip with a note; with `QWENGRASP_REQUIRE_CGN=1` (set by `.ci/run`, which runs the
+//! setup first) a missing model fails them.
+
+#[path = "common/shared.rs"]
+mod shared;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use qwengrasp::grasp::box_filter::{BoxFilterStage, ClusterBoxFilter};
+use qwengrasp::grasp::cgn::network::default_dir;
+use qwengrasp::grasp::cgn::{CgnNetwork, NetworkInput, NetworkRegion, Sampling, geometry};
+use qwengrasp::grasp::{Pipeline, PlannerConfig, PlannerKind};
+use qwengrasp::scene::Scene;
+
+fn model_dir() -> Option<PathBuf> {
+    let dir = default_dir();
+    if dir.join("cgn.json").is_file() && dir.join("reference").is_dir() {
+        return Some(dir);
+    }
+    let required =
+        std::env::var_os("QWENGRASP_REQUIRE_CGN").is_some_and(|v| !v.is_empty() && v != "0");
+    assert!(
+        !required,
+        "{} has no exported model and QWENGRASP_REQUIRE_CGN is set: run tools/setup_cgn.sh",
+        dir.display()
+    );
+    eprintln!(
+        "skipped: no exported model in {} (run tools/setup_cgn.sh)",
+        dir.display()
+    );
+    None
+}
+
+fn npy<T: npyz::Deserialize>(path: &Path) -> (Vec<u64>, Vec<T>) {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let f = npyz::NpyFile::new(&bytes[..]).unwrap();
+    let shape = f.shape().to_vec();
+    (shape, f.into_vec().unwrap())
+}
+
+/// The reference input the export script wrote (its own numpy geometry pass).
+fn reference_input(dir: &Path) -> NetworkInput {
+    let r = dir.join("reference");
+    let (shape, xyz): (_, Vec<f32>) = npy(&r.join("xyz.npy"));
+    assert_eq!(shape, vec![20000, 3]);
+    let ints = |n: &str| npy::<i64>(&r.join(format!("{n}.npy"))).1;
+    let floats = |n: &str| npy::<f32>(&r.join(format!("{n}.npy"))).1;
+    let groups = |l: usize| [0, 1, 2].map(|k| ints(&format!("sa{l}_group_{k}")));
+    NetworkInput {
+        xyz: xyz.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        centres: [
+            ints("sa1_centres"),
+            ints("sa2_centres"),
+            ints("sa3_centres"),
+        ],
+        groups: [groups(1), groups(2), groups(3)],
+        knn: [ints("fp1_knn"), ints("fp2_knn"), ints("fp3_knn")],
+        knn_w: [floats("fp1_w"), floats("fp2_w"), floats("fp3_w")],
+    }
+}
+
+#[test]
+fn onnx_graph_matches_the_numpy_forward_pass() {
+    let Some(dir) = model_dir() else { return };
+    let input = reference_input(&dir);
+    let net = CgnNetwork::shared(&dir).unwrap();
+    let heads = net.run(&input).unwrap();
+    let (shape, want): (_, Vec<f32>) = npy(&dir.join("reference/heads_numpy.npy"));
+    assert_eq!(shape, vec![2048, 8]);
+    // Per head column: max |diff| relative to the column's scale (at least 1).
+    let mut worst = [0f64; 8];
+    for (row, h) in heads.iter().enumerate() {
+        for c in 0..8 {
+            let scale = (0..2048)
+                .map(|r| want[r * 8 + c].abs() as f64)
+                .fold(1.0, f64::max);
+            let d = (h[c] as f64 - want[row * 8 + c] as f64).abs() / scale;
+            worst[c] = worst[c].max(d);
+        }
+    }
+    eprintln!("ONNX vs numpy, max relative difference per head column: {worst:?}");
+    assert!(worst.iter().all(|&d| d < 1e-3), "{worst:?}");
+    // The same session again gives the same heads (it is reused, not rebuilt).
+    let again = CgnNetwork::shared(&dir).unwrap();
+    assert!(std::sync::Arc::ptr_eq(&net, &again));
+    assert_eq!(again.run(&input).unwrap(), heads);
+}
+
+#[test]
+fn rust_geometry_pass_matches_the_reference_rules() {
+    let Some(dir) = model_dir() else { return };
+    let want = reference_input(&dir);
+    let got = geometry::geometry_pass(want.xyz.clone(), &Sampling::contact_graspnet());
+    assert_eq!(got.centres, want.centres, "FPS centres");
+    for l in 0..3 {
+        for r in 0..3 {
+            // Groups as sets per row (the order inside a group does not matter under max,
+            // but the members do).
+            let g = 65;
+            for (i, (a, b)) in got.groups[l][r]
+                .chunks(g)
+                .zip(want.groups[l][r].chunks(g))
+                .enumerate()
+            {
+                let mut a = a.to_vec();
+                let mut b = b.to_vec();
+                a.sort_unstable();
+                a.dedup();
+                b.sort_unstable();
+                b.dedup();
+                assert_eq!(a, b, "level {l} radius {r} centre {i}");
+            }
+        }
+    }
+    for fp in 0..3 {
+        assert_eq!(got.knn[fp], want.knn[fp], "fp{} knn", fp + 1);
+        for (a, b) in got.knn_w[fp].iter().zip(&want.knn_w[fp]) {
+            assert!((a - b).abs() < 1e-6, "fp{} weights {a} vs {b}", fp + 1);
+        }
+    }
+}
+
+/// The network's contacts are those it calls grasps: confidence over 0.5, the
+/// threshold of `cgn-pytorch`'s own `inference()` (below it the network says "no grasp
+/// here", and those points are mostly table).
+const CONTACT_CONFIDENCE: f64 = 0.5;
+
+/// The top 20 network contacts (by confidence) inside each labelled box: how many lie
+/// on that object's cluster (the box filter's target for the box: the contact's nearest
+/// planning point is a target point, within 6 mm). Where the scene has `mask.png`, the
+/// ground-truth instance mask at the contact's pixel is counted too (a contact is one of
+/// the depth points, so its pixel is exact; the gqcnn masks sit 1-4 px above the image,
+/// so the 5 pixels at and below it are looked at).
+#[test]
+fn top_contacts_lie_on_the_labelled_objects() {
+    let Some(dir) = model_dir() else { return };
+    let Some(scenes) = shared::shared("data/scenes") else {
+        return;
+    };
+    let pipeline =
+        Pipeline::of_kind(PlannerKind::Cgn, PlannerConfig::default(), Some(dir)).unwrap();
+    let mut names: Vec<PathBuf> = std::fs::read_dir(&scenes)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.join("scene.json").is_file())
+        .collect();
+    names.sort();
+    assert!(names.len() >= 20, "{} scenes", names.len());
+    let mut failures = Vec::new();
+    let mut lines = Vec::new();
+    let (mut total_on, mut total_all, mut total_either) = (0usize, 0usize, 0usize);
+    let (mut tabletop_on, mut tabletop_all) = (0usize, 0usize);
+    for path in &names {
+        let scene = Scene::load(path).unwrap();
+        let mask = scene.load_mask().unwrap();
+        let cam = *scene.camera();
+        let (mut on, mut on_mask, mut all, mut objects, mut empty, mut either) =
+            (0usize, 0usize, 0usize, 0usize, 0usize, 0usize);
+        for obj in &scene.meta.objects {
+            let bbox = obj.bbox;
+            let mut cloud = pipeline.cloud_for(&scene, bbox).expect("a planning cloud");
+            let learned = pipeline.learn(&scene, &cloud, bbox).unwrap();
+            let mut inside: Vec<usize> = (0..learned.contacts.len())
+                .filter(|&i| {
+                    learned.contacts[i].confidence > CONTACT_CONFIDENCE
+                        && cam
+                            .project(&learned.contacts[i].p_cam_m)
+                            .is_some_and(|(u, v)| bbox.contains(u, v))
+                })
+                .collect();
+            inside.sort_by(|&a, &b| {
+                learned.contacts[b]
+                    .confidence
+                    .total_cmp(&learned.contacts[a].confidence)
+            });
+            inside.truncate(20);
+            objects += 1;
+            empty += usize::from(inside.is_empty());
+            all += inside.len();
+            let on_mask_of = |i: usize| {
+                mask.as_ref().is_some_and(|m| {
+                    let (u, v) = cam.project(&learned.contacts[i].p_cam_m).unwrap();
+                    let (u, v) = (u.round() as u32, v.round() as u32);
+                    (v.saturating_sub(4)..=v).any(|v| {
+                        u < cam.width
+                            && v < cam.height
+                            && m[(v * cam.width + u) as usize] as u32 == obj.id
+                    })
+                })
+            };
+            let by_mask: Vec<bool> = inside.iter().map(|&i| on_mask_of(i)).collect();
+            on_mask += by_mask.iter().filter(|b| **b).count();
+            let index = qwengrasp::cloud::PointIndex::new(&cloud.p_cam_m).unwrap();
+            let zeros = vec![0.0; cloud.p_cam_m.len()];
+            let target = ClusterBoxFilter::default()
+                .select(&cloud, &index, &zeros, bbox)
+                .expect("a target cluster");
+            cloud.learned = Some(learned);
+            let on_target = NetworkRegion::default().on_target(&cloud, &target);
+            on += inside.iter().filter(|i| on_target.contains(i)).count();
+            either += inside
+                .iter()
+                .zip(&by_mask)
+                .filter(|(i, m)| **m || on_target.contains(i))
+                .count();
+        }
+        let frac = if all == 0 {
+            0.0
+        } else {
+            on as f64 / all as f64
+        };
+        let name = scene.name().to_string();
+        let by_mask = if mask.is_some() {
+            format!(", mask {on_mask}/{all}, either {either}/{all}")
+        } else {
+            String::new()
+        };
+        lines.push(format!(
+            "{name}: cluster {on}/{all} = {:.0} %{by_mask} ({objects} objects, {empty} without a contact over {CONTACT_CONFIDENCE})",
+            100.0 * frac
+        ));
+        total_on += on;
+        total_all += all;
+        total_either += either;
+        // The 6-DoF GraspNet frames are what the network was trained on (a table top,
+        // the camera about 1 m away, above and to the side): judged by the mask.
+        if name.starts_with("6dof-") {
+            tabletop_on += on_mask;
+            tabletop_all += all;
+            if (on_mask as f64) < 0.9 * all as f64 || all == 0 {
+                failures.push(name);
+            }
+        }
+    }
+    let report = format!(
+        "top-20 contacts over {CONTACT_CONFIDENCE} per labelled box on that object:\n{}\n6dof table tops by mask: {tabletop_on}/{tabletop_all}; all scenes: cluster {total_on}/{total_all}, mask or cluster {total_either}/{total_all}",
+        lines.join("\n")
+    );
+    eprintln!("{report}");
+    assert!(
+        failures.is_empty(),
+        "6dof scenes under 90 % by mask: {failures:?}\n{report}"
+    );
+    assert!(
+        total_either as f64 >= 0.85 * total_all as f64,
+        "under 85 % on the object (mask or cluster) over all scenes\n{report}"
+    );
+}
+
+#[test]
+fn planner_cgn_without_the_model_says_how_to_set_it_up() {
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/scenes/synth-table-three");
+    let out = Command::new(env!("CARGO_BIN_EXE_qwengrasp"))
+        .args([
+            "plan",
+            scene.to_str().unwrap(),
+            "--box",
+            "375,202,446,294",
+            "--planner",
+            "cgn",
+            "--json",
+        ])
+        .env("QWENGRASP_CGN_DIR", "/nonexistent/cgn")
+        .env_remove("QWENGRASP_CONFIG")
+        .env("XDG_CONFIG_HOME", "/nonexistent")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(out.stdout.is_empty());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("tools/setup_cgn.sh"), "{err}");
+}
