@@ -278,3 +278,53 @@ fn planner_cgn_without_the_model_says_how_to_set_it_up() {
     assert_eq!(err.lines().count(), 1, "{err}");
     assert!(err.contains("tools/setup_cgn.sh"), "{err}");
 }
+
+#[path = "common/rrd.rs"]
+mod rrd;
+
+/// `plan --planner cgn --rerun save=..`: the plan JSON names the planner, and the
+/// recording holds the network's cloud on `world/points` (the last row: its 20000 points
+/// coloured by confidence) and its proposals before and after the box filter.
+#[test]
+fn cgn_plan_names_its_planner_and_logs_the_network() {
+    let Some(dir) = model_dir() else { return };
+    let state = tempfile::tempdir().unwrap();
+    let rrd_path = state.path().join("cgn.rrd");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/scenes/synth-table-three");
+    let out = Command::new(env!("CARGO_BIN_EXE_qwengrasp"))
+        .args([
+            "plan",
+            scene.to_str().unwrap(),
+            "--box",
+            "375,202,446,294",
+            "--json",
+            "--planner",
+            "cgn",
+        ])
+        .arg("--rerun")
+        .arg(format!("save={}", rrd_path.display()))
+        .env("QWENGRASP_CGN_DIR", &dir)
+        .env_remove("QWENGRASP_CONFIG")
+        .env("XDG_CONFIG_HOME", state.path())
+        .env("XDG_STATE_HOME", state.path())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["planner"], "cgn");
+    assert!(v["grasp"].is_object(), "{v}");
+    let timing = v["timing_ms"].as_object().unwrap();
+    for stage in ["cgn_cloud", "cgn_geometry", "cgn_session", "refine"] {
+        assert!(timing.contains_key(stage), "{stage} missing in {timing:?}");
+    }
+    assert!(v["top"][0]["quality"]["network"].as_f64().is_some(), "{v}");
+    let log = rrd::read(&rrd_path);
+    assert_eq!(rrd::points(&log, "world/points").len(), 20000);
+    assert!(log.entities.contains("world/grasp/proposals/network"));
+    assert!(log.entities.contains("world/grasp/proposals/box_filter"));
+    assert!(log.entities.contains("world/grasp/chosen"));
+}

@@ -278,10 +278,10 @@ impl Pipeline {
         clock.lap("region");
         // The proposals after the box filter are exactly what the Region stage made.
         let learned = cloud.learned.take().map(|grasps| {
-            Box::new(LearnedView {
-                grasps,
-                on_target: proposals.iter().filter_map(|p| p.contact).collect(),
-            })
+            let mut on_target: Vec<usize> = proposals.iter().filter_map(|p| p.contact).collect();
+            on_target.sort_unstable();
+            on_target.dedup();
+            Box::new(LearnedView { grasps, on_target })
         });
         let report = self.refine.refine(
             &cloud,

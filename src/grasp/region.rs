@@ -183,7 +183,7 @@ impl GeometricRegion {
     /// Where along the approach line through `seed` the fingertips should stop
     /// (distance from `seed` along `a`): as deep as the fingers allow without the palm
     /// touching the target's first surface, and above the table.
-    fn tip_depth(
+    pub fn tip_depth(
         &self,
         cloud: &SceneCloud,
         pts: &[Point3<f64>],

@@ -25,7 +25,7 @@ use rand::SeedableRng;
 use rand::rngs::SmallRng;
 
 use super::gripper::GripperProfile;
-use super::region::RegionStage;
+use super::region::{GeometricRegion, RegionStage};
 use super::score::ScoreStage;
 use super::{Proposal, SceneCloud, Target};
 use crate::cloud::{self, Plane, PointIndex};
@@ -342,22 +342,33 @@ impl ScoreStage for NetworkScore {
 
 /// The Grasp Region stage from the network: the decoded grasps whose contact lies on
 /// the target's cluster (its nearest planning point is a target point, within
-/// `on_target_m`), most confident first.
+/// `on_target_m`), most confident first. The network decides where and how to grasp
+/// (position across the approach, approach and closing directions); how deep along the
+/// approach is set as the geometric stage does (as deep as the fingers reach without the
+/// palm touching the target, above the table): the network's contact is where a finger
+/// first touches, often near an edge, and the pads would hold only that edge.
 #[derive(Debug, Clone, Copy)]
 pub struct NetworkRegion {
     pub on_target_m: f64,
+    /// The depth rule (its `line_radius_m`, `table_clearance_m`, `palm_clearance_m`).
+    pub depth: GeometricRegion,
     /// Proposals under this confidence are dropped.
     pub min_confidence: f64,
-    /// At most this many proposals go to the Refine stage.
+    /// At most this many of the network's grasps are taken (each gives one or two
+    /// proposals).
     pub max_proposals: usize,
+    /// The farthest a proposal is slid along the pads' width to the centroid, metres.
+    pub max_slide_m: f64,
 }
 
 impl Default for NetworkRegion {
     fn default() -> Self {
         NetworkRegion {
             on_target_m: 0.006,
+            depth: GeometricRegion::default(),
             min_confidence: 0.05,
             max_proposals: 400,
+            max_slide_m: 0.04,
         }
     }
 }
@@ -415,7 +426,7 @@ impl RegionStage for NetworkRegion {
         &self,
         cloud: &SceneCloud,
         target: &Target,
-        _gripper: &GripperProfile,
+        gripper: &GripperProfile,
     ) -> Vec<Proposal> {
         let Some(learned) = &cloud.learned else {
             return Vec::new();
@@ -428,13 +439,39 @@ impl RegionStage for NetworkRegion {
             .collect();
         on.sort_by(|a, b| b.1.confidence.total_cmp(&a.1.confidence));
         on.truncate(self.max_proposals);
-        on.iter()
-            .map(|(i, c)| Proposal {
-                t_cam_grasp: c.t_cam_grasp,
-                confidence: Some(c.confidence),
-                contact: Some(*i),
-            })
-            .collect()
+        let pts: Vec<Point3<f64>> = target.indices.iter().map(|&i| cloud.p_cam_m[i]).collect();
+        let tip = gripper.tip_z_m();
+        let mut out = Vec::with_capacity(2 * on.len());
+        for (i, c) in &on {
+            let t = c.t_cam_grasp;
+            let o = Point3::from(t.translation.vector);
+            let a = t.rotation * Vector3::z();
+            let y = t.rotation * Vector3::y();
+            // The network's pose, and the same pose slid along the pads' width (G's y)
+            // to the target's centroid: a contact anywhere on a round or long object
+            // otherwise puts the pads off its middle (they then land on its flanks, or
+            // lift it with a torque). Refine ranks both.
+            let dy = (target.centroid_m - o).dot(&y);
+            let mut origins = vec![o];
+            if dy.abs() > 0.002 && dy.abs() <= self.max_slide_m {
+                origins.push(o + y * dy);
+            }
+            for o in origins {
+                let origin = match self.depth.tip_depth(cloud, &pts, &o, &a, gripper) {
+                    Some(tip_t) => o + a * (tip_t - tip),
+                    None => o,
+                };
+                out.push(Proposal {
+                    t_cam_grasp: Isometry3::from_parts(
+                        Translation3::from(origin.coords),
+                        t.rotation,
+                    ),
+                    confidence: Some(c.confidence),
+                    contact: Some(*i),
+                });
+            }
+        }
+        out
     }
 }
 
