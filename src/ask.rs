@@ -75,7 +75,7 @@ pub async fn ask(
     instruction: &str,
     settings: &VlmSettings,
     prompts: &Prompts,
-    grasp: &crate::config::GraspSettings,
+    grasp: &crate::grasp::GraspSettings,
     on_delta: impl FnMut(&str),
 ) -> anyhow::Result<AskOutcome> {
     let mut out = if settings.endpoint.is_none() {
@@ -156,7 +156,7 @@ pub fn plan_with_json(
     scene: &Scene,
     bbox: crate::scene::PixelBox,
     gripper: &crate::grasp::GripperProfile,
-    grasp: &crate::config::GraspSettings,
+    grasp: &crate::grasp::GraspSettings,
 ) -> Result<(crate::grasp::PlanOutcome, Value), String> {
     let t0 = Instant::now();
     let pipeline = Pipeline::of_kind(

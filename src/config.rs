@@ -41,37 +41,7 @@ pub struct AppConfig {
     pub prompts_dir: Option<std::path::PathBuf>,
     pub tui: TuiSettings,
     pub arm: crate::arm::ArmSettings,
-    pub grasp: GraspSettings,
-}
-
-/// The `[grasp]` section: which planner runs.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct GraspSettings {
-    /// `geometric` (default) or `cgn` (the learned network; needs `tools/setup_cgn.sh`).
-    pub planner: crate::grasp::PlannerKind,
-    /// Folder of the exported network (default: `$QWENGRASP_CGN_DIR`, else `models/cgn`).
-    pub cgn_dir: Option<std::path::PathBuf>,
-}
-
-impl GraspSettings {
-    /// The exported network's folder.
-    pub fn cgn_dir(&self) -> std::path::PathBuf {
-        self.cgn_dir
-            .clone()
-            .unwrap_or_else(crate::grasp::cgn::network::default_dir)
-    }
-
-    /// For `cgn`: checks the exported model is there (cheap, no session), so a missing
-    /// setup is said once, up front, naming the setup command.
-    pub fn check(&self) -> Result<(), String> {
-        match self.planner {
-            crate::grasp::PlannerKind::Geometric => Ok(()),
-            crate::grasp::PlannerKind::Cgn => {
-                crate::grasp::cgn::CgnModel::locate(&self.cgn_dir()).map(|_| ())
-            }
-        }
-    }
+    pub grasp: crate::grasp::GraspSettings,
 }
 
 /// The `[tui]` section.

@@ -15,6 +15,7 @@ pub mod refine;
 pub mod region;
 pub mod regnet;
 pub mod score;
+pub mod settings;
 
 use nalgebra::{Isometry3, Point3, Unit, Vector3};
 
@@ -23,6 +24,7 @@ use crate::scene::CameraIntrinsics;
 
 pub use gripper::GripperProfile;
 pub use pipeline::{Pipeline, PlanOutcome, PlannerConfig, PlannerKind};
+pub use settings::GraspSettings;
 
 /// The cloud around the target that every stage reads, camera frame.
 #[derive(Debug, Clone)]

@@ -63,7 +63,7 @@ struct Runtime {
     pending: HashMap<u64, (CancellationToken, String, FrameId)>,
     arm: Arc<dyn ArmBackend>,
     arm_settings: ArmSettings,
-    grasp_settings: crate::config::GraspSettings,
+    grasp_settings: crate::grasp::GraspSettings,
     halt: Option<CancellationToken>,
     log: Option<std::sync::mpsc::Sender<Value>>,
     /// The Rerun log (a channel to its thread; `Viz::off()` when off).
@@ -662,7 +662,7 @@ pub fn plan_for_card(
     bbox: PixelBox,
     arm: &dyn ArmBackend,
     arm_settings: &ArmSettings,
-    grasp: &crate::config::GraspSettings,
+    grasp: &crate::grasp::GraspSettings,
 ) -> Result<(PlannedGrasp, PlanDrawing), String> {
     let gripper = &arm.model().gripper.body;
     let (outcome, json) = crate::ask::plan_with_json(scene, bbox, gripper, grasp)?;

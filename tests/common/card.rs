@@ -37,7 +37,7 @@ pub fn card(arm: &dyn ArmBackend, settings: &ArmSettings) -> PlannedGrasp {
         scene_index: 1,
         generation: 1,
     };
-    let grasp = qwengrasp::config::GraspSettings::default();
+    let grasp = qwengrasp::grasp::GraspSettings::default();
     qwengrasp::tui::run::plan_for_card(&scene, on, bbox, arm, settings, &grasp)
         .unwrap()
         .0

@@ -20,12 +20,14 @@
 pub mod geometry;
 pub mod network;
 
-use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{
+    Isometry3, Matrix3, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3,
+};
 use rand::SeedableRng;
 use rand::rngs::SmallRng;
 
 use super::gripper::GripperProfile;
-use super::region::{GeometricRegion, RegionStage};
+use super::region::{GeometricRegion, RegionStage, grasp_pose};
 use super::score::ScoreStage;
 use super::{Proposal, SceneCloud, Target};
 use crate::cloud::{self, Plane, PointIndex};
@@ -346,7 +348,10 @@ impl ScoreStage for NetworkScore {
 /// (position across the approach, approach and closing directions); how deep along the
 /// approach is set as the geometric stage does (as deep as the fingers reach without the
 /// palm touching the target, above the table): the network's contact is where a finger
-/// first touches, often near an edge, and the pads would hold only that edge.
+/// first touches, often near an edge, and the pads would hold only that edge. Each grasp
+/// is also offered slid to the centroid and with its closing axis turned a little, and a
+/// near-vertical approach is made vertical; Refine ranks them all (the network's
+/// confidence is part of the rank).
 #[derive(Debug, Clone, Copy)]
 pub struct NetworkRegion {
     pub on_target_m: f64,
@@ -359,6 +364,11 @@ pub struct NetworkRegion {
     pub max_proposals: usize,
     /// The farthest a proposal is slid along the pads' width to the centroid, metres.
     pub max_slide_m: f64,
+    /// Turns of the closing axis about the approach tried for each grasp, degrees (0 =
+    /// the network's own).
+    pub closing_turns_deg: [f64; 5],
+    /// Approaches this close to straight down are also tried straight down, degrees.
+    pub snap_down_deg: f64,
 }
 
 impl Default for NetworkRegion {
@@ -369,6 +379,8 @@ impl Default for NetworkRegion {
             min_confidence: 0.05,
             max_proposals: 400,
             max_slide_m: 0.04,
+            closing_turns_deg: [0.0, 15.0, -15.0, 30.0, -30.0],
+            snap_down_deg: 20.0,
         }
     }
 }
@@ -456,19 +468,39 @@ impl RegionStage for NetworkRegion {
             if dy.abs() > 0.002 && dy.abs() <= self.max_slide_m {
                 origins.push(o + y * dy);
             }
-            for o in origins {
+            // The approach as predicted or, when it is within `snap_down_deg` of
+            // straight down, straight down (the network's approach error is about 10
+            // degrees, and a small object gripped a few degrees off vertical slips).
+            let down = -cloud.up();
+            let mut frames = vec![t.rotation];
+            if a.angle(&down) <= self.snap_down_deg.to_radians() {
+                let x = t.rotation * Vector3::x();
+                if let Some(x_flat) = (x - down * x.dot(&down)).try_normalize(1e-6) {
+                    frames = vec![grasp_pose(&Point3::origin(), &x_flat, &down).rotation];
+                }
+            }
+            for (rot, o) in frames
+                .iter()
+                .flat_map(|r| origins.iter().map(move |o| (*r, *o)))
+            {
+                let a = rot * Vector3::z();
                 let origin = match self.depth.tip_depth(cloud, &pts, &o, &a, gripper) {
                     Some(tip_t) => o + a * (tip_t - tip),
                     None => o,
                 };
-                out.push(Proposal {
-                    t_cam_grasp: Isometry3::from_parts(
-                        Translation3::from(origin.coords),
-                        t.rotation,
-                    ),
-                    confidence: Some(c.confidence),
-                    contact: Some(*i),
-                });
+                // The closing axis as predicted and turned a little about the approach
+                // (REGNet's Refine stage also corrects the orientation): a box gripped a
+                // few degrees off its faces slips, and the friction-cone score sees it.
+                for &turn in &self.closing_turns_deg {
+                    let r =
+                        UnitQuaternion::from_axis_angle(&Unit::new_unchecked(a), turn.to_radians())
+                            * rot;
+                    out.push(Proposal {
+                        t_cam_grasp: Isometry3::from_parts(Translation3::from(origin.coords), r),
+                        confidence: Some(c.confidence),
+                        contact: Some(*i),
+                    });
+                }
             }
         }
         out
