@@ -241,12 +241,7 @@ impl Logger {
                 }
             })
             .collect();
-        self.log(
-            "world/points",
-            &rerun::Points3D::new(positions)
-                .with_colors(colours)
-                .with_radii([rerun::Radius::new_scene_units(0.0015)]),
-        );
+        self.log_points(positions, colours);
         self.log(
             "chat",
             &rerun::TextLog::new(format!(
@@ -258,6 +253,16 @@ impl Logger {
                 if base { "base" } else { "camera" }
             ))
             .with_level(rerun::TextLogLevel::INFO),
+        );
+    }
+
+    /// The cloud on `world/points`: the scene's (RGB) or the network's (confidence).
+    fn log_points(&self, positions: Vec<[f32; 3]>, colours: Vec<rerun::Color>) {
+        self.log(
+            "world/points",
+            &rerun::Points3D::new(positions)
+                .with_colors(colours)
+                .with_radii([rerun::Radius::new_scene_units(0.0015)]),
         );
     }
 
@@ -466,12 +471,7 @@ impl Logger {
                 }
             })
             .collect();
-        self.log(
-            "world/points",
-            &rerun::Points3D::new(positions)
-                .with_colors(colours)
-                .with_radii([rerun::Radius::new_scene_units(0.0015)]),
-        );
+        self.log_points(positions, colours);
         let strips_of = |which: &mut dyn Iterator<Item = &(Isometry3<f64>, f64)>| {
             let mut strips = Vec::new();
             let mut colours = Vec::new();

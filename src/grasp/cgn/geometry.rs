@@ -24,7 +24,7 @@ use rand::Rng;
 use rand::seq::SliceRandom;
 
 /// The sampling constants of the exported network (`models/cgn/cgn.json`).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
 pub struct Sampling {
     /// Points fed to the network.
     pub points: usize,

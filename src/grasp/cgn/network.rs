@@ -21,12 +21,9 @@ pub struct Manifest {
     pub format: String,
     pub source: String,
     pub weights_sha256: String,
-    pub points: usize,
-    pub centres: [usize; 3],
-    pub radii_m: [[f64; 3]; 3],
-    pub max_neighbours: usize,
-    pub group_size: usize,
-    pub knn: usize,
+    /// points, centres, radii_m, max_neighbours, group_size, knn.
+    #[serde(flatten)]
+    pub sampling: Sampling,
     /// The trained gripper's base lies this far behind the contact along the approach
     /// (Panda hand), metres.
     pub gripper_depth_m: f64,
@@ -38,14 +35,7 @@ pub struct Manifest {
 
 impl Manifest {
     pub fn sampling(&self) -> Sampling {
-        Sampling {
-            points: self.points,
-            centres: self.centres,
-            radii_m: self.radii_m,
-            max_neighbours: self.max_neighbours,
-            group_size: self.group_size,
-            knn: self.knn,
-        }
+        self.sampling.clone()
     }
 }
 
