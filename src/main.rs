@@ -254,6 +254,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             .map_err(anyhow::Error::msg)?;
             let mut outcome = pipeline.plan(&scene, bbox);
             outcome.timings_ms.insert(0, ("load", load_ms));
+            if let Some((net, _)) = &pipeline.learned {
+                // Loading ONNX Runtime and building the session (once per process).
+                outcome
+                    .timings_ms
+                    .insert(1, ("cgn_startup", net.startup_ms));
+            }
             let total_ms = t0.elapsed().as_secs_f64() * 1e3;
             let t_base_cam = scene.t_base_cam.as_ref();
             if json {

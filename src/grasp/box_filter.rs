@@ -47,7 +47,7 @@ impl Default for ClusterBoxFilter {
     fn default() -> Self {
         ClusterBoxFilter {
             link_radius_m: 0.0045,
-            table_margin_m: 0.006,
+            table_margin_m: super::TABLE_MARGIN_M,
             min_points: 12,
             normal_k: 12,
             solid_height_m: 0.003,

@@ -26,6 +26,10 @@ pub use gripper::GripperProfile;
 pub use pipeline::{Pipeline, PlanOutcome, PlannerConfig, PlannerKind};
 pub use settings::GraspSettings;
 
+/// Points lower than this above the support plane are table, metres (the Score stage's
+/// ramp, the box filter's segmentation and the learned region's centre all use it).
+pub const TABLE_MARGIN_M: f64 = 0.006;
+
 /// The cloud around the target that every stage reads, camera frame.
 #[derive(Debug, Clone)]
 pub struct SceneCloud {

@@ -222,29 +222,30 @@ impl Pipeline {
     /// Plans a grasp on the object in `bbox`. Reads only depth, the camera,
     /// `camera_to_base` and the box.
     pub fn plan(&self, scene: &Scene, bbox: PixelBox) -> PlanOutcome {
+        let mut out = self.run_stages(scene, bbox);
+        out.planner = self.kind();
+        out
+    }
+
+    fn run_stages(&self, scene: &Scene, bbox: PixelBox) -> PlanOutcome {
         let mut clock = Clock::new();
-        let kind = self.kind();
-        let with_kind = |mut o: PlanOutcome| {
-            o.planner = kind;
-            o
-        };
         let cam = *scene.camera();
         if let Err(e) = bbox.validate(cam.width, cam.height) {
-            return with_kind(PlanOutcome::none(format!("bad box: {e}"), clock.laps));
+            return PlanOutcome::none(format!("bad box: {e}"), clock.laps);
         }
         let Some(mut cloud) = self.planning_cloud(scene, bbox, &mut clock) else {
-            return with_kind(PlanOutcome::none(
+            return PlanOutcome::none(
                 "no depth readings inside the box (the sensor saw nothing there)".into(),
                 clock.laps,
-            ));
+            );
         };
         let index = match PointIndex::new(&cloud.p_cam_m) {
             Some(i) => i,
             None => {
-                return with_kind(PlanOutcome::none(
+                return PlanOutcome::none(
                     "the planning cloud could not be indexed".into(),
                     clock.laps,
-                ));
+                );
             }
         };
         clock.lap("index");
@@ -258,7 +259,7 @@ impl Pipeline {
                 Err(e) => {
                     let mut out = PlanOutcome::none(format!("learned planner: {e}"), clock.laps);
                     out.plane = Some(cloud.plane);
-                    return with_kind(out);
+                    return out;
                 }
             }
         }
@@ -270,7 +271,7 @@ impl Pipeline {
             Err(reason) => {
                 let mut out = PlanOutcome::none(reason, clock.laps);
                 out.plane = Some(cloud.plane);
-                return with_kind(out);
+                return out;
             }
         };
         clock.lap("box_filter");
@@ -315,7 +316,7 @@ impl Pipeline {
             plane: Some(cloud.plane),
             reason,
             timings_ms: clock.laps,
-            planner: kind,
+            planner: PlannerKind::Geometric,
             learned,
         }
     }
@@ -453,7 +454,7 @@ pub fn target_centre(cloud: &SceneCloud, bbox: PixelBox) -> Point3<f64> {
             .zip(&cloud.pixel)
             .zip(&cloud.height_m)
             .filter(|((_, (u, v)), h)| {
-                bbox.contains(*u as f64, *v as f64) && (!above || **h > 0.006)
+                bbox.contains(*u as f64, *v as f64) && (!above || **h > super::TABLE_MARGIN_M)
             })
             .map(|((p, _), _)| *p)
             .collect()

@@ -21,7 +21,7 @@ pub struct GeometricScore {
 impl Default for GeometricScore {
     fn default() -> Self {
         GeometricScore {
-            table_margin_m: 0.006,
+            table_margin_m: super::TABLE_MARGIN_M,
             ramp_m: 0.01,
         }
     }

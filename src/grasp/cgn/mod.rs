@@ -52,13 +52,6 @@ impl NetworkFrame {
     pub fn to_cam(&self, q_net: &Point3<f64>) -> Point3<f64> {
         Point3::from(self.r_net_cam.inverse() * (q_net.coords + self.mean_net_m))
     }
-    pub fn t_cam_net(&self) -> Isometry3<f64> {
-        let r_cam_net = self.r_net_cam.inverse();
-        Isometry3::from_parts(
-            Translation3::from(r_cam_net * self.mean_net_m),
-            UnitQuaternion::from_rotation_matrix(&r_cam_net),
-        )
-    }
 }
 
 /// "Up" for the network: the base frame's z when the scene knows `camera_to_base`,
@@ -117,8 +110,6 @@ pub struct NetworkCloud {
     pub frame: NetworkFrame,
     /// `sampling.points` rows, network frame.
     pub xyz: Vec<[f32; 3]>,
-    /// Distinct points the region held before resampling.
-    pub region_points: usize,
 }
 
 /// Cuts the network's cloud: the square of `side_m` around `centre_cam` in the z-up
@@ -183,7 +174,6 @@ pub fn network_cloud(
             mean_net_m: mean,
         },
         xyz,
-        region_points: kept.len(),
     })
 }
 
@@ -231,7 +221,6 @@ pub struct LearnedGrasps {
     /// The cloud the network saw, camera frame (for the viewer).
     pub input_cam_m: Vec<Point3<f64>>,
     pub contacts: Vec<LearnedContact>,
-    pub region_points: usize,
     /// (stage, milliseconds): network cloud, geometry pass, session run.
     pub timings_ms: Vec<(&'static str, f64)>,
 }
@@ -291,7 +280,6 @@ impl LearnedGrasps {
         Ok(LearnedGrasps {
             input_cam_m,
             contacts,
-            region_points: nc.region_points,
             timings_ms: vec![
                 ("cgn_cloud", ms(t0, t1)),
                 ("cgn_geometry", ms(t1, t2)),
@@ -551,6 +539,5 @@ mod tests {
         };
         let p = Point3::new(0.05, 0.1, 0.7);
         assert!((f.to_cam(&f.to_net(&p)) - p).norm() < 1e-12);
-        assert!((f.t_cam_net() * f.to_net(&p) - p).norm() < 1e-12);
     }
 }

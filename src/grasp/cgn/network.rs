@@ -19,18 +19,13 @@ pub const ORT_LIBRARY: &str = "libonnxruntime.so.1.31.1";
 #[derive(Debug, Clone, Deserialize)]
 pub struct Manifest {
     pub format: String,
-    pub source: String,
-    pub weights_sha256: String,
     /// points, centres, radii_m, max_neighbours, group_size, knn.
     #[serde(flatten)]
     pub sampling: Sampling,
-    /// The trained gripper's base lies this far behind the contact along the approach
-    /// (Panda hand), metres.
-    pub gripper_depth_m: f64,
     /// Widths are clamped to this, metres.
     pub max_width_m: f64,
+    /// The graph's input names, checked against what this build feeds.
     pub inputs: Vec<String>,
-    pub outputs: Vec<String>,
 }
 
 impl Manifest {
