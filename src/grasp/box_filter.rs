@@ -4,6 +4,11 @@
 //! the box. So the points above the support plane are clustered by 3D proximity over a
 //! region larger than the box, the cluster that best explains the box is the target,
 //! and everything else above the table stays as an obstacle for the collision check.
+//!
+//! One object can fall apart into several clusters where the view jumps in depth: a
+//! bowl or mug seen from the side shows its front wall in front of its inside, with a
+//! gap of centimetres between them. A nearby cluster that lies wholly inside the box
+//! joins the target when the union explains the box clearly better.
 
 use std::collections::VecDeque;
 
@@ -41,6 +46,12 @@ pub struct ClusterBoxFilter {
     pub solid_height_m: f64,
     /// Neighbours in the normal estimate.
     pub normal_k: usize,
+    /// A cluster within this distance of the target may join it, metres.
+    pub merge_radius_m: f64,
+    /// ... if at least this fraction of its points lies inside the box ...
+    pub merge_min_inside: f64,
+    /// ... and the union's box fit exceeds the target's by this fraction.
+    pub merge_gain: f64,
 }
 
 impl Default for ClusterBoxFilter {
@@ -51,6 +62,9 @@ impl Default for ClusterBoxFilter {
             min_points: 12,
             normal_k: 12,
             solid_height_m: 0.003,
+            merge_radius_m: 0.05,
+            merge_min_inside: 0.9,
+            merge_gain: 0.05,
         }
     }
 }
@@ -110,51 +124,79 @@ impl BoxFilterStage for ClusterBoxFilter {
         }
 
         // The cluster that explains the box best: most of its pixels inside the box and
-        // covering most of the box (IoU of its pixel extent with the box).
-        let box_area = (bbox.width() * bbox.height()) as f64;
+        // covering most of the box.
+        let fit = |members: &[usize]| box_fit(members, &cloud.pixel, &in_box, bbox);
+        let inside_of = |members: &[usize]| members.iter().filter(|&&i| in_box[i]).count();
         let mut best: Option<(f64, usize)> = None;
         for (id, members) in clusters.iter().enumerate() {
-            let inside = members.iter().filter(|&&i| in_box[i]).count();
-            if inside < self.min_points {
+            if inside_of(members) < self.min_points {
                 continue;
             }
-            let (mut x1, mut y1, mut x2, mut y2) = (u32::MAX, u32::MAX, 0, 0);
-            for &i in members {
-                let (u, v) = cloud.pixel[i];
-                x1 = x1.min(u);
-                y1 = y1.min(v);
-                x2 = x2.max(u + 1);
-                y2 = y2.max(v + 1);
-            }
-            let ix = (x2.min(bbox.x2) as f64 - x1.max(bbox.x1) as f64).max(0.0);
-            let iy = (y2.min(bbox.y2) as f64 - y1.max(bbox.y1) as f64).max(0.0);
-            let inter = ix * iy;
-            let union = box_area + ((x2 - x1) * (y2 - y1)) as f64 - inter;
-            let iou = if union > 0.0 { inter / union } else { 0.0 };
-            let frac_inside = inside as f64 / members.len() as f64;
-            let fit = iou * frac_inside.sqrt();
-            if best.is_none_or(|(b, _)| fit > b) {
-                best = Some((fit, id));
+            let f = fit(members);
+            if best.is_none_or(|(b, _)| f > b) {
+                best = Some((f, id));
             }
         }
-        let Some((_, best_id)) = best else {
+        let Some((mut fit_now, best_id)) = best else {
             return Err(
                 "no object surface found inside the box (only scattered points above the table)"
                     .into(),
             );
         };
 
-        let indices: Vec<usize> = clusters[best_id]
-            .iter()
-            .copied()
-            .filter(|&i| in_box[i])
-            .collect();
+        // Parts of the same object across a depth jump: greedily add the nearby in-box
+        // cluster that improves the fit most, while one improves it enough.
+        let mut in_target = vec![false; clusters.len()];
+        in_target[best_id] = true;
+        let mut members = clusters[best_id].clone();
+        loop {
+            let mut gains: Vec<(f64, usize)> = clusters
+                .iter()
+                .enumerate()
+                .filter(|(id, c)| {
+                    let inside = inside_of(c);
+                    !in_target[*id]
+                        && inside >= self.min_points
+                        && inside as f64 >= self.merge_min_inside * c.len() as f64
+                })
+                .filter_map(|(id, c)| {
+                    let union: Vec<usize> = members.iter().chain(c).copied().collect();
+                    let f = fit(&union);
+                    (f > fit_now * (1.0 + self.merge_gain)).then_some((f, id))
+                })
+                .collect();
+            if gains.is_empty() {
+                break;
+            }
+            gains.sort_by(|a, b| b.0.total_cmp(&a.0));
+            let target_pts: Vec<Point3<f64>> = members.iter().map(|&i| cloud.p_cam_m[i]).collect();
+            let Some(target_index) = PointIndex::new(&target_pts) else {
+                break;
+            };
+            let near = |c: &[usize]| {
+                c.iter().any(|&i| {
+                    target_index
+                        .nearest(&cloud.p_cam_m[i], 1)
+                        .first()
+                        .is_some_and(|&j| {
+                            (target_pts[j] - cloud.p_cam_m[i]).norm() < self.merge_radius_m
+                        })
+                })
+            };
+            let Some(&(f, id)) = gains.iter().find(|(_, id)| near(&clusters[*id])) else {
+                break;
+            };
+            in_target[id] = true;
+            members.extend_from_slice(&clusters[id]);
+            fit_now = f;
+        }
+        let is_target = |i: usize| in_box[i] && label[i] != usize::MAX && in_target[label[i]];
+
+        let indices: Vec<usize> = members.iter().copied().filter(|&i| in_box[i]).collect();
         // Obstacles use a lower height than the target: a thin flange or a flat
         // neighbour a few millimetres high still stops a finger.
         let obstacles: Vec<usize> = (0..n)
-            .filter(|&i| {
-                cloud.height_m[i] > self.solid_height_m && !(label[i] == best_id && in_box[i])
-            })
+            .filter(|&i| cloud.height_m[i] > self.solid_height_m && !is_target(i))
             .collect();
 
         let pts: Vec<Point3<f64>> = indices.iter().map(|&i| cloud.p_cam_m[i]).collect();
@@ -175,4 +217,28 @@ impl BoxFilterStage for ClusterBoxFilter {
             obstacles,
         })
     }
+}
+
+/// How well a cluster explains the box: the IoU of its pixel extent with the box,
+/// weighted by the square root of the fraction of its points inside the box.
+fn box_fit(members: &[usize], pixel: &[(u32, u32)], in_box: &[bool], bbox: PixelBox) -> f64 {
+    if members.is_empty() {
+        return 0.0;
+    }
+    let inside = members.iter().filter(|&&i| in_box[i]).count();
+    let (mut x1, mut y1, mut x2, mut y2) = (u32::MAX, u32::MAX, 0, 0);
+    for &i in members {
+        let (u, v) = pixel[i];
+        x1 = x1.min(u);
+        y1 = y1.min(v);
+        x2 = x2.max(u + 1);
+        y2 = y2.max(v + 1);
+    }
+    let box_area = (bbox.width() * bbox.height()) as f64;
+    let ix = (x2.min(bbox.x2) as f64 - x1.max(bbox.x1) as f64).max(0.0);
+    let iy = (y2.min(bbox.y2) as f64 - y1.max(bbox.y1) as f64).max(0.0);
+    let inter = ix * iy;
+    let union = box_area + ((x2 - x1) * (y2 - y1)) as f64 - inter;
+    let iou = if union > 0.0 { inter / union } else { 0.0 };
+    iou * (inside as f64 / members.len() as f64).sqrt()
 }
