@@ -9,9 +9,8 @@ use serde_json::{Value, json};
 use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
 
-use crate::grasp::output::plan_json;
-use crate::grasp::{Pipeline, PlannerConfig};
 use crate::scene::Scene;
+use crate::session::{ArmContext, Proposal, propose};
 use crate::vlm::client::HttpBackend;
 use crate::vlm::conversation::Conversation;
 use crate::vlm::offline::OfflineGrounder;
@@ -31,8 +30,8 @@ pub struct AskOutcome {
     pub latency_ms: f64,
     /// The `plan` contract JSON, for a grasp.
     pub plan: Option<Value>,
-    /// The planner's outcome behind `plan` (for the viewer).
-    pub plan_outcome: Option<crate::grasp::PlanOutcome>,
+    /// The session's proposal behind `plan` (for the viewer).
+    pub proposal: Option<Proposal>,
     /// What the model wrote, verbatim (None offline).
     pub raw_text: Option<String>,
 }
@@ -68,14 +67,15 @@ pub fn generation_for(settings: &VlmSettings) -> Result<Generation, VlmError> {
 }
 
 /// Asks the model (or, with no endpoint, the offline grounder) about `instruction` on
-/// `scene`, and plans a grasp when the verdict is `grasp`. Streamed text pieces go to
-/// `on_delta` as they arrive.
+/// `scene`, and for a `grasp` verdict makes the session's [`propose`] on its box (the
+/// plan `plan` and the terminal make). Streamed text pieces go to `on_delta` as they
+/// arrive.
 pub async fn ask(
     scene: &Scene,
     instruction: &str,
     settings: &VlmSettings,
     prompts: &Prompts,
-    grasp: &crate::grasp::GraspSettings,
+    arm: &ArmContext,
     on_delta: impl FnMut(&str),
 ) -> anyhow::Result<AskOutcome> {
     let mut out = if settings.endpoint.is_none() {
@@ -88,7 +88,7 @@ pub async fn ask(
             model: "offline".into(),
             latency_ms: t0.elapsed().as_secs_f64() * 1e3,
             plan: None,
-            plan_outcome: None,
+            proposal: None,
             raw_text: None,
         }
     } else {
@@ -97,10 +97,10 @@ pub async fn ask(
     if out.verdict.kind == VerdictKind::Grasp
         && let Some(bbox) = out.verdict.box_px
     {
-        let (outcome, json) = plan_with_json(scene, bbox, &PlannerConfig::default().gripper, grasp)
-            .map_err(|e| anyhow::anyhow!(e))?;
-        out.plan = Some(json);
-        out.plan_outcome = Some(outcome);
+        let t0 = Instant::now();
+        let proposal = propose(scene, bbox, arm, 1).map_err(anyhow::Error::msg)?;
+        out.plan = Some(proposal.json(1, t0.elapsed().as_secs_f64() * 1e3));
+        out.proposal = Some(proposal);
     }
     Ok(out)
 }
@@ -144,36 +144,7 @@ async fn ask_model(
         model: completion.model,
         latency_ms,
         plan: None,
-        plan_outcome: None,
+        proposal: None,
         raw_text: Some(completion.text),
     })
-}
-
-/// Plans a grasp in `bbox` for `gripper` with the configured planner: the outcome and
-/// its `plan` contract JSON (what `qwengrasp plan --json` prints). Shared by `ask` and
-/// the terminal. `Err` when the planner cannot be built (the learned model not set up).
-pub fn plan_with_json(
-    scene: &Scene,
-    bbox: crate::scene::PixelBox,
-    gripper: &crate::grasp::GripperProfile,
-    grasp: &crate::grasp::GraspSettings,
-) -> Result<(crate::grasp::PlanOutcome, Value), String> {
-    let t0 = Instant::now();
-    let pipeline = Pipeline::of_kind(
-        grasp.planner,
-        PlannerConfig {
-            gripper: gripper.clone(),
-            ..PlannerConfig::default()
-        },
-        Some(grasp.cgn_dir()),
-    )?;
-    let outcome = pipeline.plan(scene, bbox);
-    let json = plan_json(
-        &outcome,
-        scene.t_base_cam.as_ref(),
-        &gripper.name,
-        1,
-        t0.elapsed().as_secs_f64() * 1e3,
-    );
-    Ok((outcome, json))
 }

@@ -1,8 +1,10 @@
 //! qwengrasp: language-driven robot grasping after QwenGrasp (Qwen-VL + REGNet).
 //!
-//! Data flow: [`scene`] (recorded RGB-D) -> [`cloud`] (points in the camera frame)
-//! -> [`grasp`] (Score -> box filter -> Grasp Region -> Refine) -> a plan -> (the
-//! operator's confirmation in [`tui`]) -> [`arm`]; [`viz`] logs each step to Rerun.
+//! Data flow: [`scene`] (recorded RGB-D) -> [`vlm`] (the verdict and the target's box)
+//! -> [`session`] (one proposal for `plan`, `ask` and the terminal: [`cloud`] points,
+//! [`grasp`] Score -> box filter -> Grasp Region -> Refine, the base frame and the
+//! arm's reach) -> (the operator's confirmation in [`tui`]) -> [`arm`]; [`viz`] logs
+//! each step to Rerun.
 
 pub mod arm;
 pub mod ask;
@@ -11,6 +13,7 @@ pub mod config;
 pub mod grasp;
 pub mod models;
 pub mod scene;
+pub mod session;
 pub mod tui;
 pub mod viz;
 pub mod vlm;

@@ -11,9 +11,10 @@ use clap::{Parser, Subcommand};
 
 use qwengrasp::ask;
 use qwengrasp::config::AppConfig;
-use qwengrasp::grasp::output::{plan_json, plan_summary};
-use qwengrasp::grasp::{GripperProfile, Pipeline, PlannerConfig, PlannerKind};
+use qwengrasp::grasp::output::plan_summary;
+use qwengrasp::grasp::{GripperProfile, PlannerKind};
 use qwengrasp::scene::{PixelBox, Scene, graspnet, synth};
+use qwengrasp::session::{ArmContext, propose};
 use qwengrasp::viz::{PlanDrawing, RerunSink, Viz};
 use qwengrasp::vlm::prompts::{self, Prompts};
 use qwengrasp::vlm::verdict::{Verdict, VerdictKind};
@@ -92,7 +93,8 @@ enum Command {
         /// How many of the best grasps to list.
         #[arg(long, default_value_t = 1)]
         top: usize,
-        /// Gripper profile (TOML, see models/grippers/); default: the 80 mm parallel jaw.
+        /// Gripper profile (TOML, see models/grippers/); default: the gripper of the
+        /// configured arm ([arm] model; the UR5e's 80 mm parallel jaw unless set).
         #[arg(long)]
         gripper: Option<PathBuf>,
         /// Grasp planner: geometric or cgn (the learned network; set up once with
@@ -100,7 +102,8 @@ enum Command {
         #[arg(long, value_parser = PlannerKind::from_str)]
         planner: Option<PlannerKind>,
         /// Config file (default: $QWENGRASP_CONFIG, then
-        /// $XDG_CONFIG_HOME/qwengrasp/config.toml); only [grasp] is read.
+        /// $XDG_CONFIG_HOME/qwengrasp/config.toml): [grasp], and [arm] for the gripper,
+        /// the calibration and the reach check (the arm is never connected).
         #[arg(long)]
         config: Option<PathBuf>,
         /// Log the scene, box and grasps to Rerun: off, spawn, connect[=URL],
@@ -228,51 +231,34 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             rerun,
         } => {
             let t0 = Instant::now();
-            let mut grasp = AppConfig::load(config.as_deref())?.grasp;
+            let mut cfg = AppConfig::load(config.as_deref())?;
             if let Some(p) = planner {
-                grasp.planner = p;
+                cfg.grasp.planner = p;
             }
-            grasp.check().map_err(anyhow::Error::msg)?;
             let viz = Viz::open(&rerun, qwengrasp::viz::session_rrd_path)?;
-            let gripper = match gripper {
-                Some(p) => GripperProfile::load(&p)?,
-                None => GripperProfile::default_parallel(),
-            };
+            let gripper = gripper.map(|p| GripperProfile::load(&p)).transpose()?;
+            let ctx = ArmContext::from_config(&cfg, gripper)?;
             let scene = Scene::load(&scene)?;
             bbox.validate(scene.camera().width, scene.camera().height)
                 .map_err(|e| anyhow::anyhow!("--box: {e}"))?;
             let load_ms = t0.elapsed().as_secs_f64() * 1e3;
-            let pipeline = Pipeline::of_kind(
-                grasp.planner,
-                PlannerConfig {
-                    gripper,
-                    top_k: top.max(5),
-                    ..PlannerConfig::default()
-                },
-                Some(grasp.cgn_dir()),
-            )
-            .map_err(anyhow::Error::msg)?;
-            let mut outcome = pipeline.plan(&scene, bbox);
-            outcome.timings_ms.insert(0, ("load", load_ms));
-            if let Some((net, _)) = &pipeline.learned {
-                // Loading ONNX Runtime and building the session (once per process).
-                outcome
-                    .timings_ms
-                    .insert(1, ("cgn_startup", net.startup_ms));
-            }
+            let mut proposal = propose(&scene, bbox, &ctx, top).map_err(anyhow::Error::msg)?;
+            proposal.outcome.timings_ms.insert(0, ("load", load_ms));
             let total_ms = t0.elapsed().as_secs_f64() * 1e3;
-            let t_base_cam = scene.t_base_cam.as_ref();
             if json {
-                let v = plan_json(
-                    &outcome,
-                    t_base_cam,
-                    &pipeline.config.gripper.name,
-                    top,
-                    total_ms,
-                );
-                println!("{}", serde_json::to_string(&v)?);
+                println!("{}", serde_json::to_string(&proposal.json(top, total_ms))?);
             } else {
-                print!("{}", plan_summary(&outcome, t_base_cam, top, total_ms));
+                let known = proposal.base.filter(|b| !b.source.is_assumed());
+                print!(
+                    "{}",
+                    plan_summary(
+                        &proposal.outcome,
+                        known.as_ref().map(|b| &b.t_base_cam),
+                        top,
+                        total_ms
+                    )
+                );
+                println!("{}", proposal.arm_summary());
             }
             if viz.is_on() {
                 let verdict = Verdict {
@@ -283,7 +269,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     reply: format!("plan --box {},{},{},{}", bbox.x1, bbox.y1, bbox.x2, bbox.y2),
                     note: None,
                 };
-                let drawing = PlanDrawing::of(&scene, &outcome, &pipeline.config.gripper);
+                let drawing = PlanDrawing::of(&scene, &proposal.outcome, &proposal.gripper);
                 log_headless(viz, scene, &verdict.reply.clone(), &verdict, Some(drawing))?;
             }
             Ok(())
@@ -307,7 +293,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if let Some(p) = planner {
                 cfg.grasp.planner = p;
             }
-            cfg.grasp.check().map_err(anyhow::Error::msg)?;
+            let arm = ArmContext::from_config(&cfg, None)?;
             let viz = Viz::open(&rerun, qwengrasp::viz::session_rrd_path)?;
             let mut settings = cfg.vlm;
             if endpoint.is_some() {
@@ -338,7 +324,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 &instruction,
                 &settings,
                 &prompts,
-                &cfg.grasp,
+                &arm,
                 |piece| {
                     if stream {
                         eprint!("{piece}");
@@ -354,13 +340,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 print!("{}", ask_summary(&out));
             }
             if viz.is_on() {
-                let drawing = out.plan_outcome.as_ref().map(|o| {
-                    PlanDrawing::of(
-                        &scene,
-                        o,
-                        &qwengrasp::grasp::PlannerConfig::default().gripper,
-                    )
-                });
+                let drawing = out
+                    .proposal
+                    .as_ref()
+                    .map(|p| PlanDrawing::of(&scene, &p.outcome, &p.gripper));
                 log_headless(viz, scene, &instruction, &out.verdict, drawing)?;
             }
             Ok(())

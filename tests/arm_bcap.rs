@@ -651,7 +651,7 @@ async fn the_controller_gets_the_cards_speed_and_poses() {
     s.real_speed_percent = 12.0;
     let arm = qwengrasp::arm::connect::open(&s).unwrap();
     arm.connect_and_identify().await.unwrap();
-    let card = card::card(&*arm, &s);
+    let card = card::card(&arm, &s);
     let m = card::motion(&card, &s);
     assert_eq!(
         m.delivery.speed,

@@ -537,7 +537,7 @@ async fn the_bridge_gets_the_cards_poses_topics_and_gripper() {
     s.rosbridge.gripper_topic = "/cell/gripper".into();
     let arm = qwengrasp::arm::connect::open(&s).unwrap();
     arm.connect_and_identify().await.unwrap();
-    let card = card::card(&*arm, &s);
+    let card = card::card(&arm, &s);
     let m = card::motion(&card, &s);
     let shown = m.delivery.gripper.describe(m.open_width_m, m.width_m);
     assert!(shown.contains("/cell/gripper"), "{shown}");
@@ -587,7 +587,7 @@ async fn the_bridge_gets_the_cards_poses_topics_and_gripper() {
     s.rosbridge.action = "/cell/execute_grasp".into();
     let arm = qwengrasp::arm::connect::open(&s).unwrap();
     arm.connect_and_identify().await.unwrap();
-    let m = card::motion(&card::card(&*arm, &s), &s);
+    let m = card::motion(&card::card(&arm, &s), &s);
     assert!(
         m.delivery
             .gripper

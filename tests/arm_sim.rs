@@ -907,7 +907,7 @@ async fn the_sim_moves_to_the_cards_waypoints_at_its_speed() {
     let mut s = card::settings("sim");
     s.speed_fraction = 0.9;
     let arm = qwengrasp::arm::connect::open(&s).unwrap();
-    let card = card::card(&*arm, &s);
+    let card = card::card(&arm, &s);
     let m = card::motion(&card, &s);
     assert_eq!(
         m.delivery.speed.to_string(),

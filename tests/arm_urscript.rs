@@ -511,7 +511,7 @@ async fn the_program_has_the_cards_speed_hooks_and_poses() {
     s.urscript.gripper_close = "rq_move_and_wait_mm({width_mm})\nsleep(0.2)".into();
     let arm = qwengrasp::arm::connect::open(&s).unwrap();
     arm.connect_and_identify().await.unwrap();
-    let card = card::card(&*arm, &s);
+    let card = card::card(&arm, &s);
     let m = card::motion(&card, &s);
     assert_eq!(
         m.delivery.speed.to_string(),
@@ -562,7 +562,7 @@ async fn the_program_has_the_cards_speed_hooks_and_poses() {
     let mut bare = s.clone();
     bare.urscript = Default::default();
     let arm = qwengrasp::arm::connect::open(&bare).unwrap();
-    let m = card::motion(&card::card(&*arm, &bare), &bare);
+    let m = card::motion(&card::card(&arm, &bare), &bare);
     assert!(
         m.delivery
             .gripper

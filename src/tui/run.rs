@@ -22,11 +22,11 @@ use super::app::{
 };
 use super::keymap::Keymap;
 use super::theme::{self, Theme};
-use crate::arm::frames::assumed_t_base_cam;
-use crate::arm::{ArmBackend, ArmEvent, ArmSettings, FrameSource, MotionPlan};
+use crate::arm::{ArmBackend, ArmEvent, ArmSettings, MotionPlan};
 use crate::config::{AppConfig, state_dir};
 use crate::grasp::gripper::GripperProfile;
 use crate::scene::{PixelBox, Scene, scene_list};
+use crate::session::{ArmContext, propose};
 use crate::viz::{ArmDrawing, PlanDrawing, Viz};
 use crate::vlm::client::HttpBackend;
 use crate::vlm::conversation::Conversation;
@@ -62,8 +62,8 @@ struct Runtime {
     /// Requests in flight: their cancel token, instruction and frame.
     pending: HashMap<u64, (CancellationToken, String, FrameId)>,
     arm: Arc<dyn ArmBackend>,
-    arm_settings: ArmSettings,
-    grasp_settings: crate::grasp::GraspSettings,
+    /// What every plan of this session is made for: the same arm as `arm`.
+    planning: ArmContext,
     halt: Option<CancellationToken>,
     log: Option<std::sync::mpsc::Sender<Value>>,
     /// The Rerun log (a channel to its thread; `Viz::off()` when off).
@@ -148,9 +148,14 @@ impl Session {
             conversation: None,
             offline_previous: None,
             pending: HashMap::new(),
+            planning: ArmContext::new(
+                arm.clone(),
+                &opts.config.arm,
+                opts.config.grasp.clone(),
+                None,
+            )
+            .map_err(anyhow::Error::msg)?,
             arm,
-            arm_settings: opts.config.arm.clone(),
-            grasp_settings: opts.config.grasp.clone(),
             halt: None,
             log: log.map(|(_, s)| s),
             viz,
@@ -538,14 +543,12 @@ impl Runtime {
     fn plan(&mut self, req: u64, bbox: PixelBox, on: LoadedScene) {
         let (frame, scene) = (on.frame, on.scene);
         let tx = self.tx.clone();
-        let arm = self.arm.clone();
-        let settings = self.arm_settings.clone();
-        let grasp = self.grasp_settings.clone();
+        let ctx = self.planning.clone();
         let viz = self.viz.clone();
         let turn = self.turn_of_req.get(&req).copied().unwrap_or(self.turns);
         // Off the event loop: the learned planner's network runs here.
         tokio::task::spawn_blocking(move || {
-            let r = plan_for_card(&scene, frame, bbox, &*arm, &settings, &grasp).map(|(p, d)| {
+            let r = plan_for_card(&scene, frame, bbox, &ctx).map(|(p, d)| {
                 viz.plan(turn, d);
                 p
             });
@@ -650,49 +653,39 @@ async fn model_turn(
     Ok((verdict, c.text, conv))
 }
 
-/// Plans the grasp for a card on the scene of frame `on`: the pose in the base frame
-/// (the scene's calibration, or a frame assumed from the support plane), the arm's
+/// The card for a box on the scene of frame `on`, from the session's [`propose`] (the
+/// same plan `plan` and `ask` make): the pose in the base frame, the arm's
 /// [`MotionPlan`] (what the card shows and the confirm key sends), the overlay on the
 /// image and the viewer's drawing (candidates, chosen grasp, the arm at its waypoints).
-/// The planner plans for the gripper the arm carries (the body its workspace check
-/// uses), so plans fit its opening.
 pub fn plan_for_card(
     scene: &Scene,
     on: FrameId,
     bbox: PixelBox,
-    arm: &dyn ArmBackend,
-    arm_settings: &ArmSettings,
-    grasp: &crate::grasp::GraspSettings,
+    ctx: &ArmContext,
 ) -> Result<(PlannedGrasp, PlanDrawing), String> {
-    let gripper = &arm.model().gripper.body;
-    let (outcome, json) = crate::ask::plan_with_json(scene, bbox, gripper, grasp)?;
-    let mut drawing = PlanDrawing::of(scene, &outcome, gripper);
-    let Some(g) = outcome.grasp else {
-        return Err(outcome.reason.unwrap_or_else(|| "no grasp".into()));
+    let t0 = Instant::now();
+    let proposal = propose(scene, bbox, ctx, 1)?;
+    let gripper = &proposal.gripper;
+    let mut drawing = PlanDrawing::of(scene, &proposal.outcome, gripper);
+    let plan_json = proposal.json(1, t0.elapsed().as_secs_f64() * 1e3);
+    let (Some(g), Some(base), Some(reach)) = (
+        proposal.outcome.grasp,
+        proposal.base,
+        proposal.reach.clone(),
+    ) else {
+        return Err(match (&proposal.outcome.grasp, proposal.base) {
+            (None, _) => proposal
+                .outcome
+                .reason
+                .clone()
+                .unwrap_or_else(|| "no grasp".into()),
+            _ => "no support plane to assume a base frame from".into(),
+        });
     };
-    // The base frame: the scene's calibration, else the config's hand-eye
-    // calibration, else one assumed from the table (marked; real arms refuse it).
-    let calibration = arm_settings
-        .calibration
-        .as_ref()
-        .map(|c| c.t_base_cam())
-        .transpose()?;
-    let (t_base_cam, frame) = match (scene.t_base_cam, calibration, outcome.plane) {
-        (Some(t), _, _) => (t, FrameSource::Scene),
-        (None, Some(t), _) => (t, FrameSource::Calibration),
-        (None, None, Some(plane)) => {
-            let p = Point3::from(g.t_cam_grasp.translation.vector);
-            (
-                assumed_t_base_cam(&plane, &p, &arm_settings.assumed_base),
-                FrameSource::Assumed,
-            )
-        }
-        (None, None, None) => return Err("no support plane to assume a base frame from".into()),
-    };
+    let (t_base_cam, frame) = (base.t_base_cam, base.source);
     let t_base_grasp = t_base_cam * g.t_cam_grasp;
-    let reach = arm.check(&t_base_grasp, g.width_m, frame);
     if let Ok(plan) = &reach.plan {
-        let model = arm.model();
+        let model = ctx.arm.model();
         drawing.arm = Some(ArmDrawing {
             t_cam_base: t_base_cam.inverse(),
             links_base_m: [
@@ -721,12 +714,12 @@ pub fn plan_for_card(
             t_base_grasp,
             width_m: g.width_m,
             score: g.score,
-            planner: outcome.planner,
+            planner: proposal.outcome.planner,
             frame,
             motion: reach.plan.map_err(|e| e.to_string()),
             notes: reach.notes,
             overlay,
-            plan_json: json,
+            plan_json,
         },
         drawing,
     ))

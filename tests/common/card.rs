@@ -1,12 +1,14 @@
 //! The confirm card of a fixture grasp, planned exactly as the terminal plans it
-//! (`plan_for_card` on the backend `connect::open` builds from `[arm]`), for the tests
+//! (`plan_for_card`, the session's proposal, on the backend `connect::open` builds from `[arm]`), for the tests
 //! that compare what each backend sends with what the card showed.
 
 use std::path::Path;
+use std::sync::Arc;
 
 use nalgebra::Isometry3;
 use qwengrasp::arm::{ArmBackend, ArmSettings, MotionPlan, WaypointOffsets};
 use qwengrasp::scene::{PixelBox, Scene};
+use qwengrasp::session::ArmContext;
 use qwengrasp::tui::app::{FrameId, PlannedGrasp};
 
 /// `[arm]` for `url` with the UR5e (the fixture objects stand 0.5 m from the base) and
@@ -24,7 +26,7 @@ pub fn settings(url: &str) -> ArmSettings {
 }
 
 /// The card for the red box of `synth-table-three` (it has `camera_to_base`).
-pub fn card(arm: &dyn ArmBackend, settings: &ArmSettings) -> PlannedGrasp {
+pub fn card(arm: &Arc<dyn ArmBackend>, settings: &ArmSettings) -> PlannedGrasp {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/scenes/synth-table-three");
     let scene = Scene::load(&dir).unwrap();
     let bbox = PixelBox {
@@ -37,8 +39,14 @@ pub fn card(arm: &dyn ArmBackend, settings: &ArmSettings) -> PlannedGrasp {
         scene_index: 1,
         generation: 1,
     };
-    let grasp = qwengrasp::grasp::GraspSettings::default();
-    qwengrasp::tui::run::plan_for_card(&scene, on, bbox, arm, settings, &grasp)
+    let ctx = ArmContext::new(
+        arm.clone(),
+        settings,
+        qwengrasp::grasp::GraspSettings::default(),
+        None,
+    )
+    .unwrap();
+    qwengrasp::tui::run::plan_for_card(&scene, on, bbox, &ctx)
         .unwrap()
         .0
 }

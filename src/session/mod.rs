@@ -1,0 +1,210 @@
+//! One way from a target box to a motion, shared by `plan`, `ask` and the terminal:
+//! scene -> (verdict's box) -> [`propose`] (gripper, base frame, planner, reach,
+//! waypoints) -> a [`Proposal`] -> (the operator's confirmation) -> arm.
+//!
+//! Every entry point builds one [`ArmContext`] from the config (and the terminal's
+//! open arm), so the same scene, box and config give the same plan whichever command
+//! asked: the gripper is the arm's unless one is named, and the base frame is the
+//! scene's calibration, else `[arm.calibration]`, else one assumed from the table.
+
+use std::sync::Arc;
+
+use nalgebra::{Isometry3, Point3};
+use serde_json::{Value, json};
+
+use crate::arm::{
+    ArmBackend, ArmSettings, AssumedBaseOffset, FrameSource, Reach, assumed_t_base_cam,
+};
+use crate::config::AppConfig;
+use crate::grasp::output::plan_json;
+use crate::grasp::{GraspSettings, GripperProfile, Pipeline, PlanOutcome, PlannerConfig};
+use crate::scene::{PixelBox, Scene};
+
+/// What planning needs to know about the arm and the cell, decided once per session.
+#[derive(Clone)]
+pub struct ArmContext {
+    /// The backend whose model, workspace and waypoints the reach check uses (built,
+    /// not necessarily connected: checking sends nothing).
+    pub arm: Arc<dyn ArmBackend>,
+    /// The gripper the planner plans for: the arm's, unless one was named.
+    pub gripper: GripperProfile,
+    /// `[arm.calibration]` as `T_base_cam`, for scenes without `camera_to_base`.
+    pub t_base_cam_calibrated: Option<Isometry3<f64>>,
+    /// How the base frame is assumed without any calibration.
+    pub assumed_base: AssumedBaseOffset,
+    pub grasp: GraspSettings,
+}
+
+impl ArmContext {
+    /// The context of an arm already built (the terminal's). `gripper` overrides the
+    /// arm's gripper (`plan --gripper`).
+    pub fn new(
+        arm: Arc<dyn ArmBackend>,
+        settings: &ArmSettings,
+        grasp: GraspSettings,
+        gripper: Option<GripperProfile>,
+    ) -> Result<ArmContext, String> {
+        let t_base_cam_calibrated = settings
+            .calibration
+            .as_ref()
+            .map(|c| c.t_base_cam())
+            .transpose()?;
+        grasp.check()?;
+        Ok(ArmContext {
+            gripper: gripper.unwrap_or_else(|| arm.model().gripper.body.clone()),
+            arm,
+            t_base_cam_calibrated,
+            assumed_base: settings.assumed_base,
+            grasp,
+        })
+    }
+
+    /// The context the config describes: the backend `[arm] url` names, built but not
+    /// connected (the headless commands never move an arm).
+    pub fn from_config(
+        config: &AppConfig,
+        gripper: Option<GripperProfile>,
+    ) -> anyhow::Result<ArmContext> {
+        let arm = crate::arm::connect::open(&config.arm)?;
+        ArmContext::new(arm, &config.arm, config.grasp.clone(), gripper).map_err(anyhow::Error::msg)
+    }
+
+    /// The planner this context plans with.
+    pub fn pipeline(&self, top_k: usize) -> Result<Pipeline, String> {
+        Pipeline::of_kind(
+            self.grasp.planner,
+            PlannerConfig {
+                gripper: self.gripper.clone(),
+                top_k: top_k.max(PlannerConfig::default().top_k),
+                ..PlannerConfig::default()
+            },
+            Some(self.grasp.cgn_dir()),
+        )
+    }
+}
+
+/// Where the robot base is relative to the camera, and how that is known.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BaseFrame {
+    pub t_base_cam: Isometry3<f64>,
+    pub source: FrameSource,
+}
+
+/// What [`propose`] found for one box.
+#[derive(Debug, Clone)]
+pub struct Proposal {
+    /// Everything the planner saw and chose (the viewer draws it, `plan` prints it).
+    pub outcome: PlanOutcome,
+    /// The gripper planned for.
+    pub gripper: GripperProfile,
+    /// The base frame: the scene's, else calibrated, else assumed from the table;
+    /// `None` without any of them (no plane to assume from).
+    pub base: Option<BaseFrame>,
+    /// The arm's check of the chosen grasp (its waypoints, or why not); `None` without
+    /// a grasp or a base frame.
+    pub reach: Option<Reach>,
+    /// The arm model checked against.
+    pub arm_model: String,
+}
+
+impl Proposal {
+    /// The chosen grasp in the base frame.
+    pub fn t_base_grasp(&self) -> Option<Isometry3<f64>> {
+        Some(self.base?.t_base_cam * self.outcome.grasp.as_ref()?.t_cam_grasp)
+    }
+
+    /// One line for a person: the arm, where its base frame came from, and the reach.
+    pub fn arm_summary(&self) -> String {
+        let frame = self.base.map_or("no base frame".to_string(), |b| {
+            format!("base frame from {}", b.source)
+        });
+        let reach = match self.reach.as_ref().map(|r| &r.plan) {
+            None => "not checked".to_string(),
+            Some(Ok(_)) => "reachable".to_string(),
+            Some(Err(e)) => format!("not reachable: {e}"),
+        };
+        format!("arm {}: {frame}; {reach}", self.arm_model)
+    }
+
+    /// The `plan` contract's JSON (`../shared/spec/plan-output.md`). `grasp_base` is
+    /// written for a known frame (the scene's or the calibrated one), never a guess;
+    /// `base_frame` says which, and `arm` the reach check.
+    pub fn json(&self, top_k: usize, total_ms: f64) -> Value {
+        let known = self.base.filter(|b| !b.source.is_assumed());
+        let mut v = plan_json(
+            &self.outcome,
+            known.as_ref().map(|b| &b.t_base_cam),
+            &self.gripper.name,
+            top_k,
+            total_ms,
+        );
+        if let Value::Object(m) = &mut v {
+            m.insert("base_frame".into(), json!(self.base.map(|b| b.source)));
+            let reach = self.reach.as_ref().map(|r| match &r.plan {
+                Ok(_) => json!({"reachable": true, "notes": r.notes}),
+                Err(e) => json!({"reachable": false, "reason": e.to_string(), "notes": r.notes}),
+            });
+            m.insert(
+                "arm".into(),
+                json!({"model": self.arm_model, "reach": reach}),
+            );
+        }
+        v
+    }
+}
+
+/// Plans a grasp on the object in `bbox` for the context's gripper with its planner,
+/// decides the base frame and checks the arm's reach and waypoints. `Err` only when
+/// the planner cannot be built (the learned model not set up); no grasp is an
+/// `Ok` whose outcome says why.
+pub fn propose(
+    scene: &Scene,
+    bbox: PixelBox,
+    ctx: &ArmContext,
+    top_k: usize,
+) -> Result<Proposal, String> {
+    let pipeline = ctx.pipeline(top_k)?;
+    let mut outcome = pipeline.plan(scene, bbox);
+    if let Some((net, _)) = &pipeline.learned {
+        // Loading ONNX Runtime and building the session (once per process).
+        outcome
+            .timings_ms
+            .insert(0, ("cgn_startup", net.startup_ms));
+    }
+    let base = match (scene.t_base_cam, ctx.t_base_cam_calibrated) {
+        (Some(t), _) => Some(BaseFrame {
+            t_base_cam: t,
+            source: FrameSource::Scene,
+        }),
+        (None, Some(t)) => Some(BaseFrame {
+            t_base_cam: t,
+            source: FrameSource::Calibration,
+        }),
+        (None, None) => match (&outcome.plane, &outcome.grasp) {
+            (Some(plane), Some(g)) => Some(BaseFrame {
+                t_base_cam: assumed_t_base_cam(
+                    plane,
+                    &Point3::from(g.t_cam_grasp.translation.vector),
+                    &ctx.assumed_base,
+                ),
+                source: FrameSource::Assumed,
+            }),
+            _ => None,
+        },
+    };
+    let reach = match (&outcome.grasp, base) {
+        (Some(g), Some(b)) => Some(ctx.arm.check(
+            &(b.t_base_cam * g.t_cam_grasp),
+            g.width_m,
+            b.source,
+        )),
+        _ => None,
+    };
+    Ok(Proposal {
+        gripper: ctx.gripper.clone(),
+        arm_model: ctx.arm.model().name.clone(),
+        outcome,
+        base,
+        reach,
+    })
+}
