@@ -37,7 +37,7 @@ impl Workspace {
 pub struct AppConfig {
     /// The model endpoint; no `endpoint` = the offline grounder.
     pub vlm: crate::vlm::VlmSettings,
-    /// Folder of the prompt files (default: see [`crate::vlm::prompts::default_dir`]).
+    /// Folder of the prompt files (default: see [`crate::vlm::prompts::Prompts::find`]).
     pub prompts_dir: Option<std::path::PathBuf>,
     pub tui: TuiSettings,
     pub arm: crate::arm::ArmSettings,

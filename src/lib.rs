@@ -11,6 +11,7 @@ pub mod config;
 pub mod grasp;
 pub mod models;
 pub mod scene;
+pub mod shipped;
 pub mod tui;
 pub mod viz;
 pub mod vlm;

@@ -15,22 +15,39 @@ use qwengrasp::grasp::output::{plan_json, plan_summary};
 use qwengrasp::grasp::{GripperProfile, Pipeline, PlannerConfig, PlannerKind};
 use qwengrasp::scene::{PixelBox, Scene, graspnet, synth};
 use qwengrasp::viz::{PlanDrawing, RerunSink, Viz};
-use qwengrasp::vlm::prompts::{self, Prompts};
+use qwengrasp::vlm::prompts::Prompts;
 use qwengrasp::vlm::verdict::{Verdict, VerdictKind};
 use qwengrasp::vlm::{Dialect, Generation};
+
+/// Where the shipped files come from (the end of `--help`).
+const FILES_HELP: &str = "\
+Files: the prompts, themes, arm and gripper descriptions and the default scenes are built
+into the binary; a folder of yours replaces them, looked up in this order (DATA =
+$XDG_DATA_HOME/qwengrasp, default ~/.local/share/qwengrasp; a DATA folder counts only
+when it exists):
+  prompts    --prompts-dir, config prompts_dir, $QWENGRASP_PROMPTS, DATA/prompts
+  themes     --themes-dir, config [tui] themes_dir, $QWENGRASP_THEMES, DATA/themes
+  arms       --arm-model FILE.toml, else by name: $QWENGRASP_ARMS/NAME.toml, DATA/arms/NAME.toml
+  grippers   by name (an arm file's gripper.profile): $QWENGRASP_GRIPPERS/NAME.toml,
+             DATA/grippers/NAME.toml
+  scenes     SCENES_DIR, $QWENGRASP_SCENES, DATA/scenes; the built-in scenes are written
+             to $XDG_CACHE_HOME/qwengrasp (default ~/.cache/qwengrasp)
+  cgn model  (not built in) $QWENGRASP_CGN_DIR, DATA/cgn, the source tree's models/cgn
+             (made by tools/setup_cgn.sh)";
 
 #[derive(Parser)]
 #[command(
     name = "qwengrasp",
     version,
-    about = "Language-driven robot grasping (Qwen-VL + REGNet-style planning)"
+    about = "Language-driven robot grasping (Qwen-VL + REGNet-style planning)",
+    after_help = FILES_HELP
 )]
 #[command(args_conflicts_with_subcommands = true)]
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
     /// Without a command: open the operator's terminal on a folder of scenes (default:
-    /// the repository's fixtures/scenes).
+    /// $QWENGRASP_SCENES, DATA/scenes, else the built-in fixture scenes; see below).
     scenes_dir: Option<PathBuf>,
     #[command(flatten)]
     tui: TuiArgs,
@@ -57,7 +74,13 @@ struct TuiArgs {
     /// Colour theme: dark, light, high-contrast.
     #[arg(long)]
     theme: Option<String>,
-    /// Arm model (models/arms/NAME.toml or a path): ur5e, cobotta.
+    /// Folder of theme files NAME.toml (over config [tui] themes_dir; default: see below).
+    #[arg(long)]
+    themes_dir: Option<PathBuf>,
+    /// Folder of prompt files (over config prompts_dir; default: see below).
+    #[arg(long)]
+    prompts_dir: Option<PathBuf>,
+    /// Arm model: a built-in name (ur5e, cobotta; see below) or a path to a .toml file.
     #[arg(long)]
     arm_model: Option<String>,
     /// The arm: sim, bcap://HOST[:PORT], urscript://HOST[:PORT], rosbridge://HOST[:PORT].
@@ -80,6 +103,7 @@ struct TuiArgs {
 #[derive(Subcommand)]
 enum Command {
     /// Plan a grasp on the object inside a pixel box of a recorded scene.
+    #[command(after_help = FILES_HELP)]
     Plan {
         /// Scene folder (qwengrasp-scene/1).
         scene: PathBuf,
@@ -92,7 +116,8 @@ enum Command {
         /// How many of the best grasps to list.
         #[arg(long, default_value_t = 1)]
         top: usize,
-        /// Gripper profile (TOML, see models/grippers/); default: the 80 mm parallel jaw.
+        /// Gripper profile file (TOML, like the repository's models/grippers/*.toml);
+        /// default: the built-in 80 mm parallel jaw.
         #[arg(long)]
         gripper: Option<PathBuf>,
         /// Grasp planner: geometric or cgn (the learned network; set up once with
@@ -110,6 +135,7 @@ enum Command {
     },
     /// Ask the vision-language model (or the offline grounder) about one instruction on
     /// a scene: prints its verdict, box and, for a grasp, the plan.
+    #[command(after_help = FILES_HELP)]
     Ask {
         /// Scene folder (qwengrasp-scene/1).
         scene: PathBuf,
@@ -149,6 +175,9 @@ enum Command {
         /// Print the model's text to stderr as it streams in.
         #[arg(long)]
         stream: bool,
+        /// Folder of prompt files (over config prompts_dir; default: see below).
+        #[arg(long)]
+        prompts_dir: Option<PathBuf>,
         /// Log the scene, verdict and grasps to Rerun: off, spawn, connect[=URL],
         /// save=FILE.rrd, auto.
         #[arg(long, default_value = "off", value_parser = RerunSink::from_str)]
@@ -178,7 +207,8 @@ enum ArmCommand {
         /// sim, bcap://HOST[:PORT], urscript://HOST[:PORT], rosbridge://HOST[:PORT].
         #[arg(long)]
         arm: Option<String>,
-        /// Arm model (models/arms/NAME.toml or a path).
+        /// Arm model: a built-in name (ur5e, cobotta; see `qwengrasp --help`) or a path
+        /// to a .toml file.
         #[arg(long)]
         arm_model: Option<String>,
         /// Workspace box X0,X1,Y0,Y1,Z0,Z1 (metres, base frame; negative numbers welcome).
@@ -301,6 +331,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             config,
             planner,
             stream,
+            prompts_dir,
             rerun,
         } => {
             let mut cfg = AppConfig::load(config.as_deref())?;
@@ -328,7 +359,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if offline {
                 settings.endpoint = None;
             }
-            let prompts = Prompts::load(&cfg.prompts_dir.unwrap_or_else(prompts::default_dir))?;
+            let prompts = Prompts::find(prompts_dir.or(cfg.prompts_dir).as_deref())?;
             let scene = Scene::load(&scene)?;
             let rt = tokio::runtime::Builder::new_current_thread()
                 .enable_all()
@@ -436,6 +467,12 @@ fn open_tui(scenes_dir: Option<PathBuf>, a: TuiArgs) -> anyhow::Result<()> {
     if let Some(t) = a.theme {
         config.tui.theme = t;
     }
+    if a.themes_dir.is_some() {
+        config.tui.themes_dir = a.themes_dir;
+    }
+    if a.prompts_dir.is_some() {
+        config.prompts_dir = a.prompts_dir;
+    }
     if let Some(m) = a.arm_model {
         config.arm.model = m;
     }
@@ -454,15 +491,11 @@ fn open_tui(scenes_dir: Option<PathBuf>, a: TuiArgs) -> anyhow::Result<()> {
         None => RerunSink::from_str(&config.tui.rerun)
             .map_err(|e| anyhow::anyhow!("config [tui] rerun: {e}"))?,
     };
-    let prompts = Prompts::load(
-        &config
-            .prompts_dir
-            .clone()
-            .unwrap_or_else(prompts::default_dir),
-    )?;
-    let scenes_dir = scenes_dir.unwrap_or_else(|| {
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/scenes")
-    });
+    let prompts = Prompts::find(config.prompts_dir.as_deref())?;
+    let scenes_dir = match scenes_dir {
+        Some(d) => d,
+        None => qwengrasp::shipped::default_scenes_dir()?.0,
+    };
     qwengrasp::tui::run::run(qwengrasp::tui::run::TuiOptions {
         scenes_dir,
         config,

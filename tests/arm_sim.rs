@@ -322,7 +322,7 @@ fn tcp_frames_follow_the_grasp_convention() {
 
 #[test]
 fn arm_files_are_validated_with_file_and_field_in_errors() {
-    let text = std::fs::read_to_string(ArmModel::builtin_dir().join("cobotta.toml")).unwrap();
+    let text = ArmModel::builtin_text("cobotta").unwrap().to_string();
     let dir = tempfile::tempdir().unwrap();
     let bad_limits = text.replace(
         "lower = -1.047198, upper = 1.745329",

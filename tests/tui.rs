@@ -20,7 +20,7 @@ use qwengrasp::tui::app::{
     App, ConfirmCard, Effect, Event, FrameId, LoadedScene, Overlay, PlannedGrasp, StatusInfo,
 };
 use qwengrasp::tui::keymap::Keymap;
-use qwengrasp::tui::theme::{Theme, default_dir};
+use qwengrasp::tui::theme::Themes;
 use qwengrasp::tui::ui;
 use qwengrasp::vlm::{Verdict, VerdictKind};
 
@@ -95,7 +95,7 @@ fn load_of(fx: &[Effect]) -> FrameId {
 /// An app on the fixture scenes with the second one loaded; `t0` is its clock.
 fn app_with_scene() -> (App, Instant) {
     let t0 = Instant::now();
-    let theme = Theme::load(&default_dir(), "dark").unwrap();
+    let theme = Themes::built_in().load("dark").unwrap();
     let scenes = scene_list(&fixtures()).unwrap();
     let mut app = App::new(scenes.clone(), Keymap::default(), theme, status(), t0);
     let first = load_of(&app.start());
@@ -895,8 +895,7 @@ fn live_session_with(
     let opts = qwengrasp::tui::run::TuiOptions {
         scenes_dir: fixtures(),
         config,
-        prompts: qwengrasp::vlm::prompts::Prompts::load(&qwengrasp::vlm::prompts::default_dir())
-            .unwrap(),
+        prompts: qwengrasp::vlm::prompts::Prompts::built_in(),
         transcript: false,
         rerun,
     };

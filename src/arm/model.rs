@@ -222,16 +222,27 @@ impl ArmModel {
         Ok(m)
     }
 
-    /// A built-in arm: `models/arms/<name>.toml` of this crate ("cobotta", "ur5e").
+    /// An arm by name ("cobotta", "ur5e"): the operator's `<name>.toml` if there is one
+    /// (see [`crate::models::builtin_model_file`]), else the built-in copy of
+    /// `models/arms/<name>.toml`.
     pub fn builtin(name: &str) -> anyhow::Result<ArmModel> {
-        Self::load(&crate::models::builtin_model_file("arms", name)?)
+        match crate::models::builtin_model_file("arms", name)? {
+            crate::models::ModelFile::Path(p) => Self::load(&p),
+            crate::models::ModelFile::BuiltIn(text) => Self::from_toml_str(text).map_err(|e| {
+                anyhow::anyhow!(
+                    "built-in arm file models/arms/{name}.toml: {}",
+                    e.to_string()
+                        .split_whitespace()
+                        .collect::<Vec<_>>()
+                        .join(" ")
+                )
+            }),
+        }
     }
 
-    /// The folder of the built-in arm files.
-    pub fn builtin_dir() -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("models")
-            .join("arms")
+    /// The text of the built-in `models/arms/<name>.toml`.
+    pub fn builtin_text(name: &str) -> Option<&'static str> {
+        crate::models::builtin_text("arms", name)
     }
 
     /// Parses and validates an arm description (no file name in the errors).

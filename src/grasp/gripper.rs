@@ -56,9 +56,21 @@ impl GripperProfile {
             .expect("the built-in gripper profile parses")
     }
 
-    /// A profile of this crate: `models/grippers/<name>.toml`.
+    /// A profile by name: the operator's `<name>.toml` if there is one (see
+    /// [`crate::models::builtin_model_file`]), else the built-in copy of
+    /// `models/grippers/<name>.toml`.
     pub fn builtin(name: &str) -> anyhow::Result<GripperProfile> {
-        Self::load(&crate::models::builtin_model_file("grippers", name)?)
+        match crate::models::builtin_model_file("grippers", name)? {
+            crate::models::ModelFile::Path(p) => Self::load(&p),
+            crate::models::ModelFile::BuiltIn(text) => {
+                let label = format!("built-in gripper file models/grippers/{name}.toml");
+                let p: GripperProfile = toml::from_str(text)
+                    .with_context(|| format!("{label}: not a gripper profile"))?;
+                p.validate()
+                    .with_context(|| format!("{label}: invalid gripper profile"))?;
+                Ok(p)
+            }
+        }
     }
 
     pub fn load(path: &Path) -> anyhow::Result<GripperProfile> {

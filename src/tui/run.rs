@@ -91,11 +91,12 @@ impl Session {
         let tui = &opts.config.tui;
         let keymap = Keymap::from_config(&tui.confirm_key, &tui.halt_key)
             .map_err(|e| anyhow::anyhow!("config [tui]: {e}"))?;
-        let themes_dir = tui.themes_dir.clone().unwrap_or_else(theme::default_dir);
-        let theme = Theme::load(&themes_dir, &tui.theme)?;
-        let themes: Vec<Theme> = Theme::list(&themes_dir)
+        let themes_src = theme::Themes::find(tui.themes_dir.as_deref());
+        let theme = themes_src.load(&tui.theme)?;
+        let themes: Vec<Theme> = themes_src
+            .names()
             .iter()
-            .filter_map(|n| Theme::load(&themes_dir, n).ok())
+            .filter_map(|n| themes_src.load(n).ok())
             .collect();
         let arm = crate::arm::connect::open(&opts.config.arm)?;
         let settings = opts.config.vlm.clone();

@@ -1,17 +1,71 @@
-//! Colour themes, read from `themes/*.toml` at run time.
+//! Colour themes: `themes/*.toml` of the repository, compiled into the binary, or a
+//! folder of the operator's (see [`Themes::find`]).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::str::FromStr;
 
 use ratatui::style::Color;
 use serde::Deserialize;
 
-/// Where the themes are: `$QWENGRASP_THEMES`, else this repository's `themes/`.
-pub fn default_dir() -> PathBuf {
-    if let Some(d) = std::env::var_os("QWENGRASP_THEMES") {
-        return PathBuf::from(d);
+use crate::shipped::Origin;
+
+/// The shipped themes, by name.
+const BUILT_IN: &[(&str, &str)] = &[
+    ("dark", include_str!("../../themes/dark.toml")),
+    (
+        "high-contrast",
+        include_str!("../../themes/high-contrast.toml"),
+    ),
+    ("light", include_str!("../../themes/light.toml")),
+];
+
+/// Where the themes are read from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Themes {
+    pub origin: Origin,
+}
+
+impl Themes {
+    /// `explicit` (config `[tui] themes_dir`, `--themes-dir`), else `$QWENGRASP_THEMES`,
+    /// else `$XDG_DATA_HOME/qwengrasp/themes` when it exists, else the built-in themes.
+    pub fn find(explicit: Option<&Path>) -> Themes {
+        Themes {
+            origin: Origin::find(explicit, "QWENGRASP_THEMES", "themes"),
+        }
     }
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("themes")
+
+    /// The themes compiled into the binary.
+    pub fn built_in() -> Themes {
+        Themes {
+            origin: Origin::BuiltIn,
+        }
+    }
+
+    /// The theme called `name`; errors name the file, its origin and the bad field.
+    pub fn load(&self, name: &str) -> anyhow::Result<Theme> {
+        match self.origin.dir() {
+            Some(dir) => {
+                Theme::load(dir, name).map_err(|e| anyhow::anyhow!("{e} ({})", self.origin))
+            }
+            None => {
+                let Some((_, text)) = BUILT_IN.iter().find(|(n, _)| *n == name) else {
+                    anyhow::bail!(
+                        "theme '{name}': no such built-in theme (themes: {})",
+                        self.names().join(", ")
+                    );
+                };
+                Theme::parse(text, &format!("built-in themes/{name}.toml"))
+            }
+        }
+    }
+
+    /// The theme names, sorted.
+    pub fn names(&self) -> Vec<String> {
+        match self.origin.dir() {
+            Some(dir) => Theme::list(dir),
+            None => BUILT_IN.iter().map(|(n, _)| n.to_string()).collect(),
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -75,13 +129,16 @@ impl Theme {
                 Self::list(dir).join(", ")
             )
         })?;
-        let f: ThemeFile = toml::from_str(&text).map_err(|e| {
-            anyhow::anyhow!("theme {}: {}", path.display(), one_line(&e.to_string()))
-        })?;
+        Self::parse(&text, &path.display().to_string())
+    }
+
+    /// Parses a theme file's text; `file` (its path or name) goes into the errors.
+    fn parse(text: &str, file: &str) -> anyhow::Result<Theme> {
+        let f: ThemeFile = toml::from_str(text)
+            .map_err(|e| anyhow::anyhow!("theme {file}: {}", one_line(&e.to_string())))?;
         let c = |field: &str, v: &str| {
-            Color::from_str(v).map_err(|_| {
-                anyhow::anyhow!("theme {}: {field} = {v:?} is not a colour", path.display())
-            })
+            Color::from_str(v)
+                .map_err(|_| anyhow::anyhow!("theme {file}: {field} = {v:?} is not a colour"))
         };
         Ok(Theme {
             name: f.name,
@@ -134,14 +191,33 @@ mod tests {
 
     #[test]
     fn shipped_themes_load() {
-        let dir = default_dir();
-        let names = Theme::list(&dir);
-        for want in ["dark", "light", "high-contrast"] {
-            assert!(names.iter().any(|n| n == want), "{names:?}");
-            let t = Theme::load(&dir, want).unwrap();
-            assert_eq!(t.name, want);
+        let themes = Themes::built_in();
+        let names = themes.names();
+        assert_eq!(names, ["dark", "high-contrast", "light"]);
+        for want in &names {
+            let t = themes.load(want).unwrap();
+            assert_eq!(&t.name, want);
         }
-        let e = Theme::load(&dir, "nope").unwrap_err().to_string();
+        let e = themes.load("nope").unwrap_err().to_string();
         assert!(e.contains("nope") && e.contains("dark"), "{e}");
+    }
+
+    /// The built-in themes are the repository's `themes/`, and its files read alike.
+    #[test]
+    fn built_in_themes_are_the_repository_folder() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("themes");
+        let from_dir = Themes::find(Some(&dir));
+        assert_eq!(from_dir.names(), Themes::built_in().names());
+        for n in from_dir.names() {
+            assert_eq!(
+                from_dir.load(&n).unwrap(),
+                Themes::built_in().load(&n).unwrap()
+            );
+        }
+        let e = from_dir.load("nope").unwrap_err().to_string();
+        assert!(
+            e.contains("nope.toml") && e.contains("named by a flag"),
+            "{e}"
+        );
     }
 }

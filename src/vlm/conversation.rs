@@ -104,7 +104,6 @@ impl Conversation {
 mod tests {
     use super::*;
     use crate::vlm::Role;
-    use crate::vlm::prompts::default_dir;
     use crate::vlm::verdict::VerdictKind;
 
     fn image(tag: u8) -> Arc<SentImage> {
@@ -130,7 +129,7 @@ mod tests {
 
     #[test]
     fn follow_ups_carry_the_earlier_turns_and_one_image() {
-        let prompts = Prompts::load(&default_dir()).unwrap();
+        let prompts = Prompts::built_in();
         let mut c = Conversation::new("scene-a", image(1), Generation::Qwen25Vl);
         let first = c.request(&prompts, "m", 512, "take the cup");
         assert_eq!(

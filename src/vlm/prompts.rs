@@ -1,6 +1,8 @@
-//! The preloaded prompts, read at run time from a folder of text files (`prompts/` of
-//! the repository by default, or the folder the config names), so operators can tune
-//! them without rebuilding.
+//! The preloaded prompts: text files, so operators can tune them without touching the
+//! code. The shipped ones (`prompts/` of the repository) are compiled into the binary;
+//! a folder of the operator's replaces them: `--prompts-dir` / config `prompts_dir`,
+//! else `$QWENGRASP_PROMPTS`, else `$XDG_DATA_HOME/qwengrasp/prompts` when it exists.
+//! (`cargo run` rebuilds when `prompts/` changes, so the repository's files are live.)
 //!
 //! Files: `system.txt` (the verdicts and the JSON contract), `fewshot.txt` (example
 //! turns), `coords-<generation>.txt` (how that generation should write boxes) and
@@ -8,29 +10,38 @@
 //! `{image_width}`, `{image_height}` (the image as sent), `{coordinate_hint}` (the
 //! generation's coordinate file), `{box_a}`, `{box_b}` (example boxes in that frame).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use super::Generation;
+use crate::shipped::Origin;
 
-/// Where the prompts are when the config names no folder: `$QWENGRASP_PROMPTS`, else
-/// this repository's `prompts/` (for `cargo run`), else `prompts/` beside the binary.
-pub fn default_dir() -> PathBuf {
-    if let Some(d) = std::env::var_os("QWENGRASP_PROMPTS") {
-        return PathBuf::from(d);
-    }
-    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("prompts");
-    if repo.is_dir() {
-        return repo;
-    }
-    std::env::current_exe()
-        .ok()
-        .and_then(|e| e.parent().map(|d| d.join("prompts")))
-        .unwrap_or(repo)
-}
+/// The shipped prompt files, by file name.
+const BUILT_IN: &[(&str, &str)] = &[
+    ("system.txt", include_str!("../../prompts/system.txt")),
+    ("fewshot.txt", include_str!("../../prompts/fewshot.txt")),
+    ("self.txt", include_str!("../../prompts/self.txt")),
+    (
+        "coords-qwen-vl.txt",
+        include_str!("../../prompts/coords-qwen-vl.txt"),
+    ),
+    (
+        "coords-qwen2-vl.txt",
+        include_str!("../../prompts/coords-qwen2-vl.txt"),
+    ),
+    (
+        "coords-qwen2.5-vl.txt",
+        include_str!("../../prompts/coords-qwen2.5-vl.txt"),
+    ),
+    (
+        "coords-qwen3-vl.txt",
+        include_str!("../../prompts/coords-qwen3-vl.txt"),
+    ),
+];
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Prompts {
-    pub dir: PathBuf,
+    /// Where the files were read from.
+    pub origin: Origin,
     system: String,
     fewshot: Vec<(String, String)>,
     coords: Vec<(Generation, String)>,
@@ -38,13 +49,39 @@ pub struct Prompts {
 }
 
 impl Prompts {
+    /// The prompts by the lookup order: `explicit` (flag or config), else
+    /// `$QWENGRASP_PROMPTS`, else `$XDG_DATA_HOME/qwengrasp/prompts` when it exists, else
+    /// the built-in ones. Errors name the file and where its folder came from.
+    pub fn find(explicit: Option<&Path>) -> anyhow::Result<Prompts> {
+        Self::from_origin(Origin::find(explicit, "QWENGRASP_PROMPTS", "prompts"))
+    }
+
+    /// The prompts compiled into the binary.
+    pub fn built_in() -> Prompts {
+        Self::from_origin(Origin::BuiltIn).expect("the built-in prompts parse")
+    }
+
     /// Reads every prompt file of `dir`; the error names the missing or unreadable file.
     pub fn load(dir: &Path) -> anyhow::Result<Prompts> {
+        Self::from_origin(Origin::Explicit(dir.to_path_buf()))
+    }
+
+    fn from_origin(origin: Origin) -> anyhow::Result<Prompts> {
+        let label = |name: &str| match origin.dir() {
+            Some(d) => format!("prompt file {} ({origin})", d.join(name).display()),
+            None => format!("built-in prompt file prompts/{name}"),
+        };
         let read = |name: &str| -> anyhow::Result<String> {
-            let p = dir.join(name);
-            std::fs::read_to_string(&p)
-                .map(|s| s.trim().to_string())
-                .map_err(|e| anyhow::anyhow!("cannot read prompt file {}: {e}", p.display()))
+            match origin.dir() {
+                Some(d) => std::fs::read_to_string(d.join(name))
+                    .map(|s| s.trim().to_string())
+                    .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", label(name))),
+                None => BUILT_IN
+                    .iter()
+                    .find(|(n, _)| *n == name)
+                    .map(|(_, t)| t.trim().to_string())
+                    .ok_or_else(|| anyhow::anyhow!("no {}", label(name))),
+            }
         };
         let mut coords = Vec::new();
         for g in [
@@ -56,13 +93,13 @@ impl Prompts {
             coords.push((g, read(&format!("coords-{}.txt", g.as_str()))?));
         }
         let fewshot = parse_fewshot(&read("fewshot.txt")?)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", dir.join("fewshot.txt").display()))?;
+            .map_err(|e| anyhow::anyhow!("{}: {e}", label("fewshot.txt")))?;
         Ok(Prompts {
-            dir: dir.to_path_buf(),
             system: read("system.txt")?,
             fewshot,
             coords,
             self_description: read("self.txt")?,
+            origin,
         })
     }
 
@@ -162,8 +199,8 @@ mod tests {
     use crate::vlm::parse::parse_reply;
 
     #[test]
-    fn repository_prompts_load_and_fill() {
-        let p = Prompts::load(&default_dir()).unwrap();
+    fn built_in_prompts_load_and_fill() {
+        let p = Prompts::built_in();
         let s = p.system(Generation::Qwen25Vl, 756, 560);
         assert!(s.contains("756x560") && s.contains("absolute pixel"), "{s}");
         assert!(!s.contains('{') || s.contains("\"kind\""));
@@ -181,6 +218,38 @@ mod tests {
             }
         }
         assert!(p.self_description.contains("Nothing moves"));
+    }
+
+    /// The built-in prompts are the repository's files, and a folder of them reads alike.
+    #[test]
+    fn built_in_prompts_are_the_repository_folder() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("prompts");
+        let mut names: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        names.sort();
+        let mut built_in: Vec<String> = BUILT_IN.iter().map(|(n, _)| n.to_string()).collect();
+        built_in.sort();
+        assert_eq!(names, built_in);
+        let from_dir = Prompts::load(&dir).unwrap();
+        assert_eq!(
+            Prompts {
+                origin: Origin::BuiltIn,
+                ..from_dir
+            },
+            Prompts::built_in()
+        );
+    }
+
+    #[test]
+    fn a_missing_file_is_named_with_its_origin() {
+        let dir = tempfile::tempdir().unwrap();
+        let e = Prompts::load(dir.path()).unwrap_err().to_string();
+        assert!(
+            e.contains("coords-qwen-vl.txt") && e.contains("named by a flag or the config"),
+            "{e}"
+        );
     }
 
     #[test]

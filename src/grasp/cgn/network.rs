@@ -34,13 +34,20 @@ impl Manifest {
     }
 }
 
-/// Where the model lives: `QWENGRASP_CGN_DIR`, else `models/cgn` of this crate.
+/// Where the model lives: `QWENGRASP_CGN_DIR`, else `$XDG_DATA_HOME/qwengrasp/cgn` when
+/// it exists (an installed binary), else `models/cgn` of this crate (tools/setup_cgn.sh
+/// writes it there; it is too big to build in).
 pub fn default_dir() -> PathBuf {
     match std::env::var_os("QWENGRASP_CGN_DIR") {
         Some(d) if !d.is_empty() => PathBuf::from(d),
-        _ => Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("models")
-            .join("cgn"),
+        _ => crate::shipped::data_dir()
+            .map(|d| d.join("cgn"))
+            .filter(|d| d.is_dir())
+            .unwrap_or_else(|| {
+                Path::new(env!("CARGO_MANIFEST_DIR"))
+                    .join("models")
+                    .join("cgn")
+            }),
     }
 }
 
