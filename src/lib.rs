@@ -14,6 +14,7 @@ pub mod grasp;
 pub mod models;
 pub mod scene;
 pub mod session;
+pub mod shipped;
 pub mod tui;
 pub mod viz;
 pub mod vlm;
