@@ -1,0 +1,129 @@
+//! The offline grounder: a keyword baseline used when no model server is configured.
+//!
+//! It resolves an instruction against the scene's *labelled* objects only (labels,
+//! attributes, boxes, and 3D positions from depth), with small tables of synonyms,
+//! category words ("fruit", "tool") and function words ("light" -> flashlight). It is
+//! the kind of baseline the QwenGrasp paper argues against; its value is that the app
+//! works without a model server. Every reply starts with `[offline] `.
+//!
+//! How an instruction is read:
+//! 1. Not a request (no grasp verb, and a greeting, thanks, a question, "who are
+//!    you"...) -> `irrelevant`.
+//! 2. The target phrase after the grasp verb gives a head noun ("the small black
+//!    *thing*", "my *pills*") and modifiers; colours and materials filter hard;
+//!    "with ..." words and purpose clauses ("something *to drink from*") score.
+//! 3. Spatial words pick among what is left: left/right/top/bottom/corners/middle from
+//!    box centres, front/back/nearest/farthest from depth, "left of X", "between X
+//!    and Y", superlatives from physical sizes (box size x depth / focal length;
+//!    heights above the RANSAC support plane).
+//! 4. One object -> `grasp`; several equally good -> `clarify`; none -> `erroneous`.
+//! 5. Follow-ups read the previous verdict: after a clarify, its candidates are the
+//!    pool ("the left one", "the red one", "the second one"); "the other one" after a
+//!    grasp takes another object of the same kind; "it" is the previous target.
+//!
+//! Layout: the word tables are data ([`lexicon.toml`](lexicon.toml), read by
+//! `lexicon`); `tokenize` -> `grammar` (the parse) -> `smalltalk` (step 1) ->
+//! `locate` + `vocab` (what each object is and where) -> `resolve` (steps 2-5), with
+//! the reply wording in `wording`.
+
+mod grammar;
+mod lexicon;
+mod locate;
+mod resolve;
+mod smalltalk;
+mod tokenize;
+mod vocab;
+mod wording;
+
+pub use locate::LocatedObject;
+
+use grammar::{Sup, parse};
+use locate::locate_objects;
+use resolve::Ctx;
+use smalltalk::{Smalltalk, irrelevant_kind};
+use tokenize::tokenize;
+use vocab::ObjVocab;
+use wording::join_or;
+
+use crate::scene::Scene;
+use crate::vlm::{Verdict, VerdictKind};
+
+/// The keyword grounder. Stateless apart from what it says about itself.
+#[derive(Debug, Clone)]
+pub struct OfflineGrounder {
+    self_description: String,
+}
+
+impl OfflineGrounder {
+    pub fn new(self_description: impl Into<String>) -> Self {
+        OfflineGrounder {
+            self_description: self_description.into(),
+        }
+    }
+
+    /// Positions and sizes of every labelled object (heights above the support plane
+    /// included).
+    pub fn locate(&self, scene: &Scene) -> Vec<LocatedObject> {
+        locate_objects(scene, true)
+    }
+
+    /// `previous`: the verdict of the previous turn in this scene, for follow-ups like
+    /// "no, the other one" / "the one left of it" / "the red one" after a clarify.
+    pub fn ground(&self, scene: &Scene, instruction: &str, previous: Option<&Verdict>) -> Verdict {
+        let toks = tokenize(instruction);
+        let parsed = parse(&toks);
+        if let Some(kind) = irrelevant_kind(&toks, &parsed, scene) {
+            return self.irrelevant(kind, scene);
+        }
+        let needs_height = parsed
+            .superlatives
+            .iter()
+            .chain(parsed.size_hints.iter())
+            .any(|s| matches!(s, Sup::Tallest | Sup::Shortest));
+        let located = locate_objects(scene, needs_height);
+        let ctx = Ctx {
+            scene,
+            located: &located,
+            vocab: scene.meta.objects.iter().map(ObjVocab::new).collect(),
+        };
+        ctx.resolve(&parsed, previous)
+    }
+
+    fn irrelevant(&self, kind: Smalltalk, scene: &Scene) -> Verdict {
+        let labels: Vec<String> = scene.meta.objects.iter().map(|o| o.label.clone()).collect();
+        let reply = match kind {
+            Smalltalk::Identity => {
+                let d = self.self_description.trim();
+                d.strip_prefix("[offline] ").unwrap_or(d).to_string()
+            }
+            Smalltalk::Greeting => match labels.first() {
+                Some(l) => format!("Hello! Tell me what to grasp, for example \"grasp the {l}\"."),
+                None => "Hello! Tell me what to grasp.".into(),
+            },
+            Smalltalk::Thanks => "You're welcome.".into(),
+            Smalltalk::Other => {
+                if labels.is_empty() {
+                    "That is not a grasp request, so I will not move.".into()
+                } else {
+                    format!(
+                        "That is not a grasp request, so I will not move. I can grasp {}.",
+                        join_or(
+                            &labels
+                                .iter()
+                                .map(|l| format!("the {l}"))
+                                .collect::<Vec<_>>()
+                        )
+                    )
+                }
+            }
+        };
+        Verdict {
+            kind: VerdictKind::Irrelevant,
+            target: None,
+            box_px: None,
+            candidates: Vec::new(),
+            reply: format!("[offline] {reply}"),
+            note: Some("offline keyword grounder: not a grasp request".into()),
+        }
+    }
+}

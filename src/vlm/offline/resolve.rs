@@ -1,0 +1,690 @@
+//! Resolution: the parse against the located, named objects of the scene -> one
+//! target (`grasp`), several equally good (`clarify`) or none (`erroneous`).
+
+use super::grammar::{Dir, Np, Ordinal, Parsed, RelKind, Sup};
+use super::locate::{LocatedObject, median};
+use super::vocab::ObjVocab;
+use super::wording::{dirs_words, join_and, join_or, ordinal_word, rel_words, sup_word};
+use crate::scene::{PixelBox, Scene};
+use crate::vlm::{Verdict, VerdictKind};
+
+/// An instruction being resolved in one scene.
+pub(super) struct Ctx<'a> {
+    pub(super) scene: &'a Scene,
+    pub(super) located: &'a [LocatedObject],
+    pub(super) vocab: Vec<ObjVocab>,
+}
+
+/// Outcome of filtering one noun phrase.
+enum Filtered {
+    Found(Vec<usize>, Vec<String>),
+    Missing(String),
+}
+
+impl Ctx<'_> {
+    fn label(&self, i: usize) -> &str {
+        &self.scene.meta.objects[i].label
+    }
+    fn bbox(&self, i: usize) -> PixelBox {
+        self.scene.meta.objects[i].bbox
+    }
+    fn index_of_box(&self, b: &PixelBox) -> Option<usize> {
+        self.scene.meta.objects.iter().position(|o| o.bbox == *b)
+    }
+    fn previous_target(&self, prev: Option<&Verdict>) -> Option<usize> {
+        let prev = prev?;
+        if prev.kind != VerdictKind::Grasp {
+            return None;
+        }
+        prev.box_px
+            .as_ref()
+            .and_then(|b| self.index_of_box(b))
+            .or_else(|| {
+                let t = prev.target.as_deref()?;
+                self.scene.meta.objects.iter().position(|o| o.label == t)
+            })
+    }
+
+    /// The objects of `pool` that `np` (plus soft `context` words) describes best.
+    fn filter(
+        &self,
+        pool: &[usize],
+        np: &Np,
+        context: &[String],
+        picking: bool,
+    ) -> Filtered {
+        let mut notes = Vec::new();
+        let mut cand: Vec<usize> = pool.to_vec();
+        if let Some(h) = &np.head {
+            let tiers: Vec<(usize, u8, &'static str)> = cand
+                .iter()
+                .map(|&i| {
+                    let (t, why) = self.vocab[i].tier_why(h);
+                    (i, t, why)
+                })
+                .filter(|(_, t, _)| *t > 0)
+                .collect();
+            if tiers.is_empty() {
+                return Filtered::Missing(np.describe());
+            }
+            let strong = tiers.iter().any(|(_, t, _)| *t >= 2);
+            let keep: Vec<(usize, u8, &str)> = tiers
+                .into_iter()
+                .filter(|(_, t, _)| !strong || *t >= 2)
+                .collect();
+            let best = keep.iter().map(|(_, t, _)| *t).max().unwrap_or(0);
+            // Without a place word to choose by, the plainest name wins.
+            let keep: Vec<(usize, u8, &str)> = if picking {
+                keep
+            } else {
+                keep.into_iter().filter(|(_, t, _)| *t == best).collect()
+            };
+            let raw = np.head_raw.clone().unwrap_or_else(|| h.clone());
+            for (i, _, why) in &keep {
+                if *why != "name" {
+                    notes.push(format!("matched '{}' by {why} '{raw}'", self.label(*i)));
+                }
+            }
+            cand = keep.into_iter().map(|(i, _, _)| i).collect();
+        }
+        let mut score: Vec<f64> = vec![0.0; cand.len()];
+        // Colours and materials rule objects out; each match adds to the score.
+        let colour = |i: usize, g: &[String]| self.vocab[i].colour_match(g);
+        let material = |i: usize, g: &[String]| self.vocab[i].material_match(g);
+        (cand, score) = keep_matching(cand, score, &np.colours, colour);
+        (cand, score) = keep_matching(cand, score, &np.materials, material);
+        if cand.is_empty() {
+            return Filtered::Missing(np.describe());
+        }
+        let mut mod_hit = false;
+        for w in &np.modifiers {
+            for (k, &i) in cand.iter().enumerate() {
+                let t = self.vocab[i].tier(w);
+                if t > 0 {
+                    mod_hit = true;
+                    score[k] += t as f64;
+                }
+            }
+        }
+        let mut ctx_hit = false;
+        for w in context {
+            for (k, &i) in cand.iter().enumerate() {
+                let (t, why) = self.vocab[i].tier_why_purpose(w);
+                if t > 0 {
+                    ctx_hit = true;
+                    score[k] += t as f64;
+                    if why != "name" {
+                        notes.push(format!("'{}' fits '{w}' ({why})", self.label(i)));
+                    }
+                }
+            }
+        }
+        if np.head.is_none() && !np.modifiers.is_empty() && !mod_hit && !ctx_hit {
+            return Filtered::Missing(np.describe());
+        }
+        if np.head.is_none()
+            && np.modifiers.is_empty()
+            && !context.is_empty()
+            && !ctx_hit
+            && !picking
+            && np.colours.is_empty()
+            && np.materials.is_empty()
+        {
+            return Filtered::Missing(format!("something for '{}'", context.join(" ")));
+        }
+        let best = score.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+        let cand: Vec<usize> = cand
+            .into_iter()
+            .zip(&score)
+            .filter(|(_, s)| **s >= best - 1e-9)
+            .map(|(i, _)| i)
+            .collect();
+        notes.dedup();
+        Filtered::Found(cand, notes)
+    }
+
+    pub(super) fn resolve(&self, p: &Parsed, previous: Option<&Verdict>) -> Verdict {
+        let all: Vec<usize> = (0..self.scene.meta.objects.len()).collect();
+        if all.is_empty() {
+            return self.erroneous("anything", "the scene has no labelled objects");
+        }
+        let prev_target = self.previous_target(previous);
+        let clarify_pool: Option<Vec<usize>> = previous
+            .filter(|v| v.kind == VerdictKind::Clarify && !v.candidates.is_empty())
+            .map(|v| {
+                v.candidates
+                    .iter()
+                    .filter_map(|b| self.index_of_box(b))
+                    .collect()
+            });
+        let mut notes = Vec::new();
+
+        // Follow-ups narrow the pool.
+        let mut pool = all.clone();
+        let mut from_clarify = false;
+        if let (true, Some(t)) = (p.other, prev_target) {
+            let prev = previous.unwrap();
+            let listed: Vec<usize> = prev
+                .candidates
+                .iter()
+                .filter_map(|b| self.index_of_box(b))
+                .filter(|i| *i != t)
+                .collect();
+            let same_kind: Vec<usize> = match &self.vocab[t].head {
+                Some(h) => all
+                    .iter()
+                    .copied()
+                    .filter(|&i| i != t && self.vocab[i].tier(h) == 4)
+                    .collect(),
+                None => Vec::new(),
+            };
+            pool = if !listed.is_empty() {
+                listed
+            } else if !same_kind.is_empty() {
+                same_kind
+            } else {
+                all.iter().copied().filter(|&i| i != t).collect()
+            };
+            notes.push(format!("'other': not the {}", self.label(t)));
+        } else if let Some(cp) = clarify_pool.as_ref().filter(|cp| !cp.is_empty()) {
+            pool = cp.clone();
+            from_clarify = true;
+        }
+
+        // Ordinals after a clarify: the order it listed.
+        if let (true, Some(o)) = (from_clarify, p.ordinal) {
+            let k = match o {
+                Ordinal::Nth(k) => k,
+                Ordinal::Last => pool.len() - 1,
+            };
+            if let Some(&i) = pool.get(k) {
+                return self.grasp(i, vec!["chosen by its place in the question".into()]);
+            }
+        }
+
+        // "grab it" / "that one": the previous target.
+        if p.target.pronoun
+            && p.target.head.is_none()
+            && p.target.modifiers.is_empty()
+            && p.relations.is_empty()
+            && p.dirs.is_empty()
+            && !p.other
+            && let Some(t) = prev_target
+        {
+            return self.grasp(t, vec!["'it': the previous target".into()]);
+        }
+
+        let picking = !p.dirs.is_empty()
+            || !p.superlatives.is_empty()
+            || !p.relations.is_empty()
+            || p.ordinal.is_some();
+        let mut result = self.select(p, &pool, prev_target, picking, notes.clone());
+        if from_clarify && result.kind == VerdictKind::Erroneous {
+            // Not about the objects asked about: a new request for the whole scene.
+            result = self.select(p, &all, prev_target, picking, notes);
+        }
+        result
+    }
+
+    fn select(
+        &self,
+        p: &Parsed,
+        pool: &[usize],
+        prev_target: Option<usize>,
+        picking: bool,
+        mut notes: Vec<String>,
+    ) -> Verdict {
+        // Reference objects first: they are never the target.
+        let all: Vec<usize> = (0..self.scene.meta.objects.len()).collect();
+        let mut resolved: Vec<Vec<usize>> = Vec::new();
+        for rel in &p.relations {
+            let mut refs = Vec::new();
+            for np in &rel.refs {
+                if np.pronoun && np.is_empty() {
+                    match prev_target {
+                        Some(t) => refs.push(t),
+                        None => return self.erroneous("what 'it' refers to", ""),
+                    }
+                    continue;
+                }
+                match self.filter(&all, np, &[], false) {
+                    Filtered::Found(c, _) => refs.push(c[0]),
+                    Filtered::Missing(what) => return self.erroneous(&what, ""),
+                }
+            }
+            resolved.push(refs);
+        }
+        let pool: Vec<usize> = pool
+            .iter()
+            .copied()
+            .filter(|i| !resolved.iter().flatten().any(|r| r == i))
+            .collect();
+        if pool.is_empty() {
+            return self.erroneous("anything else", "");
+        }
+        let (mut cand, n) = match self.filter(&pool, &p.target, &p.context, picking) {
+            Filtered::Found(c, n) => (c, n),
+            Filtered::Missing(what) => return self.erroneous(&what, ""),
+        };
+        notes.extend(n);
+
+        // Relations to reference objects.
+        for (rel, refs) in p.relations.iter().zip(&resolved) {
+            let c0 = |i: usize| self.located[i].centre_px;
+            let z = |i: usize| self.located[i].depth_m;
+            let r = refs[0];
+            let (rx, ry) = c0(r);
+            let keep = |i: usize| -> Option<f64> {
+                let (x, y) = c0(i);
+                let d = ((x - rx).powi(2) + (y - ry).powi(2)).sqrt();
+                match rel.kind {
+                    RelKind::LeftOf => (x < rx).then_some(d),
+                    RelKind::RightOf => (x > rx).then_some(d),
+                    RelKind::Above => (y < ry).then_some(d),
+                    RelKind::Below => (y > ry).then_some(d),
+                    RelKind::Behind => match (z(i), z(r)) {
+                        (Some(a), Some(b)) => (a > b + 0.005).then_some(d),
+                        _ => (y < ry).then_some(d),
+                    },
+                    RelKind::InFrontOf => match (z(i), z(r)) {
+                        (Some(a), Some(b)) => (a + 0.005 < b).then_some(d),
+                        _ => (y > ry).then_some(d),
+                    },
+                    RelKind::Near => Some(d),
+                    RelKind::Between => {
+                        let (bx, by) = c0(*refs.get(1).unwrap_or(&r));
+                        let (dx, dy) = (bx - rx, by - ry);
+                        let len2 = dx * dx + dy * dy;
+                        if len2 < 1.0 {
+                            return Some(d);
+                        }
+                        let t = ((x - rx) * dx + (y - ry) * dy) / len2;
+                        let perp = ((x - rx) * dy - (y - ry) * dx).abs() / len2.sqrt();
+                        (t > -0.15 && t < 1.15 && perp < 1.5 * len2.sqrt()).then_some(perp)
+                    }
+                }
+            };
+            let scored: Vec<(usize, f64)> = cand
+                .iter()
+                .filter_map(|&i| keep(i).map(|d| (i, d)))
+                .collect();
+            if scored.is_empty() {
+                let names: Vec<String> = refs
+                    .iter()
+                    .map(|&i| format!("the {}", self.label(i)))
+                    .collect();
+                return self.erroneous(
+                    &format!("anything {} {}", rel_words(rel.kind), join_and(&names)),
+                    "",
+                );
+            }
+            notes.push(format!(
+                "{} {}",
+                rel_words(rel.kind),
+                refs.iter()
+                    .map(|&i| self.label(i))
+                    .collect::<Vec<_>>()
+                    .join(" and ")
+            ));
+            let only_relation = p.dirs.is_empty() && p.superlatives.is_empty();
+            if only_relation {
+                cand = pick_min(&scored, self.tie_px());
+            } else {
+                cand = scored.into_iter().map(|(i, _)| i).collect();
+            }
+        }
+
+        // Absolute place words, then superlatives.
+        if !p.dirs.is_empty() && cand.len() > 1 {
+            let values = self.place_values(&cand, &p.dirs);
+            if p.superlatives.is_empty() {
+                cand = match self.single_place(&cand, &p.dirs) {
+                    Some((raw, tol)) => pick_min(&raw, tol),
+                    None => pick_min(&values, 0.05),
+                };
+                notes.push(format!("by place: {}", dirs_words(&p.dirs)));
+            } else {
+                // A place and a superlative: the half on that side, then the superlative.
+                let mut v: Vec<f64> = values.iter().map(|(_, x)| *x).collect();
+                let m = median(&mut v).unwrap_or(0.5);
+                cand = values
+                    .into_iter()
+                    .filter(|(_, x)| *x <= m)
+                    .map(|(i, _)| i)
+                    .collect();
+            }
+        }
+        let sups: Vec<Sup> = if p.superlatives.is_empty() && cand.len() > 1 {
+            p.size_hints.clone()
+        } else {
+            p.superlatives.clone()
+        };
+        if let (Some(s), true) = (sups.first().copied(), cand.len() > 1) {
+            let vals: Vec<(usize, f64)> = cand.iter().map(|&i| (i, self.sup_value(i, s))).collect();
+            let lo = vals.iter().map(|x| x.1).fold(f64::INFINITY, f64::min);
+            let tol = lo.abs() * 0.05 + 1e-9;
+            cand = vals
+                .iter()
+                .filter(|(_, v)| *v <= lo + tol)
+                .map(|(i, _)| *i)
+                .collect();
+            notes.push(format!("by size: {}", sup_word(s)));
+        }
+
+        match cand.len() {
+            0 => self.erroneous("anything like that", ""),
+            1 => self.grasp(cand[0], notes),
+            _ => self.clarify(&cand, p.target.head_raw.clone(), notes),
+        }
+    }
+
+    fn tie_px(&self) -> f64 {
+        let c = self.scene.camera();
+        0.01 * c.width.max(c.height) as f64
+    }
+
+    /// One place word: its raw values (pixels or metres) and the tie tolerance.
+    fn single_place(
+        &self,
+        cand: &[usize],
+        dirs: &[Dir],
+    ) -> Option<(Vec<(usize, f64)>, f64)> {
+        let d = dirs[0];
+        if dirs.iter().any(|x| *x != d) || d == Dir::Center {
+            return None;
+        }
+        let vals = cand
+            .iter()
+            .map(|&i| {
+                let o = &self.located[i];
+                let z = o.depth_m.unwrap_or(f64::INFINITY);
+                let v = match d {
+                    Dir::Left => o.centre_px.0,
+                    Dir::Right => -o.centre_px.0,
+                    Dir::Top => o.centre_px.1,
+                    Dir::Bottom => -o.centre_px.1,
+                    Dir::Front => z,
+                    Dir::Back => -z,
+                    Dir::Nearest => o.distance_m,
+                    Dir::Farthest => -o.distance_m,
+                    Dir::Center => 0.0,
+                };
+                (i, v)
+            })
+            .collect();
+        let tol = match d {
+            Dir::Front | Dir::Back | Dir::Nearest | Dir::Farthest => 0.003,
+            _ => self.tie_px(),
+        };
+        Some((vals, tol))
+    }
+
+    /// Lower is better for each place word; words combine ("top left") after scaling
+    /// each to the candidates' spread.
+    fn place_values(&self, cand: &[usize], dirs: &[Dir]) -> Vec<(usize, f64)> {
+        let mut total = vec![0.0; cand.len()];
+        let mut seen = Vec::new();
+        for &d in dirs {
+            if seen.contains(&d) {
+                continue;
+            }
+            seen.push(d);
+            let raw: Vec<f64> = cand
+                .iter()
+                .map(|&i| {
+                    let o = &self.located[i];
+                    let (x, y) = o.centre_px;
+                    let z = o.depth_m.unwrap_or(f64::INFINITY);
+                    match d {
+                        Dir::Left => x,
+                        Dir::Right => -x,
+                        Dir::Top => y,
+                        Dir::Bottom => -y,
+                        Dir::Front => z,
+                        Dir::Back => -z,
+                        Dir::Nearest => o.distance_m,
+                        Dir::Farthest => -o.distance_m,
+                        Dir::Center => 0.0,
+                    }
+                })
+                .collect();
+            let raw = if d == Dir::Center {
+                let n = cand.len() as f64;
+                let mx = cand
+                    .iter()
+                    .map(|&i| self.located[i].centre_px.0)
+                    .sum::<f64>()
+                    / n;
+                let my = cand
+                    .iter()
+                    .map(|&i| self.located[i].centre_px.1)
+                    .sum::<f64>()
+                    / n;
+                cand.iter()
+                    .map(|&i| {
+                        let (x, y) = self.located[i].centre_px;
+                        ((x - mx).powi(2) + (y - my).powi(2)).sqrt()
+                    })
+                    .collect()
+            } else {
+                raw
+            };
+            let finite: Vec<f64> = raw.iter().copied().filter(|v| v.is_finite()).collect();
+            let lo = finite.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = finite.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let span = (hi - lo).max(1e-9);
+            for (t, v) in total.iter_mut().zip(&raw) {
+                *t += if v.is_finite() { (v - lo) / span } else { 1.0 };
+            }
+        }
+        cand.iter().copied().zip(total).collect()
+    }
+
+    /// Lower is better.
+    fn sup_value(&self, i: usize, s: Sup) -> f64 {
+        let o = &self.located[i];
+        let b = o.bbox;
+        let (w, h) = o
+            .size_m
+            .unwrap_or((b.width() as f64 * 1e-3, b.height() as f64 * 1e-3));
+        match s {
+            Sup::Largest => -(w * h),
+            Sup::Smallest => w * h,
+            Sup::Longest => -w.max(h),
+            Sup::Shortest => o.height_m.unwrap_or(w.max(h)),
+            Sup::Tallest => -o.height_m.unwrap_or(h),
+            Sup::Widest => -w.min(h),
+            Sup::Thinnest => w.min(h),
+        }
+    }
+
+    fn visible(&self) -> String {
+        let labels: Vec<String> = self
+            .scene
+            .meta
+            .objects
+            .iter()
+            .map(|o| format!("the {}", o.label))
+            .collect();
+        join_and(&labels)
+    }
+
+    fn erroneous(&self, what: &str, why: &str) -> Verdict {
+        let what = what.trim();
+        let article = if what.starts_with("anything")
+            || what.starts_with("something")
+            || what.starts_with("what ")
+            || what.starts_with("the ")
+        {
+            ""
+        } else if what.starts_with(['a', 'e', 'i', 'o', 'u']) {
+            "an "
+        } else {
+            "a "
+        };
+        let seen = if self.scene.meta.objects.is_empty() {
+            "no labelled objects".to_string()
+        } else {
+            self.visible()
+        };
+        let reply = format!(
+            "[offline] I cannot find {article}{what} in this scene. I can see {seen}. Please check the request."
+        );
+        Verdict {
+            kind: VerdictKind::Erroneous,
+            target: Some(what.to_string()),
+            box_px: None,
+            candidates: Vec::new(),
+            reply,
+            note: Some(if why.is_empty() {
+                "offline keyword grounder: no labelled object matches".into()
+            } else {
+                format!("offline keyword grounder: {why}")
+            }),
+        }
+    }
+
+    fn grasp(&self, i: usize, notes: Vec<String>) -> Verdict {
+        let b = self.bbox(i);
+        let label = self.label(i).to_string();
+        let mut reply = format!(
+            "[offline] Grasping the {label} ({}).",
+            self.where_in_image(i)
+        );
+        if let Some(pos) = &self.located[i].position_m {
+            reply.push_str(&format!(
+                " It is at ({:.2}, {:.2}, {:.2}) m in the {} frame.",
+                pos.x, pos.y, pos.z, self.located[i].frame
+            ));
+        }
+        let mut notes = notes;
+        notes.dedup();
+        Verdict {
+            kind: VerdictKind::Grasp,
+            target: Some(label),
+            box_px: Some(b),
+            candidates: vec![b],
+            reply,
+            note: Some(if notes.is_empty() {
+                "offline keyword grounder".into()
+            } else {
+                format!("offline keyword grounder: {}", notes.join("; "))
+            }),
+        }
+    }
+
+    fn where_in_image(&self, i: usize) -> String {
+        let c = self.scene.camera();
+        let (x, y) = self.located[i].centre_px;
+        let h = match (3.0 * x / c.width as f64) as u32 {
+            0 => "left",
+            1 => "centre",
+            _ => "right",
+        };
+        let v = match (3.0 * y / c.height as f64) as u32 {
+            0 => "top",
+            1 => "middle",
+            _ => "bottom",
+        };
+        match (v, h) {
+            ("middle", "centre") => "in the centre of the image".into(),
+            ("middle", h) => format!("on the {h} of the image"),
+            (v, "centre") => format!("at the {v} of the image"),
+            (v, h) => format!("at the {v} {h} of the image"),
+        }
+    }
+
+    fn clarify(
+        &self,
+        cand: &[usize],
+        asked: Option<String>,
+        notes: Vec<String>,
+    ) -> Verdict {
+        let xs: Vec<f64> = cand.iter().map(|&i| self.located[i].centre_px.0).collect();
+        let ys: Vec<f64> = cand.iter().map(|&i| self.located[i].centre_px.1).collect();
+        let spread = |v: &[f64]| {
+            v.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
+                - v.iter().cloned().fold(f64::INFINITY, f64::min)
+        };
+        let by_x = spread(&xs) >= spread(&ys);
+        let mut order: Vec<usize> = cand.to_vec();
+        order.sort_by(|&a, &b| {
+            let (pa, pb) = (self.located[a].centre_px, self.located[b].centre_px);
+            if by_x {
+                pa.0.total_cmp(&pb.0)
+            } else {
+                pa.1.total_cmp(&pb.1)
+            }
+        });
+        let n = order.len();
+        let (first, last, axis) = if by_x {
+            ("left", "right", "from the left")
+        } else {
+            ("top", "bottom", "from the top")
+        };
+        let place = |k: usize| -> String {
+            let at = if by_x { "on the" } else { "at the" };
+            match (n, k) {
+                (2, 0) | (3, 0) => format!("{at} {first}"),
+                (2, 1) | (3, 2) => format!("{at} {last}"),
+                (3, 1) => "in the middle".into(),
+                (_, 0) => format!("{at} far {first}"),
+                (_, k) if k == n - 1 => format!("{at} far {last}"),
+                (_, k) => format!("{} {axis}", ordinal_word(k + 1)),
+            }
+        };
+        let items: Vec<String> = order
+            .iter()
+            .enumerate()
+            .map(|(k, &i)| format!("the {} {}", self.label(i), place(k)))
+            .collect();
+        let reply = format!("[offline] Which one do you mean: {}?", join_or(&items));
+        Verdict {
+            kind: VerdictKind::Clarify,
+            target: asked,
+            box_px: None,
+            candidates: order.iter().map(|&i| self.bbox(i)).collect(),
+            reply,
+            note: Some(if notes.is_empty() {
+                format!("offline keyword grounder: {n} objects fit equally")
+            } else {
+                format!(
+                    "offline keyword grounder: {n} objects fit equally; {}",
+                    notes.join("; ")
+                )
+            }),
+        }
+    }
+}
+
+/// The candidates whose value is within `tol` of the lowest.
+fn pick_min(values: &[(usize, f64)], tol: f64) -> Vec<usize> {
+    let lo = values.iter().map(|x| x.1).fold(f64::INFINITY, f64::min);
+    values
+        .iter()
+        .filter(|(_, v)| *v <= lo + tol)
+        .map(|(i, _)| *i)
+        .collect()
+}
+/// Keeps the candidates that match every group (in order), adding 2 x the match
+/// strength to their scores.
+fn keep_matching(
+    mut cand: Vec<usize>,
+    mut score: Vec<f64>,
+    groups: &[Vec<String>],
+    matches: impl Fn(usize, &[String]) -> Option<u8>,
+) -> (Vec<usize>, Vec<f64>) {
+    for group in groups {
+        let mut next = Vec::new();
+        let mut next_score = Vec::new();
+        for (k, &i) in cand.iter().enumerate() {
+            if let Some(s) = matches(i, group) {
+                next.push(i);
+                next_score.push(score[k] + 2.0 * s as f64);
+            }
+        }
+        cand = next;
+        score = next_score;
+    }
+    (cand, score)
+}

@@ -1,0 +1,72 @@
+//! Words for the replies: relations, directions, superlatives, ordinals, lists.
+
+use super::grammar::{Dir, RelKind, Sup};
+
+pub(super) fn rel_words(k: RelKind) -> &'static str {
+    match k {
+        RelKind::LeftOf => "left of",
+        RelKind::RightOf => "right of",
+        RelKind::Above => "above",
+        RelKind::Below => "below",
+        RelKind::Behind => "behind",
+        RelKind::InFrontOf => "in front of",
+        RelKind::Near => "next to",
+        RelKind::Between => "between",
+    }
+}
+
+pub(super) fn dirs_words(d: &[Dir]) -> String {
+    d.iter()
+        .map(|d| match d {
+            Dir::Left => "left",
+            Dir::Right => "right",
+            Dir::Top => "top",
+            Dir::Bottom => "bottom",
+            Dir::Center => "centre",
+            Dir::Front => "front",
+            Dir::Back => "back",
+            Dir::Nearest => "nearest",
+            Dir::Farthest => "farthest",
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+pub(super) fn sup_word(s: Sup) -> &'static str {
+    match s {
+        Sup::Largest => "largest",
+        Sup::Smallest => "smallest",
+        Sup::Longest => "longest",
+        Sup::Shortest => "shortest",
+        Sup::Tallest => "tallest",
+        Sup::Widest => "widest",
+        Sup::Thinnest => "thinnest",
+    }
+}
+
+pub(super) fn ordinal_word(k: usize) -> String {
+    match k {
+        1 => "first".into(),
+        2 => "second".into(),
+        3 => "third".into(),
+        4 => "fourth".into(),
+        5 => "fifth".into(),
+        k => format!("{k}th"),
+    }
+}
+
+pub(super) fn join_with(items: &[String], word: &str) -> String {
+    match items {
+        [] => String::new(),
+        [a] => a.clone(),
+        [rest @ .., last] => format!("{} {word} {last}", rest.join(", ")),
+    }
+}
+
+pub(super) fn join_and(items: &[String]) -> String {
+    join_with(items, "and")
+}
+
+pub(super) fn join_or(items: &[String]) -> String {
+    join_with(items, "or")
+}
