@@ -46,13 +46,7 @@ impl Ctx<'_> {
     }
 
     /// The objects of `pool` that `np` (plus soft `context` words) describes best.
-    fn filter(
-        &self,
-        pool: &[usize],
-        np: &Np,
-        context: &[String],
-        picking: bool,
-    ) -> Filtered {
+    fn filter(&self, pool: &[usize], np: &Np, context: &[String], picking: bool) -> Filtered {
         let mut notes = Vec::new();
         let mut cand: Vec<usize> = pool.to_vec();
         if let Some(h) = &np.head {
@@ -384,11 +378,7 @@ impl Ctx<'_> {
     }
 
     /// One place word: its raw values (pixels or metres) and the tie tolerance.
-    fn single_place(
-        &self,
-        cand: &[usize],
-        dirs: &[Dir],
-    ) -> Option<(Vec<(usize, f64)>, f64)> {
+    fn single_place(&self, cand: &[usize], dirs: &[Dir]) -> Option<(Vec<(usize, f64)>, f64)> {
         let d = dirs[0];
         if dirs.iter().any(|x| *x != d) || d == Dir::Center {
             return None;
@@ -594,12 +584,7 @@ impl Ctx<'_> {
         }
     }
 
-    fn clarify(
-        &self,
-        cand: &[usize],
-        asked: Option<String>,
-        notes: Vec<String>,
-    ) -> Verdict {
+    fn clarify(&self, cand: &[usize], asked: Option<String>, notes: Vec<String>) -> Verdict {
         let xs: Vec<f64> = cand.iter().map(|&i| self.located[i].centre_px.0).collect();
         let ys: Vec<f64> = cand.iter().map(|&i| self.located[i].centre_px.1).collect();
         let spread = |v: &[f64]| {
