@@ -39,7 +39,7 @@ pub use plan::{
 };
 pub use sim::SimArm;
 
-pub use crate::vlm::BoxFuture;
+pub use futures_util::future::BoxFuture;
 
 /// An axis-aligned box in the arm's base frame, metres.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -1115,7 +1115,7 @@ impl ArmBackend for UrScriptArm {
         ArmMode::Real
     }
 
-    fn connect_and_identify<'a>(&'a self) -> crate::vlm::BoxFuture<'a, Result<String, ArmError>> {
+    fn connect_and_identify<'a>(&'a self) -> BoxFuture<'a, Result<String, ArmError>> {
         Box::pin(async move {
             let info = if self.is_connected() {
                 self.identify()

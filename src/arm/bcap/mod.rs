@@ -631,7 +631,7 @@ impl ArmBackend for BcapArm {
         ArmMode::Real
     }
 
-    fn connect_and_identify<'a>(&'a self) -> crate::vlm::BoxFuture<'a, Result<String, ArmError>> {
+    fn connect_and_identify<'a>(&'a self) -> BoxFuture<'a, Result<String, ArmError>> {
         Box::pin(async move {
             if !self.is_connected() {
                 BcapArm::connect(self).await?;
