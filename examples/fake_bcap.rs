@@ -5,7 +5,10 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use qwengrasp::arm::bcap::fake::{FakeConfig, FakeController};
+#[path = "../tests/common/fake_bcap.rs"]
+mod fake;
+
+use fake::{FakeConfig, FakeController};
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {

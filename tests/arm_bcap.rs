@@ -4,11 +4,9 @@
 
 use std::time::{Duration, Instant};
 
+use fake_bcap::{CONTROLLER_HANDLE, FailRule, FakeConfig, FakeController, ROBOT_HANDLE};
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use qwengrasp::arm::bcap::codec::{DecodeError, Packet, Variant};
-use qwengrasp::arm::bcap::fake::{
-    CONTROLLER_HANDLE, FailRule, FakeConfig, FakeController, ROBOT_HANDLE,
-};
 use qwengrasp::arm::bcap::{BcapArm, BcapSettings};
 use qwengrasp::arm::{ArmBackend, ArmError, ArmEvent, FrameSource, MotionPlan, WorkspaceBox};
 use tokio::sync::mpsc::{UnboundedReceiver, unbounded_channel};
@@ -630,6 +628,9 @@ fn check_accepts_a_reachable_grasp() {
     assert!(r.is_reachable(), "{:?}", r.reason());
     assert!(!r.assumed_frame());
 }
+
+#[path = "common/fake_bcap.rs"]
+mod fake_bcap;
 
 #[path = "common/card.rs"]
 mod card;

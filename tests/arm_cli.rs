@@ -2,7 +2,7 @@
 
 use std::process::Command;
 
-use qwengrasp::arm::bcap::fake::{FakeConfig, FakeController};
+use fake_bcap::{FakeConfig, FakeController};
 use qwengrasp::arm::bcap::func;
 
 /// The command's stdout, after checking it exited 0 (else its stderr is the failure).
@@ -122,3 +122,6 @@ fn negative_coordinates_are_accepted() {
     assert!(!err.contains("unexpected argument"), "{err}");
     assert!(err.contains("--box"), "{err}");
 }
+
+#[path = "common/fake_bcap.rs"]
+mod fake_bcap;

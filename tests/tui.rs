@@ -1043,7 +1043,7 @@ async fn keys_echo_and_frames_redraw_while_a_reply_streams() {
 
 /// The terminal on the b-CAP backend of `fake`. The fixture objects stand 0.5 m from
 /// the base: beyond the COBOTTA, within a UR5e.
-fn bcap_config(fake: &qwengrasp::arm::bcap::fake::FakeController) -> qwengrasp::config::AppConfig {
+fn bcap_config(fake: &fake_bcap::FakeController) -> qwengrasp::config::AppConfig {
     let mut config = qwengrasp::config::AppConfig::default();
     config.arm.url = format!("bcap://{}", fake.addr());
     config.arm.model = "ur5e".into();
@@ -1056,7 +1056,7 @@ fn bcap_config(fake: &qwengrasp::arm::bcap::fake::FakeController) -> qwengrasp::
 /// sequence; Ctrl+X during it sends Robot_Halt.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bcap_moves_only_after_ctrl_y_and_halts_on_ctrl_x() {
-    use qwengrasp::arm::bcap::fake::{FakeConfig, FakeController};
+    use fake_bcap::{FakeConfig, FakeController};
     use qwengrasp::arm::bcap::func;
     let fake = FakeController::start(FakeConfig {
         move_duration: Duration::from_millis(1500),
@@ -1139,7 +1139,7 @@ async fn bcap_moves_only_after_ctrl_y_and_halts_on_ctrl_x() {
 /// and the confirm key is refused (nothing can be sent).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_lost_arm_connection_shows_and_blocks_the_confirm_key() {
-    use qwengrasp::arm::bcap::fake::{FakeConfig, FakeController};
+    use fake_bcap::{FakeConfig, FakeController};
     let fake = FakeController::start(FakeConfig::default()).await.unwrap();
     let (task, ktx, frames) = live_session(bcap_config(&fake), 140, 40);
     let send =
@@ -1229,6 +1229,9 @@ async fn late_scene_loads_never_ground_plan_or_move() {
     wait_for_frame(&frames, t, "the grasp was executed").await;
     let _ = quit_session(&ktx, task).await;
 }
+
+#[path = "common/fake_bcap.rs"]
+mod fake_bcap;
 
 #[path = "common/rrd.rs"]
 mod rrd;

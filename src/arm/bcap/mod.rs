@@ -2,7 +2,8 @@
 //!
 //! * [`codec`]: VARIANT values and frames (pure).
 //! * [`client`]: request/reply over TCP, interim replies skipped, every command logged.
-//! * [`fake`]: an in-process controller for tests and `examples/fake_bcap.rs`.
+//! * An in-process fake controller for tests and `examples/fake_bcap.rs` lives in
+//!   `tests/common/fake_bcap.rs` (not in the library).
 //! * [`BcapArm`]: the [`ArmBackend`].
 //!
 //! Sources: DENSORobot/orin_bcap `Python/bCAPClient/bcapclient.py` (MIT; frame layout,
@@ -37,7 +38,6 @@
 
 pub mod client;
 pub mod codec;
-pub mod fake;
 
 use std::sync::Mutex;
 use std::time::Duration;

@@ -1,10 +1,15 @@
 //! An in-process fake b-CAP controller for tests and manual runs
 //! (`cargo run --release --example fake_bcap -- --port 5007`): a TCP server speaking the
-//! wire format of [`super::codec`], answering with handles, sending an interim
+//! wire format of `qwengrasp::arm::bcap::codec`, answering with handles, sending an interim
 //! `S_EXECUTING` reply before the final reply of each Robot_Move and holding that final
 //! reply for a configurable move duration (a Robot_Halt ends it early with `E_ABORT`).
 //! Records every packet it receives. Knobs: fail a function (or one Robot_Execute
 //! command) with an error code, drop the connection on the k-th move.
+//!
+//! Shared by the tests (`#[path = "common/fake_bcap.rs"] mod fake_bcap;`) and
+//! `examples/fake_bcap.rs`; not part of the library.
+
+#![allow(dead_code)]
 
 use std::collections::HashMap;
 use std::net::SocketAddr;
@@ -17,7 +22,7 @@ use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::{Notify, mpsc};
 use tokio::task::JoinHandle;
 
-use super::codec::{E_ABORT, Packet, S_EXECUTING, S_OK, Variant, func};
+use qwengrasp::arm::bcap::codec::{E_ABORT, E_FAIL, Packet, S_EXECUTING, S_OK, Variant, func};
 
 /// Handles the fake gives out.
 pub const CONTROLLER_HANDLE: i32 = 0x0C01;
@@ -290,7 +295,7 @@ async fn serve(sock: TcpStream, cfg: FakeConfig, state: Arc<Mutex<State>>) {
                         .map(|v| v.1.clone());
                     let _ = tx.send(match v {
                         Some(v) => reply(p.serial, S_OK, vec![v]),
-                        None => reply(p.serial, super::codec::E_FAIL, vec![]),
+                        None => reply(p.serial, E_FAIL, vec![]),
                     });
                 }
                 func::VARIABLE_PUT_VALUE => {
@@ -304,7 +309,7 @@ async fn serve(sock: TcpStream, cfg: FakeConfig, state: Arc<Mutex<State>>) {
                         _ => false,
                     };
                     drop(st);
-                    let code = if ok { S_OK } else { super::codec::E_FAIL };
+                    let code = if ok { S_OK } else { E_FAIL };
                     let _ = tx.send(reply(p.serial, code, vec![]));
                 }
                 func::ROBOT_EXECUTE => {
