@@ -19,6 +19,7 @@ pub mod kinematics;
 pub mod model;
 pub mod plan;
 pub mod rosbridge;
+pub mod session;
 pub mod sim;
 pub mod urscript;
 

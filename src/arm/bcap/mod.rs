@@ -49,6 +49,7 @@ use tokio_util::sync::CancellationToken;
 use super::plan::{
     ArmPlanning, Delivery, GripperCommand, MotionPlan, MotionSpeed, PoseUnits, WaypointOffsets,
 };
+use super::session::{self, ConnectionState};
 use super::{ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, BoxFuture, WorkspaceBox};
 pub use client::{BcapClient, BcapError, InFlight, SentCommand};
 pub use codec::{DecodeError, Packet, Variant, func};
@@ -213,6 +214,17 @@ impl BcapArm {
         self.connection().is_some()
     }
 
+    /// Never connected (or disconnected), open, or lost (the client says why).
+    pub fn state(&self) -> ConnectionState {
+        match self.conn.lock().expect("bcap connection").as_ref() {
+            None => ConnectionState::NotConnected,
+            Some(c) => match c.client.closed() {
+                Some(why) => ConnectionState::Lost(why),
+                None => ConnectionState::Open,
+            },
+        }
+    }
+
     /// Every command sent on the current (or last) connection, in order.
     pub fn sent(&self) -> Vec<SentCommand> {
         self.conn
@@ -341,10 +353,7 @@ impl BcapArm {
         let Some(c) = self.connection() else {
             return Err(ArmError::Refused("not connected".into()));
         };
-        if let Err(e) = ArmBackend::validate(self, &plan) {
-            let _ = events.send(ArmEvent::Failed(e.to_string()));
-            return Err(e);
-        }
+        session::validated(self, &plan, &events)?;
         // The speed and hand speed sent are the plan's (the card's), checked above to be
         // this backend's.
         let (
@@ -356,9 +365,10 @@ impl BcapArm {
             },
         ) = (plan.delivery.speed, &plan.delivery.gripper)
         else {
-            let e = ArmError::Refused("the plan was not made for a b-CAP arm".into());
-            let _ = events.send(ArmEvent::Failed(e.to_string()));
-            return Err(e);
+            return session::fail(
+                &events,
+                ArmError::Refused("the plan was not made for a b-CAP arm".into()),
+            );
         };
         let hand_speed_pct = *hand_speed_pct;
         let s = &self.settings;
@@ -601,13 +611,7 @@ impl Runner<'_> {
 
 impl ArmBackend for BcapArm {
     fn connection_state(&self) -> Result<(), String> {
-        match self.conn.lock().expect("bcap connection").as_ref() {
-            None => Err("not connected".into()),
-            Some(c) => match c.client.closed() {
-                Some(why) => Err(why),
-                None => Ok(()),
-            },
-        }
+        self.state().into_result()
     }
     fn planning(&self) -> &ArmPlanning {
         &self.planning

@@ -1,0 +1,226 @@
+//! The rosbridge backend's settings (`[arm.rosbridge]`, [`RosbridgeConfig`]) and the
+//! messages it publishes ([`pose_stamped`]).
+
+use std::f64::consts::PI;
+use std::time::{Duration, SystemTime};
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
+
+use crate::arm::ArmModel;
+
+/// rosbridge_server's default port.
+pub const DEFAULT_PORT: u16 = 9090;
+
+/// A topic and its message type.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TopicSpec {
+    pub topic: String,
+    pub msg_type: String,
+}
+
+impl TopicSpec {
+    pub fn new(topic: &str, msg_type: &str) -> TopicSpec {
+        TopicSpec {
+            topic: topic.into(),
+            msg_type: msg_type.into(),
+        }
+    }
+}
+
+/// An action server for the whole grasp.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ActionSpec {
+    /// e.g. `/qwengrasp/execute_grasp`.
+    pub name: String,
+    /// e.g. `qwengrasp_msgs/action/ExecuteGrasp`.
+    pub action_type: String,
+    /// How long to wait for the `action_result`.
+    pub result_timeout: Duration,
+}
+
+/// The rosbridge backend's settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RosbridgeConfig {
+    pub host: String,
+    pub port: u16,
+    /// The WebSocket path, "/" for rosbridge_server.
+    pub path: String,
+    /// `header.frame_id` of the poses.
+    pub frame_id: String,
+    /// Maps the arm model's base frame into `frame_id`'s frame.
+    pub t_frame_base: Isometry3<f64>,
+    /// The pose message type (`geometry_msgs/msg/PoseStamped`; ROS 1:
+    /// `geometry_msgs/PoseStamped`).
+    pub pose_type: String,
+    pub pregrasp_topic: String,
+    pub grasp_topic: String,
+    /// The lift pose is published here (after the gripper command).
+    pub lift_topic: String,
+    /// Publish `{data: width_m}` here after the grasp pose (e.g. `std_msgs/msg/Float64`).
+    pub gripper: Option<TopicSpec>,
+    /// Action mode instead of topics.
+    pub action: Option<ActionSpec>,
+    /// Topic-mode halt: this message on this topic.
+    pub stop: TopicSpec,
+    pub stop_msg: Value,
+    pub connect_timeout: Duration,
+}
+
+impl RosbridgeConfig {
+    /// `ws://host:9090/` with the defaults of [`RosbridgeSettings`] (`base_link`, ROS 2
+    /// `PoseStamped`, the default topics, the stop topic); `t_frame_base` turns UR's
+    /// `base` into `base_link` for UR models (names starting with "ur"), identity
+    /// otherwise.
+    pub fn new(host: &str, model: &ArmModel) -> RosbridgeConfig {
+        let s = RosbridgeSettings::default();
+        let t_frame_base = if model.name.to_ascii_lowercase().starts_with("ur") {
+            Isometry3::from_parts(
+                Translation3::identity(),
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), PI),
+            )
+        } else {
+            Isometry3::identity()
+        };
+        RosbridgeConfig {
+            host: host.into(),
+            port: DEFAULT_PORT,
+            path: s.path,
+            frame_id: s.frame_id,
+            t_frame_base,
+            pose_type: s.pose_type,
+            pregrasp_topic: s.pregrasp_topic,
+            grasp_topic: s.grasp_topic,
+            lift_topic: s.lift_topic,
+            gripper: None,
+            action: None,
+            stop: TopicSpec::new(&s.stop_topic, &s.stop_type),
+            stop_msg: json!({"data": true}),
+            connect_timeout: Duration::from_secs(3),
+        }
+    }
+
+    pub fn url(&self) -> String {
+        format!("ws://{}:{}{}", self.host, self.port, self.path)
+    }
+
+    /// The defaults of [`RosbridgeConfig::new`] with `[arm.rosbridge]` applied.
+    pub fn from_settings(
+        host: &str,
+        port: u16,
+        model: &ArmModel,
+        s: &RosbridgeSettings,
+    ) -> Result<RosbridgeConfig, String> {
+        let mut c = RosbridgeConfig::new(host, model);
+        c.port = port;
+        let named = |k: &str, v: &str| {
+            if v.trim().is_empty() {
+                Err(format!("arm.rosbridge.{k} must not be empty"))
+            } else {
+                Ok(v.trim().to_string())
+            }
+        };
+        c.path = named("path", &s.path)?;
+        c.frame_id = named("frame_id", &s.frame_id)?;
+        if let Some(m) = &s.t_frame_base {
+            c.t_frame_base = crate::scene::rigid_from_rows(m)
+                .map_err(|e| format!("arm.rosbridge.t_frame_base: {e}"))?;
+        }
+        c.pose_type = named("pose_type", &s.pose_type)?;
+        c.pregrasp_topic = named("pregrasp_topic", &s.pregrasp_topic)?;
+        c.grasp_topic = named("grasp_topic", &s.grasp_topic)?;
+        c.lift_topic = named("lift_topic", &s.lift_topic)?;
+        c.gripper = (!s.gripper_topic.trim().is_empty())
+            .then(|| TopicSpec::new(s.gripper_topic.trim(), s.gripper_type.trim()));
+        if !s.action.trim().is_empty() {
+            if !(s.action_timeout_s.is_finite() && s.action_timeout_s > 0.0) {
+                return Err(format!(
+                    "arm.rosbridge.action_timeout_s must be positive, got {}",
+                    s.action_timeout_s
+                ));
+            }
+            c.action = Some(ActionSpec {
+                name: s.action.trim().to_string(),
+                action_type: named("action_type", &s.action_type)?,
+                result_timeout: Duration::from_secs_f64(s.action_timeout_s),
+            });
+        }
+        c.stop = TopicSpec::new(
+            &named("stop_topic", &s.stop_topic)?,
+            &named("stop_type", &s.stop_type)?,
+        );
+        Ok(c)
+    }
+}
+
+/// The `[arm.rosbridge]` section: where and how the poses are published.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RosbridgeSettings {
+    /// The WebSocket path ("/" for rosbridge_server).
+    pub path: String,
+    /// `header.frame_id` of the poses.
+    pub frame_id: String,
+    /// Row-major 4x4 rigid transform from the arm model's base frame into `frame_id`;
+    /// absent = UR models: UR `base` to ROS `base_link` (pi about z), others identity.
+    pub t_frame_base: Option<[[f64; 4]; 4]>,
+    /// `geometry_msgs/msg/PoseStamped` (ROS 1: `geometry_msgs/PoseStamped`).
+    pub pose_type: String,
+    pub pregrasp_topic: String,
+    pub grasp_topic: String,
+    pub lift_topic: String,
+    /// `{data: width_m}` is published here after the grasp pose; empty = no gripper
+    /// command (the card says "none configured").
+    pub gripper_topic: String,
+    pub gripper_type: String,
+    /// Action mode: one goal `{pre_grasp, grasp, lift, width_m}` to this action instead
+    /// of the topics; empty = topic mode.
+    pub action: String,
+    pub action_type: String,
+    /// How long to wait for the action's result, seconds.
+    pub action_timeout_s: f64,
+    /// Topic-mode halt: `{data: true}` on this topic.
+    pub stop_topic: String,
+    pub stop_type: String,
+}
+
+impl Default for RosbridgeSettings {
+    fn default() -> Self {
+        RosbridgeSettings {
+            path: "/".into(),
+            frame_id: "base_link".into(),
+            t_frame_base: None,
+            pose_type: "geometry_msgs/msg/PoseStamped".into(),
+            pregrasp_topic: "/qwengrasp/pregrasp_pose".into(),
+            grasp_topic: "/qwengrasp/grasp_pose".into(),
+            lift_topic: "/qwengrasp/lift_pose".into(),
+            gripper_topic: String::new(),
+            gripper_type: "std_msgs/msg/Float64".into(),
+            action: String::new(),
+            action_type: "qwengrasp_msgs/action/ExecuteGrasp".into(),
+            action_timeout_s: 60.0,
+            stop_topic: "/qwengrasp/stop".into(),
+            stop_type: "std_msgs/msg/Bool".into(),
+        }
+    }
+}
+
+/// A `PoseStamped` message (position metres, quaternion x, y, z, w) for `t` in `frame_id`.
+pub fn pose_stamped(t: &Isometry3<f64>, frame_id: &str) -> Value {
+    let p = t.translation.vector;
+    let q = t.rotation.quaternion();
+    let now = SystemTime::now()
+        .duration_since(SystemTime::UNIX_EPOCH)
+        .unwrap_or_default();
+    json!({
+        "header": {
+            "stamp": {"sec": now.as_secs() as i64, "nanosec": now.subsec_nanos()},
+            "frame_id": frame_id,
+        },
+        "pose": {
+            "position": {"x": p.x, "y": p.y, "z": p.z},
+            "orientation": {"x": q.i, "y": q.j, "z": q.k, "w": q.w},
+        }
+    })
+}

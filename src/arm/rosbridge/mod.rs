@@ -1,0 +1,557 @@
+//! The `rosbridge` backend: grasp poses for a ROS 2 bridge node through rosbridge_suite's
+//! WebSocket JSON protocol (`ws://host:9090`, `op` messages; `shared/arm/protocols.md`).
+//!
+//! * Topic mode (default): `advertise` the pre-grasp and grasp topics (and the lift and
+//!   gripper topics when configured) with their message types, then `publish` a
+//!   `PoseStamped` for each waypoint (position metres, orientation quaternion x, y, z, w)
+//!   and the gripper command. Done once published: what the bridge node does next is not
+//!   observable here.
+//! * Action mode (an action name configured): `send_action_goal` with
+//!   `{pre_grasp, grasp, lift: PoseStamped, width_m}` and wait for the matching
+//!   `action_result`: success when `result` is true and `status` (if given) is 4
+//!   (SUCCEEDED); anything else is a failure with the values shown.
+//! * Halt: action mode sends `cancel_action_goal` for the goal; topic mode publishes the
+//!   stop message (default `std_msgs/msg/Bool` `{data: true}` on `/qwengrasp/stop`).
+//! * Frames: the plan's poses are in the arm model's base frame. UR models use UR's `base`
+//!   frame, which is ROS `base_link` turned pi about z, so for them the poses are turned
+//!   into `base_link` before publishing ([`RosbridgeConfig::t_frame_base`]).
+//! * The WebSocket client is a minimal RFC 6455 implementation ([`ws`]): text frames,
+//!   masking, ping/pong, close; no TLS, no extensions.
+
+mod messages;
+pub mod ws;
+
+use std::fmt;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use nalgebra::Isometry3;
+use serde_json::{Value, json};
+use tokio::net::TcpStream;
+use tokio::sync::broadcast;
+use tokio::sync::mpsc::UnboundedSender;
+use tokio_util::sync::CancellationToken;
+
+pub use super::plan::ASSUMED_FRAME_REFUSAL;
+use super::plan::{ArmPlanning, Delivery, GripperCommand, MotionPlan, MotionSpeed, PoseUnits};
+use super::session::{self, CommandLog, ConnectionState, Link, LinkSlot, SharedWriter};
+pub use super::session::{ControllerInfo, SentCommand};
+use super::{ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, BoxFuture, WorkspaceBox};
+pub use messages::{
+    ActionSpec, DEFAULT_PORT, RosbridgeConfig, RosbridgeSettings, TopicSpec, pose_stamped,
+};
+
+/// Reads frames until the WebSocket fails or closes, answering pings and broadcasting
+/// each JSON text message; returns why it stopped.
+async fn read_loop(
+    mut rd: tokio::net::tcp::OwnedReadHalf,
+    writer: SharedWriter,
+    tx: broadcast::Sender<Value>,
+    received: Arc<AtomicU64>,
+) -> String {
+    let mut partial: Vec<u8> = Vec::new();
+    let mut partial_op = 0u8;
+    loop {
+        let f = match ws::read_frame(&mut rd).await {
+            Ok(f) => f,
+            Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
+                break "rosbridge closed the connection".to_string();
+            }
+            Err(e) => break format!("connection lost: {e}"),
+        };
+        match f.opcode {
+            ws::OP_PING => {
+                let _ = session::write_flushed(&writer, &ws::client_frame(ws::OP_PONG, &f.payload))
+                    .await;
+            }
+            ws::OP_PONG => {}
+            ws::OP_CLOSE => {
+                let _ =
+                    session::write_flushed(&writer, &ws::client_frame(ws::OP_CLOSE, &f.payload))
+                        .await;
+                let code = (f.payload.len() >= 2)
+                    .then(|| u16::from_be_bytes([f.payload[0], f.payload[1]]));
+                let why = String::from_utf8_lossy(f.payload.get(2..).unwrap_or(&[])).into_owned();
+                break format!("rosbridge closed the WebSocket (code {code:?} {why})");
+            }
+            ws::OP_TEXT | ws::OP_BINARY | ws::OP_CONT => {
+                if f.opcode != ws::OP_CONT {
+                    partial.clear();
+                    partial_op = f.opcode;
+                }
+                partial.extend_from_slice(&f.payload);
+                if partial.len() > ws::MAX_MESSAGE {
+                    break "message too long".to_string();
+                }
+                if f.fin {
+                    let data = std::mem::take(&mut partial);
+                    if partial_op == ws::OP_TEXT
+                        && let Ok(v) = serde_json::from_slice::<Value>(&data)
+                    {
+                        received.fetch_add(1, Ordering::Relaxed);
+                        let _ = tx.send(v);
+                    }
+                }
+            }
+            op => break format!("unknown WebSocket opcode {op}"),
+        }
+    }
+}
+
+/// The `rosbridge` backend.
+pub struct RosbridgeArm {
+    config: RosbridgeConfig,
+    planning: ArmPlanning,
+    conn: LinkSlot<Value>,
+    handshake: std::sync::Mutex<Option<String>>,
+    received: Arc<AtomicU64>,
+    next_id: AtomicU64,
+    log: CommandLog,
+}
+
+impl fmt::Debug for RosbridgeArm {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("RosbridgeArm")
+            .field("url", &self.config.url())
+            .field("model", &self.planning.model.name)
+            .field("workspace", &self.planning.workspace)
+            .field("connected", &self.is_connected())
+            .finish()
+    }
+}
+
+impl RosbridgeArm {
+    pub fn new(config: RosbridgeConfig, model: ArmModel, workspace: WorkspaceBox) -> RosbridgeArm {
+        RosbridgeArm::from_planning(config, ArmPlanning::new(model).with_workspace(workspace))
+    }
+
+    /// A rosbridge arm planning with `planning` (model, workspace, waypoints, IK).
+    pub fn from_planning(config: RosbridgeConfig, planning: ArmPlanning) -> RosbridgeArm {
+        RosbridgeArm {
+            config,
+            planning,
+            conn: LinkSlot::default(),
+            handshake: std::sync::Mutex::new(None),
+            received: Arc::new(AtomicU64::new(0)),
+            next_id: AtomicU64::new(1),
+            log: CommandLog::default(),
+        }
+    }
+
+    pub fn with_waypoints(mut self, offsets: super::WaypointOffsets) -> Self {
+        self.planning.offsets = offsets;
+        self
+    }
+
+    pub fn config(&self) -> &RosbridgeConfig {
+        &self.config
+    }
+
+    pub fn model(&self) -> &ArmModel {
+        &self.planning.model
+    }
+
+    pub fn workspace(&self) -> &WorkspaceBox {
+        &self.planning.workspace
+    }
+
+    pub fn is_connected(&self) -> bool {
+        self.conn.current().is_some()
+    }
+
+    /// Opens the WebSocket (replacing an old one). Moves nothing.
+    pub async fn connect(&self) -> Result<ControllerInfo, ArmError> {
+        let c = &self.config;
+        let url = c.url();
+        let fut = async {
+            let mut s = TcpStream::connect((c.host.as_str(), c.port))
+                .await
+                .map_err(|e| format!("{e}"))?;
+            let _ = s.set_nodelay(true);
+            let head = ws::client_handshake(&mut s, &c.host, c.port, &c.path).await?;
+            Ok::<_, String>((s, head))
+        };
+        let (stream, head) = tokio::time::timeout(c.connect_timeout, fut)
+            .await
+            .map_err(|_| ArmError::Failed(format!("connect to {url}: timed out")))?
+            .map_err(|e| ArmError::Failed(format!("connect to {url}: {e}")))?;
+        let (rd, wr) = stream.into_split();
+        self.received.store(0, Ordering::Relaxed);
+        let received = self.received.clone();
+        let (link, _) = Link::spawn(wr, |writer, tx| read_loop(rd, writer, tx, received));
+        *self.handshake.lock().expect("handshake") = Some(head);
+        self.conn.set(link);
+        Ok(self.identify())
+    }
+
+    /// Closes the connection (a close frame, then the socket).
+    pub async fn disconnect(&self) {
+        let c = self.conn.take();
+        if let Some(c) = c {
+            let _ = session::write_flushed(
+                c.writer(),
+                &ws::client_frame(ws::OP_CLOSE, &1000u16.to_be_bytes()),
+            )
+            .await;
+        }
+    }
+
+    /// What was learned: the handshake's `Server` header, the mode and topics.
+    pub fn identify(&self) -> ControllerInfo {
+        let head = self.handshake.lock().expect("handshake").clone();
+        let identity = head
+            .as_deref()
+            .and_then(|h| ws::header(h, "server"))
+            .map(|s| format!("WebSocket server {s}"));
+        let mut notes = Vec::new();
+        match &self.config.action {
+            Some(a) => notes.push(format!("action {} ({})", a.name, a.action_type)),
+            None => notes.push(format!(
+                "topics {} and {} ({}, frame {})",
+                self.config.pregrasp_topic,
+                self.config.grasp_topic,
+                self.config.pose_type,
+                self.config.frame_id
+            )),
+        }
+        notes.push(format!(
+            "{} messages received",
+            self.received.load(Ordering::Relaxed)
+        ));
+        let state = match self.conn.state() {
+            ConnectionState::NotConnected => Some("not connected".to_string()),
+            ConnectionState::Lost(why) => Some(format!("disconnected: {why}")),
+            ConnectionState::Open => Some("connected (WebSocket open)".to_string()),
+        };
+        ControllerInfo {
+            backend: "rosbridge".into(),
+            address: self.config.url(),
+            identity,
+            state,
+            notes,
+        }
+    }
+
+    /// `qwengrasp arm check`: connects when not connected and reports.
+    pub async fn check_connection(&self) -> Result<ControllerInfo, ArmError> {
+        session::identify_or_connect(self.is_connected(), || self.identify(), self.connect()).await
+    }
+
+    /// Every message sent so far, oldest first.
+    pub fn sent(&self) -> Vec<SentCommand> {
+        self.log.all()
+    }
+
+    fn id(&self, what: &str) -> String {
+        format!(
+            "qwengrasp_{what}_{}",
+            self.next_id.fetch_add(1, Ordering::Relaxed)
+        )
+    }
+
+    async fn send_logged(
+        &self,
+        conn: &Link<Value>,
+        label: String,
+        poses: Vec<(String, Isometry3<f64>)>,
+        v: Value,
+    ) -> Result<(), String> {
+        let text = v.to_string();
+        self.log.record(label, poses, text.as_str());
+        conn.send_bytes(&ws::client_frame(ws::OP_TEXT, text.as_bytes()))
+            .await
+    }
+
+    /// Topic mode's stop: advertises and publishes the stop message at once.
+    pub async fn stop(&self) -> Result<(), ArmError> {
+        let conn = self
+            .conn
+            .current()
+            .ok_or_else(|| ArmError::Failed("stop: not connected".into()))?;
+        self.send_stop(&conn).await.map_err(ArmError::Failed)
+    }
+
+    async fn send_stop(&self, conn: &Link<Value>) -> Result<(), String> {
+        let s = &self.config.stop;
+        let adv = json!({"op": "advertise", "id": self.id("advertise"), "topic": s.topic, "type": s.msg_type});
+        self.send_logged(conn, format!("advertise {}", s.topic), vec![], adv)
+            .await?;
+        let msg = json!({"op": "publish", "topic": s.topic, "msg": self.config.stop_msg});
+        self.send_logged(conn, format!("publish {}", s.topic), vec![], msg)
+            .await
+    }
+
+    /// Halt: `cancel_action_goal` for a goal, else the stop message; then Halted.
+    async fn halted(
+        &self,
+        conn: &Link<Value>,
+        goal: Option<(&str, &str)>,
+        events: &UnboundedSender<ArmEvent>,
+    ) -> Result<(), ArmError> {
+        let r = match goal {
+            Some((id, action)) => {
+                let v = json!({"op": "cancel_action_goal", "id": id, "action": action});
+                self.send_logged(conn, format!("cancel_action_goal {action}"), vec![], v)
+                    .await
+            }
+            None => self.send_stop(conn).await,
+        };
+        session::report_halt(events, r)
+    }
+
+    async fn run(
+        &self,
+        plan: MotionPlan,
+        events: UnboundedSender<ArmEvent>,
+        halt: CancellationToken,
+    ) -> Result<(), ArmError> {
+        let fail = |e: ArmError| session::fail(&events, e);
+        let conn = session::admit(self, &self.conn, &self.config.url(), &plan, &events)?;
+        if halt.is_cancelled() {
+            return self.halted(&conn, None, &events).await;
+        }
+        // The frame and poses are the plan's (the card's), checked above to be this
+        // backend's.
+        let PoseUnits::Ros { frame_id: fid, .. } = &plan.delivery.poses else {
+            return fail(ArmError::Refused(
+                "the plan was not made for a rosbridge arm".into(),
+            ));
+        };
+        let units = &plan.delivery.poses;
+        let pre = units.sent_pose(&plan.pre_grasp);
+        let grasp = units.sent_pose(&plan.grasp);
+        let lift = units.sent_pose(&plan.lift);
+        if let Some(a) = &self.config.action {
+            let id = self.id("goal");
+            let goal = json!({
+                "op": "send_action_goal",
+                "id": id,
+                "action": a.name,
+                "action_type": a.action_type,
+                "feedback": true,
+                "args": {
+                    "pre_grasp": pose_stamped(&pre, fid),
+                    "grasp": pose_stamped(&grasp, fid),
+                    "lift": pose_stamped(&lift, fid),
+                    "width_m": plan.width_m,
+                },
+            });
+            let mut rx = conn.subscribe();
+            let poses = vec![
+                ("pre-grasp".to_string(), pre),
+                ("grasp".to_string(), grasp),
+                ("lift".to_string(), lift),
+            ];
+            if let Err(e) = self
+                .send_logged(&conn, format!("send_action_goal {}", a.name), poses, goal)
+                .await
+            {
+                return fail(ArmError::Failed(e));
+            }
+            let _ = events.send(ArmEvent::Step {
+                index: 0,
+                total: 1,
+                name: "grasp goal".into(),
+                q_rad: None,
+                detail: format!("goal {id} sent to {}", a.name),
+            });
+            let deadline = tokio::time::sleep(a.result_timeout);
+            tokio::pin!(deadline);
+            loop {
+                tokio::select! {
+                    biased;
+                    _ = halt.cancelled() => {
+                        return self.halted(&conn, Some((&id, &a.name)), &events).await;
+                    }
+                    _ = conn.closed().cancelled() => return fail(ArmError::Failed(conn.lost_reason())),
+                    _ = &mut deadline => {
+                        let _ = self.send_logged(&conn, format!("cancel_action_goal {}", a.name), vec![],
+                            json!({"op": "cancel_action_goal", "id": id, "action": a.name})).await;
+                        return fail(ArmError::Failed(format!(
+                            "no action_result within {:.0} s (goal cancelled)",
+                            a.result_timeout.as_secs_f64()
+                        )));
+                    }
+                    r = rx.recv() => {
+                        let v = match r {
+                            Ok(v) => v,
+                            Err(broadcast::error::RecvError::Lagged(_)) => continue,
+                            Err(broadcast::error::RecvError::Closed) => {
+                                return fail(ArmError::Failed(conn.lost_reason()));
+                            }
+                        };
+                        if v.get("id").and_then(Value::as_str) != Some(id.as_str()) {
+                            continue;
+                        }
+                        match v.get("op").and_then(Value::as_str) {
+                            Some("action_feedback") => {
+                                let _ = events.send(ArmEvent::Step {
+                                    index: 0,
+                                    total: 1,
+                                    name: "grasp goal".into(),
+                                    q_rad: None,
+                                    detail: format!("feedback {}", v.get("values").unwrap_or(&Value::Null)),
+                                });
+                            }
+                            Some("action_result") => {
+                                let ok = v.get("result").and_then(Value::as_bool).unwrap_or(false);
+                                let status = v.get("status").and_then(Value::as_i64);
+                                let values = v.get("values").cloned().unwrap_or(Value::Null);
+                                if ok && status.is_none_or(|s| s == 4) {
+                                    let _ = events.send(ArmEvent::Done);
+                                    return Ok(());
+                                }
+                                let what = match status {
+                                    Some(4) => "succeeded".to_string(),
+                                    Some(5) => "canceled".to_string(),
+                                    Some(6) => "aborted".to_string(),
+                                    Some(s) => format!("status {s}"),
+                                    None => "failed".to_string(),
+                                };
+                                return fail(ArmError::Failed(format!(
+                                    "action {}: {what} (result {ok}): {values}", a.name
+                                )));
+                            }
+                            _ => {}
+                        }
+                    }
+                }
+            }
+        }
+        // Topic mode.
+        let c = &self.config;
+        let mut topics = vec![
+            (c.pregrasp_topic.clone(), c.pose_type.clone()),
+            (c.grasp_topic.clone(), c.pose_type.clone()),
+            (c.lift_topic.clone(), c.pose_type.clone()),
+        ];
+        if let Some(g) = &c.gripper {
+            topics.push((g.topic.clone(), g.msg_type.clone()));
+        }
+        for (topic, ty) in &topics {
+            let v =
+                json!({"op": "advertise", "id": self.id("advertise"), "topic": topic, "type": ty});
+            if let Err(e) = self
+                .send_logged(&conn, format!("advertise {topic}"), vec![], v)
+                .await
+            {
+                return fail(ArmError::Failed(e));
+            }
+        }
+        let mut steps: Vec<(String, String, Value, Option<Isometry3<f64>>)> = vec![
+            (
+                "pre-grasp".into(),
+                c.pregrasp_topic.clone(),
+                pose_stamped(&pre, fid),
+                Some(pre),
+            ),
+            (
+                "grasp".into(),
+                c.grasp_topic.clone(),
+                pose_stamped(&grasp, fid),
+                Some(grasp),
+            ),
+        ];
+        if let Some(g) = &c.gripper {
+            steps.push((
+                "close".into(),
+                g.topic.clone(),
+                json!({"data": plan.width_m}),
+                None,
+            ));
+        }
+        steps.push((
+            "lift".into(),
+            c.lift_topic.clone(),
+            pose_stamped(&lift, fid),
+            Some(lift),
+        ));
+        let total = steps.len();
+        for (index, (name, topic, msg, pose)) in steps.into_iter().enumerate() {
+            if halt.is_cancelled() {
+                return self.halted(&conn, None, &events).await;
+            }
+            if conn.closed().is_cancelled() {
+                return fail(ArmError::Failed(conn.lost_reason()));
+            }
+            let detail = match &pose {
+                Some(t) => {
+                    let p = t.translation.vector;
+                    format!(
+                        "publish {topic}: ({:.3}, {:.3}, {:.3}) m in {fid}",
+                        p.x, p.y, p.z
+                    )
+                }
+                None => format!("publish {topic}: {msg}"),
+            };
+            let _ = events.send(ArmEvent::Step {
+                index,
+                total,
+                name: name.clone(),
+                q_rad: None,
+                detail,
+            });
+            let v = json!({"op": "publish", "topic": topic, "msg": msg});
+            let poses = pose.map(|t| vec![(name.clone(), t)]).unwrap_or_default();
+            if let Err(e) = self
+                .send_logged(&conn, format!("publish {topic}"), poses, v)
+                .await
+            {
+                return fail(ArmError::Failed(e));
+            }
+        }
+        let _ = events.send(ArmEvent::Done);
+        Ok(())
+    }
+}
+
+impl ArmBackend for RosbridgeArm {
+    fn connection_state(&self) -> Result<(), String> {
+        self.conn.state().into_result()
+    }
+    fn planning(&self) -> &ArmPlanning {
+        &self.planning
+    }
+
+    fn delivery(&self) -> Delivery {
+        let c = &self.config;
+        Delivery {
+            speed: MotionSpeed::RosNode,
+            gripper: match (&c.action, &c.gripper) {
+                (Some(a), _) => GripperCommand::RosActionGoal {
+                    action: a.name.clone(),
+                },
+                (None, Some(g)) => GripperCommand::RosTopic {
+                    topic: g.topic.clone(),
+                    msg_type: g.msg_type.clone(),
+                },
+                (None, None) => GripperCommand::None,
+            },
+            poses: PoseUnits::Ros {
+                frame_id: c.frame_id.clone(),
+                t_frame_base: c.t_frame_base,
+            },
+        }
+    }
+
+    fn name(&self) -> &str {
+        "rosbridge"
+    }
+
+    fn mode(&self) -> ArmMode {
+        ArmMode::Real
+    }
+
+    fn connect_and_identify<'a>(&'a self) -> BoxFuture<'a, Result<String, ArmError>> {
+        Box::pin(async move { Ok(self.check_connection().await?.to_string()) })
+    }
+
+    fn execute<'a>(
+        &'a self,
+        plan: MotionPlan,
+        events: UnboundedSender<ArmEvent>,
+        halt: CancellationToken,
+    ) -> BoxFuture<'a, Result<(), ArmError>> {
+        Box::pin(self.run(plan, events, halt))
+    }
+}

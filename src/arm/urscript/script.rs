@@ -1,0 +1,99 @@
+//! The URScript programs the `urscript` backend sends: the grasp program of a plan and
+//! the halt program (`shared/arm/protocols.md`).
+
+use nalgebra::Isometry3;
+
+use super::MARKER_PREFIX;
+use crate::arm::plan::{GripperCommand, MotionPlan, MotionSpeed, gripper_lines};
+
+fn num(x: f64) -> String {
+    // 1e-9 m / 1e-9 rad; "-0.000000000" is valid URScript.
+    format!("{x:.9}")
+}
+
+/// `p[x,y,z,rx,ry,rz]`: metres and an axis-angle vector (angle in [0, pi]), base frame.
+pub fn pose_literal(t: &Isometry3<f64>) -> String {
+    let p = t.translation.vector;
+    let r = t.rotation.scaled_axis();
+    format!(
+        "p[{},{},{},{},{},{}]",
+        num(p.x),
+        num(p.y),
+        num(p.z),
+        num(r.x),
+        num(r.y),
+        num(r.z)
+    )
+}
+
+/// The grasp program of `plan`: `preamble`, the open hook, `movel` to pre-grasp and
+/// grasp, the close hook, `movel` to lift, each step announced by
+/// `textmsg("qwengrasp: <step>")`; newline-terminated. Speed, acceleration and gripper
+/// lines are the plan's (the card's); `Err` when the plan was not made for this backend.
+pub fn script(plan: &MotionPlan, preamble: &str) -> Result<String, String> {
+    let MotionSpeed::UrTool {
+        speed_m_s,
+        accel_m_s2,
+        ..
+    } = plan.delivery.speed
+    else {
+        return Err(format!(
+            "the plan's speed ({}) is not a URScript tool speed",
+            plan.delivery.speed
+        ));
+    };
+    let (open, close) = match &plan.delivery.gripper {
+        GripperCommand::UrScript { open, close } => (
+            gripper_lines(open, plan.open_width_m),
+            gripper_lines(close, plan.width_m),
+        ),
+        GripperCommand::None => {
+            let none = |what: &str, width_m: f64| {
+                vec![format!(
+                    "# gripper {what} to {:.3} mm: no gripper command configured ([arm.urscript])",
+                    width_m * 1e3
+                )]
+            };
+            (none("open", plan.open_width_m), none("close", plan.width_m))
+        }
+        other => return Err(format!("gripper {other:?} is not a URScript gripper")),
+    };
+    let a = num(accel_m_s2);
+    let v = num(speed_m_s);
+    let mut lines = vec!["def qwengrasp_grasp():".to_string()];
+    let mut push = |l: String| lines.push(format!("  {l}"));
+    for l in preamble.lines().filter(|l| !l.trim().is_empty()) {
+        push(l.trim_end().to_string());
+    }
+    let marker = |s: &str| format!("textmsg(\"{MARKER_PREFIX}{s}\")");
+    push(marker("open"));
+    for l in open {
+        push(l);
+    }
+    push(marker("pre-grasp"));
+    push(format!(
+        "movel({}, a={a}, v={v})",
+        pose_literal(&plan.pre_grasp)
+    ));
+    push(marker("approach"));
+    push(format!(
+        "movel({}, a={a}, v={v})",
+        pose_literal(&plan.grasp)
+    ));
+    push(marker("close"));
+    for l in close {
+        push(l);
+    }
+    push(marker("lift"));
+    push(format!("movel({}, a={a}, v={v})", pose_literal(&plan.lift)));
+    push(marker("done"));
+    lines.push("end".to_string());
+    let mut s = lines.join("\n");
+    s.push('\n');
+    Ok(s)
+}
+
+/// The halt program: abort the running program, decelerate the tool at `accel_m_s2`.
+pub fn stop_script(accel_m_s2: f64) -> String {
+    format!("def qwengrasp_stop():\n  stopl({})\nend\n", num(accel_m_s2))
+}
