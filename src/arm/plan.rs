@@ -276,6 +276,21 @@ pub enum PoseUnits {
     },
 }
 
+/// Millimetres and degrees as b-CAP sends them in its pose string
+/// ([`PoseUnits::BcapMmDeg`]): `[x, y, z, rx, ry, rz]`.
+pub fn pose_mm_deg(t: &Isometry3<f64>) -> [f64; 6] {
+    let p = t.translation.vector * 1e3;
+    let (rx, ry, rz) = t.rotation.euler_angles();
+    [
+        p.x,
+        p.y,
+        p.z,
+        rx.to_degrees(),
+        ry.to_degrees(),
+        rz.to_degrees(),
+    ]
+}
+
 impl PoseUnits {
     /// The pose as it goes on the wire (the frame the backend publishes in).
     pub fn sent_pose(&self, t_base_tcp: &Isometry3<f64>) -> Isometry3<f64> {
@@ -302,7 +317,7 @@ impl PoseUnits {
                 )
             }
             PoseUnits::BcapMmDeg => {
-                let v = super::bcap::pose_mm_deg(t_base_tcp);
+                let v = pose_mm_deg(t_base_tcp);
                 format!(
                     "P({:.1}, {:.1}, {:.1}, {:.1}, {:.1}, {:.1}) mm/deg",
                     v[0], v[1], v[2], v[3], v[4], v[5]

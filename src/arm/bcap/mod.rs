@@ -46,6 +46,7 @@ use nalgebra::Isometry3;
 use tokio::sync::mpsc::UnboundedSender;
 use tokio_util::sync::CancellationToken;
 
+pub use super::plan::pose_mm_deg;
 use super::plan::{
     ArmPlanning, Delivery, GripperCommand, MotionPlan, MotionSpeed, PoseUnits, WaypointOffsets,
 };
@@ -119,20 +120,6 @@ pub struct BcapArm {
     planning: ArmPlanning,
     log_tx: Option<UnboundedSender<SentCommand>>,
     conn: Mutex<Option<Connection>>,
-}
-
-/// Millimetres and degrees as sent in the pose string: `[x, y, z, rx, ry, rz]`.
-pub fn pose_mm_deg(t: &Isometry3<f64>) -> [f64; 6] {
-    let p = t.translation.vector * 1e3;
-    let (rx, ry, rz) = t.rotation.euler_angles();
-    [
-        p.x,
-        p.y,
-        p.z,
-        rx.to_degrees(),
-        ry.to_degrees(),
-        rz.to_degrees(),
-    ]
 }
 
 /// `"P(x, y, z, rx, ry, rz)"`, millimetres and degrees, six decimals.
