@@ -19,6 +19,7 @@ pub mod kinematics;
 pub mod model;
 pub mod plan;
 pub mod rosbridge;
+pub mod session;
 pub mod sim;
 pub mod urscript;
 
@@ -39,7 +40,7 @@ pub use plan::{
 };
 pub use sim::SimArm;
 
-pub use crate::vlm::BoxFuture;
+pub use futures_util::future::BoxFuture;
 
 /// An axis-aligned box in the arm's base frame, metres.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

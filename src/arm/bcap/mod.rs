@@ -2,7 +2,8 @@
 //!
 //! * [`codec`]: VARIANT values and frames (pure).
 //! * [`client`]: request/reply over TCP, interim replies skipped, every command logged.
-//! * [`fake`]: an in-process controller for tests and `examples/fake_bcap.rs`.
+//! * An in-process fake controller for tests and `examples/fake_bcap.rs` lives in
+//!   `tests/common/fake_bcap.rs` (not in the library).
 //! * [`BcapArm`]: the [`ArmBackend`].
 //!
 //! Sources: DENSORobot/orin_bcap `Python/bCAPClient/bcapclient.py` (MIT; frame layout,
@@ -37,7 +38,6 @@
 
 pub mod client;
 pub mod codec;
-pub mod fake;
 
 use std::sync::Mutex;
 use std::time::Duration;
@@ -46,9 +46,11 @@ use nalgebra::Isometry3;
 use tokio::sync::mpsc::UnboundedSender;
 use tokio_util::sync::CancellationToken;
 
+pub use super::plan::pose_mm_deg;
 use super::plan::{
     ArmPlanning, Delivery, GripperCommand, MotionPlan, MotionSpeed, PoseUnits, WaypointOffsets,
 };
+use super::session::{self, ConnectionState};
 use super::{ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, BoxFuture, WorkspaceBox};
 pub use client::{BcapClient, BcapError, InFlight, SentCommand};
 pub use codec::{DecodeError, Packet, Variant, func};
@@ -118,20 +120,6 @@ pub struct BcapArm {
     planning: ArmPlanning,
     log_tx: Option<UnboundedSender<SentCommand>>,
     conn: Mutex<Option<Connection>>,
-}
-
-/// Millimetres and degrees as sent in the pose string: `[x, y, z, rx, ry, rz]`.
-pub fn pose_mm_deg(t: &Isometry3<f64>) -> [f64; 6] {
-    let p = t.translation.vector * 1e3;
-    let (rx, ry, rz) = t.rotation.euler_angles();
-    [
-        p.x,
-        p.y,
-        p.z,
-        rx.to_degrees(),
-        ry.to_degrees(),
-        rz.to_degrees(),
-    ]
 }
 
 /// `"P(x, y, z, rx, ry, rz)"`, millimetres and degrees, six decimals.
@@ -211,6 +199,17 @@ impl BcapArm {
 
     pub fn is_connected(&self) -> bool {
         self.connection().is_some()
+    }
+
+    /// Never connected (or disconnected), open, or lost (the client says why).
+    pub fn state(&self) -> ConnectionState {
+        match self.conn.lock().expect("bcap connection").as_ref() {
+            None => ConnectionState::NotConnected,
+            Some(c) => match c.client.closed() {
+                Some(why) => ConnectionState::Lost(why),
+                None => ConnectionState::Open,
+            },
+        }
     }
 
     /// Every command sent on the current (or last) connection, in order.
@@ -341,10 +340,7 @@ impl BcapArm {
         let Some(c) = self.connection() else {
             return Err(ArmError::Refused("not connected".into()));
         };
-        if let Err(e) = ArmBackend::validate(self, &plan) {
-            let _ = events.send(ArmEvent::Failed(e.to_string()));
-            return Err(e);
-        }
+        session::validated(self, &plan, &events)?;
         // The speed and hand speed sent are the plan's (the card's), checked above to be
         // this backend's.
         let (
@@ -356,9 +352,10 @@ impl BcapArm {
             },
         ) = (plan.delivery.speed, &plan.delivery.gripper)
         else {
-            let e = ArmError::Refused("the plan was not made for a b-CAP arm".into());
-            let _ = events.send(ArmEvent::Failed(e.to_string()));
-            return Err(e);
+            return session::fail(
+                &events,
+                ArmError::Refused("the plan was not made for a b-CAP arm".into()),
+            );
         };
         let hand_speed_pct = *hand_speed_pct;
         let s = &self.settings;
@@ -601,13 +598,7 @@ impl Runner<'_> {
 
 impl ArmBackend for BcapArm {
     fn connection_state(&self) -> Result<(), String> {
-        match self.conn.lock().expect("bcap connection").as_ref() {
-            None => Err("not connected".into()),
-            Some(c) => match c.client.closed() {
-                Some(why) => Err(why),
-                None => Ok(()),
-            },
-        }
+        self.state().into_result()
     }
     fn planning(&self) -> &ArmPlanning {
         &self.planning
@@ -631,7 +622,7 @@ impl ArmBackend for BcapArm {
         ArmMode::Real
     }
 
-    fn connect_and_identify<'a>(&'a self) -> crate::vlm::BoxFuture<'a, Result<String, ArmError>> {
+    fn connect_and_identify<'a>(&'a self) -> BoxFuture<'a, Result<String, ArmError>> {
         Box::pin(async move {
             if !self.is_connected() {
                 BcapArm::connect(self).await?;
