@@ -9,8 +9,8 @@ use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Unit, Vector3};
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
 
-use crate::config::Workspace;
 use crate::scene::{CameraIntrinsics, DepthImage, PixelBox};
 
 /// Points in the camera frame with the pixel each came from.
@@ -30,6 +30,32 @@ impl CameraCloud {
     }
 }
 
+/// The depth band of the camera the planner may look at and grasp in. Points outside are dropped
+/// before planning, so a far background or sensor artefacts cannot attract a grasp.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DepthBand {
+    /// Nearest optical-axis depth kept, metres.
+    pub min_depth_m: f64,
+    /// Farthest optical-axis depth kept, metres.
+    pub max_depth_m: f64,
+}
+
+impl Default for DepthBand {
+    fn default() -> Self {
+        DepthBand {
+            min_depth_m: 0.1,
+            max_depth_m: 3.0,
+        }
+    }
+}
+
+impl DepthBand {
+    #[inline]
+    pub fn contains_cam(&self, p_cam_m: &Point3<f64>) -> bool {
+        p_cam_m.z >= self.min_depth_m && p_cam_m.z <= self.max_depth_m
+    }
+}
+
 /// Deprojects the valid depth pixels of `region` (every `stride`-th pixel in u and v)
 /// and keeps those inside the workspace. Depth is optical-axis z, so a pixel centre
 /// (u, v) maps to ((u - cx) z / fx, (v - cy) z / fy, z).
@@ -38,7 +64,7 @@ pub fn deproject(
     cam: &CameraIntrinsics,
     region: PixelBox,
     stride: u32,
-    workspace: &Workspace,
+    workspace: &DepthBand,
 ) -> CameraCloud {
     let stride = stride.max(1);
     let mut out = CameraCloud::default();
@@ -284,7 +310,7 @@ impl ImageBorder {
     /// Pixels from the edge searched for a reading.
     const BAND_PX: u32 = 3;
 
-    pub fn new(depth: &DepthImage, cam: &CameraIntrinsics, workspace: &Workspace) -> ImageBorder {
+    pub fn new(depth: &DepthImage, cam: &CameraIntrinsics, workspace: &DepthBand) -> ImageBorder {
         let (w, h) = (depth.width, depth.height);
         let at = |u: u32, v: u32| {
             depth
@@ -417,7 +443,7 @@ mod tests {
             cx: 3.5,
             cy: 2.5,
         };
-        let b = ImageBorder::new(&depth, &cam, &Workspace::default());
+        let b = ImageBorder::new(&depth, &cam, &DepthBand::default());
         assert!(b.beyond(3.0, 3.0, 1).is_none(), "inside the image");
         let below = b.beyond(3.0, 9.0, 1).unwrap();
         assert_eq!(below.len(), 3);

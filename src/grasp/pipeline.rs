@@ -14,14 +14,14 @@ use super::refine::{GeometricRefine, RefineStage};
 use super::region::{GeometricRegion, RegionStage};
 use super::score::{GeometricScore, ScoreStage};
 use super::{Grasp, SceneCloud};
+use crate::cloud::DepthBand;
 use crate::cloud::ImageBorder;
 use crate::cloud::{self, Plane, PointIndex};
-use crate::config::Workspace;
 use crate::scene::{PixelBox, Scene};
 
 #[derive(Debug, Clone)]
 pub struct PlannerConfig {
-    pub workspace: Workspace,
+    pub workspace: DepthBand,
     pub gripper: GripperProfile,
     /// Voxel edge of the planning cloud, metres.
     pub voxel_m: f64,
@@ -40,7 +40,7 @@ pub struct PlannerConfig {
 impl Default for PlannerConfig {
     fn default() -> Self {
         PlannerConfig {
-            workspace: Workspace::default(),
+            workspace: DepthBand::default(),
             gripper: GripperProfile::default_parallel(),
             voxel_m: 0.003,
             crop_margin_m: 0.12,

@@ -37,17 +37,12 @@ mod tests {
 
     #[test]
     fn the_grasp_section_reads_and_refuses_unknown_planners() {
-        let cfg: crate::config::AppConfig =
-            toml::from_str("[grasp]\nplanner = \"cgn\"\ncgn_dir = \"/tmp/m\"\n").unwrap();
-        assert_eq!(cfg.grasp.planner, PlannerKind::Cgn);
-        assert_eq!(cfg.grasp.cgn_dir(), std::path::PathBuf::from("/tmp/m"));
-        assert_eq!(
-            crate::config::AppConfig::default().grasp.planner,
-            PlannerKind::Geometric
-        );
-        assert!(
-            toml::from_str::<crate::config::AppConfig>("[grasp]\nplanner = \"regnet\"\n").is_err()
-        );
+        let grasp: GraspSettings =
+            toml::from_str("planner = \"cgn\"\ncgn_dir = \"/tmp/m\"\n").unwrap();
+        assert_eq!(grasp.planner, PlannerKind::Cgn);
+        assert_eq!(grasp.cgn_dir(), std::path::PathBuf::from("/tmp/m"));
+        assert_eq!(GraspSettings::default().planner, PlannerKind::Geometric);
+        assert!(toml::from_str::<GraspSettings>("planner = \"regnet\"\n").is_err());
         assert!("cgn".parse::<PlannerKind>().is_ok());
         assert!("CGN ".parse::<PlannerKind>().is_err());
         // No model there: one line naming the setup command.

@@ -8,7 +8,7 @@ use serde_json::Value;
 
 use super::to_world;
 use crate::cloud;
-use crate::config::Workspace;
+use crate::cloud::DepthBand;
 use crate::grasp::gripper::GripperProfile;
 use crate::scene::{PixelBox, Scene};
 use crate::vlm::verdict::{Verdict, VerdictKind};
@@ -222,7 +222,7 @@ impl Logger {
             y2: d.height,
         };
         let cloud = cloud::voxel_downsample(
-            &cloud::deproject(d, cam, full, 2, &Workspace::default()),
+            &cloud::deproject(d, cam, full, 2, &DepthBand::default()),
             POINTS_VOXEL_M,
         );
         let positions: Vec<[f32; 3]> = cloud

@@ -30,8 +30,8 @@ use super::gripper::GripperProfile;
 use super::region::{GeometricRegion, RegionStage, grasp_pose};
 use super::score::ScoreStage;
 use super::{Proposal, SceneCloud, Target};
+use crate::cloud::DepthBand;
 use crate::cloud::{self, Plane, PointIndex};
-use crate::config::Workspace;
 use crate::scene::{PixelBox, Scene};
 
 pub use geometry::{NetworkInput, Sampling};
@@ -118,7 +118,7 @@ pub fn network_cloud(
     scene: &Scene,
     plane: &Plane,
     centre_cam: &Point3<f64>,
-    workspace: &Workspace,
+    workspace: &DepthBand,
     settings: &RegionSettings,
     points: usize,
 ) -> Result<NetworkCloud, String> {
@@ -232,7 +232,7 @@ impl LearnedGrasps {
         scene: &Scene,
         plane: &Plane,
         centre_cam: &Point3<f64>,
-        workspace: &Workspace,
+        workspace: &DepthBand,
         settings: &RegionSettings,
     ) -> Result<LearnedGrasps, String> {
         let m = &net.model.manifest;
