@@ -8,12 +8,12 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use chrono::{DateTime, Local};
-use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use crossterm::event::KeyEvent;
 use serde_json::{Value, json};
 use tui_textarea::TextArea;
 
 pub use super::card::{ConfirmCard, FrameId, LoadedScene, Overlay, PlannedGrasp, motion_json};
-use super::keymap::Keymap;
+use super::keymap::{Action, KeyContext, Keymap};
 use super::theme::Theme;
 use crate::scene::PixelBox;
 use crate::vlm::verdict::{Verdict, VerdictKind};
@@ -358,87 +358,62 @@ impl App {
         fx
     }
 
+    /// A key press: the action [`Keymap::action`] finds for it, or a character for the
+    /// input box. The motion keys work in every state and are never text.
     fn key(&mut self, k: KeyEvent) -> Vec<Effect> {
         if k.kind == crossterm::event::KeyEventKind::Release {
             return Vec::new();
         }
-        let ctrl = k.modifiers.contains(KeyModifiers::CONTROL);
-        let alt = k.modifiers.contains(KeyModifiers::ALT);
-        // Motion keys first: they work in every state, never as text.
-        if self.keymap.confirm.matches(&k) {
-            return self.confirm();
+        let cx = KeyContext {
+            help_open: self.help,
+            input_empty: self.input_is_empty(),
+            input_lines: self.input.lines().len(),
+        };
+        let action = self.keymap.action(&k, &cx);
+        // Any other key between two Ctrl+C presses disarms the quit.
+        if !matches!(action, Some(Action::Confirm | Action::Halt | Action::Quit)) {
+            self.quit_armed = None;
         }
-        if self.keymap.halt.matches(&k) {
-            return self.halt();
-        }
-        if ctrl && k.code == KeyCode::Char('c') {
-            if self.quit_armed.is_some() {
-                self.should_quit = true;
-                return vec![Effect::Quit];
-            }
-            self.quit_armed = Some(self.now);
-            self.say(Who::System, "Press Ctrl+C again to quit.");
-            return Vec::new();
-        }
-        self.quit_armed = None;
-        if self.help {
-            // Any key closes the help.
-            if matches!(
-                k.code,
-                KeyCode::Esc
-                    | KeyCode::F(1)
-                    | KeyCode::Char('?')
-                    | KeyCode::Enter
-                    | KeyCode::Char('q')
-            ) {
-                self.help = false;
-            }
-            return Vec::new();
-        }
-        match k.code {
-            KeyCode::F(1) => {
-                self.help = true;
-                Vec::new()
-            }
-            KeyCode::Char('?') if self.input_is_empty() && !ctrl && !alt => {
-                self.help = true;
-                Vec::new()
-            }
-            KeyCode::Enter if alt => {
-                self.input.insert_newline();
-                Vec::new()
-            }
-            KeyCode::Char('j') if ctrl => {
-                self.input.insert_newline();
-                Vec::new()
-            }
-            KeyCode::Enter => self.submit(),
-            KeyCode::Esc => self.escape(),
-            KeyCode::Left if alt => self.step_scene(-1),
-            KeyCode::Right if alt => self.step_scene(1),
-            KeyCode::Left if self.input_is_empty() => self.step_scene(-1),
-            KeyCode::Right if self.input_is_empty() => self.step_scene(1),
-            KeyCode::PageUp => {
-                self.scroll_up = self.scroll_up.saturating_add(10);
-                Vec::new()
-            }
-            KeyCode::PageDown => {
-                self.scroll_up = self.scroll_up.saturating_sub(10);
-                Vec::new()
-            }
-            KeyCode::Up if self.input.lines().len() <= 1 => {
-                self.history_back();
-                Vec::new()
-            }
-            KeyCode::Down if self.input.lines().len() <= 1 => {
-                self.history_forward();
-                Vec::new()
-            }
-            _ => {
+        match action {
+            Some(a) => self.act(a, k),
+            // With the help open a key no row has does nothing.
+            None if self.help => Vec::new(),
+            None => {
                 self.input.input(k);
                 Vec::new()
             }
         }
+    }
+
+    /// Performs a key's action; `k` is the key, for [`Action::Edit`].
+    fn act(&mut self, a: Action, k: KeyEvent) -> Vec<Effect> {
+        match a {
+            Action::Confirm => return self.confirm(),
+            Action::Halt => return self.halt(),
+            Action::Quit => {
+                if self.quit_armed.is_some() {
+                    self.should_quit = true;
+                    return vec![Effect::Quit];
+                }
+                self.quit_armed = Some(self.now);
+                self.say(Who::System, "Press Ctrl+C again to quit.");
+            }
+            Action::OpenHelp => self.help = true,
+            Action::CloseHelp => self.help = false,
+            Action::Submit => return self.submit(),
+            Action::Newline => self.input.insert_newline(),
+            Action::Escape => return self.escape(),
+            Action::PrevScene => return self.step_scene(-1),
+            Action::NextScene => return self.step_scene(1),
+            Action::ScrollUp => self.scroll_up = self.scroll_up.saturating_add(10),
+            Action::ScrollDown => self.scroll_up = self.scroll_up.saturating_sub(10),
+            Action::HistoryBack => self.history_back(),
+            Action::HistoryForward => self.history_forward(),
+            Action::Edit => {
+                self.input.input(k);
+            }
+        }
+        Vec::new()
     }
 
     fn set_input(&mut self, s: &str) {

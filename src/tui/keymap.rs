@@ -1,5 +1,5 @@
-//! Key bindings. The help overlay is generated from [`Keymap::help`], so what it says
-//! is what the keys do.
+//! Key bindings: one table ([`KEY_TABLE`]) that the state machine dispatches on and the
+//! help overlay lists ([`Keymap::help`]), so what the help says is what the keys do.
 
 use std::fmt;
 
@@ -128,99 +128,286 @@ const NONE: KeyModifiers = KeyModifiers::NONE;
 const CTRL: KeyModifiers = KeyModifiers::CONTROL;
 const ALT: KeyModifiers = KeyModifiers::ALT;
 
-/// The keys the terminal binds itself, with the help overlay's label (empty: not listed)
-/// and what they do: the help is generated from this table and neither motion key may
-/// be one of them.
-/// Ctrl+M, Ctrl+I and Ctrl+H are listed with Enter, Tab and Backspace: most terminals
-/// send the same byte for them.
-pub const FIXED_KEYS: &[(&[KeyBinding], &str, &str)] = &[
-    (
-        &[
-            KeyBinding::new(KeyCode::Enter, NONE),
-            KeyBinding::new(KeyCode::Char('m'), CTRL),
-        ],
-        "Enter",
-        "send the instruction",
-    ),
-    (
-        &[
-            KeyBinding::new(KeyCode::Enter, ALT),
-            KeyBinding::new(KeyCode::Char('j'), CTRL),
-        ],
-        "Alt+Enter, Ctrl+J",
-        "new line in the input",
-    ),
-    (
-        &[
-            KeyBinding::new(KeyCode::Up, NONE),
-            KeyBinding::new(KeyCode::Down, NONE),
-        ],
-        "Up / Down",
-        "input history",
-    ),
-    (
-        &[
-            KeyBinding::new(KeyCode::Left, NONE),
-            KeyBinding::new(KeyCode::Right, NONE),
-        ],
-        "Left / Right",
-        "previous / next scene (input empty)",
-    ),
-    (
-        &[
-            KeyBinding::new(KeyCode::Left, ALT),
-            KeyBinding::new(KeyCode::Right, ALT),
-        ],
-        "Alt+Left / Alt+Right",
-        "previous / next scene (always)",
-    ),
-    (
-        &[
-            KeyBinding::new(KeyCode::PageUp, NONE),
-            KeyBinding::new(KeyCode::PageDown, NONE),
-        ],
-        "PgUp / PgDn",
-        "scroll the transcript",
-    ),
-    (
-        &[KeyBinding::new(KeyCode::Esc, NONE)],
-        "Esc",
-        "cancel the request in flight, or void the confirm card",
-    ),
-    (
-        &[
-            KeyBinding::new(KeyCode::Char('?'), NONE),
-            KeyBinding::new(KeyCode::F(1), NONE),
-        ],
-        "? or F1",
-        "this help (input empty)",
-    ),
-    (
-        &[KeyBinding::new(KeyCode::Char('c'), CTRL)],
-        "Ctrl+C twice",
-        "quit",
-    ),
-    (
-        &[
-            KeyBinding::new(KeyCode::Tab, NONE),
-            KeyBinding::new(KeyCode::Char('i'), CTRL),
-            KeyBinding::new(KeyCode::Backspace, NONE),
-            KeyBinding::new(KeyCode::Char('h'), CTRL),
-        ],
-        "",
-        "editing the input",
-    ),
-];
-
-/// What the terminal already binds `k` to, if anything ([`FIXED_KEYS`]).
-pub fn fixed_binding(k: &KeyBinding) -> Option<&'static str> {
-    FIXED_KEYS
-        .iter()
-        .find(|(keys, _, _)| keys.iter().any(|b| b.same_key(k)))
-        .map(|(_, _, what)| *what)
+/// What a key does; [`super::app::App`] performs it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Action {
+    /// Send the plan on the confirm card to the arm.
+    Confirm,
+    /// Stop the motion in progress.
+    Halt,
+    /// Quit on the second press.
+    Quit,
+    OpenHelp,
+    CloseHelp,
+    Submit,
+    Newline,
+    /// Cancel the request in flight, or void the confirm card, or clear the input.
+    Escape,
+    PrevScene,
+    NextScene,
+    ScrollUp,
+    ScrollDown,
+    HistoryBack,
+    HistoryForward,
+    /// Hand the key to the input box (as a key that is in no table row is).
+    Edit,
 }
 
-/// The configurable bindings; the rest are fixed ([`FIXED_KEYS`]) and listed in
+/// When a key applies. Every condition but [`When::Always`] and [`When::HelpOpen`]
+/// also needs the help closed: while it is open, other keys do nothing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum When {
+    /// In every state, the help open or not.
+    Always,
+    HelpOpen,
+    HelpClosed,
+    /// The help closed and nothing typed.
+    InputEmpty,
+    /// The help closed and the input one line at most (Up/Down move within more).
+    OneLine,
+}
+
+/// The state a key is read in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct KeyContext {
+    pub help_open: bool,
+    pub input_empty: bool,
+    pub input_lines: usize,
+}
+
+impl When {
+    pub fn holds(self, cx: &KeyContext) -> bool {
+        match self {
+            When::Always => true,
+            When::HelpOpen => cx.help_open,
+            When::HelpClosed => !cx.help_open,
+            When::InputEmpty => !cx.help_open && cx.input_empty,
+            When::OneLine => !cx.help_open && cx.input_lines <= 1,
+        }
+    }
+}
+
+/// Which press a table key stands for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Chord {
+    /// This key with at least these modifiers (Ctrl+Alt+J is still Ctrl+J, Ctrl+Enter
+    /// still Enter), the letter's case as given.
+    AtLeast(KeyBinding),
+    /// This key with exactly these modifiers, as [`KeyBinding::matches`] reads them.
+    Exactly(KeyBinding),
+    /// The configured confirm key ([`Keymap::confirm`]), matched exactly.
+    Confirm,
+    /// The configured halt key ([`Keymap::halt`]), matched exactly.
+    Halt,
+}
+
+/// One key of a table row: the press, when it applies, and what it does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Key {
+    pub chord: Chord,
+    pub when: When,
+    pub action: Action,
+}
+
+/// How a row shows in the help overlay.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Label {
+    /// Listed under this text ("Up / Down").
+    Text(&'static str),
+    /// Listed under the configured key's name.
+    KeyName,
+    /// Not listed.
+    Hidden,
+}
+
+/// One row of the key table: its keys, and one line of the help.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Binding {
+    pub keys: &'static [Key],
+    /// Keys most terminals send as the same byte as one of `keys` (Ctrl+M is Enter,
+    /// Ctrl+I Tab, Ctrl+H Backspace): never dispatched, but no motion key may be one.
+    pub same_byte: &'static [KeyBinding],
+    pub label: Label,
+    /// What the keys do, for the help and for refusing a motion key that is one of them.
+    pub help: &'static str,
+}
+
+const fn at_least(code: KeyCode, mods: KeyModifiers, when: When, action: Action) -> Key {
+    Key {
+        chord: Chord::AtLeast(KeyBinding::new(code, mods)),
+        when,
+        action,
+    }
+}
+
+/// Every key the terminal reads, in the order the help overlay lists them: the one
+/// table that [`Keymap::action`] dispatches on, [`Keymap::help`] lists, and
+/// [`Keymap::from_config`] checks the motion keys against.
+pub const KEY_TABLE: &[Binding] = &[
+    Binding {
+        keys: &[at_least(
+            KeyCode::Enter,
+            NONE,
+            When::HelpClosed,
+            Action::Submit,
+        )],
+        same_byte: &[KeyBinding::new(KeyCode::Char('m'), CTRL)],
+        label: Label::Text("Enter"),
+        help: "send the instruction",
+    },
+    Binding {
+        keys: &[
+            at_least(KeyCode::Enter, ALT, When::HelpClosed, Action::Newline),
+            at_least(KeyCode::Char('j'), CTRL, When::HelpClosed, Action::Newline),
+        ],
+        same_byte: &[],
+        label: Label::Text("Alt+Enter, Ctrl+J"),
+        help: "new line in the input",
+    },
+    Binding {
+        keys: &[
+            at_least(KeyCode::Up, NONE, When::OneLine, Action::HistoryBack),
+            at_least(KeyCode::Down, NONE, When::OneLine, Action::HistoryForward),
+        ],
+        same_byte: &[],
+        label: Label::Text("Up / Down"),
+        help: "input history",
+    },
+    Binding {
+        keys: &[
+            at_least(KeyCode::Left, NONE, When::InputEmpty, Action::PrevScene),
+            at_least(KeyCode::Right, NONE, When::InputEmpty, Action::NextScene),
+        ],
+        same_byte: &[],
+        label: Label::Text("Left / Right"),
+        help: "previous / next scene (input empty)",
+    },
+    Binding {
+        keys: &[
+            at_least(KeyCode::Left, ALT, When::HelpClosed, Action::PrevScene),
+            at_least(KeyCode::Right, ALT, When::HelpClosed, Action::NextScene),
+        ],
+        same_byte: &[],
+        label: Label::Text("Alt+Left / Alt+Right"),
+        help: "previous / next scene (always)",
+    },
+    Binding {
+        keys: &[
+            at_least(KeyCode::PageUp, NONE, When::HelpClosed, Action::ScrollUp),
+            at_least(
+                KeyCode::PageDown,
+                NONE,
+                When::HelpClosed,
+                Action::ScrollDown,
+            ),
+        ],
+        same_byte: &[],
+        label: Label::Text("PgUp / PgDn"),
+        help: "scroll the transcript",
+    },
+    Binding {
+        keys: &[at_least(
+            KeyCode::Esc,
+            NONE,
+            When::HelpClosed,
+            Action::Escape,
+        )],
+        same_byte: &[],
+        label: Label::Text("Esc"),
+        help: "cancel the request in flight, or void the confirm card",
+    },
+    // The motion keys after Esc, where an operator looks for them.
+    Binding {
+        keys: &[Key {
+            chord: Chord::Confirm,
+            when: When::Always,
+            action: Action::Confirm,
+        }],
+        same_byte: &[],
+        label: Label::KeyName,
+        help: "CONFIRM: send the plan on the card to the arm",
+    },
+    Binding {
+        keys: &[Key {
+            chord: Chord::Halt,
+            when: When::Always,
+            action: Action::Halt,
+        }],
+        same_byte: &[],
+        label: Label::KeyName,
+        help: "HALT the motion in progress",
+    },
+    Binding {
+        keys: &[
+            Key {
+                chord: Chord::Exactly(KeyBinding::new(KeyCode::Char('?'), NONE)),
+                when: When::InputEmpty,
+                action: Action::OpenHelp,
+            },
+            at_least(KeyCode::F(1), NONE, When::HelpClosed, Action::OpenHelp),
+        ],
+        same_byte: &[],
+        label: Label::Text("? or F1"),
+        help: "this help (input empty)",
+    },
+    Binding {
+        keys: &[at_least(
+            KeyCode::Char('c'),
+            CTRL,
+            When::Always,
+            Action::Quit,
+        )],
+        same_byte: &[],
+        label: Label::Text("Ctrl+C twice"),
+        help: "quit",
+    },
+    Binding {
+        keys: &[
+            at_least(KeyCode::Tab, NONE, When::HelpClosed, Action::Edit),
+            at_least(KeyCode::Backspace, NONE, When::HelpClosed, Action::Edit),
+        ],
+        same_byte: &[
+            KeyBinding::new(KeyCode::Char('i'), CTRL),
+            KeyBinding::new(KeyCode::Char('h'), CTRL),
+        ],
+        label: Label::Hidden,
+        help: "editing the input",
+    },
+    // With the help open, these close it; any other key but the motion keys and
+    // Ctrl+C does nothing.
+    Binding {
+        keys: &[
+            at_least(KeyCode::Esc, NONE, When::HelpOpen, Action::CloseHelp),
+            at_least(KeyCode::F(1), NONE, When::HelpOpen, Action::CloseHelp),
+            at_least(KeyCode::Char('?'), NONE, When::HelpOpen, Action::CloseHelp),
+            at_least(KeyCode::Enter, NONE, When::HelpOpen, Action::CloseHelp),
+            at_least(KeyCode::Char('q'), NONE, When::HelpOpen, Action::CloseHelp),
+        ],
+        same_byte: &[],
+        label: Label::Hidden,
+        help: "close the help",
+    },
+];
+
+/// What the terminal already binds `k` to, if anything: a key of [`KEY_TABLE`] or one
+/// sending the same byte, compared as [`KeyBinding::same_key`] does. The motion keys'
+/// own rows do not count, nor the keys that close the help (the motion keys act
+/// before the help).
+pub fn fixed_binding(k: &KeyBinding) -> Option<&'static str> {
+    KEY_TABLE
+        .iter()
+        .find(|b| {
+            let keys = b.keys.iter().filter_map(|key| match key.chord {
+                Chord::AtLeast(c) | Chord::Exactly(c) if key.when != When::HelpOpen => Some(c),
+                _ => None,
+            });
+            keys.chain(b.same_byte.iter().copied())
+                .any(|c| c.same_key(k))
+        })
+        .map(|b| b.help)
+}
+
+/// The configurable bindings; the rest are fixed ([`KEY_TABLE`]) and listed in
 /// [`Keymap::help`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Keymap {
@@ -261,30 +448,62 @@ impl Keymap {
         Ok(Keymap { confirm, halt })
     }
 
-    /// (keys, what they do), in the order the help overlay shows them.
+    /// Whether `chord` stands for the press `k`, and if so how specific it is: the
+    /// configured keys first, then the chord naming more modifiers (Alt+Enter before
+    /// Enter).
+    fn specificity(&self, chord: Chord, k: &KeyEvent) -> Option<(bool, u32)> {
+        let mods = |b: &KeyBinding| (b.mods - KeyModifiers::SHIFT).bits().count_ones();
+        match chord {
+            Chord::AtLeast(b) => {
+                (k.code == b.code && k.modifiers.contains(b.mods)).then(|| (false, mods(&b)))
+            }
+            Chord::Exactly(b) => b.matches(k).then(|| (false, mods(&b))),
+            Chord::Confirm => self.confirm.matches(k).then_some((true, 0)),
+            Chord::Halt => self.halt.matches(k).then_some((true, 0)),
+        }
+    }
+
+    /// The action of the press `k` in the state `cx`: of the table keys that stand for
+    /// it and apply, the most specific (the first of equals). `None`: no row has it (a
+    /// character for the input box, or nothing while the help is open).
+    pub fn action(&self, k: &KeyEvent, cx: &KeyContext) -> Option<Action> {
+        let mut best: Option<((bool, u32), Action)> = None;
+        for key in KEY_TABLE.iter().flat_map(|b| b.keys) {
+            if !key.when.holds(cx) {
+                continue;
+            }
+            if let Some(s) = self.specificity(key.chord, k)
+                && best.is_none_or(|(b, _)| s > b)
+            {
+                best = Some((s, key.action));
+            }
+        }
+        best.map(|(_, a)| a)
+    }
+
+    /// (keys, what they do), in the order the help overlay shows them: the listed rows
+    /// of [`KEY_TABLE`], then the slash commands.
     pub fn help(&self) -> Vec<(String, String)> {
-        // An empty label: reserved (same byte as Enter, Tab, Backspace), not listed.
-        let mut v: Vec<(String, String)> = FIXED_KEYS
+        let mut v: Vec<(String, String)> = KEY_TABLE
             .iter()
-            .filter(|(_, label, _)| !label.is_empty())
-            .map(|(_, label, what)| (label.to_string(), what.to_string()))
+            .filter_map(|b| {
+                let label = match b.label {
+                    Label::Text(t) => t.to_string(),
+                    Label::KeyName => b
+                        .keys
+                        .iter()
+                        .map(|k| match k.chord {
+                            Chord::Confirm => self.confirm.to_string(),
+                            Chord::Halt => self.halt.to_string(),
+                            Chord::AtLeast(c) | Chord::Exactly(c) => c.to_string(),
+                        })
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                    Label::Hidden => return None,
+                };
+                Some((label, b.help.to_string()))
+            })
             .collect();
-        // The motion keys after Esc, where an operator looks for them.
-        let at = FIXED_KEYS
-            .iter()
-            .position(|(_, l, _)| *l == "Esc")
-            .map_or(0, |i| i + 1);
-        v.insert(
-            at,
-            (
-                self.confirm.to_string(),
-                "CONFIRM: send the plan on the card to the arm".into(),
-            ),
-        );
-        v.insert(
-            at + 1,
-            (self.halt.to_string(), "HALT the motion in progress".into()),
-        );
         for (c, what) in SLASH_COMMANDS {
             v.push((c.to_string(), what.to_string()));
         }
@@ -342,5 +561,68 @@ mod tests {
         assert_eq!(k.to_string(), "Ctrl+Y");
         assert!(k.matches(&KeyEvent::new(KeyCode::Char('y'), KeyModifiers::CONTROL)));
         assert!(!k.matches(&KeyEvent::new(KeyCode::Char('y'), KeyModifiers::NONE)));
+    }
+
+    /// The table reads presses as the hand-written dispatch did: extra modifiers on a
+    /// fixed key still count, `?` only without a chord, Alt+Enter is not Enter.
+    #[test]
+    fn table_dispatch() {
+        let km = Keymap::default();
+        let cx = KeyContext {
+            help_open: false,
+            input_empty: true,
+            input_lines: 1,
+        };
+        let typing = KeyContext {
+            input_empty: false,
+            ..cx
+        };
+        let help = KeyContext {
+            help_open: true,
+            ..cx
+        };
+        let k = |c: KeyCode, m: KeyModifiers| KeyEvent::new(c, m);
+        let a = |k: KeyEvent, cx: &KeyContext| km.action(&k, cx);
+        assert_eq!(a(k(KeyCode::Enter, NONE), &cx), Some(Action::Submit));
+        assert_eq!(a(k(KeyCode::Enter, CTRL), &cx), Some(Action::Submit));
+        assert_eq!(a(k(KeyCode::Enter, ALT), &cx), Some(Action::Newline));
+        assert_eq!(
+            a(k(KeyCode::Char('j'), CTRL | ALT), &cx),
+            Some(Action::Newline)
+        );
+        assert_eq!(
+            a(k(KeyCode::Char('c'), CTRL | ALT), &help),
+            Some(Action::Quit)
+        );
+        assert_eq!(a(k(KeyCode::Char('y'), CTRL), &help), Some(Action::Confirm));
+        assert_eq!(
+            a(k(KeyCode::Char('?'), KeyModifiers::SHIFT), &cx),
+            Some(Action::OpenHelp)
+        );
+        assert_eq!(a(k(KeyCode::Char('?'), CTRL), &cx), None);
+        assert_eq!(a(k(KeyCode::Char('?'), NONE), &typing), None);
+        assert_eq!(a(k(KeyCode::F(1), NONE), &typing), Some(Action::OpenHelp));
+        assert_eq!(a(k(KeyCode::Left, CTRL), &cx), Some(Action::PrevScene));
+        assert_eq!(a(k(KeyCode::Left, NONE), &typing), None);
+        assert_eq!(a(k(KeyCode::Left, ALT), &typing), Some(Action::PrevScene));
+        assert_eq!(
+            a(k(KeyCode::Char('q'), NONE), &help),
+            Some(Action::CloseHelp)
+        );
+        assert_eq!(a(k(KeyCode::Char('x'), NONE), &help), None);
+        assert_eq!(a(k(KeyCode::Left, ALT), &help), None);
+        let many = KeyContext {
+            input_lines: 2,
+            ..typing
+        };
+        assert_eq!(a(k(KeyCode::Up, NONE), &many), None);
+        assert_eq!(a(k(KeyCode::Up, NONE), &typing), Some(Action::HistoryBack));
+        // Halt may be a key that a fixed row has with fewer modifiers: the configured
+        // key wins.
+        let km = Keymap::from_config("ctrl+y", "ctrl+pageup").unwrap();
+        assert_eq!(
+            km.action(&k(KeyCode::PageUp, CTRL), &cx),
+            Some(Action::Halt)
+        );
     }
 }
