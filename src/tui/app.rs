@@ -178,8 +178,13 @@ pub struct App {
     pub theme: Theme,
     pub status: StatusInfo,
     pub card_ttl: Duration,
-    /// The current time as the app last saw it (from events), for expiry and elapsed.
+    /// The current time as the app last saw it (from [`Event::Tick`]), for expiry,
+    /// elapsed times and the quit window.
     pub now: Instant,
+    /// The wall-clock time, for transcript stamps and log lines: the event loop sets it
+    /// before each event it hands over, a test to what it needs. The app never reads a
+    /// clock itself, so a test drives time as it likes.
+    pub wall: DateTime<Local>,
     pub spinner: usize,
     /// Themes the `/theme` command may switch to, loaded by the runtime.
     pub themes: Vec<Theme>,
@@ -223,6 +228,8 @@ impl App {
             status,
             card_ttl: Duration::from_secs(30),
             now,
+            // Until the event loop sets it.
+            wall: DateTime::<Local>::from(std::time::UNIX_EPOCH),
             spinner: 0,
             themes: Vec::new(),
         }
@@ -273,7 +280,7 @@ impl App {
 
     pub fn say(&mut self, who: Who, text: impl Into<String>) {
         self.chat.push(ChatEntry {
-            at: Local::now(),
+            at: self.wall,
             who,
             text: text.into(),
             badge: None,
@@ -283,7 +290,7 @@ impl App {
 
     fn log(&self, kind: &str, mut v: Value) -> Effect {
         v["kind"] = json!(kind);
-        v["time"] = json!(Local::now().to_rfc3339());
+        v["time"] = json!(self.wall.to_rfc3339());
         v["scene"] = json!(self.scene.as_ref().map(|s| s.scene.name().to_string()));
         Effect::Log(v)
     }
@@ -498,14 +505,14 @@ impl App {
         self.overlay = Overlay::default();
         let req = self.id();
         self.chat.push(ChatEntry {
-            at: Local::now(),
+            at: self.wall,
             who: Who::Operator,
             text: text.clone(),
             badge: None,
             streaming: false,
         });
         self.chat.push(ChatEntry {
-            at: Local::now(),
+            at: self.wall,
             who: Who::Assistant,
             text: String::new(),
             badge: None,

@@ -110,6 +110,7 @@ impl Session {
             image: "half-blocks".into(),
         };
         let mut app = App::new(scenes.clone(), keymap, theme, status, Instant::now());
+        app.wall = chrono::Local::now();
         app.themes = themes;
         app.card_ttl = Duration::from_secs_f64(tui.card_expiry_s.max(1.0));
         let (tx, rx) = unbounded_channel();
@@ -229,6 +230,7 @@ impl Session {
 
     fn step(&mut self, ev: Event) {
         let tick = matches!(ev, Event::Tick(_));
+        self.app.wall = chrono::Local::now();
         self.runtime.intercept(&ev);
         let fx = self.app.handle(ev);
         self.runtime.perform(&mut self.app, fx);
