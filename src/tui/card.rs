@@ -97,7 +97,7 @@ pub struct PlannedGrasp {
     pub planner: crate::grasp::PlannerKind,
     /// Where the base frame came from.
     pub frame: FrameSource,
-    /// The arm's plan (see [`ConfirmCard::motion`]), or why there is none.
+    /// The arm's plan (see [`ConfirmCard::reachable`]), or why there is none.
     pub motion: Result<MotionPlan, String>,
     pub notes: Vec<String>,
     pub overlay: Overlay,

@@ -379,7 +379,13 @@ pub(super) mod bytes {
     }
 
     /// A full `miMATRIX` element; `name` uses the small form when it fits in 4 bytes.
-    pub(in crate::scene::graspnet) fn matrix(class: u32, dims: &[i32], name: &str, real_ty: u32, real: &[u8]) -> Vec<u8> {
+    pub(in crate::scene::graspnet) fn matrix(
+        class: u32,
+        dims: &[i32],
+        name: &str,
+        real_ty: u32,
+        real: &[u8],
+    ) -> Vec<u8> {
         let mut body = elem(6, &[class.to_le_bytes(), 0u32.to_le_bytes()].concat());
         let d: Vec<u8> = dims.iter().flat_map(|x| x.to_le_bytes()).collect();
         body.extend(elem(5, &d));

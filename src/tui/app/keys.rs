@@ -9,8 +9,9 @@ use super::{App, Effect, Phase, Who};
 use crate::tui::keymap::{Action, KeyContext};
 
 impl App {
-    /// A key press: the action [`Keymap::action`] finds for it, or a character for the
-    /// input box. The motion keys work in every state and are never text.
+    /// A key press: the action [`crate::tui::keymap::Keymap::action`] finds for it, or a
+    /// character for the input box. The motion keys work in every state and are never
+    /// text.
     pub(super) fn key(&mut self, k: KeyEvent) -> Vec<Effect> {
         if k.kind == crossterm::event::KeyEventKind::Release {
             return Vec::new();
