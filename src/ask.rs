@@ -1,6 +1,7 @@
-//! One instruction on one scene, end to end: scene -> (VLM verdict) -> grasp plan.
-//! The headless `qwengrasp ask` command runs this; the TUI runs the same steps turn by
-//! turn with a kept [`Conversation`].
+//! One instruction on one scene, end to end: scene -> (the session's [`Grounder`](crate::session::grounder::Grounder):
+//! verdict) -> (the session's [`propose`]: grasp plan). The headless `qwengrasp ask`
+//! command runs this; the terminal runs the same two steps turn by turn, keeping the
+//! [`History`] of each scene.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -10,14 +11,11 @@ use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
 
 use crate::scene::Scene;
+use crate::session::grounder::{History, for_settings};
 use crate::session::{ArmContext, Proposal, propose};
-use crate::vlm::client::HttpBackend;
-use crate::vlm::conversation::Conversation;
-use crate::vlm::offline::OfflineGrounder;
-use crate::vlm::parse::parse_reply;
+use crate::vlm::VlmSettings;
 use crate::vlm::prompts::Prompts;
-use crate::vlm::verdict::{Verdict, VerdictKind, decide};
-use crate::vlm::{Backend, Generation, VlmError, VlmSettings, image};
+use crate::vlm::verdict::{Verdict, VerdictKind};
 
 /// What one `ask` produced.
 #[derive(Debug, Clone)]
@@ -53,19 +51,6 @@ impl AskOutcome {
     }
 }
 
-/// The generation the boxes will be read in: the config's, else the model name's.
-pub fn generation_for(settings: &VlmSettings) -> Result<Generation, VlmError> {
-    settings
-        .generation
-        .or_else(|| Generation::from_model_name(&settings.model))
-        .ok_or_else(|| {
-            VlmError::Config(format!(
-                "cannot tell which Qwen-VL generation '{}' is, so its boxes cannot be read safely; set vlm.generation (qwen-vl, qwen2-vl, qwen2.5-vl or qwen3-vl) in the config or pass --generation",
-                settings.model
-            ))
-        })
-}
-
 /// Asks the model (or, with no endpoint, the offline grounder) about `instruction` on
 /// `scene`, and for a `grasp` verdict makes the session's [`propose`] on its box (the
 /// plan `plan` and the terminal make). Streamed text pieces go to `on_delta` as they
@@ -76,23 +61,35 @@ pub async fn ask(
     settings: &VlmSettings,
     prompts: &Prompts,
     arm: &ArmContext,
-    on_delta: impl FnMut(&str),
+    mut on_delta: impl FnMut(&str),
 ) -> anyhow::Result<AskOutcome> {
-    let mut out = if settings.endpoint.is_none() {
-        let t0 = Instant::now();
-        let verdict =
-            OfflineGrounder::new(prompts.self_description.clone()).ground(scene, instruction, None);
-        AskOutcome {
-            verdict,
-            backend: "offline".into(),
-            model: "offline".into(),
-            latency_ms: t0.elapsed().as_secs_f64() * 1e3,
-            plan: None,
-            proposal: None,
-            raw_text: None,
+    let grounder = for_settings(settings, Arc::new(prompts.clone()));
+    let (tx, mut rx) = mpsc::unbounded_channel::<String>();
+    let call = grounder.ground(
+        Arc::new(scene.clone()),
+        instruction.to_string(),
+        History::Fresh,
+        tx,
+        CancellationToken::new(),
+    );
+    tokio::pin!(call);
+    let grounding = loop {
+        tokio::select! {
+            Some(piece) = rx.recv() => on_delta(&piece),
+            done = &mut call => break done?,
         }
-    } else {
-        ask_model(scene, instruction, settings, prompts, on_delta).await?
+    };
+    while let Ok(piece) = rx.try_recv() {
+        on_delta(&piece);
+    }
+    let mut out = AskOutcome {
+        verdict: grounding.verdict,
+        backend: grounding.backend,
+        model: grounding.model,
+        latency_ms: grounding.latency_ms,
+        plan: None,
+        proposal: None,
+        raw_text: grounding.raw_text,
     };
     if out.verdict.kind == VerdictKind::Grasp
         && let Some(bbox) = out.verdict.box_px
@@ -103,48 +100,4 @@ pub async fn ask(
         out.proposal = Some(proposal);
     }
     Ok(out)
-}
-
-async fn ask_model(
-    scene: &Scene,
-    instruction: &str,
-    settings: &VlmSettings,
-    prompts: &Prompts,
-    mut on_delta: impl FnMut(&str),
-) -> anyhow::Result<AskOutcome> {
-    let generation = generation_for(settings)?;
-    let color = scene.load_color()?;
-    let sent = image::prepare(&color, &settings.image)
-        .map_err(|e| anyhow::anyhow!("cannot encode the scene image: {e}"))?;
-    let conversation = Conversation::new(scene.name(), Arc::new(sent), generation);
-    let request = conversation.request(prompts, &settings.model, settings.max_tokens, instruction);
-    let backend = HttpBackend::new(settings)?;
-    let (tx, mut rx) = mpsc::unbounded_channel::<String>();
-    let t0 = Instant::now();
-    let call = backend.chat(request, tx, CancellationToken::new());
-    tokio::pin!(call);
-    let completion = loop {
-        tokio::select! {
-            Some(piece) = rx.recv() => on_delta(&piece),
-            done = &mut call => break done?,
-        }
-    };
-    while let Ok(piece) = rx.try_recv() {
-        on_delta(&piece);
-    }
-    let latency_ms = t0.elapsed().as_secs_f64() * 1e3;
-    let verdict = decide(
-        &parse_reply(&completion.text),
-        &completion.finish,
-        &conversation.frame(),
-    );
-    Ok(AskOutcome {
-        verdict,
-        backend: backend.name().to_string(),
-        model: completion.model,
-        latency_ms,
-        plan: None,
-        proposal: None,
-        raw_text: Some(completion.text),
-    })
 }

@@ -7,6 +7,8 @@
 //! asked: the gripper is the arm's unless one is named, and the base frame is the
 //! scene's calibration, else `[arm.calibration]`, else one assumed from the table.
 
+pub mod grounder;
+
 use std::sync::Arc;
 
 use nalgebra::{Isometry3, Point3};

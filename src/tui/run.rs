@@ -26,15 +26,11 @@ use crate::arm::{ArmBackend, ArmEvent, ArmSettings, MotionPlan};
 use crate::config::{AppConfig, state_dir};
 use crate::grasp::gripper::GripperProfile;
 use crate::scene::{PixelBox, Scene, scene_list};
+use crate::session::grounder::{Grounder, History, for_settings};
 use crate::session::{ArmContext, propose};
 use crate::viz::{ArmDrawing, PlanDrawing, Viz};
-use crate::vlm::client::HttpBackend;
-use crate::vlm::conversation::Conversation;
-use crate::vlm::offline::OfflineGrounder;
-use crate::vlm::parse::parse_reply;
+use crate::vlm::VlmSettings;
 use crate::vlm::prompts::Prompts;
-use crate::vlm::verdict::{Verdict, decide};
-use crate::vlm::{Backend, VlmSettings, image};
 
 /// Everything the session needs, from config and flags.
 pub struct TuiOptions {
@@ -52,13 +48,13 @@ struct Runtime {
     tx: UnboundedSender<Event>,
     settings: VlmSettings,
     prompts: Arc<Prompts>,
-    grounder: Arc<OfflineGrounder>,
+    /// The model, or the offline grounder: the same trait `ask` grounds through.
+    grounder: Arc<dyn Grounder>,
     scenes: Vec<PathBuf>,
-    /// The model conversation of a frame (used only for turns on that frame; reset when
-    /// a new frame is shown).
-    conversation: Option<(FrameId, Conversation)>,
-    /// The offline grounder's previous verdict on a frame (for follow-ups).
-    offline_previous: Option<(FrameId, Verdict)>,
+    /// What the turns on a frame left for the next one (the model's conversation or
+    /// the offline grounder's last verdict); used only for turns on that frame, reset
+    /// when a new frame is shown.
+    history: Option<(FrameId, History)>,
     /// Requests in flight: their cancel token, instruction and frame.
     pending: HashMap<u64, (CancellationToken, String, FrameId)>,
     arm: Arc<dyn ArmBackend>,
@@ -143,12 +139,11 @@ impl Session {
         let prompts = Arc::new(opts.prompts);
         let runtime = Runtime {
             tx,
+            grounder: for_settings(&settings, prompts.clone()),
             settings,
-            grounder: Arc::new(OfflineGrounder::new(prompts.self_description.clone())),
             prompts,
             scenes,
-            conversation: None,
-            offline_previous: None,
+            history: None,
             pending: HashMap::new(),
             planning: ArmContext::new(
                 arm.clone(),
@@ -337,8 +332,8 @@ impl Runtime {
     /// Keeps the runtime's side of an event: the scene for tasks, the conversation.
     fn intercept(&mut self, ev: &Event) {
         match ev {
-            Event::ConversationReady(frame, c) => {
-                self.conversation = Some((*frame, (**c).clone()));
+            Event::HistoryReady(frame, h) => {
+                self.history = Some((*frame, (**h).clone()));
             }
             Event::VlmDone { req, result } => {
                 if let Some((_, instruction, frame)) = self.pending.remove(req)
@@ -347,12 +342,14 @@ impl Runtime {
                     if let Some(turn) = self.turn_of_req.get(req) {
                         self.viz.verdict(*turn, verdict);
                     }
-                    if let Some((f, c)) = &mut self.conversation
-                        && *f == frame
-                    {
-                        c.record(instruction, raw.clone(), verdict.clone());
+                    match &mut self.history {
+                        Some((f, h)) if *f == frame => h.record(&instruction, raw, verdict),
+                        _ => {
+                            let mut h = History::Fresh;
+                            h.record(&instruction, raw, verdict);
+                            self.history = Some((frame, h));
+                        }
                     }
-                    self.offline_previous = Some((frame, verdict.clone()));
                 }
             }
             Event::Arm(ArmReport::Done | ArmReport::Halted | ArmReport::Failed(_)) => {
@@ -369,8 +366,7 @@ impl Runtime {
                 Effect::SceneShown(s) => {
                     self.viz
                         .scene(s.frame.scene_index, s.scene.clone(), s.color.clone());
-                    self.conversation = None;
-                    self.offline_previous = None;
+                    self.history = None;
                 }
                 Effect::Ask {
                     req,
@@ -414,15 +410,15 @@ impl Runtime {
                     }
                 }
                 Effect::ResetConversation => {
-                    self.conversation = None;
-                    self.offline_previous = None;
+                    self.history = None;
                 }
                 Effect::SetModel(name) => {
                     if self.settings.endpoint.is_none() {
                         app.say(super::app::Who::System, "No model endpoint is configured (offline); set [vlm] endpoint in the config.");
                     } else {
                         self.settings.model = name;
-                        self.conversation = None;
+                        self.grounder = for_settings(&self.settings, self.prompts.clone());
+                        self.history = None;
                         app.status.vlm = vlm_label(&self.settings);
                         app.say(
                             super::app::Who::System,
@@ -476,67 +472,37 @@ impl Runtime {
         });
     }
 
-    /// One model turn on the scene the request was made on (never another).
+    /// One grounding turn on the scene the request was made on (never another), with
+    /// that scene's history.
     fn ask(&mut self, req: u64, instruction: String, on: LoadedScene) {
         let (frame, scene) = (on.frame, on.scene);
         let tok = CancellationToken::new();
         self.pending
             .insert(req, (tok.clone(), instruction.clone(), frame));
         let tx = self.tx.clone();
-        if self.settings.endpoint.is_none() {
-            let g = self.grounder.clone();
-            let prev = self
-                .offline_previous
-                .clone()
-                .filter(|(f, _)| *f == frame)
-                .map(|(_, v)| v);
-            tokio::task::spawn_blocking(move || {
-                let v = g.ground(&scene, &instruction, prev.as_ref());
-                let _ = tx.send(Event::VlmDone {
-                    req,
-                    result: Ok((v, String::new())),
-                });
-            });
-            return;
-        }
-        let settings = self.settings.clone();
-        let generation = match crate::ask::generation_for(&settings) {
-            Ok(g) => g,
-            Err(e) => {
-                let _ = tx.send(Event::VlmDone {
-                    req,
-                    result: Err(e.to_string()),
-                });
-                return;
-            }
-        };
-        // The conversation is made on the first turn of a scene (the image is encoded
-        // in the task) and kept for the follow-ups.
-        let conversation = self
-            .conversation
+        let history = self
+            .history
             .clone()
             .filter(|(f, _)| *f == frame)
-            .map(|(_, c)| c);
-        let prompts = self.prompts.clone();
+            .map(|(_, h)| h)
+            .unwrap_or_default();
+        let (dtx, mut drx) = unbounded_channel::<String>();
+        let turn = self.grounder.ground(scene, instruction, history, dtx, tok);
         tokio::spawn(async move {
-            let turn = model_turn(
-                scene,
-                conversation,
-                generation,
-                settings,
-                prompts,
-                instruction,
-                req,
-                tx.clone(),
-                tok,
-            )
-            .await;
-            let result = match turn {
-                Ok((verdict, text, conv)) => {
-                    let _ = tx.send(Event::ConversationReady(frame, Box::new(conv)));
-                    Ok((verdict, text))
+            let deltas = tx.clone();
+            let forward = tokio::spawn(async move {
+                while let Some(text) = drx.recv().await {
+                    let _ = deltas.send(Event::VlmDelta { req, text });
                 }
-                Err(e) => Err(e),
+            });
+            let result = turn.await;
+            let _ = forward.await;
+            let result = match result {
+                Ok(g) => {
+                    let _ = tx.send(Event::HistoryReady(frame, Box::new(g.history)));
+                    Ok((g.verdict, g.raw_text.unwrap_or_default()))
+                }
+                Err(e) => Err(e.to_string()),
             };
             let _ = tx.send(Event::VlmDone { req, result });
         });
@@ -611,49 +577,6 @@ impl Runtime {
             }
         });
     }
-}
-
-/// One model turn: the conversation (made on the first turn of a scene, the image
-/// encoded here), the streamed reply (pieces forwarded as `VlmDelta`), the verdict.
-#[allow(clippy::too_many_arguments)]
-async fn model_turn(
-    scene: Arc<Scene>,
-    conversation: Option<Conversation>,
-    generation: crate::vlm::Generation,
-    settings: VlmSettings,
-    prompts: Arc<Prompts>,
-    instruction: String,
-    req: u64,
-    tx: UnboundedSender<Event>,
-    cancel: CancellationToken,
-) -> Result<(Verdict, String, Conversation), String> {
-    let conv = match conversation {
-        Some(c) => c,
-        None => {
-            let sc = scene.clone();
-            let policy = settings.image;
-            let sent = tokio::task::spawn_blocking(move || {
-                let color = sc.load_color().map_err(|e| e.to_string())?;
-                image::prepare(&color, &policy).map_err(|e| e.to_string())
-            })
-            .await
-            .unwrap_or_else(|e| Err(format!("image task failed: {e}")))?;
-            Conversation::new(scene.name(), Arc::new(sent), generation)
-        }
-    };
-    let request = conv.request(&prompts, &settings.model, settings.max_tokens, &instruction);
-    let backend = HttpBackend::new(&settings).map_err(|e| e.to_string())?;
-    let (dtx, mut drx) = unbounded_channel::<String>();
-    let forward = tokio::spawn(async move {
-        while let Some(text) = drx.recv().await {
-            let _ = tx.send(Event::VlmDelta { req, text });
-        }
-    });
-    let reply = backend.chat(request, dtx, cancel).await;
-    let _ = forward.await;
-    let c = reply.map_err(|e| e.to_string())?;
-    let verdict = decide(&parse_reply(&c.text), &c.finish, &conv.frame());
-    Ok((verdict, c.text, conv))
 }
 
 /// The card for a box on the scene of frame `on`, from the session's [`propose`] (the

@@ -144,6 +144,9 @@ pub enum VlmError {
     Cancelled,
     #[error("configuration: {0}")]
     Config(String),
+    /// The scene's image could not be read or encoded for the model.
+    #[error("{0}")]
+    Image(String),
 }
 
 /// Settings of one model endpoint (config file and CLI flags fill these).

@@ -74,7 +74,7 @@ pub enum Event {
     /// (the runtime polls the backend's connection state).
     ArmConnected(Result<String, String>),
     /// The runtime's model conversation for a frame (the app ignores it).
-    ConversationReady(FrameId, Box<crate::vlm::conversation::Conversation>),
+    HistoryReady(FrameId, Box<crate::session::grounder::History>),
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -312,7 +312,7 @@ impl App {
             Event::VlmDone { req, result } => self.vlm_done(req, result),
             Event::PlanDone { req, result } => self.plan_done(req, result),
             Event::Arm(r) => self.arm_report(r),
-            Event::ConversationReady(..) => Vec::new(),
+            Event::HistoryReady(..) => Vec::new(),
             Event::ArmConnected(r) => {
                 match r {
                     Ok(who) => {
@@ -391,7 +391,9 @@ mod tests {
     /// The app stamps what it says and logs with the time it was given, not a clock.
     #[test]
     fn stamps_come_from_the_wall_time_given() {
-        let theme = super::super::theme::Themes::built_in().load("dark").unwrap();
+        let theme = super::super::theme::Themes::built_in()
+            .load("dark")
+            .unwrap();
         let status = StatusInfo {
             vlm: "offline".into(),
             arm: "SIM cobotta".into(),

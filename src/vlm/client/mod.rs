@@ -349,6 +349,7 @@ impl HttpBackend {
             VlmError::Stream { reason } => VlmError::Stream { reason: s(reason) },
             VlmError::BadResponse { detail } => VlmError::BadResponse { detail: s(detail) },
             VlmError::Config(text) => VlmError::Config(s(text)),
+            VlmError::Image(text) => VlmError::Image(s(text)),
             other @ (VlmError::Timeout(_) | VlmError::Cancelled) => other,
         }
     }
