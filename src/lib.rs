@@ -8,6 +8,7 @@
 
 pub mod arm;
 pub mod ask;
+pub mod cli;
 pub mod cloud;
 pub mod config;
 pub mod grasp;

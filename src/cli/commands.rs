@@ -1,0 +1,258 @@
+//! The commands' bodies: each gets its flags and the config with those flags laid over
+//! it (see [`super::Overrides`]), and runs.
+
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+
+use crate::ask;
+use crate::cli::args::{AskArgs, PlanArgs};
+use crate::config::AppConfig;
+use crate::grasp::GripperProfile;
+use crate::grasp::output::plan_summary;
+use crate::scene::{Scene, graspnet, synth};
+use crate::session::{ArmContext, propose};
+use crate::viz::{PlanDrawing, RerunSink, Viz};
+use crate::vlm::prompts::Prompts;
+use crate::vlm::verdict::{Verdict, VerdictKind};
+
+/// `plan`: the best grasps on the object inside a pixel box. `t0` is when the command
+/// started, so that the plan's `load` timing counts the config file too.
+pub fn plan(a: PlanArgs, cfg: AppConfig, t0: Instant) -> anyhow::Result<()> {
+    let PlanArgs {
+        scene,
+        bbox,
+        json,
+        top,
+        gripper,
+        rerun,
+        ..
+    } = a;
+    let viz = Viz::open(&rerun, crate::viz::session_rrd_path)?;
+    let gripper = gripper.map(|p| GripperProfile::load(&p)).transpose()?;
+    let ctx = ArmContext::from_config(&cfg, gripper)?;
+    let scene = Scene::load(&scene)?;
+    bbox.validate(scene.camera().width, scene.camera().height)
+        .map_err(|e| anyhow::anyhow!("--box: {e}"))?;
+    let load_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let mut proposal = propose(&scene, bbox, &ctx, top).map_err(anyhow::Error::msg)?;
+    proposal.outcome.timings_ms.insert(0, ("load", load_ms));
+    let total_ms = t0.elapsed().as_secs_f64() * 1e3;
+    if json {
+        println!("{}", serde_json::to_string(&proposal.json(top, total_ms))?);
+    } else {
+        let known = proposal.base.filter(|b| !b.source.is_assumed());
+        print!(
+            "{}",
+            plan_summary(
+                &proposal.outcome,
+                known.as_ref().map(|b| &b.t_base_cam),
+                top,
+                total_ms
+            )
+        );
+        println!("{}", proposal.arm_summary());
+    }
+    if viz.is_on() {
+        let verdict = Verdict {
+            kind: VerdictKind::Grasp,
+            target: Some("box".into()),
+            box_px: Some(bbox),
+            candidates: vec![bbox],
+            reply: format!("plan --box {},{},{},{}", bbox.x1, bbox.y1, bbox.x2, bbox.y2),
+            note: None,
+        };
+        let drawing = PlanDrawing::of(&scene, &proposal.outcome, &proposal.gripper);
+        log_headless(viz, scene, &verdict.reply.clone(), &verdict, Some(drawing))?;
+    }
+    Ok(())
+}
+
+/// `ask`: one instruction on a scene to the model (or the offline grounder); prints its
+/// verdict and, for a grasp, the plan.
+pub fn ask(a: AskArgs, cfg: AppConfig) -> anyhow::Result<()> {
+    let AskArgs {
+        scene,
+        instruction,
+        json,
+        stream,
+        rerun,
+        ..
+    } = a;
+    let arm = ArmContext::from_config(&cfg, None)?;
+    let viz = Viz::open(&rerun, crate::viz::session_rrd_path)?;
+    let prompts = Prompts::find(cfg.prompts_dir.as_deref())?;
+    let scene = Scene::load(&scene)?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let out = rt.block_on(ask::ask(
+        &scene,
+        &instruction,
+        &cfg.vlm,
+        &prompts,
+        &arm,
+        |piece| {
+            if stream {
+                eprint!("{piece}");
+            }
+        },
+    ))?;
+    if stream && out.raw_text.is_some() {
+        eprintln!();
+    }
+    if json {
+        println!("{}", serde_json::to_string(&out.to_json())?);
+    } else {
+        print!("{}", ask_summary(&out));
+    }
+    if viz.is_on() {
+        let drawing = out
+            .proposal
+            .as_ref()
+            .map(|p| PlanDrawing::of(&scene, &p.outcome, &p.gripper));
+        log_headless(viz, scene, &instruction, &out.verdict, drawing)?;
+    }
+    Ok(())
+}
+
+/// `arm check`: connects to the configured arm and reports who answered; moves nothing.
+pub fn arm_check(cfg: AppConfig) -> anyhow::Result<()> {
+    let backend = crate::arm::connect::open(&cfg.arm)?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let who = rt
+        .block_on(backend.connect_and_identify())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", cfg.arm.url))?;
+    println!("{}: {who}", cfg.arm.url);
+    println!("nothing was moved");
+    Ok(())
+}
+
+/// `import graspnet`: one GraspNet-1Billion frame as a scene folder.
+pub fn import_graspnet(src: &Path, out: &Path) -> anyhow::Result<()> {
+    graspnet::import(src, out)?;
+    let s = Scene::load(out)
+        .with_context(|| format!("re-reading the imported scene {}", out.display()))?;
+    println!(
+        "imported {} -> {} ({}x{})",
+        src.display(),
+        out.display(),
+        s.camera().width,
+        s.camera().height
+    );
+    Ok(())
+}
+
+/// `synth`: the synthetic fixture scenes, one folder per preset.
+pub fn synth(out: &Path) -> anyhow::Result<()> {
+    for dir in synth::write_presets(out)? {
+        println!("{}", dir.display());
+    }
+    Ok(())
+}
+
+/// Without a command: the operator's terminal on a folder of scenes. `rerun` is the
+/// `--rerun` flag, which wins over config `[tui] rerun`.
+pub fn tui(
+    scenes_dir: Option<PathBuf>,
+    rerun: Option<RerunSink>,
+    config: AppConfig,
+) -> anyhow::Result<()> {
+    config.grasp.check().map_err(anyhow::Error::msg)?;
+    let rerun = match rerun {
+        Some(r) => r,
+        None => RerunSink::from_str(&config.tui.rerun)
+            .map_err(|e| anyhow::anyhow!("config [tui] rerun: {e}"))?,
+    };
+    let prompts = Prompts::find(config.prompts_dir.as_deref())?;
+    let scenes_dir = match scenes_dir {
+        Some(d) => d,
+        None => crate::shipped::default_scenes_dir()?.0,
+    };
+    crate::tui::run::run(crate::tui::run::TuiOptions {
+        scenes_dir,
+        config,
+        prompts,
+        transcript: true,
+        rerun,
+    })
+}
+
+/// One turn of a headless command to the Rerun log, then the log closed (its file
+/// complete) before the process exits.
+fn log_headless(
+    viz: Viz,
+    scene: Scene,
+    instruction: &str,
+    verdict: &Verdict,
+    drawing: Option<PlanDrawing>,
+) -> anyhow::Result<()> {
+    let color = scene.load_color()?;
+    viz.scene(0, Arc::new(scene), Arc::new(color));
+    viz.turn(1, instruction);
+    viz.verdict(1, verdict);
+    if let Some(d) = drawing {
+        viz.plan(1, d);
+    }
+    let label = viz.label().to_string();
+    if !viz.close(Duration::from_secs(10)) {
+        eprintln!(
+            "qwengrasp: the Rerun log ({label}) did not finish within 10 s; some of it may be missing"
+        );
+    }
+    Ok(())
+}
+
+/// The readable form of an `ask`.
+fn ask_summary(out: &ask::AskOutcome) -> String {
+    let v = &out.verdict;
+    let mut s = format!("{}  {}\n", v.kind.as_str().to_uppercase(), v.reply);
+    if let Some(t) = &v.target {
+        s += &format!("  target: {t}\n");
+    }
+    if let Some(b) = v.box_px {
+        s += &format!("  box: [{}, {}, {}, {}] px\n", b.x1, b.y1, b.x2, b.y2);
+    }
+    for (i, b) in v.candidates.iter().enumerate() {
+        if v.box_px != Some(*b) {
+            s += &format!(
+                "  candidate {}: [{}, {}, {}, {}] px\n",
+                i + 1,
+                b.x1,
+                b.y1,
+                b.x2,
+                b.y2
+            );
+        }
+    }
+    if let Some(n) = &v.note {
+        s += &format!("  note: {n}\n");
+    }
+    if let Some(p) = &out.plan {
+        match p.get("grasp").filter(|g| !g.is_null()) {
+            Some(g) => {
+                s += &format!(
+                    "  plan: grasp, score {:.2}, width {:.1} mm\n",
+                    g["score"].as_f64().unwrap_or(f64::NAN),
+                    g["width"].as_f64().unwrap_or(f64::NAN) * 1e3
+                )
+            }
+            None => {
+                s += &format!(
+                    "  plan: no grasp: {}\n",
+                    p["reason"].as_str().unwrap_or("?")
+                )
+            }
+        }
+    }
+    s += &format!(
+        "  {} / {}, {:.0} ms\n",
+        out.backend, out.model, out.latency_ms
+    );
+    s
+}

@@ -1,0 +1,22 @@
+//! The command line: its clap definitions ([`args`]), the one place where its flags are
+//! laid over the config file ([`Overrides`]), and the commands' bodies ([`commands`]).
+//! `main.rs` only parses, loads the config, applies the overrides and dispatches.
+
+pub mod args;
+pub mod commands;
+mod overrides;
+
+pub use args::{ArmCheckArgs, ArmCommand, AskArgs, Cli, Command, ImportKind, PlanArgs, TuiArgs};
+pub use overrides::Overrides;
+
+use std::path::Path;
+
+use crate::config::AppConfig;
+
+/// The config file (`--config`, else the default places; see [`AppConfig::locate`]) with
+/// a command's flags laid over it: flag > config file > default.
+pub fn load_config(path: Option<&Path>, overrides: &Overrides) -> anyhow::Result<AppConfig> {
+    let mut config = AppConfig::load(path)?;
+    overrides.apply(&mut config);
+    Ok(config)
+}
