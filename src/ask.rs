@@ -16,7 +16,7 @@ use crate::vlm::conversation::Conversation;
 use crate::vlm::offline::OfflineGrounder;
 use crate::vlm::parse::parse_reply;
 use crate::vlm::prompts::Prompts;
-use crate::vlm::verdict::{Verdict, VerdictKind, decide};
+use crate::vlm::verdict::{Verdict, decide};
 use crate::vlm::{Backend, Generation, VlmError, VlmSettings, image};
 
 /// What one `ask` produced.
@@ -40,10 +40,10 @@ impl AskOutcome {
     /// The `ask --json` object.
     pub fn to_json(&self) -> Value {
         json!({
-            "kind": self.verdict.kind.as_str(),
-            "target": self.verdict.target,
-            "box": self.verdict.box_px.map(|b| [b.x1, b.y1, b.x2, b.y2]),
-            "candidates": self.verdict.candidates.iter().map(|b| [b.x1, b.y1, b.x2, b.y2]).collect::<Vec<_>>(),
+            "kind": self.verdict.kind().as_str(),
+            "target": self.verdict.target(),
+            "box": self.verdict.box_px().map(|b| [b.x1, b.y1, b.x2, b.y2]),
+            "candidates": self.verdict.candidates().iter().map(|b| [b.x1, b.y1, b.x2, b.y2]).collect::<Vec<_>>(),
             "reply": self.verdict.reply,
             "backend": self.backend,
             "model": self.model,
@@ -94,9 +94,7 @@ pub async fn ask(
     } else {
         ask_model(scene, instruction, settings, prompts, on_delta).await?
     };
-    if out.verdict.kind == VerdictKind::Grasp
-        && let Some(bbox) = out.verdict.box_px
-    {
+    if let Some(bbox) = out.verdict.box_px() {
         let t0 = Instant::now();
         let proposal = propose(scene, bbox, arm, 1).map_err(anyhow::Error::msg)?;
         out.plan = Some(proposal.json(1, t0.elapsed().as_secs_f64() * 1e3));

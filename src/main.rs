@@ -17,7 +17,7 @@ use qwengrasp::scene::{PixelBox, Scene, graspnet, synth};
 use qwengrasp::session::{ArmContext, propose};
 use qwengrasp::viz::{PlanDrawing, RerunSink, Viz};
 use qwengrasp::vlm::prompts::Prompts;
-use qwengrasp::vlm::verdict::{Verdict, VerdictKind};
+use qwengrasp::vlm::verdict::{Verdict, VerdictBody};
 use qwengrasp::vlm::{Dialect, Generation};
 
 /// Where the shipped files come from (the end of `--help`).
@@ -291,10 +291,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             if viz.is_on() {
                 let verdict = Verdict {
-                    kind: VerdictKind::Grasp,
-                    target: Some("box".into()),
-                    box_px: Some(bbox),
-                    candidates: vec![bbox],
+                    body: VerdictBody::Grasp {
+                        target: Some("box".into()),
+                        box_px: bbox,
+                    },
                     reply: format!("plan --box {},{},{},{}", bbox.x1, bbox.y1, bbox.x2, bbox.y2),
                     note: None,
                 };
@@ -515,15 +515,15 @@ fn log_headless(
 /// The readable form of an `ask`.
 fn ask_summary(out: &ask::AskOutcome) -> String {
     let v = &out.verdict;
-    let mut s = format!("{}  {}\n", v.kind.as_str().to_uppercase(), v.reply);
-    if let Some(t) = &v.target {
+    let mut s = format!("{}  {}\n", v.kind().as_str().to_uppercase(), v.reply);
+    if let Some(t) = v.target() {
         s += &format!("  target: {t}\n");
     }
-    if let Some(b) = v.box_px {
+    if let Some(b) = v.box_px() {
         s += &format!("  box: [{}, {}, {}, {}] px\n", b.x1, b.y1, b.x2, b.y2);
     }
-    for (i, b) in v.candidates.iter().enumerate() {
-        if v.box_px != Some(*b) {
+    for (i, b) in v.candidates().iter().enumerate() {
+        if v.box_px() != Some(*b) {
             s += &format!(
                 "  candidate {}: [{}, {}, {}, {}] px\n",
                 i + 1,

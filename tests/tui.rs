@@ -22,7 +22,7 @@ use qwengrasp::tui::app::{
 use qwengrasp::tui::keymap::Keymap;
 use qwengrasp::tui::theme::Themes;
 use qwengrasp::tui::ui;
-use qwengrasp::vlm::{Verdict, VerdictKind};
+use qwengrasp::vlm::{Verdict, VerdictBody, VerdictKind};
 
 fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/scenes")
@@ -112,20 +112,15 @@ fn app_with_scene() -> (App, Instant) {
 
 fn grasp_verdict() -> Verdict {
     Verdict {
-        kind: VerdictKind::Grasp,
-        target: Some("red box".into()),
-        box_px: Some(PixelBox {
-            x1: 375,
-            y1: 202,
-            x2: 446,
-            y2: 294,
-        }),
-        candidates: vec![PixelBox {
-            x1: 375,
-            y1: 202,
-            x2: 446,
-            y2: 294,
-        }],
+        body: VerdictBody::Grasp {
+            target: Some("red box".into()),
+            box_px: PixelBox {
+                x1: 375,
+                y1: 202,
+                x2: 446,
+                y2: 294,
+            },
+        },
         reply: "[offline] Grasping the red box.".into(),
         note: None,
     }
@@ -683,10 +678,9 @@ fn snapshot_erroneous_verdict() {
     typed(&mut app, "give me the banana");
     let req = req_of(&app.handle(key(KeyCode::Enter)));
     let v = Verdict {
-        kind: VerdictKind::Erroneous,
-        target: Some("banana".into()),
-        box_px: None,
-        candidates: vec![],
+        body: VerdictBody::Erroneous {
+            target: Some("banana".into()),
+        },
         reply: "[offline] I cannot find a banana in this scene. I can see the red box, the blue can and the green ball. Please check the request.".into(),
         note: None,
     };
@@ -717,10 +711,10 @@ fn a_clarify_verdict_draws_its_candidates() {
         },
     ];
     let v = Verdict {
-        kind: VerdictKind::Clarify,
-        target: Some("thing".into()),
-        box_px: None,
-        candidates: boxes.clone(),
+        body: VerdictBody::Clarify {
+            target: Some("thing".into()),
+            candidates: boxes.clone(),
+        },
         reply: "Which one: the red box or the blue can?".into(),
         note: None,
     };
@@ -1216,7 +1210,7 @@ async fn late_scene_loads_never_ground_plan_or_move() {
             "give me the yellow box",
             None,
         )
-        .box_px
+        .box_px()
         .unwrap();
     let card = format!(
         "[{}, {}, {}, {}] on synth-clutter-five",
@@ -1351,8 +1345,8 @@ async fn rerun_log_of_a_two_scene_three_turn_session_reads_back() {
     let expect = |scene: &Path, what: &str| {
         let s = Scene::load(scene).unwrap();
         let v = grounder.ground(&s, what, None);
-        assert_eq!(v.kind, VerdictKind::Grasp);
-        v.box_px.unwrap()
+        assert_eq!(v.kind(), VerdictKind::Grasp);
+        v.box_px().unwrap()
     };
     let b1 = expect(&scenes[0], "give me the yellow box");
     let b3 = expect(&scenes[1], "give me the blue can");

@@ -34,10 +34,10 @@ fn box_of(scene: &Scene, label: &str) -> PixelBox {
 
 /// A grasp on `label` with its box, marked offline.
 fn assert_grasp(scene: &Scene, v: &Verdict, label: &str) {
-    assert_eq!(v.kind, VerdictKind::Grasp, "{v:#?}");
-    assert_eq!(v.target.as_deref(), Some(label), "{v:#?}");
-    assert_eq!(v.box_px, Some(box_of(scene, label)), "{v:#?}");
-    assert_eq!(v.candidates, vec![box_of(scene, label)], "{v:#?}");
+    assert_eq!(v.kind(), VerdictKind::Grasp, "{v:#?}");
+    assert_eq!(v.target(), Some(label), "{v:#?}");
+    assert_eq!(v.box_px(), Some(box_of(scene, label)), "{v:#?}");
+    assert_eq!(v.candidates(), vec![box_of(scene, label)], "{v:#?}");
     assert!(v.reply.starts_with("[offline] "), "{}", v.reply);
 }
 
@@ -134,8 +134,8 @@ fn erroneous_requests_name_what_is_visible() {
         "get the mug",
     ] {
         let v = grounder().ground(&s, instr, None);
-        assert_eq!(v.kind, VerdictKind::Erroneous, "{instr}: {v:#?}");
-        assert!(v.box_px.is_none() && v.candidates.is_empty(), "{v:?}");
+        assert_eq!(v.kind(), VerdictKind::Erroneous, "{instr}: {v:#?}");
+        assert!(v.box_px().is_none() && v.candidates().is_empty(), "{v:?}");
         assert!(v.reply.starts_with("[offline] "), "{}", v.reply);
         assert!(
             v.reply.contains("red box") && v.reply.contains("green ball"),
@@ -148,7 +148,7 @@ fn erroneous_requests_name_what_is_visible() {
     assert!(v.reply.contains("banana"), "{}", v.reply);
     // A reference that is not there is an error too.
     let v = grounder().ground(&s, "the object left of the mug", None);
-    assert_eq!(v.kind, VerdictKind::Erroneous, "{v:#?}");
+    assert_eq!(v.kind(), VerdictKind::Erroneous, "{v:#?}");
 }
 
 #[test]
@@ -156,9 +156,9 @@ fn irrelevant_never_gives_a_box() {
     let s = fixture("synth-table-three");
     for instr in ["who are you?", "What can you do", "introduce yourself"] {
         let v = grounder().ground(&s, instr, None);
-        assert_eq!(v.kind, VerdictKind::Irrelevant, "{instr}");
+        assert_eq!(v.kind(), VerdictKind::Irrelevant, "{instr}");
         assert_eq!(v.reply, format!("[offline] {SELF}"));
-        assert!(v.box_px.is_none() && v.candidates.is_empty() && v.target.is_none());
+        assert!(v.box_px().is_none() && v.candidates().is_empty() && v.target().is_none());
     }
     for instr in [
         "hello",
@@ -168,9 +168,9 @@ fn irrelevant_never_gives_a_box() {
         "good job",
     ] {
         let v = grounder().ground(&s, instr, None);
-        assert_eq!(v.kind, VerdictKind::Irrelevant, "{instr}: {v:#?}");
+        assert_eq!(v.kind(), VerdictKind::Irrelevant, "{instr}: {v:#?}");
         assert!(v.reply.starts_with("[offline] "));
-        assert!(v.box_px.is_none() && v.candidates.is_empty() && v.target.is_none());
+        assert!(v.box_px().is_none() && v.candidates().is_empty() && v.target().is_none());
     }
 }
 
@@ -180,16 +180,16 @@ fn clarify_then_follow_ups() {
     let g = grounder();
     // Nothing to choose by: ask among all five.
     let v = g.ground(&c, "grab an object", None);
-    assert_eq!(v.kind, VerdictKind::Clarify, "{v:#?}");
-    assert_eq!(v.candidates.len(), 5);
-    assert!(v.box_px.is_none());
+    assert_eq!(v.kind(), VerdictKind::Clarify, "{v:#?}");
+    assert_eq!(v.candidates().len(), 5);
+    assert!(v.box_px().is_none());
     assert!(v.reply.starts_with("[offline] ") && v.reply.contains('?'));
 
     // Two materials asked for at once: ball and box, told apart by position.
     let s = fixture("synth-table-three");
     let v = g.ground(&s, "pick up the rubber or cardboard thing", None);
-    assert_eq!(v.kind, VerdictKind::Clarify, "{v:#?}");
-    assert_eq!(v.candidates.len(), 2);
+    assert_eq!(v.kind(), VerdictKind::Clarify, "{v:#?}");
+    assert_eq!(v.candidates().len(), 2);
     assert!(v.reply.contains("green ball") && v.reply.contains("red box"));
     assert!(
         v.reply.contains("left") && v.reply.contains("right"),
@@ -201,14 +201,14 @@ fn clarify_then_follow_ups() {
     let red = g.ground(&s, "the red one", Some(&v));
     assert_grasp(&s, &red, "red box");
     let second = g.ground(&s, "the second one", Some(&v));
-    assert_eq!(second.kind, VerdictKind::Grasp);
-    assert_eq!(second.box_px, Some(v.candidates[1]));
+    assert_eq!(second.kind(), VerdictKind::Grasp);
+    assert_eq!(second.box_px(), Some(v.candidates()[1]));
     // "No, the other one" after a grasp on the ball: no other ball, and a grasp
     // verdict does not remember the earlier choice, so ask among the rest.
     let other = g.ground(&s, "no, the other one", Some(&left));
-    assert_eq!(other.kind, VerdictKind::Clarify, "{other:#?}");
-    assert_eq!(other.candidates.len(), 2);
-    assert!(!other.candidates.contains(&box_of(&s, "green ball")));
+    assert_eq!(other.kind(), VerdictKind::Clarify, "{other:#?}");
+    assert_eq!(other.candidates().len(), 2);
+    assert!(!other.candidates().contains(&box_of(&s, "green ball")));
     let right = g.ground(&s, "the one on the right", Some(&other));
     assert_grasp(&s, &right, "red box");
     // A new, unrelated request after a clarify is read against the whole scene.
@@ -229,8 +229,8 @@ fn other_one_among_same_kind() {
     c.meta.objects[4].attributes = vec!["grey".into(), "ceramic".into()];
     let g = grounder();
     let v = g.ground(&c, "pick up the cup", None);
-    assert_eq!(v.kind, VerdictKind::Clarify, "{v:#?}");
-    assert_eq!(v.candidates.len(), 2);
+    assert_eq!(v.kind(), VerdictKind::Clarify, "{v:#?}");
+    assert_eq!(v.candidates().len(), 2);
     // The grey mug is on the left (x 166), the yellow one on the right (x 345).
     assert!(
         v.reply.contains("grey mug on the left") && v.reply.contains("yellow mug on the right"),

@@ -341,9 +341,9 @@ fn every_replay_output_gives_its_verdict_and_box() {
     for c in cases() {
         let v = decide(&parse_reply(c.raw), &c.finish, &ctx(&c));
         let want_boxes: Vec<PixelBox> = c.boxes.iter().map(px).collect();
-        let (got_box, got_cands) = (v.box_px, v.candidates.clone());
-        let ok = v.kind == c.kind
-            && v.target.as_deref() == c.target
+        let (got_box, got_cands) = (v.box_px(), v.candidates().to_vec());
+        let ok = v.kind() == c.kind
+            && v.target() == c.target
             && match c.kind {
                 Grasp => got_box == Some(want_boxes[0]) && want_boxes.len() == 1,
                 Clarify => got_box.is_none() && got_cands == want_boxes,
@@ -353,7 +353,7 @@ fn every_replay_output_gives_its_verdict_and_box() {
             failures.push(format!("{}: got {:?}", c.id, v));
         }
         // Never a grasp without a box, never a box on anything but a grasp.
-        assert_eq!(v.kind == Grasp, v.box_px.is_some(), "{}", c.id);
+        assert_eq!(v.kind() == Grasp, v.box_px().is_some(), "{}", c.id);
         assert!(!v.reply.is_empty(), "{}: empty reply", c.id);
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
@@ -387,11 +387,11 @@ fn a_box_read_in_the_wrong_generation_lands_elsewhere() {
         original_h_px: 480,
     };
     let a = decide(&parse_reply(raw), &FinishReason::Stop, &c)
-        .box_px
+        .box_px()
         .unwrap();
     c.generation = Qwen3Vl;
     let b = decide(&parse_reply(raw), &FinishReason::Stop, &c)
-        .box_px
+        .box_px()
         .unwrap();
     assert_eq!(a, px(&[253, 171, 339, 258]));
     assert_eq!(b, px(&[192, 96, 256, 144]));
@@ -412,14 +412,14 @@ fn boxes_wholly_outside_or_inverted_are_handled() {
         &FinishReason::Stop,
         &c,
     );
-    assert_eq!(v.box_px, Some(px(&[64, 48, 320, 240])));
+    assert_eq!(v.box_px(), Some(px(&[64, 48, 320, 240])));
     // Wholly outside the image: not a grasp.
     let v = decide(
         &parse_reply(r#"{"kind":"grasp","target":"a","bbox_2d":[1100,1200,1300,1400]}"#),
         &FinishReason::Stop,
         &c,
     );
-    assert_eq!(v.kind, Erroneous);
+    assert_eq!(v.kind(), Erroneous);
     assert!(v.reply.contains("outside"), "{}", v.reply);
     // A prose-only answer never moves anything.
     let v = decide(
@@ -427,7 +427,7 @@ fn boxes_wholly_outside_or_inverted_are_handled() {
         &FinishReason::Stop,
         &c,
     );
-    assert_eq!(v.kind, Irrelevant);
+    assert_eq!(v.kind(), Irrelevant);
     assert_eq!(v.reply, "Hello! I can pick things up.");
 }
 
@@ -532,8 +532,8 @@ fn check(
         FinishReason::Stop
     };
     let v = decide(&parse_reply(raw), &finish, &c);
-    prop_assert_eq!(v.kind == Grasp, v.box_px.is_some());
-    for b in v.box_px.iter().chain(&v.candidates) {
+    prop_assert_eq!(v.kind() == Grasp, v.box_px().is_some());
+    for b in v.box_px().iter().chain(v.candidates()) {
         prop_assert!(b.x1 < b.x2 && b.y1 < b.y2, "{:?}", b);
         prop_assert!(b.x2 <= ow && b.y2 <= oh, "{:?} outside {}x{}", b, ow, oh);
     }
@@ -555,7 +555,7 @@ fn a_cut_off_reply_never_grasps_even_with_four_numbers() {
         "43,378,996,95",
     ] {
         let v = decide(&parse_reply(raw), &FinishReason::Length, &c);
-        assert_eq!(v.kind, Erroneous, "{raw}: {v:?}");
-        assert!(v.box_px.is_none());
+        assert_eq!(v.kind(), Erroneous, "{raw}: {v:?}");
+        assert!(v.box_px().is_none());
     }
 }

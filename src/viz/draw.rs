@@ -11,7 +11,7 @@ use crate::cloud;
 use crate::cloud::DepthBand;
 use crate::grasp::gripper::GripperProfile;
 use crate::scene::{PixelBox, Scene};
-use crate::vlm::verdict::{Verdict, VerdictKind};
+use crate::vlm::verdict::{Verdict, VerdictBody, VerdictKind};
 
 /// Edge of the voxels the logged cloud is thinned to, metres (a viewer does not need
 /// every pixel; the planner's own cloud is 3 mm).
@@ -280,12 +280,11 @@ impl Logger {
     pub(super) fn verdict(&mut self, turn: u64, v: &Verdict) {
         self.turn = turn as i64;
         self.set_time();
-        let kind = v.kind.as_str();
-        let target = v.target.as_deref().unwrap_or("?");
-        let boxes: Vec<(PixelBox, String)> = match (v.kind, v.box_px) {
-            (VerdictKind::Grasp, Some(b)) => vec![(b, format!("{target} · {kind}"))],
-            (VerdictKind::Clarify, _) => v
-                .candidates
+        let kind = v.kind().as_str();
+        let target = v.target().unwrap_or("?");
+        let boxes: Vec<(PixelBox, String)> = match &v.body {
+            VerdictBody::Grasp { box_px, .. } => vec![(*box_px, format!("{target} · {kind}"))],
+            VerdictBody::Clarify { candidates, .. } => candidates
                 .iter()
                 .enumerate()
                 .map(|(i, b)| (*b, format!("{} · {kind} {}", target, i + 1)))
@@ -304,17 +303,17 @@ impl Logger {
                         .map(|(b, _)| [b.width() as f32, b.height() as f32]),
                 )
                 .with_labels(boxes.iter().map(|(_, l)| l.clone()))
-                .with_colors(std::iter::repeat_n(verdict_colour(v.kind), boxes.len())),
+                .with_colors(std::iter::repeat_n(verdict_colour(v.kind()), boxes.len())),
             );
         }
         let mut line = format!("turn {turn}: {}: {}", kind.to_uppercase(), v.reply);
-        if let Some(b) = v.box_px {
+        if let Some(b) = v.box_px() {
             line += &format!(" [box {}, {}, {}, {}]", b.x1, b.y1, b.x2, b.y2);
         }
         if let Some(n) = &v.note {
             line += &format!(" (note: {n})");
         }
-        let level = match v.kind {
+        let level = match v.kind() {
             VerdictKind::Erroneous => rerun::TextLogLevel::WARN,
             _ => rerun::TextLogLevel::INFO,
         };

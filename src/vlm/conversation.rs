@@ -104,7 +104,7 @@ impl Conversation {
 mod tests {
     use super::*;
     use crate::vlm::Role;
-    use crate::vlm::verdict::VerdictKind;
+    use crate::vlm::verdict::VerdictBody;
 
     fn image(tag: u8) -> Arc<SentImage> {
         Arc::new(SentImage {
@@ -118,10 +118,10 @@ mod tests {
 
     fn verdict() -> Verdict {
         Verdict {
-            kind: VerdictKind::Clarify,
-            target: Some("mug".into()),
-            box_px: None,
-            candidates: vec![],
+            body: VerdictBody::Clarify {
+                target: Some("mug".into()),
+                candidates: vec![],
+            },
             reply: "Which one?".into(),
             note: None,
         }

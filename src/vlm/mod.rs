@@ -26,7 +26,7 @@ use tokio::sync::mpsc::UnboundedSender;
 use tokio_util::sync::CancellationToken;
 
 pub use generation::Generation;
-pub use verdict::{Verdict, VerdictKind};
+pub use verdict::{Verdict, VerdictBody, VerdictKind};
 
 /// How a server wants to be spoken to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]

@@ -1,11 +1,12 @@
 //! Verdicts: what the model decided about one instruction, with boxes in pixels of the
 //! original scene image.
 
-use serde::Serialize;
+use serde::{Serialize, Serializer};
 
 use crate::scene::PixelBox;
 
-/// The four answers to an instruction.
+/// The four answers to an instruction, without what each carries (for badges,
+/// colours and the JSON `kind`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum VerdictKind {
@@ -30,23 +31,103 @@ impl VerdictKind {
     }
 }
 
+/// What a verdict carries beyond its reply: only the fields its kind has, so a grasp
+/// without a box or an irrelevant answer with a target cannot be built. Boxes are
+/// pixels of the original scene image. `target` is what the operator asked for, as
+/// the model (or grounder) named it, when it named it.
+#[derive(Debug, Clone, PartialEq)]
+pub enum VerdictBody {
+    /// Grasp the object in `box_px`, the one box given.
+    Grasp {
+        target: Option<String>,
+        box_px: PixelBox,
+    },
+    /// Ask which of `candidates` (in the order the reply lists them) is meant; empty
+    /// when the model asked without boxing any.
+    Clarify {
+        target: Option<String>,
+        candidates: Vec<PixelBox>,
+    },
+    /// `target` is not in the scene (or no usable box came): nothing moves.
+    Erroneous { target: Option<String> },
+    /// Not a grasp request.
+    Irrelevant,
+}
+
 /// The verdict on one instruction.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Verdict {
-    pub kind: VerdictKind,
-    /// What the operator asked for, as the model (or grounder) named it.
-    pub target: Option<String>,
-    /// The target's box, pixels of the original scene image; `Some` only for `grasp`.
-    #[serde(rename = "box")]
-    pub box_px: Option<PixelBox>,
-    /// Every box given (original pixels): for `clarify`, the objects to choose from.
-    pub candidates: Vec<PixelBox>,
+    pub body: VerdictBody,
     /// What to show the operator.
     pub reply: String,
     /// Why this verdict differs from what the model literally said (a box dropped, an
     /// invalid box turned into `erroneous`, ...), for the transcript and the viewer.
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub note: Option<String>,
+}
+
+impl Verdict {
+    pub fn kind(&self) -> VerdictKind {
+        match self.body {
+            VerdictBody::Grasp { .. } => VerdictKind::Grasp,
+            VerdictBody::Clarify { .. } => VerdictKind::Clarify,
+            VerdictBody::Erroneous { .. } => VerdictKind::Erroneous,
+            VerdictBody::Irrelevant => VerdictKind::Irrelevant,
+        }
+    }
+
+    /// What the operator asked for, as named; never for `irrelevant`.
+    pub fn target(&self) -> Option<&str> {
+        match &self.body {
+            VerdictBody::Grasp { target, .. }
+            | VerdictBody::Clarify { target, .. }
+            | VerdictBody::Erroneous { target } => target.as_deref(),
+            VerdictBody::Irrelevant => None,
+        }
+    }
+
+    /// The box to grasp: `Some` exactly for `grasp`.
+    pub fn box_px(&self) -> Option<PixelBox> {
+        match self.body {
+            VerdictBody::Grasp { box_px, .. } => Some(box_px),
+            _ => None,
+        }
+    }
+
+    /// Every box the verdict keeps: a grasp's one box, a clarify's choices, else none.
+    pub fn candidates(&self) -> &[PixelBox] {
+        match &self.body {
+            VerdictBody::Grasp { box_px, .. } => std::slice::from_ref(box_px),
+            VerdictBody::Clarify { candidates, .. } => candidates,
+            VerdictBody::Erroneous { .. } | VerdictBody::Irrelevant => &[],
+        }
+    }
+}
+
+/// The flat JSON of the transcript (`kind`, `target`, `box`, `candidates`, `reply`,
+/// `note` when there is one), kept from when a verdict was one flat struct.
+impl Serialize for Verdict {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        #[derive(Serialize)]
+        struct Flat<'a> {
+            kind: VerdictKind,
+            target: Option<&'a str>,
+            #[serde(rename = "box")]
+            box_px: Option<PixelBox>,
+            candidates: &'a [PixelBox],
+            reply: &'a str,
+            #[serde(skip_serializing_if = "Option::is_none")]
+            note: Option<&'a str>,
+        }
+        Flat {
+            kind: self.kind(),
+            target: self.target(),
+            box_px: self.box_px(),
+            candidates: self.candidates(),
+            reply: &self.reply,
+            note: self.note.as_deref(),
+        }
+        .serialize(s)
+    }
 }
 
 use super::FinishReason;
@@ -161,19 +242,13 @@ pub fn decide(reply: &ModelReply, finish: &FinishReason, ctx: &FrameContext) -> 
     });
     match stated {
         Some(StatedKind::Irrelevant) => Verdict {
-            kind: VerdictKind::Irrelevant,
-            target: None,
-            box_px: None,
-            candidates: Vec::new(),
+            body: VerdictBody::Irrelevant,
             reply: text.unwrap_or_default(),
             note: (!reply.boxes.is_empty())
                 .then(|| "an irrelevant verdict's box was dropped".into()),
         },
         Some(StatedKind::Erroneous) => Verdict {
-            kind: VerdictKind::Erroneous,
-            target,
-            box_px: None,
-            candidates: Vec::new(),
+            body: VerdictBody::Erroneous { target },
             reply: text.unwrap_or_else(|| {
                 "The target is not in the scene. Please check the scene or the instruction.".into()
             }),
@@ -181,20 +256,17 @@ pub fn decide(reply: &ModelReply, finish: &FinishReason, ctx: &FrameContext) -> 
                 .then(|| "the erroneous verdict carried a box; dropped".into()),
         },
         Some(StatedKind::Clarify) => Verdict {
-            kind: VerdictKind::Clarify,
-            target,
-            box_px: None,
             reply: text.unwrap_or_else(|| which_one(&valid)),
-            candidates,
+            body: VerdictBody::Clarify { target, candidates },
             note: None,
         },
         // A cut-off reply may have lost digits of its last number: never grasp on it.
         Some(StatedKind::Grasp) => match if cut_off { 0 } else { valid.len() } {
             1 => Verdict {
-                kind: VerdictKind::Grasp,
-                target,
-                box_px: Some(valid[0].0),
-                candidates,
+                body: VerdictBody::Grasp {
+                    target,
+                    box_px: valid[0].0,
+                },
                 reply: text.unwrap_or_else(|| "Grasping it.".into()),
                 note: (!problems.is_empty()).then(|| problems.join("; ")),
             },
@@ -212,42 +284,30 @@ pub fn decide(reply: &ModelReply, finish: &FinishReason, ctx: &FrameContext) -> 
                     "the model named a target but gave no box".to_string()
                 };
                 Verdict {
-                    kind: VerdictKind::Erroneous,
-                    target,
-                    box_px: None,
-                    candidates: Vec::new(),
+                    body: VerdictBody::Erroneous { target },
                     reply: format!("No grasp: {why}. Nothing will move; please ask again."),
                     note: Some(why),
                 }
             }
             _ => Verdict {
-                kind: VerdictKind::Clarify,
-                target,
-                box_px: None,
                 reply: which_one(&valid),
-                candidates,
                 note: Some(format!(
                     "the model gave {} boxes for one target",
                     valid.len()
                 )),
+                body: VerdictBody::Clarify { target, candidates },
             },
         },
         None => {
             if cut_off {
                 Verdict {
-                    kind: VerdictKind::Erroneous,
-                    target,
-                    box_px: None,
-                    candidates: Vec::new(),
+                    body: VerdictBody::Erroneous { target },
                     reply: "No grasp: the model's reply was cut off. Nothing will move; please ask again.".into(),
                     note: Some("truncated reply without a verdict".into()),
                 }
             } else {
                 Verdict {
-                    kind: VerdictKind::Irrelevant,
-                    target: None,
-                    box_px: None,
-                    candidates: Vec::new(),
+                    body: VerdictBody::Irrelevant,
                     reply: text.unwrap_or_default(),
                     note: Some("the model answered without a verdict or a box".into()),
                 }
@@ -286,4 +346,65 @@ fn iou(a: &PixelBox, b: &PixelBox) -> f64 {
     let area = |p: &PixelBox| p.width() as f64 * p.height() as f64;
     let union = area(a) + area(b) - inter;
     if union <= 0.0 { 0.0 } else { inter / union }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn b(x1: u32) -> PixelBox {
+        PixelBox {
+            x1,
+            y1: 2,
+            x2: x1 + 10,
+            y2: 20,
+        }
+    }
+
+    /// The transcript's JSON is the one the flat struct wrote: every key, in order, for
+    /// every kind.
+    #[test]
+    fn serializes_as_the_flat_transcript_object() {
+        let json = |body, note: Option<&str>| {
+            serde_json::to_string(&Verdict {
+                body,
+                reply: "r".into(),
+                note: note.map(Into::into),
+            })
+            .unwrap()
+        };
+        assert_eq!(
+            json(
+                VerdictBody::Grasp {
+                    target: Some("cup".into()),
+                    box_px: b(1),
+                },
+                Some("n"),
+            ),
+            r#"{"kind":"grasp","target":"cup","box":[1,2,11,20],"candidates":[[1,2,11,20]],"reply":"r","note":"n"}"#
+        );
+        assert_eq!(
+            json(
+                VerdictBody::Clarify {
+                    target: None,
+                    candidates: vec![b(1), b(30)],
+                },
+                None,
+            ),
+            r#"{"kind":"clarify","target":null,"box":null,"candidates":[[1,2,11,20],[30,2,40,20]],"reply":"r"}"#
+        );
+        assert_eq!(
+            json(
+                VerdictBody::Erroneous {
+                    target: Some("banana".into()),
+                },
+                None,
+            ),
+            r#"{"kind":"erroneous","target":"banana","box":null,"candidates":[],"reply":"r"}"#
+        );
+        assert_eq!(
+            json(VerdictBody::Irrelevant, Some("n")),
+            r#"{"kind":"irrelevant","target":null,"box":null,"candidates":[],"reply":"r","note":"n"}"#
+        );
+    }
 }

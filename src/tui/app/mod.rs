@@ -391,7 +391,9 @@ mod tests {
     /// The app stamps what it says and logs with the time it was given, not a clock.
     #[test]
     fn stamps_come_from_the_wall_time_given() {
-        let theme = super::super::theme::Themes::built_in().load("dark").unwrap();
+        let theme = super::super::theme::Themes::built_in()
+            .load("dark")
+            .unwrap();
         let status = StatusInfo {
             vlm: "offline".into(),
             arm: "SIM cobotta".into(),

@@ -3,7 +3,7 @@
 use serde_json::json;
 
 use super::{App, ConfirmCard, Effect, Overlay, Phase, PlannedGrasp, Who, motion_json};
-use crate::vlm::verdict::{Verdict, VerdictKind};
+use crate::vlm::verdict::{Verdict, VerdictBody};
 
 impl App {
     pub(super) fn vlm_done(
@@ -25,12 +25,18 @@ impl App {
                 {
                     e.streaming = false;
                     e.text = v.reply.clone();
-                    e.badge = Some(v.kind);
+                    e.badge = Some(v.kind());
                 }
                 fx.push(self.log("verdict", json!({ "req": req, "verdict": v, "raw": raw })));
                 let shown = self.scene.clone().filter(|s| s.frame == on);
-                match (v.kind, v.box_px, shown) {
-                    (VerdictKind::Grasp, Some(b), Some(shown)) => {
+                match (&v.body, shown) {
+                    (
+                        &VerdictBody::Grasp {
+                            ref target,
+                            box_px: b,
+                        },
+                        Some(shown),
+                    ) => {
                         self.overlay = Overlay {
                             target_box: Some(b),
                             ..Overlay::default()
@@ -38,7 +44,7 @@ impl App {
                         self.phase = Phase::Planning {
                             req,
                             since: self.now,
-                            target: v.target.clone().unwrap_or_else(|| "target".into()),
+                            target: target.clone().unwrap_or_else(|| "target".into()),
                             bbox: b,
                             on,
                         };
@@ -48,16 +54,16 @@ impl App {
                             on: shown,
                         });
                     }
-                    (VerdictKind::Grasp, Some(_), None) => {
+                    (VerdictBody::Grasp { .. }, None) => {
                         self.say(
                             Who::System,
                             format!("Not planned: the verdict was for {on}, which is no longer on screen."),
                         );
                         self.phase = Phase::Idle;
                     }
-                    (VerdictKind::Clarify, _, _) => {
+                    (VerdictBody::Clarify { candidates, .. }, _) => {
                         self.overlay = Overlay {
-                            candidate_boxes: v.candidates.clone(),
+                            candidate_boxes: candidates.clone(),
                             ..Overlay::default()
                         };
                         self.phase = Phase::Idle;

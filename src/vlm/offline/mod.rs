@@ -46,7 +46,7 @@ use vocab::ObjVocab;
 use wording::join_or;
 
 use crate::scene::Scene;
-use crate::vlm::{Verdict, VerdictKind};
+use crate::vlm::{Verdict, VerdictBody};
 
 /// The keyword grounder. Stateless apart from what it says about itself.
 #[derive(Debug, Clone)]
@@ -118,10 +118,7 @@ impl OfflineGrounder {
             }
         };
         Verdict {
-            kind: VerdictKind::Irrelevant,
-            target: None,
-            box_px: None,
-            candidates: Vec::new(),
+            body: VerdictBody::Irrelevant,
             reply: format!("[offline] {reply}"),
             note: Some("offline keyword grounder: not a grasp request".into()),
         }

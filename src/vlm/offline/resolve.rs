@@ -6,7 +6,7 @@ use super::locate::{LocatedObject, median};
 use super::vocab::ObjVocab;
 use super::wording::{dirs_words, join_and, join_or, ordinal_word, rel_words, sup_word};
 use crate::scene::{PixelBox, Scene};
-use crate::vlm::{Verdict, VerdictKind};
+use crate::vlm::{Verdict, VerdictBody, VerdictKind};
 
 /// An instruction being resolved in one scene.
 pub(super) struct Ctx<'a> {
@@ -32,17 +32,13 @@ impl Ctx<'_> {
         self.scene.meta.objects.iter().position(|o| o.bbox == *b)
     }
     fn previous_target(&self, prev: Option<&Verdict>) -> Option<usize> {
-        let prev = prev?;
-        if prev.kind != VerdictKind::Grasp {
+        let VerdictBody::Grasp { target, box_px } = &prev?.body else {
             return None;
-        }
-        prev.box_px
-            .as_ref()
-            .and_then(|b| self.index_of_box(b))
-            .or_else(|| {
-                let t = prev.target.as_deref()?;
-                self.scene.meta.objects.iter().position(|o| o.label == t)
-            })
+        };
+        self.index_of_box(box_px).or_else(|| {
+            let t = target.as_deref()?;
+            self.scene.meta.objects.iter().position(|o| o.label == t)
+        })
     }
 
     /// The objects of `pool` that `np` (plus soft `context` words) describes best.
@@ -144,9 +140,9 @@ impl Ctx<'_> {
         }
         let prev_target = self.previous_target(previous);
         let clarify_pool: Option<Vec<usize>> = previous
-            .filter(|v| v.kind == VerdictKind::Clarify && !v.candidates.is_empty())
+            .filter(|v| v.kind() == VerdictKind::Clarify && !v.candidates().is_empty())
             .map(|v| {
-                v.candidates
+                v.candidates()
                     .iter()
                     .filter_map(|b| self.index_of_box(b))
                     .collect()
@@ -159,7 +155,7 @@ impl Ctx<'_> {
         if let (true, Some(t)) = (p.other, prev_target) {
             let prev = previous.unwrap();
             let listed: Vec<usize> = prev
-                .candidates
+                .candidates()
                 .iter()
                 .filter_map(|b| self.index_of_box(b))
                 .filter(|i| *i != t)
@@ -213,7 +209,7 @@ impl Ctx<'_> {
             || !p.relations.is_empty()
             || p.ordinal.is_some();
         let mut result = self.select(p, &pool, prev_target, picking, notes.clone());
-        if from_clarify && result.kind == VerdictKind::Erroneous {
+        if from_clarify && result.kind() == VerdictKind::Erroneous {
             // Not about the objects asked about: a new request for the whole scene.
             result = self.select(p, &all, prev_target, picking, notes);
         }
@@ -521,10 +517,9 @@ impl Ctx<'_> {
             "[offline] I cannot find {article}{what} in this scene. I can see {seen}. Please check the request."
         );
         Verdict {
-            kind: VerdictKind::Erroneous,
-            target: Some(what.to_string()),
-            box_px: None,
-            candidates: Vec::new(),
+            body: VerdictBody::Erroneous {
+                target: Some(what.to_string()),
+            },
             reply,
             note: Some(if why.is_empty() {
                 "offline keyword grounder: no labelled object matches".into()
@@ -550,10 +545,10 @@ impl Ctx<'_> {
         let mut notes = notes;
         notes.dedup();
         Verdict {
-            kind: VerdictKind::Grasp,
-            target: Some(label),
-            box_px: Some(b),
-            candidates: vec![b],
+            body: VerdictBody::Grasp {
+                target: Some(label),
+                box_px: b,
+            },
             reply,
             note: Some(if notes.is_empty() {
                 "offline keyword grounder".into()
@@ -625,10 +620,10 @@ impl Ctx<'_> {
             .collect();
         let reply = format!("[offline] Which one do you mean: {}?", join_or(&items));
         Verdict {
-            kind: VerdictKind::Clarify,
-            target: asked,
-            box_px: None,
-            candidates: order.iter().map(|&i| self.bbox(i)).collect(),
+            body: VerdictBody::Clarify {
+                target: asked,
+                candidates: order.iter().map(|&i| self.bbox(i)).collect(),
+            },
             reply,
             note: Some(if notes.is_empty() {
                 format!("offline keyword grounder: {n} objects fit equally")
