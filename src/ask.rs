@@ -15,7 +15,7 @@ use crate::session::grounder::{History, for_settings};
 use crate::session::{ArmContext, Proposal, propose};
 use crate::vlm::VlmSettings;
 use crate::vlm::prompts::Prompts;
-use crate::vlm::verdict::{Verdict, VerdictKind};
+use crate::vlm::verdict::Verdict;
 
 /// What one `ask` produced.
 #[derive(Debug, Clone)]
@@ -38,10 +38,10 @@ impl AskOutcome {
     /// The `ask --json` object.
     pub fn to_json(&self) -> Value {
         json!({
-            "kind": self.verdict.kind.as_str(),
-            "target": self.verdict.target,
-            "box": self.verdict.box_px.map(|b| [b.x1, b.y1, b.x2, b.y2]),
-            "candidates": self.verdict.candidates.iter().map(|b| [b.x1, b.y1, b.x2, b.y2]).collect::<Vec<_>>(),
+            "kind": self.verdict.kind().as_str(),
+            "target": self.verdict.target(),
+            "box": self.verdict.box_px().map(|b| [b.x1, b.y1, b.x2, b.y2]),
+            "candidates": self.verdict.candidates().iter().map(|b| [b.x1, b.y1, b.x2, b.y2]).collect::<Vec<_>>(),
             "reply": self.verdict.reply,
             "backend": self.backend,
             "model": self.model,
@@ -91,9 +91,7 @@ pub async fn ask(
         proposal: None,
         raw_text: grounding.raw_text,
     };
-    if out.verdict.kind == VerdictKind::Grasp
-        && let Some(bbox) = out.verdict.box_px
-    {
+    if let Some(bbox) = out.verdict.box_px() {
         let t0 = Instant::now();
         let proposal = propose(scene, bbox, arm, 1).map_err(anyhow::Error::msg)?;
         out.plan = Some(proposal.json(1, t0.elapsed().as_secs_f64() * 1e3));

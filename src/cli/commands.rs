@@ -17,7 +17,7 @@ use crate::scene::{Scene, graspnet, synth};
 use crate::session::{ArmContext, propose};
 use crate::viz::{PlanDrawing, RerunSink, Viz};
 use crate::vlm::prompts::Prompts;
-use crate::vlm::verdict::{Verdict, VerdictKind};
+use crate::vlm::verdict::{Verdict, VerdictBody};
 
 /// `plan`: the best grasps on the object inside a pixel box. `t0` is when the command
 /// started, so that the plan's `load` timing counts the config file too.
@@ -58,10 +58,10 @@ pub fn plan(a: PlanArgs, cfg: AppConfig, t0: Instant) -> anyhow::Result<()> {
     }
     if viz.is_on() {
         let verdict = Verdict {
-            kind: VerdictKind::Grasp,
-            target: Some("box".into()),
-            box_px: Some(bbox),
-            candidates: vec![bbox],
+            body: VerdictBody::Grasp {
+                target: Some("box".into()),
+                box_px: bbox,
+            },
             reply: format!("plan --box {},{},{},{}", bbox.x1, bbox.y1, bbox.x2, bbox.y2),
             note: None,
         };
@@ -211,15 +211,15 @@ fn log_headless(
 /// The readable form of an `ask`.
 fn ask_summary(out: &ask::AskOutcome) -> String {
     let v = &out.verdict;
-    let mut s = format!("{}  {}\n", v.kind.as_str().to_uppercase(), v.reply);
-    if let Some(t) = &v.target {
+    let mut s = format!("{}  {}\n", v.kind().as_str().to_uppercase(), v.reply);
+    if let Some(t) = v.target() {
         s += &format!("  target: {t}\n");
     }
-    if let Some(b) = v.box_px {
+    if let Some(b) = v.box_px() {
         s += &format!("  box: [{}, {}, {}, {}] px\n", b.x1, b.y1, b.x2, b.y2);
     }
-    for (i, b) in v.candidates.iter().enumerate() {
-        if v.box_px != Some(*b) {
+    for (i, b) in v.candidates().iter().enumerate() {
+        if v.box_px() != Some(*b) {
             s += &format!(
                 "  candidate {}: [{}, {}, {}, {}] px\n",
                 i + 1,
