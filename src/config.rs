@@ -26,14 +26,14 @@ pub struct TuiSettings {
     pub themes_dir: Option<std::path::PathBuf>,
     /// Sends the plan on the confirm card; a Ctrl/Alt chord or a function key, never
     /// Enter or a printable key.
-    pub confirm_key: String,
+    pub confirm_key: crate::keys::KeyBinding,
     /// Stops a motion in progress.
-    pub halt_key: String,
+    pub halt_key: crate::keys::KeyBinding,
     /// A confirm card expires after this long, seconds.
     pub card_expiry_s: f64,
     /// Where the Rerun log goes: auto (a viewer on the default port, else the session's
     /// .rrd in the state folder), off, spawn, connect[=URL], save=FILE.rrd.
-    pub rerun: String,
+    pub rerun: crate::viz::RerunSink,
 }
 
 impl Default for TuiSettings {
@@ -41,25 +41,15 @@ impl Default for TuiSettings {
         TuiSettings {
             theme: "dark".into(),
             themes_dir: None,
-            confirm_key: "ctrl+y".into(),
-            halt_key: "ctrl+x".into(),
+            confirm_key: crate::keys::KeyBinding::ctrl('y'),
+            halt_key: crate::keys::KeyBinding::ctrl('x'),
             card_expiry_s: 30.0,
-            rerun: "auto".into(),
+            rerun: crate::viz::RerunSink::Auto,
         }
     }
 }
 
-/// The XDG state folder of this app (`$XDG_STATE_HOME/qwengrasp`, else
-/// `~/.local/state/qwengrasp`): transcripts, exports, recordings.
-pub fn state_dir() -> std::path::PathBuf {
-    std::env::var_os("XDG_STATE_HOME")
-        .map(std::path::PathBuf::from)
-        .or_else(|| {
-            std::env::var_os("HOME").map(|h| std::path::PathBuf::from(h).join(".local/state"))
-        })
-        .unwrap_or_else(std::env::temp_dir)
-        .join("qwengrasp")
-}
+pub use crate::shipped::state_dir;
 
 impl AppConfig {
     /// The config file to read, if any.
@@ -96,5 +86,47 @@ impl AppConfig {
                     .join(" ")
             )
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Workspace, keys and sinks are read into their types with the file: a bad value
+    /// is reported with the file, the line of the key and why.
+    #[test]
+    fn bad_values_are_reported_with_file_and_key() {
+        let dir = tempfile::tempdir().unwrap();
+        for (text, key, why) in [
+            ("[arm]\nworkspace = \"1,2\"\n", "workspace", "6 numbers"),
+            (
+                "[tui]\nconfirm_key = \"ctrl+blah\"\n",
+                "confirm_key",
+                "unknown key 'blah'",
+            ),
+            ("[tui]\nrerun = \"sav\"\n", "rerun", "not a Rerun sink"),
+        ] {
+            let path = dir.path().join("config.toml");
+            std::fs::write(&path, text).unwrap();
+            let e = AppConfig::load(Some(&path)).unwrap_err().to_string();
+            assert!(
+                e.contains(&path.display().to_string()) && e.contains(key) && e.contains(why),
+                "{e}"
+            );
+        }
+        let path = dir.path().join("good.toml");
+        std::fs::write(
+            &path,
+            "[arm]\nworkspace = \"-0.4,0.4,-0.4,0.4,-0.05,0.5\"\n[tui]\nconfirm_key = \"alt+f2\"\nrerun = \"save=/tmp/x.rrd\"\n",
+        )
+        .unwrap();
+        let c = AppConfig::load(Some(&path)).unwrap();
+        assert_eq!(c.arm.workspace.unwrap().z0, -0.05);
+        assert_eq!(c.tui.confirm_key.to_string(), "Alt+F2");
+        assert_eq!(
+            c.tui.rerun,
+            crate::viz::RerunSink::Save("/tmp/x.rrd".into())
+        );
     }
 }

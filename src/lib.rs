@@ -12,6 +12,7 @@ pub mod cli;
 pub mod cloud;
 pub mod config;
 pub mod grasp;
+pub mod keys;
 pub mod models;
 pub mod scene;
 pub mod session;

@@ -169,6 +169,18 @@ pub fn default_scenes_dir() -> anyhow::Result<(PathBuf, Origin)> {
     Ok((root, Origin::BuiltIn))
 }
 
+/// The XDG state folder of this app (`$XDG_STATE_HOME/qwengrasp`, else
+/// `~/.local/state/qwengrasp`): transcripts, exports, recordings.
+pub fn state_dir() -> std::path::PathBuf {
+    std::env::var_os("XDG_STATE_HOME")
+        .map(std::path::PathBuf::from)
+        .or_else(|| {
+            std::env::var_os("HOME").map(|h| std::path::PathBuf::from(h).join(".local/state"))
+        })
+        .unwrap_or_else(std::env::temp_dir)
+        .join("qwengrasp")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -107,12 +107,7 @@ pub fn model_for(url: &ArmUrl, s: &ArmSettings) -> anyhow::Result<ArmModel> {
 /// the selected backend, so no backend can plan other waypoints than the card shows.
 pub fn planning_for(url: &ArmUrl, s: &ArmSettings) -> anyhow::Result<ArmPlanning> {
     let model = model_for(url, s)?;
-    let workspace: WorkspaceBox = match &s.workspace {
-        Some(w) => w
-            .parse()
-            .map_err(|e| anyhow::anyhow!("arm.workspace: {e}"))?,
-        None => model.workspace,
-    };
+    let workspace: WorkspaceBox = s.workspace.unwrap_or(model.workspace);
     for (k, v) in [
         ("pregrasp_m", s.waypoints.pregrasp_m),
         ("lift_m", s.waypoints.lift_m),

@@ -218,6 +218,26 @@ pub trait ArmBackend: Send + Sync {
     ) -> BoxFuture<'a, Result<(), ArmError>>;
 }
 
+/// `workspace = "X0,X1,Y0,Y1,Z0,Z1"` in the config file.
+mod workspace_text {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    use super::WorkspaceBox;
+
+    pub fn serialize<S: Serializer>(w: &Option<WorkspaceBox>, s: S) -> Result<S::Ok, S::Error> {
+        match w {
+            Some(b) => s.serialize_some(&b.to_string()),
+            None => s.serialize_none(),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<WorkspaceBox>, D::Error> {
+        Option::<String>::deserialize(d)?
+            .map(|t| t.parse().map_err(serde::de::Error::custom))
+            .transpose()
+    }
+}
+
 /// The `[arm]` section of the config file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -225,8 +245,10 @@ pub struct ArmSettings {
     /// A built-in arm name (`models/arms/<name>.toml`) or a path to an arm file; empty =
     /// the backend's usual arm (b-CAP: cobotta, else ur5e).
     pub model: String,
-    /// `X0,X1,Y0,Y1,Z0,Z1` (metres, base frame); absent = the arm file's box.
-    pub workspace: Option<String>,
+    /// `X0,X1,Y0,Y1,Z0,Z1` (metres, base frame); absent = the arm file's box. Read
+    /// into a box with the config, so a bad one is reported with the file.
+    #[serde(with = "workspace_text")]
+    pub workspace: Option<WorkspaceBox>,
     /// Fraction of the joint velocity limits the simulated arm moves at, (0, 1].
     pub speed_fraction: f64,
     pub waypoints: WaypointOffsets,

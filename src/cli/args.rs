@@ -81,7 +81,7 @@ pub struct TuiArgs {
     /// Workspace box X0,X1,Y0,Y1,Z0,Z1 (metres, base frame; negative numbers welcome):
     /// nothing is sent outside it.
     #[arg(long, allow_hyphen_values = true, value_parser = parse_workspace)]
-    pub workspace: Option<String>,
+    pub workspace: Option<crate::arm::WorkspaceBox>,
     /// Rerun log: auto (a viewer on 127.0.0.1:9876, else the session's .rrd in the
     /// state folder), off, spawn, connect[=URL], save=FILE.rrd. Default: config [tui] rerun.
     #[arg(long, value_parser = RerunSink::from_str)]
@@ -219,15 +219,14 @@ pub struct ArmCheckArgs {
     pub arm_model: Option<String>,
     /// Workspace box X0,X1,Y0,Y1,Z0,Z1 (metres, base frame; negative numbers welcome).
     #[arg(long, allow_hyphen_values = true, value_parser = parse_workspace)]
-    pub workspace: Option<String>,
+    pub workspace: Option<crate::arm::WorkspaceBox>,
     #[arg(long)]
     pub config: Option<PathBuf>,
 }
 
-/// `--workspace`: checked as a box at parse time (a clear error), kept as its text.
-fn parse_workspace(s: &str) -> Result<String, String> {
-    s.parse::<crate::arm::WorkspaceBox>()?;
-    Ok(s.to_string())
+/// `--workspace`: read as a box at parse time (a clear error).
+fn parse_workspace(s: &str) -> Result<crate::arm::WorkspaceBox, String> {
+    s.parse::<crate::arm::WorkspaceBox>()
 }
 
 #[derive(Subcommand)]

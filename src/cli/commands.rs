@@ -2,7 +2,6 @@
 //! it (see [`super::Overrides`]), and runs.
 
 use std::path::{Path, PathBuf};
-use std::str::FromStr;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -164,11 +163,7 @@ pub fn tui(
     config: AppConfig,
 ) -> anyhow::Result<()> {
     config.grasp.check().map_err(anyhow::Error::msg)?;
-    let rerun = match rerun {
-        Some(r) => r,
-        None => RerunSink::from_str(&config.tui.rerun)
-            .map_err(|e| anyhow::anyhow!("config [tui] rerun: {e}"))?,
-    };
+    let rerun = rerun.unwrap_or_else(|| config.tui.rerun.clone());
     let prompts = Prompts::find(config.prompts_dir.as_deref())?;
     let scenes_dir = match scenes_dir {
         Some(d) => d,

@@ -31,8 +31,8 @@ pub struct Overrides {
     pub arm: Option<String>,
     /// `--arm-model`: `[arm] model`.
     pub arm_model: Option<String>,
-    /// `--workspace`: `[arm] workspace` (its text, checked as a box at parse time).
-    pub workspace: Option<String>,
+    /// `--workspace`: `[arm] workspace`.
+    pub workspace: Option<crate::arm::WorkspaceBox>,
     /// `--theme`: `[tui] theme`.
     pub theme: Option<String>,
     /// `--themes-dir`: `[tui] themes_dir`.
@@ -73,8 +73,8 @@ impl Overrides {
         if let Some(m) = &self.arm_model {
             arm.model = m.clone();
         }
-        if let Some(w) = &self.workspace {
-            arm.workspace = Some(w.clone());
+        if let Some(w) = self.workspace {
+            arm.workspace = Some(w);
         }
         if let Some(t) = &self.theme {
             config.tui.theme = t.clone();
@@ -98,7 +98,7 @@ impl From<&TuiArgs> for Overrides {
             planner: a.planner,
             arm: a.arm.clone(),
             arm_model: a.arm_model.clone(),
-            workspace: a.workspace.clone(),
+            workspace: a.workspace,
             theme: a.theme.clone(),
             themes_dir: a.themes_dir.clone(),
             prompts_dir: a.prompts_dir.clone(),
@@ -137,7 +137,7 @@ impl From<&ArmCheckArgs> for Overrides {
         Overrides {
             arm: a.arm.clone(),
             arm_model: a.arm_model.clone(),
-            workspace: a.workspace.clone(),
+            workspace: a.workspace,
             ..Overrides::default()
         }
     }
@@ -236,7 +236,10 @@ mod tests {
         assert_eq!(c.prompts_dir, Some(PathBuf::from("/flag/prompts")));
         assert_eq!(c.arm.model, "ur5e");
         assert_eq!(c.arm.url, "sim");
-        assert_eq!(c.arm.workspace.as_deref(), Some("-0.5,0.5,-0.5,0.5,0,0.6"));
+        assert_eq!(
+            c.arm.workspace,
+            Some("-0.5,0.5,-0.5,0.5,0,0.6".parse().unwrap())
+        );
         assert_eq!(c.grasp.planner, PlannerKind::Geometric);
         // The terminal has no flags for these: the config file's values stay.
         assert_eq!(c.vlm.api_key_env.as_deref(), Some("CFG_KEY"));
@@ -347,7 +350,7 @@ mod tests {
         let c = applied(Overrides::from(&a));
         assert_eq!(c.arm.url, "urscript://10.0.0.2");
         assert_eq!(c.arm.model, "ur5e");
-        assert_eq!(c.arm.workspace.as_deref(), Some("-1,1,-1,1,-0.1,1"));
+        assert_eq!(c.arm.workspace, Some("-1,1,-1,1,-0.1,1".parse().unwrap()));
         assert_eq!(c.vlm, file_config().vlm);
         let cli = parse(&["arm", "check", "--arm", "sim"]);
         let Some(Command::Arm {

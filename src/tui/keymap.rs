@@ -1,128 +1,9 @@
 //! Key bindings: one table ([`KEY_TABLE`]) that the state machine dispatches on and the
 //! help overlay lists ([`Keymap::help`]), so what the help says is what the keys do.
 
-use std::fmt;
-
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 
-/// One key with modifiers, e.g. `ctrl+y`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct KeyBinding {
-    pub code: KeyCode,
-    pub mods: KeyModifiers,
-}
-
-impl KeyBinding {
-    pub const fn new(code: KeyCode, mods: KeyModifiers) -> Self {
-        KeyBinding { code, mods }
-    }
-
-    pub fn ctrl(c: char) -> Self {
-        KeyBinding::new(KeyCode::Char(c), KeyModifiers::CONTROL)
-    }
-
-    /// Parses `ctrl+y`, `alt+enter`, `f2`, `ctrl+shift+g`.
-    pub fn parse(s: &str) -> Result<KeyBinding, String> {
-        let mut mods = KeyModifiers::NONE;
-        let parts: Vec<String> = s
-            .split('+')
-            .map(|p| p.trim().to_ascii_lowercase())
-            .collect();
-        let (key, rest) = parts.split_last().ok_or("empty key")?;
-        for m in rest {
-            mods |= match m.as_str() {
-                "ctrl" | "control" => KeyModifiers::CONTROL,
-                "alt" | "meta" => KeyModifiers::ALT,
-                "shift" => KeyModifiers::SHIFT,
-                other => return Err(format!("unknown modifier '{other}' in '{s}'")),
-            };
-        }
-        let code = match key.as_str() {
-            "enter" | "return" => KeyCode::Enter,
-            "esc" | "escape" => KeyCode::Esc,
-            "tab" => KeyCode::Tab,
-            "space" => KeyCode::Char(' '),
-            "backspace" => KeyCode::Backspace,
-            "left" => KeyCode::Left,
-            "right" => KeyCode::Right,
-            "up" => KeyCode::Up,
-            "down" => KeyCode::Down,
-            "pageup" | "pgup" => KeyCode::PageUp,
-            "pagedown" | "pgdn" => KeyCode::PageDown,
-            "home" => KeyCode::Home,
-            "end" => KeyCode::End,
-            "delete" | "del" => KeyCode::Delete,
-            "insert" | "ins" => KeyCode::Insert,
-            k if k.len() > 1 && k.starts_with('f') && k[1..].parse::<u8>().is_ok() => {
-                KeyCode::F(k[1..].parse().unwrap())
-            }
-            k if k.chars().count() == 1 => KeyCode::Char(k.chars().next().unwrap()),
-            other => return Err(format!("unknown key '{other}' in '{s}'")),
-        };
-        Ok(KeyBinding { code, mods })
-    }
-
-    /// The same key as `other` (letters in either case, Shift ignored as in [`Self::matches`]).
-    pub fn same_key(&self, other: &KeyBinding) -> bool {
-        self.matches(&KeyEvent::new(other.code, other.mods))
-    }
-
-    pub fn matches(&self, k: &KeyEvent) -> bool {
-        let norm = |c: KeyCode| match c {
-            KeyCode::Char(ch) => KeyCode::Char(ch.to_ascii_lowercase()),
-            other => other,
-        };
-        norm(k.code) == norm(self.code)
-            && (k.modifiers - KeyModifiers::SHIFT) == (self.mods - KeyModifiers::SHIFT)
-    }
-
-    /// Keys that could be hit while typing can never confirm a motion: Enter, and any
-    /// printable key without Ctrl or Alt.
-    pub fn check_safe_for_motion(&self) -> Result<(), String> {
-        if self.code == KeyCode::Enter {
-            return Err(format!(
-                "{self} cannot confirm a motion: Enter sends instructions"
-            ));
-        }
-        let chord = self
-            .mods
-            .intersects(KeyModifiers::CONTROL | KeyModifiers::ALT);
-        let printable = matches!(self.code, KeyCode::Char(_));
-        if printable && !chord {
-            return Err(format!(
-                "{self} is a printable key; use Ctrl or Alt with it"
-            ));
-        }
-        if !chord && !matches!(self.code, KeyCode::F(_)) {
-            return Err(format!(
-                "{self} is too easy to hit; use a Ctrl/Alt chord or a function key"
-            ));
-        }
-        Ok(())
-    }
-}
-
-impl fmt::Display for KeyBinding {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        if self.mods.contains(KeyModifiers::CONTROL) {
-            write!(f, "Ctrl+")?;
-        }
-        if self.mods.contains(KeyModifiers::ALT) {
-            write!(f, "Alt+")?;
-        }
-        if self.mods.contains(KeyModifiers::SHIFT) {
-            write!(f, "Shift+")?;
-        }
-        match self.code {
-            KeyCode::Char(' ') => write!(f, "Space"),
-            KeyCode::Char(c) => write!(f, "{}", c.to_ascii_uppercase()),
-            KeyCode::F(n) => write!(f, "F{n}"),
-            KeyCode::Enter => write!(f, "Enter"),
-            KeyCode::Esc => write!(f, "Esc"),
-            other => write!(f, "{other:?}"),
-        }
-    }
-}
+pub use crate::keys::KeyBinding;
 
 const NONE: KeyModifiers = KeyModifiers::NONE;
 const CTRL: KeyModifiers = KeyModifiers::CONTROL;
@@ -430,11 +311,14 @@ impl Keymap {
     /// Builds the keymap from config strings, refusing unsafe motion keys and keys the
     /// terminal already binds (Ctrl+J is "new line", Ctrl+C quits, F1 is help...).
     pub fn from_config(confirm: &str, halt: &str) -> Result<Keymap, String> {
-        let confirm = KeyBinding::parse(confirm)?;
+        Keymap::new(KeyBinding::parse(confirm)?, KeyBinding::parse(halt)?)
+    }
+
+    /// The keymap with these motion keys, refusing unsafe ones (see [`Self::from_config`]).
+    pub fn new(confirm: KeyBinding, halt: KeyBinding) -> Result<Keymap, String> {
         confirm
             .check_safe_for_motion()
             .map_err(|e| format!("confirm key: {e}"))?;
-        let halt = KeyBinding::parse(halt)?;
         for (which, k) in [("confirm", &confirm), ("halt", &halt)] {
             if let Some(what) = fixed_binding(k) {
                 return Err(format!(

@@ -85,7 +85,7 @@ impl Session {
     pub fn new(opts: TuiOptions) -> anyhow::Result<Session> {
         let scenes = scene_list(&opts.scenes_dir)?;
         let tui = &opts.config.tui;
-        let keymap = Keymap::from_config(&tui.confirm_key, &tui.halt_key)
+        let keymap = Keymap::new(tui.confirm_key, tui.halt_key)
             .map_err(|e| anyhow::anyhow!("config [tui]: {e}"))?;
         let themes_src = theme::Themes::find(tui.themes_dir.as_deref());
         let theme = themes_src.load(&tui.theme)?;

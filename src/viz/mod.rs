@@ -83,6 +83,33 @@ impl FromStr for RerunSink {
     }
 }
 
+impl std::fmt::Display for RerunSink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RerunSink::Off => f.write_str("off"),
+            RerunSink::Spawn => f.write_str("spawn"),
+            RerunSink::Connect(url) => write!(f, "connect={url}"),
+            RerunSink::Save(p) => write!(f, "save={}", p.display()),
+            RerunSink::Auto => f.write_str("auto"),
+        }
+    }
+}
+
+/// `[tui] rerun = "..."`: read into a sink with the config, so a bad one is reported
+/// with the file.
+impl serde::Serialize for RerunSink {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&self.to_string())
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for RerunSink {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let text = String::deserialize(d)?;
+        text.parse().map_err(serde::de::Error::custom)
+    }
+}
+
 /// Why the log could not be opened.
 #[derive(Debug, thiserror::Error)]
 pub enum VizError {
@@ -349,7 +376,7 @@ fn viewer_listening(timeout: Duration) -> bool {
 
 /// The session's `.rrd` in the state folder, named by the start time.
 pub fn session_rrd_path() -> PathBuf {
-    crate::config::state_dir().join("recordings").join(format!(
+    crate::shipped::state_dir().join("recordings").join(format!(
         "{}.rrd",
         chrono::Local::now().format("%Y%m%d-%H%M%S")
     ))
