@@ -230,27 +230,33 @@ fn top_contacts_lie_on_the_labelled_objects() {
         total_all += all;
         total_either += either;
         // The 6-DoF GraspNet frames are what the network was trained on (a table top,
-        // the camera about 1 m away, above and to the side): judged by the mask.
+        // the camera about 1 m away, above and to the side): each on the cluster the
+        // planner uses (and by the mask).
         if name.starts_with("6dof-") {
-            tabletop_on += on_mask;
+            tabletop_on += on;
             tabletop_all += all;
-            if (on_mask as f64) < 0.9 * all as f64 || all == 0 {
+            if (on as f64) < 0.9 * all as f64 || (on_mask as f64) < 0.9 * all as f64 || all == 0
+            {
                 failures.push(name);
             }
         }
     }
     let report = format!(
-        "top-20 contacts over {CONTACT_CONFIDENCE} per labelled box on that object:\n{}\n6dof table tops by mask: {tabletop_on}/{tabletop_all}; all scenes: cluster {total_on}/{total_all}, mask or cluster {total_either}/{total_all}",
+        "top-20 contacts over {CONTACT_CONFIDENCE} per labelled box on that object:\n{}\n6dof table tops on the cluster: {tabletop_on}/{tabletop_all}; all scenes: cluster {total_on}/{total_all}, mask or cluster {total_either}/{total_all}",
         lines.join("\n")
     );
     eprintln!("{report}");
     assert!(
         failures.is_empty(),
-        "6dof scenes under 90 % by mask: {failures:?}\n{report}"
+        "6dof scenes under 90 % on the cluster or by mask: {failures:?}\n{report}"
     );
     assert!(
-        total_either as f64 >= 0.85 * total_all as f64,
-        "under 85 % on the object (mask or cluster) over all scenes\n{report}"
+        total_on as f64 >= 0.9 * total_all as f64,
+        "under 90 % on the cluster over all scenes\n{report}"
+    );
+    assert!(
+        total_either as f64 >= 0.9 * total_all as f64,
+        "under 90 % on the object (mask or cluster) over all scenes\n{report}"
     );
 }
 

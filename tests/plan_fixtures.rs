@@ -39,8 +39,8 @@ fn assert_clear_grasp_on(
     let label = &spec.objects[k].label;
     let t_base_cam = scene.t_base_cam.unwrap();
     let g = out
-        .grasp
-        .unwrap_or_else(|| panic!("{name} / {label}: no grasp: {:?}", out.reason));
+        .grasp()
+        .unwrap_or_else(|| panic!("{name} / {label}: no grasp: {:?}", out.reason()));
     let t_base_g = t_base_cam * g.t_cam_grasp;
     let origin = Point3::from(t_base_g.translation.vector);
     let d_target = sdf(spec, k, &origin);
@@ -125,7 +125,7 @@ fn object_cut_by_the_image_border_gets_a_clear_grasp() {
     assert_clear_grasp_on(&spec, &scene, red.id as usize - 1, &out);
     // Near the box's axis, not pinching a corner of its visible part (half extents
     // 25 x 17.5 mm).
-    let g = out.grasp.unwrap();
+    let g = out.grasp().unwrap();
     let o = scene.t_base_cam.unwrap() * Point3::from(g.t_cam_grasp.translation.vector);
     let c = spec.objects[red.id as usize - 1]
         .pose_base
@@ -154,7 +154,7 @@ fn planner_ignores_mask_and_labels() {
     std::fs::write(dst.join("scene.json"), meta.to_string()).unwrap();
     let bare = Scene::load(&dst).unwrap();
     let after = Pipeline::default().plan(&bare, bbox);
-    let (a, b) = (before.grasp.unwrap(), after.grasp.unwrap());
+    let (a, b) = (before.grasp().unwrap(), after.grasp().unwrap());
     assert_eq!(a.t_cam_grasp, b.t_cam_grasp);
     assert_eq!(a.width_m, b.width_m);
 }
@@ -164,8 +164,8 @@ fn box_on_the_bare_table_gives_a_reason_not_a_grasp() {
     let scene = Scene::load(&fixtures().join("synth-table-three")).unwrap();
     // The image's bottom-left corner: table only.
     let out = Pipeline::default().plan(&scene, PixelBox::from([5, 420, 60, 475]));
-    assert!(out.grasp.is_none());
-    let reason = out.reason.unwrap();
+    assert!(out.grasp().is_none());
+    let reason = out.reason().unwrap();
     assert!(reason.contains("above the support plane"), "{reason}");
 }
 

@@ -23,7 +23,7 @@ use crate::cloud::{ImageBorder, Plane};
 use crate::scene::CameraIntrinsics;
 
 pub use gripper::GripperProfile;
-pub use pipeline::{Pipeline, PlanOutcome, PlannerConfig, PlannerKind};
+pub use pipeline::{NoGrasp, Pipeline, PlanOutcome, PlannerConfig, PlannerKind};
 pub use settings::GraspSettings;
 
 /// Points lower than this above the support plane are table, metres (the Score stage's

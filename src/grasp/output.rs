@@ -70,19 +70,18 @@ pub fn plan_json(
     m.insert(
         "grasp".into(),
         outcome
-            .grasp
-            .as_ref()
-            .map(|g| grasp_value(g, None, false))
+            .grasp()
+            .map(|g| grasp_value(&g, None, false))
             .unwrap_or(Value::Null),
     );
-    if let (Some(g), Some(t)) = (&outcome.grasp, t_base_cam) {
+    if let (Some(g), Some(t)) = (outcome.grasp(), t_base_cam) {
         m.insert(
             "grasp_base".into(),
             serde_json::to_value(GraspJson::new(&(t * g.t_cam_grasp), g.width_m, g.score))
                 .unwrap_or(Value::Null),
         );
     }
-    if let Some(r) = &outcome.reason {
+    if let Some(r) = outcome.reason() {
         m.insert("reason".into(), json!(r));
     }
     m.insert("candidates".into(), json!(outcome.proposals));
@@ -90,7 +89,7 @@ pub fn plan_json(
     m.insert("target_points".into(), json!(outcome.target_points));
     m.insert("gripper".into(), json!(gripper));
     m.insert("planner".into(), json!(outcome.planner.as_str()));
-    if let Some(g) = &outcome.grasp {
+    if let Some(g) = outcome.grasp() {
         m.insert("quality".into(), quality_value(&g.quality));
     }
     m.insert(
@@ -125,7 +124,7 @@ pub fn plan_summary(
     total_ms: f64,
 ) -> String {
     let mut s = String::new();
-    match &outcome.grasp {
+    match outcome.grasp() {
         Some(g) => {
             let p = g.t_cam_grasp.translation.vector;
             let a = g.t_cam_grasp.rotation * nalgebra::Vector3::z();
@@ -179,7 +178,7 @@ pub fn plan_summary(
             let _ = writeln!(
                 s,
                 "no grasp: {}",
-                outcome.reason.as_deref().unwrap_or("no reason recorded")
+                outcome.reason().unwrap_or("no reason recorded")
             );
         }
     }

@@ -99,7 +99,8 @@ pub struct LearnedView {
 /// The result of one plan; `grasp` is `None` with a `reason` when nothing is safe.
 #[derive(Debug, Clone)]
 pub struct PlanOutcome {
-    pub grasp: Option<Grasp>,
+    /// The chosen grasp, or why there is none (in words, for the operator).
+    pub result: Result<Grasp, NoGrasp>,
     /// The best grasps after NMS (the first is `grasp`).
     pub candidates: Vec<Grasp>,
     /// Proposals from the region stage.
@@ -107,7 +108,6 @@ pub struct PlanOutcome {
     pub collision_free: usize,
     pub target_points: usize,
     pub plane: Option<Plane>,
-    pub reason: Option<String>,
     /// (stage, milliseconds), in pipeline order.
     pub timings_ms: Vec<(&'static str, f64)>,
     pub planner: PlannerKind,
@@ -115,16 +115,32 @@ pub struct PlanOutcome {
     pub learned: Option<Box<LearnedView>>,
 }
 
+/// Why a plan has no grasp: no target found, nothing collision-free, ... in words.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{reason}")]
+pub struct NoGrasp {
+    pub reason: String,
+}
+
 impl PlanOutcome {
+    /// The chosen grasp.
+    pub fn grasp(&self) -> Option<Grasp> {
+        self.result.as_ref().ok().copied()
+    }
+
+    /// Why there is no grasp.
+    pub fn reason(&self) -> Option<&str> {
+        self.result.as_ref().err().map(|e| e.reason.as_str())
+    }
+
     fn none(reason: String, timings_ms: Vec<(&'static str, f64)>) -> PlanOutcome {
         PlanOutcome {
-            grasp: None,
+            result: Err(NoGrasp { reason }),
             candidates: Vec::new(),
             proposals: 0,
             collision_free: 0,
             target_points: 0,
             plane: None,
-            reason: Some(reason),
             timings_ms,
             planner: PlannerKind::Geometric,
             learned: None,
@@ -293,8 +309,8 @@ impl Pipeline {
         );
         clock.lap("refine");
 
-        let reason = report.grasps.is_empty().then(|| {
-            format!(
+        let result = report.grasps.first().copied().ok_or_else(|| NoGrasp {
+            reason: format!(
                 "no collision-free grasp: of {} proposals, {} had too few target points between the pads, {} were wider than the {:.3} m opening, {} collided ({} with the support plane, {} finger and {} palm/approach contacts with the scene, {} fingers under an observed surface)",
                 proposals.len(),
                 report.too_few_contacts,
@@ -305,16 +321,15 @@ impl Pipeline {
                 report.finger_hits,
                 report.palm_hits,
                 report.occluded_hits
-            )
+            ),
         });
         PlanOutcome {
-            grasp: report.grasps.first().copied(),
+            result,
             candidates: report.grasps,
             proposals: proposals.len(),
             collision_free: report.collision_free,
             target_points: target.indices.len(),
             plane: Some(cloud.plane),
-            reason,
             timings_ms: clock.laps,
             planner: PlannerKind::Geometric,
             learned,

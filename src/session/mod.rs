@@ -112,7 +112,7 @@ pub struct Proposal {
 impl Proposal {
     /// The chosen grasp in the base frame.
     pub fn t_base_grasp(&self) -> Option<Isometry3<f64>> {
-        Some(self.base?.t_base_cam * self.outcome.grasp.as_ref()?.t_cam_grasp)
+        Some(self.base?.t_base_cam * self.outcome.grasp()?.t_cam_grasp)
     }
 
     /// One line for a person: the arm, where its base frame came from, and the reach.
@@ -182,7 +182,7 @@ pub fn propose(
             t_base_cam: t,
             source: FrameSource::Calibration,
         }),
-        (None, None) => match (&outcome.plane, &outcome.grasp) {
+        (None, None) => match (&outcome.plane, outcome.grasp()) {
             (Some(plane), Some(g)) => Some(BaseFrame {
                 t_base_cam: assumed_t_base_cam(
                     plane,
@@ -194,7 +194,7 @@ pub fn propose(
             _ => None,
         },
     };
-    let reach = match (&outcome.grasp, base) {
+    let reach = match (outcome.grasp(), base) {
         (Some(g), Some(b)) => Some(ctx.arm.check(
             &(b.t_base_cam * g.t_cam_grasp),
             g.width_m,

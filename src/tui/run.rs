@@ -595,16 +595,12 @@ pub fn plan_for_card(
     let mut drawing = PlanDrawing::of(scene, &proposal.outcome, gripper);
     let plan_json = proposal.json(1, t0.elapsed().as_secs_f64() * 1e3);
     let (Some(g), Some(base), Some(reach)) = (
-        proposal.outcome.grasp,
+        proposal.outcome.grasp(),
         proposal.base,
         proposal.reach.clone(),
     ) else {
-        return Err(match (&proposal.outcome.grasp, proposal.base) {
-            (None, _) => proposal
-                .outcome
-                .reason
-                .clone()
-                .unwrap_or_else(|| "no grasp".into()),
+        return Err(match (proposal.outcome.grasp(), proposal.base) {
+            (None, _) => proposal.outcome.reason().unwrap_or("no grasp").to_string(),
             _ => "no support plane to assume a base frame from".into(),
         });
     };

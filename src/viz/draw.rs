@@ -101,7 +101,7 @@ impl PlanDrawing {
                 })
                 .collect(),
             gripper: gripper.clone(),
-            reason: outcome.reason.clone(),
+            reason: outcome.reason().map(str::to_string),
             arm: None,
             learned: outcome.learned.as_deref().map(LearnedDrawing::of),
         }
