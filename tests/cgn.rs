@@ -235,8 +235,7 @@ fn top_contacts_lie_on_the_labelled_objects() {
         if name.starts_with("6dof-") {
             tabletop_on += on;
             tabletop_all += all;
-            if (on as f64) < 0.9 * all as f64 || (on_mask as f64) < 0.9 * all as f64 || all == 0
-            {
+            if (on as f64) < 0.9 * all as f64 || (on_mask as f64) < 0.9 * all as f64 || all == 0 {
                 failures.push(name);
             }
         }
