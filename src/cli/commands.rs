@@ -43,7 +43,7 @@ pub fn plan(a: PlanArgs, cfg: AppConfig, t0: Instant) -> anyhow::Result<()> {
     if json {
         println!("{}", serde_json::to_string(&proposal.json(top, total_ms))?);
     } else {
-        let known = proposal.base.filter(|b| !b.source.is_assumed());
+        let known = proposal.known_base();
         print!(
             "{}",
             plan_summary(

@@ -16,7 +16,7 @@ use crate::vlm::offline::OfflineGrounder;
 use crate::vlm::parse::parse_reply;
 use crate::vlm::prompts::Prompts;
 use crate::vlm::verdict::{Verdict, decide};
-use crate::vlm::{Backend, Dialect, Generation, VlmError, VlmSettings, image};
+use crate::vlm::{Backend, Generation, VlmError, VlmSettings, image};
 
 /// What the earlier turns on one scene left for the next one.
 #[derive(Debug, Clone, Default)]
@@ -106,11 +106,7 @@ pub struct ModelGrounder {
 
 impl Grounder for ModelGrounder {
     fn name(&self) -> &str {
-        match self.settings.dialect {
-            Dialect::OpenAi => "openai",
-            Dialect::Ollama => "ollama",
-            Dialect::DashScope => "dashscope",
-        }
+        self.settings.dialect.as_str()
     }
 
     fn ground(

@@ -128,11 +128,17 @@ impl Proposal {
         format!("arm {}: {frame}; {reach}", self.arm_model)
     }
 
+    /// The base frame when it is known (the scene's or the calibrated one), never a
+    /// guess: what `grasp_base` and the summary's base-frame line are written in.
+    pub fn known_base(&self) -> Option<BaseFrame> {
+        self.base.filter(|b| !b.source.is_assumed())
+    }
+
     /// The `plan` contract's JSON (`../shared/spec/plan-output.md`). `grasp_base` is
     /// written for a known frame (the scene's or the calibrated one), never a guess;
     /// `base_frame` says which, and `arm` the reach check.
     pub fn json(&self, top_k: usize, total_ms: f64) -> Value {
-        let known = self.base.filter(|b| !b.source.is_assumed());
+        let known = self.known_base();
         let mut v = plan_json(
             &self.outcome,
             known.as_ref().map(|b| &b.t_base_cam),

@@ -287,15 +287,7 @@ fn short_label(label: &str) -> String {
 fn vlm_label(s: &VlmSettings) -> String {
     match &s.endpoint {
         None => "offline".into(),
-        Some(_) => format!("{} · {}", dialect_name(s), s.model),
-    }
-}
-
-fn dialect_name(s: &VlmSettings) -> &'static str {
-    match s.dialect {
-        crate::vlm::Dialect::OpenAi => "openai",
-        crate::vlm::Dialect::Ollama => "ollama",
-        crate::vlm::Dialect::DashScope => "dashscope",
+        Some(_) => format!("{} · {}", s.dialect.as_str(), s.model),
     }
 }
 

@@ -43,6 +43,17 @@ pub enum Dialect {
     DashScope,
 }
 
+impl Dialect {
+    /// "openai", "ollama" or "dashscope": the backend's name in outputs.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Dialect::OpenAi => "openai",
+            Dialect::Ollama => "ollama",
+            Dialect::DashScope => "dashscope",
+        }
+    }
+}
+
 /// The image as sent to the model: already resized client-side (see [`image`]), so the
 /// frame the model answers in is known.
 #[derive(Debug, Clone, PartialEq, Eq)]

@@ -357,11 +357,7 @@ impl HttpBackend {
 
 impl Backend for HttpBackend {
     fn name(&self) -> &str {
-        match self.dialect {
-            Dialect::OpenAi => "openai",
-            Dialect::Ollama => "ollama",
-            Dialect::DashScope => "dashscope",
-        }
+        self.dialect.as_str()
     }
 
     fn chat<'a>(
