@@ -74,8 +74,13 @@ impl AppConfig {
         let Some(path) = Self::locate(explicit) else {
             return Ok(AppConfig::default());
         };
-        let text = std::fs::read_to_string(&path)
-            .map_err(|e| anyhow::anyhow!("cannot read config {}: {e}", path.display()))?;
+        let text = std::fs::read_to_string(&path).map_err(|e| match e.kind() {
+            std::io::ErrorKind::NotFound => anyhow::anyhow!(
+                "config {}: no such file; check --config and $QWENGRASP_CONFIG (without either, only an existing $XDG_CONFIG_HOME/qwengrasp/config.toml is read)",
+                path.display()
+            ),
+            _ => anyhow::anyhow!("cannot read config {}: {e}", path.display()),
+        })?;
         toml::from_str(&text).map_err(|e| {
             anyhow::anyhow!(
                 "config {}: {}",

@@ -1,19 +1,25 @@
 //! `qwengrasp`: the command line. Parses, loads the config with the command's flags
-//! laid over it ([`Overrides`]), and hands both to the command (`qwengrasp::cli`).
+//! laid over it ([`Overrides`]), and hands both to the command (`qwengrasp::cli`). An
+//! error is one line on stderr, each cause said once; a closed stdout ends quietly.
 
 use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::Parser;
 
-use qwengrasp::cli::{ArmCommand, Cli, Command, ImportKind, Overrides, commands, load_config};
+use qwengrasp::cli::{
+    ArmCommand, Cli, Command, ImportKind, Overrides, commands, error_text, load_config, output,
+};
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
+        // The reader of stdout went away (`| head`): it took what it wanted, and the
+        // command finished the rest (the recording) before it came back here.
+        Err(e) if output::is_stdout_closed(&e) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("qwengrasp: {e:#}");
+            eprintln!("qwengrasp: {}", error_text::one_line(&e));
             ExitCode::FAILURE
         }
     }

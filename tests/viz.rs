@@ -13,6 +13,7 @@ use std::process::Command;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
 use qwengrasp::scene::Scene;
 use qwengrasp::viz::{RerunSink, Viz};
 
@@ -136,15 +137,12 @@ fn ask_and_check(scene: &Path, instruction: &str, label: &str) {
         chat.iter().any(|(_, s)| s.contains(&want)),
         "no '{want}' in {chat:#?}"
     );
-    // Frames: the approach arrow ends at the grasp, which is where the plan puts it in
-    // the log's world frame (the base frame when the scene knows camera_to_base), and
-    // the logged cloud has the target's surface within 2 cm of it.
+    // Frames: the approach arrow ends at the grasp, which is where the logged camera pose
+    // puts the plan's camera-frame grasp in the log's world frame (the scene's base frame
+    // when it has camera_to_base: then that is the plan's grasp_base), and the logged
+    // cloud has the target's surface within 2 cm of it.
     let tip = rrd::arrow_tip(&log, "world/grasp/chosen/approach").expect("approach arrow");
-    let want = g_world(&v["plan"]);
-    let d = |a: [f32; 3], b: [f64; 3]| {
-        ((a[0] as f64 - b[0]).powi(2) + (a[1] as f64 - b[1]).powi(2) + (a[2] as f64 - b[2]).powi(2))
-            .sqrt()
-    };
+    let want = g_world(&log, &v["plan"]);
     assert!(d(tip, want) < 1e-4, "arrow tip {tip:?} vs grasp {want:?}");
     let nearest = rrd::points(&log, "world/points")
         .iter()
@@ -157,14 +155,26 @@ fn ask_and_check(scene: &Path, instruction: &str, label: &str) {
     verify(&rrd_path);
 }
 
-/// The chosen grasp's position in the log's world frame: `grasp_base` when the plan has
-/// it, else the camera-frame `grasp`.
-fn g_world(plan: &serde_json::Value) -> [f64; 3] {
-    let g = if plan["grasp_base"].is_object() {
-        &plan["grasp_base"]
-    } else {
-        &plan["grasp"]
-    };
+fn d(a: [f32; 3], b: [f64; 3]) -> f64 {
+    ((a[0] as f64 - b[0]).powi(2) + (a[1] as f64 - b[1]).powi(2) + (a[2] as f64 - b[2]).powi(2))
+        .sqrt()
+}
+
+/// The log's camera pose in its world frame (`world/camera` on the last turn).
+fn t_world_cam(log: &rrd::Rrd) -> Isometry3<f64> {
+    let (t, q) = rrd::transform(log, "world/camera").expect("a camera pose");
+    Isometry3::from_parts(
+        Translation3::new(t[0] as f64, t[1] as f64, t[2] as f64),
+        UnitQuaternion::from_quaternion(Quaternion::new(
+            q[3] as f64,
+            q[0] as f64,
+            q[1] as f64,
+            q[2] as f64,
+        )),
+    )
+}
+
+fn position(g: &serde_json::Value) -> [f64; 3] {
     let p: Vec<f64> = g["position"]
         .as_array()
         .unwrap()
@@ -172,6 +182,19 @@ fn g_world(plan: &serde_json::Value) -> [f64; 3] {
         .map(|x| x.as_f64().unwrap())
         .collect();
     [p[0], p[1], p[2]]
+}
+
+/// The chosen grasp's position in the log's world frame: the plan's camera-frame grasp
+/// through the logged camera pose; equal to `grasp_base` when the plan has it.
+fn g_world(log: &rrd::Rrd, plan: &serde_json::Value) -> [f64; 3] {
+    let [x, y, z] = position(&plan["grasp"]);
+    let w = t_world_cam(log) * Point3::new(x, y, z);
+    if plan["grasp_base"].is_object() {
+        let b = position(&plan["grasp_base"]);
+        let gap = d([w.x as f32, w.y as f32, w.z as f32], b);
+        assert!(gap < 1e-4, "world {w:?} vs grasp_base {b:?}");
+    }
+    [w.x, w.y, w.z]
 }
 
 #[test]
@@ -399,6 +422,138 @@ fn connect_streams_to_a_listening_rerun() {
     assert_eq!(rows.len(), 1, "{rows:?}");
     assert_eq!(rows[0].boxes[0].1, "red box · grasp");
     assert!(log.entities.contains("world/grasp/chosen"));
+}
+
+/// `ask ... --json --rerun save=F.rrd | head -c 300` and the same for `plan`: the reader
+/// closes stdout before the command writes. The command ends quietly (status 0, nothing
+/// on stderr, no panic) and its recording is complete: it reads back with the grasp and
+/// `rerun rrd verify` accepts it.
+#[test]
+fn a_closed_stdout_ends_quietly_and_the_recording_is_complete() {
+    let scene = fixture("synth-table-three");
+    let s = scene.to_str().unwrap();
+    for (name, args) in [
+        (
+            "ask",
+            vec!["ask", s, "give me the red box", "--offline", "--json"],
+        ),
+        (
+            "plan",
+            vec!["plan", s, "--box", "375,202,446,294", "--json"],
+        ),
+        ("plan summary", vec!["plan", s, "--box", "375,202,446,294"]),
+    ] {
+        let state = tempfile::tempdir().unwrap();
+        let rrd_path = state.path().join("out.rrd");
+        let sink = format!("save={}", rrd_path.display());
+        let mut child = Command::new(bin())
+            .args(&args)
+            .args(["--rerun", &sink])
+            .env("XDG_STATE_HOME", state.path())
+            .env("XDG_CONFIG_HOME", state.path().join("no-config"))
+            .env_remove("QWENGRASP_CONFIG")
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        // The reader goes away before the command has planned anything.
+        drop(child.stdout.take());
+        let out = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{name}: {:?} {err}", out.status);
+        assert!(err.trim().is_empty(), "{name}: stderr {err}");
+        let log = rrd::read(&rrd_path);
+        rrd::assert_scene_and_grasp_logged(&log);
+        verify(&rrd_path);
+    }
+}
+
+/// A scene without `camera_to_base` (the fixture with it taken out): from its plan on,
+/// the log's world frame is the base frame the plan was made in, the one the confirm
+/// card shows (the session's `propose` asked in-process on the same box gives the very
+/// camera pose the log holds), z up from the fitted table and labelled as assumed; the
+/// table's points lie at z = 0 and the approach arrow ends at the grasp.
+#[test]
+fn a_scene_without_camera_to_base_is_logged_in_the_assumed_base_frame() {
+    let state = tempfile::tempdir().unwrap();
+    let src = fixture("synth-table-three");
+    let dir = state.path().join("uncalibrated");
+    std::fs::create_dir_all(&dir).unwrap();
+    for f in ["color.png", "depth.png", "mask.png"] {
+        std::fs::copy(src.join(f), dir.join(f)).unwrap();
+    }
+    let mut meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(src.join("scene.json")).unwrap()).unwrap();
+    meta.as_object_mut().unwrap().remove("camera_to_base");
+    std::fs::write(dir.join("scene.json"), meta.to_string()).unwrap();
+
+    let rrd_path = state.path().join("assumed.rrd");
+    let sink = format!("save={}", rrd_path.display());
+    let (ok, stdout, stderr) = run(
+        &[
+            "ask",
+            dir.to_str().unwrap(),
+            "give me the red box",
+            "--offline",
+            "--json",
+            "--rerun",
+            &sink,
+        ],
+        state.path(),
+    );
+    assert!(ok, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(v["plan"]["base_frame"], "assumed", "{v}");
+    let b: Vec<u32> = v["box"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_u64().unwrap() as u32)
+        .collect();
+
+    // The frame the confirm card shows for this box: the session's own value.
+    let scene = Scene::load(&dir).unwrap();
+    let ctx =
+        qwengrasp::session::ArmContext::from_config(&qwengrasp::config::AppConfig::default(), None)
+            .unwrap();
+    let bbox = qwengrasp::scene::PixelBox::from([b[0], b[1], b[2], b[3]]);
+    let proposal = qwengrasp::session::propose(&scene, bbox, &ctx, 1).unwrap();
+    let base = proposal.base.expect("an assumed base frame");
+    assert!(base.source.is_assumed());
+
+    let log = rrd::read(&rrd_path);
+    let logged = t_world_cam(&log);
+    let dt = (logged.translation.vector - base.t_base_cam.translation.vector).norm();
+    let dr = logged.rotation.angle_to(&base.t_base_cam.rotation);
+    assert!(
+        dt < 1e-5 && dr < 1e-5,
+        "logged {logged:?} vs the card's {base:?}"
+    );
+    assert_eq!(
+        rrd::view_coordinates(&log, "world"),
+        Some(rerun::components::ViewCoordinates::RIGHT_HAND_Z_UP)
+    );
+    let labels = rrd::texts_of(
+        &log,
+        "world/frame",
+        rerun::Arrows3D::descriptor_labels().component,
+    );
+    assert!(
+        labels.iter().any(|(_, l)| l.contains("ASSUMED")),
+        "{labels:?}"
+    );
+    // The table stands level: most of the cloud lies within 5 mm of z = 0.
+    let pts = rrd::points(&log, "world/points");
+    let level = pts.iter().filter(|p| p[2].abs() < 0.005).count();
+    assert!(
+        level * 2 > pts.len(),
+        "{level} of {} points at table height",
+        pts.len()
+    );
+    let tip = rrd::arrow_tip(&log, "world/grasp/chosen/approach").expect("approach arrow");
+    let want = g_world(&log, &v["plan"]);
+    assert!(d(tip, want) < 1e-4, "arrow tip {tip:?} vs grasp {want:?}");
+    verify(&rrd_path);
 }
 
 #[path = "common/shared.rs"]

@@ -20,6 +20,17 @@ use serde::{Deserialize, Serialize};
 
 use crate::cloud::Plane;
 
+use super::FrameSource;
+
+/// Where the robot base is relative to the camera, and how that is known. Here (not in
+/// `session`, which decides it) so the viewer can draw in the frame the confirm card
+/// uses without depending on the session.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BaseFrame {
+    pub t_base_cam: Isometry3<f64>,
+    pub source: FrameSource,
+}
+
 /// Where the assumed base stands relative to the workspace centre.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

@@ -31,7 +31,7 @@ use serde::{Deserialize, Serialize};
 use tokio::sync::mpsc::UnboundedSender;
 use tokio_util::sync::CancellationToken;
 
-pub use frames::{AssumedBaseOffset, assumed_t_base_cam};
+pub use frames::{AssumedBaseOffset, BaseFrame, assumed_t_base_cam};
 pub use ik::{IkFailure, IkOptions, IkSolution};
 pub use model::{ArmModel, GripperSpec, Joint};
 pub use plan::{

@@ -9,6 +9,7 @@ use anyhow::Context;
 
 use crate::ask;
 use crate::cli::args::{AskArgs, PlanArgs};
+use crate::cli::output::print_out;
 use crate::config::AppConfig;
 use crate::grasp::GripperProfile;
 use crate::grasp::output::plan_summary;
@@ -40,21 +41,20 @@ pub fn plan(a: PlanArgs, cfg: AppConfig, t0: Instant) -> anyhow::Result<()> {
     let mut proposal = propose(&scene, bbox, &ctx, top).map_err(anyhow::Error::msg)?;
     proposal.outcome.timings_ms.insert(0, ("load", load_ms));
     let total_ms = t0.elapsed().as_secs_f64() * 1e3;
-    if json {
-        println!("{}", serde_json::to_string(&proposal.json(top, total_ms))?);
+    let text = if json {
+        serde_json::to_string(&proposal.json(top, total_ms))? + "\n"
     } else {
         let known = proposal.known_base();
-        print!(
-            "{}",
-            plan_summary(
-                &proposal.outcome,
-                known.as_ref().map(|b| &b.t_base_cam),
-                top,
-                total_ms
-            )
-        );
-        println!("{}", proposal.arm_summary());
-    }
+        plan_summary(
+            &proposal.outcome,
+            known.as_ref().map(|b| &b.t_base_cam),
+            top,
+            total_ms,
+        ) + &proposal.arm_summary()
+            + "\n"
+    };
+    // A closed stdout does not stop the recording: it is written, then reported.
+    let printed = print_out(&text);
     if viz.is_on() {
         let verdict = Verdict {
             body: VerdictBody::Grasp {
@@ -64,10 +64,10 @@ pub fn plan(a: PlanArgs, cfg: AppConfig, t0: Instant) -> anyhow::Result<()> {
             reply: format!("plan --box {},{},{},{}", bbox.x1, bbox.y1, bbox.x2, bbox.y2),
             note: None,
         };
-        let drawing = PlanDrawing::of(&scene, &proposal.outcome, &proposal.gripper);
+        let drawing = PlanDrawing::of(&scene, &proposal.outcome, &proposal.gripper, proposal.base);
         log_headless(viz, scene, &verdict.reply.clone(), &verdict, Some(drawing))?;
     }
-    Ok(())
+    printed
 }
 
 /// `ask`: one instruction on a scene to the model (or the offline grounder); prints its
@@ -103,19 +103,20 @@ pub fn ask(a: AskArgs, cfg: AppConfig) -> anyhow::Result<()> {
     if stream && out.raw_text.is_some() {
         eprintln!();
     }
-    if json {
-        println!("{}", serde_json::to_string(&out.to_json())?);
+    let text = if json {
+        serde_json::to_string(&out.to_json())? + "\n"
     } else {
-        print!("{}", ask_summary(&out));
-    }
+        ask_summary(&out)
+    };
+    let printed = print_out(&text);
     if viz.is_on() {
         let drawing = out
             .proposal
             .as_ref()
-            .map(|p| PlanDrawing::of(&scene, &p.outcome, &p.gripper));
+            .map(|p| PlanDrawing::of(&scene, &p.outcome, &p.gripper, p.base));
         log_headless(viz, scene, &instruction, &out.verdict, drawing)?;
     }
-    Ok(())
+    printed
 }
 
 /// `arm check`: connects to the configured arm and reports who answered; moves nothing.
@@ -127,9 +128,7 @@ pub fn arm_check(cfg: AppConfig) -> anyhow::Result<()> {
     let who = rt
         .block_on(backend.connect_and_identify())
         .map_err(|e| anyhow::anyhow!("{}: {e}", cfg.arm.url))?;
-    println!("{}: {who}", cfg.arm.url);
-    println!("nothing was moved");
-    Ok(())
+    print_out(&format!("{}: {who}\nnothing was moved\n", cfg.arm.url))
 }
 
 /// `import graspnet`: one GraspNet-1Billion frame as a scene folder.
@@ -137,22 +136,20 @@ pub fn import_graspnet(src: &Path, out: &Path) -> anyhow::Result<()> {
     graspnet::import(src, out)?;
     let s = Scene::load(out)
         .with_context(|| format!("re-reading the imported scene {}", out.display()))?;
-    println!(
-        "imported {} -> {} ({}x{})",
+    print_out(&format!(
+        "imported {} -> {} ({}x{})\n",
         src.display(),
         out.display(),
         s.camera().width,
         s.camera().height
-    );
-    Ok(())
+    ))
 }
 
 /// `synth`: the synthetic fixture scenes, one folder per preset.
 pub fn synth(out: &Path) -> anyhow::Result<()> {
-    for dir in synth::write_presets(out)? {
-        println!("{}", dir.display());
-    }
-    Ok(())
+    let dirs = synth::write_presets(out)?;
+    let text: String = dirs.iter().map(|d| format!("{}\n", d.display())).collect();
+    print_out(&text)
 }
 
 /// Without a command: the operator's terminal on a folder of scenes. `rerun` is the

@@ -1,9 +1,13 @@
 //! The command line: its clap definitions ([`args`]), the one place where its flags are
 //! laid over the config file ([`Overrides`]), and the commands' bodies ([`commands`]).
-//! `main.rs` only parses, loads the config, applies the overrides and dispatches.
+//! `main.rs` only parses, loads the config, applies the overrides and dispatches; what
+//! it prints for an error is [`error_text::one_line`], and a closed stdout
+//! ([`output::StdoutClosed`]) ends a command quietly.
 
 pub mod args;
 pub mod commands;
+pub mod error_text;
+pub mod output;
 mod overrides;
 
 pub use args::{ArmCheckArgs, ArmCommand, AskArgs, Cli, Command, ImportKind, PlanArgs, TuiArgs};

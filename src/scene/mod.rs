@@ -215,10 +215,7 @@ impl Scene {
     pub fn load(dir: &Path) -> Result<Scene, SceneError> {
         let json_path = dir.join("scene.json");
         if !dir.is_dir() {
-            return Err(SceneError::invalid(
-                dir,
-                "is not a scene folder (no such directory)",
-            ));
+            return Err(SceneError::invalid(dir, not_a_folder(dir)));
         }
         let text = fs::read_to_string(&json_path).map_err(|e| match e.kind() {
             std::io::ErrorKind::NotFound => {
@@ -495,11 +492,29 @@ pub fn write_scene(
     Ok(())
 }
 
+/// Why `p` is no scene folder, and what to give instead.
+fn not_a_folder(p: &Path) -> &'static str {
+    if p.exists() {
+        "is a file, not a folder: name a scene folder (the one that holds scene.json)"
+    } else {
+        "no such folder: name a scene folder (one that holds scene.json)"
+    }
+}
+
 /// The scenes under `root`: `root` itself if it is a scene, else its sub-folders that
 /// hold a `scene.json`, in name order (the order the arrow keys step through).
 pub fn scene_list(root: &Path) -> Result<Vec<PathBuf>, SceneError> {
     if root.join("scene.json").is_file() {
         return Ok(vec![root.to_path_buf()]);
+    }
+    if !root.is_dir() {
+        return Err(SceneError::invalid(
+            root,
+            format!(
+                "{}, or a folder of scene folders; without one, `qwengrasp` opens its built-in scenes",
+                not_a_folder(root)
+            ),
+        ));
     }
     let rd = fs::read_dir(root).map_err(|e| SceneError::Io {
         path: root.to_path_buf(),

@@ -85,12 +85,7 @@ impl ArmContext {
     }
 }
 
-/// Where the robot base is relative to the camera, and how that is known.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BaseFrame {
-    pub t_base_cam: Isometry3<f64>,
-    pub source: FrameSource,
-}
+pub use crate::arm::BaseFrame;
 
 /// What [`propose`] found for one box.
 #[derive(Debug, Clone)]

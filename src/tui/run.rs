@@ -584,7 +584,7 @@ pub fn plan_for_card(
     let t0 = Instant::now();
     let proposal = propose(scene, bbox, ctx, 1)?;
     let gripper = &proposal.gripper;
-    let mut drawing = PlanDrawing::of(scene, &proposal.outcome, gripper);
+    let mut drawing = PlanDrawing::of(scene, &proposal.outcome, gripper, proposal.base);
     let plan_json = proposal.json(1, t0.elapsed().as_secs_f64() * 1e3);
     let (Some(g), Some(base), Some(reach)) = (
         proposal.outcome.grasp(),

@@ -7,6 +7,7 @@ use nalgebra::{Isometry3, Point3};
 use serde_json::Value;
 
 use super::to_world;
+use crate::arm::{BaseFrame, FrameSource};
 use crate::cloud;
 use crate::cloud::DepthBand;
 use crate::grasp::gripper::GripperProfile;
@@ -51,6 +52,9 @@ pub struct PlanDrawing {
     pub arm: Option<ArmDrawing>,
     /// The learned planner's view (planner `cgn`).
     pub learned: Option<LearnedDrawing>,
+    /// The base frame the plan was made in (the session's `Proposal::base`, the very
+    /// value the confirm card shows): the log's world frame from this plan on.
+    pub base: Option<BaseFrame>,
 }
 
 /// What the network saw and proposed, camera frame.
@@ -83,11 +87,12 @@ impl LearnedDrawing {
 }
 
 impl PlanDrawing {
-    /// The drawing of a planner outcome (no arm).
+    /// The drawing of a planner outcome (no arm) made in the base frame `base`.
     pub fn of(
         scene: &Scene,
         outcome: &crate::grasp::PlanOutcome,
         gripper: &GripperProfile,
+        base: Option<BaseFrame>,
     ) -> PlanDrawing {
         PlanDrawing {
             scene: scene.name().to_string(),
@@ -104,6 +109,7 @@ impl PlanDrawing {
             reason: outcome.reason().map(str::to_string),
             arm: None,
             learned: outcome.learned.as_deref().map(LearnedDrawing::of),
+            base,
         }
     }
 }
@@ -112,10 +118,24 @@ pub(super) struct Logger {
     rec: rerun::RecordingStream,
     scene_index: i64,
     turn: i64,
-    /// The current scene's name and camera pose in the world frame.
-    scene: Option<(String, Isometry3<f64>)>,
+    /// The current scene: its name, cloud and the world frame it is drawn in.
+    scene: Option<SceneInWorld>,
     /// The arm base of the last plan drawn on this scene, in the world frame.
     t_world_base: Option<Isometry3<f64>>,
+}
+
+/// The scene on screen and the world frame of the log.
+struct SceneInWorld {
+    name: String,
+    /// The camera pose in the world frame.
+    t_world_cam: Isometry3<f64>,
+    /// Where the world frame came from: a base frame, or `None` for the camera frame
+    /// (a scene without `camera_to_base`, before its first plan).
+    world: Option<FrameSource>,
+    /// The logged cloud in the camera frame and its colours, to log again when the
+    /// world frame changes.
+    cloud_cam_m: Vec<Point3<f64>>,
+    colours: Vec<rerun::Color>,
 }
 
 fn rgb(c: [u8; 3]) -> rerun::Color {
@@ -170,29 +190,11 @@ impl Logger {
         self.scene_index = index as i64;
         self.set_time();
         self.clear_turn();
-        let (t_world_cam, base) = match scene.t_base_cam {
-            Some(t) => (t, true),
-            None => (Isometry3::identity(), false),
+        let (t_world_cam, world) = match scene.t_base_cam {
+            Some(t) => (t, Some(FrameSource::Scene)),
+            None => (Isometry3::identity(), None),
         };
-        self.scene = Some((scene.name().to_string(), t_world_cam));
         self.t_world_base = None;
-        self.log(
-            "world",
-            &if base {
-                rerun::ViewCoordinates::RIGHT_HAND_Z_UP()
-            } else {
-                rerun::ViewCoordinates::RDF()
-            },
-        );
-        let t = t_world_cam.translation.vector;
-        let q = t_world_cam.rotation.coords; // (i, j, k, w)
-        self.log(
-            "world/camera",
-            &rerun::Transform3D::from_translation([t.x as f32, t.y as f32, t.z as f32])
-                .with_quaternion(rerun::Quaternion::from_xyzw([
-                    q.x as f32, q.y as f32, q.z as f32, q.w as f32,
-                ])),
-        );
         let cam = scene.camera();
         self.log(
             "world/camera/image",
@@ -225,11 +227,6 @@ impl Logger {
             &cloud::deproject(d, cam, full, 2, &DepthBand::default()),
             POINTS_VOXEL_M,
         );
-        let positions: Vec<[f32; 3]> = cloud
-            .p_cam_m
-            .iter()
-            .map(|p| to_world(&t_world_cam, p))
-            .collect();
         let colours: Vec<rerun::Color> = cloud
             .pixel
             .iter()
@@ -241,18 +238,67 @@ impl Logger {
                 }
             })
             .collect();
-        self.log_points(positions, colours);
+        self.scene = Some(SceneInWorld {
+            name: scene.name().to_string(),
+            t_world_cam,
+            world,
+            cloud_cam_m: cloud.p_cam_m,
+            colours,
+        });
+        self.log_world();
         self.log(
             "chat",
             &rerun::TextLog::new(format!(
-                "scene {}: {} ({}x{}, {} frame)",
+                "scene {}: {} ({}x{}, {})",
                 index + 1,
                 scene.name(),
                 cam.width,
                 cam.height,
-                if base { "base" } else { "camera" }
+                world_words(world)
             ))
             .with_level(rerun::TextLogLevel::INFO),
+        );
+    }
+
+    /// The world frame of the current scene: its view coordinates, the camera's pose in
+    /// it, the scene's cloud and the frame's axes, labelled with where it came from.
+    fn log_world(&self) {
+        let Some(s) = &self.scene else {
+            return;
+        };
+        self.log(
+            "world",
+            &if s.world.is_some() {
+                rerun::ViewCoordinates::RIGHT_HAND_Z_UP()
+            } else {
+                rerun::ViewCoordinates::RDF()
+            },
+        );
+        let t = s.t_world_cam.translation.vector;
+        let q = s.t_world_cam.rotation.coords; // (i, j, k, w)
+        self.log(
+            "world/camera",
+            &rerun::Transform3D::from_translation([t.x as f32, t.y as f32, t.z as f32])
+                .with_quaternion(rerun::Quaternion::from_xyzw([
+                    q.x as f32, q.y as f32, q.z as f32, q.w as f32,
+                ])),
+        );
+        let positions: Vec<[f32; 3]> = s
+            .cloud_cam_m
+            .iter()
+            .map(|p| to_world(&s.t_world_cam, p))
+            .collect();
+        self.log_points(positions, s.colours.clone());
+        let axis_m = 0.1;
+        self.log(
+            "world/frame",
+            &rerun::Arrows3D::from_vectors([
+                [axis_m, 0.0, 0.0],
+                [0.0, axis_m, 0.0],
+                [0.0, 0.0, axis_m],
+            ])
+            .with_colors([rgb([230, 70, 60]), rgb([40, 220, 90]), rgb([60, 120, 255])])
+            .with_labels(["x".to_string(), "y".to_string(), world_words(s.world)]),
         );
     }
 
@@ -321,14 +367,35 @@ impl Logger {
     }
 
     pub(super) fn plan(&mut self, turn: u64, p: &PlanDrawing) {
-        let Some((name, t_world_cam)) = self.scene.clone() else {
-            return;
-        };
-        if name != p.scene {
+        if !self.scene.as_ref().is_some_and(|s| s.name == p.scene) {
             return;
         }
         self.turn = turn as i64;
         self.set_time();
+        // The plan's base frame becomes the world frame: a scene without camera_to_base
+        // stands upright on its table from its first plan on.
+        if let Some(b) = p.base {
+            let changed = self.scene.as_mut().is_some_and(|s| {
+                let changed = s.world != Some(b.source) || s.t_world_cam != b.t_base_cam;
+                s.t_world_cam = b.t_base_cam;
+                s.world = Some(b.source);
+                changed
+            });
+            if changed {
+                self.log_world();
+                self.log(
+                    "chat",
+                    &rerun::TextLog::new(format!(
+                        "turn {turn}: world frame: {}",
+                        world_words(Some(b.source))
+                    ))
+                    .with_level(rerun::TextLogLevel::INFO),
+                );
+            }
+        }
+        let Some(t_world_cam) = self.scene.as_ref().map(|s| s.t_world_cam) else {
+            return;
+        };
         let wire = |g: &GraspWire| -> Vec<Vec<[f32; 3]>> {
             let t_world_grasp = t_world_cam * g.t_cam_grasp;
             p.gripper
@@ -552,6 +619,17 @@ impl Logger {
     /// nothing to talk to may take seconds.)
     pub(super) fn flush(&self, timeout: Duration) {
         let _ = self.rec.flush_with_timeout(timeout);
+    }
+}
+
+/// What the log's world frame is, for labels and the chat.
+fn world_words(world: Option<FrameSource>) -> String {
+    match world {
+        Some(FrameSource::Assumed) => {
+            "base frame ASSUMED from the table plane (z up from the fitted table)".into()
+        }
+        Some(source) => format!("base frame: {source} (z up)"),
+        None => "camera frame (no base frame before the first plan)".into(),
     }
 }
 

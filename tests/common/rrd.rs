@@ -181,16 +181,23 @@ pub fn has(rrd: &Rrd, entity: &str, component: rerun::ComponentIdentifier) -> bo
         .any(|c| c.components_identifiers().any(|id| id == component))
 }
 
-/// The `Points3D` positions of the last row logged at `entity`.
+/// The `Points3D` positions logged at `entity` on the last turn (a world frame that
+/// changes with a plan logs the cloud again).
 pub fn points(rrd: &Rrd, entity: &str) -> Vec<[f32; 3]> {
     let positions = rerun::Points3D::descriptor_positions().component;
-    let mut out = Vec::new();
+    let mut best: Option<(i64, Vec<[f32; 3]>)> = None;
     for c in rrd.chunks.iter().filter(|c| path_of(c) == entity) {
-        for row in c.iter_component::<rerun::components::Position3D>(positions) {
-            out = row.iter().map(|p| [p.x(), p.y(), p.z()]).collect();
+        for (row, ps) in c
+            .iter_component::<rerun::components::Position3D>(positions)
+            .enumerate()
+        {
+            let turn = time_of(c, "turn", row);
+            if best.as_ref().is_none_or(|(t, _)| turn >= *t) {
+                best = Some((turn, ps.iter().map(|p| [p.x(), p.y(), p.z()]).collect()));
+            }
         }
     }
-    out
+    best.map(|(_, p)| p).unwrap_or_default()
 }
 
 /// Where the first `Arrows3D` arrow logged at `entity` ends (origin + vector).
@@ -206,4 +213,54 @@ pub fn arrow_tip(rrd: &Rrd, entity: &str) -> Option<[f32; 3]> {
         .next()?;
     let (o, v) = (o.first()?, v.first()?);
     Some([o.x() + v.x(), o.y() + v.y(), o.z() + v.z()])
+}
+
+/// The value of `component` logged at `entity` on the highest `turn` (the last logged
+/// among rows of that turn), read by `read`.
+fn last_by_turn<T: rerun::Component, V>(
+    rrd: &Rrd,
+    entity: &str,
+    component: rerun::ComponentIdentifier,
+    read: impl Fn(&T) -> V,
+) -> Option<V> {
+    let mut best: Option<(i64, V)> = None;
+    for c in rrd.chunks.iter().filter(|c| path_of(c) == entity) {
+        for (row, vals) in c.iter_component::<T>(component).enumerate() {
+            let turn = time_of(c, "turn", row);
+            if let Some(v) = vals.first()
+                && best.as_ref().is_none_or(|(t, _)| turn >= *t)
+            {
+                best = Some((turn, read(v)));
+            }
+        }
+    }
+    best.map(|(_, v)| v)
+}
+
+/// The `Transform3D` at `entity` on the last turn: translation and quaternion (x, y, z,
+/// w).
+pub fn transform(rrd: &Rrd, entity: &str) -> Option<([f32; 3], [f32; 4])> {
+    let t = last_by_turn(
+        rrd,
+        entity,
+        rerun::Transform3D::descriptor_translation().component,
+        |t: &rerun::components::Translation3D| [t.0.x(), t.0.y(), t.0.z()],
+    )?;
+    let q = last_by_turn(
+        rrd,
+        entity,
+        rerun::Transform3D::descriptor_quaternion().component,
+        |q: &rerun::components::RotationQuat| q.0.xyzw(),
+    )?;
+    Some((t, q))
+}
+
+/// The `ViewCoordinates` at `entity` on the last turn.
+pub fn view_coordinates(rrd: &Rrd, entity: &str) -> Option<rerun::components::ViewCoordinates> {
+    last_by_turn(
+        rrd,
+        entity,
+        rerun::ViewCoordinates::descriptor_xyz().component,
+        |v: &rerun::components::ViewCoordinates| *v,
+    )
 }
