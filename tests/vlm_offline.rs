@@ -608,5 +608,160 @@ fn acceptance_forty_instructions_on_recorded_scenes() {
     );
 }
 
+// ---------------------------------------------------------------------------------
+// Spelling slips and purpose phrases: cases written for these two rules, apart from
+// the 40 above (whose count the README quotes).
+
+/// A recorded scene of ../shared (None, with a note, when it is absent).
+fn shared_scene(name: &str) -> Option<Scene> {
+    let dir = shared::shared(&format!("data/scenes/{name}"))?;
+    Some(Scene::load(&dir).unwrap_or_else(|e| panic!("{e}")))
+}
+
+/// A grasp on `label` whose reply says which word was taken for `typed`.
+fn grasp_taking(scene: &Scene, instruction: &str, label: &str, typed: &str, taken: &str) {
+    let v = grounder().ground(scene, instruction, None);
+    assert_grasp(scene, &v, label);
+    let said = format!("[offline] Taking '{typed}' as {taken}.");
+    assert!(v.reply.starts_with(&said), "{instruction}: {}", v.reply);
+}
+
+#[test]
+fn misspelt_object_words_are_taken_for_the_nearest_scene_word() {
+    let c = fixture("synth-clutter-five");
+    // One edit for words of 4 to 6 letters: a letter missing, a swap of two letters.
+    grasp_taking(&c, "hand me the botle", "white bottle", "botle", "bottle");
+    grasp_taking(
+        &c,
+        "pick up the purple blcok",
+        "purple block",
+        "blcok",
+        "block",
+    );
+    let s = fixture("synth-table-three");
+    // A synonym is a word of the object too ("sphere" for the ball).
+    grasp_taking(&s, "give me the spere", "green ball", "spere", "sphere");
+    // In a reference as well: the one left of the box is the can.
+    grasp_taking(&s, "the one left of the boxx", "blue can", "boxx", "box");
+    // Too short to correct, or too far: not found, and nothing is taken.
+    for instr in ["grab the bal", "grab the bttl", "pick up the tube"] {
+        let v = grounder().ground(&c, instr, None);
+        assert_eq!(v.kind(), VerdictKind::Erroneous, "{instr}: {v:#?}");
+        assert!(!v.reply.contains("Taking"), "{instr}: {}", v.reply);
+    }
+    // "tube" is a word of its own (the lexicon knows it), not a slip for "cube" (a
+    // synonym of the block, one edit away).
+    // An exact word wins over a near one: "can" names the can, no correction.
+    let v = grounder().ground(&s, "grab the can", None);
+    assert_grasp(&s, &v, "blue can");
+    assert!(!v.reply.contains("Taking"), "{}", v.reply);
+}
+
+#[test]
+fn misspelt_words_on_recorded_scenes() {
+    let (Some(c2), Some(c0)) = (
+        shared_scene("gqcnn-clutter-2"),
+        shared_scene("gqcnn-clutter-0"),
+    ) else {
+        return;
+    };
+    grasp_taking(&c2, "give me the bananna", "banana", "bananna", "banana");
+    grasp_taking(&c2, "grab the clmap", "black clamp", "clmap", "clamp");
+    // Two edits in a word of 7 letters or more.
+    grasp_taking(
+        &c0,
+        "pick up the flshligt",
+        "black flashlight",
+        "flshligt",
+        "flashlight",
+    );
+    // No banana in this scene: nothing near enough either.
+    let v = grounder().ground(&c0, "give me the bananna", None);
+    assert_eq!(v.kind(), VerdictKind::Erroneous, "{v:#?}");
+}
+
+/// The fixture with two objects relabelled as a pair of scissors and a pen, described
+/// by what they do.
+fn desk() -> Scene {
+    let mut c = fixture("synth-clutter-five");
+    c.meta.objects[0].label = "scissors".into();
+    c.meta.objects[0].attributes = vec!["red".into(), "metal".into(), "cuts paper".into()];
+    c.meta.objects[1].label = "felt pen".into();
+    c.meta.objects[1].attributes = vec!["blue".into(), "plastic".into(), "writes".into()];
+    c
+}
+
+#[test]
+fn purpose_phrases_resolve_through_what_objects_do() {
+    let d = desk();
+    grasp(&d, "give me something to cut with", "scissors");
+    grasp(&d, "I need something for cutting", "scissors");
+    grasp(&d, "hand me something to write with", "felt pen");
+    grasp(&d, "something to write my name with", "felt pen");
+    // The plain fixture has neither: a question, not the nearest object.
+    let c = fixture("synth-clutter-five");
+    for instr in ["give me something to cut with", "something to write with"] {
+        let v = grounder().ground(&c, instr, None);
+        assert_eq!(v.kind(), VerdictKind::Clarify, "{instr}: {v:#?}");
+        assert!(v.box_px().is_none(), "{v:?}");
+        assert_eq!(v.candidates().len(), 5, "{v:?}");
+        assert!(
+            v.reply
+                .starts_with("[offline] Nothing here is labelled as something "),
+            "{}",
+            v.reply
+        );
+    }
+}
+
+#[test]
+fn purpose_phrases_on_recorded_scenes() {
+    let scenes = [
+        "gqcnn-clutter-0",
+        "gqcnn-clutter-2",
+        "graspnet-1billion-example",
+        "gqcnn-single-object-6",
+        "gqcnn-single-object-3",
+    ];
+    let loaded: Vec<Scene> = scenes.iter().filter_map(|n| shared_scene(n)).collect();
+    if loaded.len() < scenes.len() {
+        return;
+    }
+    let [c0, c2, gn, opener, mallet] = &loaded[..] else {
+        unreachable!()
+    };
+    // "hold ... together" is the clamp's function, not the pill bottle's "holds pills".
+    grasp(
+        c0,
+        "give me something to hold these papers together",
+        "black clamp",
+    );
+    grasp(
+        c2,
+        "give me something to hold these papers together",
+        "black clamp",
+    );
+    // The can opener opens cans; the soup can is what is opened, never the tool.
+    grasp(opener, "hand me something to open a can with", "can opener");
+    grasp(mallet, "something to hammer a nail with", "wooden mallet");
+    grasp(gn, "I need something to drill holes", "power drill");
+    let ask = |s: &Scene, instr: &str| {
+        let v = grounder().ground(s, instr, None);
+        assert_eq!(v.kind(), VerdictKind::Clarify, "{instr}: {v:#?}");
+        assert!(v.box_px().is_none(), "{instr}: {v:?}");
+        assert!(v.reply.contains("Nothing here is labelled"), "{}", v.reply);
+        v
+    };
+    let v = ask(gn, "hand me something to open a can with");
+    assert!(!v.reply.contains("Grasping"), "{}", v.reply);
+    let v = ask(gn, "give me something to hold these papers together");
+    assert_eq!(v.candidates().len(), gn.meta.objects.len());
+    ask(c0, "something to cut with");
+    ask(c0, "something to write with");
+    // A category that fits but does not do it: asked about, not handed over.
+    let v = ask(c0, "a tool to cut with");
+    assert_eq!(v.candidates(), vec![box_of(c0, "black clamp")], "{v:?}");
+}
+
 #[path = "common/shared.rs"]
 mod shared;

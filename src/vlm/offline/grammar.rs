@@ -1,8 +1,9 @@
 //! The parse of an instruction: the target noun phrase and its modifiers, place words
 //! (directions, relations to other objects), superlatives, ordinals, "other", and the
-//! soft context words of purpose clauses.
+//! soft context words of other clauses and the purpose phrase ("something *to cut
+//! with*").
 
-use super::lexicon::{alias, is_colour, is_generic, is_material, is_stop, words};
+use super::lexicon::{alias, is_colour, is_generic, is_material, is_stop, lexicon, related, words};
 use super::tokenize::Tok;
 
 /// A place word: a side or corner of the image, or a depth order.
@@ -84,12 +85,92 @@ pub(super) struct Relation {
     pub(super) refs: Vec<Np>,
 }
 
+/// What the target is for: "something *to hold these papers together*", "a tool *to
+/// cut with*", "something *for cutting*". The words after `to` / `for` in the main
+/// clause, up to a preposition that ends the phrase.
+#[derive(Debug, Clone, Default)]
+pub(super) struct Purpose {
+    /// As typed, for the reply ("to cut with").
+    pub(super) raw: String,
+    /// Stems of its content words, the verb first ("hold", "paper", "together").
+    pub(super) words: Vec<String>,
+}
+
+/// Prepositions that end a purpose phrase: "to cut *with*", "to pour my cereal *into*",
+/// "to make holes *in* the wall".
+const PURPOSE_END: &[&str] = &["with", "from", "into", "in", "on", "onto", "at", "inside"];
+
+impl Purpose {
+    /// (function words, other nouns). A function word says what the object must do:
+    /// the verb, with its particle when the lexicon knows the pair ("hold together"),
+    /// and any word of the function table ("holes", "water", "cereal"). The other
+    /// nouns are what is acted on ("a *can*" in "to open a can with"): they can add to
+    /// an object that does the function, never choose one by themselves.
+    pub(super) fn split(&self) -> (Vec<String>, Vec<String>) {
+        let functions = &lexicon().functions;
+        let is_function = |w: &str| !related(functions, w).is_empty();
+        let mut words = self.words.clone();
+        let mut keys = Vec::new();
+        if words.len() >= 2 {
+            let phrase = format!("{} {}", words[0], words[words.len() - 1]);
+            if is_function(&phrase) {
+                keys.push(phrase);
+                words.pop();
+                words.remove(0);
+            }
+        }
+        if keys.is_empty() && !words.is_empty() {
+            keys.push(words.remove(0));
+        }
+        let (more, nouns): (Vec<String>, Vec<String>) =
+            words.into_iter().partition(|w| is_function(w));
+        keys.extend(more);
+        (keys, nouns)
+    }
+}
+
+/// The purpose phrase starting at `toks[at]` (`to` or `for`), and the index after it;
+/// `None` when nothing but stop words follows ("next *to* the box" is a relation).
+fn read_purpose(toks: &[Tok], at: usize) -> Option<(Purpose, usize)> {
+    let clause = toks[at].clause;
+    let mut raw = vec![toks[at].raw.clone()];
+    let mut words = Vec::new();
+    let mut i = at + 1;
+    while i < toks.len() && toks[i].clause == clause {
+        let r = toks[i].raw.as_str();
+        if PURPOSE_END.contains(&r) && !words.is_empty() {
+            // "to cut with" ends the instruction: the preposition is part of it.
+            if toks.get(i + 1).is_none_or(|t| t.clause != clause) {
+                raw.push(r.to_string());
+                i += 1;
+            }
+            break;
+        }
+        raw.push(r.to_string());
+        if !is_stop(r) && !r.ends_with('!') && !is_generic(r) && !is_colour(r) && !is_material(r) {
+            words.push(toks[i].stem.clone());
+        }
+        i += 1;
+    }
+    (!words.is_empty()).then(|| {
+        (
+            Purpose {
+                raw: raw.join(" "),
+                words,
+            },
+            i,
+        )
+    })
+}
+
 #[derive(Debug, Clone, Default)]
 pub(super) struct Parsed {
     pub(super) has_verb: bool,
     pub(super) target: Np,
-    /// Soft words: purpose clauses, other clauses.
+    /// Soft words: other clauses, and words of the main clause outside the target
+    /// phrase and the purpose phrase.
     pub(super) context: Vec<String>,
+    pub(super) purpose: Option<Purpose>,
     pub(super) dirs: Vec<Dir>,
     pub(super) superlatives: Vec<Sup>,
     /// Plain size adjectives ("small"), used only to break remaining ties.
@@ -367,6 +448,15 @@ pub(super) fn parse(toks: &[Tok]) -> Parsed {
                 p.context.push(t.stem.clone());
             }
             j += 1;
+            continue;
+        }
+        if (r == "to" || r == "for")
+            && p.purpose.is_none()
+            && let Some((purpose, next)) = read_purpose(&kept, j)
+        {
+            p.purpose = Some(purpose);
+            in_with = false;
+            j = next;
             continue;
         }
         if r == "with" {

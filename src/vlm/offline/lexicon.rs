@@ -195,6 +195,18 @@ pub(super) fn is_stop(raw: &str) -> bool {
     words().stop.has(raw)
 }
 
+/// The words as written of every synonym group that holds the stem `w` (for spelling
+/// correction, which compares what was typed with written words).
+pub(super) fn synonym_words_of(w: &str) -> Vec<&'static str> {
+    let mut out: Vec<&'static str> = Vec::new();
+    for (stems, written) in lexicon().synonyms.iter().zip(&words().synonyms) {
+        if stems.iter().any(|x| x == w) {
+            out.extend(written.iter().map(String::as_str));
+        }
+    }
+    out
+}
+
 /// Every stem the lexicon relates to `w` by synonymy (including `w`).
 pub(super) fn synonyms_of(w: &str) -> Vec<&'static str> {
     let mut out: Vec<&'static str> = Vec::new();

@@ -11,7 +11,11 @@
 //!    you"...) -> `irrelevant`.
 //! 2. The target phrase after the grasp verb gives a head noun ("the small black
 //!    *thing*", "my *pills*") and modifiers; colours and materials filter hard;
-//!    "with ..." words and purpose clauses ("something *to drink from*") score.
+//!    "with ..." words score. A head word that names nothing in the scene is taken for
+//!    the nearest object word within one or two edits (`spelling`; the reply says so).
+//!    A purpose phrase ("something *to drink from*", "*to hold these papers
+//!    together*") must fit an object's functions or attributes; when none does, the
+//!    grounder asks (`clarify`) instead of picking something unrelated.
 //! 3. Spatial words pick among what is left: left/right/top/bottom/corners/middle from
 //!    box centres, front/back/nearest/farthest from depth, "left of X", "between X
 //!    and Y", superlatives from physical sizes (box size x depth / focal length;
@@ -23,14 +27,15 @@
 //!
 //! Layout: the word tables are data ([`lexicon.toml`](lexicon.toml), read by
 //! `lexicon`); `tokenize` -> `grammar` (the parse) -> `smalltalk` (step 1) ->
-//! `locate` + `vocab` (what each object is and where) -> `resolve` (steps 2-5), with
-//! the reply wording in `wording`.
+//! `locate` + `vocab` (what each object is and where) -> `resolve` (steps 2-5, with
+//! `spelling`), with the reply wording in `wording`.
 
 mod grammar;
 mod lexicon;
 mod locate;
 mod resolve;
 mod smalltalk;
+mod spelling;
 mod tokenize;
 mod vocab;
 mod wording;
@@ -85,6 +90,7 @@ impl OfflineGrounder {
             scene,
             located: &located,
             vocab: scene.meta.objects.iter().map(ObjVocab::new).collect(),
+            corrections: Default::default(),
         };
         ctx.resolve(&parsed, previous)
     }

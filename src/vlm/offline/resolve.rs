@@ -1,8 +1,11 @@
 //! Resolution: the parse against the located, named objects of the scene -> one
 //! target (`grasp`), several equally good (`clarify`) or none (`erroneous`).
 
-use super::grammar::{Dir, Np, Ordinal, Parsed, RelKind, Sup};
+use std::cell::RefCell;
+
+use super::grammar::{Dir, Np, Ordinal, Parsed, Purpose, RelKind, Sup};
 use super::locate::{LocatedObject, median};
+use super::spelling::{Correction, correct};
 use super::vocab::ObjVocab;
 use super::wording::{dirs_words, join_and, join_or, ordinal_word, rel_words, sup_word};
 use crate::scene::{PixelBox, Scene};
@@ -13,12 +16,17 @@ pub(super) struct Ctx<'a> {
     pub(super) scene: &'a Scene,
     pub(super) located: &'a [LocatedObject],
     pub(super) vocab: Vec<ObjVocab>,
+    /// Misspelt object words taken for scene words while resolving, for the reply.
+    pub(super) corrections: RefCell<Vec<Correction>>,
 }
 
 /// Outcome of filtering one noun phrase.
 enum Filtered {
     Found(Vec<usize>, Vec<String>),
     Missing(String),
+    /// A purpose ("to cut with") that no object's functions or attributes fit: the
+    /// candidates to ask among, and the purpose as typed.
+    NoFunction(Vec<usize>, String),
 }
 
 impl Ctx<'_> {
@@ -41,19 +49,43 @@ impl Ctx<'_> {
         })
     }
 
-    /// The objects of `pool` that `np` (plus soft `context` words) describes best.
-    fn filter(&self, pool: &[usize], np: &Np, context: &[String], picking: bool) -> Filtered {
+    /// The objects of `pool` that `np` (plus soft `context` words and what the object
+    /// is for, `purpose`) describes best.
+    fn filter(
+        &self,
+        pool: &[usize],
+        np: &Np,
+        context: &[String],
+        purpose: Option<&Purpose>,
+        picking: bool,
+    ) -> Filtered {
         let mut notes = Vec::new();
         let mut cand: Vec<usize> = pool.to_vec();
+        // How strongly the head noun names the candidates (0: no head).
+        let mut head_tier = 0u8;
         if let Some(h) = &np.head {
-            let tiers: Vec<(usize, u8, &'static str)> = cand
-                .iter()
-                .map(|&i| {
-                    let (t, why) = self.vocab[i].tier_why(h);
-                    (i, t, why)
-                })
-                .filter(|(_, t, _)| *t > 0)
-                .collect();
+            let tiers_of = |h: &str| -> Vec<(usize, u8, &'static str)> {
+                cand.iter()
+                    .map(|&i| {
+                        let (t, why) = self.vocab[i].tier_why(h);
+                        (i, t, why)
+                    })
+                    .filter(|(_, t, _)| *t > 0)
+                    .collect()
+            };
+            let mut tiers = tiers_of(h);
+            let mut raw = np.head_raw.clone().unwrap_or_else(|| h.clone());
+            if tiers.is_empty()
+                && let Some(c) = correct(&raw, cand.iter().map(|&i| &self.vocab[i]))
+            {
+                // Nothing is called that: a slip for a word of the scene?
+                let t = tiers_of(&c.stem());
+                if !t.is_empty() {
+                    tiers = t;
+                    raw = c.taken.clone();
+                    self.corrections.borrow_mut().push(c);
+                }
+            }
             if tiers.is_empty() {
                 return Filtered::Missing(np.describe());
             }
@@ -63,13 +95,13 @@ impl Ctx<'_> {
                 .filter(|(_, t, _)| !strong || *t >= 2)
                 .collect();
             let best = keep.iter().map(|(_, t, _)| *t).max().unwrap_or(0);
+            head_tier = best;
             // Without a place word to choose by, the plainest name wins.
             let keep: Vec<(usize, u8, &str)> = if picking {
                 keep
             } else {
                 keep.into_iter().filter(|(_, t, _)| *t == best).collect()
             };
-            let raw = np.head_raw.clone().unwrap_or_else(|| h.clone());
             for (i, _, why) in &keep {
                 if *why != "name" {
                     notes.push(format!("matched '{}' by {why} '{raw}'", self.label(*i)));
@@ -109,6 +141,38 @@ impl Ctx<'_> {
                 }
             }
         }
+        if let Some(pp) = purpose {
+            // The object must do what it is for: its functions or attributes fit the
+            // purpose's function words; the nouns acted on only add to those that do.
+            let (functions, nouns) = pp.split();
+            let mut fits_any = false;
+            for (k, &i) in cand.iter().enumerate() {
+                let mut fit = 0u8;
+                for w in &functions {
+                    let (t, why) = self.vocab[i].tier_why_purpose(w);
+                    if t > 0 {
+                        fit += t;
+                        if why != "name" {
+                            notes.push(format!("'{}' fits '{w}' ({why})", self.label(i)));
+                        }
+                    }
+                }
+                if fit > 0 {
+                    fits_any = true;
+                    score[k] += fit as f64;
+                    score[k] += nouns
+                        .iter()
+                        .map(|w| self.vocab[i].tier(w) as f64)
+                        .sum::<f64>();
+                }
+            }
+            // Nothing does it, and no name or description chose the object: ask rather
+            // than hand over something unrelated.
+            if !fits_any && !picking && head_tier <= 1 && !mod_hit {
+                return Filtered::NoFunction(cand, pp.raw.clone());
+            }
+            ctx_hit |= fits_any;
+        }
         if np.head.is_none() && !np.modifiers.is_empty() && !mod_hit && !ctx_hit {
             return Filtered::Missing(np.describe());
         }
@@ -133,7 +197,30 @@ impl Ctx<'_> {
         Filtered::Found(cand, notes)
     }
 
+    /// The verdict for the parse; its reply says first which misspelt words were taken
+    /// for which ("Taking 'bananna' as banana.").
     pub(super) fn resolve(&self, p: &Parsed, previous: Option<&Verdict>) -> Verdict {
+        let mut v = self.resolve_parsed(p, previous);
+        let mut taken: Vec<String> = Vec::new();
+        for c in self.corrections.borrow().iter() {
+            let s = format!("'{}' as {}", c.typed, c.taken);
+            if !taken.contains(&s) {
+                taken.push(s);
+            }
+        }
+        if !taken.is_empty() {
+            let said = format!("Taking {}.", join_and(&taken));
+            let rest = v.reply.strip_prefix("[offline] ").unwrap_or(&v.reply);
+            v.reply = format!("[offline] {said} {rest}");
+            v.note = Some(match v.note.take() {
+                Some(n) => format!("{n}; spelling: {}", taken.join(", ")),
+                None => format!("offline keyword grounder; spelling: {}", taken.join(", ")),
+            });
+        }
+        v
+    }
+
+    fn resolve_parsed(&self, p: &Parsed, previous: Option<&Verdict>) -> Verdict {
         let all: Vec<usize> = (0..self.scene.meta.objects.len()).collect();
         if all.is_empty() {
             return self.erroneous("anything", "the scene has no labelled objects");
@@ -237,9 +324,11 @@ impl Ctx<'_> {
                     }
                     continue;
                 }
-                match self.filter(&all, np, &[], false) {
+                match self.filter(&all, np, &[], None, false) {
                     Filtered::Found(c, _) => refs.push(c[0]),
-                    Filtered::Missing(what) => return self.erroneous(&what, ""),
+                    Filtered::Missing(what) | Filtered::NoFunction(_, what) => {
+                        return self.erroneous(&what, "");
+                    }
                 }
             }
             resolved.push(refs);
@@ -252,10 +341,12 @@ impl Ctx<'_> {
         if pool.is_empty() {
             return self.erroneous("anything else", "");
         }
-        let (mut cand, n) = match self.filter(&pool, &p.target, &p.context, picking) {
-            Filtered::Found(c, n) => (c, n),
-            Filtered::Missing(what) => return self.erroneous(&what, ""),
-        };
+        let (mut cand, n) =
+            match self.filter(&pool, &p.target, &p.context, p.purpose.as_ref(), picking) {
+                Filtered::Found(c, n) => (c, n),
+                Filtered::Missing(what) => return self.erroneous(&what, ""),
+                Filtered::NoFunction(c, what) => return self.no_function(&c, &what),
+            };
         notes.extend(n);
 
         // Relations to reference objects.
@@ -577,6 +668,27 @@ impl Ctx<'_> {
             (v, "centre") => format!("at the {v} of the image"),
             (v, h) => format!("at the {v} {h} of the image"),
         }
+    }
+
+    /// No object is labelled as doing what it is for (`purpose`, "to cut with"): a
+    /// question among `cand`, never a grasp on something unrelated.
+    fn no_function(&self, cand: &[usize], purpose: &str) -> Verdict {
+        let said = format!("Nothing here is labelled as something {purpose}.");
+        let note = format!("no object's functions or attributes fit '{purpose}'");
+        if let [only] = cand {
+            return Verdict {
+                body: VerdictBody::Clarify {
+                    target: None,
+                    candidates: vec![self.bbox(*only)],
+                },
+                reply: format!("[offline] {said} Do you mean the {}?", self.label(*only)),
+                note: Some(format!("offline keyword grounder: {note}")),
+            };
+        }
+        let mut v = self.clarify(cand, None, vec![note]);
+        let rest = v.reply.strip_prefix("[offline] ").unwrap_or(&v.reply);
+        v.reply = format!("[offline] {said} {rest}");
+        v
     }
 
     fn clarify(&self, cand: &[usize], asked: Option<String>, notes: Vec<String>) -> Verdict {

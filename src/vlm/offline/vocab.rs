@@ -12,6 +12,9 @@ use super::lexicon::{
 pub(super) struct ObjVocab {
     pub(super) head: Option<String>,
     label_words: Vec<String>,
+    /// The label's name words as written (aliased, not stemmed): what a misspelt word
+    /// is compared with.
+    pub(super) name_words: Vec<String>,
     attr_words: Vec<String>,
     /// (colour, darker): colours named in the label or attributes.
     colours: Vec<(String, Option<String>)>,
@@ -32,6 +35,7 @@ impl ObjVocab {
         let mut v = ObjVocab {
             head: None,
             label_words: Vec::new(),
+            name_words: Vec::new(),
             attr_words: Vec::new(),
             colours: Vec::new(),
             materials: Vec::new(),
@@ -56,6 +60,11 @@ impl ObjVocab {
         let content: Vec<&String> = label
             .iter()
             .filter(|w| !is_stop(w) && !is_colour(w) && !is_material(w))
+            .collect();
+        v.name_words = content
+            .iter()
+            .filter(|w| !is_generic(w))
+            .map(|w| w.to_string())
             .collect();
         if let Some((last, rest)) = content.split_last() {
             if !is_generic(last) {
