@@ -295,30 +295,37 @@ fn render_chat(app: &App, f: &mut Frame, area: Rect) {
         .title(Span::styled(title, Style::default().fg(t.muted)));
     let inner = block.inner(area);
     f.render_widget(block, area);
-    let lines = chat_lines(app, inner.width as usize);
+    let mut lines = welcome_lines(app, inner.width as usize);
+    lines.extend(chat_lines(app, inner.width as usize));
     let h = inner.height as usize;
     let max_up = lines.len().saturating_sub(h);
     let up = (app.scroll_up as usize).min(max_up);
     let end = lines.len() - up;
     let start = end.saturating_sub(h);
     let shown: Vec<Line> = lines[start..end].to_vec();
-    if app.chat.is_empty() {
-        f.render_widget(
-            Paragraph::new(vec![
-                Line::from(Span::styled(
-                    "Type what to pick up, e.g. \"give me the blue mug\",",
-                    Style::default().fg(t.muted),
-                )),
-                Line::from(Span::styled(
-                    "or ask \"what can you do?\". ? shows the keys.",
-                    Style::default().fg(t.muted),
-                )),
-            ]),
-            inner,
-        );
-    } else {
-        f.render_widget(Paragraph::new(shown), inner);
+    f.render_widget(Paragraph::new(shown), inner);
+}
+
+/// The welcome ([`super::welcome::welcome`]) wrapped to `width`, and a blank line
+/// after it; nothing once the operator has sent an instruction.
+fn welcome_lines(app: &App, width: usize) -> Vec<Line<'static>> {
+    let t = &app.theme;
+    let text = super::welcome::welcome(app);
+    let mut out = Vec::new();
+    for (i, para) in text.iter().enumerate() {
+        let style = if i == 0 {
+            Style::default().fg(t.fg).add_modifier(Modifier::BOLD)
+        } else {
+            Style::default().fg(t.muted)
+        };
+        for piece in wrap(para, width.max(10), width.max(10)) {
+            out.push(Line::from(Span::styled(piece, style)));
+        }
     }
+    if !out.is_empty() {
+        out.push(Line::from(""));
+    }
+    out
 }
 
 fn render_scene_panel(app: &App, f: &mut Frame, area: Rect, gfx: &mut Graphics) {

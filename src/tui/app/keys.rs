@@ -70,8 +70,7 @@ impl App {
 
     pub(super) fn set_input(&mut self, s: &str) {
         self.input = TextArea::new(s.split('\n').map(str::to_string).collect());
-        self.input
-            .set_placeholder_text("Type an instruction (\"give me the blue mug\") or /help");
+        super::super::welcome::set_placeholder(self);
         self.input.move_cursor(tui_textarea::CursorMove::End);
     }
 

@@ -207,7 +207,7 @@ impl App {
         now: Instant,
     ) -> App {
         let mut input = TextArea::default();
-        input.set_placeholder_text("Type an instruction (\"give me the blue mug\") or /help");
+        input.set_placeholder_text(super::welcome::placeholder(None));
         App {
             scenes,
             index: 0,

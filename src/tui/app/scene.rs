@@ -55,6 +55,7 @@ impl App {
                 let name = s.scene.name().to_string();
                 self.scene = Some(s.clone());
                 self.scene_error = None;
+                super::super::welcome::set_placeholder(self);
                 let log = self.log(
                     "scene",
                     json!({ "index": self.index, "name": name, "frame": s.frame }),
