@@ -5,8 +5,11 @@
 //! message: it never logs, flushes or waits on a sink. [`Viz::close`] bounds the wait at
 //! exit, so a gRPC sink with no viewer behind it cannot hold the process.
 //!
-//! Entities (world = the robot base frame, z up, when the scene has `camera_to_base`;
-//! else the camera frame):
+//! Entities (world = the robot base frame, z up: the scene's `camera_to_base`, else,
+//! from a scene's first plan on, the base frame that plan was made in, the one its
+//! confirm card shows, assumed from the table when nothing calibrates it; before that
+//! plan, the camera frame; `world/frame` draws its axes, labelled with where it came
+//! from):
 //! `world/camera` (extrinsics) -> `world/camera/image` (pinhole) with `rgb`, `depth`
 //! (metric) and `detections` (the verdict's boxes); `world/points` (coloured,
 //! downsampled); `world/grasp/candidates` (gripper wireframes coloured by score);
