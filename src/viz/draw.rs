@@ -367,7 +367,7 @@ impl Logger {
     }
 
     pub(super) fn plan(&mut self, turn: u64, p: &PlanDrawing) {
-        if !self.scene.as_ref().is_some_and(|s| s.name == p.scene) {
+        if self.scene.as_ref().is_none_or(|s| s.name != p.scene) {
             return;
         }
         self.turn = turn as i64;
