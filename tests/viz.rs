@@ -144,6 +144,11 @@ fn ask_and_check(scene: &Path, instruction: &str, label: &str) {
     let tip = rrd::arrow_tip(&log, "world/grasp/chosen/approach").expect("approach arrow");
     let want = g_world(&log, &v["plan"]);
     assert!(d(tip, want) < 1e-4, "arrow tip {tip:?} vs grasp {want:?}");
+    let look = rrd::blueprint_look_target(&rrd_path).expect("an eye in the blueprint");
+    assert!(
+        d(look, want) < 1e-4,
+        "eye looks at {look:?}, grasp {want:?}"
+    );
     let nearest = rrd::points(&log, "world/points")
         .iter()
         .map(|p| d(*p, want))
@@ -553,6 +558,12 @@ fn a_scene_without_camera_to_base_is_logged_in_the_assumed_base_frame() {
     let tip = rrd::arrow_tip(&log, "world/grasp/chosen/approach").expect("approach arrow");
     let want = g_world(&log, &v["plan"]);
     assert!(d(tip, want) < 1e-4, "arrow tip {tip:?} vs grasp {want:?}");
+    // The 3D view opens looking at the grasp (the blueprint's eye).
+    let look = rrd::blueprint_look_target(&rrd_path).expect("an eye in the blueprint");
+    assert!(
+        d(look, want) < 1e-4,
+        "eye looks at {look:?}, grasp {want:?}"
+    );
     verify(&rrd_path);
 }
 

@@ -122,6 +122,8 @@ pub(super) struct Logger {
     scene: Option<SceneInWorld>,
     /// The arm base of the last plan drawn on this scene, in the world frame.
     t_world_base: Option<Isometry3<f64>>,
+    /// The 3D view's eye in the blueprint (`None`: the viewer's own).
+    eye: Option<super::eye::Eye>,
 }
 
 /// The scene on screen and the world frame of the log.
@@ -160,14 +162,35 @@ fn verdict_colour(kind: VerdictKind) -> rerun::Color {
 }
 
 impl Logger {
-    pub(super) fn new(rec: rerun::RecordingStream) -> Logger {
+    pub(super) fn new(rec: rerun::RecordingStream, eye: Option<super::eye::Eye>) -> Logger {
         Logger {
             rec,
             scene_index: 0,
             turn: 0,
             scene: None,
             t_world_base: None,
+            eye,
         }
+    }
+
+    /// Points the 3D view's eye at the grasp at `o` (world frame): from the camera's
+    /// side, a third of the way from the grasp to the camera and 0.15 m above, so the
+    /// target, the gripper and the table around them fill the view.
+    fn look_at_grasp(&mut self, t_world_cam: &Isometry3<f64>, o: &nalgebra::Vector3<f64>) {
+        let Some(eye) = self.eye.as_mut() else {
+            return;
+        };
+        let z_up = self.scene.as_ref().is_some_and(|s| s.world.is_some());
+        let up = if z_up {
+            nalgebra::Vector3::z()
+        } else {
+            // The camera frame: y down.
+            -nalgebra::Vector3::y()
+        };
+        let cam = t_world_cam.translation.vector;
+        let p = o + (cam - o) / 3.0 + up * 0.15;
+        let f = |v: nalgebra::Vector3<f64>| [v.x as f32, v.y as f32, v.z as f32];
+        eye.look_at(&self.rec, f(p), f(*o), f(up));
     }
 
     fn set_time(&self) {
@@ -447,6 +470,7 @@ impl Logger {
                 );
                 let c = t_world_cam * best.t_cam_grasp;
                 let o = c.translation.vector;
+                self.look_at_grasp(&t_world_cam, &o);
                 let z = c.rotation * nalgebra::Vector3::z() * 0.08;
                 self.log(
                     "world/grasp/chosen/approach",

@@ -19,6 +19,7 @@
 //! (sequences) and rerun's own `log_time` (wall clock).
 
 mod draw;
+mod eye;
 
 use std::path::PathBuf;
 use std::str::FromStr;
@@ -175,7 +176,8 @@ impl Viz {
     /// Opens the sink and starts the log thread. `auto_save`: the `.rrd` to write when
     /// `Auto` finds no viewer.
     pub fn open(sink: &RerunSink, auto_save: impl FnOnce() -> PathBuf) -> Result<Viz, VizError> {
-        let builder = rerun::RecordingStreamBuilder::new("qwengrasp").with_blueprint(layout());
+        // The layout is sent by hand once the stream is open (see `eye`).
+        let builder = rerun::RecordingStreamBuilder::new(eye::APP);
         let (rec, label) = match sink {
             RerunSink::Off => return Ok(Viz::off()),
             RerunSink::Spawn => {
@@ -207,10 +209,11 @@ impl Viz {
                 }
             }
         };
+        let eye = eye::send_layout(&rec, &layout());
         let (tx, rx) = mpsc::channel();
         std::thread::Builder::new()
             .name("rerun-log".into())
-            .spawn(move || run(rec, rx))
+            .spawn(move || run(rec, eye, rx))
             .map_err(|e| VizError::Save {
                 path: PathBuf::new(),
                 why: format!("cannot start the log thread: {e}"),
@@ -304,7 +307,8 @@ impl Viz {
 
 /// The viewer's layout: the 3D scene (the logged cloud, not the viewer's own cloud of
 /// the depth image on top of it), the camera image with the boxes (depth in its own
-/// tab), the chat, on the `turn` timeline; made active when the recording starts.
+/// tab), the chat, on the `turn` timeline; made active when the recording starts. The
+/// 3D view's eye is set by each plan ([`eye`]).
 fn layout() -> rerun::blueprint::Blueprint {
     use rerun::blueprint::{
         Blueprint, Horizontal, Spatial2DView, Spatial3DView, Tabs, TextLogView, TimePanel, Vertical,
@@ -388,8 +392,8 @@ pub fn session_rrd_path() -> PathBuf {
 /// The log thread: one message at a time, in order, with the time context set here.
 /// `close` is answered after the stream is dropped (a file's footer, a gRPC sink's
 /// last send happen there).
-fn run(rec: rerun::RecordingStream, rx: Receiver<Msg>) {
-    let mut log = draw::Logger::new(rec);
+fn run(rec: rerun::RecordingStream, eye: Option<eye::Eye>, rx: Receiver<Msg>) {
+    let mut log = draw::Logger::new(rec, eye);
     for m in rx {
         match m {
             Msg::Scene {

@@ -264,3 +264,35 @@ pub fn view_coordinates(rrd: &Rrd, entity: &str) -> Option<rerun::components::Vi
         |v: &rerun::components::ViewCoordinates| *v,
     )
 }
+
+/// The point the 3D view's eye looks at in the recording's blueprint: the
+/// `EyeControls3D` look target logged last on the blueprint's timeline, if any.
+pub fn blueprint_look_target(path: &Path) -> Option<[f32; 3]> {
+    use rerun::external::re_sdk_types::blueprint::archetypes::EyeControls3D;
+    let engines = QueryEngine::from_rrd_filepath(&rerun::ChunkStoreConfig::DEFAULT, path).ok()?;
+    let (_, engine) = engines
+        .iter()
+        .find(|(id, _)| id.kind() == rerun::StoreKind::Blueprint)?;
+    let chunks: Vec<Arc<Chunk>> = engine
+        .engine
+        .with(|store, _| store.iter_physical_chunks().cloned().collect());
+    let target = EyeControls3D::descriptor_look_target().component;
+    let mut best: Option<(i64, [f32; 3])> = None;
+    for c in chunks
+        .iter()
+        .filter(|c| path_of(c).ends_with("/EyeControls3D"))
+    {
+        for (row, v) in c
+            .iter_component::<rerun::components::Position3D>(target)
+            .enumerate()
+        {
+            let step = time_of(c, "blueprint", row);
+            if let Some(p) = v.first()
+                && best.is_none_or(|(s, _)| step >= s)
+            {
+                best = Some((step, [p.x(), p.y(), p.z()]));
+            }
+        }
+    }
+    best.map(|(_, p)| p)
+}
