@@ -1,4 +1,4 @@
-//! The config file: one section per part (`[vlm]`, `[tui]`, `[arm]`, `[grasp]`), each
+//! The config file: one section per part (`[vlm]`, `[tui]`, `[arm]`, `[grasp]`, `[camera]`), each
 //! section's type owned by its module; this module only reads and locates the file.
 
 use serde::{Deserialize, Serialize};
@@ -15,6 +15,8 @@ pub struct AppConfig {
     pub tui: TuiSettings,
     pub arm: crate::arm::ArmSettings,
     pub grasp: crate::grasp::GraspSettings,
+    /// The cell's camera (rosbridge); no `url` = none.
+    pub camera: crate::camera::CameraSettings,
 }
 
 /// The `[tui]` section.

@@ -4,10 +4,11 @@
 //! -> [`session`] (one proposal for `plan`, `ask` and the terminal: [`cloud`] points,
 //! [`grasp`] Score -> box filter -> Grasp Region -> Refine, the base frame and the
 //! arm's reach) -> (the operator's confirmation in [`tui`]) -> [`arm`]; [`viz`] logs
-//! each step to Rerun.
+//! each step to Rerun; [`camera`] takes live frames from a ROS 2 camera as scenes.
 
 pub mod arm;
 pub mod ask;
+pub mod camera;
 pub mod cli;
 pub mod cloud;
 pub mod config;

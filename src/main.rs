@@ -44,6 +44,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Import {
             kind: ImportKind::Graspnet { src, out },
         } => commands::import_graspnet(&src, &out),
+        Command::Capture(a) => {
+            let config = load_config(a.config.as_deref(), &Overrides::from(&a))?;
+            commands::capture(a, config)
+        }
         Command::Synth { out } => commands::synth(&out),
     }
 }

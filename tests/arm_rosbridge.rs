@@ -1,6 +1,10 @@
 //! The `rosbridge` backend against an in-process WebSocket server (its own RFC 6455
-//! framing, independent of the crate's client): op sequence, topics, types, PoseStamped
-//! values, action results, halt, refusals.
+//! framing, independent of the crate's client: tests/common/rosbridge_server.rs, shared
+//! with the camera's tests): op sequence, topics, types, PoseStamped values, action
+//! results, halt, refusals.
+
+#[path = "common/rosbridge_server.rs"]
+mod rosbridge_server;
 
 use std::f64::consts::PI;
 use std::time::{Duration, Instant};
@@ -13,10 +17,12 @@ use qwengrasp::arm::{
     ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, FrameSource, MotionPlan, WorkspaceBox,
 };
 use serde_json::{Value, json};
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::io::AsyncWriteExt;
 use tokio::net::TcpListener;
 use tokio::sync::mpsc::{UnboundedReceiver, unbounded_channel};
 use tokio_util::sync::CancellationToken;
+
+use rosbridge_server::{accept_handshake, client_frame, server_frame};
 
 fn ur5e() -> ArmModel {
     ArmModel::builtin("ur5e").expect("ur5e.toml loads")
@@ -71,48 +77,6 @@ enum Behaviour {
     DropOnGoal,
 }
 
-/// Server frames: unmasked, FIN.
-fn server_frame(opcode: u8, payload: &[u8]) -> Vec<u8> {
-    let mut f = vec![0x80 | opcode];
-    if payload.len() < 126 {
-        f.push(payload.len() as u8);
-    } else {
-        f.push(126);
-        f.extend_from_slice(&(payload.len() as u16).to_be_bytes());
-    }
-    f.extend_from_slice(payload);
-    f
-}
-
-/// Reads one client frame: must be masked; returns (opcode, payload).
-async fn client_frame<R: AsyncReadExt + Unpin>(r: &mut R) -> Option<(u8, Vec<u8>)> {
-    let mut h = [0u8; 2];
-    r.read_exact(&mut h).await.ok()?;
-    assert!(h[0] & 0x80 != 0, "fragmented client frame");
-    assert!(h[1] & 0x80 != 0, "client frames must be masked");
-    let len = match h[1] & 0x7F {
-        126 => {
-            let mut b = [0u8; 2];
-            r.read_exact(&mut b).await.ok()?;
-            u16::from_be_bytes(b) as usize
-        }
-        127 => {
-            let mut b = [0u8; 8];
-            r.read_exact(&mut b).await.ok()?;
-            u64::from_be_bytes(b) as usize
-        }
-        n => n as usize,
-    };
-    let mut key = [0u8; 4];
-    r.read_exact(&mut key).await.ok()?;
-    let mut p = vec![0u8; len];
-    r.read_exact(&mut p).await.ok()?;
-    for (i, b) in p.iter_mut().enumerate() {
-        *b ^= key[i % 4];
-    }
-    Some((h[0] & 0x0F, p))
-}
-
 struct Server {
     port: u16,
     /// Every JSON message received, plus `{"pong": ...}` for pongs.
@@ -125,27 +89,7 @@ async fn server(behaviour: Behaviour) -> Server {
     let (tx, msgs) = unbounded_channel();
     tokio::spawn(async move {
         let (mut sock, _) = listener.accept().await.unwrap();
-        let mut head = Vec::new();
-        let mut b = [0u8; 1];
-        while !head.ends_with(b"\r\n\r\n") {
-            sock.read_exact(&mut b).await.unwrap();
-            head.push(b[0]);
-        }
-        let head = String::from_utf8(head).unwrap();
-        assert!(head.starts_with("GET / HTTP/1.1\r\n"), "{head}");
-        let key = head
-            .lines()
-            .find_map(|l| l.strip_prefix("Sec-WebSocket-Key: "))
-            .expect("key")
-            .trim()
-            .to_string();
-        assert!(head.contains("Sec-WebSocket-Version: 13"));
-        let resp = format!(
-            "HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
-             Sec-WebSocket-Accept: {}\r\nServer: TornadoServer/6.1\r\n\r\n",
-            ws::accept_key(&key)
-        );
-        sock.write_all(resp.as_bytes()).await.unwrap();
+        accept_handshake(&mut sock).await;
         sock.write_all(&server_frame(0x9, b"hi")).await.unwrap();
         while let Some((op, p)) = client_frame(&mut sock).await {
             match op {

@@ -90,6 +90,10 @@ pub struct TuiArgs {
     /// tools/setup_cgn.sh). Default: config [grasp] planner, else geometric.
     #[arg(long, value_parser = PlannerKind::from_str)]
     pub planner: Option<PlannerKind>,
+    /// The cell's camera, rosbridge://HOST[:PORT] (over config [camera] url): adds a
+    /// "live" entry to the scene list; /capture or Ctrl+R takes a frame.
+    #[arg(long, value_parser = parse_camera)]
+    pub camera: Option<String>,
 }
 
 #[derive(Subcommand)]
@@ -111,6 +115,9 @@ pub enum Command {
         #[command(subcommand)]
         kind: ImportKind,
     },
+    /// Take one RGB-D frame from the cell's camera (rosbridge) and write it as a scene
+    /// folder, for `plan`, `ask` and data sets.
+    Capture(CaptureArgs),
     /// Render the synthetic fixture scenes (primitives on a table) into a folder.
     Synth {
         /// Output folder; one scene folder per preset is written inside.
@@ -199,6 +206,30 @@ pub struct AskArgs {
     /// save=FILE.rrd, auto.
     #[arg(long, default_value = "off", value_parser = RerunSink::from_str)]
     pub rerun: RerunSink,
+}
+
+// The flags of `capture` (its help text is the variant's doc comment above).
+#[derive(clap::Args)]
+pub struct CaptureArgs {
+    /// The scene folder to write (must not exist).
+    pub out: PathBuf,
+    /// rosbridge://HOST[:PORT] (default: config [camera] url); topics, frames and the
+    /// timeout come from config [camera].
+    #[arg(long, value_parser = parse_camera)]
+    pub camera: Option<String>,
+    /// Config file (default: $QWENGRASP_CONFIG, then
+    /// $XDG_CONFIG_HOME/qwengrasp/config.toml).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Log the captured scene to Rerun: off, spawn, connect[=URL], save=FILE.rrd, auto.
+    #[arg(long, default_value = "off", value_parser = RerunSink::from_str)]
+    pub rerun: RerunSink,
+}
+
+/// `--camera`: checked at parse time (a clear error), kept as written.
+fn parse_camera(s: &str) -> Result<String, String> {
+    s.parse::<crate::camera::CameraUrl>()?;
+    Ok(s.trim().to_string())
 }
 
 #[derive(Subcommand)]

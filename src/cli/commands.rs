@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 
 use crate::ask;
-use crate::cli::args::{AskArgs, PlanArgs};
+use crate::cli::args::{AskArgs, CaptureArgs, PlanArgs};
 use crate::config::AppConfig;
 use crate::grasp::GripperProfile;
 use crate::grasp::output::plan_summary;
@@ -144,6 +144,54 @@ pub fn import_graspnet(src: &Path, out: &Path) -> anyhow::Result<()> {
         s.camera().width,
         s.camera().height
     );
+    Ok(())
+}
+
+/// `capture`: one frame of the configured camera as the scene folder `out`, read back
+/// before it is put in place (nothing is left behind on a failure).
+pub fn capture(a: CaptureArgs, cfg: AppConfig) -> anyhow::Result<()> {
+    let camera = cfg
+        .camera
+        .camera()
+        .map_err(anyhow::Error::msg)?
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "no camera: pass --camera rosbridge://HOST[:PORT] or set [camera] url in the config"
+            )
+        })?;
+    let viz = Viz::open(&a.rerun, crate::viz::session_rrd_path)?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let frame = rt.block_on(camera.capture()).map_err(anyhow::Error::msg)?;
+    let scene = crate::camera::write_frame(&frame, &a.out).map_err(anyhow::Error::msg)?;
+    let c = scene.camera();
+    println!(
+        "captured {} -> {} ({}x{}, colour {}, depth {} {:+.1} ms from it, camera_to_base {})",
+        camera.url,
+        a.out.display(),
+        c.width,
+        c.height,
+        frame.color_encoding,
+        frame.depth_encoding,
+        frame.depth_offset_ns as f64 / 1e6,
+        if scene.t_base_cam.is_some() {
+            "from tf"
+        } else {
+            "none"
+        }
+    );
+    for n in &frame.notes {
+        println!("  note: {n}");
+    }
+    if viz.is_on() {
+        let color = scene.load_color()?;
+        viz.scene(0, Arc::new(scene), Arc::new(color));
+        let label = viz.label().to_string();
+        if !viz.close(Duration::from_secs(10)) {
+            eprintln!("qwengrasp: the Rerun log ({label}) did not finish within 10 s");
+        }
+    }
     Ok(())
 }
 

@@ -6,7 +6,9 @@ pub mod args;
 pub mod commands;
 mod overrides;
 
-pub use args::{ArmCheckArgs, ArmCommand, AskArgs, Cli, Command, ImportKind, PlanArgs, TuiArgs};
+pub use args::{
+    ArmCheckArgs, ArmCommand, AskArgs, CaptureArgs, Cli, Command, ImportKind, PlanArgs, TuiArgs,
+};
 pub use overrides::Overrides;
 
 use std::path::Path;

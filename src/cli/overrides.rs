@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use crate::cli::args::{ArmCheckArgs, AskArgs, PlanArgs, TuiArgs};
+use crate::cli::args::{ArmCheckArgs, AskArgs, CaptureArgs, PlanArgs, TuiArgs};
 use crate::config::AppConfig;
 use crate::grasp::PlannerKind;
 use crate::vlm::{Dialect, Generation};
@@ -39,6 +39,8 @@ pub struct Overrides {
     pub themes_dir: Option<PathBuf>,
     /// `--prompts-dir`: `prompts_dir`.
     pub prompts_dir: Option<PathBuf>,
+    /// `--camera`: `[camera] url`.
+    pub camera: Option<String>,
 }
 
 impl Overrides {
@@ -85,6 +87,9 @@ impl Overrides {
         if let Some(d) = &self.prompts_dir {
             config.prompts_dir = Some(d.clone());
         }
+        if let Some(c) = &self.camera {
+            config.camera.url = c.clone();
+        }
     }
 }
 
@@ -102,6 +107,16 @@ impl From<&TuiArgs> for Overrides {
             theme: a.theme.clone(),
             themes_dir: a.themes_dir.clone(),
             prompts_dir: a.prompts_dir.clone(),
+            camera: a.camera.clone(),
+            ..Overrides::default()
+        }
+    }
+}
+
+impl From<&CaptureArgs> for Overrides {
+    fn from(a: &CaptureArgs) -> Self {
+        Overrides {
+            camera: a.camera.clone(),
             ..Overrides::default()
         }
     }
@@ -171,6 +186,8 @@ mod tests {
             workspace = "0,1,0,1,0,1"
             [grasp]
             planner = "cgn"
+            [camera]
+            url = "rosbridge://cfg"
             "#,
         )
         .unwrap()
@@ -364,6 +381,33 @@ mod tests {
             (c.arm.url.as_str(), c.arm.model.as_str()),
             ("sim", "cobotta")
         );
+    }
+
+    /// `--camera` on the terminal and on `capture` sets `[camera] url`, nothing else;
+    /// a URL that is not rosbridge://HOST[:PORT] is refused at parse time.
+    #[test]
+    fn camera_flags_win_over_the_config_file() {
+        let cli = parse(&["--camera", "rosbridge://flag:9191"]);
+        let c = applied(Overrides::from(&cli.tui));
+        let mut want = file_config();
+        want.camera.url = "rosbridge://flag:9191".into();
+        assert_eq!(c, want);
+        let cli = parse(&["capture", "--camera", "rosbridge://flag:9191", "/tmp/out"]);
+        let Some(Command::Capture(a)) = cli.command else {
+            panic!("not capture")
+        };
+        assert_eq!(a.out, PathBuf::from("/tmp/out"));
+        assert_eq!(applied(Overrides::from(&a)), want);
+        let cli = parse(&["capture", "/tmp/out"]);
+        let Some(Command::Capture(a)) = cli.command else {
+            panic!("not capture")
+        };
+        assert_eq!(applied(Overrides::from(&a)), file_config());
+        let e = Cli::try_parse_from(["qwengrasp", "capture", "--camera", "http://x", "o"])
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("unknown scheme 'http'"), "{e}");
     }
 
     #[test]

@@ -30,6 +30,8 @@ pub enum Action {
     ScrollDown,
     HistoryBack,
     HistoryForward,
+    /// Take a new frame from the camera (the "live" entry).
+    Capture,
     /// Hand the key to the input box (as a key that is in no table row is).
     Edit,
 }
@@ -185,6 +187,17 @@ pub const KEY_TABLE: &[Binding] = &[
         same_byte: &[],
         label: Label::Text("PgUp / PgDn"),
         help: "scroll the transcript",
+    },
+    Binding {
+        keys: &[at_least(
+            KeyCode::Char('r'),
+            CTRL,
+            When::HelpClosed,
+            Action::Capture,
+        )],
+        same_byte: &[],
+        label: Label::Text("Ctrl+R"),
+        help: "new camera frame, as /capture (with --camera)",
     },
     Binding {
         keys: &[at_least(
@@ -397,7 +410,7 @@ impl Keymap {
 
 pub const SLASH_COMMANDS: &[(&str, &str)] = &[
     ("/help", "this help"),
-    ("/scene N|NAME", "go to scene N (1-based) or by name"),
+    ("/scene N|NAME", "go to scene N (1-based), by name, or live"),
     ("/model NAME", "switch the model"),
     ("/reset", "start a fresh conversation on this scene"),
     ("/save", "export the session as Markdown"),
@@ -427,6 +440,7 @@ mod tests {
             "ctrl+i",
             "ctrl+h",
             "alt+left",
+            "ctrl+r",
         ] {
             let e = Keymap::from_config(bound, "ctrl+x").unwrap_err();
             assert!(

@@ -68,6 +68,10 @@ struct Runtime {
     /// request id (the app's ids also number cards, so they are not turns).
     turns: u64,
     turn_of_req: HashMap<u64, u64>,
+    /// The cell's camera (`[camera]`, `--camera`), and the folder of its newest frame
+    /// (what the live entry reloads).
+    camera: Option<Arc<crate::camera::RosbridgeCamera>>,
+    latest_capture: Option<PathBuf>,
 }
 
 /// A session ready to run: the app state, the runtime that performs its effects, and
@@ -106,7 +110,16 @@ impl Session {
             viewer: "off".into(),
             image: "half-blocks".into(),
         };
+        let camera = opts
+            .config
+            .camera
+            .camera()
+            .map_err(|e| anyhow::anyhow!("config [camera]: {e}"))?
+            .map(Arc::new);
         let mut app = App::new(scenes.clone(), keymap, theme, status, Instant::now());
+        app.live = camera
+            .as_ref()
+            .map(|c| super::app::LiveCamera::new(c.url.to_string()));
         app.wall = chrono::Local::now();
         app.themes = themes;
         app.card_ttl = Duration::from_secs_f64(tui.card_expiry_s.max(1.0));
@@ -158,6 +171,8 @@ impl Session {
             viz,
             turns: 0,
             turn_of_req: HashMap::new(),
+            camera,
+            latest_capture: None,
         };
         Ok(Session {
             app,
@@ -347,6 +362,9 @@ impl Runtime {
             Event::Arm(ArmReport::Done | ArmReport::Halted | ArmReport::Failed(_)) => {
                 self.halt = None;
             }
+            Event::SceneLoaded(Ok(s)) if s.frame.scene_index == self.scenes.len() => {
+                self.latest_capture = Some(s.scene.dir.clone());
+            }
             _ => {}
         }
     }
@@ -355,6 +373,7 @@ impl Runtime {
         for e in fx {
             match e {
                 Effect::LoadScene(frame) => self.load_scene(frame),
+                Effect::Capture(frame) => self.capture(frame),
                 Effect::SceneShown(s) => {
                     self.viz
                         .scene(s.frame.scene_index, s.scene.clone(), s.color.clone());
@@ -447,8 +466,13 @@ impl Runtime {
     }
 
     fn load_scene(&mut self, frame: FrameId) {
-        let Some(path) = self.scenes.get(frame.scene_index).cloned() else {
-            return;
+        let path = match self.scenes.get(frame.scene_index) {
+            Some(p) => p.clone(),
+            // The live entry: its newest frame again, or a first one.
+            None => match self.latest_capture.clone() {
+                Some(p) => p,
+                None => return self.capture(frame),
+            },
         };
         let tx = self.tx.clone();
         tokio::task::spawn_blocking(move || {
@@ -460,6 +484,38 @@ impl Runtime {
                     color: Arc::new(color),
                 })
             });
+            let _ = tx.send(Event::SceneLoaded(r.map_err(|e| (frame, e))));
+        });
+    }
+
+    /// A new camera frame, written under the captures folder and loaded as the live
+    /// entry's frame `frame`, off the event loop; a failure comes back as a failed load.
+    fn capture(&mut self, frame: FrameId) {
+        let tx = self.tx.clone();
+        let Some(camera) = self.camera.clone() else {
+            let _ = tx.send(Event::SceneLoaded(Err((
+                frame,
+                "no camera configured".into(),
+            ))));
+            return;
+        };
+        tokio::spawn(async move {
+            let r = match camera.capture().await {
+                Ok(f) => tokio::task::spawn_blocking(move || -> Result<LoadedScene, String> {
+                    let out = crate::camera::captures_dir()?
+                        .join(crate::camera::write::capture_name(chrono::Local::now()));
+                    let s = crate::camera::write_frame(&f, &out)?;
+                    let color = s.load_color().map_err(|e| e.to_string())?;
+                    Ok(LoadedScene {
+                        frame,
+                        scene: Arc::new(s),
+                        color: Arc::new(color),
+                    })
+                })
+                .await
+                .unwrap_or_else(|e| Err(format!("capture task: {e}"))),
+                Err(e) => Err(e),
+            };
             let _ = tx.send(Event::SceneLoaded(r.map_err(|e| (frame, e))));
         });
     }

@@ -122,9 +122,14 @@ pub fn render_with(app: &App, f: &mut Frame, gfx: &mut Graphics) {
 
 fn render_scene_bar(app: &App, f: &mut Frame, area: Rect) {
     let t = &app.theme;
-    let n = app.scenes.len();
+    let n = app.entries();
+    let entry = if app.is_live(app.index) {
+        "live"
+    } else {
+        "scene"
+    };
     let mut spans = vec![Span::styled(
-        format!(" scene {}/{} ", if n == 0 { 0 } else { app.index + 1 }, n),
+        format!(" {entry} {}/{} ", if n == 0 { 0 } else { app.index + 1 }, n),
         Style::default()
             .fg(Color::Black)
             .bg(t.accent)
@@ -162,6 +167,7 @@ fn render_scene_bar(app: &App, f: &mut Frame, area: Rect) {
         None => spans.push(Span::styled(
             match &app.scene_error {
                 Some(e) => format!(" {e}"),
+                None if app.is_live(app.index) => " capturing a camera frame...".into(),
                 None => " loading...".into(),
             },
             Style::default().fg(t.muted),
@@ -511,7 +517,7 @@ fn render_status(app: &App, f: &mut Frame, area: Rect) {
         ),
     };
     let sep = Span::styled(" │ ", Style::default().fg(t.border));
-    let line = Line::from(vec![
+    let mut spans = vec![
         Span::styled(" VLM ", Style::default().fg(t.muted)),
         Span::raw(app.status.vlm.clone()),
         sep.clone(),
@@ -533,10 +539,26 @@ fn render_status(app: &App, f: &mut Frame, area: Rect) {
         sep.clone(),
         Span::styled("image ", Style::default().fg(t.muted)),
         Span::raw(app.status.image.clone()),
-        sep,
-        Span::styled("? help", Style::default().fg(t.muted)),
-    ]);
-    f.render_widget(Paragraph::new(line), area);
+    ];
+    if let Some(l) = &app.live {
+        spans.push(sep.clone());
+        spans.push(Span::styled("camera ", Style::default().fg(t.muted)));
+        spans.push(Span::raw(format!("{} {}", l.label, camera_state(app, l))));
+    }
+    spans.push(sep);
+    spans.push(Span::styled("? help", Style::default().fg(t.muted)));
+    f.render_widget(Paragraph::new(Line::from(spans)), area);
+}
+
+/// The camera's part of the status bar: capturing, or the newest frame's age.
+fn camera_state(app: &App, l: &crate::tui::app::LiveCamera) -> String {
+    let waiting = app.is_live(app.wanted.scene_index) && app.scene.is_none();
+    match (waiting, l.age(app.now)) {
+        (true, _) if app.scene_error.is_some() => "capture failed (Ctrl+R retries)".into(),
+        (true, _) => "capturing...".into(),
+        (false, Some(age)) => format!("frame {:.1} s old", age.as_secs_f64()),
+        (false, None) => "no frame yet (Ctrl+R)".into(),
+    }
 }
 
 fn render_help(app: &App, f: &mut Frame, area: Rect) {

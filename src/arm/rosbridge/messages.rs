@@ -102,7 +102,16 @@ impl RosbridgeConfig {
     }
 
     pub fn url(&self) -> String {
-        format!("ws://{}:{}{}", self.host, self.port, self.path)
+        self.endpoint().url()
+    }
+
+    /// Where the bridge listens, for [`super::client::open`].
+    pub fn endpoint(&self) -> super::client::Endpoint {
+        super::client::Endpoint {
+            host: self.host.clone(),
+            port: self.port,
+            path: self.path.clone(),
+        }
     }
 
     /// The defaults of [`RosbridgeConfig::new`] with `[arm.rosbridge]` applied.

@@ -15,9 +15,11 @@
 //! * Frames: the plan's poses are in the arm model's base frame. UR models use UR's `base`
 //!   frame, which is ROS `base_link` turned pi about z, so for them the poses are turned
 //!   into `base_link` before publishing ([`RosbridgeConfig::t_frame_base`]).
-//! * The WebSocket client is a minimal RFC 6455 implementation ([`ws`]): text frames,
-//!   masking, ping/pong, close; no TLS, no extensions.
+//! * The WebSocket client ([`client`], shared with the camera) is a minimal RFC 6455
+//!   implementation ([`ws`]): text frames, masking, ping/pong, close; no TLS, no
+//!   extensions.
 
+pub mod client;
 mod messages;
 pub mod ws;
 
@@ -27,76 +29,18 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use nalgebra::Isometry3;
 use serde_json::{Value, json};
-use tokio::net::TcpStream;
 use tokio::sync::broadcast;
 use tokio::sync::mpsc::UnboundedSender;
 use tokio_util::sync::CancellationToken;
 
 pub use super::plan::ASSUMED_FRAME_REFUSAL;
 use super::plan::{ArmPlanning, Delivery, GripperCommand, MotionPlan, MotionSpeed, PoseUnits};
-use super::session::{self, CommandLog, ConnectionState, Link, LinkSlot, SharedWriter};
+use super::session::{self, CommandLog, ConnectionState, Link, LinkSlot};
 pub use super::session::{ControllerInfo, SentCommand};
 use super::{ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, BoxFuture, WorkspaceBox};
 pub use messages::{
     ActionSpec, DEFAULT_PORT, RosbridgeConfig, RosbridgeSettings, TopicSpec, pose_stamped,
 };
-
-/// Reads frames until the WebSocket fails or closes, answering pings and broadcasting
-/// each JSON text message; returns why it stopped.
-async fn read_loop(
-    mut rd: tokio::net::tcp::OwnedReadHalf,
-    writer: SharedWriter,
-    tx: broadcast::Sender<Value>,
-    received: Arc<AtomicU64>,
-) -> String {
-    let mut partial: Vec<u8> = Vec::new();
-    let mut partial_op = 0u8;
-    loop {
-        let f = match ws::read_frame(&mut rd).await {
-            Ok(f) => f,
-            Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
-                break "rosbridge closed the connection".to_string();
-            }
-            Err(e) => break format!("connection lost: {e}"),
-        };
-        match f.opcode {
-            ws::OP_PING => {
-                let _ = session::write_flushed(&writer, &ws::client_frame(ws::OP_PONG, &f.payload))
-                    .await;
-            }
-            ws::OP_PONG => {}
-            ws::OP_CLOSE => {
-                let _ =
-                    session::write_flushed(&writer, &ws::client_frame(ws::OP_CLOSE, &f.payload))
-                        .await;
-                let code = (f.payload.len() >= 2)
-                    .then(|| u16::from_be_bytes([f.payload[0], f.payload[1]]));
-                let why = String::from_utf8_lossy(f.payload.get(2..).unwrap_or(&[])).into_owned();
-                break format!("rosbridge closed the WebSocket (code {code:?} {why})");
-            }
-            ws::OP_TEXT | ws::OP_BINARY | ws::OP_CONT => {
-                if f.opcode != ws::OP_CONT {
-                    partial.clear();
-                    partial_op = f.opcode;
-                }
-                partial.extend_from_slice(&f.payload);
-                if partial.len() > ws::MAX_MESSAGE {
-                    break "message too long".to_string();
-                }
-                if f.fin {
-                    let data = std::mem::take(&mut partial);
-                    if partial_op == ws::OP_TEXT
-                        && let Ok(v) = serde_json::from_slice::<Value>(&data)
-                    {
-                        received.fetch_add(1, Ordering::Relaxed);
-                        let _ = tx.send(v);
-                    }
-                }
-            }
-            op => break format!("unknown WebSocket opcode {op}"),
-        }
-    }
-}
 
 /// The `rosbridge` backend.
 pub struct RosbridgeArm {
@@ -162,37 +106,18 @@ impl RosbridgeArm {
     /// Opens the WebSocket (replacing an old one). Moves nothing.
     pub async fn connect(&self) -> Result<ControllerInfo, ArmError> {
         let c = &self.config;
-        let url = c.url();
-        let fut = async {
-            let mut s = TcpStream::connect((c.host.as_str(), c.port))
-                .await
-                .map_err(|e| format!("{e}"))?;
-            let _ = s.set_nodelay(true);
-            let head = ws::client_handshake(&mut s, &c.host, c.port, &c.path).await?;
-            Ok::<_, String>((s, head))
-        };
-        let (stream, head) = tokio::time::timeout(c.connect_timeout, fut)
+        let opened = client::open(&c.endpoint(), c.connect_timeout, self.received.clone())
             .await
-            .map_err(|_| ArmError::Failed(format!("connect to {url}: timed out")))?
-            .map_err(|e| ArmError::Failed(format!("connect to {url}: {e}")))?;
-        let (rd, wr) = stream.into_split();
-        self.received.store(0, Ordering::Relaxed);
-        let received = self.received.clone();
-        let (link, _) = Link::spawn(wr, |writer, tx| read_loop(rd, writer, tx, received));
-        *self.handshake.lock().expect("handshake") = Some(head);
-        self.conn.set(link);
+            .map_err(|e| ArmError::Failed(format!("connect to {}: {e}", c.url())))?;
+        *self.handshake.lock().expect("handshake") = Some(opened.handshake);
+        self.conn.set(opened.link);
         Ok(self.identify())
     }
 
     /// Closes the connection (a close frame, then the socket).
     pub async fn disconnect(&self) {
-        let c = self.conn.take();
-        if let Some(c) = c {
-            let _ = session::write_flushed(
-                c.writer(),
-                &ws::client_frame(ws::OP_CLOSE, &1000u16.to_be_bytes()),
-            )
-            .await;
+        if let Some(c) = self.conn.take() {
+            client::close(&c).await;
         }
     }
 
@@ -201,7 +126,7 @@ impl RosbridgeArm {
         let head = self.handshake.lock().expect("handshake").clone();
         let identity = head
             .as_deref()
-            .and_then(|h| ws::header(h, "server"))
+            .and_then(client::server_name)
             .map(|s| format!("WebSocket server {s}"));
         let mut notes = Vec::new();
         match &self.config.action {
@@ -256,10 +181,8 @@ impl RosbridgeArm {
         poses: Vec<(String, Isometry3<f64>)>,
         v: Value,
     ) -> Result<(), String> {
-        let text = v.to_string();
-        self.log.record(label, poses, text.as_str());
-        conn.send_bytes(&ws::client_frame(ws::OP_TEXT, text.as_bytes()))
-            .await
+        self.log.record(label, poses, v.to_string());
+        client::send(conn, &v).await
     }
 
     /// Topic mode's stop: advertises and publishes the stop message at once.

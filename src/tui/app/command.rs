@@ -101,6 +101,7 @@ impl App {
                 fx
             }
             "save" => vec![Effect::SaveMarkdown(self.markdown())],
+            "capture" => self.capture(),
             "scene" => {
                 if arg.is_empty() {
                     self.say(Who::System, "Usage: /scene N or /scene NAME");
@@ -109,19 +110,22 @@ impl App {
                 let target = arg
                     .parse::<usize>()
                     .ok()
-                    .filter(|n| (1..=self.scenes.len()).contains(n))
+                    .filter(|n| (1..=self.entries()).contains(n))
                     .map(|n| n - 1)
                     .or_else(|| {
                         self.scenes
                             .iter()
                             .position(|p| p.file_name().and_then(|n| n.to_str()) == Some(arg))
+                    })
+                    .or_else(|| {
+                        (arg == "live" && self.live.is_some()).then_some(self.scenes.len())
                     });
                 match target {
                     Some(i) => self.go_to_scene(i),
                     None => {
                         self.say(
                             Who::System,
-                            format!("No scene '{arg}' (1..{}).", self.scenes.len()),
+                            format!("No scene '{arg}' (1..{}).", self.entries()),
                         );
                         Vec::new()
                     }

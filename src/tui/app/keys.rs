@@ -61,6 +61,7 @@ impl App {
             Action::ScrollDown => self.scroll_up = self.scroll_up.saturating_sub(10),
             Action::HistoryBack => self.history_back(),
             Action::HistoryForward => self.history_forward(),
+            Action::Capture => return self.capture(),
             Action::Edit => {
                 self.input.input(k);
             }

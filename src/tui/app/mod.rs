@@ -6,6 +6,7 @@
 
 mod command;
 mod keys;
+mod live;
 mod motion;
 mod reply;
 mod scene;
@@ -23,6 +24,7 @@ use super::keymap::Keymap;
 use super::theme::Theme;
 use crate::scene::PixelBox;
 use crate::vlm::verdict::{Verdict, VerdictKind};
+pub use live::LiveCamera;
 
 /// Who wrote a transcript line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -95,6 +97,9 @@ pub enum ArmReport {
 pub enum Effect {
     /// Load a scene for this frame; the result comes back as [`Event::SceneLoaded`].
     LoadScene(FrameId),
+    /// Take a new camera frame as the live entry's frame `FrameId`; it comes back as
+    /// [`Event::SceneLoaded`], as a scene load does.
+    Capture(FrameId),
     /// The frame now on screen: the runtime logs it and starts a fresh conversation.
     SceneShown(LoadedScene),
     /// Ask the model (or the offline grounder) about `instruction` on the scene `on`.
@@ -194,6 +199,8 @@ pub struct App {
     pub spinner: usize,
     /// Themes the `/theme` command may switch to, loaded by the runtime.
     pub themes: Vec<Theme>,
+    /// The cell's camera (`--camera`): a "live" entry after `scenes`.
+    pub live: Option<LiveCamera>,
 }
 
 const QUIT_WINDOW: Duration = Duration::from_millis(1500);
@@ -238,6 +245,7 @@ impl App {
             wall: DateTime::<Local>::from(std::time::UNIX_EPOCH),
             spinner: 0,
             themes: Vec::new(),
+            live: None,
         }
     }
 

@@ -16,6 +16,8 @@ impl App {
             Some("the confirm card has expired")
         } else if self.frame_on_screen() != Some(card.plan.on) {
             Some("the card was planned on another frame than the one on screen")
+        } else if let Some(why) = self.superseded(card.plan.on) {
+            Some(why)
         } else if !card.reachable() {
             Some("the grasp is not reachable")
         } else if !self.status.arm_connected {
