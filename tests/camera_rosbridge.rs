@@ -98,10 +98,7 @@ async fn the_captured_scene_is_the_fixture_for_every_encoding() {
             assert_same_scene(&got, &want);
             assert!(got.meta.objects.is_empty());
             let source = got.meta.source.unwrap();
-            assert!(
-                source.contains(&format!("{color}")) && source.contains(depth),
-                "{source}"
-            );
+            assert!(source.contains(color) && source.contains(depth), "{source}");
             assert!(
                 source.contains("tf base_link -> camera_link -> camera_color_optical_frame"),
                 "{source}"

@@ -12,11 +12,14 @@ use super::messages::TfEdge;
 /// How many stamps of one dynamic edge are kept.
 const HISTORY: usize = 64;
 
+/// One edge's transforms: (stamp ns, `t_parent_child`), oldest first; one entry, at
+/// `i64::MIN`, for a static edge.
+type Stamped = VecDeque<(i64, Isometry3<f64>)>;
+
 #[derive(Debug, Default, Clone)]
 pub struct TfBuffer {
-    /// (parent, child) -> (stamp, `t_parent_child`), oldest first; one entry for static
-    /// edges.
-    edges: HashMap<(String, String), VecDeque<(i64, Isometry3<f64>)>>,
+    /// (parent, child) -> its transforms.
+    edges: HashMap<(String, String), Stamped>,
 }
 
 /// A composed lookup: `t_target_source` and the frames walked, target first.
