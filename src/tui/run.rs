@@ -362,9 +362,6 @@ impl Runtime {
             Event::Arm(ArmReport::Done | ArmReport::Halted | ArmReport::Failed(_)) => {
                 self.halt = None;
             }
-            Event::SceneLoaded(Ok(s)) if s.frame.scene_index == self.scenes.len() => {
-                self.latest_capture = Some(s.scene.dir.clone());
-            }
             _ => {}
         }
     }
@@ -375,6 +372,11 @@ impl Runtime {
                 Effect::LoadScene(frame) => self.load_scene(frame),
                 Effect::Capture(frame) => self.capture(frame),
                 Effect::SceneShown(s) => {
+                    // A camera frame shown is the live entry's newest (a late one that
+                    // was dropped is not).
+                    if s.frame.scene_index == self.scenes.len() {
+                        self.latest_capture = Some(s.scene.dir.clone());
+                    }
                     self.viz
                         .scene(s.frame.scene_index, s.scene.clone(), s.color.clone());
                     self.history = None;
