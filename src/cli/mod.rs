@@ -10,7 +10,9 @@ pub mod error_text;
 pub mod output;
 mod overrides;
 
-pub use args::{ArmCheckArgs, ArmCommand, AskArgs, Cli, Command, ImportKind, PlanArgs, TuiArgs};
+pub use args::{
+    ArmCheckArgs, ArmCommand, AskArgs, CaptureArgs, Cli, Command, ImportKind, PlanArgs, TuiArgs,
+};
 pub use overrides::Overrides;
 
 use std::path::Path;
