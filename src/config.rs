@@ -106,6 +106,11 @@ mod tests {
                 "unknown key 'blah'",
             ),
             ("[tui]\nrerun = \"sav\"\n", "rerun", "not a Rerun sink"),
+            (
+                "[grasp]\nsupport_plane_z_base = 750\n",
+                "support_plane_z_base",
+                "in metres",
+            ),
         ] {
             let path = dir.path().join("config.toml");
             std::fs::write(&path, text).unwrap();
@@ -118,12 +123,14 @@ mod tests {
         let path = dir.path().join("good.toml");
         std::fs::write(
             &path,
-            "[arm]\nworkspace = \"-0.4,0.4,-0.4,0.4,-0.05,0.5\"\n[tui]\nconfirm_key = \"alt+f2\"\nrerun = \"save=/tmp/x.rrd\"\n",
+            "[arm]\nworkspace = \"-0.4,0.4,-0.4,0.4,-0.05,0.5\"\n[tui]\nconfirm_key = \"alt+f2\"\nrerun = \"save=/tmp/x.rrd\"\n[grasp]\nsupport_plane_z_base = 0\n",
         )
         .unwrap();
         let c = AppConfig::load(Some(&path)).unwrap();
         assert_eq!(c.arm.workspace.unwrap().z0, -0.05);
         assert_eq!(c.tui.confirm_key.to_string(), "Alt+F2");
+        assert_eq!(c.grasp.support_plane_z_base_m(), Some(0.0));
+        assert_eq!(AppConfig::default().grasp.support_plane_z_base_m(), None);
         assert_eq!(
             c.tui.rerun,
             crate::viz::RerunSink::Save("/tmp/x.rrd".into())

@@ -155,6 +155,7 @@ fn planned(reachable: bool, on: FrameId) -> PlannedGrasp {
         score: 0.81,
         planner: qwengrasp::grasp::PlannerKind::Geometric,
         frame: FrameSource::Scene,
+        depth_scale: qwengrasp::grasp::depth_scale::DepthScale::uncalibrated(),
         motion: if reachable {
             Ok(motion)
         } else {

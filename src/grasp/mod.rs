@@ -8,6 +8,7 @@
 
 pub mod box_filter;
 pub mod cgn;
+pub mod depth_scale;
 pub mod gripper;
 pub mod output;
 pub mod pipeline;

@@ -89,6 +89,7 @@ pub fn plan_json(
     m.insert("target_points".into(), json!(outcome.target_points));
     m.insert("gripper".into(), json!(gripper));
     m.insert("planner".into(), json!(outcome.planner.as_str()));
+    m.insert("depth_scale".into(), depth_scale_value(outcome));
     if let Some(g) = outcome.grasp() {
         m.insert("quality".into(), quality_value(&g.quality));
     }
@@ -110,6 +111,12 @@ pub fn plan_json(
     timing.insert("total".into(), json!(round3(total_ms)));
     m.insert("timing_ms".into(), Value::Object(timing));
     Value::Object(m)
+}
+
+/// `depth_scale`: the factor the depth was divided by and where it came from
+/// (`support_plane` or `uncalibrated`), see [`super::depth_scale`].
+fn depth_scale_value(outcome: &PlanOutcome) -> Value {
+    serde_json::to_value(&outcome.depth_scale).unwrap_or(Value::Null)
 }
 
 fn round3(x: f64) -> f64 {
@@ -187,6 +194,7 @@ pub fn plan_summary(
         "{} proposals, {} collision-free, {} target points",
         outcome.proposals, outcome.collision_free, outcome.target_points
     );
+    let _ = writeln!(s, "depth scale: {}", outcome.depth_scale);
     let stages: Vec<String> = outcome
         .timings_ms
         .iter()

@@ -9,6 +9,7 @@ use nalgebra::{Point3, Unit, Vector3};
 
 use super::box_filter::{BoxFilterStage, ClusterBoxFilter};
 use super::cgn::{self, CgnNetwork, LearnedGrasps, NetworkRegion, NetworkScore, RegionSettings};
+use super::depth_scale::DepthScale;
 use super::gripper::GripperProfile;
 use super::refine::{GeometricRefine, RefineStage};
 use super::region::{GeometricRegion, RegionStage};
@@ -113,6 +114,8 @@ pub struct PlanOutcome {
     pub planner: PlannerKind,
     /// The learned stages' view (planner `cgn`).
     pub learned: Option<Box<LearnedView>>,
+    /// The depth scale planned with ([`super::depth_scale`]; uncalibrated here).
+    pub depth_scale: DepthScale,
 }
 
 /// Why a plan has no grasp: no target found, nothing collision-free, ... in words.
@@ -144,6 +147,7 @@ impl PlanOutcome {
             timings_ms,
             planner: PlannerKind::Geometric,
             learned: None,
+            depth_scale: DepthScale::uncalibrated(),
         }
     }
 }
@@ -333,6 +337,7 @@ impl Pipeline {
             timings_ms: clock.laps,
             planner: PlannerKind::Geometric,
             learned,
+            depth_scale: DepthScale::uncalibrated(),
         }
     }
 

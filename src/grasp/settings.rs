@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-/// The `[grasp]` section: which planner runs.
+/// The `[grasp]` section: which planner runs, and what the cell knows about its table.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GraspSettings {
@@ -10,9 +10,54 @@ pub struct GraspSettings {
     pub planner: super::PlannerKind,
     /// Folder of the exported network (default: `$QWENGRASP_CGN_DIR`, else `models/cgn`).
     pub cgn_dir: Option<std::path::PathBuf>,
+    /// `support_plane_z_base`: the table's height in the base frame, metres. Set, the
+    /// depth scale is estimated from the fitted table against it and corrected before
+    /// planning ([`super::depth_scale`]); unset (the default), depth is used as read.
+    #[serde(rename = "support_plane_z_base")]
+    pub support_plane_z_base_m: Option<SupportPlaneHeight>,
+}
+
+/// A support plane height in metres (base frame): finite and within 10 m of the base,
+/// checked when the config is read.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "f64", into = "f64")]
+pub struct SupportPlaneHeight(f64);
+
+impl SupportPlaneHeight {
+    /// Farther from the base than this is a unit mistake (millimetres for metres).
+    pub const MAX_ABS_M: f64 = 10.0;
+
+    pub fn metres(self) -> f64 {
+        self.0
+    }
+}
+
+impl TryFrom<f64> for SupportPlaneHeight {
+    type Error = String;
+    fn try_from(z_m: f64) -> Result<Self, String> {
+        if z_m.is_finite() && z_m.abs() <= Self::MAX_ABS_M {
+            Ok(SupportPlaneHeight(z_m))
+        } else {
+            Err(format!(
+                "support_plane_z_base = {z_m}: give the table's height in metres in the base frame (a number within {} m of the base)",
+                Self::MAX_ABS_M
+            ))
+        }
+    }
+}
+
+impl From<SupportPlaneHeight> for f64 {
+    fn from(h: SupportPlaneHeight) -> f64 {
+        h.0
+    }
 }
 
 impl GraspSettings {
+    /// The table's height in the base frame, metres, when the cell knows it.
+    pub fn support_plane_z_base_m(&self) -> Option<f64> {
+        self.support_plane_z_base_m.map(SupportPlaneHeight::metres)
+    }
+
     /// The exported network's folder.
     pub fn cgn_dir(&self) -> std::path::PathBuf {
         self.cgn_dir
@@ -49,9 +94,39 @@ mod tests {
         let missing = GraspSettings {
             planner: PlannerKind::Cgn,
             cgn_dir: Some("/nonexistent/cgn".into()),
+            ..GraspSettings::default()
         };
         let e = missing.check().unwrap_err();
         assert!(e.contains("tools/setup_cgn.sh") && !e.contains('\n'), "{e}");
         assert!(GraspSettings::default().check().is_ok());
+    }
+
+    #[test]
+    fn the_support_plane_height_reads_as_metres_and_refuses_nonsense() {
+        assert_eq!(GraspSettings::default().support_plane_z_base_m(), None);
+        // An integer is metres too (the harness's `support_plane_z_base = 0`).
+        for (text, want) in [
+            ("support_plane_z_base = 0\n", 0.0),
+            ("support_plane_z_base = -0.025\n", -0.025),
+            ("support_plane_z_base = 0.7\n", 0.7),
+        ] {
+            let g: GraspSettings = toml::from_str(text).unwrap();
+            assert_eq!(g.support_plane_z_base_m(), Some(want), "{text}");
+        }
+        for text in [
+            "support_plane_z_base = 700\n",
+            "support_plane_z_base = nan\n",
+            "support_plane_z_base = inf\n",
+        ] {
+            let e = toml::from_str::<GraspSettings>(text)
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("support_plane_z_base") && e.contains("metres"),
+                "{e}"
+            );
+        }
+        assert!(toml::from_str::<GraspSettings>("support_plane_z_base = \"0\"\n").is_err());
+        assert!(toml::from_str::<GraspSettings>("support_plane_z = 0\n").is_err());
     }
 }

@@ -18,6 +18,7 @@ use crate::arm::{
     ArmBackend, ArmSettings, AssumedBaseOffset, FrameSource, Reach, assumed_t_base_cam,
 };
 use crate::config::AppConfig;
+use crate::grasp::depth_scale::plan_with_depth_scale;
 use crate::grasp::output::plan_json;
 use crate::grasp::{GraspSettings, GripperProfile, Pipeline, PlanOutcome, PlannerConfig};
 use crate::scene::{PixelBox, Scene};
@@ -172,14 +173,7 @@ pub fn propose(
     top_k: usize,
 ) -> Result<Proposal, String> {
     let pipeline = ctx.pipeline(top_k)?;
-    let mut outcome = pipeline.plan(scene, bbox);
-    if let Some((net, _)) = &pipeline.learned {
-        // Loading ONNX Runtime and building the session (once per process).
-        outcome
-            .timings_ms
-            .insert(0, ("cgn_startup", net.startup_ms));
-    }
-    let base = match (scene.t_base_cam, ctx.t_base_cam_calibrated) {
+    let known = match (scene.t_base_cam, ctx.t_base_cam_calibrated) {
         (Some(t), _) => Some(BaseFrame {
             t_base_cam: t,
             source: FrameSource::Scene,
@@ -188,18 +182,34 @@ pub fn propose(
             t_base_cam: t,
             source: FrameSource::Calibration,
         }),
-        (None, None) => match (&outcome.plane, outcome.grasp()) {
-            (Some(plane), Some(g)) => Some(BaseFrame {
-                t_base_cam: assumed_t_base_cam(
-                    plane,
-                    &Point3::from(g.t_cam_grasp.translation.vector),
-                    &ctx.assumed_base,
-                ),
-                source: FrameSource::Assumed,
-            }),
-            _ => None,
-        },
+        (None, None) => None,
     };
+    // With `[grasp] support_plane_z_base` and a known base frame, the depth scale is
+    // checked against the table (and corrected) before planning.
+    let mut outcome = plan_with_depth_scale(
+        &pipeline,
+        scene,
+        bbox,
+        ctx.grasp.support_plane_z_base_m(),
+        known.as_ref().map(|b| &b.t_base_cam),
+    );
+    if let Some((net, _)) = &pipeline.learned {
+        // Loading ONNX Runtime and building the session (once per process).
+        outcome
+            .timings_ms
+            .insert(0, ("cgn_startup", net.startup_ms));
+    }
+    let base = known.or_else(|| match (&outcome.plane, outcome.grasp()) {
+        (Some(plane), Some(g)) => Some(BaseFrame {
+            t_base_cam: assumed_t_base_cam(
+                plane,
+                &Point3::from(g.t_cam_grasp.translation.vector),
+                &ctx.assumed_base,
+            ),
+            source: FrameSource::Assumed,
+        }),
+        _ => None,
+    });
     let reach = match (outcome.grasp(), base) {
         (Some(g), Some(b)) => Some(ctx.arm.check(
             &(b.t_base_cam * g.t_cam_grasp),

@@ -97,6 +97,8 @@ pub struct PlannedGrasp {
     pub planner: crate::grasp::PlannerKind,
     /// Where the base frame came from.
     pub frame: FrameSource,
+    /// The depth scale the plan was made with (the plan's own value, as in its JSON).
+    pub depth_scale: crate::grasp::depth_scale::DepthScale,
     /// The arm's plan (see [`ConfirmCard::reachable`]), or why there is none.
     pub motion: Result<MotionPlan, String>,
     pub notes: Vec<String>,

@@ -630,6 +630,7 @@ pub fn plan_for_card(
             score: g.score,
             planner: proposal.outcome.planner,
             frame,
+            depth_scale: proposal.outcome.depth_scale.clone(),
             motion: reach.plan.map_err(|e| e.to_string()),
             notes: reach.notes,
             overlay,

@@ -372,6 +372,20 @@ fn render_scene_panel(app: &App, f: &mut Frame, area: Rect, gfx: &mut Graphics) 
     }
 }
 
+/// The card's depth-scale line, from the plan's value: muted when calibrated from the
+/// support plane, a warning when uncalibrated although `support_plane_z_base` is set.
+fn depth_scale_line(app: &App, c: &super::app::PlannedGrasp) -> Line<'static> {
+    let color = if c.depth_scale.note.is_some() {
+        app.theme.warning
+    } else {
+        app.theme.muted
+    };
+    Line::from(Span::styled(
+        format!("depth scale: {}", c.depth_scale),
+        Style::default().fg(color),
+    ))
+}
+
 /// The confirm card's lines: every line about the motion is read from the card's own
 /// plan (`card.plan.motion`), the value the confirm key sends.
 fn card_lines(app: &App, card: &ConfirmCard) -> Vec<Line<'static>> {
@@ -415,6 +429,7 @@ fn card_lines(app: &App, card: &ConfirmCard) -> Vec<Line<'static>> {
             format!("frame: {}", c.frame),
             Style::default().fg(frame_color),
         )),
+        depth_scale_line(app, c),
     ];
     let notes = if c.notes.is_empty() {
         String::new()
