@@ -82,11 +82,8 @@ impl BoxFilterStage for ClusterBoxFilter {
         bbox: PixelBox,
     ) -> Result<Target, String> {
         let n = cloud.p_cam_m.len();
-        let above: Vec<bool> = cloud
-            .height_m
-            .iter()
-            .map(|&h| h > self.table_margin_m)
-            .collect();
+        let (table_margin_m, solid_height_m) = self.noise_aware_heights(cloud, bbox);
+        let above: Vec<bool> = cloud.height_m.iter().map(|&h| h > table_margin_m).collect();
         let in_box: Vec<bool> = cloud
             .pixel
             .iter()
@@ -196,7 +193,7 @@ impl BoxFilterStage for ClusterBoxFilter {
         // Obstacles use a lower height than the target: a thin flange or a flat
         // neighbour a few millimetres high still stops a finger.
         let obstacles: Vec<usize> = (0..n)
-            .filter(|&i| cloud.height_m[i] > self.solid_height_m && !is_target(i))
+            .filter(|&i| cloud.height_m[i] > solid_height_m && !is_target(i))
             .collect();
 
         let pts: Vec<Point3<f64>> = indices.iter().map(|&i| cloud.p_cam_m[i]).collect();
@@ -216,6 +213,18 @@ impl BoxFilterStage for ClusterBoxFilter {
             top_height_m: top,
             obstacles,
         })
+    }
+}
+
+impl ClusterBoxFilter {
+    /// The table margin and solid height, each raised to the table's noise floor
+    /// around the box ([`super::table_noise`]): unchanged on a flat table.
+    fn noise_aware_heights(&self, cloud: &SceneCloud, bbox: PixelBox) -> (f64, f64) {
+        let floor_m = super::table_noise::noise_floor_m(cloud, bbox);
+        (
+            self.table_margin_m.max(floor_m),
+            self.solid_height_m.max(floor_m),
+        )
     }
 }
 

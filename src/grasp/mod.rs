@@ -17,6 +17,7 @@ pub mod region;
 pub mod regnet;
 pub mod score;
 pub mod settings;
+pub mod table_noise;
 
 use nalgebra::{Isometry3, Point3, Unit, Vector3};
 
