@@ -8,6 +8,7 @@
 
 pub mod box_filter;
 pub mod cgn;
+pub mod depth_scale;
 pub mod gripper;
 pub mod output;
 pub mod pipeline;
@@ -16,6 +17,7 @@ pub mod region;
 pub mod regnet;
 pub mod score;
 pub mod settings;
+pub mod table_noise;
 
 use nalgebra::{Isometry3, Point3, Unit, Vector3};
 
