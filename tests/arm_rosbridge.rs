@@ -1,6 +1,6 @@
-//! The `rosbridge` backend against an in-process WebSocket server (its own RFC 6455
-//! framing, independent of the crate's client: tests/common/rosbridge_server.rs, shared
-//! with the camera's tests): op sequence, topics, types, PoseStamped values, action
+//! The `rosbridge` backend against an in-process WebSocket server (tokio-tungstenite's
+//! handshake, frames checked on the wire: tests/common/rosbridge_server.rs, shared with
+//! the camera's tests): op sequence, topics, types, PoseStamped values, action
 //! results, halt, refusals.
 
 #[path = "common/rosbridge_server.rs"]
@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use nalgebra::{Isometry3, Matrix3, Quaternion, Rotation3, Translation3, UnitQuaternion, Vector3};
 use qwengrasp::arm::rosbridge::{
-    ASSUMED_FRAME_REFUSAL, ActionSpec, RosbridgeArm, RosbridgeConfig, TopicSpec, ws,
+    ASSUMED_FRAME_REFUSAL, ActionSpec, RosbridgeArm, RosbridgeConfig, TopicSpec,
 };
 use qwengrasp::arm::{
     ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, FrameSource, MotionPlan, WorkspaceBox,
@@ -48,21 +48,6 @@ fn plan_of(a: &RosbridgeArm) -> MotionPlan {
     a.check(&grasp_pose(), 0.05, FrameSource::Scene)
         .plan
         .expect("reachable")
-}
-
-#[test]
-fn accept_key_matches_rfc6455() {
-    // RFC 6455 section 1.3.
-    assert_eq!(
-        ws::accept_key("dGhlIHNhbXBsZSBub25jZQ=="),
-        "s3pPLMBiTxaQ9kYGzzhZRbK+xOo="
-    );
-    // FIPS 180 "abc".
-    let h: String = ws::sha1(b"abc")
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect();
-    assert_eq!(h, "a9993e364706816aba3e25717850c26c9cd0d89d");
 }
 
 // ---- the stand-in rosbridge server --------------------------------------------
@@ -409,6 +394,42 @@ async fn ping_is_answered_with_pong() {
         .unwrap()
         .unwrap();
     assert_eq!(pong, json!({"pong": "hi"}));
+}
+
+/// A message of exactly 16 MiB is taken; one byte more ends the connection, said so.
+#[tokio::test]
+async fn messages_up_to_16_mib_are_taken() {
+    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let port = listener.local_addr().unwrap().port();
+    tokio::spawn(async move {
+        let (mut sock, _) = listener.accept().await.unwrap();
+        accept_handshake(&mut sock).await;
+        for len in [16 << 20, (16 << 20) + 1] {
+            // A JSON string of `len` bytes.
+            let mut text = vec![b'a'; len];
+            (text[0], text[len - 1]) = (b'"', b'"');
+            sock.write_all(&server_frame(0x1, &text)).await.unwrap();
+        }
+        // Hold the socket until the client gives up.
+        while client_frame(&mut sock).await.is_some() {}
+    });
+    let a = arm(config(port));
+    a.connect().await.unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while a.is_connected() && Instant::now() < deadline {
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let info = a.identify();
+    assert!(
+        info.state
+            .as_deref()
+            .is_some_and(|s| s.starts_with("disconnected: message too long")),
+        "{info}"
+    );
+    assert!(
+        info.notes.contains(&"1 messages received".to_string()),
+        "{info}"
+    );
 }
 
 #[tokio::test]

@@ -1,9 +1,9 @@
 //! What the real-arm backends (`urscript`, `rosbridge`, `bcap`) share, so that none of
 //! them borrows another's types:
 //!
-//! * [`Link`]: one open connection to a controller: the write half, the messages its
-//!   reader task broadcasts, and why it was lost. Dropping the last handle stops the
-//!   reader task.
+//! * [`Link`]: one open connection to a controller: the write half (a TCP write half,
+//!   or for rosbridge a WebSocket sink), the messages its reader task broadcasts, and
+//!   why it was lost. Dropping the last handle stops the reader task.
 //! * [`LinkSlot`]: the backend's current link, and its [`ConnectionState`].
 //! * [`CommandLog`] / [`SentCommand`]: what was sent, for the UI's log.
 //! * [`ControllerInfo`]: what a connection check learned.
@@ -115,9 +115,8 @@ impl ConnectionState {
     }
 }
 
-/// The write half, shared by the link and its reader task (which may answer, e.g. a
-/// WebSocket pong).
-pub type SharedWriter = Arc<tokio::sync::Mutex<OwnedWriteHalf>>;
+/// The write half `W`, shared by the link and its reader task.
+pub type SharedWriter<W = OwnedWriteHalf> = Arc<tokio::sync::Mutex<W>>;
 
 /// Writes `bytes` and flushes.
 pub async fn write_flushed(
@@ -133,27 +132,27 @@ pub async fn write_flushed(
 
 /// One open connection: the writer, the messages `M` the reader task broadcasts, and
 /// `closed`, cancelled when the reader task ends (the reason in [`Link::lost_reason`]).
-pub struct Link<M> {
-    writer: SharedWriter,
+pub struct Link<M, W = OwnedWriteHalf> {
+    writer: SharedWriter<W>,
     incoming: broadcast::Sender<M>,
     closed: CancellationToken,
     lost: Arc<Mutex<Option<String>>>,
     reader: JoinHandle<()>,
 }
 
-impl<M> Drop for Link<M> {
+impl<M, W> Drop for Link<M, W> {
     fn drop(&mut self) {
         self.reader.abort();
     }
 }
 
-impl<M: Clone + Send + 'static> Link<M> {
+impl<M: Clone + Send + 'static, W> Link<M, W> {
     /// Spawns the reader task `read(writer, sender)`: it broadcasts what it reads and
     /// returns why it stopped, which closes the link. The receiver is subscribed before
     /// the task starts, so it misses nothing.
-    pub fn spawn<F, R>(wr: OwnedWriteHalf, read: F) -> (Link<M>, broadcast::Receiver<M>)
+    pub fn spawn<F, R>(wr: W, read: F) -> (Link<M, W>, broadcast::Receiver<M>)
     where
-        F: FnOnce(SharedWriter, broadcast::Sender<M>) -> R,
+        F: FnOnce(SharedWriter<W>, broadcast::Sender<M>) -> R,
         R: Future<Output = String> + Send + 'static,
     {
         let writer = Arc::new(tokio::sync::Mutex::new(wr));
@@ -178,7 +177,7 @@ impl<M: Clone + Send + 'static> Link<M> {
     }
 }
 
-impl<M> Link<M> {
+impl<M, W> Link<M, W> {
     pub fn subscribe(&self) -> broadcast::Receiver<M> {
         self.incoming.subscribe()
     }
@@ -196,32 +195,39 @@ impl<M> Link<M> {
             .unwrap_or_else(|| "connection closed".into())
     }
 
-    /// Sends `bytes` unless the link is lost (then why).
-    pub async fn send_bytes(&self, bytes: &[u8]) -> Result<(), String> {
+    /// The writer unless the link is lost (then why).
+    pub fn open_writer(&self) -> Result<&tokio::sync::Mutex<W>, String> {
         if self.closed.is_cancelled() {
             return Err(self.lost_reason());
         }
-        write_flushed(&self.writer, bytes).await
+        Ok(&self.writer)
     }
 
     /// The writer, for a last message on a link being closed.
-    pub fn writer(&self) -> &tokio::sync::Mutex<OwnedWriteHalf> {
+    pub fn writer(&self) -> &tokio::sync::Mutex<W> {
         &self.writer
     }
 }
 
-/// A backend's current link (none, open or lost).
-pub struct LinkSlot<M>(Mutex<Option<Arc<Link<M>>>>);
+impl<M> Link<M> {
+    /// Sends `bytes` unless the link is lost (then why).
+    pub async fn send_bytes(&self, bytes: &[u8]) -> Result<(), String> {
+        write_flushed(self.open_writer()?, bytes).await
+    }
+}
 
-impl<M> Default for LinkSlot<M> {
+/// A backend's current link (none, open or lost).
+pub struct LinkSlot<M, W = OwnedWriteHalf>(Mutex<Option<Arc<Link<M, W>>>>);
+
+impl<M, W> Default for LinkSlot<M, W> {
     fn default() -> Self {
         LinkSlot(Mutex::new(None))
     }
 }
 
-impl<M> LinkSlot<M> {
+impl<M, W> LinkSlot<M, W> {
     /// The link when it is open.
-    pub fn current(&self) -> Option<Arc<Link<M>>> {
+    pub fn current(&self) -> Option<Arc<Link<M, W>>> {
         self.0
             .lock()
             .expect("conn")
@@ -239,12 +245,12 @@ impl<M> LinkSlot<M> {
     }
 
     /// Replaces the link (dropping an old one).
-    pub fn set(&self, link: Link<M>) {
+    pub fn set(&self, link: Link<M, W>) {
         *self.0.lock().expect("conn") = Some(Arc::new(link));
     }
 
     /// Forgets the link and hands it over (to close it).
-    pub fn take(&self) -> Option<Arc<Link<M>>> {
+    pub fn take(&self) -> Option<Arc<Link<M, W>>> {
         self.0.lock().expect("conn").take()
     }
 }
@@ -270,13 +276,13 @@ pub fn validated<A: ArmBackend + ?Sized>(
 
 /// The gate before anything is sent: the open link (else refused: "not connected to
 /// `address`") and a [`validated`] plan; a refusal is reported as [`ArmEvent::Failed`].
-pub fn admit<A: ArmBackend + ?Sized, M>(
+pub fn admit<A: ArmBackend + ?Sized, M, W>(
     arm: &A,
-    slot: &LinkSlot<M>,
+    slot: &LinkSlot<M, W>,
     address: &str,
     plan: &MotionPlan,
     events: &UnboundedSender<ArmEvent>,
-) -> Result<Arc<Link<M>>, ArmError> {
+) -> Result<Arc<Link<M, W>>, ArmError> {
     let Some(link) = slot.current() else {
         return fail(
             events,

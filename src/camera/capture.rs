@@ -129,7 +129,7 @@ impl RosbridgeCamera {
 
     async fn collect(
         &self,
-        link: &crate::arm::session::Link<Value>,
+        link: &client::RosLink,
         rx: &mut tokio::sync::broadcast::Receiver<Value>,
     ) -> Result<Collected, String> {
         let mut got = Collected::default();
@@ -232,7 +232,7 @@ impl RosbridgeCamera {
         m
     }
 
-    fn lost(&self, link: &crate::arm::session::Link<Value>, got: &Collected) -> String {
+    fn lost(&self, link: &client::RosLink, got: &Collected) -> String {
         let missing = self.missing(got);
         let waiting = if missing.is_empty() {
             String::new()

@@ -1,6 +1,6 @@
-//! The tests' own rosbridge server side: the WebSocket handshake and frames (its own
-//! RFC 6455 framing, independent of the crate's client; only the accept key is the
-//! crate's, checked against RFC 6455's example in tests/arm_rosbridge.rs), and a camera
+//! The tests' own rosbridge server side: the WebSocket handshake (tokio-tungstenite's
+//! server side), frames written and read on the socket here (checking on the wire that
+//! client frames are masked and unfragmented, and pongs answered), and a camera
 //! that publishes a fixture scene as rosbridge would (`sensor_msgs/msg/Image`,
 //! `CameraInfo`, `tf2_msgs/msg/TFMessage`, `vision_msgs/msg/Detection2DArray`, `uint8[]`
 //! as base64).
@@ -16,11 +16,12 @@ use std::sync::Arc;
 
 use base64::Engine;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use qwengrasp::arm::rosbridge::ws;
 use qwengrasp::scene::Scene;
 use serde_json::{Value, json};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream};
+use tokio_tungstenite::tungstenite::handshake::server::{ErrorResponse, Request, Response};
+use tokio_tungstenite::tungstenite::http::HeaderValue;
 
 /// Server frames: unmasked, FIN, any length.
 pub fn server_frame(opcode: u8, payload: &[u8]) -> Vec<u8> {
@@ -69,31 +70,28 @@ pub async fn client_frame<R: AsyncReadExt + Unpin>(r: &mut R) -> Option<(u8, Vec
     Some((h[0] & 0x0F, p))
 }
 
-/// Reads the client's opening handshake, checks it and answers 101 (as
-/// rosbridge_server's Tornado does); returns the request head.
-pub async fn accept_handshake(sock: &mut TcpStream) -> String {
-    let mut head = Vec::new();
-    let mut b = [0u8; 1];
-    while !head.ends_with(b"\r\n\r\n") {
-        sock.read_exact(&mut b).await.unwrap();
-        head.push(b[0]);
-    }
-    let head = String::from_utf8(head).unwrap();
-    assert!(head.starts_with("GET / HTTP/1.1\r\n"), "{head}");
-    let key = head
-        .lines()
-        .find_map(|l| l.strip_prefix("Sec-WebSocket-Key: "))
-        .expect("key")
-        .trim()
-        .to_string();
-    assert!(head.contains("Sec-WebSocket-Version: 13"));
-    let resp = format!(
-        "HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
-         Sec-WebSocket-Accept: {}\r\nServer: TornadoServer/6.1\r\n\r\n",
-        ws::accept_key(&key)
-    );
-    sock.write_all(resp.as_bytes()).await.unwrap();
-    head
+/// Answers the client's opening handshake with tokio-tungstenite's server side, adding
+/// `Server: TornadoServer/6.1` (as rosbridge_server's Tornado does); checks the request
+/// (`GET /`, version 13). The frames after it are this module's own, read and written on
+/// the socket directly (the client sends nothing before the 101, so tungstenite has read
+/// nothing past the request).
+pub async fn accept_handshake(sock: &mut TcpStream) {
+    let add_server = |req: &Request, mut resp: Response| -> Result<Response, ErrorResponse> {
+        assert_eq!(req.uri().path(), "/", "{req:?}");
+        assert_eq!(
+            req.headers()
+                .get("sec-websocket-version")
+                .map(|v| v.as_bytes()),
+            Some(&b"13"[..]),
+            "{req:?}"
+        );
+        resp.headers_mut()
+            .insert("server", HeaderValue::from_static("TornadoServer/6.1"));
+        Ok(resp)
+    };
+    tokio_tungstenite::accept_hdr_async(&mut *sock, add_server)
+        .await
+        .expect("WebSocket handshake");
 }
 
 /// Sends one JSON message as a text frame; false when the socket is gone.

@@ -1,19 +1,36 @@
 //! The one rosbridge WebSocket client, shared by the arm backend ([`super::RosbridgeArm`])
-//! and the camera (`src/camera`): it opens `ws://host:port/path` with the [`ws`]
-//! framing, runs a reader task that answers pings and broadcasts every JSON text message,
-//! and sends JSON ops. The connection is a [`Link`], so its state and loss are reported
-//! as the other real-arm links report theirs.
+//! and the camera (`src/camera`): it opens `ws://host:port/path` with tokio-tungstenite
+//! (the protocol only, over our own `TcpStream`), runs a reader task that broadcasts
+//! every JSON text message (tungstenite answers pings while it reads), and sends JSON
+//! ops. The connection is a [`Link`], so its state and loss are reported as the other
+//! real-arm links report theirs.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
+use futures_util::stream::{SplitSink, SplitStream};
+use futures_util::{SinkExt, StreamExt};
 use serde_json::Value;
 use tokio::net::TcpStream;
 use tokio::sync::broadcast;
+use tokio_tungstenite::WebSocketStream;
+use tokio_tungstenite::tungstenite::error::ProtocolError;
+use tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode;
+use tokio_tungstenite::tungstenite::protocol::{CloseFrame, WebSocketConfig};
+use tokio_tungstenite::tungstenite::{Error as WsError, Message};
 
-use super::ws;
-use crate::arm::session::{self, Link, SharedWriter};
+use crate::arm::session::Link;
+
+/// Largest message (and frame) accepted, bytes: a 1280x720 rgb8 image as base64 JSON is
+/// ~3.7 MB.
+pub const MAX_MESSAGE: usize = 16 << 20;
+
+/// The sending half of an open WebSocket.
+pub type WsWriter = SplitSink<WebSocketStream<TcpStream>, Message>;
+
+/// An open rosbridge connection as the arm and the camera hold it.
+pub type RosLink = Link<Value, WsWriter>;
 
 /// Where a rosbridge server listens.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -30,11 +47,11 @@ impl Endpoint {
     }
 }
 
-/// An open rosbridge connection: the link and the server's handshake head.
+/// An open rosbridge connection: the link and what the server's handshake said.
 pub struct Opened {
-    pub link: Link<Value>,
-    /// The HTTP head of the server's 101 answer (its `Server` header names it).
-    pub handshake: String,
+    pub link: RosLink,
+    /// The `Server` header of the server's 101 answer (it names the server), if sent.
+    pub server_name: Option<String>,
 }
 
 /// Opens the WebSocket within `timeout` ("timed out" past it); `received` counts the
@@ -44,96 +61,90 @@ pub async fn open(
     timeout: Duration,
     received: Arc<AtomicU64>,
 ) -> Result<Opened, String> {
+    let config = WebSocketConfig::default()
+        .max_message_size(Some(MAX_MESSAGE))
+        .max_frame_size(Some(MAX_MESSAGE));
     let fut = async {
-        let mut s = TcpStream::connect((ep.host.as_str(), ep.port))
+        let s = TcpStream::connect((ep.host.as_str(), ep.port))
             .await
             .map_err(|e| format!("{e}"))?;
         let _ = s.set_nodelay(true);
-        let head = ws::client_handshake(&mut s, &ep.host, ep.port, &ep.path).await?;
-        Ok::<_, String>((s, head))
+        tokio_tungstenite::client_async_with_config(ep.url(), s, Some(config))
+            .await
+            .map_err(|e| format!("handshake: {e}"))
     };
-    let (stream, handshake) = tokio::time::timeout(timeout, fut)
+    let (stream, response) = tokio::time::timeout(timeout, fut)
         .await
         .map_err(|_| "timed out".to_string())??;
-    let (rd, wr) = stream.into_split();
+    let server_name = response
+        .headers()
+        .get("server")
+        .and_then(|v| v.to_str().ok())
+        .map(|s| s.trim().to_string());
+    let (wr, rd) = stream.split();
     received.store(0, Ordering::Relaxed);
-    let (link, _) = Link::spawn(wr, |writer, tx| read_loop(rd, writer, tx, received));
-    Ok(Opened { link, handshake })
+    let (link, _) = Link::spawn(wr, |_, tx| read_loop(rd, tx, received));
+    Ok(Opened { link, server_name })
 }
 
-/// Sends one JSON op as a text frame.
-pub async fn send(link: &Link<Value>, v: &Value) -> Result<(), String> {
-    link.send_bytes(&ws::client_frame(ws::OP_TEXT, v.to_string().as_bytes()))
+/// Sends one JSON op as a text message, unless the link is lost (then why).
+pub async fn send(link: &RosLink, v: &Value) -> Result<(), String> {
+    let mut w = link.open_writer()?.lock().await;
+    w.send(Message::text(v.to_string()))
         .await
+        .map_err(|e| format!("send failed: {e}"))
 }
 
 /// Sends a close frame (1000, normal); the socket closes when the link is dropped.
-pub async fn close(link: &Link<Value>) {
-    let _ = session::write_flushed(
-        link.writer(),
-        &ws::client_frame(ws::OP_CLOSE, &1000u16.to_be_bytes()),
-    )
-    .await;
+pub async fn close(link: &RosLink) {
+    let frame = CloseFrame {
+        code: CloseCode::Normal,
+        reason: "".into(),
+    };
+    let _ = link
+        .writer()
+        .lock()
+        .await
+        .send(Message::Close(Some(frame)))
+        .await;
 }
 
-/// The `Server` header of a handshake head.
-pub fn server_name(handshake: &str) -> Option<&str> {
-    ws::header(handshake, "server")
-}
-
-/// Reads frames until the WebSocket fails or closes, answering pings and broadcasting
-/// each JSON text message; returns why it stopped.
+/// Reads messages until the WebSocket fails or closes, broadcasting each JSON text
+/// message (tungstenite queues the pong to a ping and sends it on the next read);
+/// returns why it stopped.
 async fn read_loop(
-    mut rd: tokio::net::tcp::OwnedReadHalf,
-    writer: SharedWriter,
+    mut rd: SplitStream<WebSocketStream<TcpStream>>,
     tx: broadcast::Sender<Value>,
     received: Arc<AtomicU64>,
 ) -> String {
-    let mut partial: Vec<u8> = Vec::new();
-    let mut partial_op = 0u8;
     loop {
-        let f = match ws::read_frame(&mut rd).await {
-            Ok(f) => f,
-            Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
+        let msg = match rd.next().await {
+            None | Some(Err(WsError::ConnectionClosed | WsError::AlreadyClosed)) => {
                 break "rosbridge closed the connection".to_string();
             }
-            Err(e) => break format!("connection lost: {e}"),
-        };
-        match f.opcode {
-            ws::OP_PING => {
-                let _ = session::write_flushed(&writer, &ws::client_frame(ws::OP_PONG, &f.payload))
-                    .await;
+            Some(Err(WsError::Capacity(e))) => break format!("message too long: {e}"),
+            // The server dropped the TCP socket without a close frame.
+            Some(Err(WsError::Protocol(ProtocolError::ResetWithoutClosingHandshake))) => {
+                break "rosbridge closed the connection".to_string();
             }
-            ws::OP_PONG => {}
-            ws::OP_CLOSE => {
-                let _ =
-                    session::write_flushed(&writer, &ws::client_frame(ws::OP_CLOSE, &f.payload))
-                        .await;
-                let code = (f.payload.len() >= 2)
-                    .then(|| u16::from_be_bytes([f.payload[0], f.payload[1]]));
-                let why = String::from_utf8_lossy(f.payload.get(2..).unwrap_or(&[])).into_owned();
+            Some(Err(e)) => break format!("connection lost: {e}"),
+            Some(Ok(m)) => m,
+        };
+        match msg {
+            Message::Text(t) => {
+                if let Ok(v) = serde_json::from_str::<Value>(t.as_str()) {
+                    received.fetch_add(1, Ordering::Relaxed);
+                    let _ = tx.send(v);
+                }
+            }
+            Message::Close(c) => {
+                let (code, why) = match c {
+                    Some(f) => (Some(u16::from(f.code)), f.reason.to_string()),
+                    None => (None, String::new()),
+                };
                 break format!("rosbridge closed the WebSocket (code {code:?} {why})");
             }
-            ws::OP_TEXT | ws::OP_BINARY | ws::OP_CONT => {
-                if f.opcode != ws::OP_CONT {
-                    partial.clear();
-                    partial_op = f.opcode;
-                }
-                partial.extend_from_slice(&f.payload);
-                if partial.len() > ws::MAX_MESSAGE {
-                    break "message too long".to_string();
-                }
-                if f.fin {
-                    let data = std::mem::take(&mut partial);
-                    if partial_op == ws::OP_TEXT
-                        && let Ok(v) = serde_json::from_slice::<Value>(&data)
-                    {
-                        received.fetch_add(1, Ordering::Relaxed);
-                        let _ = tx.send(v);
-                    }
-                }
-            }
-            op => break format!("unknown WebSocket opcode {op}"),
+            Message::Binary(_) | Message::Ping(_) | Message::Pong(_) | Message::Frame(_) => {}
         }
     }
 }

@@ -15,13 +15,11 @@
 //! * Frames: the plan's poses are in the arm model's base frame. UR models use UR's `base`
 //!   frame, which is ROS `base_link` turned pi about z, so for them the poses are turned
 //!   into `base_link` before publishing ([`RosbridgeConfig::t_frame_base`]).
-//! * The WebSocket client ([`client`], shared with the camera) is a minimal RFC 6455
-//!   implementation ([`ws`]): text frames, masking, ping/pong, close; no TLS, no
-//!   extensions.
+//! * The WebSocket client ([`client`], shared with the camera) is tokio-tungstenite over
+//!   a plain `TcpStream`: text messages, ping/pong, close; no TLS, no extensions.
 
 pub mod client;
 mod messages;
-pub mod ws;
 
 use std::fmt;
 use std::sync::Arc;
@@ -35,7 +33,7 @@ use tokio_util::sync::CancellationToken;
 
 pub use super::plan::ASSUMED_FRAME_REFUSAL;
 use super::plan::{ArmPlanning, Delivery, GripperCommand, MotionPlan, MotionSpeed, PoseUnits};
-use super::session::{self, CommandLog, ConnectionState, Link, LinkSlot};
+use super::session::{self, CommandLog, ConnectionState, LinkSlot};
 pub use super::session::{ControllerInfo, SentCommand};
 use super::{ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, BoxFuture, WorkspaceBox};
 pub use messages::{
@@ -46,8 +44,9 @@ pub use messages::{
 pub struct RosbridgeArm {
     config: RosbridgeConfig,
     planning: ArmPlanning,
-    conn: LinkSlot<Value>,
-    handshake: std::sync::Mutex<Option<String>>,
+    conn: LinkSlot<Value, client::WsWriter>,
+    /// The `Server` header of the last handshake.
+    server_name: std::sync::Mutex<Option<String>>,
     received: Arc<AtomicU64>,
     next_id: AtomicU64,
     log: CommandLog,
@@ -75,7 +74,7 @@ impl RosbridgeArm {
             config,
             planning,
             conn: LinkSlot::default(),
-            handshake: std::sync::Mutex::new(None),
+            server_name: std::sync::Mutex::new(None),
             received: Arc::new(AtomicU64::new(0)),
             next_id: AtomicU64::new(1),
             log: CommandLog::default(),
@@ -109,7 +108,7 @@ impl RosbridgeArm {
         let opened = client::open(&c.endpoint(), c.connect_timeout, self.received.clone())
             .await
             .map_err(|e| ArmError::Failed(format!("connect to {}: {e}", c.url())))?;
-        *self.handshake.lock().expect("handshake") = Some(opened.handshake);
+        *self.server_name.lock().expect("server name") = opened.server_name;
         self.conn.set(opened.link);
         Ok(self.identify())
     }
@@ -123,10 +122,11 @@ impl RosbridgeArm {
 
     /// What was learned: the handshake's `Server` header, the mode and topics.
     pub fn identify(&self) -> ControllerInfo {
-        let head = self.handshake.lock().expect("handshake").clone();
-        let identity = head
+        let identity = self
+            .server_name
+            .lock()
+            .expect("server name")
             .as_deref()
-            .and_then(client::server_name)
             .map(|s| format!("WebSocket server {s}"));
         let mut notes = Vec::new();
         match &self.config.action {
@@ -176,7 +176,7 @@ impl RosbridgeArm {
 
     async fn send_logged(
         &self,
-        conn: &Link<Value>,
+        conn: &client::RosLink,
         label: String,
         poses: Vec<(String, Isometry3<f64>)>,
         v: Value,
@@ -194,7 +194,7 @@ impl RosbridgeArm {
         self.send_stop(&conn).await.map_err(ArmError::Failed)
     }
 
-    async fn send_stop(&self, conn: &Link<Value>) -> Result<(), String> {
+    async fn send_stop(&self, conn: &client::RosLink) -> Result<(), String> {
         let s = &self.config.stop;
         let adv = json!({"op": "advertise", "id": self.id("advertise"), "topic": s.topic, "type": s.msg_type});
         self.send_logged(conn, format!("advertise {}", s.topic), vec![], adv)
@@ -207,7 +207,7 @@ impl RosbridgeArm {
     /// Halt: `cancel_action_goal` for a goal, else the stop message; then Halted.
     async fn halted(
         &self,
-        conn: &Link<Value>,
+        conn: &client::RosLink,
         goal: Option<(&str, &str)>,
         events: &UnboundedSender<ArmEvent>,
     ) -> Result<(), ArmError> {
