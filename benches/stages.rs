@@ -1,4 +1,6 @@
-//! Per-stage timings of the grasp pipeline on a 640x480 and a 1280x720 fixture scene.
+//! Per-stage timings of the grasp pipeline on a 640x480 and a 1280x720 fixture scene,
+//! and on the shared real scenes (`../shared/data/scenes`) when they are there: the
+//! stages on `gqcnn-clutter-0`'s black clamp, and one plan of every labelled object.
 //! `cargo bench --bench stages`; the README lists the figures.
 
 use std::hint::black_box;
@@ -7,7 +9,44 @@ use std::path::Path;
 use criterion::{Criterion, criterion_group, criterion_main};
 use qwengrasp::cloud::PointIndex;
 use qwengrasp::grasp::Pipeline;
-use qwengrasp::scene::Scene;
+use qwengrasp::scene::{PixelBox, Scene};
+
+/// One benchmark per stage (each on the previous stage's output) and the whole plan.
+fn bench_stages(c: &mut Criterion, label: &str, dir: &Path, bbox: PixelBox) {
+    let scene = Scene::load(dir).expect("scene");
+    let p = Pipeline::default();
+    let mut g = c.benchmark_group(label);
+    g.sample_size(30);
+    g.bench_function("load_scene", |b| {
+        b.iter(|| Scene::load(black_box(dir)).unwrap())
+    });
+    g.bench_function("cloud+plane", |b| {
+        b.iter(|| p.cloud_for(&scene, bbox).unwrap())
+    });
+    let cloud = p.cloud_for(&scene, bbox).unwrap();
+    g.bench_function("index", |b| {
+        b.iter(|| PointIndex::new(&cloud.p_cam_m).unwrap())
+    });
+    let index = PointIndex::new(&cloud.p_cam_m).unwrap();
+    g.bench_function("score", |b| b.iter(|| p.score.score(&cloud)));
+    let scores = p.score.score(&cloud);
+    g.bench_function("box_filter", |b| {
+        b.iter(|| p.box_filter.select(&cloud, &index, &scores, bbox).unwrap())
+    });
+    let target = p.box_filter.select(&cloud, &index, &scores, bbox).unwrap();
+    g.bench_function("region", |b| {
+        b.iter(|| p.region.propose(&cloud, &target, &p.config.gripper))
+    });
+    let proposals = p.region.propose(&cloud, &target, &p.config.gripper);
+    g.bench_function("refine", |b| {
+        b.iter(|| {
+            p.refine
+                .refine(&cloud, &target, &p.config.gripper, &proposals, 5)
+        })
+    });
+    g.bench_function("plan_total", |b| b.iter(|| p.plan(&scene, bbox)));
+    g.finish();
+}
 
 fn stages(c: &mut Criterion) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/scenes");
@@ -16,41 +55,46 @@ fn stages(c: &mut Criterion) {
         ("synth-wide-720", "1280x720"),
     ] {
         let dir = root.join(name);
-        let scene = Scene::load(&dir).expect("fixture scene");
-        let bbox = scene.meta.objects[0].bbox;
-        let p = Pipeline::default();
-        let mut g = c.benchmark_group(label);
-        g.sample_size(30);
-        g.bench_function("load_scene", |b| {
-            b.iter(|| Scene::load(black_box(&dir)).unwrap())
-        });
-        g.bench_function("cloud+plane", |b| {
-            b.iter(|| p.cloud_for(&scene, bbox).unwrap())
-        });
-        let cloud = p.cloud_for(&scene, bbox).unwrap();
-        g.bench_function("index", |b| {
-            b.iter(|| PointIndex::new(&cloud.p_cam_m).unwrap())
-        });
-        let index = PointIndex::new(&cloud.p_cam_m).unwrap();
-        g.bench_function("score", |b| b.iter(|| p.score.score(&cloud)));
-        let scores = p.score.score(&cloud);
-        g.bench_function("box_filter", |b| {
-            b.iter(|| p.box_filter.select(&cloud, &index, &scores, bbox).unwrap())
-        });
-        let target = p.box_filter.select(&cloud, &index, &scores, bbox).unwrap();
-        g.bench_function("region", |b| {
-            b.iter(|| p.region.propose(&cloud, &target, &p.config.gripper))
-        });
-        let proposals = p.region.propose(&cloud, &target, &p.config.gripper);
-        g.bench_function("refine", |b| {
-            b.iter(|| {
-                p.refine
-                    .refine(&cloud, &target, &p.config.gripper, &proposals, 5)
-            })
-        });
-        g.bench_function("plan_total", |b| b.iter(|| p.plan(&scene, bbox)));
-        g.finish();
+        let bbox = Scene::load(&dir).expect("fixture scene").meta.objects[0].bbox;
+        bench_stages(c, label, &dir, bbox);
     }
+}
+
+/// The shared real frames: the stages on the frame (the black clamp of
+/// `gqcnn-clutter-0`, the slowest object before the grid indexes), and the plan of
+/// every labelled object of every scene in one iteration (what
+/// `tools/bench_plan.py` times per process).
+fn real_scenes(c: &mut Criterion) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/scenes");
+    let Ok(dirs) = qwengrasp::scene::scene_list(&root) else {
+        eprintln!("skipped: {} is missing", root.display());
+        return;
+    };
+    let clutter = root.join("gqcnn-clutter-0");
+    if let Some(clamp) = Scene::load(&clutter).ok().and_then(|s| {
+        s.meta
+            .objects
+            .iter()
+            .find(|o| o.label == "black clamp")
+            .map(|o| o.bbox)
+    }) {
+        bench_stages(c, "real-gqcnn-clutter-0-clamp", &clutter, clamp);
+    }
+    let scenes: Vec<Scene> = dirs.iter().filter_map(|d| Scene::load(d).ok()).collect();
+    let p = Pipeline::default();
+    let mut g = c.benchmark_group("real-640x480");
+    g.sample_size(10);
+    let objects: usize = scenes.iter().map(|s| s.meta.objects.len()).sum();
+    g.bench_function(format!("plan_every_object_x{objects}"), |b| {
+        b.iter(|| {
+            for s in &scenes {
+                for o in &s.meta.objects {
+                    black_box(p.plan(s, o.bbox));
+                }
+            }
+        })
+    });
+    g.finish();
 }
 
 /// The learned planner on a real 640x480 frame (`../shared/data/scenes/6dof-mustard`),
@@ -97,5 +141,5 @@ fn learned(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, stages, learned);
+criterion_group!(benches, stages, real_scenes, learned);
 criterion_main!(benches);

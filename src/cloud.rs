@@ -2,8 +2,11 @@
 //! z forward), metres: deprojection, workspace crop, voxel downsampling, kNN-PCA
 //! normals and the RANSAC support plane.
 
-use std::collections::HashMap;
+pub mod grid;
+pub mod par;
+
 use std::num::NonZero;
+use std::sync::OnceLock;
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Unit, Vector3};
@@ -12,6 +15,9 @@ use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
 use crate::scene::{CameraIntrinsics, DepthImage, PixelBox};
+
+pub use grid::PointGrid;
+use grid::VoxelMap;
 
 /// Points in the camera frame with the pixel each came from.
 #[derive(Debug, Clone, Default)]
@@ -97,42 +103,144 @@ pub fn voxel_downsample(cloud: &CameraCloud, voxel_m: f64) -> CameraCloud {
     if voxel_m <= 0.0 {
         return cloud.clone();
     }
-    let inv = 1.0 / voxel_m;
-    let mut index: HashMap<(i32, i32, i32), usize> = HashMap::with_capacity(cloud.len() / 2);
-    let mut sums: Vec<(Vector3<f64>, u32, (u32, u32))> = Vec::new();
+    let mut acc = VoxelAccumulator::new(voxel_m, cloud.len() / 2);
     for (p, px) in cloud.p_cam_m.iter().zip(&cloud.pixel) {
-        let key = (
-            (p.x * inv).floor() as i32,
-            (p.y * inv).floor() as i32,
-            (p.z * inv).floor() as i32,
-        );
-        let i = *index.entry(key).or_insert_with(|| {
-            sums.push((Vector3::zeros(), 0, *px));
-            sums.len() - 1
-        });
-        sums[i].0 += p.coords;
-        sums[i].1 += 1;
+        acc.add(p, *px);
     }
-    CameraCloud {
-        p_cam_m: sums
-            .iter()
-            .map(|(s, n, _)| Point3::from(*s / *n as f64))
-            .collect(),
-        pixel: sums.iter().map(|(_, _, px)| *px).collect(),
+    acc.finish()
+}
+
+/// [`deproject`] then [`voxel_downsample`] in one pass, without the full-resolution
+/// cloud in between (the same points, in the same order, bit for bit).
+pub fn deproject_voxels(
+    depth: &DepthImage,
+    cam: &CameraIntrinsics,
+    region: PixelBox,
+    stride: u32,
+    workspace: &DepthBand,
+    voxel_m: f64,
+) -> CameraCloud {
+    if voxel_m <= 0.0 {
+        return deproject(depth, cam, region, stride, workspace);
+    }
+    let stride = stride.max(1);
+    let x2 = region.x2.min(depth.width);
+    let y2 = region.y2.min(depth.height);
+    let pixels = (x2.saturating_sub(region.x1) as usize / stride as usize + 1)
+        * (y2.saturating_sub(region.y1) as usize / stride as usize + 1);
+    let mut acc = VoxelAccumulator::new(voxel_m, pixels / 4);
+    let mut v = region.y1;
+    while v < y2 {
+        let row = (v * depth.width) as usize;
+        let mut u = region.x1;
+        while u < x2 {
+            let r = depth.raw[row + u as usize];
+            if r != 0 {
+                let z = r as f64 * depth.scale_m;
+                let p = cam.deproject(u as f64, v as f64, z);
+                if workspace.contains_cam(&p) {
+                    acc.add(&p, (u, v));
+                }
+            }
+            u += stride;
+        }
+        v += stride;
+    }
+    acc.finish()
+}
+
+/// Running sums per voxel, in order of each voxel's first point.
+struct VoxelAccumulator {
+    inv: f64,
+    index: VoxelMap<u32>,
+    sums: Vec<(Vector3<f64>, u32, (u32, u32))>,
+    /// The previous point's voxel: neighbouring pixels mostly share one.
+    last: Option<((i32, i32, i32), u32)>,
+}
+
+impl VoxelAccumulator {
+    fn new(voxel_m: f64, capacity: usize) -> VoxelAccumulator {
+        let mut index = VoxelMap::default();
+        index.reserve(capacity);
+        VoxelAccumulator {
+            inv: 1.0 / voxel_m,
+            index,
+            sums: Vec::with_capacity(capacity),
+            last: None,
+        }
+    }
+
+    #[inline]
+    fn add(&mut self, p: &Point3<f64>, px: (u32, u32)) {
+        let key = (
+            (p.x * self.inv).floor() as i32,
+            (p.y * self.inv).floor() as i32,
+            (p.z * self.inv).floor() as i32,
+        );
+        let i = match self.last {
+            Some((k, i)) if k == key => i,
+            _ => {
+                let sums = &mut self.sums;
+                let i = *self.index.entry(key).or_insert_with(|| {
+                    sums.push((Vector3::zeros(), 0, px));
+                    (sums.len() - 1) as u32
+                });
+                self.last = Some((key, i));
+                i
+            }
+        } as usize;
+        self.sums[i].0 += p.coords;
+        self.sums[i].1 += 1;
+    }
+
+    fn finish(self) -> CameraCloud {
+        CameraCloud {
+            p_cam_m: self
+                .sums
+                .iter()
+                .map(|(s, n, _)| Point3::from(*s / *n as f64))
+                .collect(),
+            pixel: self.sums.iter().map(|(_, _, px)| *px).collect(),
+        }
     }
 }
 
-/// A kd-tree over a point set, for kNN and radius queries (metres).
+/// A spatial index over a point set (metres): a uniform grid for the queries at the
+/// planner's scale ([`PointIndex::grid`]), and a kd-tree, built on the first
+/// [`PointIndex::nearest`] or [`PointIndex::within`], for queries at any distance.
 pub struct PointIndex {
-    tree: ImmutableKdTree<f64, 3>,
+    entries: Vec<[f64; 3]>,
+    grid: PointGrid,
+    tree: OnceLock<ImmutableKdTree<f64, 3>>,
 }
 
 impl PointIndex {
+    /// Cell of the grid: about the radius of the box filter's links and of a 12-point
+    /// neighbourhood in a 3 mm voxel cloud.
+    pub const GRID_CELL_M: f64 = 0.005;
+
+    /// `None` for an empty point set.
     pub fn new(points: &[Point3<f64>]) -> Option<PointIndex> {
-        let entries: Vec<[f64; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
-        ImmutableKdTree::new_from_slice(&entries)
-            .ok()
-            .map(|tree| PointIndex { tree })
+        if points.is_empty() {
+            return None;
+        }
+        Some(PointIndex {
+            entries: points.iter().map(|p| [p.x, p.y, p.z]).collect(),
+            grid: PointGrid::new(points, Self::GRID_CELL_M),
+            tree: OnceLock::new(),
+        })
+    }
+
+    /// The grid over the same points (same indices).
+    pub fn grid(&self) -> &PointGrid {
+        &self.grid
+    }
+
+    fn tree(&self) -> &ImmutableKdTree<f64, 3> {
+        self.tree.get_or_init(|| {
+            ImmutableKdTree::new_from_slice(&self.entries)
+                .expect("a kd-tree over a non-empty f64 slice always builds")
+        })
     }
 
     /// Indices of the `k` nearest points to `q`, nearest first.
@@ -140,7 +248,7 @@ impl PointIndex {
         let Some(k) = NonZero::new(k) else {
             return Vec::new();
         };
-        self.tree
+        self.tree()
             .query(&[q.x, q.y, q.z])
             .nearest_n::<SquaredEuclidean<f64>>(k)
             .execute()
@@ -151,7 +259,7 @@ impl PointIndex {
 
     /// Indices of all points within `radius_m` of `q` (any order).
     pub fn within(&self, q: &Point3<f64>, radius_m: f64) -> Vec<usize> {
-        self.tree
+        self.tree()
             .query(&[q.x, q.y, q.z])
             .within::<SquaredEuclidean<f64>>(radius_m * radius_m)
             .unsorted()
@@ -181,6 +289,33 @@ pub fn estimate_normals(
         curvature.push(c);
     }
     (normals, curvature)
+}
+
+/// [`estimate_normals`] with the neighbours from the grid of `index` (the same `k`
+/// nearest, nearest first, so the same normals), on all cores.
+pub fn estimate_normals_grid(
+    points: &[Point3<f64>],
+    index: &PointIndex,
+    k: usize,
+    which: &[usize],
+) -> (Vec<Unit<Vector3<f64>>>, Vec<f64>) {
+    const CHUNK: usize = 256;
+    let chunks = par::map_indexed(which.len().div_ceil(CHUNK), 1, |c| {
+        let mut search = grid::KnnSearch::default();
+        let mut nb = Vec::with_capacity(k);
+        which[c * CHUNK..((c + 1) * CHUNK).min(which.len())]
+            .iter()
+            .map(|&i| {
+                let p = &points[i];
+                index.grid().nearest_into(p, k, &mut nb, &mut search);
+                let (n, c) =
+                    pca_normal(nb.iter().map(|&i| &points[i])).unwrap_or((Vector3::z(), 1.0));
+                let n = if n.dot(&(-p.coords)) < 0.0 { -n } else { n };
+                (Unit::new_normalize(n), c)
+            })
+            .collect::<Vec<_>>()
+    });
+    chunks.into_iter().flatten().unzip()
 }
 
 /// Normal (smallest principal axis) and surface variation lambda_min / sum(lambda).
@@ -244,29 +379,33 @@ pub fn fit_support_plane(
         return None;
     }
     let mut rng = SmallRng::seed_from_u64(0x5eed_7ab1e);
-    let mut best: Option<(Plane, usize)> = None;
-    for _ in 0..iterations {
-        let a = points[rng.random_range(0..points.len())];
-        let b = points[rng.random_range(0..points.len())];
-        let c = points[rng.random_range(0..points.len())];
-        let n = (b - a).cross(&(c - a));
-        let norm = n.norm();
-        if norm < 1e-9 {
-            continue;
-        }
-        let n = n / norm;
-        let plane = Plane {
-            normal: Unit::new_unchecked(n),
-            d_m: n.dot(&a.coords),
-        };
-        let count = points
-            .iter()
-            .filter(|p| plane.signed_distance_m(p).abs() < inlier_m)
-            .count();
+    let hypotheses: Vec<Plane> = (0..iterations)
+        .filter_map(|_| {
+            let a = points[rng.random_range(0..points.len())];
+            let b = points[rng.random_range(0..points.len())];
+            let c = points[rng.random_range(0..points.len())];
+            plane_through(&a, &b, &c)
+        })
+        .collect();
+    // The first hypothesis with the most inliers, as a plain loop over them would find:
+    // each thread takes a contiguous run and keeps its first best; a later run wins
+    // only with strictly more.
+    let parts = par::threads().min(hypotheses.len().div_ceil(16)).max(1);
+    let per = hypotheses.len().div_ceil(parts).max(1);
+    let best = par::map_indexed(parts, 1, |k| {
+        let run =
+            &hypotheses[(k * per).min(hypotheses.len())..((k + 1) * per).min(hypotheses.len())];
+        first_best_plane(points, run, inlier_m)
+    })
+    .into_iter()
+    .flatten()
+    .fold(None, |best: Option<(Plane, usize)>, (plane, count)| {
         if best.as_ref().is_none_or(|(_, c)| count > *c) {
-            best = Some((plane, count));
+            Some((plane, count))
+        } else {
+            best
         }
-    }
+    });
     let (plane, _) = best?;
     let inliers: Vec<&Point3<f64>> = points
         .iter()
@@ -288,6 +427,50 @@ pub fn fit_support_plane(
         .filter(|p| refined.signed_distance_m(p).abs() < inlier_m)
         .count();
     Some((refined, count))
+}
+
+/// The plane through three points, `None` when they are (nearly) collinear.
+fn plane_through(a: &Point3<f64>, b: &Point3<f64>, c: &Point3<f64>) -> Option<Plane> {
+    let n = (b - a).cross(&(c - a));
+    let norm = n.norm();
+    if norm < 1e-9 {
+        return None;
+    }
+    let n = n / norm;
+    Some(Plane {
+        normal: Unit::new_unchecked(n),
+        d_m: n.dot(&a.coords),
+    })
+}
+
+/// The first of `hypotheses` with the most points within `inlier_m`, and that count.
+/// A hypothesis stops being counted once it can no longer beat the best so far.
+fn first_best_plane(
+    points: &[Point3<f64>],
+    hypotheses: &[Plane],
+    inlier_m: f64,
+) -> Option<(Plane, usize)> {
+    const CHUNK: usize = 512;
+    let mut best: Option<(Plane, usize)> = None;
+    'next: for plane in hypotheses {
+        let mut count = 0usize;
+        for (k, chunk) in points.chunks(CHUNK).enumerate() {
+            if let Some((_, b)) = best {
+                let left = points.len() - k * CHUNK;
+                if count + left <= b {
+                    continue 'next;
+                }
+            }
+            count += chunk
+                .iter()
+                .filter(|p| plane.signed_distance_m(p).abs() < inlier_m)
+                .count();
+        }
+        if best.as_ref().is_none_or(|(_, c)| count > *c) {
+            best = Some((*plane, count));
+        }
+    }
+    best
 }
 
 /// What the camera saw along the image border, so a gripper part that projects outside

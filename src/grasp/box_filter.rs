@@ -15,7 +15,7 @@ use std::collections::VecDeque;
 use nalgebra::{Point3, Vector3};
 
 use super::{SceneCloud, Target};
-use crate::cloud::{PointIndex, estimate_normals};
+use crate::cloud::{PointGrid, PointIndex, estimate_normals_grid};
 use crate::scene::PixelBox;
 
 /// Selects the target's points for a pixel box.
@@ -103,6 +103,7 @@ impl BoxFilterStage for ClusterBoxFilter {
         let mut label = vec![usize::MAX; n];
         let mut clusters: Vec<Vec<usize>> = Vec::new();
         let mut queue = VecDeque::new();
+        let mut near = Vec::new();
         for start in 0..n {
             if !above[start] || label[start] != usize::MAX {
                 continue;
@@ -113,13 +114,18 @@ impl BoxFilterStage for ClusterBoxFilter {
             queue.push_back(start);
             while let Some(i) = queue.pop_front() {
                 members.push(i);
-                for j in index.within(&cloud.p_cam_m[i], self.link_radius_m) {
+                index
+                    .grid()
+                    .within_into(&cloud.p_cam_m[i], self.link_radius_m, &mut near);
+                for &j in &near {
                     if above[j] && label[j] == usize::MAX {
                         label[j] = id;
                         queue.push_back(j);
                     }
                 }
             }
+            // Index order, so the target does not depend on how the index walks space.
+            members.sort_unstable();
             clusters.push(members);
         }
 
@@ -170,17 +176,13 @@ impl BoxFilterStage for ClusterBoxFilter {
             }
             gains.sort_by(|a, b| b.0.total_cmp(&a.0));
             let target_pts: Vec<Point3<f64>> = members.iter().map(|&i| cloud.p_cam_m[i]).collect();
-            let Some(target_index) = PointIndex::new(&target_pts) else {
-                break;
-            };
+            let target_grid = PointGrid::new(&target_pts, self.merge_radius_m);
+            let r = self.merge_radius_m;
             let near = |c: &[usize]| {
                 c.iter().any(|&i| {
-                    target_index
-                        .nearest(&cloud.p_cam_m[i], 1)
-                        .first()
-                        .is_some_and(|&j| {
-                            (target_pts[j] - cloud.p_cam_m[i]).norm() < self.merge_radius_m
-                        })
+                    let p = cloud.p_cam_m[i];
+                    let (lo, hi) = (p - Vector3::repeat(r), p + Vector3::repeat(r));
+                    target_grid.find_in_box(&lo, &hi, |_, q| (q - p).norm() < r)
                 })
             };
             let Some(&(f, id)) = gains.iter().find(|(_, id)| near(&clusters[*id])) else {
@@ -207,7 +209,7 @@ impl BoxFilterStage for ClusterBoxFilter {
             .map(|&i| cloud.height_m[i])
             .fold(f64::MIN, f64::max);
         // Normals from the neighbourhood in the full cloud, so edges see the real surface.
-        let (normals, _) = estimate_normals(&cloud.p_cam_m, index, self.normal_k, &indices);
+        let (normals, _) = estimate_normals_grid(&cloud.p_cam_m, index, self.normal_k, &indices);
         Ok(Target {
             scores: indices.iter().map(|&i| scores[i]).collect(),
             indices,

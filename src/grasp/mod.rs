@@ -8,6 +8,7 @@
 
 pub mod box_filter;
 pub mod cgn;
+pub mod columns;
 pub mod gripper;
 pub mod output;
 pub mod pipeline;

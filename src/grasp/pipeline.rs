@@ -402,8 +402,14 @@ impl Pipeline {
         // One pixel per voxel is enough: skip pixels finer than half a voxel.
         let px_m = z_med / cam.fx;
         let stride = ((self.config.voxel_m / 2.0) / px_m).floor().max(1.0) as u32;
-        let raw = cloud::deproject(depth, &cam, region, stride, &self.config.workspace);
-        let down = cloud::voxel_downsample(&raw, self.config.voxel_m);
+        let down = cloud::deproject_voxels(
+            depth,
+            &cam,
+            region,
+            stride,
+            &self.config.workspace,
+            self.config.voxel_m,
+        );
         clock.lap("cloud");
         if down.is_empty() {
             return None;

@@ -5,8 +5,10 @@
 
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 
+use super::columns::TargetColumns;
 use super::gripper::{GripperPart, GripperProfile, in_closing_region};
 use super::{Grasp, Proposal, Quality, SceneCloud, Target};
+use crate::cloud::{PointGrid, par};
 
 pub trait RefineStage: Send + Sync {
     fn name(&self) -> &str;
@@ -113,12 +115,11 @@ impl RefineStage for GeometricRefine {
         let mut report = RefineReport::default();
         let target_pts: Vec<Point3<f64>> =
             target.indices.iter().map(|&i| cloud.p_cam_m[i]).collect();
-        // Heights above the table: each point stands for its column down to it.
-        let target_h: Vec<f64> = target
-            .indices
-            .iter()
-            .map(|&i| cloud.height_m[i].max(0.0))
-            .collect();
+        // Each point stands for its column down to the table; bucketed by where it
+        // stands, so a proposal looks only at the columns under it.
+        let target_signed_h: Vec<f64> = target.indices.iter().map(|&i| cloud.height_m[i]).collect();
+        let columns =
+            TargetColumns::new(&target_pts, &target_signed_h, &cloud.up(), cloud.plane.d_m);
         // Straight-down grasps first, best score first; tilted ones only when down gives
         // too few. From one view a tilted grasp holds less of the object between the
         // pads and has to stop higher above the table, so it is the fallback when down
@@ -138,6 +139,7 @@ impl RefineStage for GeometricRefine {
             .map(|&i| cloud.p_cam_m[i])
             .collect();
         let heights = HeightMap::new(cloud, &solid, self.heightmap_cell_m);
+        let solid_grid = PointGrid::new(&solid, Self::SOLID_CELL_M);
         let mut kept: Vec<Grasp> = Vec::new();
         let mut checks = 0usize;
         for tier in [down, tilted] {
@@ -145,15 +147,11 @@ impl RefineStage for GeometricRefine {
                 break;
             }
             let mut scored: Vec<Scored> = Vec::new();
-            for prop in tier {
-                match self.score_one(
-                    cloud,
-                    target,
-                    &target_pts,
-                    &target_h,
-                    gripper,
-                    &prop.t_cam_grasp,
-                ) {
+            let results = par::map_indexed(tier.len(), 8, |i| {
+                self.score_one(cloud, target, &columns, gripper, &tier[i].t_cam_grasp)
+            });
+            for (prop, result) in tier.iter().zip(results) {
+                match result {
                     Ok(mut s) => {
                         // A learned proposal keeps the network's judgement as a part
                         // of its rank.
@@ -174,7 +172,13 @@ impl RefineStage for GeometricRefine {
                     break;
                 }
                 checks += 1;
-                match gripper_collides(gripper, &solid, &cloud.plane, &s.t_cam_grasp, s.width_m) {
+                match gripper_collides_grid(
+                    gripper,
+                    &solid_grid,
+                    &cloud.plane,
+                    &s.t_cam_grasp,
+                    s.width_m,
+                ) {
                     Some(Hit::SupportPlane) => {
                         report.collisions += 1;
                         report.plane_hits += 1;
@@ -221,12 +225,14 @@ enum Reject {
 }
 
 impl GeometricRefine {
+    /// Cell of the grid over the solid points for the collision check, metres.
+    const SOLID_CELL_M: f64 = 0.01;
+
     fn score_one(
         &self,
         cloud: &SceneCloud,
         target: &Target,
-        target_pts: &[Point3<f64>],
-        target_h: &[f64],
+        columns: &TargetColumns,
         gripper: &GripperProfile,
         t_cam_grasp: &Isometry3<f64>,
     ) -> Result<Scored, Reject> {
@@ -242,16 +248,17 @@ impl GeometricRefine {
             let inv = pose.inverse();
             let up_g = inv.rotation * cloud.up();
             let (mut xmin, mut xmax, mut n) = (f64::INFINITY, f64::NEG_INFINITY, 0usize);
-            for (p, &h) in target_pts.iter().zip(target_h) {
-                let q = inv * p;
+            let (lo, hi) = closing_region(gripper, gripper.max_opening_m);
+            columns.for_each_near(&pose, &lo, &hi, |c| {
+                let q = inv * c.p_cam_m;
                 if let Some((a, b)) =
-                    column_in_closing_region(gripper, gripper.max_opening_m, &q, &up_g, h)
+                    column_in_closing_region(gripper, gripper.max_opening_m, &q, &up_g, c.length_m)
                 {
                     xmin = xmin.min(a.x.min(b.x));
                     xmax = xmax.max(a.x.max(b.x));
                     n += 1;
                 }
-            }
+            });
             if n < self.min_contacts {
                 return Err(Reject::FewContacts);
             }
@@ -290,18 +297,20 @@ impl GeometricRefine {
         let (mut left_n, mut left_ok, mut right_n, mut right_ok) = (0usize, 0usize, 0usize, 0usize);
         let (mut zmin, mut zmax) = (f64::INFINITY, f64::NEG_INFINITY);
         let mut contacts = 0usize;
-        for (k, (p, &h)) in target_pts.iter().zip(target_h).enumerate() {
-            let q = inv * p;
-            let Some((a, b)) = column_in_closing_region(gripper, width, &q, &up_g, h) else {
-                continue;
+        let (lo, hi) = closing_region(gripper, width);
+        columns.for_each_near(&pose, &lo, &hi, |c| {
+            let q = inv * c.p_cam_m;
+            let Some((a, b)) = column_in_closing_region(gripper, width, &q, &up_g, c.length_m)
+            else {
+                return;
             };
             contacts += 1;
             zmin = zmin.min(a.z.min(b.z));
             zmax = zmax.max(a.z.max(b.z));
             if !in_closing_region(gripper, width, &q) {
-                continue;
+                return;
             }
-            let ng = inv.rotation * target.normals[k].into_inner();
+            let ng = inv.rotation * target.normals[c.k as usize].into_inner();
             if q.x < -half + self.contact_band_m {
                 left_n += 1;
                 left_ok += usize::from(-ng.x >= cone_cos);
@@ -309,7 +318,7 @@ impl GeometricRefine {
                 right_n += 1;
                 right_ok += usize::from(ng.x >= cone_cos);
             }
-        }
+        });
         // A side the camera did not see is neither evidence for nor against.
         let side = |n: usize, ok: usize| if n == 0 { 0.5 } else { ok as f64 / n as f64 };
         let antipodal = 0.5 * (side(left_n, left_ok) + side(right_n, right_ok));
@@ -405,16 +414,7 @@ fn column_in_closing_region(
     up_g: &Vector3<f64>,
     height_m: f64,
 ) -> Option<(Point3<f64>, Point3<f64>)> {
-    let lo = [
-        -opening_m / 2.0,
-        -gripper.finger_width_m / 2.0,
-        gripper.tip_z_m() - gripper.pad_length_m,
-    ];
-    let hi = [
-        opening_m / 2.0,
-        gripper.finger_width_m / 2.0,
-        gripper.tip_z_m(),
-    ];
+    let (lo, hi) = closing_region(gripper, opening_m);
     // q(s) = q - up * s, s in [0, height].
     let (mut s0, mut s1) = (0.0f64, height_m);
     for i in 0..3 {
@@ -437,6 +437,22 @@ fn column_in_closing_region(
         }
     }
     Some((q_g - up_g * s0, q_g - up_g * s1))
+}
+
+/// The closing region in G, opened to `opening_m`: between the pads, over their length.
+fn closing_region(gripper: &GripperProfile, opening_m: f64) -> (Point3<f64>, Point3<f64>) {
+    (
+        Point3::new(
+            -opening_m / 2.0,
+            -gripper.finger_width_m / 2.0,
+            gripper.tip_z_m() - gripper.pad_length_m,
+        ),
+        Point3::new(
+            opening_m / 2.0,
+            gripper.finger_width_m / 2.0,
+            gripper.tip_z_m(),
+        ),
+    )
 }
 
 /// What a gripper pose hits first.
@@ -478,6 +494,43 @@ pub fn gripper_collides(
         }
     }
     None
+}
+
+/// [`gripper_collides`] against the points of `solid` (a grid over them): only the
+/// points under each box's bounds are tested. A pose that hits several parts reports
+/// the first of finger +x, finger -x, palm.
+pub fn gripper_collides_grid(
+    gripper: &GripperProfile,
+    solid: &PointGrid,
+    plane: &crate::cloud::Plane,
+    t_frame_grasp: &Isometry3<f64>,
+    width_m: f64,
+) -> Option<Hit> {
+    let opening = (width_m + gripper.preopen_margin_m).min(gripper.max_opening_m);
+    let boxes = gripper.collision_boxes(opening, gripper.approach_clearance_m);
+    if boxes
+        .iter()
+        .any(|b| b.penetrates_plane(t_frame_grasp, plane, 0.0))
+    {
+        return Some(Hit::SupportPlane);
+    }
+    let inv = t_frame_grasp.inverse();
+    boxes.iter().find_map(|b| {
+        let (mut lo, mut hi) = (
+            Point3::from(Vector3::repeat(f64::INFINITY)),
+            Point3::from(Vector3::repeat(f64::NEG_INFINITY)),
+        );
+        for c in b.corners() {
+            let w = t_frame_grasp * c;
+            lo = lo.inf(&w);
+            hi = hi.sup(&w);
+        }
+        // Rounding: the exact test runs in G.
+        let eps = Vector3::repeat(1e-9);
+        solid
+            .find_in_box(&(lo - eps), &(hi + eps), |_, p| b.contains_g(&(inv * p)))
+            .then_some(Hit::Part(b.part))
+    })
 }
 
 /// A single view sees only the near surface of each object; the volume under an

@@ -1,0 +1,186 @@
+//! The target's points as columns standing on the support plane (from one view, the
+//! volume under an observed surface is taken as solid), bucketed by where they stand.
+//! A column runs along "up", so it can meet a gripper box only where it stands inside
+//! the box's shadow on the plane: the Refine stage scores a proposal on those columns
+//! instead of on the whole target.
+
+use nalgebra::{Isometry3, Point3, Vector3};
+
+use super::region::orthonormal_basis;
+
+/// One target point and its column.
+#[derive(Debug, Clone, Copy)]
+pub struct Column {
+    pub p_cam_m: Point3<f64>,
+    /// Length of the column down from the point (its height above the plane, at least 0).
+    pub length_m: f64,
+    /// Position in the target's point list.
+    pub k: u32,
+    /// Where it stands on the plane (basis `e1`, `e2`), and the point's signed height.
+    uv_m: (f64, f64),
+    height_m: f64,
+}
+
+/// Columns in a 2D grid over the support plane.
+#[derive(Debug, Clone)]
+pub struct TargetColumns {
+    up: Vector3<f64>,
+    plane_d_m: f64,
+    e1: Vector3<f64>,
+    e2: Vector3<f64>,
+    origin_m: (f64, f64),
+    inv_cell: f64,
+    nx: usize,
+    ny: usize,
+    /// Start of each cell's run in `items` (row-major, `nx * ny + 1` entries).
+    start: Vec<u32>,
+    items: Vec<Column>,
+}
+
+impl TargetColumns {
+    /// Cells of the grid on the plane, metres.
+    const CELL_M: f64 = 0.005;
+
+    /// `points[k]` with signed height `heights_m[k]` above the plane `up . p = plane_d_m`.
+    pub fn new(
+        points: &[Point3<f64>],
+        heights_m: &[f64],
+        up: &Vector3<f64>,
+        plane_d_m: f64,
+    ) -> TargetColumns {
+        let (e1, e2) = orthonormal_basis(up);
+        let uv: Vec<(f64, f64)> = points
+            .iter()
+            .map(|p| (p.coords.dot(&e1), p.coords.dot(&e2)))
+            .collect();
+        let (mut x0, mut y0, mut x1, mut y1) = (
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        );
+        for &(x, y) in &uv {
+            x0 = x0.min(x);
+            y0 = y0.min(y);
+            x1 = x1.max(x);
+            y1 = y1.max(y);
+        }
+        if uv.is_empty() || !(x1 - x0).is_finite() || !(y1 - y0).is_finite() {
+            (x0, y0, x1, y1) = (0.0, 0.0, 0.0, 0.0);
+        }
+        // A huge target gets coarser cells rather than a huge grid.
+        let mut cell = Self::CELL_M;
+        while ((x1 - x0) / cell + 1.0) * ((y1 - y0) / cell + 1.0) > 1e6 {
+            cell *= 2.0;
+        }
+        let inv_cell = 1.0 / cell;
+        let nx = ((x1 - x0) * inv_cell) as usize + 1;
+        let ny = ((y1 - y0) * inv_cell) as usize + 1;
+        let cell_of = |(x, y): (f64, f64)| {
+            let i = (((x - x0) * inv_cell) as usize).min(nx - 1);
+            let j = (((y - y0) * inv_cell) as usize).min(ny - 1);
+            j * nx + i
+        };
+        let mut start = vec![0u32; nx * ny + 1];
+        for &c in &uv {
+            start[cell_of(c) + 1] += 1;
+        }
+        for c in 0..nx * ny {
+            start[c + 1] += start[c];
+        }
+        let mut fill = start.clone();
+        let blank = Column {
+            p_cam_m: Point3::origin(),
+            length_m: 0.0,
+            k: 0,
+            uv_m: (0.0, 0.0),
+            height_m: 0.0,
+        };
+        let mut items = vec![blank; points.len()];
+        for (k, (p, &h)) in points.iter().zip(heights_m).enumerate() {
+            let c = cell_of(uv[k]);
+            items[fill[c] as usize] = Column {
+                p_cam_m: *p,
+                length_m: h.max(0.0),
+                k: k as u32,
+                uv_m: uv[k],
+                height_m: h,
+            };
+            fill[c] += 1;
+        }
+        TargetColumns {
+            up: *up,
+            plane_d_m,
+            e1,
+            e2,
+            origin_m: (x0, y0),
+            inv_cell,
+            nx,
+            ny,
+            start,
+            items,
+        }
+    }
+
+    /// Calls `f` for every column that may meet the box [`lo_g`, `hi_g`] of G at
+    /// `t_cam_g`: those standing inside the shadow of its corners on the plane and
+    /// reaching up to its lowest corner (a superset of the columns that meet it).
+    #[inline]
+    pub fn for_each_near(
+        &self,
+        t_cam_g: &Isometry3<f64>,
+        lo_g: &Point3<f64>,
+        hi_g: &Point3<f64>,
+        mut f: impl FnMut(&Column),
+    ) {
+        // Rounding: the exact test runs in G, this one in the camera frame.
+        const EPS_M: f64 = 1e-9;
+        let (mut ux0, mut uy0, mut ux1, mut uy1, mut h0) = (
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+        );
+        for bits in 0..8u8 {
+            let c = Point3::new(
+                if bits & 1 == 0 { lo_g.x } else { hi_g.x },
+                if bits & 2 == 0 { lo_g.y } else { hi_g.y },
+                if bits & 4 == 0 { lo_g.z } else { hi_g.z },
+            );
+            let w = (t_cam_g * c).coords;
+            let (x, y) = (w.dot(&self.e1), w.dot(&self.e2));
+            ux0 = ux0.min(x);
+            uy0 = uy0.min(y);
+            ux1 = ux1.max(x);
+            uy1 = uy1.max(y);
+            h0 = h0.min(w.dot(&self.up) - self.plane_d_m);
+        }
+        let (ux0, uy0, ux1, uy1, h0) = (
+            ux0 - EPS_M,
+            uy0 - EPS_M,
+            ux1 + EPS_M,
+            uy1 + EPS_M,
+            h0 - EPS_M,
+        );
+        let (x0, y0) = self.origin_m;
+        let cell = |v: f64, o: f64, n: usize| {
+            ((v - o) * self.inv_cell).floor().clamp(0.0, (n - 1) as f64) as usize
+        };
+        if ux1 < x0 || uy1 < y0 || !(ux0.is_finite() && uy0.is_finite()) {
+            return;
+        }
+        let (i0, i1) = (cell(ux0, x0, self.nx), cell(ux1, x0, self.nx));
+        let (j0, j1) = (cell(uy0, y0, self.ny), cell(uy1, y0, self.ny));
+        for j in j0..=j1 {
+            let s = self.start[j * self.nx + i0] as usize;
+            let e = self.start[j * self.nx + i1 + 1] as usize;
+            for c in &self.items[s..e] {
+                let (x, y) = c.uv_m;
+                if x >= ux0 && x <= ux1 && y >= uy0 && y <= uy1 && c.height_m >= h0 {
+                    f(c);
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,129 @@
+#!/usr/bin/env python3
+"""Whole-process speed of `qwengrasp plan SCENE --box ... --json` on every labelled
+object of a scene folder (default ../shared/data/scenes): N process runs per object,
+wall time from spawn to exit, and the plan's own `timing_ms` per stage.
+
+    tools/bench_plan.py [--bin target/release/qwengrasp] [--scenes DIR] [--runs 20]
+                        [--warmup 3] [--only SUBSTRING] [--planner geometric]
+                        [--dump FILE.jsonl] [--per-object]
+
+Prints the load average before and after (other builds on a 2-core machine change the
+figures), the spawn cost of /bin/true measured the same way (included in every figure,
+not subtracted), p50 / p90 / max over the objects of each object's median, the slowest
+single run, and the stage breakdown (median over the objects of each stage's per-object
+median, and the slowest object's). `--dump` writes each object's plan JSON without
+`timing_ms`, one line per object, to compare the grasps of two builds.
+"""
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+
+def percentile(xs, q):
+    """Nearest-rank percentile (q in [0, 100]) of a non-empty list."""
+    s = sorted(xs)
+    k = max(0, min(len(s) - 1, int(round(q / 100.0 * len(s) + 0.5)) - 1))
+    return s[k]
+
+
+def timed_run(cmd):
+    t0 = time.perf_counter_ns()
+    out = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    ms = (time.perf_counter_ns() - t0) / 1e6
+    return ms, out
+
+
+def objects(scenes_dir, only):
+    for d in sorted(p for p in Path(scenes_dir).iterdir() if (p / "scene.json").is_file()):
+        if only and only not in d.name:
+            continue
+        meta = json.loads((d / "scene.json").read_text())
+        for o in meta.get("objects", []):
+            yield d, o.get("label", str(o.get("id"))), o["box"]
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    root = Path(__file__).resolve().parent.parent
+    ap.add_argument("--bin", default=str(root / "target/release/qwengrasp"))
+    ap.add_argument("--scenes", default=str(root / "../shared/data/scenes"))
+    ap.add_argument("--runs", type=int, default=20)
+    ap.add_argument("--warmup", type=int, default=3)
+    ap.add_argument("--only", default="")
+    ap.add_argument("--planner", default="geometric")
+    ap.add_argument("--dump", default="")
+    ap.add_argument("--per-object", action="store_true")
+    a = ap.parse_args()
+    if not Path(a.bin).is_file():
+        sys.exit(f"bench_plan: no binary at {a.bin}: run `cargo build --release` first")
+    if not Path(a.scenes).is_dir():
+        sys.exit(f"bench_plan: no scene folder at {a.scenes}")
+
+    load_before = os.getloadavg()
+    spawn = [timed_run(["/bin/true"])[0] for _ in range(a.runs)]
+    rows = []
+    dump = open(a.dump, "w") if a.dump else None
+    for scene, label, box in objects(a.scenes, a.only):
+        cmd = [a.bin, "plan", str(scene), "--box", ",".join(map(str, box)), "--json",
+               "--planner", a.planner]
+        for _ in range(a.warmup):
+            timed_run(cmd)
+        walls, stages = [], {}
+        first = None
+        for _ in range(a.runs):
+            ms, out = timed_run(cmd)
+            if out.returncode != 0:
+                sys.exit(f"bench_plan: {' '.join(cmd)} failed: {out.stderr.decode().strip()}")
+            v = json.loads(out.stdout)
+            walls.append(ms)
+            for k, t in v.get("timing_ms", {}).items():
+                stages.setdefault(k, []).append(t)
+            if first is None:
+                first = v
+        if dump:
+            first.pop("timing_ms", None)
+            dump.write(json.dumps({"scene": scene.name, "box": box, "plan": first},
+                                  sort_keys=True) + "\n")
+        med = {k: statistics.median(t) for k, t in stages.items()}
+        rows.append((scene.name, label, statistics.median(walls), max(walls), med))
+        if a.per_object:
+            print(f"{scene.name:28} {label[:24]:24} median {rows[-1][2]:6.1f} ms  max "
+                  f"{rows[-1][3]:6.1f}  " + " ".join(f"{k} {t:.1f}" for k, t in med.items()),
+                  flush=True)
+    load_after = os.getloadavg()
+    if not rows:
+        sys.exit("bench_plan: no labelled objects found")
+
+    medians = [r[2] for r in rows]
+    slowest = max(rows, key=lambda r: r[2])
+    keys = []
+    for r in rows:
+        keys += [k for k in r[4] if k not in keys]
+    print(f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f}; "
+          f"/bin/true spawn median {statistics.median(spawn):.2f} ms (included below)")
+    print(f"{len(rows)} objects, {a.runs} runs each ({a.warmup} warm-up), planner {a.planner}")
+    print()
+    print("| whole process, ms | p50 | p90 | max |")
+    print("|---|---|---|---|")
+    print(f"| per-object median | {percentile(medians, 50):.1f} | {percentile(medians, 90):.1f} "
+          f"| {max(medians):.1f} |")
+    print(f"| single run | | | {max(r[3] for r in rows):.1f} |")
+    print()
+    print("| stage (`timing_ms`) | median over objects | p90 | slowest object |")
+    print("|---|---|---|---|")
+    for k in keys:
+        vals = [r[4][k] for r in rows if k in r[4]]
+        print(f"| {k} | {percentile(vals, 50):.2f} | {percentile(vals, 90):.2f} "
+              f"| {slowest[4].get(k, float('nan')):.2f} |")
+    print()
+    print(f"slowest object: {slowest[0]} / {slowest[1]} (median {slowest[2]:.1f} ms)")
+
+
+if __name__ == "__main__":
+    main()
