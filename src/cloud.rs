@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::scene::{CameraIntrinsics, DepthImage, PixelBox};
 
 pub use grid::PointGrid;
-use grid::VoxelMap;
+use grid::{VoxelMap, floor_i32};
 
 /// Points in the camera frame with the pixel each came from.
 #[derive(Debug, Clone, Default)]
@@ -129,25 +129,33 @@ pub fn deproject_voxels(
     let pixels = (x2.saturating_sub(region.x1) as usize / stride as usize + 1)
         * (y2.saturating_sub(region.y1) as usize / stride as usize + 1);
     let mut acc = VoxelAccumulator::new(voxel_m, pixels / 4);
+    // The voxel of the pixel above each column: most pixels share one with it or
+    // with their left neighbour, which saves the hash lookup.
+    let mut above: Vec<Option<(VoxelKey, u32)>> =
+        vec![None; (x2.saturating_sub(region.x1) / stride + 1) as usize];
     let mut v = region.y1;
     while v < y2 {
         let row = (v * depth.width) as usize;
         let mut u = region.x1;
+        let mut col = 0usize;
         while u < x2 {
             let r = depth.raw[row + u as usize];
             if r != 0 {
                 let z = r as f64 * depth.scale_m;
                 let p = cam.deproject(u as f64, v as f64, z);
                 if workspace.contains_cam(&p) {
-                    acc.add(&p, (u, v));
+                    acc.add_near(&p, (u, v), &mut above[col]);
                 }
             }
             u += stride;
+            col += 1;
         }
         v += stride;
     }
     acc.finish()
 }
+
+type VoxelKey = (i32, i32, i32);
 
 /// Running sums per voxel, in order of each voxel's first point.
 struct VoxelAccumulator {
@@ -155,7 +163,7 @@ struct VoxelAccumulator {
     index: VoxelMap<u32>,
     sums: Vec<(Vector3<f64>, u32, (u32, u32))>,
     /// The previous point's voxel: neighbouring pixels mostly share one.
-    last: Option<((i32, i32, i32), u32)>,
+    last: Option<(VoxelKey, u32)>,
 }
 
 impl VoxelAccumulator {
@@ -172,23 +180,33 @@ impl VoxelAccumulator {
 
     #[inline]
     fn add(&mut self, p: &Point3<f64>, px: (u32, u32)) {
+        let mut none = None;
+        self.add_near(p, px, &mut none);
+    }
+
+    /// Adds `p`; `near` is a voxel seen close by (the pixel above), checked before the
+    /// hash map and updated.
+    #[inline]
+    fn add_near(&mut self, p: &Point3<f64>, px: (u32, u32), near: &mut Option<(VoxelKey, u32)>) {
         let key = (
-            (p.x * self.inv).floor() as i32,
-            (p.y * self.inv).floor() as i32,
-            (p.z * self.inv).floor() as i32,
+            floor_i32(p.x * self.inv),
+            floor_i32(p.y * self.inv),
+            floor_i32(p.z * self.inv),
         );
-        let i = match self.last {
-            Some((k, i)) if k == key => i,
+        let i = match (self.last, *near) {
+            (Some((k, i)), _) if k == key => i,
+            (_, Some((k, i))) if k == key => i,
             _ => {
                 let sums = &mut self.sums;
-                let i = *self.index.entry(key).or_insert_with(|| {
+                *self.index.entry(key).or_insert_with(|| {
                     sums.push((Vector3::zeros(), 0, px));
                     (sums.len() - 1) as u32
-                });
-                self.last = Some((key, i));
-                i
+                })
             }
-        } as usize;
+        };
+        self.last = Some((key, i));
+        *near = Some((key, i));
+        let i = i as usize;
         self.sums[i].0 += p.coords;
         self.sums[i].1 += 1;
     }
@@ -392,10 +410,11 @@ pub fn fit_support_plane(
     // only with strictly more.
     let parts = par::threads().min(hypotheses.len().div_ceil(16)).max(1);
     let per = hypotheses.len().div_ceil(parts).max(1);
+    let soa = PointColumns::new(points);
     let best = par::map_indexed(parts, 1, |k| {
         let run =
             &hypotheses[(k * per).min(hypotheses.len())..((k + 1) * per).min(hypotheses.len())];
-        first_best_plane(points, run, inlier_m)
+        first_best_plane(&soa, run, inlier_m)
     })
     .into_iter()
     .flatten()
@@ -443,28 +462,63 @@ fn plane_through(a: &Point3<f64>, b: &Point3<f64>, c: &Point3<f64>) -> Option<Pl
     })
 }
 
+/// Points as three coordinate arrays, so a plane's distance to all of them is one
+/// vectorised loop.
+struct PointColumns {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+}
+
+impl PointColumns {
+    fn new(points: &[Point3<f64>]) -> PointColumns {
+        PointColumns {
+            x: points.iter().map(|p| p.x).collect(),
+            y: points.iter().map(|p| p.y).collect(),
+            z: points.iter().map(|p| p.z).collect(),
+        }
+    }
+
+    /// Points of `range` within `inlier_m` of `plane` (the same sums as
+    /// [`Plane::signed_distance_m`]).
+    #[inline]
+    fn count_near(&self, plane: &Plane, range: std::ops::Range<usize>, inlier_m: f64) -> usize {
+        let (nx, ny, nz) = (plane.normal.x, plane.normal.y, plane.normal.z);
+        let (x, y, z) = (
+            &self.x[range.clone()],
+            &self.y[range.clone()],
+            &self.z[range],
+        );
+        x.iter()
+            .zip(y)
+            .zip(z)
+            .map(|((x, y), z)| usize::from((nx * x + ny * y + nz * z - plane.d_m).abs() < inlier_m))
+            .sum()
+    }
+}
+
 /// The first of `hypotheses` with the most points within `inlier_m`, and that count.
 /// A hypothesis stops being counted once it can no longer beat the best so far.
 fn first_best_plane(
-    points: &[Point3<f64>],
+    points: &PointColumns,
     hypotheses: &[Plane],
     inlier_m: f64,
 ) -> Option<(Plane, usize)> {
     const CHUNK: usize = 512;
+    let n = points.x.len();
     let mut best: Option<(Plane, usize)> = None;
     'next: for plane in hypotheses {
         let mut count = 0usize;
-        for (k, chunk) in points.chunks(CHUNK).enumerate() {
-            if let Some((_, b)) = best {
-                let left = points.len() - k * CHUNK;
-                if count + left <= b {
-                    continue 'next;
-                }
+        let mut at = 0usize;
+        while at < n {
+            if let Some((_, b)) = best
+                && count + (n - at) <= b
+            {
+                continue 'next;
             }
-            count += chunk
-                .iter()
-                .filter(|p| plane.signed_distance_m(p).abs() < inlier_m)
-                .count();
+            let end = (at + CHUNK).min(n);
+            count += points.count_near(plane, at..end, inlier_m);
+            at = end;
         }
         if best.as_ref().is_none_or(|(_, c)| count > *c) {
             best = Some((*plane, count));

@@ -18,6 +18,7 @@ median, and the slowest object's). `--dump` writes each object's plan JSON witho
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -32,11 +33,19 @@ def percentile(xs, q):
     return s[k]
 
 
+def child_cpu_s():
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def timed_run(cmd):
+    """Wall milliseconds, the child's CPU milliseconds (user + system, both cores: a
+    figure that load from other processes changes much less), and its output."""
+    c0 = child_cpu_s()
     t0 = time.perf_counter_ns()
     out = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     ms = (time.perf_counter_ns() - t0) / 1e6
-    return ms, out
+    return ms, out, (child_cpu_s() - c0) * 1e3
 
 
 def objects(scenes_dir, only):
@@ -67,6 +76,7 @@ def main():
 
     load_before = os.getloadavg()
     spawn = [timed_run(["/bin/true"])[0] for _ in range(a.runs)]
+    cpus_all = []
     rows = []
     dump = open(a.dump, "w") if a.dump else None
     for scene, label, box in objects(a.scenes, a.only):
@@ -74,10 +84,11 @@ def main():
                "--planner", a.planner]
         for _ in range(a.warmup):
             timed_run(cmd)
-        walls, stages = [], {}
+        walls, stages, cpus = [], {}, []
         first = None
         for _ in range(a.runs):
-            ms, out = timed_run(cmd)
+            ms, out, cpu = timed_run(cmd)
+            cpus.append(cpu)
             if out.returncode != 0:
                 sys.exit(f"bench_plan: {' '.join(cmd)} failed: {out.stderr.decode().strip()}")
             v = json.loads(out.stdout)
@@ -92,6 +103,7 @@ def main():
                                   sort_keys=True) + "\n")
         med = {k: statistics.median(t) for k, t in stages.items()}
         rows.append((scene.name, label, statistics.median(walls), max(walls), med))
+        cpus_all.append(statistics.median(cpus))
         if a.per_object:
             print(f"{scene.name:28} {label[:24]:24} median {rows[-1][2]:6.1f} ms  max "
                   f"{rows[-1][3]:6.1f}  " + " ".join(f"{k} {t:.1f}" for k, t in med.items()),
@@ -114,6 +126,8 @@ def main():
     print(f"| per-object median | {percentile(medians, 50):.1f} | {percentile(medians, 90):.1f} "
           f"| {max(medians):.1f} |")
     print(f"| single run | | | {max(r[3] for r in rows):.1f} |")
+    print(f"| CPU time (user + system), per-object median | {percentile(cpus_all, 50):.1f} "
+          f"| {percentile(cpus_all, 90):.1f} | {max(cpus_all):.1f} |")
     print()
     print("| stage (`timing_ms`) | median over objects | p90 | slowest object |")
     print("|---|---|---|---|")

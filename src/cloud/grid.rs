@@ -209,7 +209,7 @@ impl PointGrid {
 
     #[inline]
     fn coord(inv_cell: f64, x: f64) -> i64 {
-        (x * inv_cell).floor() as i64
+        floor_i64(x * inv_cell)
     }
 
     pub fn cell_m(&self) -> f64 {
@@ -291,7 +291,8 @@ impl PointGrid {
                 // would cost more than the points.
                 let across = |a: i64, b: i64| (b as f64 - a as f64 + 1.0).max(0.0);
                 let span = across(a[0], b[0]) * across(a[1], b[1]) * across(a[2], b[2]);
-                if !(span <= 4.0 * self.occupied as f64 + 27.0) {
+                let walkable = span <= 4.0 * self.occupied as f64 + 27.0;
+                if !walkable {
                     return run(0, self.order.len());
                 }
                 for i in a[0]..=b[0] {
@@ -351,7 +352,9 @@ impl PointGrid {
             scratch.clear();
             let r2 = r * r;
             let cells_across = 2.0 * r * self.inv_cell + 1.0;
-            if !(cells_across * cells_across * cells_across <= 4.0 * self.occupied as f64 + 27.0) {
+            let walkable =
+                cells_across * cells_across * cells_across <= 4.0 * self.occupied as f64 + 27.0;
+            if !walkable {
                 // Far from every point: take them all.
                 for (&idx, p) in self.order.iter().zip(&self.sorted) {
                     scratch.push((squared_distance(q, p), idx as usize));
@@ -388,6 +391,25 @@ pub struct KnnSearch {
     radius_m: f64,
 }
 
+/// `x.floor() as i64` without the libm call (the baseline x86-64 target has no
+/// rounding instruction, and the planner floors every pixel's coordinates): the same
+/// value for every `x`, NaN included (0).
+#[inline]
+pub fn floor_i64(x: f64) -> i64 {
+    let t = x as i64;
+    if (t as f64) > x {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
+/// `x.floor() as i32`, likewise.
+#[inline]
+pub fn floor_i32(x: f64) -> i32 {
+    floor_i64(x).clamp(i64::from(i32::MIN), i64::from(i32::MAX)) as i32
+}
+
 /// Squared distance summed in x, y, z order (as the kd-tree does, so both agree).
 #[inline]
 pub fn squared_distance(a: &Point3<f64>, b: &Point3<f64>) -> f64 {
@@ -413,6 +435,32 @@ mod tests {
                 )
             })
             .collect()
+    }
+
+    #[test]
+    fn floor_matches_the_libm_floor() {
+        for x in [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            2.999,
+            -2.999,
+            1e15 + 0.5,
+            -1e15 - 0.5,
+            3e9,
+            -3e9,
+            1e300,
+            -1e300,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ] {
+            assert_eq!(floor_i64(x), x.floor() as i64, "{x}");
+            assert_eq!(floor_i32(x), x.floor() as i32, "{x}");
+        }
     }
 
     #[test]

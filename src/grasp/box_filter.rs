@@ -103,7 +103,6 @@ impl BoxFilterStage for ClusterBoxFilter {
         let mut label = vec![usize::MAX; n];
         let mut clusters: Vec<Vec<usize>> = Vec::new();
         let mut queue = VecDeque::new();
-        let mut near = Vec::new();
         for start in 0..n {
             if !above[start] || label[start] != usize::MAX {
                 continue;
@@ -114,18 +113,15 @@ impl BoxFilterStage for ClusterBoxFilter {
             queue.push_back(start);
             while let Some(i) = queue.pop_front() {
                 members.push(i);
-                index
-                    .grid()
-                    .within_into(&cloud.p_cam_m[i], self.link_radius_m, &mut near);
-                for &j in &near {
+                // The kd-tree's order: the target's point order, and so its sums,
+                // stay those of the plans before the grid.
+                for j in index.within(&cloud.p_cam_m[i], self.link_radius_m) {
                     if above[j] && label[j] == usize::MAX {
                         label[j] = id;
                         queue.push_back(j);
                     }
                 }
             }
-            // Index order, so the target does not depend on how the index walks space.
-            members.sort_unstable();
             clusters.push(members);
         }
 
