@@ -15,7 +15,7 @@ use std::collections::VecDeque;
 use nalgebra::{Point3, Vector3};
 
 use super::{SceneCloud, Target};
-use crate::cloud::{PointIndex, estimate_normals};
+use crate::cloud::{PointGrid, PointIndex, estimate_normals_grid};
 use crate::scene::PixelBox;
 
 /// Selects the target's points for a pixel box.
@@ -110,6 +110,8 @@ impl BoxFilterStage for ClusterBoxFilter {
             queue.push_back(start);
             while let Some(i) = queue.pop_front() {
                 members.push(i);
+                // The kd-tree's order: the target's point order, and so its sums,
+                // stay those of the plans before the grid.
                 for j in index.within(&cloud.p_cam_m[i], self.link_radius_m) {
                     if above[j] && label[j] == usize::MAX {
                         label[j] = id;
@@ -167,17 +169,13 @@ impl BoxFilterStage for ClusterBoxFilter {
             }
             gains.sort_by(|a, b| b.0.total_cmp(&a.0));
             let target_pts: Vec<Point3<f64>> = members.iter().map(|&i| cloud.p_cam_m[i]).collect();
-            let Some(target_index) = PointIndex::new(&target_pts) else {
-                break;
-            };
+            let target_grid = PointGrid::new(&target_pts, self.merge_radius_m);
+            let r = self.merge_radius_m;
             let near = |c: &[usize]| {
                 c.iter().any(|&i| {
-                    target_index
-                        .nearest(&cloud.p_cam_m[i], 1)
-                        .first()
-                        .is_some_and(|&j| {
-                            (target_pts[j] - cloud.p_cam_m[i]).norm() < self.merge_radius_m
-                        })
+                    let p = cloud.p_cam_m[i];
+                    let (lo, hi) = (p - Vector3::repeat(r), p + Vector3::repeat(r));
+                    target_grid.find_in_box(&lo, &hi, |_, q| (q - p).norm() < r)
                 })
             };
             let Some(&(f, id)) = gains.iter().find(|(_, id)| near(&clusters[*id])) else {
@@ -204,7 +202,7 @@ impl BoxFilterStage for ClusterBoxFilter {
             .map(|&i| cloud.height_m[i])
             .fold(f64::MIN, f64::max);
         // Normals from the neighbourhood in the full cloud, so edges see the real surface.
-        let (normals, _) = estimate_normals(&cloud.p_cam_m, index, self.normal_k, &indices);
+        let (normals, _) = estimate_normals_grid(&cloud.p_cam_m, index, self.normal_k, &indices);
         Ok(Target {
             scores: indices.iter().map(|&i| scores[i]).collect(),
             indices,
