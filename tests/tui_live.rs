@@ -137,6 +137,7 @@ fn planned(on: FrameId) -> PlannedGrasp {
         width_m: 0.045,
         score: 0.81,
         planner: qwengrasp::grasp::PlannerKind::Geometric,
+        depth_scale: qwengrasp::grasp::depth_scale::DepthScale::uncalibrated(),
         frame: FrameSource::Scene,
         motion: Ok(motion),
         notes: Vec::new(),
