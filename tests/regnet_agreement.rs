@@ -6,9 +6,9 @@
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Point3, Unit, Vector3};
-use qwengrasp::cloud::Plane;
+use qwengrasp::cloud::{Plane, PointGrid};
 use qwengrasp::grasp::GripperProfile;
-use qwengrasp::grasp::refine::gripper_collides;
+use qwengrasp::grasp::refine::{SOLID_CELL_M, gripper_collides};
 use qwengrasp::grasp::regnet::{decode, encode};
 
 fn fixture_dir(name: &str) -> Option<PathBuf> {
@@ -44,6 +44,8 @@ fn stage3_grasps_pass_our_collision_check() {
         .into_iter()
         .map(|r| Point3::new(r[0], r[1], r[2]))
         .collect();
+    // The planner's own check: the same grid over the solid points.
+    let solid = PointGrid::new(&points, SOLID_CELL_M);
     let grasps = read_f32_rows(&dir.join("grasp_stage3.npy"), 8);
     assert!(grasps.len() > 100);
     let table = Plane {
@@ -59,12 +61,12 @@ fn stage3_grasps_pass_our_collision_check() {
         let Some(g) = decode(&v) else { continue };
         decoded += 1;
         let pose = g.t_frame_grasp(&gripper);
-        if gripper_collides(&gripper, &points, &table, &pose, gripper.max_opening_m).is_none() {
+        if gripper_collides(&gripper, &solid, &table, &pose, gripper.max_opening_m).is_none() {
             pass += 1;
         }
         // The same grasp pushed 3 cm deeper along its approach, into the object.
         let deeper = nalgebra::Translation3::from(g.approach * 0.03) * pose;
-        if gripper_collides(&gripper, &points, &table, &deeper, gripper.max_opening_m).is_none() {
+        if gripper_collides(&gripper, &solid, &table, &deeper, gripper.max_opening_m).is_none() {
             pass_deeper += 1;
         }
     }

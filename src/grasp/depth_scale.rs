@@ -248,18 +248,9 @@ pub fn plan_with_depth_scale(
 
 /// No plan: the depth scale could not be trusted.
 fn refused(pipeline: &Pipeline, reason: String, estimate_ms: f64) -> PlanOutcome {
-    PlanOutcome {
-        result: Err(NoGrasp { reason }),
-        candidates: Vec::new(),
-        proposals: 0,
-        collision_free: 0,
-        target_points: 0,
-        plane: None,
-        timings_ms: vec![("depth_scale", estimate_ms)],
-        planner: pipeline.kind(),
-        learned: None,
-        depth_scale: DepthScale::uncalibrated(),
-    }
+    let mut out = PlanOutcome::none(reason, vec![("depth_scale", estimate_ms)]);
+    out.planner = pipeline.kind();
+    out
 }
 
 #[cfg(test)]

@@ -136,7 +136,8 @@ impl PlanOutcome {
         self.result.as_ref().err().map(|e| e.reason.as_str())
     }
 
-    fn none(reason: String, timings_ms: Vec<(&'static str, f64)>) -> PlanOutcome {
+    /// No grasp, for `reason`; the caller sets `planner` (see [`Pipeline::plan`]).
+    pub(super) fn none(reason: String, timings_ms: Vec<(&'static str, f64)>) -> PlanOutcome {
         PlanOutcome {
             result: Err(NoGrasp { reason }),
             candidates: Vec::new(),

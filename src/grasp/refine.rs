@@ -139,7 +139,7 @@ impl RefineStage for GeometricRefine {
             .map(|&i| cloud.p_cam_m[i])
             .collect();
         let heights = HeightMap::new(cloud, &solid, self.heightmap_cell_m);
-        let solid_grid = PointGrid::new(&solid, Self::SOLID_CELL_M);
+        let solid_grid = PointGrid::new(&solid, SOLID_CELL_M);
         let mut kept: Vec<Grasp> = Vec::new();
         let mut checks = 0usize;
         for tier in [down, tilted] {
@@ -172,7 +172,7 @@ impl RefineStage for GeometricRefine {
                     break;
                 }
                 checks += 1;
-                match gripper_collides_grid(
+                match gripper_collides(
                     gripper,
                     &solid_grid,
                     &cloud.plane,
@@ -224,10 +224,10 @@ enum Reject {
     TooWide,
 }
 
-impl GeometricRefine {
-    /// Cell of the grid over the solid points for the collision check, metres.
-    const SOLID_CELL_M: f64 = 0.01;
+/// Cell of the grid over the solid points for the collision check, metres.
+pub const SOLID_CELL_M: f64 = 0.01;
 
+impl GeometricRefine {
     fn score_one(
         &self,
         cloud: &SceneCloud,
@@ -464,42 +464,10 @@ pub enum Hit {
 
 /// The collision test shared by the planner and the REGNet agreement check: any solid
 /// point inside a finger or the palm (swept back along the approach by the profile's
-/// clearance), or any gripper box below the support plane.
+/// clearance), or any gripper box below the support plane. `solid` is a grid over the
+/// solid points (cell [`SOLID_CELL_M`]), so only the points under each box's bounds are
+/// tested. A pose that hits several parts reports the first of finger +x, finger -x, palm.
 pub fn gripper_collides(
-    gripper: &GripperProfile,
-    solid: &[Point3<f64>],
-    plane: &crate::cloud::Plane,
-    t_frame_grasp: &Isometry3<f64>,
-    width_m: f64,
-) -> Option<Hit> {
-    let opening = (width_m + gripper.preopen_margin_m).min(gripper.max_opening_m);
-    let boxes = gripper.collision_boxes(opening, gripper.approach_clearance_m);
-    if boxes
-        .iter()
-        .any(|b| b.penetrates_plane(t_frame_grasp, plane, 0.0))
-    {
-        return Some(Hit::SupportPlane);
-    }
-    // One cheap bound around all boxes first: most points are far from the gripper.
-    let lo = boxes.iter().fold(boxes[0].min, |a, b| a.inf(&b.min));
-    let hi = boxes.iter().fold(boxes[0].max, |a, b| a.sup(&b.max));
-    let inv = t_frame_grasp.inverse();
-    for p in solid {
-        let q = inv * p;
-        if q.x < lo.x || q.y < lo.y || q.z < lo.z || q.x > hi.x || q.y > hi.y || q.z > hi.z {
-            continue;
-        }
-        if let Some(b) = boxes.iter().find(|b| b.contains_g(&q)) {
-            return Some(Hit::Part(b.part));
-        }
-    }
-    None
-}
-
-/// [`gripper_collides`] against the points of `solid` (a grid over them): only the
-/// points under each box's bounds are tested. A pose that hits several parts reports
-/// the first of finger +x, finger -x, palm.
-pub fn gripper_collides_grid(
     gripper: &GripperProfile,
     solid: &PointGrid,
     plane: &crate::cloud::Plane,
