@@ -33,7 +33,7 @@ use nalgebra::{Isometry3, Vector3};
 use serde::Serialize;
 
 use super::SceneCloud;
-use super::pipeline::{NoGrasp, Pipeline, PlanOutcome};
+use super::pipeline::{Pipeline, PlanOutcome};
 use crate::scene::{PixelBox, Scene};
 
 /// Where the depth scale of a plan came from.
