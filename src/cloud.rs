@@ -111,7 +111,8 @@ pub fn voxel_downsample(cloud: &CameraCloud, voxel_m: f64) -> CameraCloud {
 }
 
 /// [`deproject`] then [`voxel_downsample`] in one pass, without the full-resolution
-/// cloud in between (the same points, in the same order, bit for bit).
+/// cloud in between (the same voxels in the same order; each pixel's ray is computed
+/// once per row and column, so coordinates may differ from [`deproject`]'s in the last bit).
 pub fn deproject_voxels(
     depth: &DepthImage,
     cam: &CameraIntrinsics,
@@ -133,16 +134,22 @@ pub fn deproject_voxels(
     // with their left neighbour, which saves the hash lookup.
     let mut above: Vec<Option<(VoxelKey, u32)>> =
         vec![None; (x2.saturating_sub(region.x1) / stride + 1) as usize];
+    // The ray of each column and row, so a pixel costs two products (no division).
+    let ray_x: Vec<f64> = (region.x1..x2)
+        .step_by(stride as usize)
+        .map(|u| (u as f64 - cam.cx) / cam.fx)
+        .collect();
     let mut v = region.y1;
     while v < y2 {
         let row = (v * depth.width) as usize;
+        let ray_y = (v as f64 - cam.cy) / cam.fy;
         let mut u = region.x1;
         let mut col = 0usize;
         while u < x2 {
             let r = depth.raw[row + u as usize];
             if r != 0 {
                 let z = r as f64 * depth.scale_m;
-                let p = cam.deproject(u as f64, v as f64, z);
+                let p = Point3::new(ray_x[col] * z, ray_y * z, z);
                 if workspace.contains_cam(&p) {
                     acc.add_near(&p, (u, v), &mut above[col]);
                 }
@@ -164,6 +171,20 @@ struct VoxelAccumulator {
     sums: Vec<(Vector3<f64>, u32, (u32, u32))>,
     /// The previous point's voxel: neighbouring pixels mostly share one.
     last: Option<(VoxelKey, u32)>,
+    /// Recently used voxels, direct-mapped by key: a surface slanted in depth moves
+    /// back and forth between a few voxels, each a full hash lookup without this.
+    recent: Vec<(VoxelKey, u32)>,
+}
+
+/// Slots of [`VoxelAccumulator::recent`] (a power of two).
+const RECENT_VOXELS: usize = 1024;
+
+#[inline]
+fn recent_slot(k: VoxelKey) -> usize {
+    let h = (k.0 as u32).wrapping_mul(0x9e37_79b1)
+        ^ (k.1 as u32).wrapping_mul(0x85eb_ca77)
+        ^ (k.2 as u32).wrapping_mul(0xc2b2_ae3d);
+    (h >> 16) as usize & (RECENT_VOXELS - 1)
 }
 
 impl VoxelAccumulator {
@@ -175,6 +196,7 @@ impl VoxelAccumulator {
             index,
             sums: Vec::with_capacity(capacity),
             last: None,
+            recent: vec![((i32::MIN, i32::MIN, i32::MIN), 0); RECENT_VOXELS],
         }
     }
 
@@ -197,11 +219,19 @@ impl VoxelAccumulator {
             (Some((k, i)), _) if k == key => i,
             (_, Some((k, i))) if k == key => i,
             _ => {
-                let sums = &mut self.sums;
-                *self.index.entry(key).or_insert_with(|| {
-                    sums.push((Vector3::zeros(), 0, px));
-                    (sums.len() - 1) as u32
-                })
+                let slot = recent_slot(key);
+                match self.recent[slot] {
+                    (k, i) if k == key => i,
+                    _ => {
+                        let sums = &mut self.sums;
+                        let i = *self.index.entry(key).or_insert_with(|| {
+                            sums.push((Vector3::zeros(), 0, px));
+                            (sums.len() - 1) as u32
+                        });
+                        self.recent[slot] = (key, i);
+                        i
+                    }
+                }
             }
         };
         self.last = Some((key, i));
@@ -405,26 +435,23 @@ pub fn fit_support_plane(
             plane_through(&a, &b, &c)
         })
         .collect();
-    // The first hypothesis with the most inliers, as a plain loop over them would find:
-    // each thread takes a contiguous run and keeps its first best; a later run wins
-    // only with strictly more.
-    let parts = par::threads().min(hypotheses.len().div_ceil(16)).max(1);
-    let per = hypotheses.len().div_ceil(parts).max(1);
-    let soa = PointColumns::new(points);
-    let best = par::map_indexed(parts, 1, |k| {
-        let run =
-            &hypotheses[(k * per).min(hypotheses.len())..((k + 1) * per).min(hypotheses.len())];
-        first_best_plane(&soa, run, inlier_m)
-    })
-    .into_iter()
-    .flatten()
-    .fold(None, |best: Option<(Plane, usize)>, (plane, count)| {
-        if best.as_ref().is_none_or(|(_, c)| count > *c) {
-            Some((plane, count))
-        } else {
-            best
-        }
-    });
+    // Preemptive RANSAC: every hypothesis is counted on an even subsample of the
+    // points, the few best of them on all the points, and the first with the most
+    // inliers wins. Counting all 200 on every point cost more than the rest of the
+    // plane fit; the least-squares refit below uses every inlier either way.
+    let step = points.len().div_ceil(RANSAC_SUBSAMPLE).max(1);
+    let sample: Vec<Point3<f64>> = points.iter().step_by(step).copied().collect();
+    let sample = PointColumns::new(&sample);
+    let mut ranked: Vec<(usize, usize)> = hypotheses
+        .iter()
+        .enumerate()
+        .map(|(i, h)| (sample.count_near(h, 0..sample.x.len(), inlier_m), i))
+        .collect();
+    ranked.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
+    ranked.truncate(RANSAC_FINALISTS);
+    ranked.sort_by_key(|&(_, i)| i);
+    let finalists: Vec<Plane> = ranked.iter().map(|&(_, i)| hypotheses[i]).collect();
+    let best = first_best_plane(&PointColumns::new(points), &finalists, inlier_m);
     let (plane, _) = best?;
     let inliers: Vec<&Point3<f64>> = points
         .iter()
@@ -447,6 +474,11 @@ pub fn fit_support_plane(
         .count();
     Some((refined, count))
 }
+
+/// Points each RANSAC hypothesis is counted on (an even subsample of the cloud).
+const RANSAC_SUBSAMPLE: usize = 2048;
+/// Hypotheses counted on every point: the best on the subsample.
+const RANSAC_FINALISTS: usize = 4;
 
 /// The plane through three points, `None` when they are (nearly) collinear.
 fn plane_through(a: &Point3<f64>, b: &Point3<f64>, c: &Point3<f64>) -> Option<Plane> {

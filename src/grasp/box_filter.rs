@@ -96,12 +96,15 @@ impl BoxFilterStage for ClusterBoxFilter {
             ));
         }
 
-        // Connected components of the above-table points (BFS over radius neighbours).
+        // Connected components of the above-table points (BFS over radius neighbours),
+        // grown from the points inside the box only: a component with no point in the
+        // box can be neither the target nor joined to it, so it is never labelled.
         let mut label = vec![usize::MAX; n];
         let mut clusters: Vec<Vec<usize>> = Vec::new();
         let mut queue = VecDeque::new();
+        let mut near = Vec::new();
         for start in 0..n {
-            if !above[start] || label[start] != usize::MAX {
+            if !above[start] || !in_box[start] || label[start] != usize::MAX {
                 continue;
             }
             let id = clusters.len();
@@ -110,15 +113,19 @@ impl BoxFilterStage for ClusterBoxFilter {
             queue.push_back(start);
             while let Some(i) = queue.pop_front() {
                 members.push(i);
-                // The kd-tree's order: the target's point order, and so its sums,
-                // stay those of the plans before the grid.
-                for j in index.within(&cloud.p_cam_m[i], self.link_radius_m) {
+                index
+                    .grid()
+                    .within_into(&cloud.p_cam_m[i], self.link_radius_m, &mut near);
+                for &j in &near {
                     if above[j] && label[j] == usize::MAX {
                         label[j] = id;
                         queue.push_back(j);
                     }
                 }
             }
+            // In index order, so the target's point order (and its sums) do not depend
+            // on the order neighbours were found in.
+            members.sort_unstable();
             clusters.push(members);
         }
 
@@ -187,7 +194,8 @@ impl BoxFilterStage for ClusterBoxFilter {
         }
         let is_target = |i: usize| in_box[i] && label[i] != usize::MAX && in_target[label[i]];
 
-        let indices: Vec<usize> = members.iter().copied().filter(|&i| in_box[i]).collect();
+        let mut indices: Vec<usize> = members.iter().copied().filter(|&i| in_box[i]).collect();
+        indices.sort_unstable();
         // Obstacles use a lower height than the target: a thin flange or a flat
         // neighbour a few millimetres high still stops a finger.
         let obstacles: Vec<usize> = (0..n)

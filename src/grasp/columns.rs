@@ -142,6 +142,23 @@ impl TargetColumns {
             f64::NEG_INFINITY,
             f64::INFINITY,
         );
+        // The shadow is also bounded in a frame turned with the box's closing axis on
+        // the plane, much tighter than the plane's own axes when the box lies diagonal
+        // to them; (a, b) are a column's coordinates along and across that axis.
+        let x_g = t_cam_g.rotation * Vector3::x();
+        let (ax, ay) = (x_g.dot(&self.e1), x_g.dot(&self.e2));
+        let along = (ax * ax + ay * ay).sqrt();
+        let (ax, ay) = if along > 1e-6 {
+            (ax / along, ay / along)
+        } else {
+            (1.0, 0.0)
+        };
+        let (mut a0, mut a1, mut b0, mut b1) = (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        );
         for bits in 0..8u8 {
             let c = Point3::new(
                 if bits & 1 == 0 { lo_g.x } else { hi_g.x },
@@ -154,6 +171,11 @@ impl TargetColumns {
             uy0 = uy0.min(y);
             ux1 = ux1.max(x);
             uy1 = uy1.max(y);
+            let (a, b) = (ax * x + ay * y, ay * x - ax * y);
+            a0 = a0.min(a);
+            a1 = a1.max(a);
+            b0 = b0.min(b);
+            b1 = b1.max(b);
             h0 = h0.min(w.dot(&self.up) - self.plane_d_m);
         }
         let (ux0, uy0, ux1, uy1, h0) = (
@@ -163,6 +185,7 @@ impl TargetColumns {
             uy1 + EPS_M,
             h0 - EPS_M,
         );
+        let (a0, a1, b0, b1) = (a0 - EPS_M, a1 + EPS_M, b0 - EPS_M, b1 + EPS_M);
         let (x0, y0) = self.origin_m;
         let cell = |v: f64, o: f64, n: usize| {
             ((v - o) * self.inv_cell).floor().clamp(0.0, (n - 1) as f64) as usize
@@ -178,7 +201,10 @@ impl TargetColumns {
             for c in &self.items[s..e] {
                 let (x, y) = c.uv_m;
                 if x >= ux0 && x <= ux1 && y >= uy0 && y <= uy1 && c.height_m >= h0 {
-                    f(c);
+                    let (a, b) = (ax * x + ay * y, ay * x - ax * y);
+                    if a >= a0 && a <= a1 && b >= b0 && b <= b1 {
+                        f(c);
+                    }
                 }
             }
         }

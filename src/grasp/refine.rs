@@ -224,6 +224,19 @@ enum Reject {
     TooWide,
 }
 
+/// `a.min(b)` for values that are never NaN: one instruction, where `f64::min`'s NaN
+/// handling costs several (the Refine stage takes millions of these).
+#[inline(always)]
+fn min_f(a: f64, b: f64) -> f64 {
+    if b < a { b } else { a }
+}
+
+/// `a.max(b)` for values that are never NaN (see [`min_f`]).
+#[inline(always)]
+fn max_f(a: f64, b: f64) -> f64 {
+    if b > a { b } else { a }
+}
+
 /// Cell of the grid over the solid points for the collision check, metres.
 pub const SOLID_CELL_M: f64 = 0.01;
 
@@ -247,15 +260,16 @@ impl GeometricRefine {
         for _ in 0..3 {
             let inv = pose.inverse();
             let up_g = inv.rotation * cloud.up();
+            // As a matrix: a quaternion rotation costs about twice as much per point.
+            let (r_g, t_g) = (inv.rotation.to_rotation_matrix(), inv.translation.vector);
             let (mut xmin, mut xmax, mut n) = (f64::INFINITY, f64::NEG_INFINITY, 0usize);
             let (lo, hi) = closing_region(gripper, gripper.max_opening_m);
+            let clip = ColumnClip::new(gripper, gripper.max_opening_m, &up_g);
             columns.for_each_near(&pose, &lo, &hi, |c| {
-                let q = inv * c.p_cam_m;
-                if let Some((a, b)) =
-                    column_in_closing_region(gripper, gripper.max_opening_m, &q, &up_g, c.length_m)
-                {
-                    xmin = xmin.min(a.x.min(b.x));
-                    xmax = xmax.max(a.x.max(b.x));
+                let q = r_g * c.p_cam_m + t_g;
+                if let Some((a, b)) = clip.clip(&q, c.length_m) {
+                    xmin = min_f(xmin, min_f(a.x, b.x));
+                    xmax = max_f(xmax, max_f(a.x, b.x));
                     n += 1;
                 }
             });
@@ -289,6 +303,7 @@ impl GeometricRefine {
         let pose = self.lift_above_plane(cloud, gripper, pose, width);
         let inv = pose.inverse();
         let up_g = inv.rotation * cloud.up();
+        let (r_g, t_g) = (inv.rotation.to_rotation_matrix(), inv.translation.vector);
         let half = extent / 2.0;
 
         // 4. Contacts and their normals in G: the observed points in the bands at both
@@ -298,19 +313,19 @@ impl GeometricRefine {
         let (mut zmin, mut zmax) = (f64::INFINITY, f64::NEG_INFINITY);
         let mut contacts = 0usize;
         let (lo, hi) = closing_region(gripper, width);
+        let clip = ColumnClip::new(gripper, width, &up_g);
         columns.for_each_near(&pose, &lo, &hi, |c| {
-            let q = inv * c.p_cam_m;
-            let Some((a, b)) = column_in_closing_region(gripper, width, &q, &up_g, c.length_m)
-            else {
+            let q = r_g * c.p_cam_m + t_g;
+            let Some((a, b)) = clip.clip(&q, c.length_m) else {
                 return;
             };
             contacts += 1;
-            zmin = zmin.min(a.z.min(b.z));
-            zmax = zmax.max(a.z.max(b.z));
+            zmin = min_f(zmin, min_f(a.z, b.z));
+            zmax = max_f(zmax, max_f(a.z, b.z));
             if !in_closing_region(gripper, width, &q) {
                 return;
             }
-            let ng = inv.rotation * target.normals[c.k as usize].into_inner();
+            let ng = r_g * target.normals[c.k as usize].into_inner();
             if q.x < -half + self.contact_band_m {
                 left_n += 1;
                 left_ok += usize::from(-ng.x >= cone_cos);
@@ -405,8 +420,8 @@ impl GeometricRefine {
 }
 
 /// The part of a point's column (from `q_g` down by `height_m` against `up_g`, all in
-/// G) inside the closing region, as its two end points; `None` if it misses. The
-/// region is a box, so this is a segment-box clip (Liang-Barsky).
+/// G) inside the closing region, as its two end points; `None` if it misses.
+#[cfg(test)]
 fn column_in_closing_region(
     gripper: &GripperProfile,
     opening_m: f64,
@@ -414,29 +429,59 @@ fn column_in_closing_region(
     up_g: &Vector3<f64>,
     height_m: f64,
 ) -> Option<(Point3<f64>, Point3<f64>)> {
-    let (lo, hi) = closing_region(gripper, opening_m);
-    // q(s) = q - up * s, s in [0, height].
-    let (mut s0, mut s1) = (0.0f64, height_m);
-    for i in 0..3 {
-        let d = -up_g[i];
-        let o = q_g[i];
-        if d.abs() < 1e-12 {
-            if o < lo[i] || o > hi[i] {
-                return None;
+    ColumnClip::new(gripper, opening_m, up_g).clip(q_g, height_m)
+}
+
+/// The closing region at one pose, set up to clip many columns: a column is a segment
+/// along one direction, so the region is a box and the clip is Liang-Barsky's, with
+/// each axis's slab bounds in entry/exit order and its reciprocal direction computed
+/// once per pose instead of once per column (the Refine stage clips millions).
+struct ColumnClip {
+    up_g: Vector3<f64>,
+    /// Per axis: the slab bound met first and last along the column, and 1 / the
+    /// column's direction; `None` where the column runs parallel to the slab.
+    axes: [(f64, f64, Option<f64>); 3],
+}
+
+impl ColumnClip {
+    fn new(gripper: &GripperProfile, opening_m: f64, up_g: &Vector3<f64>) -> ColumnClip {
+        let (lo, hi) = closing_region(gripper, opening_m);
+        let axes = [0, 1, 2].map(|i| {
+            // q(s) = q - up * s, s in [0, height].
+            let d = -up_g[i];
+            if d.abs() < 1e-12 {
+                (lo[i], hi[i], None)
+            } else if d > 0.0 {
+                (lo[i], hi[i], Some(1.0 / d))
+            } else {
+                (hi[i], lo[i], Some(1.0 / d))
             }
-            continue;
-        }
-        let (mut ta, mut tb) = ((lo[i] - o) / d, (hi[i] - o) / d);
-        if ta > tb {
-            std::mem::swap(&mut ta, &mut tb);
-        }
-        s0 = s0.max(ta);
-        s1 = s1.min(tb);
-        if s0 > s1 {
-            return None;
-        }
+        });
+        ColumnClip { up_g: *up_g, axes }
     }
-    Some((q_g - up_g * s0, q_g - up_g * s1))
+
+    #[inline]
+    fn clip(&self, q_g: &Point3<f64>, height_m: f64) -> Option<(Point3<f64>, Point3<f64>)> {
+        let (mut s0, mut s1) = (0.0f64, height_m);
+        for (i, &(first, last, inv_d)) in self.axes.iter().enumerate() {
+            let o = q_g[i];
+            match inv_d {
+                None => {
+                    if o < first || o > last {
+                        return None;
+                    }
+                }
+                Some(inv) => {
+                    s0 = max_f(s0, (first - o) * inv);
+                    s1 = min_f(s1, (last - o) * inv);
+                    if s0 > s1 {
+                        return None;
+                    }
+                }
+            }
+        }
+        Some((q_g - self.up_g * s0, q_g - self.up_g * s1))
+    }
 }
 
 /// The closing region in G, opened to `opening_m`: between the pads, over their length.
