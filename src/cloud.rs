@@ -4,6 +4,7 @@
 
 pub mod grid;
 pub mod par;
+mod voxel;
 
 use std::num::NonZero;
 use std::sync::OnceLock;
@@ -17,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::scene::{CameraIntrinsics, DepthImage, PixelBox};
 
 pub use grid::PointGrid;
-use grid::{VoxelMap, floor_i32};
+pub use voxel::{deproject_voxels, voxel_downsample};
 
 /// Points in the camera frame with the pixel each came from.
 #[derive(Debug, Clone, Default)]
@@ -95,162 +96,6 @@ pub fn deproject(
         v += stride;
     }
     out
-}
-
-/// Averages the points of each `voxel_m` cube, so density no longer depends on the
-/// distance to the camera (near surfaces would otherwise dominate every estimate).
-pub fn voxel_downsample(cloud: &CameraCloud, voxel_m: f64) -> CameraCloud {
-    if voxel_m <= 0.0 {
-        return cloud.clone();
-    }
-    let mut acc = VoxelAccumulator::new(voxel_m, cloud.len() / 2);
-    for (p, px) in cloud.p_cam_m.iter().zip(&cloud.pixel) {
-        acc.add(p, *px);
-    }
-    acc.finish()
-}
-
-/// [`deproject`] then [`voxel_downsample`] in one pass, without the full-resolution
-/// cloud in between (the same voxels in the same order; each pixel's ray is computed
-/// once per row and column, so coordinates may differ from [`deproject`]'s in the last bit).
-pub fn deproject_voxels(
-    depth: &DepthImage,
-    cam: &CameraIntrinsics,
-    region: PixelBox,
-    stride: u32,
-    workspace: &DepthBand,
-    voxel_m: f64,
-) -> CameraCloud {
-    if voxel_m <= 0.0 {
-        return deproject(depth, cam, region, stride, workspace);
-    }
-    let stride = stride.max(1);
-    let x2 = region.x2.min(depth.width);
-    let y2 = region.y2.min(depth.height);
-    let pixels = (x2.saturating_sub(region.x1) as usize / stride as usize + 1)
-        * (y2.saturating_sub(region.y1) as usize / stride as usize + 1);
-    let mut acc = VoxelAccumulator::new(voxel_m, pixels / 4);
-    // The voxel of the pixel above each column: most pixels share one with it or
-    // with their left neighbour, which saves the hash lookup.
-    let mut above: Vec<Option<(VoxelKey, u32)>> =
-        vec![None; (x2.saturating_sub(region.x1) / stride + 1) as usize];
-    // The ray of each column and row, so a pixel costs two products (no division).
-    let ray_x: Vec<f64> = (region.x1..x2)
-        .step_by(stride as usize)
-        .map(|u| (u as f64 - cam.cx) / cam.fx)
-        .collect();
-    let mut v = region.y1;
-    while v < y2 {
-        let row = (v * depth.width) as usize;
-        let ray_y = (v as f64 - cam.cy) / cam.fy;
-        let mut u = region.x1;
-        let mut col = 0usize;
-        while u < x2 {
-            let r = depth.raw[row + u as usize];
-            if r != 0 {
-                let z = r as f64 * depth.scale_m;
-                let p = Point3::new(ray_x[col] * z, ray_y * z, z);
-                if workspace.contains_cam(&p) {
-                    acc.add_near(&p, (u, v), &mut above[col]);
-                }
-            }
-            u += stride;
-            col += 1;
-        }
-        v += stride;
-    }
-    acc.finish()
-}
-
-type VoxelKey = (i32, i32, i32);
-
-/// Running sums per voxel, in order of each voxel's first point.
-struct VoxelAccumulator {
-    inv: f64,
-    index: VoxelMap<u32>,
-    sums: Vec<(Vector3<f64>, u32, (u32, u32))>,
-    /// The previous point's voxel: neighbouring pixels mostly share one.
-    last: Option<(VoxelKey, u32)>,
-    /// Recently used voxels, direct-mapped by key: a surface slanted in depth moves
-    /// back and forth between a few voxels, each a full hash lookup without this.
-    recent: Vec<(VoxelKey, u32)>,
-}
-
-/// Slots of [`VoxelAccumulator::recent`] (a power of two).
-const RECENT_VOXELS: usize = 1024;
-
-#[inline]
-fn recent_slot(k: VoxelKey) -> usize {
-    let h = (k.0 as u32).wrapping_mul(0x9e37_79b1)
-        ^ (k.1 as u32).wrapping_mul(0x85eb_ca77)
-        ^ (k.2 as u32).wrapping_mul(0xc2b2_ae3d);
-    (h >> 16) as usize & (RECENT_VOXELS - 1)
-}
-
-impl VoxelAccumulator {
-    fn new(voxel_m: f64, capacity: usize) -> VoxelAccumulator {
-        let mut index = VoxelMap::default();
-        index.reserve(capacity);
-        VoxelAccumulator {
-            inv: 1.0 / voxel_m,
-            index,
-            sums: Vec::with_capacity(capacity),
-            last: None,
-            recent: vec![((i32::MIN, i32::MIN, i32::MIN), 0); RECENT_VOXELS],
-        }
-    }
-
-    #[inline]
-    fn add(&mut self, p: &Point3<f64>, px: (u32, u32)) {
-        let mut none = None;
-        self.add_near(p, px, &mut none);
-    }
-
-    /// Adds `p`; `near` is a voxel seen close by (the pixel above), checked before the
-    /// hash map and updated.
-    #[inline]
-    fn add_near(&mut self, p: &Point3<f64>, px: (u32, u32), near: &mut Option<(VoxelKey, u32)>) {
-        let key = (
-            floor_i32(p.x * self.inv),
-            floor_i32(p.y * self.inv),
-            floor_i32(p.z * self.inv),
-        );
-        let i = match (self.last, *near) {
-            (Some((k, i)), _) if k == key => i,
-            (_, Some((k, i))) if k == key => i,
-            _ => {
-                let slot = recent_slot(key);
-                match self.recent[slot] {
-                    (k, i) if k == key => i,
-                    _ => {
-                        let sums = &mut self.sums;
-                        let i = *self.index.entry(key).or_insert_with(|| {
-                            sums.push((Vector3::zeros(), 0, px));
-                            (sums.len() - 1) as u32
-                        });
-                        self.recent[slot] = (key, i);
-                        i
-                    }
-                }
-            }
-        };
-        self.last = Some((key, i));
-        *near = Some((key, i));
-        let i = i as usize;
-        self.sums[i].0 += p.coords;
-        self.sums[i].1 += 1;
-    }
-
-    fn finish(self) -> CameraCloud {
-        CameraCloud {
-            p_cam_m: self
-                .sums
-                .iter()
-                .map(|(s, n, _)| Point3::from(*s / *n as f64))
-                .collect(),
-            pixel: self.sums.iter().map(|(_, _, px)| *px).collect(),
-        }
-    }
 }
 
 /// A spatial index over a point set (metres): a uniform grid for the queries at the
@@ -673,20 +518,6 @@ mod tests {
         let (n, c) = estimate_normals(&pts, &idx, 8, &all);
         assert!(n.iter().all(|n| (n.z + 1.0).abs() < 1e-9));
         assert!(c.iter().all(|c| *c < 1e-9));
-    }
-
-    #[test]
-    fn voxel_merges_dense_points() {
-        let cloud = CameraCloud {
-            p_cam_m: vec![
-                Point3::new(0.001, 0.001, 0.5),
-                Point3::new(0.002, 0.002, 0.5),
-                Point3::new(0.02, 0.0, 0.5),
-            ],
-            pixel: vec![(0, 0), (1, 1), (9, 9)],
-        };
-        let d = voxel_downsample(&cloud, 0.005);
-        assert_eq!(d.len(), 2);
     }
 
     #[test]

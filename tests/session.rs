@@ -70,7 +70,9 @@ fn ask_cli(scene: &Path, config: &Path) -> Value {
     v["plan"].clone()
 }
 
-/// The terminal's card for the same box: `Ok(plan JSON)` or `Err(reason)`.
+/// The terminal's card for the same box: `Ok(plan JSON)` or `Err(reason)`, through
+/// the same text round trip as the commands' output (serde_json's parser may read a
+/// float one ulp off its text, so an in-memory value and a parsed one can differ).
 fn card(scene: &Path, config: &Path) -> Result<Value, String> {
     let cfg = AppConfig::load(Some(config)).unwrap();
     let ctx = ArmContext::from_config(&cfg, None).unwrap();
@@ -79,7 +81,8 @@ fn card(scene: &Path, config: &Path) -> Result<Value, String> {
         scene_index: 0,
         generation: 1,
     };
-    qwengrasp::tui::run::plan_for_card(&scene, on, RED_BOX, &ctx).map(|(p, _)| p.plan_json)
+    qwengrasp::tui::run::plan_for_card(&scene, on, RED_BOX, &ctx)
+        .map(|(p, _)| serde_json::from_str(&p.plan_json.to_string()).unwrap())
 }
 
 fn config(dir: &Path, name: &str, text: &str) -> PathBuf {

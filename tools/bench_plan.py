@@ -5,7 +5,7 @@ wall time from spawn to exit, and the plan's own `timing_ms` per stage.
 
     tools/bench_plan.py [--bin target/release/qwengrasp] [--scenes DIR] [--runs 20]
                         [--warmup 3] [--only SUBSTRING] [--planner geometric]
-                        [--dump FILE.jsonl] [--per-object]
+                        [--dump FILE.jsonl] [--per-object] [--instructions]
 
 Prints the load average before and after (other builds on a 2-core machine change the
 figures), the spawn cost of /bin/true measured the same way (included in every figure,
@@ -13,6 +13,9 @@ not subtracted), p50 / p90 / max over the objects of each object's median, the s
 single run, and the stage breakdown (median over the objects of each stage's per-object
 median, and the slowest object's). `--dump` writes each object's plan JSON without
 `timing_ms`, one line per object, to compare the grasps of two builds.
+`--instructions` instead runs each object once under `valgrind --tool=callgrind` and
+prints p50 / p90 / max of the instructions executed per process (all threads): a
+figure that other load on the machine does not change, for comparing two builds.
 """
 
 import argparse
@@ -68,12 +71,15 @@ def main():
     ap.add_argument("--planner", default="geometric")
     ap.add_argument("--dump", default="")
     ap.add_argument("--per-object", action="store_true")
+    ap.add_argument("--instructions", action="store_true")
     a = ap.parse_args()
     if not Path(a.bin).is_file():
         sys.exit(f"bench_plan: no binary at {a.bin}: run `cargo build --release` first")
     if not Path(a.scenes).is_dir():
         sys.exit(f"bench_plan: no scene folder at {a.scenes}")
 
+    if a.instructions:
+        return instructions(a)
     load_before = os.getloadavg()
     spawn = [timed_run(["/bin/true"])[0] for _ in range(a.runs)]
     cpus_all = []
@@ -137,6 +143,34 @@ def main():
               f"| {slowest[4].get(k, float('nan')):.2f} |")
     print()
     print(f"slowest object: {slowest[0]} / {slowest[1]} (median {slowest[2]:.1f} ms)")
+
+
+def instructions(a):
+    """One callgrind run per object: instructions per `plan` process."""
+    import re
+    counts = []
+    for scene, label, box in objects(a.scenes, a.only):
+        cmd = ["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null", a.bin,
+               "plan", str(scene), "--box", ",".join(map(str, box)), "--json",
+               "--planner", a.planner]
+        try:
+            out = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        except FileNotFoundError:
+            sys.exit("bench_plan: --instructions needs valgrind (Debian package valgrind)")
+        m = re.search(rb"Collected : (\d+)", out.stderr)
+        if out.returncode != 0 or not m:
+            sys.exit(f"bench_plan: {' '.join(cmd)} failed: {out.stderr.decode()[-400:]}")
+        counts.append(int(m.group(1)) / 1e6)
+        if a.per_object:
+            print(f"{scene.name:28} {label[:24]:24} {counts[-1]:8.1f} M", flush=True)
+    if not counts:
+        sys.exit("bench_plan: no labelled objects found")
+    print(f"{len(counts)} objects, planner {a.planner}, instructions per process (callgrind)")
+    print()
+    print("| instructions, millions | p50 | p90 | max |")
+    print("|---|---|---|---|")
+    print(f"| per object | {percentile(counts, 50):.0f} | {percentile(counts, 90):.0f} "
+          f"| {max(counts):.0f} |")
 
 
 if __name__ == "__main__":

@@ -193,9 +193,34 @@ impl TargetColumns {
         if ux1 < x0 || uy1 < y0 || !(ux0.is_finite() && uy0.is_finite()) {
             return;
         }
-        let (i0, i1) = (cell(ux0, x0, self.nx), cell(ux1, x0, self.nx));
         let (j0, j1) = (cell(uy0, y0, self.ny), cell(uy1, y0, self.ny));
+        let cell_m = 1.0 / self.inv_cell;
+        // The x where a row of cells (y in [yl, yh]) can meet the turned bounds: each
+        // bound is a band across x that slides with y, so over the row it is the span of
+        // its positions at both ends (a superset: the exact test follows per column).
+        let slide = |lo: f64, hi: f64, kx: f64, ky: f64, yl: f64, yh: f64| -> (f64, f64) {
+            // lo <= kx x + ky y <= hi, with ky y between tmin and tmax over the row.
+            if kx.abs() < 1e-3 {
+                return (f64::NEG_INFINITY, f64::INFINITY);
+            }
+            let (t1, t2) = (ky * yl, ky * yh);
+            let (tmin, tmax) = if t1 < t2 { (t1, t2) } else { (t2, t1) };
+            if kx > 0.0 {
+                ((lo - tmax) / kx, (hi - tmin) / kx)
+            } else {
+                ((hi - tmin) / kx, (lo - tmax) / kx)
+            }
+        };
         for j in j0..=j1 {
+            let yl = y0 + j as f64 * cell_m - EPS_M;
+            let yh = yl + cell_m + 2.0 * EPS_M;
+            let (pa, qa) = slide(a0, a1, ax, ay, yl, yh);
+            let (pb, qb) = slide(b0, b1, ay, -ax, yl, yh);
+            let (xl, xh) = (ux0.max(pa).max(pb), ux1.min(qa).min(qb));
+            if xl > xh {
+                continue;
+            }
+            let (i0, i1) = (cell(xl, x0, self.nx), cell(xh, x0, self.nx));
             let s = self.start[j * self.nx + i0] as usize;
             let e = self.start[j * self.nx + i1 + 1] as usize;
             for c in &self.items[s..e] {

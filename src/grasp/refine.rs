@@ -695,6 +695,70 @@ impl HeightMap {
 mod tests {
     use super::*;
 
+    /// The bucketed walk (the plane's axes and the turned bounds) never drops a column
+    /// that meets the closing region: checked against every column, for closing axes
+    /// all around and tilted approaches.
+    #[test]
+    fn columns_near_a_gripper_are_all_those_that_meet_it() {
+        use super::super::region::grasp_pose;
+        use rand::rngs::SmallRng;
+        use rand::{Rng, SeedableRng};
+        let g = GripperProfile::default_parallel();
+        let mut rng = SmallRng::seed_from_u64(7);
+        // A camera looking down at a table 0.6 m away, objects up to 8 cm tall.
+        let up = Vector3::new(0.0, -0.3, -1.0).normalize();
+        let d_m = up.dot(&Vector3::new(0.0, 0.0, 0.6));
+        let pts: Vec<Point3<f64>> = (0..3000)
+            .map(|_| {
+                let base = Point3::new(
+                    rng.random_range(-0.1..0.1),
+                    rng.random_range(-0.1..0.1),
+                    0.6,
+                );
+                let base = base - up * (up.dot(&base.coords) - d_m);
+                base + up * rng.random_range(0.0..0.08)
+            })
+            .collect();
+        let heights: Vec<f64> = pts.iter().map(|p| up.dot(&p.coords) - d_m).collect();
+        let columns = TargetColumns::new(&pts, &heights, &up, d_m);
+        let (mut met, mut walked) = (0usize, 0usize);
+        for trial in 0..300 {
+            let tilt: f64 = [0.0, 0.35, 0.7][trial % 3];
+            let phi: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+            let (e1, e2) = super::super::region::orthonormal_basis(&(-up));
+            let a = (-up * tilt.cos() + (e1 * phi.cos() + e2 * phi.sin()) * tilt.sin()).normalize();
+            let (b1, b2) = super::super::region::orthonormal_basis(&a);
+            let th: f64 = rng.random_range(0.0..std::f64::consts::PI);
+            let x = b1 * th.cos() + b2 * th.sin();
+            let centre = pts[trial * 7 % pts.len()];
+            let pose = grasp_pose(&(centre - a * 0.01), &x, &a);
+            let inv = pose.inverse();
+            let up_g = inv.rotation * up;
+            let opening = 0.08;
+            let (lo, hi) = closing_region(&g, opening);
+            let mut seen = std::collections::HashSet::new();
+            columns.for_each_near(&pose, &lo, &hi, |c| {
+                seen.insert(c.k);
+            });
+            walked += seen.len();
+            for (k, p) in pts.iter().enumerate() {
+                let q = inv * p;
+                if column_in_closing_region(&g, opening, &q, &up_g, heights[k].max(0.0)).is_some() {
+                    met += 1;
+                    assert!(
+                        seen.contains(&(k as u32)),
+                        "trial {trial}: column {k} missed"
+                    );
+                }
+            }
+        }
+        assert!(met > 1000, "too few columns met to test anything: {met}");
+        assert!(
+            walked < 4 * met,
+            "the walk looks at {walked} columns for {met} that meet"
+        );
+    }
+
     #[test]
     fn column_clip_counts_what_stands_under_a_top() {
         let g = GripperProfile::default_parallel();

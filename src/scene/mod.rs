@@ -50,14 +50,19 @@ pub struct CameraIntrinsics {
 }
 
 impl CameraIntrinsics {
-    /// Camera-frame point (metres) of pixel centre (u, v) at optical-axis depth `z_m`.
+    /// Camera-frame point (metres) of pixel centre (u, v) at optical-axis depth `z_m`:
+    /// the pixel's ray (at z = 1) scaled by the depth, computed in that order so a pass
+    /// over an image can compute each row's and column's ray once and get the same bits.
     #[inline]
     pub fn deproject(&self, u_px: f64, v_px: f64, z_m: f64) -> Point3<f64> {
-        Point3::new(
-            (u_px - self.cx) * z_m / self.fx,
-            (v_px - self.cy) * z_m / self.fy,
-            z_m,
-        )
+        let (rx, ry) = self.ray(u_px, v_px);
+        Point3::new(rx * z_m, ry * z_m, z_m)
+    }
+
+    /// The ray through pixel centre (u, v) at z = 1 (x and y; camera frame).
+    #[inline]
+    pub fn ray(&self, u_px: f64, v_px: f64) -> (f64, f64) {
+        ((u_px - self.cx) / self.fx, (v_px - self.cy) / self.fy)
     }
 
     /// Pixel (u, v) of a camera-frame point; `None` behind the camera.

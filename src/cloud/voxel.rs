@@ -1,0 +1,335 @@
+//! Voxel downsampling, and the planner's one pass from depth pixels to voxels.
+
+use nalgebra::{Point3, Vector3};
+
+use super::grid::{VoxelMap, floor_i32};
+use super::{CameraCloud, DepthBand, deproject, par};
+use crate::scene::{CameraIntrinsics, DepthImage, PixelBox};
+
+/// Averages the points of each `voxel_m` cube, so density no longer depends on the
+/// distance to the camera (near surfaces would otherwise dominate every estimate).
+pub fn voxel_downsample(cloud: &CameraCloud, voxel_m: f64) -> CameraCloud {
+    if voxel_m <= 0.0 {
+        return cloud.clone();
+    }
+    let mut acc = VoxelAccumulator::new(voxel_m, cloud.len() / 2);
+    for (p, px) in cloud.p_cam_m.iter().zip(&cloud.pixel) {
+        acc.add(p, *px);
+    }
+    acc.finish()
+}
+
+/// [`deproject`] then [`voxel_downsample`] in one pass, without the full-resolution
+/// cloud in between: the same voxels in the same order, their means equal up to the
+/// order of the sums (a large region runs in two bands of rows, one per core).
+pub fn deproject_voxels(
+    depth: &DepthImage,
+    cam: &CameraIntrinsics,
+    region: PixelBox,
+    stride: u32,
+    workspace: &DepthBand,
+    voxel_m: f64,
+) -> CameraCloud {
+    if voxel_m <= 0.0 {
+        return deproject(depth, cam, region, stride, workspace);
+    }
+    let stride = stride.max(1);
+    let x2 = region.x2.min(depth.width);
+    let y2 = region.y2.min(depth.height);
+    let rows = y2.saturating_sub(region.y1).div_ceil(stride);
+    let pixels = (x2.saturating_sub(region.x1) as usize / stride as usize + 1) * rows as usize;
+    // The ray of each column, so a pixel costs two products (no division).
+    let ray_x: Vec<f64> = (region.x1..x2)
+        .step_by(stride as usize)
+        .map(|u| cam.ray(u as f64, 0.0).0)
+        .collect();
+    // Large regions in two bands of rows, one per core, merged in the order a single
+    // pass would have met each voxel first.
+    let bands = if pixels >= PARALLEL_VOXEL_PIXELS && par::threads() > 1 {
+        2
+    } else {
+        1
+    };
+    let per = rows.div_ceil(bands);
+    let mut parts = par::map_indexed(bands as usize, 1, |k| {
+        let k = k as u32;
+        let (v0, v1) = (
+            region.y1 + (k * per * stride).min(y2 - region.y1),
+            region.y1 + ((k + 1) * per * stride).min(y2 - region.y1),
+        );
+        let mut acc = VoxelAccumulator::new(voxel_m, pixels / 4 / bands as usize);
+        acc.add_rows(
+            depth,
+            cam,
+            workspace,
+            (region.x1, x2),
+            (v0, v1),
+            stride,
+            &ray_x,
+        );
+        acc
+    })
+    .into_iter();
+    let mut acc = parts
+        .next()
+        .unwrap_or_else(|| VoxelAccumulator::new(voxel_m, 0));
+    for later in parts {
+        acc.append(later);
+    }
+    acc.finish()
+}
+
+/// Pixels from which [`deproject_voxels`] uses a second core.
+const PARALLEL_VOXEL_PIXELS: usize = 40_000;
+
+type VoxelKey = (i32, i32, i32);
+
+/// No voxel: beyond every coordinate a point in the workspace floors to.
+const NO_VOXEL: (VoxelKey, u32) = ((i32::MIN, i32::MIN, i32::MIN), 0);
+
+/// `x.floor() as i32` for the voxel coordinates of points in the workspace (finite,
+/// far inside i32): truncation corrected for negatives, a few instructions where the
+/// general [`floor_i32`] clamps and saturates.
+#[inline(always)]
+fn voxel_floor(x: f64) -> i32 {
+    let t = x as i32;
+    t - i32::from((t as f64) > x)
+}
+
+/// Running sums per voxel, in order of each voxel's first point.
+struct VoxelAccumulator {
+    inv: f64,
+    index: VoxelMap<u32>,
+    sums: Vec<(Vector3<f64>, u32, (u32, u32))>,
+    /// The previous point's voxel: neighbouring pixels mostly share one.
+    last: (VoxelKey, u32),
+}
+
+impl VoxelAccumulator {
+    fn new(voxel_m: f64, capacity: usize) -> VoxelAccumulator {
+        let mut index = VoxelMap::default();
+        index.reserve(capacity);
+        VoxelAccumulator {
+            inv: 1.0 / voxel_m,
+            index,
+            sums: Vec::with_capacity(capacity),
+            last: NO_VOXEL,
+        }
+    }
+
+    #[inline]
+    fn add(&mut self, p: &Point3<f64>, px: (u32, u32)) {
+        let mut none = NO_VOXEL;
+        self.add_near(p, px, &mut none);
+    }
+
+    /// Adds `p`; `near` is a voxel seen close by (the pixel above), checked before the
+    /// hash map and updated.
+    #[inline]
+    fn add_near(&mut self, p: &Point3<f64>, px: (u32, u32), near: &mut (VoxelKey, u32)) {
+        let key = if p.x.abs().max(p.y.abs()).max(p.z.abs()) * self.inv < 1e9 {
+            (
+                voxel_floor(p.x * self.inv),
+                voxel_floor(p.y * self.inv),
+                voxel_floor(p.z * self.inv),
+            )
+        } else {
+            (
+                floor_i32(p.x * self.inv),
+                floor_i32(p.y * self.inv),
+                floor_i32(p.z * self.inv),
+            )
+        };
+        let i = if self.last.0 == key {
+            self.last.1
+        } else if near.0 == key {
+            near.1
+        } else {
+            let sums = &mut self.sums;
+            *self.index.entry(key).or_insert_with(|| {
+                sums.push((Vector3::zeros(), 0, px));
+                (sums.len() - 1) as u32
+            })
+        };
+        self.last = (key, i);
+        *near = (key, i);
+        let s = &mut self.sums[i as usize];
+        s.0 += p.coords;
+        s.1 += 1;
+    }
+
+    /// Adds every `stride`-th pixel of rows `v0..v1` and columns `u0..u1` that has a
+    /// depth inside the workspace; `ray_x` holds each visited column's ray.
+    #[allow(clippy::too_many_arguments)]
+    fn add_rows(
+        &mut self,
+        depth: &DepthImage,
+        cam: &CameraIntrinsics,
+        workspace: &DepthBand,
+        (u0, u1): (u32, u32),
+        (v0, v1): (u32, u32),
+        stride: u32,
+        ray_x: &[f64],
+    ) {
+        // The voxel of the pixel above each column: most pixels share one with it or
+        // with their left neighbour, which saves the hash lookup.
+        let mut above: Vec<(VoxelKey, u32)> = vec![NO_VOXEL; ray_x.len()];
+        let mut v = v0;
+        while v < v1 {
+            let row = (v * depth.width) as usize;
+            let ray_y = cam.ray(0.0, v as f64).1;
+            let mut u = u0;
+            let mut col = 0usize;
+            while u < u1 {
+                let r = depth.raw[row + u as usize];
+                if r != 0 {
+                    let z = r as f64 * depth.scale_m;
+                    let p = Point3::new(ray_x[col] * z, ray_y * z, z);
+                    if workspace.contains_cam(&p) {
+                        self.add_near(&p, (u, v), &mut above[col]);
+                    }
+                }
+                u += stride;
+                col += 1;
+            }
+            v += stride;
+        }
+    }
+
+    /// Adds the voxels of `later`, an accumulator over pixels that come after this
+    /// one's: shared voxels sum, new ones follow in `later`'s order.
+    fn append(&mut self, later: VoxelAccumulator) {
+        let mut at: Vec<u32> = vec![0; later.sums.len()];
+        for (key, &i) in &later.index {
+            at[i as usize] = *self.index.entry(*key).or_insert(u32::MAX);
+        }
+        for (k, (sum, n, px)) in later.sums.into_iter().enumerate() {
+            if at[k] == u32::MAX {
+                at[k] = self.sums.len() as u32;
+                self.sums.push((sum, n, px));
+            } else {
+                let s = &mut self.sums[at[k] as usize];
+                s.0 += sum;
+                s.1 += n;
+            }
+        }
+        // The keys entered above as placeholders now point at their voxels.
+        for (key, &i) in &later.index {
+            if let Some(slot) = self.index.get_mut(key)
+                && *slot == u32::MAX
+            {
+                *slot = at[i as usize];
+            }
+        }
+    }
+
+    fn finish(self) -> CameraCloud {
+        CameraCloud {
+            p_cam_m: self
+                .sums
+                .iter()
+                .map(|(s, n, _)| Point3::from(*s / *n as f64))
+                .collect(),
+            pixel: self.sums.iter().map(|(_, _, px)| *px).collect(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The one-pass voxel cloud (in two bands of rows on two cores for a full frame)
+    /// against the reference: every pixel deprojected, then voxelised in pixel order.
+    #[test]
+    fn voxel_pass_matches_deproject_then_downsample() {
+        let (w, h) = (640u32, 480u32);
+        // A slanted, rippled surface with holes: voxels shared across the two bands.
+        let raw: Vec<u16> = (0..w * h)
+            .map(|i| {
+                let (u, v) = (i % w, i / w);
+                if (u * 7 + v * 13) % 29 == 0 {
+                    0
+                } else {
+                    (600.0 + 0.4 * v as f64 + 8.0 * ((u as f64) * 0.05).sin()) as u16
+                }
+            })
+            .collect();
+        let depth = DepthImage {
+            width: w,
+            height: h,
+            raw,
+            scale_m: 0.001,
+        };
+        let cam = CameraIntrinsics {
+            width: w,
+            height: h,
+            fx: 600.0,
+            fy: 600.0,
+            cx: 319.5,
+            cy: 239.5,
+        };
+        let band = DepthBand::default();
+        for (region, stride) in [
+            (
+                PixelBox {
+                    x1: 0,
+                    y1: 0,
+                    x2: w,
+                    y2: h,
+                },
+                1,
+            ),
+            (
+                PixelBox {
+                    x1: 100,
+                    y1: 37,
+                    x2: 500,
+                    y2: 451,
+                },
+                2,
+            ),
+            (
+                PixelBox {
+                    x1: 10,
+                    y1: 10,
+                    x2: 60,
+                    y2: 70,
+                },
+                1,
+            ),
+        ] {
+            let fast = deproject_voxels(&depth, &cam, region, stride, &band, 0.003);
+            let reference =
+                voxel_downsample(&deproject(&depth, &cam, region, stride, &band), 0.003);
+            assert_eq!(fast.len(), reference.len(), "{region:?}");
+            let first_other = fast
+                .pixel
+                .iter()
+                .zip(&reference.pixel)
+                .position(|(a, b)| a != b);
+            assert_eq!(first_other, None, "{region:?}: voxel order differs");
+            let worst = fast
+                .p_cam_m
+                .iter()
+                .zip(&reference.p_cam_m)
+                .map(|(a, b)| (a - b).norm())
+                .fold(0.0, f64::max);
+            assert!(worst < 1e-12, "{region:?}: {worst}");
+        }
+    }
+
+    #[test]
+    fn voxel_merges_dense_points() {
+        let cloud = CameraCloud {
+            p_cam_m: vec![
+                Point3::new(0.001, 0.001, 0.5),
+                Point3::new(0.002, 0.002, 0.5),
+                Point3::new(0.02, 0.0, 0.5),
+            ],
+            pixel: vec![(0, 0), (1, 1), (9, 9)],
+        };
+        let d = voxel_downsample(&cloud, 0.005);
+        assert_eq!(d.len(), 2);
+    }
+}
