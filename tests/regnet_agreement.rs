@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Point3, Unit, Vector3};
 use qwengrasp::cloud::{Plane, PointGrid};
 use qwengrasp::grasp::GripperProfile;
-use qwengrasp::grasp::refine::{SOLID_CELL_M, gripper_collides};
+use qwengrasp::grasp::refine::{GeometricRefine, SOLID_CELL_M, gripper_collides};
 use qwengrasp::grasp::regnet::{decode, encode};
 
 fn fixture_dir(name: &str) -> Option<PathBuf> {
@@ -53,6 +53,8 @@ fn stage3_grasps_pass_our_collision_check() {
         d_m: 0.70,
     };
     let gripper = regnet_profile();
+    // With the planner's margin around the gripper.
+    let margin = GeometricRefine::default().collision_margin_m;
     let mut pass = 0;
     let mut decoded = 0;
     let mut pass_deeper = 0;
@@ -61,12 +63,30 @@ fn stage3_grasps_pass_our_collision_check() {
         let Some(g) = decode(&v) else { continue };
         decoded += 1;
         let pose = g.t_frame_grasp(&gripper);
-        if gripper_collides(&gripper, &solid, &table, &pose, gripper.max_opening_m).is_none() {
+        if gripper_collides(
+            &gripper,
+            &solid,
+            &table,
+            &pose,
+            gripper.max_opening_m,
+            margin,
+        )
+        .is_none()
+        {
             pass += 1;
         }
         // The same grasp pushed 3 cm deeper along its approach, into the object.
         let deeper = nalgebra::Translation3::from(g.approach * 0.03) * pose;
-        if gripper_collides(&gripper, &solid, &table, &deeper, gripper.max_opening_m).is_none() {
+        if gripper_collides(
+            &gripper,
+            &solid,
+            &table,
+            &deeper,
+            gripper.max_opening_m,
+            margin,
+        )
+        .is_none()
+        {
             pass_deeper += 1;
         }
     }

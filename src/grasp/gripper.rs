@@ -204,6 +204,19 @@ impl GripperBox {
         nalgebra::center(&self.min, &self.max)
     }
 
+    /// The box grown by `margin_m` across the approach (x and y of G), not along it: a
+    /// part that passes an observed surface by less than the margin grazes it. Along
+    /// the approach the fingertips are meant to come close to the table and to the
+    /// target's low parts; the support plane test decides there.
+    pub fn grown_across(&self, margin_m: f64) -> GripperBox {
+        let m = nalgebra::Vector3::new(margin_m, margin_m, 0.0);
+        GripperBox {
+            part: self.part,
+            min: self.min - m,
+            max: self.max + m,
+        }
+    }
+
     /// The eight corners, G frame.
     pub fn corners(&self) -> [Point3<f64>; 8] {
         let (a, b) = (self.min, self.max);
@@ -295,6 +308,18 @@ mod tests {
         assert!(!boxes[0].contains_g(&Point3::new(0.025, 0.0, 0.0)));
         assert!(boxes[2].contains_g(&Point3::new(0.0, 0.0, -0.05)));
         assert!(in_closing_region(&p, 0.06, &Point3::new(0.0, 0.0, 0.0)));
+    }
+
+    #[test]
+    fn growing_across_the_approach_keeps_the_length() {
+        let p = GripperProfile::default_parallel();
+        let b = p.collision_boxes(0.06, 0.0)[0];
+        let g = b.grown_across(0.002);
+        assert!(g.contains_g(&Point3::new(0.030 + 0.015 + 0.0015, 0.0, 0.0)));
+        assert!(!b.contains_g(&Point3::new(0.030 + 0.015 + 0.0015, 0.0, 0.0)));
+        assert!(g.contains_g(&Point3::new(0.035, 0.0115, 0.0)));
+        assert!(!g.contains_g(&Point3::new(0.035, 0.0, p.tip_z_m() + 0.001)));
+        assert_eq!(g.part, b.part);
     }
 
     #[test]

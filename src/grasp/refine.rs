@@ -64,6 +64,12 @@ pub struct GeometricRefine {
     /// NMS: grasps closer than this and within `nms_angle_rad` are duplicates.
     pub nms_distance_m: f64,
     pub nms_angle_rad: f64,
+    /// The gripper's boxes grow by this across the approach for the collision check
+    /// against the observed points (not against the support plane), metres: a finger or
+    /// palm passing a neighbour's sampled surface by a fraction of a millimetre touches
+    /// it (in the harness such grazes stopped the approach at 20-30 N). More than about
+    /// a millimetre rejects grasps that fit between close neighbours under sensor noise.
+    pub collision_margin_m: f64,
     /// How many of the best-scored proposals get the (expensive) collision check.
     pub max_collision_checks: usize,
     /// Share of a learned proposal's rank that is the network's confidence (the rest is
@@ -85,6 +91,7 @@ impl Default for GeometricRefine {
             centring_scale_m: 0.03,
             nms_distance_m: 0.01,
             nms_angle_rad: 20f64.to_radians(),
+            collision_margin_m: 0.001,
             max_collision_checks: 2000,
             network_weight: 0.25,
         }
@@ -178,6 +185,7 @@ impl RefineStage for GeometricRefine {
                     &cloud.plane,
                     &s.t_cam_grasp,
                     s.width_m,
+                    self.collision_margin_m,
                 ) {
                     Some(Hit::SupportPlane) => {
                         report.collisions += 1;
@@ -464,15 +472,17 @@ pub enum Hit {
 
 /// The collision test shared by the planner and the REGNet agreement check: any solid
 /// point inside a finger or the palm (swept back along the approach by the profile's
-/// clearance), or any gripper box below the support plane. `solid` is a grid over the
-/// solid points (cell [`SOLID_CELL_M`]), so only the points under each box's bounds are
-/// tested. A pose that hits several parts reports the first of finger +x, finger -x, palm.
+/// clearance, grown by `margin_m` across it), or any gripper box below the support
+/// plane. `solid` is a grid over the solid points (cell [`SOLID_CELL_M`]), so only the
+/// points under each box's bounds are tested. A pose that hits several parts reports the
+/// first of finger +x, finger -x, palm.
 pub fn gripper_collides(
     gripper: &GripperProfile,
     solid: &PointGrid,
     plane: &crate::cloud::Plane,
     t_frame_grasp: &Isometry3<f64>,
     width_m: f64,
+    margin_m: f64,
 ) -> Option<Hit> {
     let opening = (width_m + gripper.preopen_margin_m).min(gripper.max_opening_m);
     let boxes = gripper.collision_boxes(opening, gripper.approach_clearance_m);
@@ -484,6 +494,7 @@ pub fn gripper_collides(
     }
     let inv = t_frame_grasp.inverse();
     boxes.iter().find_map(|b| {
+        let b = b.grown_across(margin_m);
         let (mut lo, mut hi) = (
             Point3::from(Vector3::repeat(f64::INFINITY)),
             Point3::from(Vector3::repeat(f64::NEG_INFINITY)),
@@ -649,6 +660,47 @@ impl HeightMap {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_neighbour_grazing_a_finger_collides_within_the_margin() {
+        let g = GripperProfile::default_parallel();
+        let margin = GeometricRefine::default().collision_margin_m;
+        assert!(margin > 0.0);
+        // Straight down onto a table at z = 0.5 (camera-like frame: up is -z).
+        let plane = crate::cloud::Plane {
+            normal: nalgebra::Unit::new_normalize(-Vector3::z()),
+            d_m: -0.5,
+        };
+        let pose = Isometry3::translation(0.0, 0.0, 0.45);
+        let width = 0.05;
+        let half_open = (width + g.preopen_margin_m) / 2.0;
+        let outer = half_open + g.finger_thickness_m;
+        let at = |x: f64, z: f64| PointGrid::new(&[Point3::new(x, 0.0, z)], SOLID_CELL_M);
+        // A neighbour's point half the margin beyond the +x finger's outer face, level
+        // with its pad: clear of the bare box, a collision with the margin.
+        let grazing = at(outer + margin / 2.0, 0.45);
+        assert_eq!(
+            gripper_collides(&g, &grazing, &plane, &pose, width, 0.0),
+            None
+        );
+        assert_eq!(
+            gripper_collides(&g, &grazing, &plane, &pose, width, margin),
+            Some(Hit::Part(GripperPart::FingerPositiveX))
+        );
+        // 3 mm off is clear.
+        let clear = at(outer + 0.003, 0.45);
+        assert_eq!(
+            gripper_collides(&g, &clear, &plane, &pose, width, margin),
+            None
+        );
+        // The margin is across the approach only: a point just under the fingertips is
+        // not a collision (the support plane test decides there).
+        let under = at(half_open + 0.005, 0.45 + g.tip_z_m() + margin / 2.0);
+        assert_eq!(
+            gripper_collides(&g, &under, &plane, &pose, width, margin),
+            None
+        );
+    }
 
     #[test]
     fn column_clip_counts_what_stands_under_a_top() {
