@@ -3,7 +3,7 @@
 use nalgebra::{Point3, Vector3};
 
 use super::grid::{VoxelMap, floor_i32};
-use super::{CameraCloud, DepthBand, deproject, par};
+use super::{CameraCloud, DepthBand, deproject};
 use crate::scene::{CameraIntrinsics, DepthImage, PixelBox};
 
 /// Averages the points of each `voxel_m` cube, so density no longer depends on the
@@ -20,8 +20,7 @@ pub fn voxel_downsample(cloud: &CameraCloud, voxel_m: f64) -> CameraCloud {
 }
 
 /// [`deproject`] then [`voxel_downsample`] in one pass, without the full-resolution
-/// cloud in between: the same voxels in the same order, their means equal up to the
-/// order of the sums (a large region runs in two bands of rows, one per core).
+/// cloud in between: the same voxels in the same order, the same means.
 pub fn deproject_voxels(
     depth: &DepthImage,
     cam: &CameraIntrinsics,
@@ -43,44 +42,20 @@ pub fn deproject_voxels(
         .step_by(stride as usize)
         .map(|u| cam.ray(u as f64, 0.0).0)
         .collect();
-    // Large regions in two bands of rows, one per core, merged in the order a single
-    // pass would have met each voxel first.
-    let bands = if pixels >= PARALLEL_VOXEL_PIXELS && par::threads() > 1 {
-        2
-    } else {
-        1
-    };
-    let per = rows.div_ceil(bands);
-    let mut parts = par::map_indexed(bands as usize, 1, |k| {
-        let k = k as u32;
-        let (v0, v1) = (
-            region.y1 + (k * per * stride).min(y2 - region.y1),
-            region.y1 + ((k + 1) * per * stride).min(y2 - region.y1),
-        );
-        let mut acc = VoxelAccumulator::new(voxel_m, pixels / 4 / bands as usize);
-        acc.add_rows(
-            depth,
-            cam,
-            workspace,
-            (region.x1, x2),
-            (v0, v1),
-            stride,
-            &ray_x,
-        );
-        acc
-    })
-    .into_iter();
-    let mut acc = parts
-        .next()
-        .unwrap_or_else(|| VoxelAccumulator::new(voxel_m, 0));
-    for later in parts {
-        acc.append(later);
-    }
+    // One pass on one core: two bands of rows on both cores, merged in first-seen
+    // order, cost more wall time than they saved (threads, a second map, the merge).
+    let mut acc = VoxelAccumulator::new(voxel_m, pixels / 4);
+    acc.add_rows(
+        depth,
+        cam,
+        workspace,
+        (region.x1, x2),
+        (region.y1, y2),
+        stride,
+        &ray_x,
+    );
     acc.finish()
 }
-
-/// Pixels from which [`deproject_voxels`] uses a second core.
-const PARALLEL_VOXEL_PIXELS: usize = 40_000;
 
 type VoxelKey = (i32, i32, i32);
 
@@ -196,33 +171,6 @@ impl VoxelAccumulator {
         }
     }
 
-    /// Adds the voxels of `later`, an accumulator over pixels that come after this
-    /// one's: shared voxels sum, new ones follow in `later`'s order.
-    fn append(&mut self, later: VoxelAccumulator) {
-        let mut at: Vec<u32> = vec![0; later.sums.len()];
-        for (key, &i) in &later.index {
-            at[i as usize] = *self.index.entry(*key).or_insert(u32::MAX);
-        }
-        for (k, (sum, n, px)) in later.sums.into_iter().enumerate() {
-            if at[k] == u32::MAX {
-                at[k] = self.sums.len() as u32;
-                self.sums.push((sum, n, px));
-            } else {
-                let s = &mut self.sums[at[k] as usize];
-                s.0 += sum;
-                s.1 += n;
-            }
-        }
-        // The keys entered above as placeholders now point at their voxels.
-        for (key, &i) in &later.index {
-            if let Some(slot) = self.index.get_mut(key)
-                && *slot == u32::MAX
-            {
-                *slot = at[i as usize];
-            }
-        }
-    }
-
     fn finish(self) -> CameraCloud {
         CameraCloud {
             p_cam_m: self
@@ -239,8 +187,7 @@ impl VoxelAccumulator {
 mod tests {
     use super::*;
 
-    /// The one-pass voxel cloud (in two bands of rows on two cores for a full frame)
-    /// against the reference: every pixel deprojected, then voxelised in pixel order.
+    /// The one-pass voxel cloud against the reference: every pixel deprojected, then voxelised in pixel order.
     #[test]
     fn voxel_pass_matches_deproject_then_downsample() {
         let (w, h) = (640u32, 480u32);
