@@ -5,7 +5,9 @@
 
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 
-use super::columns::TargetColumns;
+#[cfg(test)]
+use super::columns::column_in_closing_region;
+use super::columns::{ColumnClip, TargetColumns, closing_region, max_f, min_f};
 use super::gripper::{GripperPart, GripperProfile, in_closing_region};
 use super::{Grasp, Proposal, Quality, SceneCloud, Target};
 use crate::cloud::{PointGrid, par};
@@ -232,19 +234,6 @@ enum Reject {
     TooWide,
 }
 
-/// `a.min(b)` for values that are never NaN: one instruction, where `f64::min`'s NaN
-/// handling costs several (the Refine stage takes millions of these).
-#[inline(always)]
-fn min_f(a: f64, b: f64) -> f64 {
-    if b < a { b } else { a }
-}
-
-/// `a.max(b)` for values that are never NaN (see [`min_f`]).
-#[inline(always)]
-fn max_f(a: f64, b: f64) -> f64 {
-    if b > a { b } else { a }
-}
-
 /// Cell of the grid over the solid points for the collision check, metres.
 pub const SOLID_CELL_M: f64 = 0.01;
 
@@ -425,87 +414,6 @@ impl GeometricRefine {
         let c = self.nms_angle_rad.cos();
         za.dot(&zb) > c && xa.dot(&xb).abs() > c
     }
-}
-
-/// The part of a point's column (from `q_g` down by `height_m` against `up_g`, all in
-/// G) inside the closing region, as its two end points; `None` if it misses.
-#[cfg(test)]
-fn column_in_closing_region(
-    gripper: &GripperProfile,
-    opening_m: f64,
-    q_g: &Point3<f64>,
-    up_g: &Vector3<f64>,
-    height_m: f64,
-) -> Option<(Point3<f64>, Point3<f64>)> {
-    ColumnClip::new(gripper, opening_m, up_g).clip(q_g, height_m)
-}
-
-/// The closing region at one pose, set up to clip many columns: a column is a segment
-/// along one direction, so the region is a box and the clip is Liang-Barsky's, with
-/// each axis's slab bounds in entry/exit order and its reciprocal direction computed
-/// once per pose instead of once per column (the Refine stage clips millions).
-struct ColumnClip {
-    up_g: Vector3<f64>,
-    /// Per axis: the slab bound met first and last along the column, and 1 / the
-    /// column's direction; `None` where the column runs parallel to the slab.
-    axes: [(f64, f64, Option<f64>); 3],
-}
-
-impl ColumnClip {
-    fn new(gripper: &GripperProfile, opening_m: f64, up_g: &Vector3<f64>) -> ColumnClip {
-        let (lo, hi) = closing_region(gripper, opening_m);
-        let axes = [0, 1, 2].map(|i| {
-            // q(s) = q - up * s, s in [0, height].
-            let d = -up_g[i];
-            if d.abs() < 1e-12 {
-                (lo[i], hi[i], None)
-            } else if d > 0.0 {
-                (lo[i], hi[i], Some(1.0 / d))
-            } else {
-                (hi[i], lo[i], Some(1.0 / d))
-            }
-        });
-        ColumnClip { up_g: *up_g, axes }
-    }
-
-    #[inline]
-    fn clip(&self, q_g: &Point3<f64>, height_m: f64) -> Option<(Point3<f64>, Point3<f64>)> {
-        let (mut s0, mut s1) = (0.0f64, height_m);
-        for (i, &(first, last, inv_d)) in self.axes.iter().enumerate() {
-            let o = q_g[i];
-            match inv_d {
-                None => {
-                    if o < first || o > last {
-                        return None;
-                    }
-                }
-                Some(inv) => {
-                    s0 = max_f(s0, (first - o) * inv);
-                    s1 = min_f(s1, (last - o) * inv);
-                    if s0 > s1 {
-                        return None;
-                    }
-                }
-            }
-        }
-        Some((q_g - self.up_g * s0, q_g - self.up_g * s1))
-    }
-}
-
-/// The closing region in G, opened to `opening_m`: between the pads, over their length.
-fn closing_region(gripper: &GripperProfile, opening_m: f64) -> (Point3<f64>, Point3<f64>) {
-    (
-        Point3::new(
-            -opening_m / 2.0,
-            -gripper.finger_width_m / 2.0,
-            gripper.tip_z_m() - gripper.pad_length_m,
-        ),
-        Point3::new(
-            opening_m / 2.0,
-            gripper.finger_width_m / 2.0,
-            gripper.tip_z_m(),
-        ),
-    )
 }
 
 /// What a gripper pose hits first.
