@@ -9,6 +9,7 @@ use std::path::Path;
 use criterion::{Criterion, criterion_group, criterion_main};
 use qwengrasp::cloud::PointIndex;
 use qwengrasp::grasp::Pipeline;
+use qwengrasp::grasp::refine::Keep;
 use qwengrasp::scene::{PixelBox, Scene};
 
 /// One benchmark per stage (each on the previous stage's output) and the whole plan.
@@ -40,8 +41,13 @@ fn bench_stages(c: &mut Criterion, label: &str, dir: &Path, bbox: PixelBox) {
     let proposals = p.region.propose(&cloud, &target, &p.config.gripper);
     g.bench_function("refine", |b| {
         b.iter(|| {
-            p.refine
-                .refine(&cloud, &target, &p.config.gripper, &proposals, 5)
+            p.refine.refine(
+                &cloud,
+                &target,
+                &p.config.gripper,
+                &proposals,
+                Keep::new(p.config.top_k, p.config.wanted_k),
+            )
         })
     });
     g.bench_function("plan_total", |b| b.iter(|| p.plan(&scene, bbox)));

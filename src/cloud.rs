@@ -7,7 +7,7 @@ pub mod par;
 mod voxel;
 
 use std::num::NonZero;
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Unit, Vector3};
@@ -101,10 +101,22 @@ pub fn deproject(
 /// A spatial index over a point set (metres): a uniform grid for the queries at the
 /// planner's scale ([`PointIndex::grid`]), and a kd-tree, built on the first
 /// [`PointIndex::nearest`] or [`PointIndex::within`], for queries at any distance.
+///
+/// A clone shares the same index (for [`LazyNormals`], which outlives the stage that
+/// built it).
+#[derive(Clone)]
 pub struct PointIndex {
-    entries: Vec<[f64; 3]>,
-    grid: PointGrid,
-    tree: OnceLock<ImmutableKdTree<f64, 3>>,
+    points: Arc<[Point3<f64>]>,
+    grid: Arc<PointGrid>,
+    tree: Arc<OnceLock<ImmutableKdTree<f64, 3>>>,
+}
+
+impl std::fmt::Debug for PointIndex {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PointIndex")
+            .field("points", &self.points.len())
+            .finish_non_exhaustive()
+    }
 }
 
 impl PointIndex {
@@ -118,10 +130,15 @@ impl PointIndex {
             return None;
         }
         Some(PointIndex {
-            entries: points.iter().map(|p| [p.x, p.y, p.z]).collect(),
-            grid: PointGrid::new(points, Self::GRID_CELL_M),
-            tree: OnceLock::new(),
+            points: points.into(),
+            grid: Arc::new(PointGrid::new(points, Self::GRID_CELL_M)),
+            tree: Arc::new(OnceLock::new()),
         })
+    }
+
+    /// The indexed point `i` (as given to [`PointIndex::new`]).
+    pub fn point(&self, i: usize) -> &Point3<f64> {
+        &self.points[i]
     }
 
     /// The grid over the same points (same indices).
@@ -131,7 +148,8 @@ impl PointIndex {
 
     fn tree(&self) -> &ImmutableKdTree<f64, 3> {
         self.tree.get_or_init(|| {
-            ImmutableKdTree::new_from_slice(&self.entries)
+            let entries: Vec<[f64; 3]> = self.points.iter().map(|p| [p.x, p.y, p.z]).collect();
+            ImmutableKdTree::new_from_slice(&entries)
                 .expect("a kd-tree over a non-empty f64 slice always builds")
         })
     }
@@ -199,16 +217,76 @@ pub fn estimate_normals_grid(
         which[c * CHUNK..((c + 1) * CHUNK).min(which.len())]
             .iter()
             .map(|&i| {
-                let p = &points[i];
-                index.grid().nearest_into(p, k, &mut nb, &mut search);
-                let (n, c) =
-                    pca_normal(nb.iter().map(|&i| &points[i])).unwrap_or((Vector3::z(), 1.0));
-                let n = if n.dot(&(-p.coords)) < 0.0 { -n } else { n };
-                (Unit::new_normalize(n), c)
+                grid_normal(&points[i], k, index.grid(), &mut nb, &mut search, |j| {
+                    &points[j]
+                })
             })
             .collect::<Vec<_>>()
     });
     chunks.into_iter().flatten().unzip()
+}
+
+/// The PCA normal (toward the camera) and curvature at `p` from its `k` nearest points
+/// in `grid`, `point(j)` being the grid's point `j`.
+fn grid_normal<'a>(
+    p: &Point3<f64>,
+    k: usize,
+    grid: &PointGrid,
+    nb: &mut Vec<usize>,
+    search: &mut grid::KnnSearch,
+    point: impl Fn(usize) -> &'a Point3<f64> + Clone,
+) -> (Unit<Vector3<f64>>, f64) {
+    grid.nearest_into(p, k, nb, search);
+    let (n, c) = pca_normal(nb.iter().map(|&j| point(j))).unwrap_or((Vector3::z(), 1.0));
+    let n = if n.dot(&(-p.coords)) < 0.0 { -n } else { n };
+    (Unit::new_normalize(n), c)
+}
+
+/// The normals of chosen points of an indexed cloud, each estimated when first read:
+/// the same values as [`estimate_normals_grid`], but a plan reads only the points in
+/// its contact bands (and its seeds), often a small part of the target, and each
+/// estimate is a kNN search and an eigen-decomposition. Safe to read from many threads.
+#[derive(Debug, Clone)]
+pub struct LazyNormals {
+    index: PointIndex,
+    k: usize,
+    which: Vec<usize>,
+    cache: Vec<OnceLock<Unit<Vector3<f64>>>>,
+}
+
+impl LazyNormals {
+    /// The normals of the indexed points `which` (in that order) from `k` neighbours.
+    pub fn new(index: PointIndex, k: usize, which: Vec<usize>) -> LazyNormals {
+        LazyNormals {
+            cache: (0..which.len()).map(|_| OnceLock::new()).collect(),
+            index,
+            k,
+            which,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.which.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.which.is_empty()
+    }
+
+    /// The normal of the `j`-th chosen point (`which[j]`).
+    pub fn get(&self, j: usize) -> Unit<Vector3<f64>> {
+        *self.cache[j].get_or_init(|| {
+            thread_local! {
+                static SCRATCH: std::cell::RefCell<(Vec<usize>, grid::KnnSearch)> =
+                    std::cell::RefCell::default();
+            }
+            SCRATCH.with_borrow_mut(|(nb, search)| {
+                let index = &self.index;
+                let p = index.point(self.which[j]);
+                grid_normal(p, self.k, index.grid(), nb, search, |i| index.point(i)).0
+            })
+        })
+    }
 }
 
 /// Normal (smallest principal axis) and surface variation lambda_min / sum(lambda).
@@ -518,6 +596,37 @@ mod tests {
         let (n, c) = estimate_normals(&pts, &idx, 8, &all);
         assert!(n.iter().all(|n| (n.z + 1.0).abs() < 1e-9));
         assert!(c.iter().all(|c| *c < 1e-9));
+    }
+
+    /// Read in any order from two threads, the lazy normals are bit for bit the eager
+    /// ones (a curved, noisy surface, so the neighbourhoods and their ties matter).
+    #[test]
+    fn lazy_normals_equal_the_eager_ones() {
+        let pts: Vec<Point3<f64>> = (0..3000)
+            .map(|i| {
+                let (x, y) = ((i % 60) as f64 * 0.003, (i / 60) as f64 * 0.003);
+                let noise = ((i * 7919) % 101) as f64 * 1e-5;
+                Point3::new(x, y, 0.5 + 0.4 * (x * x + y * y) + noise)
+            })
+            .collect();
+        let idx = PointIndex::new(&pts).unwrap();
+        let which: Vec<usize> = (0..pts.len()).filter(|i| i % 3 != 1).collect();
+        let (eager, _) = estimate_normals_grid(&pts, &idx, 12, &which);
+        let lazy = LazyNormals::new(idx.clone(), 12, which.clone());
+        assert_eq!(lazy.len(), which.len());
+        std::thread::scope(|s| {
+            s.spawn(|| {
+                (0..which.len()).rev().for_each(|j| {
+                    lazy.get(j);
+                })
+            });
+            for j in (0..which.len()).step_by(7) {
+                assert_eq!(lazy.get(j), eager[j], "point {j}");
+            }
+        });
+        for (j, n) in eager.iter().enumerate() {
+            assert_eq!(lazy.get(j), *n, "point {j}");
+        }
     }
 
     #[test]

@@ -290,5 +290,41 @@ fn shared_scenes_plan_or_explain() {
     assert!(grasps > 0);
 }
 
+/// The tilted approaches only fill the list after the straight-down grasps: asked for
+/// one grasp, the planner skips them whenever straight down gives one, and the grasps
+/// it returns are the first of those it returns when asked for five, bit for bit (every
+/// labelled object of the shared real scenes; skipped where ../shared is absent).
+#[test]
+fn tilted_fallback_only_fills_the_list() {
+    let Some(root) = shared::shared("data/scenes") else {
+        return;
+    };
+    let with_wanted = |wanted_k| {
+        Pipeline::geometric(qwengrasp::grasp::PlannerConfig {
+            wanted_k,
+            ..Default::default()
+        })
+    };
+    let (one, five) = (with_wanted(1), with_wanted(5));
+    let mut shorter = 0;
+    for dir in qwengrasp::scene::scene_list(&root).unwrap() {
+        let scene = Scene::load(&dir).unwrap_or_else(|e| panic!("{e}"));
+        for obj in &scene.meta.objects {
+            let (a, b) = (one.plan(&scene, obj.bbox), five.plan(&scene, obj.bbox));
+            let what = format!("{} / {}", scene.meta.name, obj.label);
+            assert!(a.candidates.len() <= b.candidates.len(), "{what}");
+            assert_eq!(a.candidates.is_empty(), b.candidates.is_empty(), "{what}");
+            for (x, y) in a.candidates.iter().zip(&b.candidates) {
+                assert_eq!(x.t_cam_grasp, y.t_cam_grasp, "{what}");
+                assert_eq!(x.width_m, y.width_m, "{what}");
+                assert_eq!(x.score, y.score, "{what}");
+            }
+            shorter += usize::from(a.candidates.len() < b.candidates.len());
+        }
+    }
+    eprintln!("tilted tier skipped on {shorter} objects");
+    assert!(shorter > 0, "no object where straight down alone sufficed");
+}
+
 #[path = "common/shared.rs"]
 mod shared;

@@ -15,7 +15,7 @@ use std::collections::VecDeque;
 use nalgebra::{Point3, Vector3};
 
 use super::{SceneCloud, Target};
-use crate::cloud::{PointGrid, PointIndex, estimate_normals_grid};
+use crate::cloud::{LazyNormals, PointGrid, PointIndex};
 use crate::scene::PixelBox;
 
 /// Selects the target's points for a pixel box.
@@ -210,7 +210,7 @@ impl BoxFilterStage for ClusterBoxFilter {
             .map(|&i| cloud.height_m[i])
             .fold(f64::MIN, f64::max);
         // Normals from the neighbourhood in the full cloud, so edges see the real surface.
-        let (normals, _) = estimate_normals_grid(&cloud.p_cam_m, index, self.normal_k, &indices);
+        let normals = LazyNormals::new(index.clone(), self.normal_k, indices.clone());
         Ok(Target {
             scores: indices.iter().map(|&i| scores[i]).collect(),
             indices,

@@ -20,9 +20,9 @@ pub mod score;
 pub mod settings;
 pub mod table_noise;
 
-use nalgebra::{Isometry3, Point3, Unit, Vector3};
+use nalgebra::{Isometry3, Point3, Vector3};
 
-use crate::cloud::{ImageBorder, Plane};
+use crate::cloud::{ImageBorder, LazyNormals, Plane};
 use crate::scene::CameraIntrinsics;
 
 pub use gripper::GripperProfile;
@@ -65,8 +65,9 @@ impl SceneCloud {
 pub struct Target {
     /// Indices into [`SceneCloud::p_cam_m`].
     pub indices: Vec<usize>,
-    /// Outward surface normal of each target point (same order as `indices`).
-    pub normals: Vec<Unit<Vector3<f64>>>,
+    /// Outward surface normal of each target point (same order as `indices`),
+    /// estimated when first read.
+    pub normals: LazyNormals,
     /// Graspability of each target point from the Score stage.
     pub scores: Vec<f64>,
     pub centroid_m: Point3<f64>,

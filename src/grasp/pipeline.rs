@@ -11,7 +11,7 @@ use super::box_filter::{BoxFilterStage, ClusterBoxFilter};
 use super::cgn::{self, CgnNetwork, LearnedGrasps, NetworkRegion, NetworkScore, RegionSettings};
 use super::depth_scale::DepthScale;
 use super::gripper::GripperProfile;
-use super::refine::{GeometricRefine, RefineStage};
+use super::refine::{GeometricRefine, Keep, RefineStage};
 use super::region::{GeometricRegion, RegionStage};
 use super::score::{GeometricScore, ScoreStage};
 use super::{Grasp, SceneCloud};
@@ -36,6 +36,9 @@ pub struct PlannerConfig {
     pub plane_max_tilt_rad: f64,
     /// How many grasps to return, best first.
     pub top_k: usize,
+    /// How many of them the caller shows or acts on (the rest are the viewer's
+    /// candidates): below it, Refine falls back to tilted approaches ([`Keep`]).
+    pub wanted_k: usize,
 }
 
 impl Default for PlannerConfig {
@@ -49,6 +52,7 @@ impl Default for PlannerConfig {
             plane_iterations: 200,
             plane_max_tilt_rad: 25f64.to_radians(),
             top_k: 5,
+            wanted_k: 1,
         }
     }
 }
@@ -310,7 +314,7 @@ impl Pipeline {
             &target,
             &self.config.gripper,
             &proposals,
-            self.config.top_k.max(1),
+            Keep::new(self.config.top_k, self.config.wanted_k),
         );
         clock.lap("refine");
 

@@ -14,15 +14,39 @@ use crate::cloud::{PointGrid, par};
 
 pub trait RefineStage: Send + Sync {
     fn name(&self) -> &str;
-    /// Collision-free grasps, best first, after NMS; at most `keep`.
+    /// Collision-free grasps, best first, after NMS; as many as `keep` says.
     fn refine(
         &self,
         cloud: &SceneCloud,
         target: &Target,
         gripper: &GripperProfile,
         proposals: &[Proposal],
-        keep: usize,
+        keep: Keep,
     ) -> RefineReport;
+}
+
+/// How many grasps the Refine stage keeps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Keep {
+    /// At most this many, best first (the viewer draws them as the candidates).
+    pub most: usize,
+    /// The tilted approaches are scored only when straight down kept fewer than this
+    /// (the grasps the caller shows or acts on). Every straight-down grasp ranks above
+    /// every tilted one, so they cannot change those first grasps, only fill the list
+    /// after them; scoring them is most of the stage's work in clutter.
+    pub tilted_below: usize,
+}
+
+impl Keep {
+    /// Up to `most` grasps, the tilted tier only when straight down gives fewer than
+    /// `wanted` (both at least 1, `wanted` at most `most`).
+    pub fn new(most: usize, wanted: usize) -> Keep {
+        let most = most.max(1);
+        Keep {
+            most,
+            tilted_below: wanted.clamp(1, most),
+        }
+    }
 }
 
 /// What the refine stage did, so a "no grasp" can say why.
@@ -119,7 +143,7 @@ impl RefineStage for GeometricRefine {
         target: &Target,
         gripper: &GripperProfile,
         proposals: &[Proposal],
-        keep: usize,
+        keep: Keep,
     ) -> RefineReport {
         let mut report = RefineReport::default();
         let target_pts: Vec<Point3<f64>> =
@@ -151,8 +175,8 @@ impl RefineStage for GeometricRefine {
         let solid_grid = PointGrid::new(&solid, SOLID_CELL_M);
         let mut kept: Vec<Grasp> = Vec::new();
         let mut checks = 0usize;
-        for tier in [down, tilted] {
-            if kept.len() >= keep {
+        for (tier, enough) in [(down, keep.most), (tilted, keep.tilted_below)] {
+            if kept.len() >= enough {
                 break;
             }
             let mut scored: Vec<Scored> = Vec::new();
@@ -177,7 +201,7 @@ impl RefineStage for GeometricRefine {
             }
             scored.sort_by(|a, b| b.score.total_cmp(&a.score));
             for s in &scored {
-                if kept.len() >= keep || checks >= self.max_collision_checks {
+                if kept.len() >= keep.most || checks >= self.max_collision_checks {
                     break;
                 }
                 checks += 1;
@@ -322,7 +346,7 @@ impl GeometricRefine {
             if !in_closing_region(gripper, width, &q) {
                 return;
             }
-            let ng = r_g * target.normals[c.k as usize].into_inner();
+            let ng = r_g * target.normals.get(c.k as usize).into_inner();
             if q.x < -half + self.contact_band_m {
                 left_n += 1;
                 left_ok += usize::from(-ng.x >= cone_cos);

@@ -131,7 +131,7 @@ impl RegionStage for GeometricRegion {
         let mut seeds: Vec<(Point3<f64>, Option<Vector3<f64>>)> = vec![(target.centroid_m, None)];
         for i in farthest_point_sample(&pts, self.seeds, nearest_centroid) {
             if target.scores[i] > 0.5 {
-                seeds.push((pts[i], Some(target.normals[i].into_inner())));
+                seeds.push((pts[i], Some(target.normals.get(i).into_inner())));
             }
         }
 

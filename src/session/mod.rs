@@ -79,6 +79,7 @@ impl ArmContext {
             PlannerConfig {
                 gripper: self.gripper.clone(),
                 top_k: top_k.max(PlannerConfig::default().top_k),
+                wanted_k: top_k,
                 ..PlannerConfig::default()
             },
             Some(self.grasp.cgn_dir()),
