@@ -406,6 +406,19 @@ fn ik_round_trips_cobotta() {
     assert!(ok >= 190, "only {ok}/200 solved");
 }
 
+/// Seven joints: the IK's heap-matrix path (six joints run on stack matrices).
+#[test]
+fn ik_round_trips_panda() {
+    let m = ArmModel::from_toml_str(PANDA).unwrap();
+    assert_eq!(m.dof(), 7);
+    let (ok, t) = round_trip(&m, 3);
+    eprintln!(
+        "panda IK: {ok}/200 solved, {:.2} ms per solve",
+        t.as_secs_f64() * 1e3 / 200.0
+    );
+    assert!(ok >= 190, "only {ok}/200 solved");
+}
+
 #[test]
 fn ik_round_trips_ur5e() {
     let m = ur5e();

@@ -4,7 +4,8 @@
 
 use std::f64::consts::PI;
 
-use nalgebra::{DMatrix, DVector, Isometry3};
+use nalgebra::allocator::Allocator;
+use nalgebra::{Const, DefaultAllocator, Dim, Dyn, Isometry3, OVector, U1, U6, Vector6};
 
 use super::ArmModel;
 use super::kinematics::pose_error;
@@ -176,16 +177,36 @@ impl ArmModel {
         })
     }
 
-    /// One LM run; returns (q, position error, orientation error, iterations).
+    /// One LM run; returns (q, position error, orientation error, iterations). Six
+    /// joints (the built-in arms) run on stack matrices: an unreachable target costs
+    /// every seed's full run, and heap matrices made most of that cost.
     fn lm_from(
         &self,
         target: &Isometry3<f64>,
-        mut q: Vec<f64>,
+        q: Vec<f64>,
         opts: &IkOptions,
     ) -> (Vec<f64>, f64, f64, usize) {
-        let n = self.dof();
-        let w = [1.0, 1.0, 1.0, ROT_WEIGHT_M, ROT_WEIGHT_M, ROT_WEIGHT_M];
-        let (tcp, mut jac) = self.tcp_jacobian(&q);
+        match self.dof() {
+            6 => self.lm_in(target, &q, opts, Const::<6>),
+            n => self.lm_in(target, &q, opts, Dyn(n)),
+        }
+    }
+
+    fn lm_in<D: Dim>(
+        &self,
+        target: &Isometry3<f64>,
+        q0: &[f64],
+        opts: &IkOptions,
+        n: D,
+    ) -> (Vec<f64>, f64, f64, usize)
+    where
+        DefaultAllocator: Allocator<U6, D> + Allocator<D, U6> + Allocator<D, D> + Allocator<D>,
+    {
+        let dof = n.value();
+        let w = Vector6::new(1.0, 1.0, 1.0, ROT_WEIGHT_M, ROT_WEIGHT_M, ROT_WEIGHT_M);
+        let mut q =
+            OVector::<f64, D>::from_fn_generic(n, U1, |i, _| q0.get(i).copied().unwrap_or(0.0));
+        let (tcp, mut jac) = self.tcp_jacobian(&q, n);
         let mut err = weighted_error(target, &tcp, &w);
         let mut e2 = err.norm_squared();
         // Converge well past the acceptance tolerance (cheap near the solution).
@@ -197,15 +218,15 @@ impl ArmModel {
             it += 1;
             let mut jw = jac.clone();
             for r in 0..6 {
-                for c in 0..n {
+                for c in 0..dof {
                     jw[(r, c)] *= w[r];
                 }
             }
             let damp = 0.5 * e2 + lambda_bias;
             // Projected step: a joint at a limit that the step pushes further out is
             // locked (its column removed) and the step solved again.
-            let mut locked = vec![false; n];
-            let mut dq = DVector::zeros(n);
+            let mut locked = OVector::<bool, D>::from_element_generic(n, U1, false);
+            let mut dq = OVector::<f64, D>::zeros_generic(n, U1);
             for _pass in 0..3 {
                 for (c, l) in locked.iter().enumerate() {
                     if *l {
@@ -213,11 +234,11 @@ impl ArmModel {
                     }
                 }
                 let jt = jw.transpose();
-                let mut a: DMatrix<f64> = &jt * &jw;
-                for i in 0..n {
+                let mut a = &jt * &jw;
+                for i in 0..dof {
                     a[(i, i)] += damp;
                 }
-                let g: DVector<f64> = &jt * &err;
+                let g = &jt * &err;
                 let Some(ch) = a.cholesky() else { break };
                 dq = ch.solve(&g);
                 let mut more = false;
@@ -242,12 +263,9 @@ impl ArmModel {
             if m > 0.5 {
                 dq *= 0.5 / m;
             }
-            let mut q_new = q.clone();
-            for (v, d) in q_new.iter_mut().zip(dq.iter()) {
-                *v += d;
-            }
-            self.clamp(&mut q_new);
-            let (tcp_new, jac_new) = self.tcp_jacobian(&q_new);
+            let mut q_new = &q + &dq;
+            self.clamp(q_new.as_mut_slice());
+            let (tcp_new, jac_new) = self.tcp_jacobian(&q_new, n);
             let err_new = weighted_error(target, &tcp_new, &w);
             let e2_new = err_new.norm_squared();
             if e2_new < e2 {
@@ -270,18 +288,13 @@ impl ArmModel {
                 break;
             }
         }
+        let q: Vec<f64> = q.iter().copied().collect();
         let (dp, dr) = pose_error(target, &self.fk_tcp(&q));
         (q, dp.norm(), dr.norm(), it)
     }
 }
 
-fn weighted_error(target: &Isometry3<f64>, tcp: &Isometry3<f64>, w: &[f64; 6]) -> DVector<f64> {
+fn weighted_error(target: &Isometry3<f64>, tcp: &Isometry3<f64>, w: &Vector6<f64>) -> Vector6<f64> {
     let (dp, dr) = pose_error(target, tcp);
-    DVector::from_fn(6, |i, _| {
-        if i < 3 {
-            dp[i] * w[i]
-        } else {
-            dr[i - 3] * w[i]
-        }
-    })
+    Vector6::new(dp.x, dp.y, dp.z, dr.x, dr.y, dr.z).component_mul(w)
 }

@@ -1,6 +1,9 @@
 //! Forward kinematics and the geometric Jacobian of an [`ArmModel`].
 
-use nalgebra::{DMatrix, Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::allocator::Allocator;
+use nalgebra::{
+    DefaultAllocator, Dim, Isometry3, OMatrix, OVector, Translation3, U6, UnitQuaternion, Vector3,
+};
 
 use super::ArmModel;
 
@@ -50,15 +53,26 @@ impl ArmModel {
     }
 
     /// `t_base_tcp` and the 6 x n geometric Jacobian at the TCP, base frame: rows
-    /// 0-2 linear velocity (m/rad), rows 3-5 angular velocity.
-    pub fn tcp_jacobian(&self, q_rad: &[f64]) -> (Isometry3<f64>, DMatrix<f64>) {
-        let n = self.dof();
-        let mut axes: Vec<(Vector3<f64>, Vector3<f64>)> = Vec::with_capacity(n);
+    /// 0-2 linear velocity (m/rad), rows 3-5 angular velocity. `n` is [`ArmModel::dof`]
+    /// as a nalgebra dimension (`Const<6>` keeps the IK's matrices on the stack).
+    pub fn tcp_jacobian<D: Dim>(
+        &self,
+        q_rad: &OVector<f64, D>,
+        n: D,
+    ) -> (Isometry3<f64>, OMatrix<f64, U6, D>)
+    where
+        DefaultAllocator: Allocator<U6, D> + Allocator<D>,
+    {
+        // Rows 0-2 hold each joint's origin until the TCP is known, rows 3-5 its axis.
+        let mut jac = OMatrix::<f64, U6, D>::zeros_generic(U6, n);
         let mut t = Isometry3::identity();
         for (i, j) in self.joints.iter().enumerate() {
-            let q = q_rad.get(i).copied().unwrap_or(0.0) + j.offset_rad;
+            let q = q_rad[i] + j.offset_rad;
             t *= j.t_parent_joint;
-            axes.push((t.rotation * j.axis.into_inner(), t.translation.vector));
+            let w = t.rotation * j.axis.into_inner();
+            jac.fixed_view_mut::<3, 1>(0, i)
+                .copy_from(&t.translation.vector);
+            jac.fixed_view_mut::<3, 1>(3, i).copy_from(&w);
             t =
                 t * Isometry3::from_parts(
                     Translation3::identity(),
@@ -67,13 +81,11 @@ impl ArmModel {
         }
         let tcp = t * self.t_last_flange * self.gripper.t_flange_tcp;
         let p = tcp.translation.vector;
-        let mut jac = DMatrix::zeros(6, n);
-        for (i, (w, o)) in axes.iter().enumerate() {
-            let v = w.cross(&(p - o));
-            for r in 0..3 {
-                jac[(r, i)] = v[r];
-                jac[(r + 3, i)] = w[r];
-            }
+        for i in 0..self.joints.len() {
+            let o: Vector3<f64> = jac.fixed_view::<3, 1>(0, i).into_owned();
+            let w: Vector3<f64> = jac.fixed_view::<3, 1>(3, i).into_owned();
+            jac.fixed_view_mut::<3, 1>(0, i)
+                .copy_from(&w.cross(&(p - o)));
         }
         (tcp, jac)
     }
