@@ -238,7 +238,7 @@ impl ArmModel {
                 for i in 0..dof {
                     a[(i, i)] += damp;
                 }
-                let g = &jt * &err;
+                let g = &jt * err;
                 let Some(ch) = a.cholesky() else { break };
                 dq = ch.solve(&g);
                 let mut more = false;
