@@ -30,10 +30,11 @@ pub trait RefineStage: Send + Sync {
 pub struct Keep {
     /// At most this many, best first (the viewer draws them as the candidates).
     pub most: usize,
-    /// The tilted approaches are scored only when straight down kept fewer than this
-    /// (the grasps the caller shows or acts on). Every straight-down grasp ranks above
-    /// every tilted one, so they cannot change those first grasps, only fill the list
-    /// after them; scoring them is most of the stage's work in clutter.
+    /// The tilted approaches are scored only when the tiers before them (straight down,
+    /// then moderately tilted) kept fewer than this (the grasps the caller shows or acts
+    /// on). Every grasp of a tier ranks above every grasp of the next, so a later tier
+    /// cannot change those first grasps, only fill the list after them; scoring the
+    /// tilted tiers is most of the stage's work in clutter.
     pub tilted_below: usize,
 }
 
@@ -76,6 +77,9 @@ pub struct GeometricRefine {
     pub side_clearance_m: f64,
     /// Approaches within this angle of straight down are preferred, radians.
     pub max_down_tilt_rad: f64,
+    /// Tilted approaches up to this tilt from straight down are tried before steeper
+    /// ones (the Region stage's 20 degree ring before its 40 degree one), radians.
+    pub max_moderate_tilt_rad: f64,
     /// Cell of the height map that models the unseen volume under observed surfaces, metres.
     pub heightmap_cell_m: f64,
     /// Lowest gripper corner above the support plane, metres.
@@ -113,6 +117,7 @@ impl Default for GeometricRefine {
             table_clearance_m: 0.002,
             heightmap_cell_m: 0.004,
             max_down_tilt_rad: 12f64.to_radians(),
+            max_moderate_tilt_rad: 30f64.to_radians(),
             contact_band_m: 0.004,
             centring_scale_m: 0.03,
             nms_distance_m: 0.01,
@@ -154,14 +159,18 @@ impl RefineStage for GeometricRefine {
         let columns =
             TargetColumns::new(&target_pts, &target_signed_h, &cloud.up(), cloud.plane.d_m);
         // Straight-down grasps first, best score first; tilted ones only when down gives
-        // too few. From one view a tilted grasp holds less of the object between the
-        // pads and has to stop higher above the table, so it is the fallback when down
-        // is blocked (and scoring the tiers in turn skips most of the work).
+        // too few, and the steep ones only when the moderately tilted give too few. From
+        // one view a tilted grasp holds less of the object between the pads and has to
+        // stop higher above the table, so it is the fallback when down is blocked (and
+        // scoring the tiers in turn skips most of the work).
         let up = cloud.up();
+        let descent = |p: &&Proposal| -(p.t_cam_grasp.rotation * Vector3::z()).dot(&up);
         let cos_down = self.max_down_tilt_rad.cos();
-        let (down, tilted): (Vec<&Proposal>, Vec<&Proposal>) = proposals
-            .iter()
-            .partition(|p| -(p.t_cam_grasp.rotation * Vector3::z()).dot(&up) >= cos_down);
+        let (down, tilted): (Vec<&Proposal>, Vec<&Proposal>) =
+            proposals.iter().partition(|p| descent(p) >= cos_down);
+        let cos_moderate = self.max_moderate_tilt_rad.cos();
+        let (moderate, steep): (Vec<&Proposal>, Vec<&Proposal>) =
+            tilted.into_iter().partition(|p| descent(p) >= cos_moderate);
 
         // Everything above the table near the target can collide: the target itself
         // (outside the pads) and its neighbours.
@@ -175,7 +184,11 @@ impl RefineStage for GeometricRefine {
         let solid_grid = PointGrid::new(&solid, SOLID_CELL_M);
         let mut kept: Vec<Grasp> = Vec::new();
         let mut checks = 0usize;
-        for (tier, enough) in [(down, keep.most), (tilted, keep.tilted_below)] {
+        for (tier, enough) in [
+            (down, keep.most),
+            (moderate, keep.tilted_below),
+            (steep, keep.tilted_below),
+        ] {
             if kept.len() >= enough {
                 break;
             }
