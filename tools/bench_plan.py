@@ -4,7 +4,8 @@ object of a scene folder (default ../shared/data/scenes): N process runs per obj
 wall time from spawn to exit, and the plan's own `timing_ms` per stage.
 
     tools/bench_plan.py [--bin target/release/qwengrasp] [--scenes DIR] [--runs 20]
-                        [--warmup 3] [--only SUBSTRING] [--planner geometric]
+                        [--warmup 3] [--only SUBSTRING] [--size 640x480]
+                        [--planner geometric]
                         [--dump FILE.jsonl] [--per-object] [--instructions]
 
 Prints the load average before and after (other builds on a 2-core machine change the
@@ -51,11 +52,14 @@ def timed_run(cmd):
     return ms, out, (child_cpu_s() - c0) * 1e3
 
 
-def objects(scenes_dir, only):
+def objects(scenes_dir, only, size=""):
     for d in sorted(p for p in Path(scenes_dir).iterdir() if (p / "scene.json").is_file()):
         if only and only not in d.name:
             continue
         meta = json.loads((d / "scene.json").read_text())
+        cam = meta.get("camera", {})
+        if size and f"{cam.get('width')}x{cam.get('height')}" != size:
+            continue
         for o in meta.get("objects", []):
             yield d, o.get("label", str(o.get("id"))), o["box"]
 
@@ -68,6 +72,7 @@ def main():
     ap.add_argument("--runs", type=int, default=20)
     ap.add_argument("--warmup", type=int, default=3)
     ap.add_argument("--only", default="")
+    ap.add_argument("--size", default="", help="only scenes of this image size, e.g. 640x480")
     ap.add_argument("--planner", default="geometric")
     ap.add_argument("--dump", default="")
     ap.add_argument("--per-object", action="store_true")
@@ -85,7 +90,7 @@ def main():
     cpus_all = []
     rows = []
     dump = open(a.dump, "w") if a.dump else None
-    for scene, label, box in objects(a.scenes, a.only):
+    for scene, label, box in objects(a.scenes, a.only, a.size):
         cmd = [a.bin, "plan", str(scene), "--box", ",".join(map(str, box)), "--json",
                "--planner", a.planner]
         for _ in range(a.warmup):
@@ -149,7 +154,7 @@ def instructions(a):
     """One callgrind run per object: instructions per `plan` process."""
     import re
     counts = []
-    for scene, label, box in objects(a.scenes, a.only):
+    for scene, label, box in objects(a.scenes, a.only, a.size):
         cmd = ["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null", a.bin,
                "plan", str(scene), "--box", ",".join(map(str, box)), "--json",
                "--planner", a.planner]

@@ -316,6 +316,12 @@ impl GeometricRefine {
                 Translation3::from(pose.translation.vector + shift),
                 pose.rotation,
             );
+            // Already too wide for the jaw to clear (the test below): the re-centred
+            // window keeps both extreme contacts (each lies within an opening of the
+            // centre between them), so the extent only grows from pass to pass.
+            if xmax - xmin + 2.0 * self.min_clearance_m > gripper.max_opening_m {
+                return Err(Reject::TooWide);
+            }
             let clipped = xmin < -half_open + 1e-3 || xmax > half_open - 1e-3;
             if !clipped {
                 found = Some(xmax - xmin);
