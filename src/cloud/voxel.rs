@@ -103,11 +103,7 @@ impl VoxelAccumulator {
     #[inline]
     fn add_near(&mut self, p: &Point3<f64>, px: (u32, u32), near: &mut (VoxelKey, u32)) {
         let key = if p.x.abs().max(p.y.abs()).max(p.z.abs()) * self.inv < 1e9 {
-            (
-                voxel_floor(p.x * self.inv),
-                voxel_floor(p.y * self.inv),
-                voxel_floor(p.z * self.inv),
-            )
+            self.near_key(p)
         } else {
             (
                 floor_i32(p.x * self.inv),
@@ -115,6 +111,27 @@ impl VoxelAccumulator {
                 floor_i32(p.z * self.inv),
             )
         };
+        self.add_keyed(key, p, px, near);
+    }
+
+    /// The voxel of `p`, for coordinates under 1e9 voxels (where [`voxel_floor`] holds).
+    #[inline(always)]
+    fn near_key(&self, p: &Point3<f64>) -> VoxelKey {
+        (
+            voxel_floor(p.x * self.inv),
+            voxel_floor(p.y * self.inv),
+            voxel_floor(p.z * self.inv),
+        )
+    }
+
+    #[inline(always)]
+    fn add_keyed(
+        &mut self,
+        key: VoxelKey,
+        p: &Point3<f64>,
+        px: (u32, u32),
+        near: &mut (VoxelKey, u32),
+    ) {
         let i = if self.last.0 == key {
             self.last.1
         } else if near.0 == key {
@@ -149,6 +166,14 @@ impl VoxelAccumulator {
         // The voxel of the pixel above each column: most pixels share one with it or
         // with their left neighbour, which saves the hash lookup.
         let mut above: Vec<(VoxelKey, u32)> = vec![NO_VOXEL; ray_x.len()];
+        // Every point here is a ray times a depth inside the workspace: when the largest
+        // such coordinate is far under 1e9 voxels, no point needs the general floor.
+        let ray_max = ray_x
+            .iter()
+            .fold(cam.ray(0.0, v0 as f64).1.abs(), |m, r| m.max(r.abs()))
+            .max(cam.ray(0.0, v1 as f64).1.abs())
+            .max(1.0);
+        let near_only = ray_max * workspace.max_depth_m * self.inv < 1e8;
         let mut v = v0;
         while v < v1 {
             let row = (v * depth.width) as usize;
@@ -161,7 +186,12 @@ impl VoxelAccumulator {
                     let z = r as f64 * depth.scale_m;
                     let p = Point3::new(ray_x[col] * z, ray_y * z, z);
                     if workspace.contains_cam(&p) {
-                        self.add_near(&p, (u, v), &mut above[col]);
+                        if near_only {
+                            let key = self.near_key(&p);
+                            self.add_keyed(key, &p, (u, v), &mut above[col]);
+                        } else {
+                            self.add_near(&p, (u, v), &mut above[col]);
+                        }
                     }
                 }
                 u += stride;
