@@ -7,6 +7,12 @@ use std::time::Instant;
 
 use clap::Parser;
 
+/// mimalloc instead of glibc's malloc: glibc serves every buffer over 128 KB (depth
+/// image, voxel sums, grids) with a fresh mapping, zero-filled page by page on first
+/// touch and unmapped on free, in a process that lives 15 ms.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use qwengrasp::cli::{
     ArmCommand, Cli, Command, ImportKind, Overrides, commands, error_text, load_config, output,
 };
