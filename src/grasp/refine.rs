@@ -39,8 +39,8 @@ pub struct Keep {
 }
 
 impl Keep {
-    /// Up to `most` grasps, the tilted tier only when straight down gives fewer than
-    /// `wanted` (both at least 1, `wanted` at most `most`).
+    /// Up to `most` grasps, each tilted tier only when the tiers before it gave fewer
+    /// than `wanted` (both at least 1, `wanted` at most `most`).
     pub fn new(most: usize, wanted: usize) -> Keep {
         let most = most.max(1);
         Keep {
