@@ -202,48 +202,22 @@ pub fn estimate_normals(
     (normals, curvature)
 }
 
-/// [`estimate_normals`] with the neighbours from the grid of `index` (the same `k`
-/// nearest, nearest first, so the same normals), on all cores.
-pub fn estimate_normals_grid(
-    points: &[Point3<f64>],
-    index: &PointIndex,
-    k: usize,
-    which: &[usize],
-) -> (Vec<Unit<Vector3<f64>>>, Vec<f64>) {
-    const CHUNK: usize = 256;
-    let chunks = par::map_indexed(which.len().div_ceil(CHUNK), 1, |c| {
-        let mut search = grid::KnnSearch::default();
-        let mut nb = Vec::with_capacity(k);
-        which[c * CHUNK..((c + 1) * CHUNK).min(which.len())]
-            .iter()
-            .map(|&i| {
-                grid_normal(&points[i], k, index.grid(), &mut nb, &mut search, |j| {
-                    &points[j]
-                })
-            })
-            .collect::<Vec<_>>()
-    });
-    chunks.into_iter().flatten().unzip()
-}
-
-/// The PCA normal (toward the camera) and curvature at `p` from its `k` nearest points
-/// in `grid`, `point(j)` being the grid's point `j`.
-fn grid_normal<'a>(
+/// The PCA normal (toward the camera) at `p` from its `k` nearest points in `index`'s
+/// grid (the same neighbours, nearest first, as [`estimate_normals`]' kd-tree).
+fn grid_normal(
     p: &Point3<f64>,
     k: usize,
-    grid: &PointGrid,
+    index: &PointIndex,
     nb: &mut Vec<usize>,
     search: &mut grid::KnnSearch,
-    point: impl Fn(usize) -> &'a Point3<f64> + Clone,
-) -> (Unit<Vector3<f64>>, f64) {
-    grid.nearest_into(p, k, nb, search);
-    let (n, c) = pca_normal(nb.iter().map(|&j| point(j))).unwrap_or((Vector3::z(), 1.0));
-    let n = if n.dot(&(-p.coords)) < 0.0 { -n } else { n };
-    (Unit::new_normalize(n), c)
+) -> Unit<Vector3<f64>> {
+    index.grid().nearest_into(p, k, nb, search);
+    let (n, _) = pca_normal(nb.iter().map(|&j| index.point(j))).unwrap_or((Vector3::z(), 1.0));
+    Unit::new_normalize(if n.dot(&(-p.coords)) < 0.0 { -n } else { n })
 }
 
 /// The normals of chosen points of an indexed cloud, each estimated when first read:
-/// the same values as [`estimate_normals_grid`], but a plan reads only the points in
+/// the same values as [`estimate_normals`], but a plan reads only the points in
 /// its contact bands (and its seeds), often a small part of the target, and each
 /// estimate is a kNN search and an eigen-decomposition. Safe to read from many threads.
 #[derive(Debug, Clone)]
@@ -281,9 +255,8 @@ impl LazyNormals {
                     std::cell::RefCell::default();
             }
             SCRATCH.with_borrow_mut(|(nb, search)| {
-                let index = &self.index;
-                let p = index.point(self.which[j]);
-                grid_normal(p, self.k, index.grid(), nb, search, |i| index.point(i)).0
+                let p = self.index.point(self.which[j]);
+                grid_normal(p, self.k, &self.index, nb, search)
             })
         })
     }
@@ -598,8 +571,9 @@ mod tests {
         assert!(c.iter().all(|c| *c < 1e-9));
     }
 
-    /// Read in any order from two threads, the lazy normals are bit for bit the eager
-    /// ones (a curved, noisy surface, so the neighbourhoods and their ties matter).
+    /// Read in any order from two threads, the lazy normals (grid neighbours) are bit
+    /// for bit the kd-tree's eager ones (a curved, noisy surface, so the neighbourhoods
+    /// and their ties matter).
     #[test]
     fn lazy_normals_equal_the_eager_ones() {
         let pts: Vec<Point3<f64>> = (0..3000)
@@ -611,7 +585,7 @@ mod tests {
             .collect();
         let idx = PointIndex::new(&pts).unwrap();
         let which: Vec<usize> = (0..pts.len()).filter(|i| i % 3 != 1).collect();
-        let (eager, _) = estimate_normals_grid(&pts, &idx, 12, &which);
+        let (eager, _) = estimate_normals(&pts, &idx, 12, &which);
         let lazy = LazyNormals::new(idx.clone(), 12, which.clone());
         assert_eq!(lazy.len(), which.len());
         std::thread::scope(|s| {

@@ -155,7 +155,7 @@ impl ArmModel {
         let mut best = (f64::INFINITY, f64::INFINITY);
         let mut iterations = 0;
         for seed in seeds {
-            let (q, ep, er, it) = self.lm_from(t_base_tcp, seed, opts);
+            let (q, ep, er, it) = self.lm_from(t_base_tcp, &seed, opts);
             iterations += it;
             if ep < opts.position_tol_m && er < opts.orientation_tol_rad {
                 return Ok(IkSolution {
@@ -183,12 +183,12 @@ impl ArmModel {
     fn lm_from(
         &self,
         target: &Isometry3<f64>,
-        q: Vec<f64>,
+        q: &[f64],
         opts: &IkOptions,
     ) -> (Vec<f64>, f64, f64, usize) {
         match self.dof() {
-            6 => self.lm_in(target, &q, opts, Const::<6>),
-            n => self.lm_in(target, &q, opts, Dyn(n)),
+            6 => self.lm_in(target, q, opts, Const::<6>),
+            n => self.lm_in(target, q, opts, Dyn(n)),
         }
     }
 
