@@ -9,7 +9,10 @@ use clap::Parser;
 
 /// mimalloc instead of glibc's malloc: glibc serves every buffer over 128 KB (depth
 /// image, voxel sums, grids) with a fresh mapping, zero-filled page by page on first
-/// touch and unmapped on free, in a process that lives 15 ms.
+/// touch and unmapped on free, in a process that lives 15 ms. Version 2 of mimalloc
+/// (the crate's `v2` feature): a plan touches 7 or 8 of its 2 MB transparent huge pages,
+/// against 13 in v3's arena, and every one is zeroed by the kernel on first touch
+/// (about 0.2 ms each here).
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 

@@ -44,7 +44,9 @@ pub fn deproject_voxels(
         .collect();
     // One pass on one core: two bands of rows on both cores, merged in first-seen
     // order, cost more wall time than they saved (threads, a second map, the merge).
-    let mut acc = VoxelAccumulator::new(voxel_m, pixels / 4);
+    // Room for as many voxels as the densest shared frame makes (0.42 a pixel visited;
+    // median 0.28), so neither the sums nor the map grow and copy mid-pass.
+    let mut acc = VoxelAccumulator::new(voxel_m, pixels / 2);
     acc.add_rows(
         depth,
         cam,
