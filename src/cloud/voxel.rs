@@ -83,9 +83,13 @@ struct VoxelAccumulator {
 }
 
 impl VoxelAccumulator {
+    /// Room for `capacity` voxels in the sums; the map is sized for the usual count
+    /// (0.3 a visited pixel), and grows on the densest frames: a larger table only
+    /// spreads the lookups over more cache lines and fresh pages (a map sized for every
+    /// frame cost 0.6 ms a plan).
     fn new(voxel_m: f64, capacity: usize) -> VoxelAccumulator {
         let mut index = VoxelMap::default();
-        index.reserve(capacity);
+        index.reserve(capacity * 3 / 5);
         VoxelAccumulator {
             inv: 1.0 / voxel_m,
             index,
