@@ -183,15 +183,16 @@ fn check_contract_grasp(g: &serde_json::Value) {
     assert!((0.0..=1.0).contains(&s));
 }
 
-#[test]
-fn cli_plan_json_follows_the_contract() {
-    let dir = fixtures().join("synth-table-three");
-    let scene = Scene::load(&dir).unwrap();
-    let b = scene.meta.objects[1].bbox;
+/// `qwengrasp plan DIR --box B --json [extra]` with no user config; its stdout, after
+/// asserting success.
+fn plan_cli(dir: &Path, b: PixelBox, extra: &[&str]) -> String {
     let out = Command::new(env!("CARGO_BIN_EXE_qwengrasp"))
         .args(["plan", dir.to_str().unwrap(), "--box"])
         .arg(format!("{},{},{},{}", b.x1, b.y1, b.x2, b.y2))
-        .args(["--json", "--top", "3"])
+        .arg("--json")
+        .args(extra)
+        .env_remove("QWENGRASP_CONFIG")
+        .env("XDG_CONFIG_HOME", "/nonexistent")
         .output()
         .unwrap();
     assert!(
@@ -199,7 +200,14 @@ fn cli_plan_json_follows_the_contract() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let stdout = String::from_utf8(out.stdout).unwrap();
+    String::from_utf8(out.stdout).unwrap()
+}
+
+#[test]
+fn cli_plan_json_follows_the_contract() {
+    let dir = fixtures().join("synth-table-three");
+    let scene = Scene::load(&dir).unwrap();
+    let stdout = plan_cli(&dir, scene.meta.objects[1].bbox, &["--top", "3"]);
     assert_eq!(
         stdout.trim().lines().count(),
         1,
@@ -328,3 +336,42 @@ fn tilted_fallback_only_fills_the_list() {
 
 #[path = "common/shared.rs"]
 mod shared;
+
+/// In a scene without a calibration the default arm (the UR5e) stands its
+/// `assumed_base_distance_m` (0.40 m) from the target: every labelled object of the
+/// shared real scenes that gets a grasp is reachable there (at 0.25 m the wrist fell
+/// inside the arm's inner cylinder for 8 of them). Through the CLI, as `plan` reports it.
+#[test]
+fn shared_grasps_are_reachable_in_the_assumed_base_frame() {
+    let Some(root) = shared::shared("data/scenes") else {
+        return;
+    };
+    let mut unreachable = Vec::new();
+    let mut checked = 0;
+    for dir in qwengrasp::scene::scene_list(&root).unwrap() {
+        let scene = Scene::load(&dir).unwrap_or_else(|e| panic!("{e}"));
+        if scene.t_base_cam.is_some() {
+            continue;
+        }
+        for obj in &scene.meta.objects {
+            let v: serde_json::Value =
+                serde_json::from_str(&plan_cli(&dir, obj.bbox, &[])).unwrap();
+            if v["grasp"].is_null() {
+                continue;
+            }
+            assert_eq!(v["base_frame"], "assumed", "{}", scene.name());
+            assert_eq!(v["arm"]["model"], "ur5e");
+            checked += 1;
+            if v["arm"]["reach"]["reachable"] != true {
+                unreachable.push(format!(
+                    "{} / {}: {}",
+                    scene.name(),
+                    obj.label,
+                    v["arm"]["reach"]["reason"]
+                ));
+            }
+        }
+    }
+    assert!(checked >= 60, "{checked} grasps checked");
+    assert!(unreachable.is_empty(), "{unreachable:#?}");
+}

@@ -8,9 +8,11 @@
 //!   down the normal, the image's "up" (camera -y) projected onto the plane is used;
 //! * base y = z x x;
 //! * base origin = the workspace centre (the grasp point, or the target's position,
-//!   projected onto the plane) moved by `base_offset_m` in this frame. The default
-//!   (-0.25, 0, 0) puts the base 0.25 m on the camera's side of the target, so the
-//!   target lies 0.25 m along the arm's +x.
+//!   projected onto the plane) moved by `base_offset_m` in this frame. Unless the config
+//!   sets it, the arm's `assumed_base_distance_m` puts the base that far on the camera's
+//!   side of the target, so the target lies that far along the arm's +x: 0.40 m for the
+//!   UR5e (at 0.25 m its wrist falls inside the arm's inner cylinder for grasps tilted
+//!   toward the base: 8 of the 65 shared objects were out of reach), 0.25 m otherwise.
 //!
 //! Poses expressed in this frame are guesses: callers mark them "assumed", and a real
 //! arm backend refuses them.
@@ -42,8 +44,15 @@ pub struct AssumedBaseOffset {
 
 impl Default for AssumedBaseOffset {
     fn default() -> Self {
+        AssumedBaseOffset::at_distance(0.25)
+    }
+}
+
+impl AssumedBaseOffset {
+    /// The base `distance_m` on the camera's side of the target.
+    pub fn at_distance(distance_m: f64) -> AssumedBaseOffset {
         AssumedBaseOffset {
-            base_offset_m: Vector3::new(-0.25, 0.0, 0.0),
+            base_offset_m: Vector3::new(-distance_m, 0.0, 0.0),
         }
     }
 }

@@ -252,7 +252,8 @@ pub struct ArmSettings {
     /// Fraction of the joint velocity limits the simulated arm moves at, (0, 1].
     pub speed_fraction: f64,
     pub waypoints: WaypointOffsets,
-    pub assumed_base: AssumedBaseOffset,
+    /// Absent: the arm file's `assumed_base_distance_m`.
+    pub assumed_base: Option<AssumedBaseOffset>,
     /// Hand-eye calibration for scenes without `camera_to_base`.
     pub calibration: Option<frames::Calibration>,
     /// `sim`, `bcap://HOST[:PORT]`, `urscript://HOST[:PORT]`, `rosbridge://HOST[:PORT]`.
@@ -276,7 +277,7 @@ impl Default for ArmSettings {
             workspace: None,
             speed_fraction: 0.5,
             waypoints: WaypointOffsets::default(),
-            assumed_base: AssumedBaseOffset::default(),
+            assumed_base: None,
             calibration: None,
             url: "sim".into(),
             real_speed_percent: 10.0,

@@ -88,6 +88,10 @@ pub struct ArmModel {
     pub gripper: GripperSpec,
     /// Ready pose, radians, within the limits; the first IK seed.
     pub home_rad: Vec<f64>,
+    /// How far from the target the base is assumed to stand in a scene without a
+    /// calibration (`arm.assumed_base_distance_m`; 0.25 m when the file has none),
+    /// metres, on the support plane.
+    pub assumed_base_distance_m: f64,
     /// Default workspace, base frame.
     pub workspace: WorkspaceBox,
     pub checks: Vec<CheckValue>,
@@ -116,6 +120,8 @@ struct ArmSection {
     #[serde(default)]
     flange: String,
     home: Vec<f64>,
+    #[serde(default)]
+    assumed_base_distance_m: Option<f64>,
     /// `urdf` only.
     #[serde(default)]
     joints: Vec<UrdfJoint>,
@@ -483,6 +489,11 @@ impl ArmModel {
             );
         }
         let _ = &a.effort;
+        let assumed_base_distance_m = a.assumed_base_distance_m.unwrap_or(0.25);
+        anyhow::ensure!(
+            assumed_base_distance_m.is_finite() && assumed_base_distance_m > 0.0,
+            "arm.assumed_base_distance_m: {assumed_base_distance_m} is not a distance in metres above 0"
+        );
         let model = ArmModel {
             name: a.name.clone(),
             model: a.model.clone(),
@@ -492,6 +503,7 @@ impl ArmModel {
             t_last_flange,
             gripper,
             home_rad: a.home.clone(),
+            assumed_base_distance_m,
             workspace,
             checks: a.check.clone(),
         };

@@ -53,11 +53,14 @@ impl ArmContext {
             .map(|c| c.t_base_cam())
             .transpose()?;
         grasp.check()?;
+        let assumed_base = settings
+            .assumed_base
+            .unwrap_or_else(|| AssumedBaseOffset::at_distance(arm.model().assumed_base_distance_m));
         Ok(ArmContext {
             gripper: gripper.unwrap_or_else(|| arm.model().gripper.body.clone()),
             arm,
             t_base_cam_calibrated,
-            assumed_base: settings.assumed_base,
+            assumed_base,
             grasp,
         })
     }
