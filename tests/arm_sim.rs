@@ -430,6 +430,41 @@ fn ik_round_trips_ur5e() {
     assert!(ok >= 190, "only {ok}/200 solved");
 }
 
+/// A straight move is followed from where the arm is: along 10 cm down from a solved
+/// pose the joints change a little at each step and end on the target; a move that
+/// leaves the reach stops with the fraction of the way it made.
+#[test]
+fn straight_moves_stay_on_the_branch_the_arm_is_on() {
+    let m = ur5e();
+    let opts = IkOptions::default();
+    let from = top_down(0.4, 0.1, 0.2, 0.3);
+    let q_from = m.solve_ik(&from, None, &opts).unwrap().q_rad;
+    let to = top_down(0.4, 0.1, 0.1, 0.3);
+    let q_to = m.solve_straight(&from, &q_from, &to, &opts).unwrap().q_rad;
+    let (dp, dr) = qwengrasp::arm::kinematics::pose_error(&to, &m.fk_tcp(&q_to));
+    assert!(dp.norm() < opts.position_tol_m && dr.norm() < opts.orientation_tol_rad);
+    // Each centimetre of the way solved from the one before: no joint jumps.
+    let mut q = q_from.clone();
+    for k in 1..=10 {
+        let pose = from.lerp_slerp(&to, k as f64 / 10.0);
+        let next = m
+            .solve_straight(&from, &q_from, &pose, &opts)
+            .unwrap()
+            .q_rad;
+        let turn = q
+            .iter()
+            .zip(&next)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(turn < 15f64.to_radians(), "step {k}: {turn} rad");
+        q = next;
+    }
+    assert_eq!(q, q_to);
+    let far = top_down(1.5, 0.1, 0.1, 0.3);
+    let e = m.solve_straight(&from, &q_from, &far, &opts).unwrap_err();
+    assert!(e.to_string().contains("of the way"), "{e}");
+}
+
 #[test]
 fn ik_fails_with_a_reason_for_unreachable_targets() {
     for m in [cobotta(), ur5e()] {

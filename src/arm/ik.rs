@@ -177,6 +177,68 @@ impl ArmModel {
         })
     }
 
+    /// The joints at `to` reached along the straight line from `from` (where the arm is
+    /// at `q_from`), the way a linear move goes: the pose stepped at most 1 cm and 3
+    /// degrees at a time, each step one LM run from the step before (no other seeds),
+    /// so the solution stays on the branch the arm is on. `Err` where a step does not
+    /// converge within the limits, or a joint turns more than 15 degrees in one step
+    /// (a singularity, or a jump to another branch).
+    pub fn solve_straight(
+        &self,
+        from: &Isometry3<f64>,
+        q_from: &[f64],
+        to: &Isometry3<f64>,
+        opts: &IkOptions,
+    ) -> Result<IkSolution, IkFailure> {
+        const STEP_M: f64 = 0.01;
+        const STEP_RAD: f64 = 3.0 * std::f64::consts::PI / 180.0;
+        const MAX_JOINT_STEP_RAD: f64 = 15.0 * std::f64::consts::PI / 180.0;
+        let (dp, dr) = pose_error(to, from);
+        let steps = ((dp.norm() / STEP_M).ceil())
+            .max((dr.norm() / STEP_RAD).ceil())
+            .max(1.0) as usize;
+        let mut q = q_from.to_vec();
+        let mut iterations = 0;
+        let (mut ep, mut er) = (0.0, 0.0);
+        for k in 1..=steps {
+            let pose = from.lerp_slerp(to, k as f64 / steps as f64);
+            let (q_next, p_err, r_err, it) = self.lm_from(&pose, &q, opts);
+            iterations += it;
+            let fail = |reason: String| IkFailure {
+                reason,
+                best_position_error_m: p_err,
+                best_orientation_error_rad: r_err,
+                beyond_reach: false,
+            };
+            if p_err >= opts.position_tol_m || r_err >= opts.orientation_tol_rad {
+                return Err(fail(format!(
+                    "the straight move stops {:.0} % of the way: no joint solution within the limits",
+                    100.0 * (k - 1) as f64 / steps as f64
+                )));
+            }
+            let turn = q
+                .iter()
+                .zip(&q_next)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            if turn > MAX_JOINT_STEP_RAD {
+                return Err(fail(format!(
+                    "the straight move passes a singularity {:.0} % of the way (a joint turns {:.0} degrees in a 1 cm step)",
+                    100.0 * (k - 1) as f64 / steps as f64,
+                    turn.to_degrees()
+                )));
+            }
+            q = q_next;
+            (ep, er) = (p_err, r_err);
+        }
+        Ok(IkSolution {
+            q_rad: q,
+            position_error_m: ep,
+            orientation_error_rad: er,
+            iterations,
+        })
+    }
+
     /// One LM run; returns (q, position error, orientation error, iterations). Six
     /// joints (the built-in arms) run on stack matrices: an unreachable target costs
     /// every seed's full run, and heap matrices made most of that cost.

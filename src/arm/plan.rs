@@ -607,8 +607,8 @@ impl Reach {
 /// Checks a grasp `t_base_grasp` (grasp frame G: z approach, x closing axis; base
 /// frame, from `frame`) with jaw gap `width_m` against the gripper's opening, the
 /// workspace box (the gripper's body at every waypoint and along the straight segments)
-/// and the arm's IK (pre-grasp first, the grasp and lift seeded from the previous
-/// waypoint). When the grasp as given fails IK, the grasp turned 180 degrees about its
+/// and the arm's IK (pre-grasp from the seeds; the grasp and the lift followed along
+/// their straight moves from the waypoint before, [`ArmModel::solve_straight`]). When the grasp as given fails IK, the grasp turned 180 degrees about its
 /// approach axis is tried too. The plan carries `frame` and `delivery` to the backend.
 pub fn plan_grasp(
     planning: &ArmPlanning,
@@ -654,12 +654,15 @@ pub fn plan_grasp(
                 .solve_ik(&pre, None, ik)
                 .map_err(at(Waypoint::PreGrasp))?
                 .q_rad;
+            // The approach and the lift are straight moves: followed step by step from
+            // the waypoint before, not solved on their own (which may land on another
+            // branch, and the joints would swing between waypoints).
             let q_grasp = model
-                .solve_ik(&grasp, Some(&q_pre), ik)
+                .solve_straight(&pre, &q_pre, &grasp, ik)
                 .map_err(at(Waypoint::Grasp))?
                 .q_rad;
             let q_lift = model
-                .solve_ik(&lift, Some(&q_grasp), ik)
+                .solve_straight(&grasp, &q_grasp, &lift, ik)
                 .map_err(at(Waypoint::Lift))?
                 .q_rad;
             Ok(MotionPlan {
