@@ -850,6 +850,36 @@ async fn invalid_plans_fail_without_moving() {
 
 // ---- assumed base frame ------------------------------------------------------
 
+/// Without `[arm.assumed_base]` the assumed base stands the arm file's
+/// `assumed_base_distance_m` from the target (the UR5e's 0.40 m, the COBOTTA's file
+/// names none: 0.25 m); the config's offset, when given, wins.
+#[test]
+fn assumed_base_distance_comes_from_the_arm_unless_configured() {
+    use qwengrasp::arm::ArmSettings;
+    use qwengrasp::session::ArmContext;
+    let context = |model: ArmModel, settings: &ArmSettings| {
+        ArmContext::new(
+            std::sync::Arc::new(SimArm::new(model)),
+            settings,
+            qwengrasp::grasp::GraspSettings::default(),
+            None,
+        )
+        .unwrap()
+        .assumed_base
+    };
+    let plain = ArmSettings::default();
+    assert_eq!(
+        context(ur5e(), &plain),
+        AssumedBaseOffset::at_distance(0.40)
+    );
+    assert_eq!(context(cobotta(), &plain), AssumedBaseOffset::default());
+    let set = ArmSettings {
+        assumed_base: Some(AssumedBaseOffset::at_distance(0.3)),
+        ..ArmSettings::default()
+    };
+    assert_eq!(context(ur5e(), &set), AssumedBaseOffset::at_distance(0.3));
+}
+
 #[test]
 fn assumed_frame_stands_on_the_plane() {
     // A camera 0.8 m above a tilted table, looking forward-down.

@@ -42,9 +42,12 @@ pub struct AssumedBaseOffset {
     pub base_offset_m: Vector3<f64>,
 }
 
+/// The assumed base's distance from the target for an arm file that names none, metres.
+pub const DEFAULT_ASSUMED_BASE_DISTANCE_M: f64 = 0.25;
+
 impl Default for AssumedBaseOffset {
     fn default() -> Self {
-        AssumedBaseOffset::at_distance(0.25)
+        AssumedBaseOffset::at_distance(DEFAULT_ASSUMED_BASE_DISTANCE_M)
     }
 }
 

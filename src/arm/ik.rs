@@ -223,7 +223,7 @@ impl ArmModel {
                 .fold(0.0, f64::max);
             if turn > MAX_JOINT_STEP_RAD {
                 return Err(fail(format!(
-                    "the straight move passes a singularity {:.0} % of the way (a joint turns {:.0} degrees in a 1 cm step)",
+                    "the straight move passes a singularity {:.0} % of the way (a joint turns {:.0} degrees in one step of at most 1 cm and 3 degrees)",
                     100.0 * (k - 1) as f64 / steps as f64,
                     turn.to_degrees()
                 )));

@@ -89,7 +89,8 @@ pub struct ArmModel {
     /// Ready pose, radians, within the limits; the first IK seed.
     pub home_rad: Vec<f64>,
     /// How far from the target the base is assumed to stand in a scene without a
-    /// calibration (`arm.assumed_base_distance_m`; 0.25 m when the file has none),
+    /// calibration (`arm.assumed_base_distance_m`;
+    /// [`super::frames::DEFAULT_ASSUMED_BASE_DISTANCE_M`] when the file has none),
     /// metres, on the support plane.
     pub assumed_base_distance_m: f64,
     /// Default workspace, base frame.
@@ -489,7 +490,9 @@ impl ArmModel {
             );
         }
         let _ = &a.effort;
-        let assumed_base_distance_m = a.assumed_base_distance_m.unwrap_or(0.25);
+        let assumed_base_distance_m = a
+            .assumed_base_distance_m
+            .unwrap_or(super::frames::DEFAULT_ASSUMED_BASE_DISTANCE_M);
         anyhow::ensure!(
             assumed_base_distance_m.is_finite() && assumed_base_distance_m > 0.0,
             "arm.assumed_base_distance_m: {assumed_base_distance_m} is not a distance in metres above 0"

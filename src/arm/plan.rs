@@ -608,8 +608,9 @@ impl Reach {
 /// frame, from `frame`) with jaw gap `width_m` against the gripper's opening, the
 /// workspace box (the gripper's body at every waypoint and along the straight segments)
 /// and the arm's IK (pre-grasp from the seeds; the grasp and the lift followed along
-/// their straight moves from the waypoint before, [`ArmModel::solve_straight`]). When the grasp as given fails IK, the grasp turned 180 degrees about its
-/// approach axis is tried too. The plan carries `frame` and `delivery` to the backend.
+/// their straight moves from the waypoint before, [`ArmModel::solve_straight`]). When
+/// the grasp as given fails IK, the grasp turned 180 degrees about its approach axis
+/// is tried too. The plan carries `frame` and `delivery` to the backend.
 pub fn plan_grasp(
     planning: &ArmPlanning,
     t_base_grasp: &Isometry3<f64>,

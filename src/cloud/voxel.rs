@@ -44,8 +44,9 @@ pub fn deproject_voxels(
         .collect();
     // One pass on one core: two bands of rows on both cores, merged in first-seen
     // order, cost more wall time than they saved (threads, a second map, the merge).
-    // Room for as many voxels as the densest shared frame makes (0.42 a pixel visited;
-    // median 0.28), so neither the sums nor the map grow and copy mid-pass.
+    // Sums for as many voxels as the densest shared frame makes (0.42 a pixel visited;
+    // median 0.28), so they never grow and copy mid-pass; the map is sized smaller
+    // (see `VoxelAccumulator::new`).
     let mut acc = VoxelAccumulator::new(voxel_m, pixels / 2);
     acc.add_rows(
         depth,
