@@ -35,6 +35,9 @@ fn main() -> ExitCode {
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
+    // Before anything is read, so that the planner's helper threads are up by its first
+    // parallel loop.
+    qwengrasp::cloud::par::start_helpers();
     let Some(command) = cli.command else {
         let config = load_config(cli.tui.config.as_deref(), &Overrides::from(&cli.tui))?;
         return commands::tui(cli.scenes_dir, cli.tui.rerun, config);

@@ -13,6 +13,7 @@ pub fn voxel_downsample(cloud: &CameraCloud, voxel_m: f64) -> CameraCloud {
         return cloud.clone();
     }
     let mut acc = VoxelAccumulator::new(voxel_m, cloud.len() / 2);
+    acc.reserve_map();
     for (p, px) in cloud.p_cam_m.iter().zip(&cloud.pixel) {
         acc.add(p, *px);
     }
@@ -74,9 +75,82 @@ fn voxel_floor(x: f64) -> i32 {
     t - i32::from((t as f64) > x)
 }
 
+/// The voxels of each (x, y) voxel column of a bounded range, as chains through the
+/// voxels' z coordinates: a lookup is one array read and a step or two along a chain,
+/// where a hash map costs a hash and a probe into a table far larger than the cache.
+struct ColumnIndex {
+    x0: i32,
+    y0: i32,
+    nx: i32,
+    ny: i32,
+    /// The newest voxel of each column (`x - x0 + (y - y0) nx`), or [`NO_LINK`].
+    head: Vec<u32>,
+    /// Per voxel: its z coordinate and the column's previous voxel.
+    chain: Vec<(i32, u32)>,
+}
+
+const NO_LINK: u32 = u32::MAX;
+
+/// Columns beyond this many (4 MB of heads) fall back to the hash map.
+const MAX_COLUMNS: i64 = 1 << 20;
+
+impl ColumnIndex {
+    /// An index for voxel x in `x` and y in `y` (inclusive), or `None` when the range
+    /// holds more than [`MAX_COLUMNS`] columns.
+    fn new((xa, xb): (i32, i32), (ya, yb): (i32, i32), capacity: usize) -> Option<ColumnIndex> {
+        let nx = i64::from(xb) - i64::from(xa) + 1;
+        let ny = i64::from(yb) - i64::from(ya) + 1;
+        if nx <= 0 || ny <= 0 || nx * ny > MAX_COLUMNS {
+            return None;
+        }
+        Some(ColumnIndex {
+            x0: xa,
+            y0: ya,
+            nx: nx as i32,
+            ny: ny as i32,
+            head: vec![NO_LINK; (nx * ny) as usize],
+            chain: Vec::with_capacity(capacity),
+        })
+    }
+
+    /// The column of `key`, or `None` outside the range.
+    #[inline(always)]
+    fn column(&self, key: VoxelKey) -> Option<usize> {
+        let dx = key.0.wrapping_sub(self.x0);
+        let dy = key.1.wrapping_sub(self.y0);
+        ((dx as u32) < self.nx as u32 && (dy as u32) < self.ny as u32)
+            .then(|| dx as usize + dy as usize * self.nx as usize)
+    }
+
+    /// The voxel `key` in `column`, or `None`.
+    #[inline(always)]
+    fn find(&self, column: usize, z: i32) -> Option<u32> {
+        let mut i = self.head[column];
+        while i != NO_LINK {
+            let (zi, next) = self.chain[i as usize];
+            if zi == z {
+                return Some(i);
+            }
+            i = next;
+        }
+        None
+    }
+
+    /// Records voxel `id` (the next one, `chain.len()`) in `column`.
+    #[inline(always)]
+    fn push(&mut self, column: usize, z: i32, id: u32) {
+        debug_assert_eq!(id as usize, self.chain.len());
+        self.chain.push((z, self.head[column]));
+        self.head[column] = id;
+    }
+}
+
 /// Running sums per voxel, in order of each voxel's first point.
 struct VoxelAccumulator {
     inv: f64,
+    /// Voxels inside the bounds of the columns, when the pass knows them.
+    columns: Option<ColumnIndex>,
+    /// Every other voxel.
     index: VoxelMap<u32>,
     sums: Vec<(Vector3<f64>, u32, (u32, u32))>,
     /// The previous point's voxel: neighbouring pixels mostly share one.
@@ -84,19 +158,24 @@ struct VoxelAccumulator {
 }
 
 impl VoxelAccumulator {
-    /// Room for `capacity` voxels in the sums; the map is sized for the usual count
-    /// (0.3 a visited pixel), and grows on the densest frames: a larger table only
-    /// spreads the lookups over more cache lines and fresh pages (a map sized for every
-    /// frame cost 0.6 ms a plan).
+    /// Room for `capacity` voxels in the sums; no index yet (see
+    /// [`VoxelAccumulator::reserve_map`] and [`VoxelAccumulator::columns_for`]).
     fn new(voxel_m: f64, capacity: usize) -> VoxelAccumulator {
-        let mut index = VoxelMap::default();
-        index.reserve(capacity * 3 / 5);
         VoxelAccumulator {
             inv: 1.0 / voxel_m,
-            index,
+            columns: None,
+            index: VoxelMap::default(),
             sums: Vec::with_capacity(capacity),
             last: NO_VOXEL,
         }
+    }
+
+    /// Sizes the hash map for the usual count of voxels (0.3 a visited pixel, 0.6 of
+    /// the sums' room), so it grows only on the densest frames: a larger table only
+    /// spreads the lookups over more cache lines and fresh pages (a map sized for every
+    /// frame cost 0.6 ms a plan).
+    fn reserve_map(&mut self) {
+        self.index.reserve(self.sums.capacity() * 3 / 5);
     }
 
     #[inline]
@@ -143,10 +222,27 @@ impl VoxelAccumulator {
             self.last.1
         } else if near.0 == key {
             near.1
+        } else if let Some(columns) = &mut self.columns
+            && let Some(column) = columns.column(key)
+        {
+            match columns.find(column, key.2) {
+                Some(i) => i,
+                None => {
+                    let i = self.sums.len() as u32;
+                    self.sums.push((Vector3::zeros(), 0, px));
+                    columns.push(column, key.2, i);
+                    i
+                }
+            }
         } else {
             let sums = &mut self.sums;
+            let columns = &mut self.columns;
             *self.index.entry(key).or_insert_with(|| {
                 sums.push((Vector3::zeros(), 0, px));
+                // Keeps the chains indexed by voxel id.
+                if let Some(c) = columns {
+                    c.chain.push((0, NO_LINK));
+                }
                 (sums.len() - 1) as u32
             })
         };
@@ -181,6 +277,13 @@ impl VoxelAccumulator {
             .max(cam.ray(0.0, v1 as f64).1.abs())
             .max(1.0);
         let near_only = ray_max * workspace.max_depth_m * self.inv < 1e8;
+        if near_only && !ray_x.is_empty() && v0 < v1 {
+            self.columns =
+                self.columns_for(depth, cam, workspace, (u0, u1), (v0, v1), stride, ray_x);
+        }
+        if self.columns.is_none() {
+            self.reserve_map();
+        }
         let mut v = v0;
         while v < v1 {
             let row = (v * depth.width) as usize;
@@ -206,6 +309,51 @@ impl VoxelAccumulator {
             }
             v += stride;
         }
+    }
+
+    /// The column index for the pass over `add_rows`' pixels: the voxel x and y that
+    /// the columns' rays reach between the nearest and the farthest depth kept.
+    #[allow(clippy::too_many_arguments)]
+    fn columns_for(
+        &self,
+        depth: &DepthImage,
+        cam: &CameraIntrinsics,
+        workspace: &DepthBand,
+        (u0, u1): (u32, u32),
+        (v0, v1): (u32, u32),
+        stride: u32,
+        ray_x: &[f64],
+    ) -> Option<ColumnIndex> {
+        let (mut lo, mut hi) = (u16::MAX, 0u16);
+        for v in (v0..v1).step_by(stride as usize) {
+            let row = (v * depth.width) as usize;
+            for u in (u0..u1).step_by(stride as usize) {
+                let r = depth.raw[row + u as usize];
+                let z = r as f64 * depth.scale_m;
+                if r != 0 && z >= workspace.min_depth_m && z <= workspace.max_depth_m {
+                    lo = lo.min(r);
+                    hi = hi.max(r);
+                }
+            }
+        }
+        if lo > hi {
+            return None;
+        }
+        let (z_lo, z_hi) = (lo as f64 * depth.scale_m, hi as f64 * depth.scale_m);
+        let last_v = v0 + (v1 - 1 - v0) / stride * stride;
+        let rays_y = (cam.ray(0.0, v0 as f64).1, cam.ray(0.0, last_v as f64).1);
+        let rays_x = (ray_x[0], ray_x[ray_x.len() - 1]);
+        // A point's coordinate is a ray times a depth, and rounding keeps products in
+        // order: the extremes are products of the extremes. One voxel of slack each way.
+        let span = |(ra, rb): (f64, f64)| {
+            let ends =
+                [ra * z_lo, ra * z_hi, rb * z_lo, rb * z_hi].map(|c| voxel_floor(c * self.inv));
+            (
+                ends.iter().min().copied().unwrap_or(0).saturating_sub(1),
+                ends.iter().max().copied().unwrap_or(0).saturating_add(1),
+            )
+        };
+        ColumnIndex::new(span(rays_x), span(rays_y), self.sums.capacity())
     }
 
     fn finish(self) -> CameraCloud {

@@ -17,7 +17,7 @@ use super::score::{GeometricScore, ScoreStage};
 use super::{Grasp, SceneCloud};
 use crate::cloud::DepthBand;
 use crate::cloud::ImageBorder;
-use crate::cloud::{self, Plane, PointIndex};
+use crate::cloud::{self, Plane, PointIndex, par};
 use crate::scene::{PixelBox, Scene};
 
 #[derive(Debug, Clone)]
@@ -258,22 +258,15 @@ impl Pipeline {
         if let Err(e) = bbox.validate(cam.width, cam.height) {
             return PlanOutcome::none(format!("bad box: {e}"), clock.laps);
         }
-        let Some(mut cloud) = self.planning_cloud(scene, bbox, &mut clock) else {
+        let Some((mut cloud, index)) = self.planning_cloud(scene, bbox, &mut clock, true) else {
             return PlanOutcome::none(
                 "no depth readings inside the box (the sensor saw nothing there)".into(),
                 clock.laps,
             );
         };
-        let index = match PointIndex::new(&cloud.p_cam_m) {
-            Some(i) => i,
-            None => {
-                return PlanOutcome::none(
-                    "the planning cloud could not be indexed".into(),
-                    clock.laps,
-                );
-            }
+        let Some(index) = index else {
+            return PlanOutcome::none("the planning cloud could not be indexed".into(), clock.laps);
         };
-        clock.lap("index");
         if self.learned.is_some() {
             match self.learn(scene, &cloud, bbox) {
                 Ok(l) => {
@@ -370,7 +363,8 @@ impl Pipeline {
     /// The planning cloud alone (the first stage of [`Pipeline::plan`]), for benchmarks
     /// and viewers.
     pub fn cloud_for(&self, scene: &Scene, bbox: PixelBox) -> Option<SceneCloud> {
-        self.planning_cloud(scene, bbox, &mut Clock::new())
+        self.planning_cloud(scene, bbox, &mut Clock::new(), false)
+            .map(|(cloud, _)| cloud)
     }
 
     /// Deprojects the box and a margin around it, downsamples, and finds the support
@@ -380,7 +374,8 @@ impl Pipeline {
         scene: &Scene,
         bbox: PixelBox,
         clock: &mut Clock,
-    ) -> Option<SceneCloud> {
+        with_index: bool,
+    ) -> Option<(SceneCloud, Option<PointIndex>)> {
         let cam = *scene.camera();
         let depth = &scene.depth;
         // The target's typical depth sets how many pixels the metric margin spans.
@@ -425,36 +420,45 @@ impl Pipeline {
             return None;
         }
 
-        let outside: Vec<Point3<f64>> = down
-            .p_cam_m
-            .iter()
-            .zip(&down.pixel)
-            .filter(|(_, (u, v))| !bbox.contains(*u as f64, *v as f64))
-            .map(|(p, _)| *p)
-            .collect();
-        let up_hint = scene
-            .t_base_cam
-            .map(|t| t.rotation.inverse() * Vector3::z());
-        let plane = self
-            .fit_plane(&outside, up_hint)
-            .or_else(|| self.fit_plane(&down.p_cam_m, up_hint))
-            .unwrap_or_else(|| fallback_plane(&down.p_cam_m, up_hint));
-        let height_m = down
-            .p_cam_m
-            .iter()
-            .map(|p| plane.signed_distance_m(p))
-            .collect();
+        // The index does not need the plane: it is built on the other core meanwhile.
+        let ((plane, height_m, border), index) = par::both(
+            || {
+                let outside: Vec<Point3<f64>> = down
+                    .p_cam_m
+                    .iter()
+                    .zip(&down.pixel)
+                    .filter(|(_, (u, v))| !bbox.contains(*u as f64, *v as f64))
+                    .map(|(p, _)| *p)
+                    .collect();
+                let up_hint = scene
+                    .t_base_cam
+                    .map(|t| t.rotation.inverse() * Vector3::z());
+                let plane = self
+                    .fit_plane(&outside, up_hint)
+                    .or_else(|| self.fit_plane(&down.p_cam_m, up_hint))
+                    .unwrap_or_else(|| fallback_plane(&down.p_cam_m, up_hint));
+                let height_m: Vec<f64> = down
+                    .p_cam_m
+                    .iter()
+                    .map(|p| plane.signed_distance_m(p))
+                    .collect();
+                let border = ImageBorder::new(depth, &cam, &self.config.workspace);
+                (plane, height_m, border)
+            },
+            || with_index.then(|| PointIndex::new(&down.p_cam_m)).flatten(),
+        );
         clock.lap("plane");
-        Some(SceneCloud {
+        let cloud = SceneCloud {
             camera: cam,
             p_cam_m: down.p_cam_m,
             pixel: down.pixel,
             height_m,
             plane,
             t_base_cam: scene.t_base_cam,
-            border: ImageBorder::new(depth, &cam, &self.config.workspace),
+            border,
             learned: None,
-        })
+        };
+        Some((cloud, index))
     }
 
     fn fit_plane(&self, pts: &[Point3<f64>], up_hint: Option<Vector3<f64>>) -> Option<Plane> {
