@@ -7,6 +7,7 @@ wall time from spawn to exit, and the plan's own `timing_ms` per stage.
                         [--warmup 3] [--only SUBSTRING] [--size 640x480]
                         [--planner geometric]
                         [--dump FILE.jsonl] [--per-object] [--instructions]
+                        [--against OTHER_BIN]
 
 Prints the load average before and after (other builds on a 2-core machine change the
 figures), the spawn cost of /bin/true measured the same way (included in every figure,
@@ -17,6 +18,10 @@ median, and the slowest object's). `--dump` writes each object's plan JSON witho
 `--instructions` instead runs each object once under `valgrind --tool=callgrind` and
 prints p50 / p90 / max of the instructions executed per process (all threads): a
 figure that other load on the machine does not change, for comparing two builds.
+`--against OTHER_BIN` compares two builds in the same minutes instead: per object the
+two binaries run in turn, run by run (which one goes first alternates), and it prints
+both builds' p50 / p90 / max, the per-object change, and the objects whose plans (the
+JSON without `timing_ms`) differ between them.
 """
 
 import argparse
@@ -77,6 +82,7 @@ def main():
     ap.add_argument("--dump", default="")
     ap.add_argument("--per-object", action="store_true")
     ap.add_argument("--instructions", action="store_true")
+    ap.add_argument("--against", default="", help="a second binary, run in turn with --bin")
     a = ap.parse_args()
     if not Path(a.bin).is_file():
         sys.exit(f"bench_plan: no binary at {a.bin}: run `cargo build --release` first")
@@ -85,6 +91,10 @@ def main():
 
     if a.instructions:
         return instructions(a)
+    if a.against:
+        if not Path(a.against).is_file():
+            sys.exit(f"bench_plan: no binary at {a.against}")
+        return against(a)
     load_before = os.getloadavg()
     spawn = [timed_run(["/bin/true"])[0] for _ in range(a.runs)]
     cpus_all = []
@@ -148,6 +158,70 @@ def main():
               f"| {slowest[4].get(k, float('nan')):.2f} |")
     print()
     print(f"slowest object: {slowest[0]} / {slowest[1]} (median {slowest[2]:.1f} ms)")
+
+
+def plan_cmd(binary, scene, box, planner):
+    return [binary, "plan", str(scene), "--box", ",".join(map(str, box)), "--json",
+            "--planner", planner]
+
+
+def plan_run(cmd):
+    """Wall ms and the plan without its timings (for comparing two builds' grasps)."""
+    ms, out, _ = timed_run(cmd)
+    if out.returncode != 0:
+        sys.exit(f"bench_plan: {' '.join(cmd)} failed: {out.stderr.decode().strip()}")
+    v = json.loads(out.stdout)
+    v.pop("timing_ms", None)
+    return ms, json.dumps(v, sort_keys=True)
+
+
+def against(a):
+    """Two builds interleaved run by run on every object."""
+    bins = [a.bin, a.against]
+    load_before = os.getloadavg()
+    spawn = [timed_run(["/bin/true"])[0] for _ in range(a.runs)]
+    medians = {b: [] for b in bins}
+    differ = []
+    for scene, label, box in objects(a.scenes, a.only, a.size):
+        cmds = {b: plan_cmd(b, scene, box, a.planner) for b in bins}
+        for _ in range(a.warmup):
+            for b in bins:
+                timed_run(cmds[b])
+        walls = {b: [] for b in bins}
+        plans = {}
+        for i in range(a.runs):
+            for b in (bins if i % 2 == 0 else bins[::-1]):
+                ms, plan = plan_run(cmds[b])
+                walls[b].append(ms)
+                plans.setdefault(b, plan)
+        if plans[bins[0]] != plans[bins[1]]:
+            differ.append(f"{scene.name} / {label}")
+        for b in bins:
+            medians[b].append(statistics.median(walls[b]))
+        if a.per_object:
+            print(f"{scene.name:28} {label[:24]:24} " + "  ".join(
+                f"{statistics.median(walls[b]):6.1f}" for b in bins) + " ms", flush=True)
+    if not medians[bins[0]]:
+        sys.exit("bench_plan: no labelled objects found")
+    load_after = os.getloadavg()
+    print(f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f}; "
+          f"/bin/true spawn median {statistics.median(spawn):.2f} ms (included below)")
+    n = len(medians[bins[0]])
+    print(f"{n} objects, {a.runs} runs each of both builds in turn ({a.warmup} warm-up), "
+          f"planner {a.planner}")
+    print()
+    print("| whole process, per-object median, ms | p50 | p90 | max |")
+    print("|---|---|---|---|")
+    for b in bins:
+        m = medians[b]
+        print(f"| `{b}` | {percentile(m, 50):.1f} | {percentile(m, 90):.1f} | {max(m):.1f} |")
+    change = [y - x for x, y in zip(medians[bins[0]], medians[bins[1]])]
+    print(f"| change per object (second - first) | {percentile(change, 50):+.2f} "
+          f"| {percentile(change, 90):+.2f} | {max(change):+.2f} |")
+    print()
+    print(f"plans that differ between the builds: {len(differ)} of {n}")
+    for d in differ:
+        print(f"  {d}")
 
 
 def instructions(a):
