@@ -46,8 +46,8 @@ pub fn deproject_voxels(
     // One pass on one core: two bands of rows on both cores, merged in first-seen
     // order, cost more wall time than they saved (threads, a second map, the merge).
     // Sums for as many voxels as the densest shared frame makes (0.42 a pixel visited;
-    // median 0.28), so they never grow and copy mid-pass; the map is sized smaller
-    // (see `VoxelAccumulator::new`).
+    // median 0.28), so they never grow and copy mid-pass; the column index or, where
+    // it cannot be used, the smaller hash map finds them (`VoxelAccumulator::add_rows`).
     let mut acc = VoxelAccumulator::new(voxel_m, pixels / 2);
     acc.add_rows(
         depth,
