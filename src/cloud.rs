@@ -2,6 +2,7 @@
 //! z forward), metres: deprojection, workspace crop, voxel downsampling, kNN-PCA
 //! normals and the RANSAC support plane.
 
+pub mod crease;
 pub mod grid;
 pub mod par;
 mod voxel;

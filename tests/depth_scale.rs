@@ -40,7 +40,7 @@ fn fixture() -> Scene {
 /// `scene` as a sensor whose depth reads `factor` times the truth (1 mm units).
 fn scaled(scene: &Scene, factor: f64) -> Scene {
     let mut s = scene.clone();
-    for r in s.depth.raw.iter_mut() {
+    for r in std::sync::Arc::make_mut(&mut s.depth).raw.iter_mut() {
         *r = (*r as f64 * factor).round().min(u16::MAX as f64) as u16;
     }
     s
@@ -168,7 +168,11 @@ fn nonsense_scales_are_refused_rather_than_planned_on() {
     );
     // No table in view: only the box itself, raised off the table by the sensor.
     let mut floating = exact.clone();
-    for (i, r) in floating.depth.raw.iter_mut().enumerate() {
+    for (i, r) in std::sync::Arc::make_mut(&mut floating.depth)
+        .raw
+        .iter_mut()
+        .enumerate()
+    {
         let (u, v) = (i as u32 % 640, i as u32 / 640);
         if !RED_BOX.contains(u as f64, v as f64) {
             *r = 0;

@@ -298,6 +298,163 @@ fn shared_scenes_plan_or_explain() {
     assert!(grasps > 0);
 }
 
+/// Does the plan grasp the object the box names? On every labelled object of the shared
+/// real scenes with an instance mask (the 6-DoF GraspNet table tops and the gqcnn
+/// single objects and clutter), the planning cloud's points in the grasp's closing
+/// region (between the pads, over the pad length) are counted by the mask's object at
+/// their pixel (the gqcnn masks sit 1-4 px above the image, so the 5 pixels at and
+/// above the pixel are looked at, as in `tests/cgn.rs`). A grasp is on the wrong object
+/// when another object has more of those points than the target. In the gqcnn clutter
+/// the objects touch and the best cluster is often the whole pile, which the box filter
+/// parts at valleys: before it did, 48 of the 56 grasps were on their object and 5 had
+/// more of a neighbour between the pads; now 52 and 2 (both in gqcnn-clutter-2), and 2
+/// where the mask shows neither (it misses thin or dark parts). The test fails if it
+/// gets worse.
+#[test]
+fn shared_grasps_close_on_the_labelled_object() {
+    let Some(root) = shared::shared("data/scenes") else {
+        return;
+    };
+    let pipeline = Pipeline::default();
+    let gripper = &pipeline.config.gripper;
+    let (mut objects, mut right, mut wrong, mut lines) = (0, 0, Vec::new(), Vec::new());
+    for dir in qwengrasp::scene::scene_list(&root).unwrap() {
+        let scene = Scene::load(&dir).unwrap_or_else(|e| panic!("{e}"));
+        let Some(mask) = scene.load_mask().unwrap() else {
+            continue;
+        };
+        let cam = *scene.camera();
+        for obj in &scene.meta.objects {
+            objects += 1;
+            let what = format!("{} / {}", scene.meta.name, obj.label);
+            let out = pipeline.plan(&scene, obj.bbox);
+            let Ok(g) = &out.result else {
+                lines.push(format!("{what}: no grasp"));
+                continue;
+            };
+            let cloud = pipeline.cloud_for(&scene, obj.bbox).unwrap();
+            let t_grasp_cam = g.t_cam_grasp.inverse();
+            let mut by_id = std::collections::BTreeMap::<u16, usize>::new();
+            for (p, &(u, v)) in cloud.p_cam_m.iter().zip(&cloud.pixel) {
+                let p_g = t_grasp_cam * p;
+                if !qwengrasp::grasp::gripper::in_closing_region(gripper, g.width_m, &p_g) {
+                    continue;
+                }
+                let window: Vec<u16> = (v.saturating_sub(4)..=v)
+                    .map(|v| mask[(v * cam.width + u) as usize])
+                    .collect();
+                let id = if window.contains(&(obj.id as u16)) {
+                    obj.id as u16
+                } else {
+                    window
+                        .iter()
+                        .rev()
+                        .copied()
+                        .find(|&id| id != 0)
+                        .unwrap_or(0)
+                };
+                *by_id.entry(id).or_default() += 1;
+            }
+            let own = by_id.get(&(obj.id as u16)).copied().unwrap_or(0);
+            let (other_id, other) = by_id
+                .iter()
+                .filter(|(id, _)| **id != 0 && **id != obj.id as u16)
+                .max_by_key(|(_, n)| **n)
+                .map_or((0, 0), |(id, n)| (*id, *n));
+            if other > own {
+                wrong.push(format!(
+                    "{what} (object {other_id}: {other} points, own {own})"
+                ));
+            } else if own > 0 {
+                right += 1;
+            }
+            lines.push(format!("{what}: {by_id:?}"));
+        }
+    }
+    eprintln!(
+        "{}\n{objects} objects: {right} grasps on their object, {} on another: {wrong:?}",
+        lines.join("\n"),
+        wrong.len()
+    );
+    assert!(objects >= 50, "{objects} masked objects");
+    assert!(wrong.len() <= 2, "grasps on another object: {wrong:?}");
+    assert!(right >= 52, "{right} of {objects} grasps on their object");
+}
+
+/// A small box resting on a bigger one, seen from the side at 0.6 m: the two are one
+/// 3D cluster (the small box's side walls meet the big box's top), most of it outside
+/// the small box's pixel box. The box filter parts the pile where the surfaces meet in a
+/// valley: the target for the small box's box is the small box, the big box an
+/// obstacle. Without the parting (`pile_inside_max = 0`) the target is every point of
+/// both inside the box.
+#[test]
+fn a_box_resting_on_a_box_is_parted_from_it() {
+    use nalgebra::Vector3;
+    use qwengrasp::grasp::box_filter::{BoxFilterStage, ClusterBoxFilter};
+    use qwengrasp::scene::synth::{Primitive, SynthObject, look_at, render};
+    let boxes = [
+        ("big box", [0.08, 0.08, 0.02], 0.0, [120, 120, 120]),
+        ("small box", [0.025, 0.02, 0.025], 0.4, [200, 40, 40]),
+    ];
+    let mut objects: Vec<SynthObject> = boxes
+        .iter()
+        .map(|&(label, half_extents_m, yaw_rad, rgb)| {
+            let shape = Primitive::Cuboid { half_extents_m };
+            SynthObject::resting(label, &[], shape, 0.5, 0.0, yaw_rad, rgb)
+        })
+        .collect();
+    // The small box stands on the big one's top.
+    objects[1].pose_base.translation.z += 0.04;
+    let mut spec = presets().remove(0);
+    let target = Point3::new(0.5, 0.0, 0.04);
+    spec.t_base_cam = look_at(target + Vector3::new(-0.35, -0.2, 0.45), target);
+    spec.objects = objects;
+    let r = render(&spec);
+    let dir = tempfile::tempdir().unwrap();
+    qwengrasp::scene::write_scene(dir.path(), &r.meta, &r.color, &r.depth_raw, Some(&r.mask))
+        .unwrap();
+    let scene = Scene::load(dir.path()).unwrap();
+    let obj = scene
+        .meta
+        .objects
+        .iter()
+        .find(|o| o.label == "small box")
+        .unwrap();
+    let pipeline = Pipeline::default();
+    let cloud = pipeline.cloud_for(&scene, obj.bbox).unwrap();
+    let index = qwengrasp::cloud::PointIndex::new(&cloud.p_cam_m).unwrap();
+    let scores = vec![0.0; cloud.p_cam_m.len()];
+    let w = scene.camera().width;
+    let on_small = |t: &qwengrasp::grasp::Target| {
+        let on = t
+            .indices
+            .iter()
+            .filter(|&&i| {
+                let (u, v) = cloud.pixel[i];
+                r.mask[(v * w + u) as usize] as u32 == obj.id
+            })
+            .count();
+        (on, t.indices.len())
+    };
+    let parted = ClusterBoxFilter::default();
+    let (on, all) = on_small(&parted.select(&cloud, &index, &scores, obj.bbox).unwrap());
+    let whole = ClusterBoxFilter {
+        pile_inside_max: 0.0,
+        ..parted
+    };
+    let (on_whole, all_whole) = on_small(&whole.select(&cloud, &index, &scores, obj.bbox).unwrap());
+    eprintln!("parted: {on}/{all} on the small box; not parted: {on_whole}/{all_whole}");
+    assert!(on as f64 >= 0.97 * all as f64, "parted: {on}/{all}");
+    assert!(
+        on as f64 >= 0.9 * on_whole as f64,
+        "parted {on} of {on_whole}"
+    );
+    assert!(
+        (on_whole as f64) < 0.9 * all_whole as f64,
+        "not parted: {on_whole}/{all_whole}"
+    );
+}
+
 /// The tilted approaches only fill the list after the straight-down grasps: asked for
 /// one grasp, the planner skips them whenever straight down gives one, and the grasps
 /// it returns are the first of those it returns when asked for five, bit for bit (every

@@ -5,6 +5,10 @@
 //! region larger than the box, the cluster that best explains the box is the target,
 //! and everything else above the table stays as an obstacle for the collision check.
 //!
+//! Touching objects are one cluster: when the best one lies mostly outside the box it
+//! is a pile, clustered again with links cut where the surfaces fold into a valley
+//! ([`crate::cloud::crease`]), the target's own small fragments joined back.
+//!
 //! One object can fall apart into several clusters where the view jumps in depth: a
 //! bowl or mug seen from the side shows its front wall in front of its inside, with a
 //! gap of centimetres between them. A nearby cluster that lies wholly inside the box
@@ -52,6 +56,15 @@ pub struct ClusterBoxFilter {
     pub merge_min_inside: f64,
     /// ... and the union's box fit exceeds the target's by this fraction.
     pub merge_gain: f64,
+    /// When fewer than this fraction of the best component's points lie inside the
+    /// box, it is a pile of touching objects: clustered again, parted at valleys.
+    pub pile_inside_max: f64,
+    /// ... where a point whose surface folds into a valley deeper than this links no
+    /// neighbours ([`SceneCloud::valley_m`]), metres.
+    pub valley_cut_m: f64,
+    /// A fragment of the parted pile no larger than this share of the target (its own
+    /// rim or speckle) rejoins it when it lies inside the box and touches it.
+    pub rejoin_max_share: f64,
 }
 
 impl Default for ClusterBoxFilter {
@@ -65,6 +78,9 @@ impl Default for ClusterBoxFilter {
             merge_radius_m: 0.05,
             merge_min_inside: 0.9,
             merge_gain: 0.05,
+            pile_inside_max: 0.5,
+            valley_cut_m: 0.0035,
+            rejoin_max_share: 0.02,
         }
     }
 }
@@ -96,51 +112,36 @@ impl BoxFilterStage for ClusterBoxFilter {
             ));
         }
 
-        // Connected components of the above-table points (BFS over radius neighbours),
-        // grown from the points inside the box only: a component with no point in the
-        // box can be neither the target nor joined to it, so it is never labelled.
-        let mut label = vec![usize::MAX; n];
-        let mut clusters: Vec<Vec<usize>> = Vec::new();
-        let mut queue = VecDeque::new();
-        let mut near = Vec::new();
-        for start in 0..n {
-            if !above[start] || !in_box[start] || label[start] != usize::MAX {
-                continue;
-            }
-            let id = clusters.len();
-            let mut members = Vec::new();
-            label[start] = id;
-            queue.push_back(start);
-            while let Some(i) = queue.pop_front() {
-                members.push(i);
-                index
-                    .grid()
-                    .within_into(&cloud.p_cam_m[i], self.link_radius_m, &mut near);
-                for &j in &near {
-                    if above[j] && label[j] == usize::MAX {
-                        label[j] = id;
-                        queue.push_back(j);
-                    }
-                }
-            }
-            // In index order, so the target's point order (and its sums) do not depend
-            // on the order neighbours were found in.
-            members.sort_unstable();
-            clusters.push(members);
-        }
-
-        // The cluster that explains the box best: most of its pixels inside the box and
-        // covering most of the box.
+        // Connected components of the above-table points, and the one that explains
+        // the box best: most of its pixels inside the box and covering most of it.
         let fit = |members: &[usize]| box_fit(members, &cloud.pixel, &in_box, bbox);
         let inside_of = |members: &[usize]| members.iter().filter(|&&i| in_box[i]).count();
-        let mut best: Option<(f64, usize)> = None;
-        for (id, members) in clusters.iter().enumerate() {
-            if inside_of(members) < self.min_points {
-                continue;
+        let best_of = |clusters: &[Vec<usize>]| {
+            let mut best: Option<(f64, usize)> = None;
+            for (id, members) in clusters.iter().enumerate() {
+                if inside_of(members) < self.min_points {
+                    continue;
+                }
+                let f = fit(members);
+                if best.is_none_or(|(b, _)| f > b) {
+                    best = Some((f, id));
+                }
             }
-            let f = fit(members);
-            if best.is_none_or(|(b, _)| f > b) {
-                best = Some((f, id));
+            best
+        };
+        let no_folds = |_: usize| false;
+        let (mut label, mut clusters) = self.components(cloud, index, &above, &in_box, &no_folds);
+        let mut best = best_of(&clusters);
+        let mut parted = false;
+        // A pile: the best component lies mostly outside the box, so it is the target
+        // and the neighbours it touches. Parted where their surfaces meet in a valley.
+        if let Some((_, id)) = best
+            && (inside_of(&clusters[id]) as f64) < self.pile_inside_max * clusters[id].len() as f64
+        {
+            let fold = |i: usize| cloud.valley_m(i).is_some_and(|m| m < -self.valley_cut_m);
+            let (l, c) = self.components(cloud, index, &above, &in_box, &fold);
+            if let Some(b) = best_of(&c) {
+                (label, clusters, best, parted) = (l, c, Some(b), true);
             }
         }
         let Some((mut fit_now, best_id)) = best else {
@@ -155,6 +156,30 @@ impl BoxFilterStage for ClusterBoxFilter {
         let mut in_target = vec![false; clusters.len()];
         in_target[best_id] = true;
         let mut members = clusters[best_id].clone();
+        if parted {
+            // Parting leaves bits of the target's own surface as fragments (its rim,
+            // speckle: a valley can fold through an object too). A small one lying
+            // inside the box within two link radii of the target rejoins it; a
+            // neighbour reaching into the box is larger or lies mostly outside it.
+            let r = self.link_radius_m * 2.0;
+            let target_grid = grid_of(cloud, &members, r);
+            let largest = (members.len() as f64 * self.rejoin_max_share) as usize;
+            for (id, c) in clusters.iter().enumerate() {
+                let inside = inside_of(c);
+                if in_target[id]
+                    || c.len() > largest.max(self.min_points)
+                    || (inside as f64) < self.merge_min_inside * c.len() as f64
+                {
+                    continue;
+                }
+                if within_of(cloud, &target_grid, c, r) {
+                    in_target[id] = true;
+                    members.extend_from_slice(c);
+                }
+            }
+            members.sort_unstable();
+            fit_now = fit(&members);
+        }
         loop {
             let mut gains: Vec<(f64, usize)> = clusters
                 .iter()
@@ -175,16 +200,9 @@ impl BoxFilterStage for ClusterBoxFilter {
                 break;
             }
             gains.sort_by(|a, b| b.0.total_cmp(&a.0));
-            let target_pts: Vec<Point3<f64>> = members.iter().map(|&i| cloud.p_cam_m[i]).collect();
-            let target_grid = PointGrid::new(&target_pts, self.merge_radius_m);
             let r = self.merge_radius_m;
-            let near = |c: &[usize]| {
-                c.iter().any(|&i| {
-                    let p = cloud.p_cam_m[i];
-                    let (lo, hi) = (p - Vector3::repeat(r), p + Vector3::repeat(r));
-                    target_grid.find_in_box(&lo, &hi, |_, q| (q - p).norm() < r)
-                })
-            };
+            let target_grid = grid_of(cloud, &members, r);
+            let near = |c: &[usize]| within_of(cloud, &target_grid, c, r);
             let Some(&(f, id)) = gains.iter().find(|(_, id)| near(&clusters[*id])) else {
                 break;
             };
@@ -223,6 +241,55 @@ impl BoxFilterStage for ClusterBoxFilter {
 }
 
 impl ClusterBoxFilter {
+    /// Connected components of the `above` points (BFS over neighbours within
+    /// `link_radius_m`), grown from the points inside the box only: a component with no
+    /// point in the box can be neither the target nor joined to it, so it is never
+    /// labelled. A point where `fold` holds joins the component that reaches it but
+    /// links no further (and seeds none). Returns each point's component (`usize::MAX`
+    /// for none) and the components, each in index order (so the target's point order,
+    /// and its sums, do not depend on the order neighbours were found in).
+    fn components(
+        &self,
+        cloud: &SceneCloud,
+        index: &PointIndex,
+        above: &[bool],
+        in_box: &[bool],
+        fold: &dyn Fn(usize) -> bool,
+    ) -> (Vec<usize>, Vec<Vec<usize>>) {
+        let n = cloud.p_cam_m.len();
+        let mut label = vec![usize::MAX; n];
+        let mut clusters: Vec<Vec<usize>> = Vec::new();
+        let mut queue = VecDeque::new();
+        let mut near = Vec::new();
+        for start in 0..n {
+            if !above[start] || !in_box[start] || label[start] != usize::MAX || fold(start) {
+                continue;
+            }
+            let id = clusters.len();
+            let mut members = Vec::new();
+            label[start] = id;
+            queue.push_back(start);
+            while let Some(i) = queue.pop_front() {
+                members.push(i);
+                if fold(i) {
+                    continue;
+                }
+                index
+                    .grid()
+                    .within_into(&cloud.p_cam_m[i], self.link_radius_m, &mut near);
+                for &j in &near {
+                    if above[j] && label[j] == usize::MAX {
+                        label[j] = id;
+                        queue.push_back(j);
+                    }
+                }
+            }
+            members.sort_unstable();
+            clusters.push(members);
+        }
+        (label, clusters)
+    }
+
     /// The table margin and solid height, each raised to the table's noise floor
     /// around the box ([`super::table_noise`]): unchanged on a flat table.
     fn noise_aware_heights(&self, cloud: &SceneCloud, bbox: PixelBox) -> (f64, f64) {
@@ -232,6 +299,21 @@ impl ClusterBoxFilter {
             self.solid_height_m.max(floor_m),
         )
     }
+}
+
+/// A grid over the cloud's points `members`, cells `cell_m`.
+fn grid_of(cloud: &SceneCloud, members: &[usize], cell_m: f64) -> PointGrid {
+    let pts: Vec<Point3<f64>> = members.iter().map(|&i| cloud.p_cam_m[i]).collect();
+    PointGrid::new(&pts, cell_m)
+}
+
+/// Whether any of the cloud's points `c` lies within `r_m` of a point of `grid`.
+fn within_of(cloud: &SceneCloud, grid: &PointGrid, c: &[usize], r_m: f64) -> bool {
+    c.iter().any(|&i| {
+        let p = cloud.p_cam_m[i];
+        let (lo, hi) = (p - Vector3::repeat(r_m), p + Vector3::repeat(r_m));
+        grid.find_in_box(&lo, &hi, |_, q| (q - p).norm() < r_m)
+    })
 }
 
 /// How well a cluster explains the box: the IoU of its pixel extent with the box,

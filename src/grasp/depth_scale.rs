@@ -193,7 +193,7 @@ pub fn estimate_factor(
 /// The scene with its depth divided by `factor` (exactly: the metres per raw unit).
 pub fn corrected_scene(scene: &Scene, factor: f64) -> Scene {
     let mut out = scene.clone();
-    out.depth.scale_m = scene.depth.scale_m / factor;
+    std::sync::Arc::make_mut(&mut out.depth).scale_m = scene.depth.scale_m / factor;
     out
 }
 
@@ -295,7 +295,7 @@ mod tests {
         let foot = Point3::from(plane.normal.into_inner() * plane.d_m);
         let mut p = vec![foot; n];
         p.extend(vec![foot + plane.normal.into_inner() * 0.05; off]);
-        let height_m = p.iter().map(|q| plane.signed_distance_m(q)).collect();
+        let height_m: Vec<f64> = p.iter().map(|q| plane.signed_distance_m(q)).collect();
         SceneCloud {
             camera: cam,
             pixel: vec![(0, 0); p.len()],
@@ -304,6 +304,8 @@ mod tests {
             plane,
             t_base_cam: None,
             border: ImageBorder::new(&depth, &cam, &DepthBand::default()),
+            depth: std::sync::Arc::new(depth),
+            valley_step_px: 2,
             learned: None,
         }
     }

@@ -20,10 +20,12 @@ pub mod score;
 pub mod settings;
 pub mod table_noise;
 
+use std::sync::Arc;
+
 use nalgebra::{Isometry3, Point3, Vector3};
 
 use crate::cloud::{ImageBorder, LazyNormals, Plane};
-use crate::scene::CameraIntrinsics;
+use crate::scene::{CameraIntrinsics, DepthImage};
 
 pub use gripper::GripperProfile;
 pub use pipeline::{NoGrasp, Pipeline, PlanOutcome, PlannerConfig, PlannerKind};
@@ -43,6 +45,11 @@ pub struct SceneCloud {
     pub pixel: Vec<(u32, u32)>,
     /// Signed height of each point above the support plane, metres.
     pub height_m: Vec<f64>,
+    /// The depth image the cloud came from, for what is read at a point's pixel only
+    /// when needed ([`SceneCloud::valley_m`]).
+    pub depth: Arc<DepthImage>,
+    /// [`SceneCloud::VALLEY_BASELINE_M`] in pixels at the target's depth.
+    pub valley_step_px: u32,
     /// The support plane (table), its normal pointing up (toward the camera side).
     pub plane: Plane,
     pub t_base_cam: Option<Isometry3<f64>>,
@@ -54,9 +61,29 @@ pub struct SceneCloud {
 }
 
 impl SceneCloud {
+    /// The valley measure's baseline: neighbours this far apart on the surface, metres
+    /// (a few voxels: finer reads the sensor's noise, coarser blurs small objects).
+    pub const VALLEY_BASELINE_M: f64 = 0.005;
+    /// A neighbour farther than this in depth is across an occlusion, not a fold, metres.
+    pub const VALLEY_JUMP_M: f64 = 0.03;
+
     /// Unit "up": the support plane's normal, camera frame.
     pub fn up(&self) -> Vector3<f64> {
         self.plane.normal.into_inner()
+    }
+
+    /// How deep a valley the surface folds into at point `i`'s pixel, metres
+    /// ([`crate::cloud::crease::valley_depth_m`] over [`Self::valley_step_px`]:
+    /// negative in a valley; `None` where unknown): where touching objects meet.
+    pub fn valley_m(&self, i: usize) -> Option<f64> {
+        let (u, v) = self.pixel[i];
+        crate::cloud::crease::valley_depth_m(
+            &self.depth,
+            u,
+            v,
+            self.valley_step_px,
+            Self::VALLEY_JUMP_M,
+        )
     }
 }
 

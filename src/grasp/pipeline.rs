@@ -453,6 +453,8 @@ impl Pipeline {
             p_cam_m: down.p_cam_m,
             pixel: down.pixel,
             height_m,
+            depth: scene.depth.clone(),
+            valley_step_px: (SceneCloud::VALLEY_BASELINE_M / px_m).round().max(2.0) as u32,
             plane,
             t_base_cam: scene.t_base_cam,
             border,

@@ -96,6 +96,8 @@ mod tests {
             },
             t_base_cam: None,
             border: ImageBorder::new(&depth, &cam, &DepthBand::default()),
+            depth: std::sync::Arc::new(depth),
+            valley_step_px: 2,
             learned: None,
         }
     }

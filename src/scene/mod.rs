@@ -7,6 +7,7 @@ pub mod synth;
 
 use std::fs;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use image::{ImageReader, RgbImage};
 use nalgebra::{Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
@@ -208,7 +209,8 @@ impl DepthImage {
 pub struct Scene {
     pub dir: PathBuf,
     pub meta: SceneMeta,
-    pub depth: DepthImage,
+    /// Shared: a plan's cloud keeps it for what it reads at a point's pixel later.
+    pub depth: Arc<DepthImage>,
     pub color_path: PathBuf,
     pub mask_path: Option<PathBuf>,
     /// Camera pose in the robot base frame, when the recording knows it.
@@ -285,7 +287,7 @@ impl Scene {
         Ok(Scene {
             dir: dir.to_path_buf(),
             meta,
-            depth,
+            depth: Arc::new(depth),
             color_path,
             mask_path,
             t_base_cam,
