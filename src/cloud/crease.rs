@@ -76,7 +76,8 @@ mod tests {
         });
         let flat = valley_depth_m(&plane, 20, 20, 4, 0.03).unwrap();
         assert!(flat.abs() < 2e-4, "{flat}");
-        // A valley along v: depth rises 1 mm a pixel on both sides of column 20.
+        // A valley along v: the surface comes 1 mm a pixel nearer the camera on both
+        // sides of column 20.
         let valley = image(40, 40, |u, _| 0.8 - 0.001 * (u as f64 - 20.0).abs());
         let fold = valley_depth_m(&valley, 20, 20, 4, 0.03).unwrap();
         assert!(fold < -0.007, "{fold}");
