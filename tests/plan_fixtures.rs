@@ -307,9 +307,13 @@ fn shared_scenes_plan_or_explain() {
 /// when another object has more of those points than the target. In the gqcnn clutter
 /// the objects touch and the best cluster is often the whole pile, which the box filter
 /// parts at valleys: before it did, 48 of the 56 grasps were on their object and 5 had
-/// more of a neighbour between the pads; now 52 and 2 (both in gqcnn-clutter-2), and 2
-/// where the mask shows neither (it misses thin or dark parts). The test fails if it
-/// gets worse.
+/// more of a neighbour between the pads; then 52 and 2 (both in gqcnn-clutter-2). Refine
+/// now also declines a grasp that its lift off the table moved off the target: the
+/// yellow box's grasp there (no target column between the pads) and gqcnn-clutter-4's
+/// dark grey object's (2 points of it) are "no grasp"; now 51 and 1, 2 without a grasp,
+/// and 2 where the mask shows neither (it misses thin or dark parts). Every grasp holds
+/// at least Refine's `min_contacts` target columns between the pads. The test fails if
+/// it gets worse.
 #[test]
 fn shared_grasps_close_on_the_labelled_object() {
     let Some(root) = shared::shared("data/scenes") else {
@@ -317,6 +321,8 @@ fn shared_grasps_close_on_the_labelled_object() {
     };
     let pipeline = Pipeline::default();
     let gripper = &pipeline.config.gripper;
+    let min_contacts = qwengrasp::grasp::refine::GeometricRefine::default().min_contacts;
+    let mut holding_nothing = Vec::new();
     let (mut objects, mut right, mut wrong, mut lines) = (0, 0, Vec::new(), Vec::new());
     for dir in qwengrasp::scene::scene_list(&root).unwrap() {
         let scene = Scene::load(&dir).unwrap_or_else(|e| panic!("{e}"));
@@ -332,6 +338,9 @@ fn shared_grasps_close_on_the_labelled_object() {
                 lines.push(format!("{what}: no grasp"));
                 continue;
             };
+            if g.contacts < min_contacts {
+                holding_nothing.push(format!("{what}: {} target columns", g.contacts));
+            }
             let cloud = pipeline.cloud_for(&scene, obj.bbox).unwrap();
             let t_grasp_cam = g.t_cam_grasp.inverse();
             let mut by_id = std::collections::BTreeMap::<u16, usize>::new();
@@ -377,8 +386,12 @@ fn shared_grasps_close_on_the_labelled_object() {
         wrong.len()
     );
     assert!(objects >= 50, "{objects} masked objects");
-    assert!(wrong.len() <= 2, "grasps on another object: {wrong:?}");
-    assert!(right >= 52, "{right} of {objects} grasps on their object");
+    assert!(wrong.len() <= 1, "grasps on another object: {wrong:?}");
+    assert!(right >= 51, "{right} of {objects} grasps on their object");
+    assert!(
+        holding_nothing.is_empty(),
+        "grasps with fewer than {min_contacts} target columns between the pads: {holding_nothing:?}"
+    );
 }
 
 /// A small box resting on a bigger one, seen from the side at 0.6 m: the two are one

@@ -374,6 +374,12 @@ impl GeometricRefine {
                 right_ok += usize::from(ng.x >= cone_cos);
             }
         });
+        // The lift off the plane moves a tilted grasp back along its approach, and can
+        // move the pads off what they were measured on: a grasp that then closes on
+        // (almost) nothing of the target is no grasp of it.
+        if contacts < self.min_contacts {
+            return Err(Reject::FewContacts);
+        }
         // A side the camera did not see is neither evidence for nor against.
         let side = |n: usize, ok: usize| if n == 0 { 0.5 } else { ok as f64 / n as f64 };
         let antipodal = 0.5 * (side(left_n, left_ok) + side(right_n, right_ok));
