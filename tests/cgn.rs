@@ -7,6 +7,8 @@
 //! skip with a note; with `QWENGRASP_REQUIRE_CGN=1` (set by `.ci/run`, which runs the
 //! setup first) a missing model fails them.
 
+#[path = "common/mask.rs"]
+mod mask;
 #[path = "common/shared.rs"]
 mod shared;
 
@@ -188,11 +190,7 @@ fn top_contacts_lie_on_the_labelled_objects() {
                 mask.as_ref().is_some_and(|m| {
                     let (u, v) = cam.project(&learned.contacts[i].p_cam_m).unwrap();
                     let (u, v) = (u.round() as u32, v.round() as u32);
-                    (v.saturating_sub(4)..=v).any(|v| {
-                        u < cam.width
-                            && v < cam.height
-                            && m[(v * cam.width + u) as usize] as u32 == obj.id
-                    })
+                    mask::object_at(m, &cam, u, v, obj.id as u16) == obj.id as u16
                 })
             };
             let by_mask: Vec<bool> = inside.iter().map(|&i| on_mask_of(i)).collect();

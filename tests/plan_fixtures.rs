@@ -303,7 +303,7 @@ fn shared_scenes_plan_or_explain() {
 /// single objects and clutter), the planning cloud's points in the grasp's closing
 /// region (between the pads, over the pad length) are counted by the mask's object at
 /// their pixel (the gqcnn masks sit 1-4 px above the image, so the 5 pixels at and
-/// above the pixel are looked at, as in `tests/cgn.rs`). A grasp is on the wrong object
+/// above the pixel are looked at: `common/mask.rs`, as in `tests/cgn.rs`). A grasp is on the wrong object
 /// when another object has more of those points than the target. In the gqcnn clutter
 /// the objects touch and the best cluster is often the whole pile, which the box filter
 /// parts at valleys: before it did, 48 of the 56 grasps were on their object and 5 had
@@ -349,19 +349,7 @@ fn shared_grasps_close_on_the_labelled_object() {
                 if !qwengrasp::grasp::gripper::in_closing_region(gripper, g.width_m, &p_g) {
                     continue;
                 }
-                let window: Vec<u16> = (v.saturating_sub(4)..=v)
-                    .map(|v| mask[(v * cam.width + u) as usize])
-                    .collect();
-                let id = if window.contains(&(obj.id as u16)) {
-                    obj.id as u16
-                } else {
-                    window
-                        .iter()
-                        .rev()
-                        .copied()
-                        .find(|&id| id != 0)
-                        .unwrap_or(0)
-                };
+                let id = mask::object_at(&mask, &cam, u, v, obj.id as u16);
                 *by_id.entry(id).or_default() += 1;
             }
             let own = by_id.get(&(obj.id as u16)).copied().unwrap_or(0);
@@ -504,6 +492,8 @@ fn tilted_fallback_only_fills_the_list() {
     assert!(shorter > 0, "no object where straight down alone sufficed");
 }
 
+#[path = "common/mask.rs"]
+mod mask;
 #[path = "common/shared.rs"]
 mod shared;
 

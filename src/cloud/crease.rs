@@ -14,9 +14,9 @@ use crate::scene::DepthImage;
 /// The most negative second difference of depth, metres, over four image directions
 /// at `(u, v)` with neighbours `step_px` away: about minus the baseline (`step_px`
 /// pixels in metres) across a right-angle valley, about zero on a plane, and zero or
-/// above over a convex edge (along the edge it is flat). A direction is skipped where a neighbour has no depth or lies
-/// more than `jump_m` from the centre in depth (an occlusion, not a fold); `None` when
-/// every direction is skipped.
+/// above over a convex edge (along the edge it is flat). A direction is skipped where
+/// a neighbour has no depth or lies more than `jump_m` from the centre in depth (an
+/// occlusion, not a fold); `None` when every direction is skipped.
 pub fn valley_depth_m(
     depth: &DepthImage,
     u: u32,
