@@ -32,9 +32,28 @@ pub fn plan(a: PlanArgs, cfg: AppConfig, t0: Instant) -> anyhow::Result<()> {
         ..
     } = a;
     let viz = Viz::open(&rerun, crate::viz::session_rrd_path)?;
-    let gripper = gripper.map(|p| GripperProfile::load(&p)).transpose()?;
-    let ctx = ArmContext::from_config(&cfg, gripper)?;
-    let scene = Scene::load(&scene)?;
+    // The arm and gripper models are read on a second thread while this one decodes the
+    // depth image (0.3 to 0.4 ms of a plan); their errors still come first.
+    let read_arm = || -> anyhow::Result<ArmContext> {
+        let gripper = gripper.as_deref().map(GripperProfile::load).transpose()?;
+        ArmContext::from_config(&cfg, gripper)
+    };
+    let (ctx, scene) = std::thread::scope(|s| {
+        let reader = std::thread::Builder::new()
+            .name("read-arm".into())
+            .spawn_scoped(s, read_arm);
+        let scene = Scene::load(&scene);
+        let ctx = match reader {
+            Ok(h) => h.join().unwrap_or_else(|_| {
+                Err(anyhow::anyhow!("reading the arm and gripper models failed"))
+            }),
+            // No second thread to be had: read them here.
+            Err(_) => read_arm(),
+        };
+        (ctx, scene)
+    });
+    let ctx = ctx?;
+    let scene = scene?;
     bbox.validate(scene.camera().width, scene.camera().height)
         .map_err(|e| anyhow::anyhow!("--box: {e}"))?;
     let load_ms = t0.elapsed().as_secs_f64() * 1e3;
