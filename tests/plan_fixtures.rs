@@ -310,10 +310,18 @@ fn shared_scenes_plan_or_explain() {
 /// more of a neighbour between the pads; then 52 and 2 (both in gqcnn-clutter-2). Refine
 /// now also declines a grasp that its lift off the table moved off the target: the
 /// yellow box's grasp there (no target column between the pads) and gqcnn-clutter-4's
-/// dark grey object's (2 points of it) are "no grasp"; now 51 and 1, 2 without a grasp,
-/// and 2 where the mask shows neither (it misses thin or dark parts). Every grasp holds
-/// at least Refine's `min_contacts` target columns between the pads. The test fails if
-/// it gets worse.
+/// dark grey object's (2 points of it) are "no grasp"; then 51 and 1, 2 without a grasp,
+/// and 2 where the mask shows neither (it misses thin or dark parts). Refine now also
+/// declines a grasp with more points of a neighbour (the box filter's other clusters)
+/// between the pads than target columns (and at least 10): the narrow white box's grasp,
+/// which closed across it and the clamp, moved onto the box, the teal pipe fitting's
+/// onto the fitting (the mask saw neither before); now 53 on their object,
+/// none on another, 2 without a grasp, 1 where the mask shows neither. Three grasps
+/// still hold some of a neighbour beside more of their target (gqcnn-clutter-3's white
+/// plastic part 17 points against 100, gqcnn-clutter-4's blue bath puff 40 against 98
+/// and toy figures 24 against 66): printed, not failed. Every grasp holds at least
+/// Refine's `min_contacts` target columns between the pads. The test fails if it gets
+/// worse.
 #[test]
 fn shared_grasps_close_on_the_labelled_object() {
     let Some(root) = shared::shared("data/scenes") else {
@@ -321,8 +329,9 @@ fn shared_grasps_close_on_the_labelled_object() {
     };
     let pipeline = Pipeline::default();
     let gripper = &pipeline.config.gripper;
-    let min_contacts = qwengrasp::grasp::refine::GeometricRefine::default().min_contacts;
-    let mut holding_nothing = Vec::new();
+    let refine = qwengrasp::grasp::refine::GeometricRefine::default();
+    let min_contacts = refine.min_contacts;
+    let (mut holding_nothing, mut squeezing) = (Vec::new(), Vec::new());
     let (mut objects, mut right, mut wrong, mut lines) = (0, 0, Vec::new(), Vec::new());
     for dir in qwengrasp::scene::scene_list(&root).unwrap() {
         let scene = Scene::load(&dir).unwrap_or_else(|e| panic!("{e}"));
@@ -358,6 +367,11 @@ fn shared_grasps_close_on_the_labelled_object() {
                 .filter(|(id, _)| **id != 0 && **id != obj.id as u16)
                 .max_by_key(|(_, n)| **n)
                 .map_or((0, 0), |(id, n)| (*id, *n));
+            if other >= refine.neighbour_points {
+                squeezing.push(format!(
+                    "{what} (object {other_id}: {other} points, own {own})"
+                ));
+            }
             if other > own {
                 wrong.push(format!(
                     "{what} (object {other_id}: {other} points, own {own})"
@@ -369,13 +383,15 @@ fn shared_grasps_close_on_the_labelled_object() {
         }
     }
     eprintln!(
-        "{}\n{objects} objects: {right} grasps on their object, {} on another: {wrong:?}",
+        "{}\n{objects} objects: {right} grasps on their object, {} on another: {wrong:?}; \
+         with {} or more points of another object between the pads: {squeezing:?}",
         lines.join("\n"),
-        wrong.len()
+        wrong.len(),
+        refine.neighbour_points
     );
     assert!(objects >= 50, "{objects} masked objects");
-    assert!(wrong.len() <= 1, "grasps on another object: {wrong:?}");
-    assert!(right >= 51, "{right} of {objects} grasps on their object");
+    assert!(wrong.is_empty(), "grasps on another object: {wrong:?}");
+    assert!(right >= 53, "{right} of {objects} grasps on their object");
     assert!(
         holding_nothing.is_empty(),
         "grasps with fewer than {min_contacts} target columns between the pads: {holding_nothing:?}"
@@ -438,7 +454,31 @@ fn a_box_resting_on_a_box_is_parted_from_it() {
         (on, t.indices.len())
     };
     let parted = ClusterBoxFilter::default();
-    let (on, all) = on_small(&parted.select(&cloud, &index, &scores, obj.bbox).unwrap());
+    let target = parted.select(&cloud, &index, &scores, obj.bbox).unwrap();
+    let (on, all) = on_small(&target);
+    // The neighbours a grasp must not close on are the big box's points, none of the
+    // small box's (those of its own outside the box included).
+    let big = boxes.iter().position(|b| b.0 == "big box").unwrap() as u32 + 1;
+    let mask_of = |i: usize| {
+        let (u, v) = cloud.pixel[i];
+        r.mask[(v * w + u) as usize] as u32
+    };
+    let on_big = target
+        .neighbours
+        .iter()
+        .filter(|&&i| mask_of(i) == big)
+        .count();
+    let on_small_too = target
+        .neighbours
+        .iter()
+        .filter(|&&i| mask_of(i) == obj.id)
+        .count();
+    eprintln!(
+        "neighbours: {} points, {on_big} on the big box, {on_small_too} on the small box",
+        target.neighbours.len()
+    );
+    assert!(on_big >= 100 && on_big as f64 >= 0.95 * target.neighbours.len() as f64);
+    assert!(on_small_too as f64 <= 0.02 * target.neighbours.len() as f64);
     let whole = ClusterBoxFilter {
         pile_inside_max: 0.0,
         ..parted

@@ -219,6 +219,12 @@ impl BoxFilterStage for ClusterBoxFilter {
         let obstacles: Vec<usize> = (0..n)
             .filter(|&i| cloud.height_m[i] > solid_height_m && !is_target(i))
             .collect();
+        let in_target_cluster = |i: usize| label[i] != usize::MAX && in_target[label[i]];
+        let neighbours: Vec<usize> = obstacles
+            .iter()
+            .copied()
+            .filter(|&i| above[i] && !in_target_cluster(i))
+            .collect();
 
         let pts: Vec<Point3<f64>> = indices.iter().map(|&i| cloud.p_cam_m[i]).collect();
         let centroid =
@@ -236,6 +242,7 @@ impl BoxFilterStage for ClusterBoxFilter {
             centroid_m: centroid,
             top_height_m: top,
             obstacles,
+            neighbours,
         })
     }
 }

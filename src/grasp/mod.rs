@@ -11,6 +11,7 @@ pub mod cgn;
 pub mod columns;
 pub mod depth_scale;
 pub mod gripper;
+pub mod occlusion;
 pub mod output;
 pub mod pipeline;
 pub mod refine;
@@ -103,6 +104,10 @@ pub struct Target {
     /// Indices of the other points above the table near the target (neighbours),
     /// kept for the collision check.
     pub obstacles: Vec<usize>,
+    /// Of the obstacles, the points of other objects: above the table and in none of
+    /// the target's clusters (the target's own points outside the box are not among
+    /// them). A grasp must not close on them as well.
+    pub neighbours: Vec<usize>,
 }
 
 /// A gripper pose proposed by the Grasp Region stage.

@@ -313,7 +313,7 @@ impl Pipeline {
 
         let result = report.grasps.first().copied().ok_or_else(|| NoGrasp {
             reason: format!(
-                "no collision-free grasp: of {} proposals, {} had too few target points between the pads, {} were wider than the {:.3} m opening, {} collided ({} with the support plane, {} finger and {} palm/approach contacts with the scene, {} fingers under an observed surface)",
+                "no collision-free grasp: of {} proposals, {} had too few target points between the pads, {} were wider than the {:.3} m opening, {} collided ({} with the support plane, {} finger and {} palm/approach contacts with the scene, {} fingers under an observed surface, {} closing more on a neighbour than on the target)",
                 proposals.len(),
                 report.too_few_contacts,
                 report.too_wide,
@@ -322,7 +322,8 @@ impl Pipeline {
                 report.plane_hits,
                 report.finger_hits,
                 report.palm_hits,
-                report.occluded_hits
+                report.occluded_hits,
+                report.neighbour_hits
             ),
         });
         PlanOutcome {

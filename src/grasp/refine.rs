@@ -9,6 +9,7 @@ use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use super::columns::column_in_closing_region;
 use super::columns::{ColumnClip, TargetColumns, closing_region, max_f, min_f};
 use super::gripper::{GripperPart, GripperProfile, in_closing_region};
+use super::occlusion::HeightMap;
 use super::{Grasp, Proposal, Quality, SceneCloud, Target};
 use crate::cloud::{PointGrid, par};
 
@@ -64,6 +65,8 @@ pub struct RefineReport {
     pub palm_hits: usize,
     /// ... or a finger in the unseen volume under an observed surface.
     pub occluded_hits: usize,
+    /// Collision-free, but with more of a neighbour than of the target between the pads.
+    pub neighbour_hits: usize,
     pub collision_free: usize,
 }
 
@@ -100,6 +103,11 @@ pub struct GeometricRefine {
     /// it (in the harness such grazes stopped the approach at 20-30 N). More than about
     /// a millimetre rejects grasps that fit between close neighbours under sensor noise.
     pub collision_margin_m: f64,
+    /// A grasp with this many points of neighbours between the pads, and at least as
+    /// many as it holds target columns there, closes on them more than on its target:
+    /// declined. (Declining any 10 points of a neighbour cost the harness grasps: an
+    /// object's own parts across a depth jump can be clusters of their own.)
+    pub neighbour_points: usize,
     /// How many of the best-scored proposals get the (expensive) collision check.
     pub max_collision_checks: usize,
     /// Share of a learned proposal's rank that is the network's confidence (the rest is
@@ -123,6 +131,7 @@ impl Default for GeometricRefine {
             nms_distance_m: 0.01,
             nms_angle_rad: 20f64.to_radians(),
             collision_margin_m: 0.001,
+            neighbour_points: 10,
             max_collision_checks: 2000,
             network_weight: 0.25,
         }
@@ -182,6 +191,12 @@ impl RefineStage for GeometricRefine {
             .collect();
         let heights = HeightMap::new(cloud, &solid, self.heightmap_cell_m);
         let solid_grid = PointGrid::new(&solid, SOLID_CELL_M);
+        let neighbour_pts: Vec<Point3<f64>> = target
+            .neighbours
+            .iter()
+            .map(|&i| cloud.p_cam_m[i])
+            .collect();
+        let neighbour_grid = PointGrid::new(&neighbour_pts, SOLID_CELL_M);
         let mut kept: Vec<Grasp> = Vec::new();
         let mut checks = 0usize;
         for (tier, enough) in [
@@ -246,6 +261,16 @@ impl RefineStage for GeometricRefine {
                 if heights.gripper_under_surface(cloud, gripper, &s.t_cam_grasp, s.width_m) {
                     report.collisions += 1;
                     report.occluded_hits += 1;
+                    continue;
+                }
+                // More of a neighbour than of the target between the pads: a grasp of
+                // the neighbour (or of both) rather than of the target.
+                let most = self.neighbour_points.max(s.contacts);
+                if points_between_pads(gripper, &neighbour_grid, &s.t_cam_grasp, s.width_m, most)
+                    >= most
+                {
+                    report.collisions += 1;
+                    report.neighbour_hits += 1;
                     continue;
                 }
                 report.collision_free += 1;
@@ -465,6 +490,51 @@ impl GeometricRefine {
     }
 }
 
+/// How many of the grid's points lie in the closing region of the grasp (between the
+/// pads at `width_m`, over the pad length), counted up to `most`.
+pub fn points_between_pads(
+    gripper: &GripperProfile,
+    points: &PointGrid,
+    t_frame_grasp: &Isometry3<f64>,
+    width_m: f64,
+    most: usize,
+) -> usize {
+    let (lo_g, hi_g) = (
+        Point3::new(
+            -width_m / 2.0,
+            -gripper.finger_width_m / 2.0,
+            gripper.tip_z_m() - gripper.pad_length_m,
+        ),
+        Point3::new(
+            width_m / 2.0,
+            gripper.finger_width_m / 2.0,
+            gripper.tip_z_m(),
+        ),
+    );
+    let (mut lo, mut hi) = (
+        Point3::from(Vector3::repeat(f64::INFINITY)),
+        Point3::from(Vector3::repeat(f64::NEG_INFINITY)),
+    );
+    for k in 0..8 {
+        let c = Point3::new(
+            if k & 1 == 0 { lo_g.x } else { hi_g.x },
+            if k & 2 == 0 { lo_g.y } else { hi_g.y },
+            if k & 4 == 0 { lo_g.z } else { hi_g.z },
+        );
+        let w = t_frame_grasp * c;
+        lo = lo.inf(&w);
+        hi = hi.sup(&w);
+    }
+    let inv = t_frame_grasp.inverse();
+    let eps = Vector3::repeat(1e-9);
+    let mut n = 0;
+    points.find_in_box(&(lo - eps), &(hi + eps), |_, p| {
+        n += usize::from(in_closing_region(gripper, width_m, &(inv * p)));
+        n >= most
+    });
+    n
+}
+
 /// What a gripper pose hits first.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Hit {
@@ -512,151 +582,6 @@ pub fn gripper_collides(
             .find_in_box(&(lo - eps), &(hi + eps), |_, p| b.contains_g(&(inv * p)))
             .then_some(Hit::Part(b.part))
     })
-}
-
-/// A single view sees only the near surface of each object; the volume under an
-/// observed surface (down to the support plane) may be solid. This map keeps the top
-/// height of the observed points per cell of the support plane, so a finger that would
-/// sit under an object's visible top (inside a box behind its front face, say) counts
-/// as a collision.
-pub struct HeightMap {
-    e1: Vector3<f64>,
-    e2: Vector3<f64>,
-    min: (f64, f64),
-    cell_m: f64,
-    nx: usize,
-    ny: usize,
-    top_m: Vec<f64>,
-}
-
-impl HeightMap {
-    pub fn new(cloud: &SceneCloud, solid: &[Point3<f64>], cell_m: f64) -> HeightMap {
-        let up = cloud.up();
-        let (e1, e2) = super::region::orthonormal_basis(&up);
-        let uv: Vec<(f64, f64, f64)> = solid
-            .iter()
-            .map(|p| {
-                (
-                    p.coords.dot(&e1),
-                    p.coords.dot(&e2),
-                    cloud.plane.signed_distance_m(p),
-                )
-            })
-            .collect();
-        let (mut x0, mut y0, mut x1, mut y1) = (
-            f64::INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::NEG_INFINITY,
-        );
-        for &(x, y, _) in &uv {
-            x0 = x0.min(x);
-            y0 = y0.min(y);
-            x1 = x1.max(x);
-            y1 = y1.max(y);
-        }
-        if uv.is_empty() {
-            (x0, y0, x1, y1) = (0.0, 0.0, 0.0, 0.0);
-        }
-        let nx = ((x1 - x0) / cell_m).floor() as usize + 1;
-        let ny = ((y1 - y0) / cell_m).floor() as usize + 1;
-        let mut top_m = vec![f64::NEG_INFINITY; nx * ny];
-        for &(x, y, h) in &uv {
-            let i = ((x - x0) / cell_m) as usize;
-            let j = ((y - y0) / cell_m) as usize;
-            let t = &mut top_m[j * nx + i];
-            *t = t.max(h);
-        }
-        // Erode by one cell: a cell that holds an object's edge reaches up to a cell
-        // beyond it, and a finger placed just outside the edge must not count.
-        let mut eroded = vec![f64::NEG_INFINITY; nx * ny];
-        for j in 1..ny.saturating_sub(1) {
-            for i in 1..nx.saturating_sub(1) {
-                let mut m = f64::INFINITY;
-                for dj in 0..3 {
-                    for di in 0..3 {
-                        m = m.min(top_m[(j + dj - 1) * nx + (i + di - 1)]);
-                    }
-                }
-                eroded[j * nx + i] = m;
-            }
-        }
-        let top_m = eroded;
-        HeightMap {
-            e1,
-            e2,
-            min: (x0, y0),
-            cell_m,
-            nx,
-            ny,
-            top_m,
-        }
-    }
-
-    /// Top of the observed surface above the plane point under `p`, metres.
-    fn top_under(&self, p: &Point3<f64>) -> f64 {
-        let x = (p.coords.dot(&self.e1) - self.min.0) / self.cell_m;
-        let y = (p.coords.dot(&self.e2) - self.min.1) / self.cell_m;
-        if x < 0.0 || y < 0.0 || x >= self.nx as f64 || y >= self.ny as f64 {
-            return f64::NEG_INFINITY;
-        }
-        self.top_m[y as usize * self.nx + x as usize]
-    }
-
-    /// Whether a finger, at the grasp, lies more than 3 mm under an observed surface.
-    pub fn gripper_under_surface(
-        &self,
-        cloud: &SceneCloud,
-        gripper: &GripperProfile,
-        t_cam_grasp: &Isometry3<f64>,
-        width_m: f64,
-    ) -> bool {
-        let opening = (width_m + gripper.preopen_margin_m).min(gripper.max_opening_m);
-        let boxes = gripper.collision_boxes(opening, 0.0);
-        let step = self.cell_m;
-        for b in boxes.iter().filter(|b| b.part != GripperPart::Palm) {
-            let n = |lo: f64, hi: f64| (((hi - lo) / step).ceil() as usize).max(1);
-            let (nx, ny, nz) = (
-                n(b.min.x, b.max.x),
-                n(b.min.y, b.max.y),
-                n(b.min.z, b.max.z),
-            );
-            for iz in 0..=nz {
-                for iy in 0..=ny {
-                    for ix in 0..=nx {
-                        let q = Point3::new(
-                            b.min.x + (b.max.x - b.min.x) * ix as f64 / nx as f64,
-                            b.min.y + (b.max.y - b.min.y) * iy as f64 / ny as f64,
-                            b.min.z + (b.max.z - b.min.z) * iz as f64 / nz as f64,
-                        );
-                        let p = t_cam_grasp * q;
-                        if self.top_under(&p) > cloud.plane.signed_distance_m(&p) + 0.003 {
-                            return true;
-                        }
-                        // Outside the image nothing was seen. Assume what the border
-                        // shows continues past it: a part there collides if the surface
-                        // at the border is higher than it (the target's cut-off part, a
-                        // neighbour), or if the border had no reading at all.
-                        let Some((u, v)) = cloud.camera.project(&p) else {
-                            return true;
-                        };
-                        if let Some(seen) = cloud.border.beyond(u, v, 2) {
-                            let h_p = cloud.plane.signed_distance_m(&p);
-                            if seen.iter().all(Option::is_none)
-                                || seen
-                                    .iter()
-                                    .flatten()
-                                    .any(|b| cloud.plane.signed_distance_m(b) > h_p + 0.003)
-                            {
-                                return true;
-                            }
-                        }
-                    }
-                }
-            }
-        }
-        false
-    }
 }
 
 #[cfg(test)]
@@ -766,6 +691,46 @@ mod tests {
             gripper_collides(&g, &under, &plane, &pose, width, margin),
             None
         );
+    }
+
+    /// The points counted between the pads are those of the closing region at the
+    /// grasp's width (not the pre-opened jaw), over the pad length, across the finger
+    /// width, in any pose; the count stops at `most`.
+    #[test]
+    fn points_between_pads_are_the_closing_region_s() {
+        let g = GripperProfile::default_parallel();
+        let pose = Isometry3::from_parts(
+            Translation3::new(0.1, -0.05, 0.6),
+            nalgebra::UnitQuaternion::from_euler_angles(0.3, -0.2, 1.1),
+        );
+        let width = 0.04;
+        let mid_z = g.tip_z_m() - g.pad_length_m / 2.0;
+        let half_y = g.finger_width_m / 2.0;
+        let inside = [
+            Point3::new(0.0, 0.0, mid_z),
+            Point3::new(0.019, 0.0, mid_z),
+            Point3::new(-0.019, half_y - 1e-3, mid_z),
+            Point3::new(0.0, 0.0, g.tip_z_m() - 1e-4),
+        ];
+        let outside = [
+            Point3::new(0.021, 0.0, mid_z),
+            Point3::new(0.0, half_y + 1e-3, mid_z),
+            Point3::new(0.0, 0.0, g.tip_z_m() + 1e-3),
+            Point3::new(0.0, 0.0, g.tip_z_m() - g.pad_length_m - 1e-3),
+        ];
+        let in_frame =
+            |pts: &[Point3<f64>]| -> Vec<Point3<f64>> { pts.iter().map(|p| pose * p).collect() };
+        let all: Vec<Point3<f64>> = in_frame(&inside)
+            .into_iter()
+            .chain(in_frame(&outside))
+            .collect();
+        let grid = PointGrid::new(&all, SOLID_CELL_M);
+        assert_eq!(points_between_pads(&g, &grid, &pose, width, 100), 4);
+        assert_eq!(points_between_pads(&g, &grid, &pose, width, 2), 2);
+        let none = PointGrid::new(&in_frame(&outside), SOLID_CELL_M);
+        assert_eq!(points_between_pads(&g, &none, &pose, width, 100), 0);
+        // Wider, the first point beyond the pad is between them.
+        assert_eq!(points_between_pads(&g, &grid, &pose, 0.044, 100), 5);
     }
 
     #[test]
