@@ -499,18 +499,7 @@ pub fn points_between_pads(
     width_m: f64,
     most: usize,
 ) -> usize {
-    let (lo_g, hi_g) = (
-        Point3::new(
-            -width_m / 2.0,
-            -gripper.finger_width_m / 2.0,
-            gripper.tip_z_m() - gripper.pad_length_m,
-        ),
-        Point3::new(
-            width_m / 2.0,
-            gripper.finger_width_m / 2.0,
-            gripper.tip_z_m(),
-        ),
-    );
+    let (lo_g, hi_g) = closing_region(gripper, width_m);
     let (mut lo, mut hi) = (
         Point3::from(Vector3::repeat(f64::INFINITY)),
         Point3::from(Vector3::repeat(f64::NEG_INFINITY)),
