@@ -55,21 +55,9 @@ impl TargetColumns {
             .iter()
             .map(|p| (p.coords.dot(&e1), p.coords.dot(&e2)))
             .collect();
-        let (mut x0, mut y0, mut x1, mut y1) = (
-            f64::INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::NEG_INFINITY,
-        );
-        for &(x, y) in &uv {
-            x0 = x0.min(x);
-            y0 = y0.min(y);
-            x1 = x1.max(x);
-            y1 = y1.max(y);
-        }
-        if uv.is_empty() || !(x1 - x0).is_finite() || !(y1 - y0).is_finite() {
-            (x0, y0, x1, y1) = (0.0, 0.0, 0.0, 0.0);
-        }
+        let (x0, y0, x1, y1) = extent_2d(uv.iter().copied())
+            .filter(|&(x0, y0, x1, y1)| (x1 - x0).is_finite() && (y1 - y0).is_finite())
+            .unwrap_or((0.0, 0.0, 0.0, 0.0));
         // A huge target gets coarser cells rather than a huge grid.
         let mut cell = Self::CELL_M;
         while ((x1 - x0) / cell + 1.0) * ((y1 - y0) / cell + 1.0) > 1e6 {
@@ -308,6 +296,14 @@ impl ColumnClip {
 }
 
 /// The closing region in G, opened to `opening_m`: between the pads, over their length.
+/// The extent `(x0, y0, x1, y1)` of plane coordinates, `None` for none.
+pub(super) fn extent_2d(uv: impl Iterator<Item = (f64, f64)>) -> Option<(f64, f64, f64, f64)> {
+    uv.fold(None, |e, (x, y)| {
+        let (x0, y0, x1, y1) = e.unwrap_or((x, y, x, y));
+        Some((x0.min(x), y0.min(y), x1.max(x), y1.max(y)))
+    })
+}
+
 pub(super) fn closing_region(
     gripper: &GripperProfile,
     opening_m: f64,

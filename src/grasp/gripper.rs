@@ -284,6 +284,30 @@ impl GripperBox {
     }
 }
 
+/// The axis-aligned bounds, in the frame `t_frame_g` maps into, of the G-frame box
+/// [`min_g`, `max_g`]: the box's eight corners mapped and bounded.
+pub fn bounds_in_frame(
+    t_frame_g: &Isometry3<f64>,
+    min_g: &Point3<f64>,
+    max_g: &Point3<f64>,
+) -> (Point3<f64>, Point3<f64>) {
+    let (mut lo, mut hi) = (
+        Point3::from(nalgebra::Vector3::repeat(f64::INFINITY)),
+        Point3::from(nalgebra::Vector3::repeat(f64::NEG_INFINITY)),
+    );
+    for k in 0..8 {
+        let c = Point3::new(
+            if k & 1 == 0 { min_g.x } else { max_g.x },
+            if k & 2 == 0 { min_g.y } else { max_g.y },
+            if k & 4 == 0 { min_g.z } else { max_g.z },
+        );
+        let w = t_frame_g * c;
+        lo = lo.inf(&w);
+        hi = hi.sup(&w);
+    }
+    (lo, hi)
+}
+
 /// The closing region in G: between the pads, over the pad length.
 pub fn in_closing_region(profile: &GripperProfile, opening_m: f64, p_g: &Point3<f64>) -> bool {
     p_g.x.abs() < opening_m / 2.0

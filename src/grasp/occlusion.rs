@@ -4,6 +4,7 @@
 use nalgebra::{Isometry3, Point3, Vector3};
 
 use super::SceneCloud;
+use super::columns::extent_2d;
 use super::gripper::{GripperPart, GripperProfile};
 
 /// A single view sees only the near surface of each object; the volume under an
@@ -35,21 +36,8 @@ impl HeightMap {
                 )
             })
             .collect();
-        let (mut x0, mut y0, mut x1, mut y1) = (
-            f64::INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::NEG_INFINITY,
-        );
-        for &(x, y, _) in &uv {
-            x0 = x0.min(x);
-            y0 = y0.min(y);
-            x1 = x1.max(x);
-            y1 = y1.max(y);
-        }
-        if uv.is_empty() {
-            (x0, y0, x1, y1) = (0.0, 0.0, 0.0, 0.0);
-        }
+        let (x0, y0, x1, y1) =
+            extent_2d(uv.iter().map(|&(x, y, _)| (x, y))).unwrap_or((0.0, 0.0, 0.0, 0.0));
         let nx = ((x1 - x0) / cell_m).floor() as usize + 1;
         let ny = ((y1 - y0) / cell_m).floor() as usize + 1;
         let mut top_m = vec![f64::NEG_INFINITY; nx * ny];

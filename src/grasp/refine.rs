@@ -8,7 +8,7 @@ use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 #[cfg(test)]
 use super::columns::column_in_closing_region;
 use super::columns::{ColumnClip, TargetColumns, closing_region, max_f, min_f};
-use super::gripper::{GripperPart, GripperProfile, in_closing_region};
+use super::gripper::{GripperPart, GripperProfile, bounds_in_frame, in_closing_region};
 use super::occlusion::HeightMap;
 use super::{Grasp, Proposal, Quality, SceneCloud, Target};
 use crate::cloud::{PointGrid, par};
@@ -500,20 +500,7 @@ pub fn points_between_pads(
     most: usize,
 ) -> usize {
     let (lo_g, hi_g) = closing_region(gripper, width_m);
-    let (mut lo, mut hi) = (
-        Point3::from(Vector3::repeat(f64::INFINITY)),
-        Point3::from(Vector3::repeat(f64::NEG_INFINITY)),
-    );
-    for k in 0..8 {
-        let c = Point3::new(
-            if k & 1 == 0 { lo_g.x } else { hi_g.x },
-            if k & 2 == 0 { lo_g.y } else { hi_g.y },
-            if k & 4 == 0 { lo_g.z } else { hi_g.z },
-        );
-        let w = t_frame_grasp * c;
-        lo = lo.inf(&w);
-        hi = hi.sup(&w);
-    }
+    let (lo, hi) = bounds_in_frame(t_frame_grasp, &lo_g, &hi_g);
     let inv = t_frame_grasp.inverse();
     let eps = Vector3::repeat(1e-9);
     let mut n = 0;
@@ -556,15 +543,7 @@ pub fn gripper_collides(
     let inv = t_frame_grasp.inverse();
     boxes.iter().find_map(|b| {
         let b = b.grown_across(margin_m);
-        let (mut lo, mut hi) = (
-            Point3::from(Vector3::repeat(f64::INFINITY)),
-            Point3::from(Vector3::repeat(f64::NEG_INFINITY)),
-        );
-        for c in b.corners() {
-            let w = t_frame_grasp * c;
-            lo = lo.inf(&w);
-            hi = hi.sup(&w);
-        }
+        let (lo, hi) = bounds_in_frame(t_frame_grasp, &b.min, &b.max);
         // Rounding: the exact test runs in G.
         let eps = Vector3::repeat(1e-9);
         solid
