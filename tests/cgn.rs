@@ -134,19 +134,112 @@ fn rust_geometry_pass_matches_the_reference_rules() {
 /// here", and those points are mostly table).
 const CONTACT_CONFIDENCE: f64 = 0.5;
 
+/// The resampling seeds the plausibility is measured on: the network sees a random
+/// 20000 of the region's points in a random order, and the top contacts of a frame
+/// move with that draw (the planner fixes seed 0), so one seed's figure alone says
+/// little about a frame.
+const SEEDS: [u64; 5] = [0, 1, 2, 3, 4];
+
+/// One frame's count under one seed.
+struct FrameCount {
+    name: String,
+    on: usize,
+    on_mask: usize,
+    either: usize,
+    all: usize,
+    objects: usize,
+    empty: usize,
+    has_mask: bool,
+}
+
+impl FrameCount {
+    /// 90 % or more on the cluster (a frame without a contact over the threshold
+    /// does not count as meeting it).
+    fn meets(&self) -> bool {
+        self.all > 0 && self.on as f64 >= 0.9 * self.all as f64
+    }
+}
+
 /// The top 20 network contacts (by confidence) inside each labelled box: how many lie
 /// on that object's cluster (the box filter's target for the box: the contact's nearest
 /// planning point is a target point, within 6 mm). Where the scene has `mask.png`, the
 /// ground-truth instance mask at the contact's pixel is counted too (a contact is one of
 /// the depth points, so its pixel is exact; the gqcnn masks sit 1-4 px above the image,
 /// so the 5 pixels at and below it are looked at).
+fn count_frame(pipeline: &Pipeline, path: &Path) -> FrameCount {
+    let scene = Scene::load(path).unwrap();
+    let mask = scene.load_mask().unwrap();
+    let cam = *scene.camera();
+    let mut c = FrameCount {
+        name: scene.name().to_string(),
+        on: 0,
+        on_mask: 0,
+        either: 0,
+        all: 0,
+        objects: 0,
+        empty: 0,
+        has_mask: mask.is_some(),
+    };
+    for obj in &scene.meta.objects {
+        let bbox = obj.bbox;
+        let mut cloud = pipeline.cloud_for(&scene, bbox).expect("a planning cloud");
+        let learned = pipeline.learn(&scene, &cloud, bbox).unwrap();
+        let mut inside: Vec<usize> = (0..learned.contacts.len())
+            .filter(|&i| {
+                learned.contacts[i].confidence > CONTACT_CONFIDENCE
+                    && cam
+                        .project(&learned.contacts[i].p_cam_m)
+                        .is_some_and(|(u, v)| bbox.contains(u, v))
+            })
+            .collect();
+        inside.sort_by(|&a, &b| {
+            learned.contacts[b]
+                .confidence
+                .total_cmp(&learned.contacts[a].confidence)
+        });
+        inside.truncate(20);
+        c.objects += 1;
+        c.empty += usize::from(inside.is_empty());
+        c.all += inside.len();
+        let on_mask_of = |i: usize| {
+            mask.as_ref().is_some_and(|m| {
+                let (u, v) = cam.project(&learned.contacts[i].p_cam_m).unwrap();
+                let (u, v) = (u.round() as u32, v.round() as u32);
+                mask::object_at(m, &cam, u, v, obj.id as u16) == obj.id as u16
+            })
+        };
+        let by_mask: Vec<bool> = inside.iter().map(|&i| on_mask_of(i)).collect();
+        c.on_mask += by_mask.iter().filter(|b| **b).count();
+        let index = qwengrasp::cloud::PointIndex::new(&cloud.p_cam_m).unwrap();
+        let zeros = vec![0.0; cloud.p_cam_m.len()];
+        let target = ClusterBoxFilter::default()
+            .select(&cloud, &index, &zeros, bbox)
+            .expect("a target cluster");
+        cloud.learned = Some(learned);
+        let on_target = NetworkRegion::default().on_target(&cloud, &target);
+        c.on += inside.iter().filter(|i| on_target.contains(i)).count();
+        c.either += inside
+            .iter()
+            .zip(&by_mask)
+            .filter(|(i, m)| **m || on_target.contains(i))
+            .count();
+    }
+    c
+}
+
+/// Plausibility on the shared real frames, under each of [`SEEDS`]: every 6-DoF
+/// GraspNet frame (what the network was trained on: a table top, the camera about 1 m
+/// away, above and to the side) at 90 % or more on the cluster and by the mask, and
+/// all frames together at 90 % or more on the cluster and by mask or cluster. The
+/// report gives each frame under seed 0 (the planner's) and, per seed, how many
+/// frames reach 90 % and which do not.
 #[test]
 fn top_contacts_lie_on_the_labelled_objects() {
     let Some(dir) = model_dir() else { return };
     let Some(scenes) = shared::shared("data/scenes") else {
         return;
     };
-    let pipeline =
+    let mut pipeline =
         Pipeline::of_kind(PlannerKind::Cgn, PlannerConfig::default(), Some(dir)).unwrap();
     let mut names: Vec<PathBuf> = std::fs::read_dir(&scenes)
         .unwrap()
@@ -157,104 +250,72 @@ fn top_contacts_lie_on_the_labelled_objects() {
     assert!(names.len() >= 20, "{} scenes", names.len());
     let mut failures = Vec::new();
     let mut lines = Vec::new();
-    let (mut total_on, mut total_all, mut total_either) = (0usize, 0usize, 0usize);
-    let (mut tabletop_on, mut tabletop_all) = (0usize, 0usize);
-    for path in &names {
-        let scene = Scene::load(path).unwrap();
-        let mask = scene.load_mask().unwrap();
-        let cam = *scene.camera();
-        let (mut on, mut on_mask, mut all, mut objects, mut empty, mut either) =
-            (0usize, 0usize, 0usize, 0usize, 0usize, 0usize);
-        for obj in &scene.meta.objects {
-            let bbox = obj.bbox;
-            let mut cloud = pipeline.cloud_for(&scene, bbox).expect("a planning cloud");
-            let learned = pipeline.learn(&scene, &cloud, bbox).unwrap();
-            let mut inside: Vec<usize> = (0..learned.contacts.len())
-                .filter(|&i| {
-                    learned.contacts[i].confidence > CONTACT_CONFIDENCE
-                        && cam
-                            .project(&learned.contacts[i].p_cam_m)
-                            .is_some_and(|(u, v)| bbox.contains(u, v))
-                })
-                .collect();
-            inside.sort_by(|&a, &b| {
-                learned.contacts[b]
-                    .confidence
-                    .total_cmp(&learned.contacts[a].confidence)
-            });
-            inside.truncate(20);
-            objects += 1;
-            empty += usize::from(inside.is_empty());
-            all += inside.len();
-            let on_mask_of = |i: usize| {
-                mask.as_ref().is_some_and(|m| {
-                    let (u, v) = cam.project(&learned.contacts[i].p_cam_m).unwrap();
-                    let (u, v) = (u.round() as u32, v.round() as u32);
-                    mask::object_at(m, &cam, u, v, obj.id as u16) == obj.id as u16
-                })
-            };
-            let by_mask: Vec<bool> = inside.iter().map(|&i| on_mask_of(i)).collect();
-            on_mask += by_mask.iter().filter(|b| **b).count();
-            let index = qwengrasp::cloud::PointIndex::new(&cloud.p_cam_m).unwrap();
-            let zeros = vec![0.0; cloud.p_cam_m.len()];
-            let target = ClusterBoxFilter::default()
-                .select(&cloud, &index, &zeros, bbox)
-                .expect("a target cluster");
-            cloud.learned = Some(learned);
-            let on_target = NetworkRegion::default().on_target(&cloud, &target);
-            on += inside.iter().filter(|i| on_target.contains(i)).count();
-            either += inside
-                .iter()
-                .zip(&by_mask)
-                .filter(|(i, m)| **m || on_target.contains(i))
-                .count();
-        }
-        let frac = if all == 0 {
-            0.0
-        } else {
-            on as f64 / all as f64
-        };
-        let name = scene.name().to_string();
-        let by_mask = if mask.is_some() {
-            format!(", mask {on_mask}/{all}, either {either}/{all}")
-        } else {
-            String::new()
-        };
-        lines.push(format!(
-            "{name}: cluster {on}/{all} = {:.0} %{by_mask} ({objects} objects, {empty} without a contact over {CONTACT_CONFIDENCE})",
-            100.0 * frac
-        ));
-        total_on += on;
-        total_all += all;
-        total_either += either;
-        // The 6-DoF GraspNet frames are what the network was trained on (a table top,
-        // the camera about 1 m away, above and to the side): each on the cluster the
-        // planner uses (and by the mask).
-        if name.starts_with("6dof-") {
-            tabletop_on += on;
-            tabletop_all += all;
-            if (on as f64) < 0.9 * all as f64 || (on_mask as f64) < 0.9 * all as f64 || all == 0 {
-                failures.push(name);
+    let mut per_seed = Vec::new();
+    for seed in SEEDS {
+        pipeline.learned.as_mut().expect("the cgn planner").1.seed = seed;
+        let counts: Vec<FrameCount> = names.iter().map(|p| count_frame(&pipeline, p)).collect();
+        let sum = |f: fn(&FrameCount) -> usize| counts.iter().map(f).sum::<usize>();
+        let (on, either, all) = (sum(|c| c.on), sum(|c| c.either), sum(|c| c.all));
+        let tabletop: Vec<&FrameCount> = counts
+            .iter()
+            .filter(|c| c.name.starts_with("6dof-"))
+            .collect();
+        let tabletop_on: usize = tabletop.iter().map(|c| c.on).sum();
+        let tabletop_all: usize = tabletop.iter().map(|c| c.all).sum();
+        for c in &tabletop {
+            if !c.meets() || (c.on_mask as f64) < 0.9 * c.all as f64 {
+                failures.push(format!("seed {seed}: {} (6dof frame)", c.name));
             }
         }
+        if (on as f64) < 0.9 * all as f64 {
+            failures.push(format!("seed {seed}: all frames on the cluster {on}/{all}"));
+        }
+        if (either as f64) < 0.9 * all as f64 {
+            failures.push(format!(
+                "seed {seed}: all frames by mask or cluster {either}/{all}"
+            ));
+        }
+        if seed == SEEDS[0] {
+            for c in &counts {
+                let by_mask = if c.has_mask {
+                    format!(
+                        ", mask {}/{}, either {}/{}",
+                        c.on_mask, c.all, c.either, c.all
+                    )
+                } else {
+                    String::new()
+                };
+                lines.push(format!(
+                    "{}: cluster {}/{} = {:.0} %{by_mask} ({} objects, {} without a contact over {CONTACT_CONFIDENCE})",
+                    c.name,
+                    c.on,
+                    c.all,
+                    if c.all == 0 { 0.0 } else { 100.0 * c.on as f64 / c.all as f64 },
+                    c.objects,
+                    c.empty,
+                ));
+            }
+        }
+        let below: Vec<String> = counts
+            .iter()
+            .filter(|c| !c.meets())
+            .map(|c| format!("{} {}/{}", c.name, c.on, c.all))
+            .collect();
+        per_seed.push(format!(
+            "seed {seed}: {}/{} frames at 90 % or more on the cluster; cluster {on}/{all}, mask or cluster {either}/{all}, 6dof table tops {tabletop_on}/{tabletop_all}; below: {}",
+            counts.len() - below.len(),
+            counts.len(),
+            below.join(", ")
+        ));
     }
     let report = format!(
-        "top-20 contacts over {CONTACT_CONFIDENCE} per labelled box on that object:\n{}\n6dof table tops on the cluster: {tabletop_on}/{tabletop_all}; all scenes: cluster {total_on}/{total_all}, mask or cluster {total_either}/{total_all}",
-        lines.join("\n")
+        "top-20 contacts over {CONTACT_CONFIDENCE} per labelled box on that object, seed {}:\n{}\n{}",
+        SEEDS[0],
+        lines.join("\n"),
+        per_seed.join("\n")
     );
     eprintln!("{report}");
-    assert!(
-        failures.is_empty(),
-        "6dof scenes under 90 % on the cluster or by mask: {failures:?}\n{report}"
-    );
-    assert!(
-        total_on as f64 >= 0.9 * total_all as f64,
-        "under 90 % on the cluster over all scenes\n{report}"
-    );
-    assert!(
-        total_either as f64 >= 0.9 * total_all as f64,
-        "under 90 % on the object (mask or cluster) over all scenes\n{report}"
-    );
+    assert!(failures.is_empty(), "{failures:?}\n{report}");
 }
 
 #[test]
