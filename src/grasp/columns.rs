@@ -295,7 +295,6 @@ impl ColumnClip {
     }
 }
 
-/// The closing region in G, opened to `opening_m`: between the pads, over their length.
 /// The extent `(x0, y0, x1, y1)` of plane coordinates, `None` for none.
 pub(super) fn extent_2d(uv: impl Iterator<Item = (f64, f64)>) -> Option<(f64, f64, f64, f64)> {
     uv.fold(None, |e, (x, y)| {
@@ -304,6 +303,7 @@ pub(super) fn extent_2d(uv: impl Iterator<Item = (f64, f64)>) -> Option<(f64, f6
     })
 }
 
+/// The closing region in G, opened to `opening_m`: between the pads, over their length.
 pub(super) fn closing_region(
     gripper: &GripperProfile,
     opening_m: f64,

@@ -219,17 +219,7 @@ impl GripperBox {
 
     /// The eight corners, G frame.
     pub fn corners(&self) -> [Point3<f64>; 8] {
-        let (a, b) = (self.min, self.max);
-        [
-            Point3::new(a.x, a.y, a.z),
-            Point3::new(b.x, a.y, a.z),
-            Point3::new(a.x, b.y, a.z),
-            Point3::new(b.x, b.y, a.z),
-            Point3::new(a.x, a.y, b.z),
-            Point3::new(b.x, a.y, b.z),
-            Point3::new(a.x, b.y, b.z),
-            Point3::new(b.x, b.y, b.z),
-        ]
+        box_corners(&self.min, &self.max)
     }
 
     fn cuboid(&self) -> Cuboid {
@@ -295,17 +285,26 @@ pub fn bounds_in_frame(
         Point3::from(nalgebra::Vector3::repeat(f64::INFINITY)),
         Point3::from(nalgebra::Vector3::repeat(f64::NEG_INFINITY)),
     );
-    for k in 0..8 {
-        let c = Point3::new(
-            if k & 1 == 0 { min_g.x } else { max_g.x },
-            if k & 2 == 0 { min_g.y } else { max_g.y },
-            if k & 4 == 0 { min_g.z } else { max_g.z },
-        );
+    for c in box_corners(min_g, max_g) {
         let w = t_frame_g * c;
         lo = lo.inf(&w);
         hi = hi.sup(&w);
     }
     (lo, hi)
+}
+
+/// The eight corners of the axis-aligned box [`a`, `b`].
+fn box_corners(a: &Point3<f64>, b: &Point3<f64>) -> [Point3<f64>; 8] {
+    [
+        Point3::new(a.x, a.y, a.z),
+        Point3::new(b.x, a.y, a.z),
+        Point3::new(a.x, b.y, a.z),
+        Point3::new(b.x, b.y, a.z),
+        Point3::new(a.x, a.y, b.z),
+        Point3::new(b.x, a.y, b.z),
+        Point3::new(a.x, b.y, b.z),
+        Point3::new(b.x, b.y, b.z),
+    ]
 }
 
 /// The closing region in G: between the pads, over the pad length.
