@@ -165,66 +165,74 @@ impl FrameCount {
 /// planning point is a target point, within 6 mm). Where the scene has `mask.png`, the
 /// ground-truth instance mask at the contact's pixel is counted too (a contact is one of
 /// the depth points, so its pixel is exact; the gqcnn masks sit 1-4 px above the image,
-/// so the 5 pixels at and below it are looked at).
-fn count_frame(pipeline: &Pipeline, path: &Path) -> FrameCount {
+/// so the 5 pixels at and below it are looked at). One count per seed of [`SEEDS`]:
+/// the scene, each box's planning cloud and its target are built once, and only the
+/// network pass is run per seed.
+fn count_frame(pipeline: &mut Pipeline, path: &Path) -> Vec<FrameCount> {
     let scene = Scene::load(path).unwrap();
     let mask = scene.load_mask().unwrap();
     let cam = *scene.camera();
-    let mut c = FrameCount {
-        name: scene.name().to_string(),
-        on: 0,
-        on_mask: 0,
-        either: 0,
-        all: 0,
-        objects: 0,
-        empty: 0,
-        has_mask: mask.is_some(),
-    };
+    let mut counts: Vec<FrameCount> = SEEDS
+        .iter()
+        .map(|_| FrameCount {
+            name: scene.name().to_string(),
+            on: 0,
+            on_mask: 0,
+            either: 0,
+            all: 0,
+            objects: 0,
+            empty: 0,
+            has_mask: mask.is_some(),
+        })
+        .collect();
     for obj in &scene.meta.objects {
         let bbox = obj.bbox;
         let mut cloud = pipeline.cloud_for(&scene, bbox).expect("a planning cloud");
-        let learned = pipeline.learn(&scene, &cloud, bbox).unwrap();
-        let mut inside: Vec<usize> = (0..learned.contacts.len())
-            .filter(|&i| {
-                learned.contacts[i].confidence > CONTACT_CONFIDENCE
-                    && cam
-                        .project(&learned.contacts[i].p_cam_m)
-                        .is_some_and(|(u, v)| bbox.contains(u, v))
-            })
-            .collect();
-        inside.sort_by(|&a, &b| {
-            learned.contacts[b]
-                .confidence
-                .total_cmp(&learned.contacts[a].confidence)
-        });
-        inside.truncate(20);
-        c.objects += 1;
-        c.empty += usize::from(inside.is_empty());
-        c.all += inside.len();
-        let on_mask_of = |i: usize| {
-            mask.as_ref().is_some_and(|m| {
-                let (u, v) = cam.project(&learned.contacts[i].p_cam_m).unwrap();
-                let (u, v) = (u.round() as u32, v.round() as u32);
-                mask::object_at(m, &cam, u, v, obj.id as u16) == obj.id as u16
-            })
-        };
-        let by_mask: Vec<bool> = inside.iter().map(|&i| on_mask_of(i)).collect();
-        c.on_mask += by_mask.iter().filter(|b| **b).count();
         let index = qwengrasp::cloud::PointIndex::new(&cloud.p_cam_m).unwrap();
         let zeros = vec![0.0; cloud.p_cam_m.len()];
         let target = ClusterBoxFilter::default()
             .select(&cloud, &index, &zeros, bbox)
             .expect("a target cluster");
-        cloud.learned = Some(learned);
-        let on_target = NetworkRegion::default().on_target(&cloud, &target);
-        c.on += inside.iter().filter(|i| on_target.contains(i)).count();
-        c.either += inside
-            .iter()
-            .zip(&by_mask)
-            .filter(|(i, m)| **m || on_target.contains(i))
-            .count();
+        for (c, seed) in counts.iter_mut().zip(SEEDS) {
+            pipeline.learned.as_mut().expect("the cgn planner").1.seed = seed;
+            let learned = pipeline.learn(&scene, &cloud, bbox).unwrap();
+            let mut inside: Vec<usize> = (0..learned.contacts.len())
+                .filter(|&i| {
+                    learned.contacts[i].confidence > CONTACT_CONFIDENCE
+                        && cam
+                            .project(&learned.contacts[i].p_cam_m)
+                            .is_some_and(|(u, v)| bbox.contains(u, v))
+                })
+                .collect();
+            inside.sort_by(|&a, &b| {
+                learned.contacts[b]
+                    .confidence
+                    .total_cmp(&learned.contacts[a].confidence)
+            });
+            inside.truncate(20);
+            c.objects += 1;
+            c.empty += usize::from(inside.is_empty());
+            c.all += inside.len();
+            let on_mask_of = |i: usize| {
+                mask.as_ref().is_some_and(|m| {
+                    let (u, v) = cam.project(&learned.contacts[i].p_cam_m).unwrap();
+                    let (u, v) = (u.round() as u32, v.round() as u32);
+                    mask::object_at(m, &cam, u, v, obj.id as u16) == obj.id as u16
+                })
+            };
+            let by_mask: Vec<bool> = inside.iter().map(|&i| on_mask_of(i)).collect();
+            c.on_mask += by_mask.iter().filter(|b| **b).count();
+            cloud.learned = Some(learned);
+            let on_target = NetworkRegion::default().on_target(&cloud, &target);
+            c.on += inside.iter().filter(|i| on_target.contains(i)).count();
+            c.either += inside
+                .iter()
+                .zip(&by_mask)
+                .filter(|(i, m)| **m || on_target.contains(i))
+                .count();
+        }
     }
-    c
+    counts
 }
 
 /// Plausibility on the shared real frames, under each of [`SEEDS`]: every 6-DoF
@@ -250,14 +258,18 @@ fn top_contacts_lie_on_the_labelled_objects() {
     assert!(names.len() >= 20, "{} scenes", names.len());
     let mut failures = Vec::new();
     let mut lines = Vec::new();
+    let per_frame: Vec<Vec<FrameCount>> = names
+        .iter()
+        .map(|p| count_frame(&mut pipeline, p))
+        .collect();
     let mut per_seed = Vec::new();
-    for seed in SEEDS {
-        pipeline.learned.as_mut().expect("the cgn planner").1.seed = seed;
-        let counts: Vec<FrameCount> = names.iter().map(|p| count_frame(&pipeline, p)).collect();
-        let sum = |f: fn(&FrameCount) -> usize| counts.iter().map(f).sum::<usize>();
+    for (k, seed) in SEEDS.into_iter().enumerate() {
+        let counts: Vec<&FrameCount> = per_frame.iter().map(|f| &f[k]).collect();
+        let sum = |f: fn(&FrameCount) -> usize| counts.iter().map(|c| f(c)).sum::<usize>();
         let (on, either, all) = (sum(|c| c.on), sum(|c| c.either), sum(|c| c.all));
         let tabletop: Vec<&FrameCount> = counts
             .iter()
+            .copied()
             .filter(|c| c.name.starts_with("6dof-"))
             .collect();
         let tabletop_on: usize = tabletop.iter().map(|c| c.on).sum();
