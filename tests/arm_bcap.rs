@@ -383,35 +383,58 @@ async fn full_grasp_sequence() {
         format!("Robot_Execute({rob}, \"Motor\", 1)"),
         format!("Robot_Execute({rob}, \"ExtSpeed\", 10)"),
         format!("Robot_Execute({rob}, \"MotionPreparation\", EMPTY)"),
+        format!("Robot_Change({rob}, \"Tool0\")"),
         format!("Robot_Execute({rob}, \"HandMoveA\", [{open}, 50])"),
     ];
-    assert_eq!(&cmds[..8], &want_prefix[..], "{cmds:#?}");
+    assert_eq!(&cmds[..9], &want_prefix[..], "{cmds:#?}");
     let ids = fake.function_ids();
-    assert_eq!(ids, vec![1, 3, 7, 64, 64, 64, 64, 64, 72, 72, 64, 72, 64]);
     assert_eq!(
-        cmds[10],
+        ids,
+        vec![1, 3, 7, 64, 64, 64, 64, 66, 64, 72, 72, 64, 72, 64]
+    );
+    assert_eq!(
+        cmds[11],
         format!("Robot_Execute({rob}, \"HandMoveA\", [{width}, 50])")
     );
     assert_eq!(
-        cmds[12],
+        cmds[13],
         format!("Robot_Execute({rob}, \"GiveArm\", EMPTY)")
     );
-    // Moves: PTP to pre-grasp, lines to the grasp and the lift, poses as planned.
+    // Moves: PTP to the pre-grasp's joints (degrees), lines to the grasp and the lift;
+    // with tool 0 (the flange) the poses are the flange's: the plan's TCP pose times the
+    // arm file's TCP-to-flange.
     let r = fake.received();
     let moves: Vec<&Packet> = r.iter().map(|r| &r.packet).filter(|p| p.id == 72).collect();
-    let want = [(1, &plan.pre_grasp), (2, &plan.grasp), (2, &plan.lift)];
-    for (m, (comp, pose)) in moves.iter().zip(want) {
+    let j = moves[0].args[2].as_str().unwrap();
+    let q: Vec<f64> = j
+        .strip_prefix("J(")
+        .and_then(|s| s.strip_suffix(')'))
+        .unwrap()
+        .split(',')
+        .map(|t| t.trim().parse::<f64>().unwrap().to_radians())
+        .collect();
+    assert_eq!(q.len(), plan.q_pre_grasp_rad.len());
+    for (a, b) in q.iter().zip(&plan.q_pre_grasp_rad) {
+        assert!((a - b).abs() < 1e-7, "{j}");
+    }
+    assert_eq!(moves[0].args[1], Variant::I4(1));
+    let tcp_to_flange = arm.model().gripper.t_flange_tcp.inverse();
+    let want = [
+        (2, plan.grasp * tcp_to_flange),
+        (2, plan.lift * tcp_to_flange),
+    ];
+    for (m, (comp, pose)) in moves[1..].iter().zip(want) {
         assert_eq!(m.args[0], Variant::I4(rob));
         assert_eq!(m.args[1], Variant::I4(comp));
         assert_eq!(m.args[3], Variant::str(""));
-        assert_pose(&parse_pose(m.args[2].as_str().unwrap()), pose, "move pose");
+        assert_pose(&parse_pose(m.args[2].as_str().unwrap()), &pose, "move pose");
     }
     // The client's log: every command, moves with the plan's pose.
     let sent = arm.sent();
     assert_eq!(sent.iter().map(|c| c.function).collect::<Vec<_>>(), ids);
     let logged: Vec<_> = sent.iter().filter_map(|c| c.pose_m).collect();
     assert_eq!(logged, vec![plan.pre_grasp, plan.grasp, plan.lift]);
-    assert!(sent[8].text.starts_with("Robot_Move("), "{}", sent[8].text);
+    assert!(sent[9].text.starts_with("Robot_Move("), "{}", sent[9].text);
     // Events: four steps, then Done.
     let ev = drain(&mut rx);
     let names: Vec<String> = ev
@@ -701,11 +724,15 @@ async fn the_controller_gets_the_cards_speed_and_poses() {
         .filter(|p| p.id == 72)
         .collect();
     assert_eq!(moves.len(), 3);
-    for (p, (w, want, _)) in moves.iter().zip(m.waypoints()) {
+    // The pre-grasp is a joint move (J, degrees); the others are the poses the card
+    // shows: with tool 0, the flange's.
+    assert!(moves[0].args[2].as_str().unwrap().starts_with("J("));
+    for (p, (w, tcp, _)) in moves.iter().zip(m.waypoints()).skip(1) {
+        let want = &m.delivery.sent(tcp);
         let sent = p.args[2].as_str().unwrap();
         card::assert_close(&parse_pose(sent), want, &format!("{w}"));
         // The card shows the same numbers (one decimal) in the same unit.
-        let shown = m.delivery.poses.show(want);
+        let shown = m.delivery.show(tcp);
         let v = qwengrasp::arm::bcap::pose_mm_deg(want);
         assert!(
             shown.starts_with(&format!("P({:.1}, {:.1}, {:.1}", v[0], v[1], v[2])),

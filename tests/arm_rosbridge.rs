@@ -54,8 +54,11 @@ fn plan_of(a: &RosbridgeArm) -> MotionPlan {
 
 #[derive(Clone, Copy, PartialEq)]
 enum Behaviour {
-    /// Record only.
+    /// Record, and in topic mode say "succeeded" on the status topic once the lift pose
+    /// is in (as a cell's node does when the motion ends).
     Record,
+    /// Record only: the cell never says how the motion ended.
+    Silent,
     /// Answer `send_action_goal` with an `action_result` (result, status).
     Answer(bool, i64),
     /// Close the TCP socket after the goal arrives.
@@ -81,6 +84,16 @@ async fn server(behaviour: Behaviour) -> Server {
                 0x1 => {
                     let v: Value = serde_json::from_slice(&p).expect("JSON text");
                     let _ = tx.send(v.clone());
+                    if v["op"] == "publish"
+                        && v["topic"].as_str().is_some_and(|t| t.contains("lift"))
+                        && matches!(behaviour, Behaviour::Record)
+                    {
+                        let st = json!({"op": "publish", "topic": "/qwengrasp/status",
+                                        "msg": {"data": "succeeded"}});
+                        sock.write_all(&server_frame(0x1, st.to_string().as_bytes()))
+                            .await
+                            .unwrap();
+                    }
                     if v["op"] == "send_action_goal" {
                         match behaviour {
                             Behaviour::Answer(ok, status) => {
@@ -100,7 +113,7 @@ async fn server(behaviour: Behaviour) -> Server {
                                     .unwrap();
                             }
                             Behaviour::DropOnGoal => return,
-                            Behaviour::Record => {}
+                            Behaviour::Record | Behaviour::Silent => {}
                         }
                     }
                 }
@@ -198,44 +211,51 @@ async fn topic_mode_advertises_then_publishes_the_poses() {
     a.execute(p.clone(), tx, CancellationToken::new())
         .await
         .unwrap();
-    let got = wait_for(&mut srv.msgs, 8).await;
+    let got = wait_for(&mut srv.msgs, 10).await;
     assert_eq!(
         ops(&got),
         [
+            "subscribe /qwengrasp/status",
             "advertise /qwengrasp/pregrasp_pose",
             "advertise /qwengrasp/grasp_pose",
             "advertise /qwengrasp/lift_pose",
             "advertise /gripper/width",
+            "publish /gripper/width",
             "publish /qwengrasp/pregrasp_pose",
             "publish /qwengrasp/grasp_pose",
             "publish /gripper/width",
             "publish /qwengrasp/lift_pose",
         ]
     );
-    for m in &got[..3] {
+    for m in &got[1..4] {
         assert_eq!(m["type"], "geometry_msgs/msg/PoseStamped");
     }
-    assert_eq!(got[3]["type"], "std_msgs/msg/Float64");
+    assert_eq!(got[4]["type"], "std_msgs/msg/Float64");
+    // Opened to the full opening before the approach.
+    assert_eq!(got[5]["msg"]["data"].as_f64(), Some(p.open_width_m));
     // UR's base frame is base_link turned pi about z: x and y change sign.
     let rz = Isometry3::rotation(Vector3::z() * PI);
-    assert_pose_stamped(&got[4]["msg"], &(rz * p.pre_grasp), "base_link");
-    assert_pose_stamped(&got[5]["msg"], &(rz * p.grasp), "base_link");
-    let gx = got[5]["msg"]["pose"]["position"]["x"].as_f64().unwrap();
+    assert_pose_stamped(&got[6]["msg"], &(rz * p.pre_grasp), "base_link");
+    assert_pose_stamped(&got[7]["msg"], &(rz * p.grasp), "base_link");
+    let gx = got[7]["msg"]["pose"]["position"]["x"].as_f64().unwrap();
     assert!((gx + p.grasp.translation.x).abs() < 1e-9);
-    assert_eq!(got[6]["msg"]["data"].as_f64(), Some(0.05));
-    assert_pose_stamped(&got[7]["msg"], &(rz * p.lift), "base_link");
+    assert_eq!(got[8]["msg"]["data"].as_f64(), Some(0.05));
+    assert_pose_stamped(&got[9]["msg"], &(rz * p.lift), "base_link");
     let mut evs = Vec::new();
     while let Ok(e) = ev.try_recv() {
         evs.push(e);
     }
+    // Five publishing steps, "running" until the cell's word, then Done.
     assert_eq!(evs.last(), Some(&ArmEvent::Done));
-    assert_eq!(evs.len(), 5, "{evs:?}");
+    assert_eq!(evs.len(), 7, "{evs:?}");
     // The log has every message, with the poses.
     let log = a.sent();
-    assert_eq!(log.len(), 8);
-    assert_eq!(log[5].poses.len(), 1);
+    // ... and the status topic unsubscribed once the cell has spoken.
+    assert_eq!(log.len(), 11);
+    assert!(log[10].text.contains("unsubscribe"), "{}", log[10].text);
+    assert_eq!(log[7].poses.len(), 1);
     assert!(
-        (log[5].poses[0].1.translation.vector - (rz * p.grasp).translation.vector).norm() < 1e-12
+        (log[7].poses[0].1.translation.vector - (rz * p.grasp).translation.vector).norm() < 1e-12
     );
 }
 
@@ -254,9 +274,9 @@ async fn topic_mode_in_the_model_frame_and_ros1_type() {
     a.execute(p.clone(), tx, CancellationToken::new())
         .await
         .unwrap();
-    let got = wait_for(&mut srv.msgs, 6).await;
+    let got = wait_for(&mut srv.msgs, 7).await;
     assert_eq!(
-        ops(&got)[3..],
+        ops(&got)[4..],
         [
             "publish /qwengrasp/pregrasp_pose",
             "publish /qwengrasp/grasp_pose",
@@ -264,13 +284,13 @@ async fn topic_mode_in_the_model_frame_and_ros1_type() {
         ]
     );
     assert!(
-        got[..3]
+        got[1..4]
             .iter()
             .all(|m| m["type"] == "geometry_msgs/PoseStamped")
     );
-    assert_pose_stamped(&got[3]["msg"], &p.pre_grasp, "base");
-    assert_pose_stamped(&got[4]["msg"], &p.grasp, "base");
-    assert_pose_stamped(&got[5]["msg"], &p.lift, "base");
+    assert_pose_stamped(&got[4]["msg"], &p.pre_grasp, "base");
+    assert_pose_stamped(&got[5]["msg"], &p.grasp, "base");
+    assert_pose_stamped(&got[6]["msg"], &p.lift, "base");
 }
 
 fn action_config(port: u16) -> RosbridgeConfig {
@@ -527,7 +547,7 @@ async fn the_bridge_gets_the_cards_poses_topics_and_gripper() {
     arm.execute(m.clone(), tx, CancellationToken::new())
         .await
         .unwrap();
-    let got = wait_for(&mut srv.msgs, 8).await;
+    let got = wait_for(&mut srv.msgs, 10).await;
     let published: Vec<&Value> = got.iter().filter(|v| v["op"] == "publish").collect();
     let topics: Vec<&str> = published
         .iter()
@@ -535,16 +555,23 @@ async fn the_bridge_gets_the_cards_poses_topics_and_gripper() {
         .collect();
     assert_eq!(
         topics,
-        ["/cell/pre", "/cell/grasp", "/cell/gripper", "/cell/lift"]
+        [
+            "/cell/gripper",
+            "/cell/pre",
+            "/cell/grasp",
+            "/cell/gripper",
+            "/cell/lift"
+        ]
     );
-    // UR base -> base_link, as the card's units say.
-    let sent = |t: &Isometry3<f64>| m.delivery.poses.sent_pose(t);
+    // UR base -> base_link, as the card's units say (the TCP's poses by default).
+    let sent = |t: &Isometry3<f64>| m.delivery.sent(t);
     let rz = Isometry3::rotation(Vector3::z() * PI);
     card::assert_close(&sent(&m.grasp), &(rz * m.grasp), "base_link");
-    assert_pose_stamped(&published[0]["msg"], &sent(&m.pre_grasp), "base_link");
-    assert_pose_stamped(&published[1]["msg"], &sent(&m.grasp), "base_link");
-    assert_eq!(published[2]["msg"]["data"].as_f64(), Some(m.width_m));
-    assert_pose_stamped(&published[3]["msg"], &sent(&m.lift), "base_link");
+    assert_eq!(published[0]["msg"]["data"].as_f64(), Some(m.open_width_m));
+    assert_pose_stamped(&published[1]["msg"], &sent(&m.pre_grasp), "base_link");
+    assert_pose_stamped(&published[2]["msg"], &sent(&m.grasp), "base_link");
+    assert_eq!(published[3]["msg"]["data"].as_f64(), Some(m.width_m));
+    assert_pose_stamped(&published[4]["msg"], &sent(&m.lift), "base_link");
 
     // Action mode from the config: one goal with the same three poses.
     let mut srv = server(Behaviour::Answer(true, 4)).await;
@@ -565,9 +592,92 @@ async fn the_bridge_gets_the_cards_poses_topics_and_gripper() {
         .unwrap();
     let goal = wait_for(&mut srv.msgs, 1).await.remove(0);
     assert_eq!(goal["action"], "/cell/execute_grasp");
-    let sent = |t: &Isometry3<f64>| m.delivery.poses.sent_pose(t);
+    let sent = |t: &Isometry3<f64>| m.delivery.sent(t);
+    assert_eq!(goal["args"]["pose_frame"], "qwengrasp_tcp");
     assert_pose_stamped(&goal["args"]["pre_grasp"], &sent(&m.pre_grasp), "base_link");
     assert_pose_stamped(&goal["args"]["grasp"], &sent(&m.grasp), "base_link");
     assert_pose_stamped(&goal["args"]["lift"], &sent(&m.lift), "base_link");
     assert_eq!(goal["args"]["width_m"].as_f64(), Some(m.width_m));
+}
+
+/// Topic mode: once the poses are published the motion is running (a "running" step,
+/// no Done, execute still pending) until the cell says on its status topic how it
+/// ended; the halt meanwhile publishes the stop message and ends it Halted. A cell
+/// that says "failed: ..." makes it a failure with its words, never "executed".
+#[tokio::test]
+async fn topic_mode_is_running_until_the_cell_reports_and_halts() {
+    let mut srv = server(Behaviour::Silent).await;
+    let a = arm(config(srv.port));
+    a.check_connection().await.unwrap();
+    let p = plan_of(&a);
+    let (tx, mut ev) = unbounded_channel();
+    let halt = CancellationToken::new();
+    let exec = a.execute(p, tx, halt.clone());
+    tokio::pin!(exec);
+    let mut seen = Vec::new();
+    loop {
+        tokio::select! {
+            r = &mut exec => panic!("ended before the cell reported: {r:?} after {seen:?}"),
+            e = ev.recv() => {
+                let e = e.expect("events");
+                let running = matches!(&e, ArmEvent::Step { name, .. } if name == "running");
+                seen.push(e);
+                if running {
+                    break;
+                }
+            }
+        }
+    }
+    tokio::select! {
+        r = &mut exec => panic!("ended without the cell's word: {r:?}"),
+        _ = tokio::time::sleep(Duration::from_millis(300)) => {}
+    }
+    assert!(!seen.contains(&ArmEvent::Done), "{seen:?}");
+    let subscribed = drain(&mut srv.msgs);
+    assert_eq!(subscribed[0]["op"], "subscribe");
+    assert_eq!(subscribed[0]["topic"], "/qwengrasp/status");
+    halt.cancel();
+    assert_eq!(exec.await, Err(ArmError::Halted));
+    let mut rest = Vec::new();
+    while let Ok(e) = ev.try_recv() {
+        rest.push(e);
+    }
+    assert!(rest.contains(&ArmEvent::Halted), "{rest:?}");
+    assert!(!rest.contains(&ArmEvent::Done), "{rest:?}");
+    let stop = wait_for(&mut srv.msgs, 2).await;
+    assert_eq!(
+        ops(&stop),
+        ["advertise /qwengrasp/stop", "publish /qwengrasp/stop"]
+    );
+    assert_eq!(stop[1]["msg"]["data"], true);
+
+    // A cell that reports a failure.
+    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let port = listener.local_addr().unwrap().port();
+    tokio::spawn(async move {
+        let (mut sock, _) = listener.accept().await.unwrap();
+        accept_handshake(&mut sock).await;
+        while let Some((op, p)) = client_frame(&mut sock).await {
+            if op != 0x1 {
+                continue;
+            }
+            let v: Value = serde_json::from_slice(&p).unwrap();
+            if v["op"] == "publish" && v["topic"] == "/qwengrasp/lift_pose" {
+                let st = json!({"op": "publish", "topic": "/qwengrasp/status",
+                                "msg": {"data": "failed: planning failed"}});
+                sock.write_all(&server_frame(0x1, st.to_string().as_bytes()))
+                    .await
+                    .unwrap();
+            }
+        }
+    });
+    let a = arm(config(port));
+    a.check_connection().await.unwrap();
+    let p = plan_of(&a);
+    let (tx, _ev) = unbounded_channel();
+    let r = a.execute(p, tx, CancellationToken::new()).await;
+    assert!(
+        matches!(&r, Err(ArmError::Failed(e)) if e.contains("failed: planning failed")),
+        "{r:?}"
+    );
 }

@@ -198,6 +198,7 @@ fn arm(port: u16) -> UrScriptArm {
         .with_limits(UrMotionLimits {
             speed_m_s: 0.08,
             accel_m_s2: 0.4,
+            ..UrMotionLimits::default()
         })
         .unwrap()
         .with_gripper_hooks(GripperHooks::robotiq())
@@ -246,6 +247,33 @@ fn movels(program: &str) -> Vec<Movel> {
         .collect()
 }
 
+/// The program's `set_tcp(p[...])` pose, its `movej([...])` joints, and their lines.
+fn set_tcp_and_movej(program: &str) -> (Isometry3<f64>, Vec<f64>, (usize, usize)) {
+    let nums = |t: &str| -> Vec<f64> { t.split(',').map(|x| x.trim().parse().unwrap()).collect() };
+    let tcp = Regex::new(r"^\s*set_tcp\(p\[([^\]]*)\]\)$").unwrap();
+    let movej = Regex::new(r"^\s*movej\(\[([^\]]*)\],\s*a=[^,]+,\s*v=[^)]+\)$").unwrap();
+    let (mut t, mut q) = (None, None);
+    for (i, l) in program.lines().enumerate() {
+        if let Some(c) = tcp.captures(l) {
+            let n = nums(&c[1]);
+            t = Some((
+                i,
+                Isometry3::from_parts(
+                    Translation3::new(n[0], n[1], n[2]),
+                    UnitQuaternion::from_scaled_axis(Vector3::new(n[3], n[4], n[5])),
+                ),
+            ));
+        }
+        if let Some(c) = movej.captures(l) {
+            q = Some((i, nums(&c[1])));
+        }
+    }
+    let (ti, t) = t.unwrap_or_else(|| panic!("no set_tcp in {program}"));
+    let (qi, q) = q.unwrap_or_else(|| panic!("no movej in {program}"));
+    assert_eq!(q.len(), 6);
+    (t, q, (ti, qi))
+}
+
 fn assert_pose(got: &Isometry3<f64>, want: &Isometry3<f64>, what: &str) {
     let dp = (got.translation.vector - want.translation.vector).amax();
     let dr = got.rotation.angle_to(&want.rotation);
@@ -259,11 +287,25 @@ fn assert_program(program: &str, plan: &MotionPlan) {
         program.ends_with("end\n"),
         "not newline-terminated: {program:?}"
     );
+    // The pre-grasp is a joint move to the reach check's solution, after set_tcp with
+    // the arm file's TCP; the approach and the lift are movels.
+    let (tcp, q, jl) = set_tcp_and_movej(program);
+    assert_pose(&tcp, &ur5e().gripper.t_flange_tcp, "set_tcp");
+    for (a, b) in q.iter().zip(&plan.q_pre_grasp_rad) {
+        assert!(
+            (a - b).abs() < 1e-8,
+            "movej {q:?} vs {:?}",
+            plan.q_pre_grasp_rad
+        );
+    }
     let m = movels(program);
-    assert_eq!(m.len(), 3, "{program}");
-    assert_pose(&m[0].pose, &plan.pre_grasp, "pre-grasp");
-    assert_pose(&m[1].pose, &plan.grasp, "grasp");
-    assert_pose(&m[2].pose, &plan.lift, "lift");
+    assert_eq!(m.len(), 2, "{program}");
+    assert!(
+        jl.0 < jl.1 && jl.1 < m[0].line,
+        "set_tcp, then movej, then movel: {program}"
+    );
+    assert_pose(&m[0].pose, &plan.grasp, "grasp");
+    assert_pose(&m[1].pose, &plan.lift, "lift");
     for mv in &m {
         assert!((mv.a - 0.4).abs() < 1e-12 && (mv.v - 0.08).abs() < 1e-12);
     }
@@ -276,8 +318,8 @@ fn assert_program(program: &str, plan: &MotionPlan) {
         .iter()
         .position(|l| l.trim() == "rq_move_and_wait_mm(80.000)")
         .expect("open hook with the full opening");
-    assert!(open < m[0].line, "open before the pre-grasp move");
-    assert!(m[0].line < m[1].line && m[1].line < close && close < m[2].line);
+    assert!(open < jl.1, "open before the pre-grasp move");
+    assert!(m[0].line < close && close < m[1].line);
     for step in ["pre-grasp", "approach", "close", "lift", "done"] {
         assert!(
             program.contains(&format!("textmsg(\"qwengrasp: {step}\")")),
@@ -466,6 +508,7 @@ async fn refusals() {
     let too_fast = UrScriptArm::new("127.0.0.1", 1, m.clone(), ws).with_limits(UrMotionLimits {
         speed_m_s: 0.3,
         accel_m_s2: 0.4,
+        ..UrMotionLimits::default()
     });
     assert!(matches!(too_fast, Err(ArmError::Refused(e)) if e.contains("above the cap")));
     let capped = UrScriptArm::new("127.0.0.1", 1, m.clone(), ws)
@@ -474,6 +517,7 @@ async fn refusals() {
         .with_limits(UrMotionLimits {
             speed_m_s: 0.3,
             accel_m_s2: 0.4,
+            ..UrMotionLimits::default()
         });
     assert!(capped.is_ok());
     // Disconnected.
@@ -515,7 +559,7 @@ async fn the_program_has_the_cards_speed_hooks_and_poses() {
     let m = card::motion(&card, &s);
     assert_eq!(
         m.delivery.speed.to_string(),
-        "movel v = 0.07 m/s, a = 0.3 m/s^2"
+        "movel v = 0.07 m/s, a = 0.3 m/s^2; movej v = 0.35 rad/s, a = 0.7 rad/s^2"
     );
     let close_mm = format!("rq_move_and_wait_mm({:.3})", m.width_m * 1e3);
     let shown = m.delivery.gripper.describe(m.open_width_m, m.width_m);
@@ -543,8 +587,10 @@ async fn the_program_has_the_cards_speed_hooks_and_poses() {
     .unwrap();
     let program = srv.programs.recv().await.unwrap();
     let mv = movels(&program);
-    assert_eq!(mv.len(), 3, "{program}");
-    for (got, (w, want, _)) in mv.iter().zip(m.waypoints()) {
+    assert_eq!(mv.len(), 2, "{program}");
+    let (_, q, (_, movej_line)) = set_tcp_and_movej(&program);
+    assert_eq!(q.len(), m.q_pre_grasp_rad.len());
+    for (got, (w, want, _)) in mv.iter().zip(m.waypoints().into_iter().skip(1)) {
         card::assert_close(&got.pose, want, &format!("{w}"));
         assert!((got.v - 0.07).abs() < 1e-12 && (got.a - 0.3).abs() < 1e-12);
     }
@@ -554,7 +600,7 @@ async fn the_program_has_the_cards_speed_hooks_and_poses() {
         .position(|l| *l == "rq_move_and_wait_mm(80.000)");
     let close = lines.iter().position(|l| *l == close_mm);
     assert!(
-        open.unwrap() < mv[0].line && mv[1].line < close.unwrap(),
+        open.unwrap() < movej_line && mv[0].line < close.unwrap(),
         "{program}"
     );
     assert_eq!(lines[close.unwrap() + 1], "sleep(0.2)");

@@ -11,6 +11,8 @@ mod rosbridge_server;
 
 use std::path::{Path, PathBuf};
 
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use qwengrasp::arm::ArmModel;
 use qwengrasp::camera::{CameraSettings, RosbridgeCamera, write_frame};
 use qwengrasp::scene::Scene;
 use rosbridge_server::{CameraFeed, DETECTIONS_TOPIC, camera_server};
@@ -19,16 +21,30 @@ fn fixture() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/scenes/synth-table-three")
 }
 
+/// A camera for an arm whose base frame is `base_link` itself (the COBOTTA's): the
+/// capture's `camera_to_base` is the tree's base_link -> camera, the fixture's.
 fn camera(port: u16, timeout_s: f64) -> RosbridgeCamera {
+    camera_for(port, timeout_s, "cobotta")
+}
+
+fn camera_for(port: u16, timeout_s: f64, arm: &str) -> RosbridgeCamera {
     CameraSettings {
         url: format!("rosbridge://127.0.0.1:{port}"),
         timeout_s,
         tf_wait_s: 0.5,
         ..CameraSettings::default()
     }
-    .camera()
+    .camera(&ArmModel::builtin(arm).unwrap().base_frame)
     .unwrap()
     .unwrap()
+}
+
+/// UR's Base in ROS base_link: pi about z (ur_description's base_link-base_fixed_joint).
+fn t_base_link_ur_base() -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::identity(),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI),
+    )
 }
 
 /// Captures from a server publishing `feed` into a fresh folder: the scene, or the
@@ -54,6 +70,12 @@ async fn capture_from(cam: RosbridgeCamera) -> (tempfile::TempDir, Result<Scene,
 
 /// Pixels and intrinsics exact, camera_to_base within 1e-9.
 fn assert_same_scene(got: &Scene, want: &Scene) {
+    assert_same_scene_in(got, want, &Isometry3::identity());
+}
+
+/// [`assert_same_scene`] with the capture's `camera_to_base` expected to be
+/// `t_got_want` times the fixture's (the fixture's base frame is the tree's base_link).
+fn assert_same_scene_in(got: &Scene, want: &Scene, t_got_want: &Isometry3<f64>) {
     assert_eq!(got.meta.camera, want.meta.camera, "intrinsics");
     assert_eq!(got.depth.scale_m, want.depth.scale_m);
     assert!(got.depth.raw == want.depth.raw, "depth pixels differ");
@@ -61,10 +83,9 @@ fn assert_same_scene(got: &Scene, want: &Scene) {
         got.load_color().unwrap() == want.load_color().unwrap(),
         "colour pixels differ"
     );
-    let (g, w) = (
-        got.meta.camera_to_base.expect("camera_to_base from tf"),
-        want.meta.camera_to_base.unwrap(),
-    );
+    let w = (t_got_want * want.t_base_cam.unwrap()).to_homogeneous();
+    let w: [[f64; 4]; 4] = std::array::from_fn(|r| std::array::from_fn(|c| w[(r, c)]));
+    let g = got.meta.camera_to_base.expect("camera_to_base from tf");
     let d = (0..4)
         .flat_map(|r| (0..4).map(move |c| (g[r][c] - w[r][c]).abs()))
         .fold(0.0, f64::max);
@@ -104,6 +125,47 @@ async fn the_captured_scene_is_the_fixture_for_every_encoding() {
                 "{source}"
             );
         }
+    }
+}
+
+/// A UR cell's tree (ur_description's `base_link -> base`, pi about z): the capture's
+/// `camera_to_base` is in UR's Base, the frame the UR5e's arm file (and URScript)
+/// poses are in, not in base_link; scene.json names the frame. Without the edge in the
+/// tree the arm file's own edge is composed, to the same matrix.
+#[tokio::test]
+async fn a_ur_capture_is_in_the_arm_files_base_frame() {
+    let want = Scene::load(&fixture()).unwrap();
+    let t = t_base_link_ur_base().inverse();
+    for (edge, chain) in [
+        (
+            true,
+            "tf base -> base_link -> camera_link -> camera_color_optical_frame",
+        ),
+        (
+            false,
+            "tf base (arm file: base_link) -> camera_link -> camera_color_optical_frame",
+        ),
+    ] {
+        let feed = CameraFeed {
+            ur_base_edge: edge,
+            ..CameraFeed::default()
+        };
+        let port = camera_server(&fixture(), feed, 0).await;
+        let (_dir, r) = capture_from(camera_for(port, 3.0, "ur5e")).await;
+        let got = r.unwrap();
+        assert_same_scene_in(&got, &want, &t);
+        assert_eq!(got.meta.base_frame.as_deref(), Some("base"));
+        let source = got.meta.source.clone().unwrap();
+        assert!(source.contains(chain), "{source}");
+        assert_eq!(
+            got.meta.base_frame_via.as_deref(),
+            chain.strip_prefix("tf ")
+        );
+        // x and y change sign between base_link and UR's Base.
+        let (g, f) = (got.t_base_cam.unwrap(), want.t_base_cam.unwrap());
+        assert!((g.translation.x + f.translation.x).abs() < 1e-9);
+        assert!((g.translation.y + f.translation.y).abs() < 1e-9);
+        assert!((g.translation.z - f.translation.z).abs() < 1e-9);
     }
 }
 
@@ -322,10 +384,15 @@ async fn the_capture_command_writes_a_scene_that_plan_plans_on() {
             .contains("640x480, colour rgb8, depth 16UC1 -10.0 ms from it, camera_to_base from tf"),
         "{stdout}"
     );
-    assert_same_scene(
-        &Scene::load(&out).unwrap(),
+    // The default arm is the UR5e: the capture is in UR's Base (the tree's base_link
+    // turned pi about z, composed from the arm file since the tree lacks `base`).
+    let captured = Scene::load(&out).unwrap();
+    assert_same_scene_in(
+        &captured,
         &Scene::load(&fixture()).unwrap(),
+        &t_base_link_ur_base().inverse(),
     );
+    assert_eq!(captured.meta.base_frame.as_deref(), Some("base"));
     // The red box of synth-table-three, planned on the capture as on the fixture.
     let plan = |scene: &Path| {
         run(vec![

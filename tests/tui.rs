@@ -155,6 +155,7 @@ fn planned(reachable: bool, on: FrameId) -> PlannedGrasp {
         score: 0.81,
         planner: qwengrasp::grasp::PlannerKind::Geometric,
         frame: FrameSource::Scene,
+        frame_name: "UR Base, from the scene's camera_to_base".into(),
         depth_scale: qwengrasp::grasp::depth_scale::DepthScale::uncalibrated(),
         motion: if reachable {
             Ok(motion)
@@ -255,6 +256,22 @@ fn the_confirm_key_sends_the_card_on_screen_once() {
             .iter()
             .any(|e| e.text.contains("Confirmed with Ctrl+Y"))
     );
+}
+
+/// After the motion the runtime's check of the lift is said in the transcript (and
+/// logged), never as an arm step and never sending anything.
+#[test]
+fn the_lift_check_is_said_after_the_motion() {
+    let (mut app, _) = app_with_card(true);
+    let fx = app.handle(ctrl('y'));
+    assert!(executes(&fx));
+    app.handle(Event::Arm(qwengrasp::tui::app::ArmReport::Done));
+    let said = "Checked on a new frame: the red box left the table (12 of 840 points still in its volume, 1 to 65 mm above base z).";
+    let fx = app.handle(Event::LiftChecked(said.into()));
+    assert!(!executes(&fx));
+    let last = app.chat.last().unwrap();
+    assert_eq!(last.text, said);
+    assert_eq!(last.who, qwengrasp::tui::app::Who::System);
 }
 
 #[test]

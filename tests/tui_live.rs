@@ -139,6 +139,7 @@ fn planned(on: FrameId) -> PlannedGrasp {
         planner: qwengrasp::grasp::PlannerKind::Geometric,
         depth_scale: qwengrasp::grasp::depth_scale::DepthScale::uncalibrated(),
         frame: FrameSource::Scene,
+        frame_name: "UR Base, from the scene's camera_to_base".into(),
         motion: Ok(motion),
         notes: Vec::new(),
         overlay: Overlay::default(),

@@ -765,3 +765,17 @@ fn purpose_phrases_on_recorded_scenes() {
 
 #[path = "common/shared.rs"]
 mod shared;
+
+/// An object's own name beats a synonym of another's: beside a lego brick (a block,
+/// like a cube), "the cube" is the cube and "the brick" the brick; "the block" names
+/// neither and asks which (the simulated UR cell's scenes have both).
+#[test]
+fn an_own_name_beats_a_synonym() {
+    let mut s = fixture("synth-table-three");
+    s.meta.objects[0].label = "cube".into();
+    s.meta.objects[1].label = "lego brick".into();
+    grasp(&s, "give me the cube", "cube");
+    grasp(&s, "give me the brick", "lego brick");
+    let v = grounder().ground(&s, "give me the block", None);
+    assert_eq!(v.kind(), VerdictKind::Clarify, "{v:#?}");
+}

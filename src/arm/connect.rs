@@ -136,6 +136,7 @@ pub fn open(s: &ArmSettings) -> anyhow::Result<Arc<dyn ArmBackend>> {
             b.speed_pct = s.real_speed_percent;
             b.max_speed_pct = s.real_speed_cap_percent;
             b.dry_run = s.dry_run;
+            b.tool = s.bcap.tool;
             Arc::new(
                 BcapArm::from_planning(b, planning)
                     .map_err(|e| anyhow::anyhow!("[arm] real_speed_percent: {e}"))?,

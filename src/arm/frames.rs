@@ -93,14 +93,37 @@ pub fn assumed_t_base_cam(
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Calibration {
+    /// The tf name of the frame the matrices' "base" is (`base_link` for a calibration
+    /// made in ROS on a UR); empty = the arm file's base frame. A frame the arm file
+    /// does not tie to its base is refused.
+    pub frame: String,
     pub t_base_cam: Option<[[f64; 4]; 4]>,
     pub t_base_flange: Option<[[f64; 4]; 4]>,
     pub t_flange_cam: Option<[[f64; 4]; 4]>,
 }
 
 impl Calibration {
-    /// `t_base_cam`, or why the calibration cannot give one.
-    pub fn t_base_cam(&self) -> Result<Isometry3<f64>, String> {
+    /// `t_base_cam` in the arm's base frame `arm_base` (the calibration's own frame
+    /// composed with the arm file's fixed edge when it is the tie's parent), or why the
+    /// calibration cannot give one.
+    pub fn t_base_cam(&self, arm_base: &super::ArmBaseFrame) -> Result<Isometry3<f64>, String> {
+        let t_base_frame = if self.frame.trim().is_empty() {
+            Isometry3::identity()
+        } else {
+            arm_base.t_base_from(self.frame.trim()).ok_or_else(|| {
+                format!(
+                    "arm.calibration.frame '{}' cannot be tied to the arm's base frame ({}): name one of {} or leave it empty",
+                    self.frame.trim(),
+                    arm_base.label,
+                    arm_base.known_names()
+                )
+            })?
+        };
+        Ok(t_base_frame * self.t_frame_cam()?)
+    }
+
+    /// The camera in the calibration's own frame.
+    fn t_frame_cam(&self) -> Result<Isometry3<f64>, String> {
         let rigid = |name: &str, m: &[[f64; 4]; 4]| {
             crate::scene::rigid_from_rows(m).map_err(|e| format!("arm.calibration.{name}: {e}"))
         };
@@ -139,20 +162,33 @@ mod calibration_tests {
             t_flange_cam: Some(cam),
             ..Default::default()
         };
-        let t = c.t_base_cam().unwrap();
+        let ur = crate::arm::ArmModel::builtin("ur5e").unwrap().base_frame;
+        let t = c.t_base_cam(&ur).unwrap();
+        // The same matrices given in ROS base_link: x and y change sign in UR's Base.
+        let in_base_link = Calibration {
+            frame: "base_link".into(),
+            ..c.clone()
+        };
+        let tl = in_base_link.t_base_cam(&ur).unwrap();
+        assert!((tl.translation.vector - Vector3::new(-0.3, 0.05, 0.48)).norm() < 1e-12);
+        let elsewhere = Calibration {
+            frame: "world".into(),
+            ..c.clone()
+        };
+        assert!(elsewhere.t_base_cam(&ur).unwrap_err().contains("'world'"));
         // Camera origin: flange origin + R_flange * (0, 0.05, 0.02) = (0.3, -0.05, 0.48).
         assert!((t.translation.vector - Vector3::new(0.3, -0.05, 0.48)).norm() < 1e-12);
         let half = Calibration {
             t_base_flange: Some(flange),
             ..Default::default()
         };
-        assert!(half.t_base_cam().unwrap_err().contains("eye-in-hand"));
+        assert!(half.t_base_cam(&ur).unwrap_err().contains("eye-in-hand"));
         let mut skew = cam;
         skew[0][0] = 2.0;
         let bad = Calibration {
             t_base_cam: Some(skew),
             ..Default::default()
         };
-        assert!(bad.t_base_cam().unwrap_err().contains("t_base_cam"));
+        assert!(bad.t_base_cam(&ur).unwrap_err().contains("t_base_cam"));
     }
 }

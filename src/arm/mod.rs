@@ -13,6 +13,7 @@
 
 pub mod bcap;
 pub mod connect;
+pub mod delivery;
 pub mod frames;
 pub mod ik;
 pub mod kinematics;
@@ -33,10 +34,11 @@ use tokio_util::sync::CancellationToken;
 
 pub use frames::{AssumedBaseOffset, BaseFrame, assumed_t_base_cam};
 pub use ik::{IkFailure, IkOptions, IkSolution};
-pub use model::{ArmModel, GripperSpec, Joint};
+pub use model::{ArmBaseFrame, ArmModel, BaseTie, GripperSpec, Joint};
 pub use plan::{
-    ArmPlanning, Delivery, FrameSource, GripperCommand, MotionPlan, MotionSpeed, PoseUnits, Reach,
-    Unreachable, Waypoint, WaypointOffsets, plan_grasp,
+    ArmPlanning, Delivery, FrameSource, GripperCommand, MotionPlan, MotionSpeed, PoseUnits,
+    PreGraspMove, Reach, ToolSetting, UNTIED_FRAME_REFUSAL, Unreachable, Waypoint, WaypointOffsets,
+    plan_grasp,
 };
 pub use sim::SimArm;
 
@@ -176,8 +178,10 @@ pub trait ArmBackend: Send + Sync {
     /// `width_m` be executed? `frame`: where the base frame came from; a real backend
     /// refuses an assumed one. The plan carries this backend's delivery.
     fn check(&self, t_base_grasp: &Isometry3<f64>, width_m: f64, frame: FrameSource) -> Reach {
-        if self.mode() == ArmMode::Real && frame.is_assumed() {
-            return Reach::refused_assumed_frame();
+        if self.mode() == ArmMode::Real
+            && let Some(why) = frame.real_refusal()
+        {
+            return Reach::refused(why, frame);
         }
         let delivery = self.delivery();
         if let Err(e) = delivery.speed.check() {
@@ -186,6 +190,9 @@ pub trait ArmBackend: Send + Sync {
         let mut notes = Vec::new();
         if frame.is_assumed() {
             notes.push("assumed frame: no camera-to-base calibration".to_string());
+        }
+        if frame == FrameSource::Untied {
+            notes.push(UNTIED_FRAME_REFUSAL.to_string());
         }
         let plan = plan_grasp(self.planning(), t_base_grasp, width_m, frame, delivery);
         Reach::of(plan, frame, notes)
@@ -238,6 +245,16 @@ mod workspace_text {
     }
 }
 
+/// The `[arm.bcap]` section.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BcapToolSettings {
+    /// The controller's tool number made active before moving (`Robot_Change "ToolN"`):
+    /// 0 = the flange (flange poses are sent); N > 0 must be defined on the controller
+    /// as the arm file's TCP (checked where the controller reports it).
+    pub tool: u32,
+}
+
 /// The `[arm]` section of the config file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -266,6 +283,8 @@ pub struct ArmSettings {
     pub dry_run: bool,
     /// `[arm.urscript]`: gripper hooks, tool speed and caps of the UR backend.
     pub urscript: urscript::UrScriptSettings,
+    /// `[arm.bcap]`: the controller tool the b-CAP backend makes active.
+    pub bcap: BcapToolSettings,
     /// `[arm.rosbridge]`: topics, action and frame of the rosbridge backend.
     pub rosbridge: rosbridge::RosbridgeSettings,
 }
@@ -284,6 +303,7 @@ impl Default for ArmSettings {
             real_speed_cap_percent: 25.0,
             dry_run: false,
             urscript: urscript::UrScriptSettings::default(),
+            bcap: BcapToolSettings::default(),
             rosbridge: rosbridge::RosbridgeSettings::default(),
         }
     }

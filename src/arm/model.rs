@@ -71,6 +71,52 @@ pub struct CheckValue {
     pub flange_rot: Option<[[f64; 3]; 3]>,
 }
 
+/// The frame the arm's poses are in, by name: what the controller calls it, what the
+/// ROS tree calls it and how it hangs from the tree. The camera looks the camera up in
+/// it, calibrations say whether they are in it, and the card names it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArmBaseFrame {
+    /// Its name in the ROS tree (`arm.base`: UR `base`, COBOTTA `base_link`).
+    pub ros_name: String,
+    /// For a person ("UR Base").
+    pub label: String,
+    /// A fixed edge `parent -> ros_name` of the arm's ROS description, for trees that
+    /// lack the frame or calibrations given in the parent.
+    pub tie: Option<BaseTie>,
+}
+
+/// `t_parent_base`: the arm's base frame in `parent`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BaseTie {
+    pub parent: String,
+    pub t_parent_base: Isometry3<f64>,
+    pub source: String,
+}
+
+impl ArmBaseFrame {
+    /// `t_base_frame` maps points of the named frame `frame` into the arm's base frame:
+    /// identity for the base itself, the tie's inverse for its parent; `None` for any
+    /// other frame (it cannot be tied to the arm's, and is not guessed).
+    pub fn t_base_from(&self, frame: &str) -> Option<Isometry3<f64>> {
+        let f = frame.trim_start_matches('/');
+        if f == self.ros_name {
+            return Some(Isometry3::identity());
+        }
+        self.tie
+            .as_ref()
+            .filter(|t| t.parent == f)
+            .map(|t| t.t_parent_base.inverse())
+    }
+
+    /// The frames a matrix may be given in: the base, and its tie's parent.
+    pub fn known_names(&self) -> String {
+        match &self.tie {
+            Some(t) => format!("'{}' or '{}'", self.ros_name, t.parent),
+            None => format!("'{}'", self.ros_name),
+        }
+    }
+}
+
 /// A loaded, validated arm.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ArmModel {
@@ -85,6 +131,10 @@ pub struct ArmModel {
     pub joints: Vec<Joint>,
     /// Last joint frame to flange (identity unless the description has a fixed flange joint).
     pub t_last_flange: Isometry3<f64>,
+    /// The frame every pose of this arm is in (`t_base_*`), by name.
+    pub base_frame: ArmBaseFrame,
+    /// The flange's name in the ROS tree (`arm.flange`: UR `tool0`, COBOTTA `J6`).
+    pub flange_frame: String,
     pub gripper: GripperSpec,
     /// Ready pose, radians, within the limits; the first IK seed.
     pub home_rad: Vec<f64>,
@@ -118,6 +168,12 @@ struct ArmSection {
     convention: String,
     #[serde(default)]
     base: String,
+    /// What the card calls the base frame ("UR Base"); empty = `base`.
+    #[serde(default)]
+    base_label: String,
+    /// The fixed edge that ties `base` to a frame of the ROS tree (UR: `base_link`).
+    #[serde(default)]
+    base_in_ros: Option<RosEdgeSection>,
     #[serde(default)]
     flange: String,
     home: Vec<f64>,
@@ -149,6 +205,20 @@ struct ArmSection {
     effort: Vec<f64>,
     #[serde(default)]
     check: Vec<CheckValue>,
+}
+
+/// `[arm.base_in_ros]`: `base` is `parent` moved by `xyz` and turned by `rpy` (URDF
+/// fixed-axis roll, pitch, yaw), as a fixed joint of the ROS description puts it.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RosEdgeSection {
+    parent: String,
+    #[serde(default)]
+    xyz: [f64; 3],
+    #[serde(default)]
+    rpy: [f64; 3],
+    #[serde(default)]
+    source: String,
 }
 
 #[derive(Debug, Deserialize)]
@@ -497,6 +567,34 @@ impl ArmModel {
             assumed_base_distance_m.is_finite() && assumed_base_distance_m > 0.0,
             "arm.assumed_base_distance_m: {assumed_base_distance_m} is not a distance in metres above 0"
         );
+        let base_name = if a.base.is_empty() {
+            "base_link".to_string()
+        } else {
+            a.base.clone()
+        };
+        let tie = match &a.base_in_ros {
+            None => None,
+            Some(e) => {
+                ensure!(
+                    !e.parent.trim().is_empty() && e.parent != base_name,
+                    "arm.base_in_ros.parent: {:?} must name another frame than arm.base {:?}",
+                    e.parent,
+                    base_name
+                );
+                ensure!(
+                    e.xyz.iter().chain(&e.rpy).all(|v| v.is_finite()),
+                    "arm.base_in_ros: non-finite xyz or rpy"
+                );
+                Some(BaseTie {
+                    parent: e.parent.trim().to_string(),
+                    t_parent_base: Isometry3::from_parts(
+                        Translation3::from(Vector3::from(e.xyz)),
+                        UnitQuaternion::from_euler_angles(e.rpy[0], e.rpy[1], e.rpy[2]),
+                    ),
+                    source: e.source.clone(),
+                })
+            }
+        };
         let model = ArmModel {
             name: a.name.clone(),
             model: a.model.clone(),
@@ -504,6 +602,16 @@ impl ArmModel {
             path: None,
             joints,
             t_last_flange,
+            base_frame: ArmBaseFrame {
+                label: if a.base_label.trim().is_empty() {
+                    base_name.clone()
+                } else {
+                    a.base_label.trim().to_string()
+                },
+                ros_name: base_name,
+                tie,
+            },
+            flange_frame: a.flange.clone(),
             gripper,
             home_rad: a.home.clone(),
             assumed_base_distance_m,

@@ -10,7 +10,8 @@ use tokio::sync::mpsc::UnboundedSender;
 use tokio_util::sync::CancellationToken;
 
 use super::plan::{
-    ArmPlanning, Delivery, GripperCommand, MotionPlan, MotionSpeed, PoseUnits, WaypointOffsets,
+    ArmPlanning, Delivery, GripperCommand, MotionPlan, MotionSpeed, PoseUnits, PreGraspMove,
+    ToolSetting, WaypointOffsets,
 };
 use super::{ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, BoxFuture, WorkspaceBox};
 
@@ -250,6 +251,8 @@ impl ArmBackend for SimArm {
             },
             gripper: GripperCommand::Sim,
             poses: PoseUnits::Metres,
+            tool: ToolSetting::Sim,
+            pre_grasp: PreGraspMove::Joints,
         }
     }
 

@@ -19,7 +19,7 @@ use tokio::time::Instant;
 
 use super::RosbridgeCamera;
 use super::messages::{self, CameraInfoMsg, DEPTH_SCALE_M, ImageMsg};
-use super::tf::TfBuffer;
+use super::tf::{Lookup, TfBuffer};
 use crate::arm::rosbridge::client;
 use crate::scene::{CameraIntrinsics, SceneObject};
 
@@ -37,8 +37,11 @@ pub struct Frame {
     /// Row-major depth, millimetres ([`DEPTH_SCALE_M`]), 0 = no reading.
     pub depth_mm: Vec<u16>,
     pub intrinsics: CameraIntrinsics,
-    /// The camera's pose in the base frame, from tf; `None` when tf had no chain.
+    /// The camera's pose in the arm's base frame, from tf; `None` when tf had no chain.
     pub t_base_cam: Option<Isometry3<f64>>,
+    /// The frame `t_base_cam` is in (the arm's, by its tf name) and the chain walked.
+    pub base_frame: String,
+    pub base_chain: Option<String>,
     /// Boxes of the detections topic, when one is set and it answered.
     pub objects: Vec<SceneObject>,
     pub color_encoding: String,
@@ -89,6 +92,25 @@ impl Collected {
 }
 
 impl RosbridgeCamera {
+    /// The camera `camera_frame` in the arm's base frame at `at_ns`: through tf when the
+    /// tree has the arm's frame, else through the tree's frame the arm file ties it to,
+    /// composed with that fixed edge (the chain then ends "(arm file)").
+    pub fn lookup_base(&self, tf: &TfBuffer, camera_frame: &str, at_ns: i64) -> Option<Lookup> {
+        let base = &self.base_frame;
+        if let Some(l) = tf.lookup(&base.ros_name, camera_frame, at_ns) {
+            return Some(l);
+        }
+        let tie = base.tie.as_ref()?;
+        let l = tf.lookup(&tie.parent, camera_frame, at_ns)?;
+        let mut chain = vec![format!("{} (arm file: {})", base.ros_name, tie.parent)];
+        chain.extend(l.chain.into_iter().skip(1));
+        Some(Lookup {
+            t_target_source: tie.t_parent_base.inverse() * l.t_target_source,
+            chain,
+            max_skew_ns: l.max_skew_ns,
+        })
+    }
+
     fn err(&self, what: impl fmt::Display) -> String {
         format!("camera {}: {what}", self.url)
     }
@@ -172,7 +194,7 @@ impl RosbridgeCamera {
             .camera_frame
             .clone()
             .unwrap_or_else(|| messages::header(color).frame_id);
-        let tf_done = frame.is_empty() || got.tf.lookup(&self.base_frame, &frame, *stamp).is_some();
+        let tf_done = frame.is_empty() || self.lookup_base(&got.tf, &frame, *stamp).is_some();
         let det_done = self.detections_topic.is_none()
             || got.detections.iter().any(|(s, _)| {
                 (s - stamp).saturating_abs() as u128 <= self.pair_tolerance.as_nanos()
@@ -327,7 +349,7 @@ impl RosbridgeCamera {
             .clone()
             .unwrap_or_else(|| color.header.frame_id.clone());
         let lookup = (!camera_frame.is_empty())
-            .then(|| got.tf.lookup(&self.base_frame, &camera_frame, c_stamp))
+            .then(|| self.lookup_base(&got.tf, &camera_frame, c_stamp))
             .flatten();
         let t_base_cam = match &lookup {
             Some(l) => {
@@ -343,7 +365,7 @@ impl RosbridgeCamera {
             None => {
                 notes.push(format!(
                     "no tf from {} to '{}' within {:.1} s: the scene has no camera_to_base",
-                    self.base_frame,
+                    self.base_frame.ros_name,
                     camera_frame,
                     self.tf_wait.as_secs_f64()
                 ));
@@ -391,6 +413,8 @@ impl RosbridgeCamera {
             depth_mm,
             intrinsics,
             t_base_cam,
+            base_frame: self.base_frame.ros_name.clone(),
+            base_chain: lookup.as_ref().map(|l| l.chain.join(" -> ")),
             objects,
             color_encoding: color.encoding,
             depth_encoding: depth.encoding,

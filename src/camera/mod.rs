@@ -93,7 +93,11 @@ pub struct CameraSettings {
     pub info_topic: String,
     pub tf_topic: String,
     pub tf_static_topic: String,
-    /// The robot's base frame: `camera_to_base` is the camera's pose in it.
+    /// The frame `camera_to_base` is written in; empty = the arm file's base frame
+    /// (UR: `base`, UR's Base; COBOTTA: `base_link`). The arm file's own frame or the
+    /// frame its `[arm.base_in_ros]` hangs from (`base_link` for UR): the camera is
+    /// looked up in the arm's frame, and where the tree lacks it the arm file's fixed
+    /// edge is composed. Any other frame cannot be tied to the arm's and is refused.
     pub base_frame: String,
     /// The camera's optical frame; empty = the colour image's `header.frame_id`
     /// (realsense2_camera: `camera_color_optical_frame`).
@@ -119,7 +123,7 @@ impl Default for CameraSettings {
             info_topic: "/camera/camera/color/camera_info".into(),
             tf_topic: "/tf".into(),
             tf_static_topic: "/tf_static".into(),
-            base_frame: "base_link".into(),
+            base_frame: String::new(),
             camera_frame: String::new(),
             detections_topic: String::new(),
             timeout_s: 5.0,
@@ -139,7 +143,9 @@ pub struct RosbridgeCamera {
     pub info_topic: String,
     pub tf_topic: String,
     pub tf_static_topic: String,
-    pub base_frame: String,
+    /// The arm's base frame: `camera_to_base` is the camera's pose in it, looked up in
+    /// tf as it is or through its fixed edge to the tree (`ArmBaseFrame::tie`).
+    pub base_frame: crate::arm::ArmBaseFrame,
     /// `None`: the colour image's `header.frame_id`.
     pub camera_frame: Option<String>,
     pub detections_topic: Option<String>,
@@ -156,9 +162,13 @@ impl RosbridgeCamera {
 }
 
 impl CameraSettings {
-    /// The camera of `[camera]`: `None` when no URL is set; a bad URL, an empty topic
-    /// or a non-positive time is refused with the key named.
-    pub fn camera(&self) -> Result<Option<RosbridgeCamera>, String> {
+    /// The camera of `[camera]` for an arm whose base frame is `arm_base`: `None` when
+    /// no URL is set; a bad URL, an empty topic, a non-positive time or a base frame
+    /// that cannot be tied to the arm's is refused with the key named.
+    pub fn camera(
+        &self,
+        arm_base: &crate::arm::ArmBaseFrame,
+    ) -> Result<Option<RosbridgeCamera>, String> {
         if self.url.trim().is_empty() {
             return Ok(None);
         }
@@ -178,6 +188,18 @@ impl CameraSettings {
             }
         };
         let optional = |v: &str| Some(v.trim().to_string()).filter(|v| !v.is_empty());
+        if let Some(named) = optional(&self.base_frame) {
+            let f = messages::frame_name(&named);
+            if arm_base.t_base_from(&f).is_none() {
+                return Err(format!(
+                    "camera.base_frame '{f}' cannot be tied to the arm's base frame ({}, {}): \
+                     name one of {} or leave it empty",
+                    arm_base.label,
+                    arm_base.ros_name,
+                    arm_base.known_names()
+                ));
+            }
+        }
         Ok(Some(RosbridgeCamera {
             endpoint: Endpoint {
                 host: url.host.clone(),
@@ -190,7 +212,7 @@ impl CameraSettings {
             info_topic: named("info_topic", &self.info_topic)?,
             tf_topic: named("tf_topic", &self.tf_topic)?,
             tf_static_topic: named("tf_static_topic", &self.tf_static_topic)?,
-            base_frame: messages::frame_name(&named("base_frame", &self.base_frame)?),
+            base_frame: arm_base.clone(),
             camera_frame: optional(&self.camera_frame).map(|f| messages::frame_name(&f)),
             detections_topic: optional(&self.detections_topic),
             timeout: secs("timeout_s", self.timeout_s)?,
@@ -221,12 +243,21 @@ mod tests {
         for bad in ["cell", "http://cell", "rosbridge://", "rosbridge://cell:x"] {
             assert!(bad.parse::<CameraUrl>().is_err(), "{bad}");
         }
-        assert_eq!(CameraSettings::default().camera(), Ok(None));
+        let ur = crate::arm::ArmModel::builtin("ur5e").unwrap().base_frame;
+        assert_eq!(CameraSettings::default().camera(&ur), Ok(None));
         let s = CameraSettings {
             url: "rosbridge://cell".into(),
             ..CameraSettings::default()
         };
-        let c = s.camera().unwrap().unwrap();
+        let c = s.camera(&ur).unwrap().unwrap();
+        assert_eq!(c.base_frame.ros_name, "base");
+        for (frame, ok) in [("base", true), ("/base_link", true), ("world", false)] {
+            let named = CameraSettings {
+                base_frame: frame.into(),
+                ..s.clone()
+            };
+            assert_eq!(named.camera(&ur).is_ok(), ok, "{frame}");
+        }
         assert_eq!(c.ws_url(), "ws://cell:9090/");
         assert_eq!(c.pair_tolerance, Duration::from_millis(50));
         assert_eq!(c.camera_frame, None);
@@ -234,11 +265,11 @@ mod tests {
             timeout_s: 0.0,
             ..s.clone()
         };
-        assert!(bad.camera().unwrap_err().contains("camera.timeout_s"));
+        assert!(bad.camera(&ur).unwrap_err().contains("camera.timeout_s"));
         let bad = CameraSettings {
             depth_topic: " ".into(),
             ..s
         };
-        assert!(bad.camera().unwrap_err().contains("camera.depth_topic"));
+        assert!(bad.camera(&ur).unwrap_err().contains("camera.depth_topic"));
     }
 }

@@ -57,6 +57,8 @@ pub fn write_frame(frame: &Frame, out: &Path) -> Result<Scene, String> {
             let m = t.to_homogeneous();
             std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
         }),
+        base_frame: frame.t_base_cam.map(|_| frame.base_frame.clone()),
+        base_frame_via: frame.base_chain.clone(),
         objects: frame.objects.clone(),
         source: Some(frame.source.clone()),
     };

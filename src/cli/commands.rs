@@ -167,9 +167,11 @@ pub fn import_graspnet(src: &Path, out: &Path) -> anyhow::Result<()> {
 /// `capture`: one frame of the configured camera as the scene folder `out`, read back
 /// before it is put in place (nothing is left behind on a failure).
 pub fn capture(a: CaptureArgs, cfg: AppConfig) -> anyhow::Result<()> {
+    // The camera is looked up in the arm's base frame (the arm is built, not connected).
+    let arm = crate::arm::connect::open(&cfg.arm)?;
     let camera = cfg
         .camera
-        .camera()
+        .camera(&arm.model().base_frame)
         .map_err(anyhow::Error::msg)?
         .ok_or_else(|| {
             anyhow::anyhow!(

@@ -178,6 +178,14 @@ pub struct SceneMeta {
     /// Row-major 4x4, `p_base = T * p_cam`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera_to_base: Option<[[f64; 4]; 4]>,
+    /// The tf name of the frame `camera_to_base` is in, when the recording knows it
+    /// (a live capture: the arm file's base frame); absent = "the robot base frame" of
+    /// the scene format, taken as the arm's. An extension readers of the format ignore.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base_frame: Option<String>,
+    /// How `camera_to_base` was found (a capture: the tf chain walked).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base_frame_via: Option<String>,
     #[serde(default)]
     pub objects: Vec<SceneObject>,
     /// Where the recording came from (free text; readers ignore it).

@@ -434,6 +434,8 @@ pub fn render(spec: &SynthSpec) -> Rendered {
         camera: cam,
         depth_scale: DEPTH_SCALE_M,
         camera_to_base: Some(camera_to_base),
+        base_frame: None,
+        base_frame_via: None,
         objects,
         source: Some(SOURCE.to_string()),
     };

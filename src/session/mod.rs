@@ -8,6 +8,7 @@
 //! scene's calibration, else `[arm.calibration]`, else one assumed from the table.
 
 pub mod grounder;
+pub mod lift_check;
 
 use std::sync::Arc;
 
@@ -50,7 +51,7 @@ impl ArmContext {
         let t_base_cam_calibrated = settings
             .calibration
             .as_ref()
-            .map(|c| c.t_base_cam())
+            .map(|c| c.t_base_cam(&arm.model().base_frame))
             .transpose()?;
         grasp.check()?;
         let assumed_base = settings
@@ -131,7 +132,7 @@ impl Proposal {
     /// The base frame when it is known (the scene's or the calibrated one), never a
     /// guess: what `grasp_base` and the summary's base-frame line are written in.
     pub fn known_base(&self) -> Option<BaseFrame> {
-        self.base.filter(|b| !b.source.is_assumed())
+        self.base.filter(|b| b.source.real_refusal().is_none())
     }
 
     /// The `plan` contract's JSON (`../shared/spec/plan-output.md`). `grasp_base` is
@@ -161,6 +162,24 @@ impl Proposal {
     }
 }
 
+/// The base frame by name, for the card: the arm's frame and how the camera was found
+/// in it ("UR Base, from tf base -> base_link -> ... camera_color_optical_frame").
+pub fn frame_name(scene: &Scene, model: &crate::arm::ArmModel, source: FrameSource) -> String {
+    let label = &model.base_frame.label;
+    match source {
+        FrameSource::Scene => match &scene.meta.base_frame_via {
+            Some(via) => format!("{label}, from tf {via}"),
+            None => format!("{label}, from the scene's camera_to_base"),
+        },
+        FrameSource::Calibration => format!("{label}, from the hand-eye calibration (config)"),
+        FrameSource::Assumed => format!("{label} ASSUMED from the table plane"),
+        FrameSource::Untied => format!(
+            "the scene's '{}', which the arm file does not tie to {label}",
+            scene.meta.base_frame.as_deref().unwrap_or("?")
+        ),
+    }
+}
+
 /// Plans a grasp on the object in `bbox` for the context's gripper with its planner,
 /// decides the base frame and checks the arm's reach and waypoints. `Err` only when
 /// the planner cannot be built (the learned model not set up); no grasp is an
@@ -173,9 +192,23 @@ pub fn propose(
 ) -> Result<Proposal, String> {
     let pipeline = ctx.pipeline(top_k)?;
     let known = match (scene.t_base_cam, ctx.t_base_cam_calibrated) {
-        (Some(t), _) => Some(BaseFrame {
-            t_base_cam: t,
-            source: FrameSource::Scene,
+        // A capture names the frame of its camera_to_base: the arm's, or one the arm
+        // file ties to it; any other is planned in but never sent.
+        (Some(t), _) => Some(match scene.meta.base_frame.as_deref() {
+            None => BaseFrame {
+                t_base_cam: t,
+                source: FrameSource::Scene,
+            },
+            Some(name) => match ctx.arm.model().base_frame.t_base_from(name) {
+                Some(t_base_named) => BaseFrame {
+                    t_base_cam: t_base_named * t,
+                    source: FrameSource::Scene,
+                },
+                None => BaseFrame {
+                    t_base_cam: t,
+                    source: FrameSource::Untied,
+                },
+            },
         }),
         (None, Some(t)) => Some(BaseFrame {
             t_base_cam: t,

@@ -97,6 +97,9 @@ pub struct PlannedGrasp {
     pub planner: crate::grasp::PlannerKind,
     /// Where the base frame came from.
     pub frame: FrameSource,
+    /// The base frame by name and how the camera was found in it
+    /// ([`crate::session::frame_name`]).
+    pub frame_name: String,
     /// The depth scale the plan was made with (the plan's own value, as in its JSON).
     pub depth_scale: crate::grasp::depth_scale::DepthScale,
     /// The arm's plan (see [`ConfirmCard::reachable`]), or why there is none.
@@ -114,8 +117,10 @@ pub fn motion_json(m: &MotionPlan) -> Value {
     json!({
         "waypoints": m.waypoints().iter().map(|(w, t, _)| {
             let p = t.translation.vector;
-            json!({ "name": w.to_string(), "base_m": [p.x, p.y, p.z], "sent": d.poses.show(t) })
+            json!({ "name": w.to_string(), "base_m": [p.x, p.y, p.z], "sent": d.show(t) })
         }).collect::<Vec<_>>(),
+        "tool": d.tool.describe(),
+        "pre_grasp_joints_deg": m.q_pre_grasp_rad.iter().map(|q| q.to_degrees()).collect::<Vec<_>>(),
         "speed": d.speed,
         "speed_text": d.speed.to_string(),
         "gripper": d.gripper.describe(m.open_width_m, m.width_m),

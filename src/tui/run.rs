@@ -29,8 +29,11 @@ use crate::scene::{PixelBox, Scene, scene_list};
 use crate::session::grounder::{Grounder, History, for_settings};
 use crate::session::{ArmContext, propose};
 use crate::viz::{ArmDrawing, PlanDrawing, Viz};
+
+mod lift;
 use crate::vlm::VlmSettings;
 use crate::vlm::prompts::Prompts;
+use lift::LiftTarget;
 
 /// Everything the session needs, from config and flags.
 pub struct TuiOptions {
@@ -72,6 +75,9 @@ struct Runtime {
     /// (what the live entry reloads).
     camera: Option<Arc<crate::camera::RosbridgeCamera>>,
     latest_capture: Option<PathBuf>,
+    /// The motion running: its target on the frame it was planned on, for the check
+    /// after the lift.
+    lift_target: Option<LiftTarget>,
 }
 
 /// A session ready to run: the app state, the runtime that performs its effects, and
@@ -113,7 +119,7 @@ impl Session {
         let camera = opts
             .config
             .camera
-            .camera()
+            .camera(&arm.model().base_frame)
             .map_err(|e| anyhow::anyhow!("config [camera]: {e}"))?
             .map(Arc::new);
         let mut app = App::new(scenes.clone(), keymap, theme, status, Instant::now());
@@ -173,6 +179,7 @@ impl Session {
             turn_of_req: HashMap::new(),
             camera,
             latest_capture: None,
+            lift_target: None,
         };
         Ok(Session {
             app,
@@ -359,8 +366,15 @@ impl Runtime {
                     }
                 }
             }
-            Event::Arm(ArmReport::Done | ArmReport::Halted | ArmReport::Failed(_)) => {
+            Event::Arm(ArmReport::Done) => {
                 self.halt = None;
+                if let Some(t) = self.lift_target.take() {
+                    self.check_lift(t);
+                }
+            }
+            Event::Arm(ArmReport::Halted | ArmReport::Failed(_)) => {
+                self.halt = None;
+                self.lift_target = None;
             }
             _ => {}
         }
@@ -402,7 +416,16 @@ impl Runtime {
                     // is sent is the card's own plan.
                     let on_screen = app.frame_on_screen();
                     match &card.plan.motion {
-                        Ok(plan) if on_screen == Some(card.plan.on) => self.execute(plan.clone()),
+                        Ok(plan) if on_screen == Some(card.plan.on) => {
+                            self.lift_target = app.scene.as_ref().map(|s| LiftTarget {
+                                turn: self.turns,
+                                before: s.scene.clone(),
+                                bbox: card.box_px,
+                                target: card.target.clone(),
+                                live: s.frame.scene_index == self.scenes.len(),
+                            });
+                            self.execute(plan.clone())
+                        }
                         Ok(_) => {
                             let _ = self.tx.send(Event::Arm(ArmReport::Failed(format!(
                                 "not sent: the card is for {}, the screen shows {}",
@@ -688,6 +711,7 @@ pub fn plan_for_card(
             score: g.score,
             planner: proposal.outcome.planner,
             frame,
+            frame_name: crate::session::frame_name(scene, ctx.arm.model(), frame),
             depth_scale: proposal.outcome.depth_scale.clone(),
             motion: reach.plan.map_err(|e| e.to_string()),
             notes: reach.notes,

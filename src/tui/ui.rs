@@ -407,7 +407,7 @@ fn card_lines(app: &App, card: &ConfirmCard) -> Vec<Line<'static>> {
     let p = c.t_base_grasp.translation.vector;
     let (r, pi, y) = c.t_base_grasp.rotation.euler_angles();
     let left = card.expires.saturating_duration_since(app.now).as_secs();
-    let frame_color = if c.frame.is_assumed() {
+    let frame_color = if c.frame.real_refusal().is_some() {
         t.warning
     } else {
         t.muted
@@ -439,7 +439,7 @@ fn card_lines(app: &App, card: &ConfirmCard) -> Vec<Line<'static>> {
             c.planner,
         )),
         Line::from(Span::styled(
-            format!("frame: {}", c.frame),
+            format!("frame: {}", c.frame_name),
             Style::default().fg(frame_color),
         )),
         depth_scale_line(app, c),
@@ -466,11 +466,23 @@ fn card_lines(app: &App, card: &ConfirmCard) -> Vec<Line<'static>> {
                 format!("gripper: {}", d.gripper.describe(m.open_width_m, m.width_m)),
                 Style::default().fg(gripper_color),
             )));
-            for (w, pose, _) in m.waypoints() {
-                lines.push(Line::from(vec![
+            lines.push(Line::from(format!("tool: {}", d.tool.describe())));
+            for (w, pose, q) in m.waypoints() {
+                let mut spans = vec![
                     Span::styled(format!("{w}: "), Style::default().fg(t.muted)),
-                    Span::raw(d.poses.show(pose)),
-                ]));
+                    Span::raw(d.show(pose)),
+                ];
+                if w == crate::arm::Waypoint::PreGrasp
+                    && d.pre_grasp == crate::arm::PreGraspMove::Joints
+                {
+                    let deg: Vec<String> =
+                        q.iter().map(|v| format!("{:.1}", v.to_degrees())).collect();
+                    spans.push(Span::styled(
+                        format!(", joint move to [{}] deg", deg.join(", ")),
+                        Style::default().fg(t.muted),
+                    ));
+                }
+                lines.push(Line::from(spans));
             }
         }
         Err(e) => lines.push(Line::from(Span::styled(

@@ -608,6 +608,50 @@ impl Logger {
         );
     }
 
+    /// The success check after a lift: both frames' depth (`lift_check/before`,
+    /// `lift_check/after`), the target's box on each, and the verdict, in turn `turn`.
+    pub(super) fn lift_check(
+        &mut self,
+        turn: u64,
+        before: &Scene,
+        after: &Scene,
+        bbox: &PixelBox,
+        verdict: &str,
+        lifted: Option<bool>,
+    ) {
+        self.turn = turn as i64;
+        self.set_time();
+        for (name, s) in [("before", before), ("after", after)] {
+            let d = &s.depth;
+            let bytes: Vec<u8> = d.raw.iter().flat_map(|v| v.to_le_bytes()).collect();
+            self.log(
+                &format!("lift_check/{name}/depth"),
+                &rerun::DepthImage::from_gray16(bytes, [d.width, d.height])
+                    .with_meter((1.0 / d.scale_m) as f32),
+            );
+            self.log(
+                &format!("lift_check/{name}/target"),
+                &rerun::Boxes2D::from_mins_and_sizes(
+                    [(bbox.x1 as f32, bbox.y1 as f32)],
+                    [(bbox.width() as f32, bbox.height() as f32)],
+                )
+                .with_labels([format!("{name}: {}", s.name())]),
+            );
+        }
+        let level = || match lifted {
+            Some(true) => rerun::TextLogLevel::INFO,
+            _ => rerun::TextLogLevel::WARN,
+        };
+        self.log(
+            "lift_check/verdict",
+            &rerun::TextLog::new(verdict.to_string()).with_level(level()),
+        );
+        self.log(
+            "chat",
+            &rerun::TextLog::new(verdict.to_string()).with_level(level()),
+        );
+    }
+
     /// A transcript record as one `chat` line: its kind, then its fields.
     pub(super) fn chat(&mut self, v: &Value) {
         let kind = v.get("kind").and_then(Value::as_str).unwrap_or("event");

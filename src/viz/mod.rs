@@ -152,6 +152,14 @@ enum Msg {
         links_base_m: Vec<Point3<f64>>,
     },
     Chat(Value),
+    LiftCheck {
+        turn: u64,
+        before: Arc<Scene>,
+        after: Arc<Scene>,
+        bbox: crate::scene::PixelBox,
+        verdict: String,
+        lifted: Option<bool>,
+    },
     /// Flush (bounded by the duration), drop the stream, then answer.
     Close(Duration, Sender<()>),
 }
@@ -284,6 +292,28 @@ impl Viz {
         });
     }
 
+    /// The success check after the lift of turn `turn`: the frame planned on, the
+    /// frame after the lift, the target's box and the verdict (`lifted`: `None` when it
+    /// could not tell).
+    pub fn lift_check(
+        &self,
+        turn: u64,
+        before: Arc<Scene>,
+        after: Arc<Scene>,
+        bbox: crate::scene::PixelBox,
+        verdict: String,
+        lifted: Option<bool>,
+    ) {
+        self.send(Msg::LiftCheck {
+            turn,
+            before,
+            after,
+            bbox,
+            verdict,
+            lifted,
+        });
+    }
+
     /// One transcript record (the terminal's JSONL entry) as a `chat` line.
     pub fn chat(&self, record: Value) {
         self.send(Msg::Chat(record));
@@ -410,6 +440,14 @@ fn run(rec: rerun::RecordingStream, eye: Option<eye::Eye>, rx: Receiver<Msg>) {
                 links_base_m,
             } => log.arm_step(turn, &name, &links_base_m),
             Msg::Chat(v) => log.chat(&v),
+            Msg::LiftCheck {
+                turn,
+                before,
+                after,
+                bbox,
+                verdict,
+                lifted,
+            } => log.lift_check(turn, &before, &after, &bbox, &verdict, lifted),
             Msg::Close(timeout, ack) => {
                 // Dropping the stream is what completes a gRPC sink's send (and a file's
                 // footer): ack only after it, so `close` returns true only when all is

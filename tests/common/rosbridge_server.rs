@@ -123,6 +123,9 @@ pub struct CameraFeed {
     pub publish_info: bool,
     /// /tf base_link -> camera_link and /tf_static camera_link -> optical frame.
     pub publish_tf: bool,
+    /// /tf_static also carries `base_link -> base` (pi about z), the edge
+    /// ur_description's `base_link-base_fixed_joint` puts in a UR cell's tree.
+    pub ur_base_edge: bool,
     pub publish_detections: bool,
     /// The depth image this much smaller in each direction (a size mismatch).
     pub depth_shrink_px: u32,
@@ -143,6 +146,7 @@ impl Default for CameraFeed {
             publish_depth: true,
             publish_info: true,
             publish_tf: true,
+            ur_base_edge: false,
             publish_detections: false,
             depth_shrink_px: 0,
             info_width: None,
@@ -294,9 +298,15 @@ pub fn messages(dir: &Path, feed: &CameraFeed) -> Published {
         transform("base_link", "camera_link", STAMP_NS, &t_base_link),
         transform("world", "base_link", STAMP_NS, &Isometry3::translation(1.0, 2.0, 0.0)),
     ]});
-    let tf_static = json!({"transforms": [
-        transform("camera_link", OPTICAL_FRAME, 0, &t_link_optical),
-    ]});
+    let mut statics = vec![transform("camera_link", OPTICAL_FRAME, 0, &t_link_optical)];
+    if feed.ur_base_edge {
+        let t_link_base = Isometry3::from_parts(
+            Translation3::identity(),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI),
+        );
+        statics.push(transform("base_link", "base", 0, &t_link_base));
+    }
+    let tf_static = json!({ "transforms": statics });
     let detections = json!({
         "header": header(STAMP_NS, OPTICAL_FRAME),
         "detections": scene.meta.objects.iter().map(|o| {

@@ -60,6 +60,8 @@ pub mod func {
     pub const CONTROLLER_GET_VARIABLE: i32 = 9;
     pub const ROBOT_GET_VARIABLE: i32 = 62;
     pub const ROBOT_EXECUTE: i32 = 64;
+    /// `robot_change(handle, name)`: "ToolN" / "WorkN" (PacScript CHANGETOOL).
+    pub const ROBOT_CHANGE: i32 = 66;
     pub const ROBOT_HALT: i32 = 70;
     pub const ROBOT_MOVE: i32 = 72;
     pub const ROBOT_RELEASE: i32 = 84;
@@ -80,6 +82,7 @@ pub fn function_name(id: i32) -> String {
         CONTROLLER_GET_VARIABLE => "Controller_GetVariable".into(),
         ROBOT_GET_VARIABLE => "Robot_GetVariable".into(),
         ROBOT_EXECUTE => "Robot_Execute".into(),
+        ROBOT_CHANGE => "Robot_Change".into(),
         ROBOT_HALT => "Robot_Halt".into(),
         ROBOT_MOVE => "Robot_Move".into(),
         ROBOT_RELEASE => "Robot_Release".into(),
@@ -152,6 +155,15 @@ impl Variant {
         match self {
             Variant::Bstr(s) => Some(s),
             _ => None,
+        }
+    }
+
+    /// A number of any numeric type.
+    pub fn as_f64(&self) -> Option<f64> {
+        match self {
+            Variant::R8(v) => Some(*v),
+            Variant::R4(v) => Some(f64::from(*v)),
+            other => other.as_i32().map(f64::from),
         }
     }
 

@@ -20,8 +20,18 @@
 //!   roll-pitch-yaw about the fixed base axes: `R = Rz(rz) * Ry(ry) * Rx(rx)`
 //!   (nalgebra's `euler_angles()`); UNVERIFIED against DENSO's definition. The pose is
 //!   the plan's TCP (grasp frame G): the controller's active tool must be that TCP.
-//! * **Interpolation**: `comp` 1 (`MOVE P`, PTP) to the pre-grasp, 2 (`MOVE L`, line)
-//!   for the approach and the lift.
+//! * **Tool**: `Robot_Change(robot, "ToolN")` (bcapclient.py `robot_change`, id 66;
+//!   PacScript CHANGETOOL) before the first move, N from `[arm.bcap] tool`. Tool 0 is
+//!   the flange: then flange poses are sent (the plan's TCP pose times the arm file's
+//!   TCP-to-flange). Tool N > 0 must be the arm file's TCP: its definition is read with
+//!   `Robot_Execute(robot, "GetToolDef", N)` (the RC8 provider's counterpart of the
+//!   `SetToolDef` command) and a definition more than 1 mm / 0.5 degrees off the arm
+//!   file's refuses the motion before anything moves; a controller that does not
+//!   answer it is named on the step ("not reported by the controller").
+//! * **Interpolation**: `comp` 1 (`MOVE P`, PTP) to the pre-grasp's joint solution of
+//!   the reach check as a joint-type position `"J(j1, .., j6)"` in degrees (the arm file's
+//!   joint angles, from Denso's ROS description, whose joint zeros are the
+//!   controller's: ASSUMED), 2 (`MOVE L`, line) for the approach and the lift.
 //! * **Gripper**: `Robot_Execute(robot, "HandMoveA", [width_mm (VT_R8), speed_pct
 //!   (VT_I4)])` (a VT_VARIANT array): open to the gripper's maximum before the pre-grasp,
 //!   close to the plan's width after the approach.
@@ -38,6 +48,7 @@
 
 pub mod client;
 pub mod codec;
+mod tool;
 
 use std::sync::Mutex;
 use std::time::Duration;
@@ -48,12 +59,14 @@ use tokio_util::sync::CancellationToken;
 
 pub use super::plan::pose_mm_deg;
 use super::plan::{
-    ArmPlanning, Delivery, GripperCommand, MotionPlan, MotionSpeed, PoseUnits, WaypointOffsets,
+    ArmPlanning, Delivery, GripperCommand, MotionPlan, MotionSpeed, PoseUnits, PreGraspMove,
+    ToolSetting, WaypointOffsets,
 };
 use super::session::{self, ConnectionState};
 use super::{ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, BoxFuture, WorkspaceBox};
 pub use client::{BcapClient, BcapError, InFlight, SentCommand};
 pub use codec::{DecodeError, Packet, Variant, func};
+pub use tool::{joint_string, parse_tool_def};
 
 /// Robot_Move interpolation: `MOVE P` (point to point).
 pub const COMP_PTP: i32 = 1;
@@ -80,6 +93,9 @@ pub struct BcapSettings {
     pub move_timeout: Duration,
     /// Jaw speed for HandMoveA, percent.
     pub hand_speed_pct: i32,
+    /// The controller's tool number made active before moving (`[arm.bcap] tool`);
+    /// 0 = the flange, and flange poses are sent.
+    pub tool: u32,
 }
 
 impl BcapSettings {
@@ -93,6 +109,7 @@ impl BcapSettings {
             call_timeout: Duration::from_secs(5),
             move_timeout: Duration::from_secs(60),
             hand_speed_pct: 50,
+            tool: 0,
         }
     }
 }
@@ -375,13 +392,26 @@ impl BcapArm {
                 ]),
             )
         };
+        // The pose sent is the plan's through its tool: the TCP's (tool N) or the
+        // flange's (tool 0).
         let mv = |comp: i32, t: &Isometry3<f64>| {
             (
                 func::ROBOT_MOVE,
                 vec![
                     robot.clone(),
                     Variant::I4(comp),
-                    Variant::Bstr(pose_string(t)),
+                    Variant::Bstr(pose_string(&plan.delivery.sent(t))),
+                    Variant::str(""),
+                ],
+            )
+        };
+        let mv_joints = |q_rad: &[f64]| {
+            (
+                func::ROBOT_MOVE,
+                vec![
+                    robot.clone(),
+                    Variant::I4(COMP_PTP),
+                    Variant::Bstr(joint_string(q_rad)),
                     Variant::str(""),
                 ],
             )
@@ -443,9 +473,13 @@ impl BcapArm {
             .await?;
         }
 
+        let tool_note = match self.select_tool(&r, &plan).await {
+            Ok(n) => n,
+            Err(e) => return Err(e),
+        };
         let total = 4;
         let step = |index: usize, name: &str, t: &Isometry3<f64>, extra: String| {
-            let v = pose_mm_deg(t);
+            let v = pose_mm_deg(&plan.delivery.sent(t));
             let _ = events.send(ArmEvent::Step {
                 index,
                 total,
@@ -469,12 +503,16 @@ impl BcapArm {
             0,
             "pre-grasp",
             &plan.pre_grasp,
-            format!(", open {:.1} mm", open_m * 1e3),
+            format!(
+                ", {}, open {:.1} mm, {tool_note}",
+                joint_string(&plan.q_pre_grasp_rad),
+                open_m * 1e3
+            ),
         );
         r.send("pre-grasp", hand(open_m), None, true).await?;
         r.send(
             "pre-grasp",
-            mv(COMP_PTP, &plan.pre_grasp),
+            mv_joints(&plan.q_pre_grasp_rad),
             Some(plan.pre_grasp),
             true,
         )
@@ -611,6 +649,13 @@ impl ArmBackend for BcapArm {
                 speed_pct: self.settings.hand_speed_pct,
             },
             poses: PoseUnits::BcapMmDeg,
+            tool: match self.settings.tool {
+                0 => ToolSetting::BcapFlange {
+                    t_flange_tcp: self.planning.model.gripper.t_flange_tcp,
+                },
+                number => ToolSetting::BcapTool { number },
+            },
+            pre_grasp: PreGraspMove::Joints,
         }
     }
 

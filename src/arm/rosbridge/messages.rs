@@ -66,6 +66,25 @@ pub struct RosbridgeConfig {
     pub stop: TopicSpec,
     pub stop_msg: Value,
     pub connect_timeout: Duration,
+    /// Topic mode: the cell's word on the motion (`std_msgs/msg/String` `data`:
+    /// "succeeded" / "done", or "failed: why", "aborted", "canceled"); the motion is
+    /// running until it comes, and not executed without it.
+    pub status: TopicSpec,
+    pub status_timeout: Duration,
+    /// Whose pose the messages carry: the TCP's (`tcp_frame`) or the flange's.
+    pub pose_of: PoseOf,
+    /// The TCP frame's name the receiving node knows (`pose_of = "tcp"`).
+    pub tcp_frame: String,
+}
+
+/// Whose pose a rosbridge message carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PoseOf {
+    /// The gripper's TCP (the grasp frame G), named by `tcp_frame`.
+    Tcp,
+    /// The flange (the arm file's `flange`, UR `tool0`): the TCP pose times TCP-to-flange.
+    Flange,
 }
 
 impl RosbridgeConfig {
@@ -98,6 +117,10 @@ impl RosbridgeConfig {
             stop: TopicSpec::new(&s.stop_topic, &s.stop_type),
             stop_msg: json!({"data": true}),
             connect_timeout: Duration::from_secs(3),
+            status: TopicSpec::new(&s.status_topic, &s.status_type),
+            status_timeout: Duration::from_secs_f64(s.status_timeout_s),
+            pose_of: s.pose_of,
+            tcp_frame: s.tcp_frame,
         }
     }
 
@@ -159,6 +182,19 @@ impl RosbridgeConfig {
             &named("stop_topic", &s.stop_topic)?,
             &named("stop_type", &s.stop_type)?,
         );
+        c.status = TopicSpec::new(
+            &named("status_topic", &s.status_topic)?,
+            &named("status_type", &s.status_type)?,
+        );
+        if !(s.status_timeout_s.is_finite() && s.status_timeout_s > 0.0) {
+            return Err(format!(
+                "arm.rosbridge.status_timeout_s must be positive, got {}",
+                s.status_timeout_s
+            ));
+        }
+        c.status_timeout = Duration::from_secs_f64(s.status_timeout_s);
+        c.pose_of = s.pose_of;
+        c.tcp_frame = named("tcp_frame", &s.tcp_frame)?;
         Ok(c)
     }
 }
@@ -192,6 +228,16 @@ pub struct RosbridgeSettings {
     /// Topic-mode halt: `{data: true}` on this topic.
     pub stop_topic: String,
     pub stop_type: String,
+    /// Topic mode: the cell says how the motion ended here (`{data: "succeeded"}`,
+    /// `"done"`, `"failed: ..."`, `"aborted"`, `"canceled"`); until then it is running.
+    pub status_topic: String,
+    pub status_type: String,
+    /// How long to wait for that word after the last pose, seconds.
+    pub status_timeout_s: f64,
+    /// `"tcp"` (default): the poses are the gripper TCP's, frame `tcp_frame`;
+    /// `"flange"`: the flange's (the arm file's `flange`, UR `tool0`).
+    pub pose_of: PoseOf,
+    pub tcp_frame: String,
 }
 
 impl Default for RosbridgeSettings {
@@ -211,6 +257,11 @@ impl Default for RosbridgeSettings {
             action_timeout_s: 60.0,
             stop_topic: "/qwengrasp/stop".into(),
             stop_type: "std_msgs/msg/Bool".into(),
+            status_topic: "/qwengrasp/status".into(),
+            status_type: "std_msgs/msg/String".into(),
+            status_timeout_s: 60.0,
+            pose_of: PoseOf::Tcp,
+            tcp_frame: "qwengrasp_tcp".into(),
         }
     }
 }

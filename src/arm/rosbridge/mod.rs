@@ -1,11 +1,16 @@
 //! The `rosbridge` backend: grasp poses for a ROS 2 bridge node through rosbridge_suite's
 //! WebSocket JSON protocol (`ws://host:9090`, `op` messages; `shared/arm/protocols.md`).
 //!
-//! * Topic mode (default): `advertise` the pre-grasp and grasp topics (and the lift and
-//!   gripper topics when configured) with their message types, then `publish` a
-//!   `PoseStamped` for each waypoint (position metres, orientation quaternion x, y, z, w)
-//!   and the gripper command. Done once published: what the bridge node does next is not
-//!   observable here.
+//! * Topic mode (default): `subscribe` to the status topic, `advertise` the pre-grasp
+//!   and grasp topics (and the lift and gripper topics when configured) with their
+//!   message types, then `publish` the gripper's opening, a `PoseStamped` for each
+//!   waypoint (position metres, orientation quaternion x, y, z, w) and the gripper's
+//!   close. The motion is then running until the cell says on the status topic how it
+//!   ended (`std_msgs/msg/String`: "succeeded"/"done", or "failed: ..."); no word within
+//!   the timeout is a failure, never "executed".
+//! * Tool: the poses are the TCP's (`pose_of = "tcp"`, frame `tcp_frame`) or the
+//!   flange's (`"flange"`: the arm file's flange, UR `tool0`); the action goal names it
+//!   in `pose_frame`, the card in its tool line.
 //! * Action mode (an action name configured): `send_action_goal` with
 //!   `{pre_grasp, grasp, lift: PoseStamped, width_m}` and wait for the matching
 //!   `action_result`: success when `result` is true and `status` (if given) is 4
@@ -32,12 +37,15 @@ use tokio::sync::mpsc::UnboundedSender;
 use tokio_util::sync::CancellationToken;
 
 pub use super::plan::ASSUMED_FRAME_REFUSAL;
-use super::plan::{ArmPlanning, Delivery, GripperCommand, MotionPlan, MotionSpeed, PoseUnits};
+use super::plan::{
+    ArmPlanning, Delivery, GripperCommand, MotionPlan, MotionSpeed, PoseUnits, PreGraspMove,
+    ToolSetting,
+};
 use super::session::{self, CommandLog, ConnectionState, LinkSlot};
 pub use super::session::{ControllerInfo, SentCommand};
 use super::{ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, BoxFuture, WorkspaceBox};
 pub use messages::{
-    ActionSpec, DEFAULT_PORT, RosbridgeConfig, RosbridgeSettings, TopicSpec, pose_stamped,
+    ActionSpec, DEFAULT_PORT, PoseOf, RosbridgeConfig, RosbridgeSettings, TopicSpec, pose_stamped,
 };
 
 /// The `rosbridge` backend.
@@ -240,10 +248,19 @@ impl RosbridgeArm {
                 "the plan was not made for a rosbridge arm".into(),
             ));
         };
-        let units = &plan.delivery.poses;
-        let pre = units.sent_pose(&plan.pre_grasp);
-        let grasp = units.sent_pose(&plan.grasp);
-        let lift = units.sent_pose(&plan.lift);
+        // The poses of the plan's tool frame (TCP or flange), in the frame_id's frame.
+        let pre = plan.delivery.sent(&plan.pre_grasp);
+        let grasp = plan.delivery.sent(&plan.grasp);
+        let lift = plan.delivery.sent(&plan.lift);
+        let pose_frame = match &plan.delivery.tool {
+            ToolSetting::RosFrame { frame, .. } => frame.clone(),
+            other => {
+                return fail(ArmError::Refused(format!(
+                    "tool {} is not a rosbridge pose frame",
+                    other.describe()
+                )));
+            }
+        };
         if let Some(a) = &self.config.action {
             let id = self.id("goal");
             let goal = json!({
@@ -257,6 +274,8 @@ impl RosbridgeArm {
                     "grasp": pose_stamped(&grasp, fid),
                     "lift": pose_stamped(&lift, fid),
                     "width_m": plan.width_m,
+                    "open_width_m": plan.open_width_m,
+                    "pose_frame": pose_frame,
                 },
             });
             let mut rx = conn.subscribe();
@@ -343,6 +362,15 @@ impl RosbridgeArm {
         }
         // Topic mode.
         let c = &self.config;
+        // The cell's word on the motion: subscribed before anything is published.
+        let mut status_rx = conn.subscribe();
+        let sub = json!({"op": "subscribe", "id": self.id("status"), "topic": c.status.topic, "type": c.status.msg_type});
+        if let Err(e) = self
+            .send_logged(&conn, format!("subscribe {}", c.status.topic), vec![], sub)
+            .await
+        {
+            return fail(ArmError::Failed(e));
+        }
         let mut topics = vec![
             (c.pregrasp_topic.clone(), c.pose_type.clone()),
             (c.grasp_topic.clone(), c.pose_type.clone()),
@@ -361,7 +389,17 @@ impl RosbridgeArm {
                 return fail(ArmError::Failed(e));
             }
         }
-        let mut steps: Vec<(String, String, Value, Option<Isometry3<f64>>)> = vec![
+        let mut steps: Vec<(String, String, Value, Option<Isometry3<f64>>)> = Vec::new();
+        if let Some(g) = &c.gripper {
+            // Open before the approach, as the other backends do.
+            steps.push((
+                "open".into(),
+                g.topic.clone(),
+                json!({"data": plan.open_width_m}),
+                None,
+            ));
+        }
+        steps.extend([
             (
                 "pre-grasp".into(),
                 c.pregrasp_topic.clone(),
@@ -374,7 +412,7 @@ impl RosbridgeArm {
                 pose_stamped(&grasp, fid),
                 Some(grasp),
             ),
-        ];
+        ]);
         if let Some(g) = &c.gripper {
             steps.push((
                 "close".into(),
@@ -423,8 +461,113 @@ impl RosbridgeArm {
                 return fail(ArmError::Failed(e));
             }
         }
-        let _ = events.send(ArmEvent::Done);
-        Ok(())
+        self.await_status(&conn, &mut status_rx, &events, &halt, total)
+            .await
+    }
+
+    /// Topic mode after the last pose: running until the cell's status topic says how
+    /// it ended (then Done, or Failed with its words); the halt publishes the stop; no
+    /// word within the timeout is a failure (and the stop is published).
+    async fn await_status(
+        &self,
+        conn: &client::RosLink,
+        rx: &mut broadcast::Receiver<Value>,
+        events: &UnboundedSender<ArmEvent>,
+        halt: &CancellationToken,
+        total: usize,
+    ) -> Result<(), ArmError> {
+        let c = &self.config;
+        // A word that came before the lift pose went out is not about this motion (a
+        // latched status topic repeats the last one on subscribe): dropped.
+        while rx.try_recv().is_ok() {}
+        let r = self.status_word(conn, rx, events, halt, total).await;
+        let unsub = json!({"op": "unsubscribe", "topic": c.status.topic});
+        let _ = self
+            .send_logged(
+                conn,
+                format!("unsubscribe {}", c.status.topic),
+                vec![],
+                unsub,
+            )
+            .await;
+        r
+    }
+
+    async fn status_word(
+        &self,
+        conn: &client::RosLink,
+        rx: &mut broadcast::Receiver<Value>,
+        events: &UnboundedSender<ArmEvent>,
+        halt: &CancellationToken,
+        total: usize,
+    ) -> Result<(), ArmError> {
+        let c = &self.config;
+        let _ = events.send(ArmEvent::Step {
+            index: total - 1,
+            total,
+            name: "running".into(),
+            q_rad: None,
+            detail: format!(
+                "published; running until the cell reports on {} (Ctrl+X publishes {})",
+                c.status.topic, c.stop.topic
+            ),
+        });
+        let deadline = tokio::time::sleep(c.status_timeout);
+        tokio::pin!(deadline);
+        loop {
+            tokio::select! {
+                biased;
+                _ = halt.cancelled() => return self.halted(conn, None, events).await,
+                _ = conn.closed().cancelled() => {
+                    return session::fail(events, ArmError::Failed(format!(
+                        "{} while the motion was running: its end was not reported",
+                        conn.lost_reason()
+                    )));
+                }
+                _ = &mut deadline => {
+                    let _ = self.send_stop(conn).await;
+                    return session::fail(events, ArmError::Failed(format!(
+                        "no word on {} within {:.0} s: not known to be executed (stop published on {})",
+                        c.status.topic,
+                        c.status_timeout.as_secs_f64(),
+                        c.stop.topic
+                    )));
+                }
+                r = rx.recv() => {
+                    let v = match r {
+                        Ok(v) => v,
+                        Err(broadcast::error::RecvError::Lagged(_)) => continue,
+                        Err(broadcast::error::RecvError::Closed) => {
+                            return session::fail(events, ArmError::Failed(conn.lost_reason()));
+                        }
+                    };
+                    if v.get("op").and_then(Value::as_str) != Some("publish")
+                        || v.get("topic").and_then(Value::as_str) != Some(c.status.topic.as_str())
+                    {
+                        continue;
+                    }
+                    let word = v["msg"]["data"].as_str().unwrap_or("").trim().to_string();
+                    let lower = word.to_ascii_lowercase();
+                    if lower == "succeeded" || lower == "done" || lower == "success" {
+                        let _ = events.send(ArmEvent::Done);
+                        return Ok(());
+                    }
+                    if lower.starts_with("fail") || lower.starts_with("abort") || lower.starts_with("cancel") || lower.starts_with("error") {
+                        return session::fail(events, ArmError::Failed(format!(
+                            "the cell reported on {}: {word}", c.status.topic
+                        )));
+                    }
+                    // Anything else is progress.
+                    let _ = events.send(ArmEvent::Step {
+                        index: total - 1,
+                        total,
+                        name: "running".into(),
+                        q_rad: None,
+                        detail: format!("{}: {word}", c.status.topic),
+                    });
+                }
+            }
+        }
     }
 }
 
@@ -454,6 +597,17 @@ impl ArmBackend for RosbridgeArm {
                 frame_id: c.frame_id.clone(),
                 t_frame_base: c.t_frame_base,
             },
+            tool: match c.pose_of {
+                PoseOf::Tcp => ToolSetting::RosFrame {
+                    frame: c.tcp_frame.clone(),
+                    t_tcp_frame: Isometry3::identity(),
+                },
+                PoseOf::Flange => ToolSetting::RosFrame {
+                    frame: self.planning.model.flange_frame.clone(),
+                    t_tcp_frame: self.planning.model.gripper.t_flange_tcp.inverse(),
+                },
+            },
+            pre_grasp: PreGraspMove::Pose,
         }
     }
 

@@ -1,10 +1,15 @@
 //! The `urscript` backend: a Universal Robots controller driven over the secondary
 //! interface (TCP 30002, `shared/arm/protocols.md`).
 //!
-//! * Motion: one URScript program per grasp, `def qwengrasp_grasp(): ... end`, with
-//!   `movel(p[x,y,z,rx,ry,rz], a=A, v=V)` for pre-grasp, grasp and lift (TCP poses in the
-//!   arm's base frame, metres, rotation as an axis-angle vector in radians), the gripper
-//!   hooks (configurable script lines) and `textmsg("qwengrasp: <step>")` markers.
+//! * Motion: one URScript program per grasp, `def qwengrasp_grasp(): ... end`:
+//!   `set_tcp(p[...])` with the arm file's flange-to-TCP first (a controller moves its
+//!   *active* TCP to a pose; a program cannot assume the installation's), `movej([q1..q6],
+//!   a=A, v=V)` to the pre-grasp joint solution of the reach check, `movel(p[x,y,z,rx,ry,rz],
+//!   a=A, v=V)` for the grasp and the lift (TCP poses in UR's Base frame, the arm file's
+//!   base: ROS base_link turned pi about z; metres, rotation as an axis-angle vector in
+//!   radians), the gripper hooks (configurable script lines) and
+//!   `textmsg("qwengrasp: <step>")` markers. Sources: the URScript manual (set_tcp,
+//!   movej, movel: "pose: target pose ... in base frame"), ur_description's ur_macro.xacro.
 //! * State: the secondary interface streams packets framed as a 4-byte big-endian length
 //!   (header included) and a 1-byte type: 16 "robot state" (sub-packages; robot mode data
 //!   is parsed), 20 "robot message" (version message, text messages, runtime exceptions).
@@ -33,7 +38,8 @@ use tokio::sync::mpsc::UnboundedSender;
 use tokio_util::sync::CancellationToken;
 
 use super::plan::{
-    ArmPlanning, Delivery, GripperCommand, MotionPlan, MotionSpeed, PoseUnits, WaypointOffsets,
+    ArmPlanning, Delivery, GripperCommand, MotionPlan, MotionSpeed, PoseUnits, PreGraspMove,
+    ToolSetting, WaypointOffsets,
 };
 use super::session::{self, CommandLog, ConnectionState, Link, LinkSlot};
 pub use super::session::{ControllerInfo, SentCommand};
@@ -44,7 +50,7 @@ pub use packets::{
     ROBOT_MESSAGE_TEXT, ROBOT_MESSAGE_VERSION, ROBOT_MODE_DATA, RobotMessage, RobotModeData,
     UrPacket, UrVersion, parse_packet,
 };
-pub use script::{pose_literal, script, stop_script};
+pub use script::{joints_literal, pose_literal, pose_literal_short, script, stop_script};
 
 /// The secondary interface's port.
 pub const DEFAULT_PORT: u16 = 30002;
@@ -55,13 +61,18 @@ pub use super::plan::ASSUMED_FRAME_REFUSAL;
 /// Prefix of the `textmsg` markers in the generated programs.
 pub const MARKER_PREFIX: &str = "qwengrasp: ";
 
-/// Tool speed and acceleration of the `movel`s.
+/// Tool speed and acceleration of the `movel`s, joint speed and acceleration of the
+/// pre-grasp `movej`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct UrMotionLimits {
     /// Tool speed, m/s.
     pub speed_m_s: f64,
     /// Tool acceleration, m/s^2.
     pub accel_m_s2: f64,
+    /// The leading joint's speed on the `movej`, rad/s.
+    pub joint_speed_rad_s: f64,
+    /// The leading joint's acceleration on the `movej`, rad/s^2.
+    pub joint_accel_rad_s2: f64,
 }
 
 impl Default for UrMotionLimits {
@@ -69,6 +80,8 @@ impl Default for UrMotionLimits {
         UrMotionLimits {
             speed_m_s: 0.05,
             accel_m_s2: 0.5,
+            joint_speed_rad_s: 0.35,
+            joint_accel_rad_s2: 0.7,
         }
     }
 }
@@ -130,6 +143,10 @@ pub struct UrScriptSettings {
     pub speed_m_s: f64,
     /// Tool acceleration of the `movel`s, m/s^2.
     pub accel_m_s2: f64,
+    /// The pre-grasp `movej`'s joint speed (rad/s, at most 1.05) and acceleration
+    /// (rad/s^2, at most 1.4).
+    pub joint_speed_rad_s: f64,
+    pub joint_accel_rad_s2: f64,
     /// Speeds and accelerations above these are refused.
     pub speed_cap_m_s: f64,
     pub accel_cap_m_s2: f64,
@@ -144,6 +161,8 @@ impl Default for UrScriptSettings {
             preamble: String::new(),
             speed_m_s: l.speed_m_s,
             accel_m_s2: l.accel_m_s2,
+            joint_speed_rad_s: l.joint_speed_rad_s,
+            joint_accel_rad_s2: l.joint_accel_rad_s2,
             speed_cap_m_s: 0.25,
             accel_cap_m_s2: 1.2,
         }
@@ -286,6 +305,8 @@ impl UrScriptArm {
         arm.limits = UrMotionLimits {
             speed_m_s: s.speed_m_s,
             accel_m_s2: s.accel_m_s2,
+            joint_speed_rad_s: s.joint_speed_rad_s,
+            joint_accel_rad_s2: s.joint_accel_rad_s2,
         };
         arm.check_limits(&arm.limits)
             .map_err(|e| ArmError::Refused(format!("[arm.urscript]: {e}")))?;
@@ -331,6 +352,8 @@ impl UrScriptArm {
             accel_m_s2: l.accel_m_s2,
             speed_cap_m_s: self.speed_cap_m_s,
             accel_cap_m_s2: self.accel_cap_m_s2,
+            joint_speed_rad_s: l.joint_speed_rad_s,
+            joint_accel_rad_s2: l.joint_accel_rad_s2,
         }
     }
 
@@ -584,6 +607,10 @@ impl ArmBackend for UrScriptArm {
             speed: self.speed_with(&self.limits),
             gripper: self.hooks.command(),
             poses: PoseUnits::UrAxisAngle,
+            tool: ToolSetting::UrSetTcp {
+                t_flange_tcp: self.planning.model.gripper.t_flange_tcp,
+            },
+            pre_grasp: PreGraspMove::Joints,
         }
     }
 

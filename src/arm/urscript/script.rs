@@ -4,7 +4,7 @@
 use nalgebra::Isometry3;
 
 use super::MARKER_PREFIX;
-use crate::arm::plan::{GripperCommand, MotionPlan, MotionSpeed, gripper_lines};
+use crate::arm::plan::{GripperCommand, MotionPlan, MotionSpeed, ToolSetting, gripper_lines};
 
 fn num(x: f64) -> String {
     // 1e-9 m / 1e-9 rad; "-0.000000000" is valid URScript.
@@ -26,14 +26,34 @@ pub fn pose_literal(t: &Isometry3<f64>) -> String {
     )
 }
 
-/// The grasp program of `plan`: `preamble`, the open hook, `movel` to pre-grasp and
-/// grasp, the close hook, `movel` to lift, each step announced by
+/// `p[x,y,z,rx,ry,rz]` with four decimals, for the card.
+pub fn pose_literal_short(t: &Isometry3<f64>) -> String {
+    let p = t.translation.vector;
+    let r = t.rotation.scaled_axis();
+    format!(
+        "p[{:.4}, {:.4}, {:.4}, {:.4}, {:.4}, {:.4}]",
+        p.x, p.y, p.z, r.x, r.y, r.z
+    )
+}
+
+/// `[q1,...,q6]`, radians.
+pub fn joints_literal(q_rad: &[f64]) -> String {
+    let v: Vec<String> = q_rad.iter().map(|q| num(*q)).collect();
+    format!("[{}]", v.join(","))
+}
+
+/// The grasp program of `plan`: `preamble`, `set_tcp` with the arm file's TCP (a
+/// program cannot rely on the installation's), the open hook, `movej` to the
+/// pre-grasp's joint solution (the branch the reach check found, from wherever the arm
+/// stands), `movel` to the grasp, the close hook, `movel` to lift, each step announced by
 /// `textmsg("qwengrasp: <step>")`; newline-terminated. Speed, acceleration and gripper
 /// lines are the plan's (the card's); `Err` when the plan was not made for this backend.
 pub fn script(plan: &MotionPlan, preamble: &str) -> Result<String, String> {
     let MotionSpeed::UrTool {
         speed_m_s,
         accel_m_s2,
+        joint_speed_rad_s,
+        joint_accel_rad_s2,
         ..
     } = plan.delivery.speed
     else {
@@ -66,14 +86,31 @@ pub fn script(plan: &MotionPlan, preamble: &str) -> Result<String, String> {
         push(l.trim_end().to_string());
     }
     let marker = |s: &str| format!("textmsg(\"{MARKER_PREFIX}{s}\")");
+    let ToolSetting::UrSetTcp { t_flange_tcp } = &plan.delivery.tool else {
+        return Err(format!(
+            "the plan's tool ({}) is not a URScript TCP",
+            plan.delivery.tool.describe()
+        ));
+    };
+    push(format!("set_tcp({})", pose_literal(t_flange_tcp)));
     push(marker("open"));
     for l in open {
         push(l);
     }
     push(marker("pre-grasp"));
+    if plan.q_pre_grasp_rad.len() != 6 {
+        return Err(format!(
+            "the pre-grasp has {} joint values, a UR has 6",
+            plan.q_pre_grasp_rad.len()
+        ));
+    }
+    // movej's speed and acceleration are the leading joint's (rad/s, rad/s^2; URScript
+    // manual, movej).
     push(format!(
-        "movel({}, a={a}, v={v})",
-        pose_literal(&plan.pre_grasp)
+        "movej({}, a={}, v={})",
+        joints_literal(&plan.q_pre_grasp_rad),
+        num(joint_accel_rad_s2),
+        num(joint_speed_rad_s)
     ));
     push(marker("approach"));
     push(format!(

@@ -89,6 +89,8 @@ pub fn import(src: &Path, out: &Path) -> anyhow::Result<()> {
         },
         depth_scale: 1.0 / intr.factor_depth,
         camera_to_base: None,
+        base_frame: None,
+        base_frame_via: None,
         objects: Vec::new(),
         source: Some(format!(
             "GraspNet-1Billion frame imported from {}",

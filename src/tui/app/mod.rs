@@ -77,6 +77,9 @@ pub enum Event {
     ArmConnected(Result<String, String>),
     /// The runtime's model conversation for a frame (the app ignores it).
     HistoryReady(FrameId, Box<crate::session::grounder::History>),
+    /// After a motion ended: whether the target left the table (a new camera frame
+    /// compared with the planned one), or why that was not checked.
+    LiftChecked(String),
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -333,6 +336,10 @@ impl App {
                     }
                 }
                 Vec::new()
+            }
+            Event::LiftChecked(text) => {
+                self.say(Who::System, text.clone());
+                vec![self.log("lift_check", json!({ "verdict": text }))]
             }
             Event::Saved(r) => {
                 match r {

@@ -251,7 +251,7 @@ impl Ctx<'_> {
                 Some(h) => all
                     .iter()
                     .copied()
-                    .filter(|&i| i != t && self.vocab[i].tier(h) == 4)
+                    .filter(|&i| i != t && self.vocab[i].tier(h) >= 4)
                     .collect(),
                 None => Vec::new(),
             };

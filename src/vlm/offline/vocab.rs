@@ -111,15 +111,13 @@ impl ObjVocab {
     pub(super) fn tier_why(&self, w: &str) -> (u8, &'static str) {
         let syn = synonyms_of(w);
         let same = |x: &String| x == w || syn.contains(&x.as_str());
+        // The object's own head noun beats a synonym of it: "the cube" is the cube, not
+        // the lego brick beside it (both blocks).
+        if self.head.as_deref() == Some(w) {
+            return (5, "name");
+        }
         if self.head.as_ref().is_some_and(same) {
-            return (
-                4,
-                if self.head.as_deref() == Some(w) {
-                    "name"
-                } else {
-                    "synonym"
-                },
-            );
+            return (4, "synonym");
         }
         if self.label_words.iter().any(same) {
             return (3, "name");
