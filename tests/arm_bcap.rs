@@ -740,3 +740,77 @@ async fn the_controller_gets_the_cards_speed_and_poses() {
         );
     }
 }
+
+/// `[arm.bcap] tool = 2`: `Robot_Change "Tool2"` before the moves, TCP poses sent, and
+/// the controller's definition of tool 2 read and checked against the arm file's TCP:
+/// as the arm file says, the grasp runs ("checked" on the step); 5 mm off, nothing
+/// moves and the refusal says both; not reported, it runs and the step says so.
+#[tokio::test]
+async fn a_controller_tool_is_checked_against_the_arm_file() {
+    let cobotta = qwengrasp::arm::ArmModel::builtin("cobotta").unwrap();
+    let tcp = qwengrasp::arm::bcap::pose_mm_deg(&cobotta.gripper.t_flange_tcp);
+    let def = |dz: f64| {
+        format!(
+            "P({}, {}, {}, {}, {}, {})",
+            tcp[0],
+            tcp[1],
+            tcp[2] + dz,
+            tcp[3],
+            tcp[4],
+            tcp[5]
+        )
+    };
+    for (defs, ok, says) in [
+        (vec![(2, def(0.0))], true, "checked against the arm file"),
+        (vec![(2, def(5.0))], false, "off the arm file's TCP"),
+        (vec![], true, "not reported by the controller"),
+    ] {
+        let fake = FakeController::start(FakeConfig {
+            tool_defs: defs,
+            ..FakeConfig::default()
+        })
+        .await
+        .unwrap();
+        let mut s = settings(&fake);
+        s.tool = 2;
+        let arm = BcapArm::cobotta(s).unwrap();
+        arm.connect().await.unwrap();
+        let plan = plan_for(&arm);
+        assert!(plan.delivery.tool.describe().contains("controller tool 2"));
+        let (tx, mut rx) = unbounded_channel();
+        let r = arm
+            .execute(plan.clone(), tx, CancellationToken::new())
+            .await;
+        let cmds = fake.commands();
+        assert!(
+            cmds.iter()
+                .any(|c| c.contains("Robot_Change") && c.contains("\"Tool2\"")),
+            "{cmds:#?}"
+        );
+        let ev = drain(&mut rx);
+        let text = format!("{ev:?} {r:?}");
+        assert!(text.contains(says), "{text}");
+        let moves: Vec<String> = cmds
+            .into_iter()
+            .filter(|c| c.starts_with("Robot_Move"))
+            .collect();
+        if ok {
+            r.unwrap();
+            // Tool 2 is the TCP: the grasp's pose is the plan's TCP pose.
+            let grasp = fake
+                .received()
+                .into_iter()
+                .filter(|r| r.packet.id == 72)
+                .nth(1)
+                .unwrap();
+            assert_pose(
+                &parse_pose(grasp.packet.args[2].as_str().unwrap()),
+                &plan.grasp,
+                "TCP pose",
+            );
+        } else {
+            assert!(matches!(&r, Err(ArmError::Refused(_))), "{r:?}");
+            assert!(moves.is_empty(), "nothing moves: {moves:?}");
+        }
+    }
+}

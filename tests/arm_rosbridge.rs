@@ -652,25 +652,7 @@ async fn topic_mode_is_running_until_the_cell_reports_and_halts() {
     assert_eq!(stop[1]["msg"]["data"], true);
 
     // A cell that reports a failure.
-    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let port = listener.local_addr().unwrap().port();
-    tokio::spawn(async move {
-        let (mut sock, _) = listener.accept().await.unwrap();
-        accept_handshake(&mut sock).await;
-        while let Some((op, p)) = client_frame(&mut sock).await {
-            if op != 0x1 {
-                continue;
-            }
-            let v: Value = serde_json::from_slice(&p).unwrap();
-            if v["op"] == "publish" && v["topic"] == "/qwengrasp/lift_pose" {
-                let st = json!({"op": "publish", "topic": "/qwengrasp/status",
-                                "msg": {"data": "failed: planning failed"}});
-                sock.write_all(&server_frame(0x1, st.to_string().as_bytes()))
-                    .await
-                    .unwrap();
-            }
-        }
-    });
+    let (port, _msgs) = rosbridge_server::cell_node("failed: planning failed").await;
     let a = arm(config(port));
     a.check_connection().await.unwrap();
     let p = plan_of(&a);

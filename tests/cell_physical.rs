@@ -20,30 +20,28 @@
 //! there (turned 150 degrees and moved); it must lie within 1 mm / 0.5 degrees of the
 //! planned grasp in the world, the camera's grasp through the tree's base_link.
 
+#[path = "common/card.rs"]
+mod card;
 #[path = "common/fake_bcap.rs"]
 mod fake_bcap;
 #[path = "common/rosbridge_server.rs"]
 mod rosbridge_server;
 
 use std::path::Path;
-use std::sync::Arc;
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use qwengrasp::arm::bcap::{Variant, func};
-use qwengrasp::arm::{ArmBackend, ArmModel, ArmSettings, urscript};
+use qwengrasp::arm::{ArmModel, ArmSettings, MotionPlan, urscript};
 use qwengrasp::camera::{CameraSettings, write_frame};
-use qwengrasp::scene::{PixelBox, Scene};
-use qwengrasp::session::ArmContext;
-use qwengrasp::tui::card::{FrameId, PlannedGrasp};
+use qwengrasp::scene::Scene;
+use qwengrasp::tui::card::PlannedGrasp;
 use regex::Regex;
-use serde_json::{Value, json};
-use tokio::io::AsyncWriteExt;
-use tokio::net::TcpListener;
+use serde_json::Value;
 use tokio::sync::mpsc::unbounded_channel;
 use tokio_util::sync::CancellationToken;
 
 use fake_bcap::{FakeConfig, FakeController};
-use rosbridge_server::{CameraFeed, accept_handshake, camera_server, client_frame, server_frame};
+use rosbridge_server::{CameraFeed, camera_server, cell_node};
 
 const PI: f64 = std::f64::consts::PI;
 
@@ -160,27 +158,18 @@ async fn captured() -> (tempfile::TempDir, Scene, Isometry3<f64>) {
     (dir, scene, t_base_link_cam)
 }
 
-fn card_for(arm: &Arc<dyn ArmBackend>, s: &ArmSettings, scene: &Scene) -> PlannedGrasp {
-    let ctx = ArmContext::new(
-        arm.clone(),
-        s,
-        qwengrasp::grasp::GraspSettings::default(),
-        None,
-    )
-    .unwrap();
-    let bbox = PixelBox {
-        x1: 375,
-        y1: 202,
-        x2: 446,
-        y2: 294,
-    };
-    let on = FrameId {
-        scene_index: 0,
-        generation: 1,
-    };
-    qwengrasp::tui::run::plan_for_card(scene, on, bbox, &ctx)
-        .unwrap()
-        .0
+/// The card planned on `scene` for the backend `s` names, connected, and its motion
+/// executed against that backend's stand-in.
+async fn executed(s: &ArmSettings, scene: &Scene) -> (PlannedGrasp, MotionPlan) {
+    let arm = qwengrasp::arm::connect::open(s).unwrap();
+    arm.connect_and_identify().await.unwrap();
+    let card = card::card_on(&arm, s, scene);
+    let m = card.motion.clone().expect("reachable");
+    let (tx, _ev) = unbounded_channel();
+    arm.execute(m.clone(), tx, CancellationToken::new())
+        .await
+        .unwrap();
+    (card, m)
 }
 
 fn settings(url: &str) -> ArmSettings {
@@ -231,7 +220,7 @@ async fn urscript_jaw_reaches_the_planned_grasp_in_the_world() {
     s.urscript.gripper_open = "qg_open({width_mm})".into();
     s.urscript.gripper_close = "qg_close({width_mm})".into();
     let arm = qwengrasp::arm::connect::open(&s).unwrap();
-    let card = card_for(&arm, &s, &scene);
+    let card = card::card_on(&arm, &s, &scene);
     let m = card.motion.clone().expect("reachable");
     let ur = urscript::UrScriptArm::from_settings(
         "127.0.0.1",
@@ -292,14 +281,7 @@ async fn bcap_jaw_reaches_the_planned_grasp_in_the_world() {
         let fake = FakeController::start(FakeConfig::default()).await.unwrap();
         let mut s = settings(&format!("bcap://{}", fake.addr()));
         s.bcap.tool = tool;
-        let arm = qwengrasp::arm::connect::open(&s).unwrap();
-        arm.connect_and_identify().await.unwrap();
-        let card = card_for(&arm, &s, &scene);
-        let m = card.motion.clone().expect("reachable");
-        let (tx, _ev) = unbounded_channel();
-        arm.execute(m.clone(), tx, CancellationToken::new())
-            .await
-            .unwrap();
+        let (card, m) = executed(&s, &scene).await;
         // The controller: the active tool, then each move's flange.
         let tcp_of_tool = |n: u32| {
             if n == 0 {
@@ -382,41 +364,18 @@ async fn bcap_jaw_reaches_the_planned_grasp_in_the_world() {
 async fn rosbridge_jaw_reaches_the_planned_grasp_in_the_world() {
     let (_dir, scene, t_bl_cam) = captured().await;
     for flange in [true, false] {
-        let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let port = listener.local_addr().unwrap().port();
-        let (gtx, mut grx) = unbounded_channel::<Value>();
-        tokio::spawn(async move {
-            let (mut sock, _) = listener.accept().await.unwrap();
-            accept_handshake(&mut sock).await;
-            while let Some((op, p)) = client_frame(&mut sock).await {
-                if op != 0x1 {
-                    continue;
-                }
-                let v: Value = serde_json::from_slice(&p).unwrap();
-                if v["op"] == "publish" && v["topic"] == "/qwengrasp/grasp_pose" {
-                    let _ = gtx.send(v["msg"].clone());
-                }
-                if v["op"] == "publish" && v["topic"] == "/qwengrasp/lift_pose" {
-                    let st = json!({"op": "publish", "topic": "/qwengrasp/status", "msg": {"data": "succeeded"}});
-                    sock.write_all(&server_frame(0x1, st.to_string().as_bytes()))
-                        .await
-                        .unwrap();
-                }
-            }
-        });
+        let (port, mut node) = cell_node("succeeded").await;
         let mut s = settings(&format!("rosbridge://127.0.0.1:{port}"));
         if flange {
             s.rosbridge.pose_of = qwengrasp::arm::rosbridge::PoseOf::Flange;
         }
-        let arm = qwengrasp::arm::connect::open(&s).unwrap();
-        arm.connect_and_identify().await.unwrap();
-        let card = card_for(&arm, &s, &scene);
-        let m = card.motion.clone().expect("reachable");
-        let (tx, _ev) = unbounded_channel();
-        arm.execute(m.clone(), tx, CancellationToken::new())
-            .await
-            .unwrap();
-        let msg = grx.recv().await.unwrap();
+        let (card, _) = executed(&s, &scene).await;
+        let msg = loop {
+            let v = node.recv().await.unwrap();
+            if v["op"] == "publish" && v["topic"] == "/qwengrasp/grasp_pose" {
+                break v["msg"].clone();
+            }
+        };
         assert_eq!(msg["header"]["frame_id"], "base_link");
         let f = |v: &Value| v.as_f64().unwrap();
         let (p, o) = (&msg["pose"]["position"], &msg["pose"]["orientation"]);

@@ -17,7 +17,7 @@ use nalgebra::{Isometry3, Vector3};
 use qwengrasp::scene::synth::{SynthSpec, presets, render};
 use qwengrasp::scene::{Scene, write_scene};
 use qwengrasp::session::lift_check::check_lift;
-use qwengrasp::viz::{RerunSink, Viz};
+use qwengrasp::viz::{LiftCheckLog, RerunSink, Viz};
 
 fn three() -> SynthSpec {
     presets()
@@ -118,11 +118,13 @@ fn lifted_and_still_on_the_table() {
     let c = check_lift(&before, &after, &bbox).unwrap();
     viz.lift_check(
         3,
-        Arc::new(before.clone()),
-        after,
-        bbox,
-        c.say("red box"),
-        Some(c.lifted),
+        LiftCheckLog {
+            before: Arc::new(before.clone()),
+            after,
+            bbox,
+            verdict: c.say("red box"),
+            lifted: Some(c.lifted),
+        },
     );
     assert!(viz.close(Duration::from_secs(5)));
     let log = rrd::read(&path);

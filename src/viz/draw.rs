@@ -610,18 +610,17 @@ impl Logger {
 
     /// The success check after a lift: both frames' depth (`lift_check/before`,
     /// `lift_check/after`), the target's box on each, and the verdict, in turn `turn`.
-    pub(super) fn lift_check(
-        &mut self,
-        turn: u64,
-        before: &Scene,
-        after: &Scene,
-        bbox: &PixelBox,
-        verdict: &str,
-        lifted: Option<bool>,
-    ) {
+    pub(super) fn lift_check(&mut self, turn: u64, check: &super::LiftCheckLog) {
+        let super::LiftCheckLog {
+            before,
+            after,
+            bbox,
+            verdict,
+            lifted,
+        } = check;
         self.turn = turn as i64;
         self.set_time();
-        for (name, s) in [("before", before), ("after", after)] {
+        for (name, s) in [("before", &**before), ("after", &**after)] {
             let d = &s.depth;
             let bytes: Vec<u8> = d.raw.iter().flat_map(|v| v.to_le_bytes()).collect();
             self.log(
@@ -638,7 +637,7 @@ impl Logger {
                 .with_labels([format!("{name}: {}", s.name())]),
             );
         }
-        let level = || match lifted {
+        let level = || match *lifted {
             Some(true) => rerun::TextLogLevel::INFO,
             _ => rerun::TextLogLevel::WARN,
         };

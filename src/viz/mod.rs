@@ -152,16 +152,21 @@ enum Msg {
         links_base_m: Vec<Point3<f64>>,
     },
     Chat(Value),
-    LiftCheck {
-        turn: u64,
-        before: Arc<Scene>,
-        after: Arc<Scene>,
-        bbox: crate::scene::PixelBox,
-        verdict: String,
-        lifted: Option<bool>,
-    },
+    LiftCheck(u64, Box<LiftCheckLog>),
     /// Flush (bounded by the duration), drop the stream, then answer.
     Close(Duration, Sender<()>),
+}
+
+/// What the viewer shows of a check after a lift: the frame planned on, the frame
+/// after the lift, the target's box and the verdict (`lifted`: `None` when it could
+/// not tell).
+#[derive(Debug, Clone)]
+pub struct LiftCheckLog {
+    pub before: Arc<Scene>,
+    pub after: Arc<Scene>,
+    pub bbox: crate::scene::PixelBox,
+    pub verdict: String,
+    pub lifted: Option<bool>,
 }
 
 /// A handle on the log thread; cheap to clone (tasks get their own). `Viz::off()` does
@@ -292,26 +297,9 @@ impl Viz {
         });
     }
 
-    /// The success check after the lift of turn `turn`: the frame planned on, the
-    /// frame after the lift, the target's box and the verdict (`lifted`: `None` when it
-    /// could not tell).
-    pub fn lift_check(
-        &self,
-        turn: u64,
-        before: Arc<Scene>,
-        after: Arc<Scene>,
-        bbox: crate::scene::PixelBox,
-        verdict: String,
-        lifted: Option<bool>,
-    ) {
-        self.send(Msg::LiftCheck {
-            turn,
-            before,
-            after,
-            bbox,
-            verdict,
-            lifted,
-        });
+    /// The success check after the lift of turn `turn`.
+    pub fn lift_check(&self, turn: u64, check: LiftCheckLog) {
+        self.send(Msg::LiftCheck(turn, Box::new(check)));
     }
 
     /// One transcript record (the terminal's JSONL entry) as a `chat` line.
@@ -440,14 +428,7 @@ fn run(rec: rerun::RecordingStream, eye: Option<eye::Eye>, rx: Receiver<Msg>) {
                 links_base_m,
             } => log.arm_step(turn, &name, &links_base_m),
             Msg::Chat(v) => log.chat(&v),
-            Msg::LiftCheck {
-                turn,
-                before,
-                after,
-                bbox,
-                verdict,
-                lifted,
-            } => log.lift_check(turn, &before, &after, &bbox, &verdict, lifted),
+            Msg::LiftCheck(turn, check) => log.lift_check(turn, &check),
             Msg::Close(timeout, ack) => {
                 // Dropping the stream is what completes a gRPC sink's send (and a file's
                 // footer): ack only after it, so `close` returns true only when all is

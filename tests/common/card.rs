@@ -2,6 +2,9 @@
 //! (`plan_for_card`, the session's proposal, on the backend `connect::open` builds from `[arm]`), for the tests
 //! that compare what each backend sends with what the card showed.
 
+// Each test crate that includes this module uses only some of its helpers.
+#![allow(dead_code)]
+
 use std::path::Path;
 use std::sync::Arc;
 
@@ -28,7 +31,12 @@ pub fn settings(url: &str) -> ArmSettings {
 /// The card for the red box of `synth-table-three` (it has `camera_to_base`).
 pub fn card(arm: &Arc<dyn ArmBackend>, settings: &ArmSettings) -> PlannedGrasp {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/scenes/synth-table-three");
-    let scene = Scene::load(&dir).unwrap();
+    card_on(arm, settings, &Scene::load(&dir).unwrap())
+}
+
+/// The card for the red box's pixels of `synth-table-three` on `scene` (the fixture, or
+/// a capture of it).
+pub fn card_on(arm: &Arc<dyn ArmBackend>, settings: &ArmSettings, scene: &Scene) -> PlannedGrasp {
     let bbox = PixelBox {
         x1: 375,
         y1: 202,
@@ -46,7 +54,7 @@ pub fn card(arm: &Arc<dyn ArmBackend>, settings: &ArmSettings) -> PlannedGrasp {
         None,
     )
     .unwrap();
-    qwengrasp::tui::run::plan_for_card(&scene, on, bbox, &ctx)
+    qwengrasp::tui::run::plan_for_card(scene, on, bbox, &ctx)
         .unwrap()
         .0
 }

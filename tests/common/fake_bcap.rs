@@ -53,6 +53,9 @@ pub struct FakeConfig {
     /// The value of the robot variable `@TYPE_NAME`.
     pub type_name: String,
     pub on_packet: Option<PacketHook>,
+    /// What `Robot_Execute(robot, "GetToolDef", N)` answers for tool N (a
+    /// `"P(x, y, z, rx, ry, rz)"` string); a tool not listed answers EMPTY.
+    pub tool_defs: Vec<(i32, String)>,
 }
 
 impl Default for FakeConfig {
@@ -63,6 +66,7 @@ impl Default for FakeConfig {
             drop_on_move: None,
             type_name: "COBOTTA".into(),
             on_packet: None,
+            tool_defs: Vec::new(),
         }
     }
 }
@@ -313,7 +317,15 @@ async fn serve(sock: TcpStream, cfg: FakeConfig, state: Arc<Mutex<State>>) {
                     let _ = tx.send(reply(p.serial, code, vec![]));
                 }
                 func::ROBOT_EXECUTE => {
-                    let _ = tx.send(reply(p.serial, S_OK, vec![Variant::Empty]));
+                    let def = match (p.args.get(1).and_then(Variant::as_str), p.args.get(2)) {
+                        (Some("GetToolDef"), Some(Variant::I4(n))) => cfg
+                            .tool_defs
+                            .iter()
+                            .find(|(t, _)| t == n)
+                            .map(|(_, d)| Variant::Bstr(d.clone())),
+                        _ => None,
+                    };
+                    let _ = tx.send(reply(p.serial, S_OK, vec![def.unwrap_or(Variant::Empty)]));
                 }
                 _ => {
                     let _ = tx.send(reply(p.serial, S_OK, vec![]));

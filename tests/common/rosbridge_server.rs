@@ -386,3 +386,33 @@ async fn serve_camera(mut sock: TcpStream, p: Arc<Published>, feed: Arc<CameraFe
         }
     }
 }
+
+/// A ROS cell's bridge node for the arm backend: every JSON message it receives goes to
+/// the returned channel, and once a pose on a lift topic (a topic whose name has "lift")
+/// is in it says `word` on `/qwengrasp/status`, as a node does when the motion ends.
+pub async fn cell_node(word: &'static str) -> (u16, tokio::sync::mpsc::UnboundedReceiver<Value>) {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+    tokio::spawn(async move {
+        let (mut sock, _) = listener.accept().await.unwrap();
+        accept_handshake(&mut sock).await;
+        while let Some((op, p)) = client_frame(&mut sock).await {
+            if op != 0x1 {
+                continue;
+            }
+            let v: Value = serde_json::from_slice(&p).unwrap();
+            let lift =
+                v["op"] == "publish" && v["topic"].as_str().is_some_and(|t| t.contains("lift"));
+            let _ = tx.send(v);
+            if lift {
+                let st =
+                    json!({"op": "publish", "topic": "/qwengrasp/status", "msg": {"data": word}});
+                if !send_json(&mut sock, &st).await {
+                    return;
+                }
+            }
+        }
+    });
+    (port, rx)
+}

@@ -461,30 +461,16 @@ impl RosbridgeArm {
                 return fail(ArmError::Failed(e));
             }
         }
-        self.await_status(&conn, &mut status_rx, &events, &halt, total)
-            .await
-    }
-
-    /// Topic mode after the last pose: running until the cell's status topic says how
-    /// it ended (then Done, or Failed with its words); the halt publishes the stop; no
-    /// word within the timeout is a failure (and the stop is published).
-    async fn await_status(
-        &self,
-        conn: &client::RosLink,
-        rx: &mut broadcast::Receiver<Value>,
-        events: &UnboundedSender<ArmEvent>,
-        halt: &CancellationToken,
-        total: usize,
-    ) -> Result<(), ArmError> {
-        let c = &self.config;
         // A word that came before the lift pose went out is not about this motion (a
         // latched status topic repeats the last one on subscribe): dropped.
-        while rx.try_recv().is_ok() {}
-        let r = self.status_word(conn, rx, events, halt, total).await;
+        while status_rx.try_recv().is_ok() {}
+        let r = self
+            .await_status(&conn, &mut status_rx, &events, &halt, total)
+            .await;
         let unsub = json!({"op": "unsubscribe", "topic": c.status.topic});
         let _ = self
             .send_logged(
-                conn,
+                &conn,
                 format!("unsubscribe {}", c.status.topic),
                 vec![],
                 unsub,
@@ -493,7 +479,10 @@ impl RosbridgeArm {
         r
     }
 
-    async fn status_word(
+    /// Topic mode after the last pose: running until the cell's status topic says how
+    /// it ended (then Done, or Failed with its words); the halt publishes the stop; no
+    /// word within the timeout is a failure (and the stop is published).
+    async fn await_status(
         &self,
         conn: &client::RosLink,
         rx: &mut broadcast::Receiver<Value>,

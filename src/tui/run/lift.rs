@@ -67,11 +67,13 @@ impl Runtime {
                     };
                     viz.lift_check(
                         t.turn,
-                        t.before.clone(),
-                        after,
-                        t.bbox,
-                        text.clone(),
-                        lifted,
+                        crate::viz::LiftCheckLog {
+                            before: t.before.clone(),
+                            after,
+                            bbox: t.bbox,
+                            verdict: text.clone(),
+                            lifted,
+                        },
                     );
                     text
                 })
