@@ -26,7 +26,7 @@ pub struct TuiSettings {
     /// A theme in the themes folder: dark, light, high-contrast.
     pub theme: String,
     pub themes_dir: Option<std::path::PathBuf>,
-    /// Sends the plan on the confirm card; a Ctrl/Alt chord or a function key, never
+    /// Sends the plan on the confirm card; a Ctrl chord or a function key, never
     /// Enter or a printable key.
     pub confirm_key: crate::keys::KeyBinding,
     /// Stops a motion in progress.
@@ -53,6 +53,32 @@ impl Default for TuiSettings {
 
 pub use crate::shipped::state_dir;
 
+/// Absolute ceilings no config can pass: the caps of `[arm]` and `[arm.urscript]` may be
+/// set lower, never higher. A real arm at these speeds is still a collaborative-speed
+/// motion that a person can stop (the hardware e-stop stays authoritative).
+pub mod ceilings {
+    /// b-CAP `ExtSpeed`, percent of the controller's maximum.
+    pub const BCAP_SPEED_PERCENT: f64 = 50.0;
+    /// URScript `movel` tool speed, m/s.
+    pub const UR_TOOL_SPEED_M_S: f64 = 0.5;
+    /// URScript `movel` tool acceleration, m/s^2.
+    pub const UR_TOOL_ACCEL_M_S2: f64 = 2.5;
+}
+
+/// One number of the config against its documented range: `Err` names the key, its
+/// value and the range.
+fn in_range(key: &str, v: f64, lo: f64, lo_open: bool, hi: f64) -> Result<(), String> {
+    let ok = v.is_finite() && (if lo_open { v > lo } else { v >= lo }) && v <= hi;
+    if ok {
+        Ok(())
+    } else {
+        let open = if lo_open { "(" } else { "[" };
+        Err(format!(
+            "{key} = {v}: must be a number in {open}{lo}, {hi}]"
+        ))
+    }
+}
+
 impl AppConfig {
     /// The config file to read, if any.
     pub fn locate(explicit: Option<&std::path::Path>) -> Option<std::path::PathBuf> {
@@ -69,6 +95,144 @@ impl AppConfig {
             })?;
         let p = base.join("qwengrasp").join("config.toml");
         p.is_file().then_some(p)
+    }
+
+    /// Every number of the config in its documented range (finite; the caps under the
+    /// [`ceilings`]): the first one that is not, with its key, value and range. Checked
+    /// when the config is read and the flags laid over it, so a bad one stops the start.
+    pub fn check(&self) -> Result<(), String> {
+        use crate::arm::delivery::{UR_JOINT_ACCEL_CAP_RAD_S2, UR_JOINT_SPEED_CAP_RAD_S};
+        let a = &self.arm;
+        let u = &a.urscript;
+        let v = &self.vlm;
+        let c = &self.camera;
+        let r = &a.rosbridge;
+        let checks: Vec<(&str, f64, f64, bool, f64)> = vec![
+            (
+                "tui.card_expiry_s",
+                self.tui.card_expiry_s,
+                1.0,
+                false,
+                600.0,
+            ),
+            ("arm.speed_fraction", a.speed_fraction, 0.0, true, 1.0),
+            (
+                "arm.real_speed_cap_percent",
+                a.real_speed_cap_percent,
+                0.0,
+                true,
+                ceilings::BCAP_SPEED_PERCENT,
+            ),
+            (
+                "arm.real_speed_percent",
+                a.real_speed_percent,
+                0.0,
+                true,
+                a.real_speed_cap_percent.min(ceilings::BCAP_SPEED_PERCENT),
+            ),
+            (
+                "arm.waypoints.pregrasp_m",
+                a.waypoints.pregrasp_m,
+                0.0,
+                false,
+                0.5,
+            ),
+            ("arm.waypoints.lift_m", a.waypoints.lift_m, 0.0, false, 0.5),
+            (
+                "arm.urscript.speed_cap_m_s",
+                u.speed_cap_m_s,
+                0.0,
+                true,
+                ceilings::UR_TOOL_SPEED_M_S,
+            ),
+            (
+                "arm.urscript.accel_cap_m_s2",
+                u.accel_cap_m_s2,
+                0.0,
+                true,
+                ceilings::UR_TOOL_ACCEL_M_S2,
+            ),
+            (
+                "arm.urscript.speed_m_s",
+                u.speed_m_s,
+                0.0,
+                true,
+                u.speed_cap_m_s.min(ceilings::UR_TOOL_SPEED_M_S),
+            ),
+            (
+                "arm.urscript.accel_m_s2",
+                u.accel_m_s2,
+                0.0,
+                true,
+                u.accel_cap_m_s2.min(ceilings::UR_TOOL_ACCEL_M_S2),
+            ),
+            (
+                "arm.urscript.joint_speed_rad_s",
+                u.joint_speed_rad_s,
+                0.0,
+                true,
+                UR_JOINT_SPEED_CAP_RAD_S,
+            ),
+            (
+                "arm.urscript.joint_accel_rad_s2",
+                u.joint_accel_rad_s2,
+                0.0,
+                true,
+                UR_JOINT_ACCEL_CAP_RAD_S2,
+            ),
+            (
+                "arm.rosbridge.action_timeout_s",
+                r.action_timeout_s,
+                0.0,
+                true,
+                3600.0,
+            ),
+            (
+                "arm.rosbridge.status_timeout_s",
+                r.status_timeout_s,
+                0.0,
+                true,
+                3600.0,
+            ),
+            ("vlm.timeout_s", v.timeout_s, 0.0, true, 3600.0),
+            (
+                "vlm.first_byte_timeout_s",
+                v.first_byte_timeout_s,
+                0.0,
+                true,
+                3600.0,
+            ),
+            ("vlm.retry_budget_s", v.retry_budget_s, 0.0, false, 3600.0),
+            ("vlm.retries", f64::from(v.retries), 0.0, false, 20.0),
+            (
+                "vlm.max_tokens",
+                f64::from(v.max_tokens),
+                1.0,
+                false,
+                1_000_000.0,
+            ),
+            ("camera.timeout_s", c.timeout_s, 0.0, true, 600.0),
+            (
+                "camera.pair_tolerance_ms",
+                c.pair_tolerance_ms,
+                0.0,
+                true,
+                10_000.0,
+            ),
+            ("camera.tf_wait_s", c.tf_wait_s, 0.0, true, 600.0),
+            ("arm.bcap.tool", f64::from(a.bcap.tool), 0.0, false, 63.0),
+            (
+                "arm.assumed_base.base_offset_m (length)",
+                a.assumed_base.map_or(0.25, |b| b.base_offset_m.norm()),
+                0.0,
+                false,
+                2.0,
+            ),
+        ];
+        for (key, value, lo, lo_open, hi) in checks {
+            in_range(key, value, lo, lo_open, hi)?;
+        }
+        Ok(())
     }
 
     /// Reads the config; errors name the file and the problem (unknown keys included).
@@ -142,5 +306,40 @@ mod tests {
             c.tui.rerun,
             crate::viz::RerunSink::Save("/tmp/x.rrd".into())
         );
+    }
+
+    /// Issue 29: every number is checked when the config is read: out of range, not a
+    /// number or infinite, it is one line with the key, the value and the range, and
+    /// the caps cannot pass the absolute ceilings.
+    #[test]
+    fn numbers_out_of_range_are_refused_with_key_value_and_range() {
+        for (text, key) in [
+            ("[arm]\nspeed_fraction = nan\n", "arm.speed_fraction = NaN"),
+            ("[arm]\nspeed_fraction = 150\n", "arm.speed_fraction = 150"),
+            ("[arm]\nspeed_fraction = -5\n", "arm.speed_fraction = -5"),
+            ("[tui]\ncard_expiry_s = inf\n", "tui.card_expiry_s = inf"),
+            (
+                "[tui]\ncard_expiry_s = 1e19\n",
+                "tui.card_expiry_s = 10000000000000000000",
+            ),
+            (
+                "[arm]\nreal_speed_cap_percent = 90\n",
+                "arm.real_speed_cap_percent = 90",
+            ),
+            (
+                "[arm.urscript]\nspeed_cap_m_s = 2.0\n",
+                "arm.urscript.speed_cap_m_s = 2",
+            ),
+            ("[camera]\ntf_wait_s = -1\n", "camera.tf_wait_s = -1"),
+        ] {
+            let c: AppConfig = toml::from_str(text).unwrap();
+            let e = c.check().unwrap_err();
+            assert!(
+                e.starts_with(key) && e.contains("must be a number in"),
+                "{text}: {e}"
+            );
+            assert!(!e.contains('\n'), "{e}");
+        }
+        AppConfig::default().check().unwrap();
     }
 }

@@ -77,9 +77,16 @@ impl KeyBinding {
             && (k.modifiers - KeyModifiers::SHIFT) == (self.mods - KeyModifiers::SHIFT)
     }
 
-    /// Keys that could be hit while typing can never confirm a motion: Enter, and any
-    /// printable key without Ctrl or Alt.
+    /// Keys that could be hit while typing, or forged, can never confirm a motion: Enter,
+    /// any printable key without Ctrl, and any Alt chord: a terminal sends Alt+key as Esc
+    /// then the key, so Esc (meant to drop the card) followed by the key within the
+    /// terminal's escape time arrives as the Alt chord.
     pub fn check_safe_for_motion(&self) -> Result<(), String> {
+        if self.mods.contains(KeyModifiers::ALT) {
+            return Err(format!(
+                "{self} is an Alt chord: a terminal sends it as Esc then the key, so Esc followed by the key would confirm; use a Ctrl chord or a function key"
+            ));
+        }
         if self.code == KeyCode::Enter {
             return Err(format!(
                 "{self} cannot confirm a motion: Enter sends instructions"
@@ -90,13 +97,11 @@ impl KeyBinding {
             .intersects(KeyModifiers::CONTROL | KeyModifiers::ALT);
         let printable = matches!(self.code, KeyCode::Char(_));
         if printable && !chord {
-            return Err(format!(
-                "{self} is a printable key; use Ctrl or Alt with it"
-            ));
+            return Err(format!("{self} is a printable key; use a Ctrl chord"));
         }
         if !chord && !matches!(self.code, KeyCode::F(_)) {
             return Err(format!(
-                "{self} is too easy to hit; use a Ctrl/Alt chord or a function key"
+                "{self} is too easy to hit; use a Ctrl chord or a function key"
             ));
         }
         Ok(())

@@ -24,5 +24,9 @@ use crate::config::AppConfig;
 pub fn load_config(path: Option<&Path>, overrides: &Overrides) -> anyhow::Result<AppConfig> {
     let mut config = AppConfig::load(path)?;
     overrides.apply(&mut config);
+    config.check().map_err(|e| match AppConfig::locate(path) {
+        Some(p) => anyhow::anyhow!("config {}: {e}", p.display()),
+        None => anyhow::anyhow!("config: {e}"),
+    })?;
     Ok(config)
 }

@@ -283,20 +283,38 @@ pub const KEY_TABLE: &[Binding] = &[
     },
 ];
 
-/// What the terminal already binds `k` to, if anything: a key of [`KEY_TABLE`] or one
-/// sending the same byte, compared as [`KeyBinding::same_key`] does. The motion keys'
-/// own rows do not count, nor the keys that close the help (the motion keys act
-/// before the help).
+/// What the terminal already binds `k` to, if anything: a key of [`KEY_TABLE`] that
+/// the dispatcher would read `k` as (an `AtLeast` chord catches `k` with any extra
+/// modifiers: Ctrl+Left is still Left, "previous scene"; Ctrl+Alt+C still Ctrl+C), or
+/// one sending the same byte (with extra modifiers too). The motion keys' own rows do
+/// not count, nor the keys that close the help (the motion keys act before the help).
 pub fn fixed_binding(k: &KeyBinding) -> Option<&'static str> {
+    fixed_binding_as(k, true)
+}
+
+/// [`fixed_binding`], with `with_extra_mods` false: only the table's keys as written
+/// (the halt key may shadow a fixed row with more modifiers: a halt is always safe).
+fn fixed_binding_as(k: &KeyBinding, with_extra_mods: bool) -> Option<&'static str> {
+    let norm = |c: KeyCode| match c {
+        KeyCode::Char(ch) => KeyCode::Char(ch.to_ascii_lowercase()),
+        other => other,
+    };
+    // The dispatcher's AtLeast rule, letters in either case.
+    let at_least = |c: &KeyBinding| {
+        if !with_extra_mods {
+            return c.same_key(k);
+        }
+        norm(c.code) == norm(k.code)
+            && (k.mods - KeyModifiers::SHIFT).contains(c.mods - KeyModifiers::SHIFT)
+    };
     KEY_TABLE
         .iter()
         .find(|b| {
-            let keys = b.keys.iter().filter_map(|key| match key.chord {
-                Chord::AtLeast(c) | Chord::Exactly(c) if key.when != When::HelpOpen => Some(c),
-                _ => None,
-            });
-            keys.chain(b.same_byte.iter().copied())
-                .any(|c| c.same_key(k))
+            b.keys.iter().any(|key| match key.chord {
+                Chord::AtLeast(c) if key.when != When::HelpOpen => at_least(&c),
+                Chord::Exactly(c) if key.when != When::HelpOpen => c.same_key(k),
+                _ => false,
+            }) || b.same_byte.iter().any(at_least)
         })
         .map(|b| b.help)
 }
@@ -332,8 +350,8 @@ impl Keymap {
         confirm
             .check_safe_for_motion()
             .map_err(|e| format!("confirm key: {e}"))?;
-        for (which, k) in [("confirm", &confirm), ("halt", &halt)] {
-            if let Some(what) = fixed_binding(k) {
+        for (which, k, strict) in [("confirm", &confirm, true), ("halt", &halt, false)] {
+            if let Some(what) = fixed_binding_as(k, strict) {
                 return Err(format!(
                     "{which} key: {k} is already bound to \"{what}\"; choose another chord"
                 ));
@@ -444,7 +462,7 @@ mod tests {
         ] {
             let e = Keymap::from_config(bound, "ctrl+x").unwrap_err();
             assert!(
-                e.contains("already bound") || e.contains("Enter sends"),
+                e.contains("already bound") || e.contains("Enter sends") || e.contains("Alt chord"),
                 "{bound}: {e}"
             );
             let e = Keymap::from_config("ctrl+y", bound).unwrap_err();
@@ -452,6 +470,20 @@ mod tests {
                 e.contains("already bound") || e.contains("halt"),
                 "{bound}: {e}"
             );
+        }
+        // Issue 29: a confirm key that a fixed row catches with extra modifiers (the
+        // dispatcher's rule), and any Alt chord (Esc then the key forges it).
+        for (bad, why) in [
+            ("ctrl+left", "previous / next scene"),
+            ("ctrl+alt+j", "Alt chord"),
+            ("ctrl+alt+c", "Alt chord"),
+            ("ctrl+shift+c", "quit"),
+            ("ctrl+down", "already bound"),
+            ("alt+y", "Esc then the key"),
+            ("alt+f2", "Alt chord"),
+        ] {
+            let e = Keymap::from_config(bad, "ctrl+x").unwrap_err();
+            assert!(e.contains(why), "{bad}: {e}");
         }
         assert!(Keymap::from_config("ctrl+y", "ctrl+Y").is_err());
         assert!(Keymap::from_config("ctrl+x", "ctrl+x").is_err());
