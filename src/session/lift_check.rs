@@ -54,7 +54,7 @@ impl LiftCheck {
     }
 }
 
-/// The points of `scene` in `bbox` (every `step`-th pixel), base frame.
+/// The points of `scene` in `bbox`, base frame.
 fn points_in_box(scene: &Scene, bbox: &PixelBox, t_base_cam: &Isometry3<f64>) -> Vec<Point3<f64>> {
     let cam = scene.camera();
     let mut out = Vec::new();

@@ -1,10 +1,9 @@
 //! The rosbridge backend's settings (`[arm.rosbridge]`, [`RosbridgeConfig`]) and the
 //! messages it publishes ([`pose_stamped`]).
 
-use std::f64::consts::PI;
 use std::time::{Duration, SystemTime};
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
@@ -89,19 +88,12 @@ pub enum PoseOf {
 
 impl RosbridgeConfig {
     /// `ws://host:9090/` with the defaults of [`RosbridgeSettings`] (`base_link`, ROS 2
-    /// `PoseStamped`, the default topics, the stop topic); `t_frame_base` turns UR's
-    /// `base` into `base_link` for UR models (names starting with "ur"), identity
-    /// otherwise.
+    /// `PoseStamped`, the default topics, the stop topic); `t_frame_base` from the arm
+    /// file's named frames ([`t_frame_base_of`]: UR's `base` turned into `base_link`,
+    /// identity for an arm whose base is `base_link`).
     pub fn new(host: &str, model: &ArmModel) -> RosbridgeConfig {
         let s = RosbridgeSettings::default();
-        let t_frame_base = if model.name.to_ascii_lowercase().starts_with("ur") {
-            Isometry3::from_parts(
-                Translation3::identity(),
-                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), PI),
-            )
-        } else {
-            Isometry3::identity()
-        };
+        let t_frame_base = t_frame_base_of(model, &s.frame_id).unwrap_or_else(Isometry3::identity);
         RosbridgeConfig {
             host: host.into(),
             port: DEFAULT_PORT,
@@ -155,10 +147,18 @@ impl RosbridgeConfig {
         };
         c.path = named("path", &s.path)?;
         c.frame_id = named("frame_id", &s.frame_id)?;
-        if let Some(m) = &s.t_frame_base {
-            c.t_frame_base = crate::scene::rigid_from_rows(m)
-                .map_err(|e| format!("arm.rosbridge.t_frame_base: {e}"))?;
-        }
+        c.t_frame_base = match &s.t_frame_base {
+            Some(m) => crate::scene::rigid_from_rows(m)
+                .map_err(|e| format!("arm.rosbridge.t_frame_base: {e}"))?,
+            None => t_frame_base_of(model, &c.frame_id).ok_or_else(|| {
+                format!(
+                    "arm.rosbridge.frame_id '{}' cannot be tied to the arm's base frame ({}): name one of {} or give t_frame_base",
+                    c.frame_id,
+                    model.base_frame.label,
+                    model.base_frame.known_names()
+                )
+            })?,
+        };
         c.pose_type = named("pose_type", &s.pose_type)?;
         c.pregrasp_topic = named("pregrasp_topic", &s.pregrasp_topic)?;
         c.grasp_topic = named("grasp_topic", &s.grasp_topic)?;
@@ -208,7 +208,8 @@ pub struct RosbridgeSettings {
     /// `header.frame_id` of the poses.
     pub frame_id: String,
     /// Row-major 4x4 rigid transform from the arm model's base frame into `frame_id`;
-    /// absent = UR models: UR `base` to ROS `base_link` (pi about z), others identity.
+    /// absent = from the arm file's named frames (UR: `base` to `base_link`, pi about
+    /// z); a `frame_id` the arm file does not tie to its base then needs one.
     pub t_frame_base: Option<[[f64; 4]; 4]>,
     /// `geometry_msgs/msg/PoseStamped` (ROS 1: `geometry_msgs/PoseStamped`).
     pub pose_type: String,
@@ -266,6 +267,12 @@ impl Default for RosbridgeSettings {
     }
 }
 
+/// The arm's base frame into the named frame `frame_id` (`t_frame_base`), from the arm
+/// file ([`crate::arm::ArmBaseFrame::t_base_from`]); `None` when it does not tie them.
+pub fn t_frame_base_of(model: &ArmModel, frame_id: &str) -> Option<Isometry3<f64>> {
+    model.base_frame.t_base_from(frame_id).map(|t| t.inverse())
+}
+
 /// A `PoseStamped` message (position metres, quaternion x, y, z, w) for `t` in `frame_id`.
 pub fn pose_stamped(t: &Isometry3<f64>, frame_id: &str) -> Value {
     let p = t.translation.vector;
@@ -283,4 +290,45 @@ pub fn pose_stamped(t: &Isometry3<f64>, frame_id: &str) -> Value {
             "orientation": {"x": q.i, "y": q.j, "z": q.k, "w": q.w},
         }
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `t_frame_base` follows `frame_id` through the arm file's named frames: UR's
+    /// Base into `base_link` is pi about z, into `base` the identity; a frame the arm
+    /// file does not tie to its base needs `t_frame_base`, and is refused without it.
+    #[test]
+    fn the_pose_frame_follows_the_arm_files_frames() {
+        let ur = ArmModel::builtin("ur5e").unwrap();
+        let with = |frame: &str| RosbridgeSettings {
+            frame_id: frame.into(),
+            ..RosbridgeSettings::default()
+        };
+        let c = RosbridgeConfig::from_settings("h", 9090, &ur, &with("base_link")).unwrap();
+        let r = c.t_frame_base.rotation;
+        assert!((r.angle() - std::f64::consts::PI).abs() < 1e-12 && r.axis().unwrap().z > 0.99);
+        let c = RosbridgeConfig::from_settings("h", 9090, &ur, &with("base")).unwrap();
+        assert_eq!(c.t_frame_base, Isometry3::identity());
+        let e = RosbridgeConfig::from_settings("h", 9090, &ur, &with("world")).unwrap_err();
+        assert!(
+            e.contains("frame_id 'world'") && e.contains("t_frame_base"),
+            "{e}"
+        );
+        let given = RosbridgeSettings {
+            t_frame_base: Some([
+                [1.0, 0.0, 0.0, 0.5],
+                [0.0, 1.0, 0.0, 0.0],
+                [0.0, 0.0, 1.0, 0.0],
+                [0.0, 0.0, 0.0, 1.0],
+            ]),
+            ..with("world")
+        };
+        let c = RosbridgeConfig::from_settings("h", 9090, &ur, &given).unwrap();
+        assert_eq!(c.t_frame_base.translation.x, 0.5);
+        let cobotta = ArmModel::builtin("cobotta").unwrap();
+        let c = RosbridgeConfig::new("h", &cobotta);
+        assert_eq!(c.t_frame_base, Isometry3::identity());
+    }
 }
