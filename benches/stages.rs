@@ -1,7 +1,7 @@
 //! Per-stage timings of the grasp pipeline on a 640x480 and a 1280x720 fixture scene,
 //! and on the shared real scenes (`../shared/data/scenes`) when they are there: the
 //! stages on `gqcnn-clutter-0`'s black clamp, and one plan of every labelled object.
-//! `cargo bench --bench stages`; the README lists the figures.
+//! `cargo bench --bench stages`; docs/figures.md lists the figures.
 
 use std::hint::black_box;
 use std::path::Path;

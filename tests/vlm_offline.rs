@@ -535,9 +535,9 @@ const CASES: &[(&str, &str, &str, VerdictKind, Option<&str>)] = {
     ]
 };
 
-/// What the README claims: the offline grounder is right on kind and target for 40
+/// What docs/figures.md claims: the offline grounder is right on kind and target for 40
 /// of the 40 instructions.
-const README_RIGHT: usize = 40;
+const DOCS_RIGHT: usize = 40;
 
 #[test]
 fn acceptance_forty_instructions_on_recorded_scenes() {
@@ -601,8 +601,8 @@ fn acceptance_forty_instructions_on_recorded_scenes() {
     }
     assert_eq!(
         hits,
-        README_RIGHT,
-        "the README says {README_RIGHT}/{}; misses:\n{}",
+        DOCS_RIGHT,
+        "docs/figures.md says {DOCS_RIGHT}/{}; misses:\n{}",
         CASES.len(),
         misses.join("\n")
     );
@@ -610,7 +610,7 @@ fn acceptance_forty_instructions_on_recorded_scenes() {
 
 // ---------------------------------------------------------------------------------
 // Spelling slips and purpose phrases: cases written for these two rules, apart from
-// the 40 above (whose count the README quotes).
+// the 40 above (whose count docs/figures.md quotes).
 
 /// A recorded scene of ../shared (None, with a note, when it is absent).
 fn shared_scene(name: &str) -> Option<Scene> {
