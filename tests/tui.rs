@@ -2,6 +2,8 @@
 //! (ratatui `TestBackend` + insta), render time, and a live session whose model reply
 //! streams slowly while the operator keeps typing.
 
+#[path = "common/screen.rs"]
+mod screen;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -34,6 +36,13 @@ fn key(c: KeyCode) -> Event {
 
 fn ctrl(c: char) -> Event {
     Event::Key(KeyEvent::new(KeyCode::Char(c), KeyModifiers::CONTROL))
+}
+
+/// The confirm key as the operator presses it: after a frame was drawn (120x40, the
+/// card whole), as the event loop draws before every key.
+fn confirm(app: &mut App) -> Vec<Effect> {
+    screen::draw(app, 120, 40);
+    app.handle(ctrl('y'))
 }
 
 fn typed(app: &mut App, s: &str) -> Vec<Effect> {
@@ -239,7 +248,7 @@ fn enter_on_an_empty_line_sends_nothing() {
 fn the_confirm_key_sends_the_card_on_screen_once() {
     let (mut app, _) = app_with_card(true);
     let card = app.card.clone().unwrap();
-    let fx = app.handle(ctrl('y'));
+    let fx = confirm(&mut app);
     let sent: Vec<&ConfirmCard> = fx
         .iter()
         .filter_map(|e| match e {
@@ -250,7 +259,7 @@ fn the_confirm_key_sends_the_card_on_screen_once() {
     assert_eq!(sent, vec![&card]);
     assert!(app.card.is_none());
     // A second press sends nothing.
-    assert!(!executes(&app.handle(ctrl('y'))));
+    assert!(!executes(&confirm(&mut app)));
     assert!(
         app.chat
             .iter()
@@ -263,7 +272,7 @@ fn the_confirm_key_sends_the_card_on_screen_once() {
 #[test]
 fn the_lift_check_is_said_after_the_motion() {
     let (mut app, _) = app_with_card(true);
-    let fx = app.handle(ctrl('y'));
+    let fx = confirm(&mut app);
     assert!(executes(&fx));
     app.handle(Event::Arm(qwengrasp::tui::app::ArmReport::Done));
     let said = "Checked on a new frame: the red box left the table (12 of 840 points still in its volume, 1 to 65 mm above base z).";
@@ -284,7 +293,7 @@ fn enter_and_printable_keys_never_confirm() {
     let fx = app.handle(key(KeyCode::Enter));
     assert!(!executes(&fx));
     assert!(app.card.is_none());
-    assert!(!executes(&app.handle(ctrl('y'))));
+    assert!(!executes(&confirm(&mut app)));
 }
 
 #[test]
@@ -293,7 +302,7 @@ fn a_scene_change_voids_the_card() {
     let fx = app.handle(key(KeyCode::Right));
     assert_eq!(load_of(&fx).scene_index, 2);
     assert!(app.card.is_none());
-    assert!(!executes(&app.handle(ctrl('y'))));
+    assert!(!executes(&confirm(&mut app)));
     assert!(
         app.chat
             .iter()
@@ -306,17 +315,17 @@ fn an_expired_card_cannot_be_confirmed() {
     let (mut app, t0) = app_with_card(true);
     // Past the expiry but before any tick removed it: still refused.
     app.now = t0 + Duration::from_secs(31);
-    assert!(!executes(&app.handle(ctrl('y'))));
+    assert!(!executes(&confirm(&mut app)));
     let (mut app, t0) = app_with_card(true);
     app.handle(Event::Tick(t0 + Duration::from_secs(31)));
     assert!(app.card.is_none());
-    assert!(!executes(&app.handle(ctrl('y'))));
+    assert!(!executes(&confirm(&mut app)));
 }
 
 #[test]
 fn an_unreachable_plan_is_never_sent() {
     let (mut app, _) = app_with_card(false);
-    assert!(!executes(&app.handle(ctrl('y'))));
+    assert!(!executes(&confirm(&mut app)));
     assert!(app.chat.iter().any(|e| e.text.contains("not reachable")));
 }
 
@@ -338,7 +347,7 @@ fn esc_cancels_the_request_and_a_late_reply_is_ignored() {
 #[test]
 fn halt_stops_a_motion_and_ctrl_c_twice_quits() {
     let (mut app, _) = app_with_card(true);
-    app.handle(ctrl('y'));
+    confirm(&mut app);
     assert!(app.handle(ctrl('x')).contains(&Effect::Halt));
     assert!(!app.handle(ctrl('c')).contains(&Effect::Quit));
     assert!(app.handle(ctrl('c')).contains(&Effect::Quit));
@@ -398,7 +407,7 @@ fn loads_out_of_order_never_put_a_stale_frame_under_a_card() {
         result: Ok(Box::new(planned(true, shown))),
     });
     assert!(app.card.is_none(), "a card from a stale frame");
-    assert!(!executes(&fx) && !executes(&app.handle(ctrl('y'))));
+    assert!(!executes(&fx) && !executes(&confirm(&mut app)));
     assert!(app.chat.iter().any(|e| e.text.contains("Plan dropped")));
     // The same plan on the frame on screen makes the card, and it executes.
     let (mut app, _) = app_with_card(true);
@@ -408,10 +417,10 @@ fn loads_out_of_order_never_put_a_stale_frame_under_a_card() {
     let mut stale = card.clone();
     stale.plan.on.generation += 100;
     app.card = Some(stale);
-    assert!(!executes(&app.handle(ctrl('y'))));
+    assert!(!executes(&confirm(&mut app)));
     assert!(app.chat.iter().any(|e| e.text.contains("another frame")));
     app.card = Some(card.clone());
-    let fx = app.handle(ctrl('y'));
+    let fx = confirm(&mut app);
     assert!(
         fx.iter()
             .any(|e| matches!(e, Effect::Execute(c) if **c == card))
@@ -420,7 +429,11 @@ fn loads_out_of_order_never_put_a_stale_frame_under_a_card() {
 
 /// Random operator sessions: an `Execute` only ever follows the confirm key, for the
 /// card that was on screen, of the frame on screen, before it expired, carrying the
-/// plan the card showed. Loads finish in any order and plans may name stale frames.
+/// plan the card showed, and only when the frame drawn before the key showed every line
+/// of that card (read off the screen's cells). Loads finish in any order, plans may
+/// name stale frames, the window changes size (80x24, 80x20, smaller than the minimum,
+/// 200x50) and the help opens over the card. Frames are drawn after every event, as the
+/// event loop draws them.
 #[derive(Debug, Clone)]
 enum Op {
     Type(char),
@@ -442,7 +455,15 @@ enum Op {
     /// A whole ask: a line, Enter, a grasp verdict and a plan on the right frame.
     AskAndPlan,
     ArmDone,
+    /// The window becomes `WINDOWS[i]`.
+    Resize(usize),
+    /// F1: the help opens (or closes).
+    Help,
 }
+
+/// Window sizes the sessions run in, cells: the smallest usable, a common small one,
+/// one below the minimum, and a large one.
+const WINDOWS: [(u16, u16); 5] = [(80, 24), (80, 20), (72, 22), (120, 40), (200, 50)];
 
 fn op() -> impl Strategy<Value = Op> {
     prop_oneof![
@@ -461,6 +482,8 @@ fn op() -> impl Strategy<Value = Op> {
         1 => Just(Op::StalePlan),
         3 => Just(Op::AskAndPlan),
         1 => Just(Op::ArmDone),
+        2 => (0usize..WINDOWS.len()).prop_map(Op::Resize),
+        1 => Just(Op::Help),
     ]
 }
 
@@ -474,9 +497,14 @@ fn no_path_sends_a_pose_without_the_confirm_key() {
     });
     let executed = std::cell::Cell::new(0usize);
     let executes_total = std::cell::Cell::new(0usize);
+    // Confirm presses on a card the last frame did not show whole (each refused).
+    let refused_cut = std::cell::Cell::new(0usize);
+    let sessions = (0usize..WINDOWS.len(), prop::collection::vec(op(), 1..60));
     runner
-        .run(&prop::collection::vec(op(), 1..60), |ops| {
+        .run(&sessions, |(first_window, ops)| {
             let (mut app, t0) = app_with_scene();
+            let mut window = WINDOWS[first_window];
+            let mut screen = screen::draw(&mut app, window.0, window.1);
             let mut last_req = 0u64;
             let mut last_plan_on: Option<FrameId> = None;
             let mut in_flight: Vec<FrameId> = Vec::new();
@@ -487,8 +515,13 @@ fn no_path_sends_a_pose_without_the_confirm_key() {
                 let shown_before = app.frame_on_screen();
                 let now_before = app.now;
                 let is_confirm = matches!(o, Op::Confirm);
+                let seen_whole = card_before
+                    .as_ref()
+                    .is_some_and(|c| screen::card_whole_on(screen.backend().buffer(), c, "Ctrl+Y"));
                 let mut fx = Vec::new();
                 match o {
+                    Op::Resize(i) => window = WINDOWS[i],
+                    Op::Help => fx = app.handle(key(KeyCode::F(1))),
                     Op::Type(c) => fx = app.handle(key(KeyCode::Char(c))),
                     Op::Enter => fx = app.handle(key(KeyCode::Enter)),
                     Op::Esc => fx = app.handle(key(KeyCode::Esc)),
@@ -573,6 +606,10 @@ fn no_path_sends_a_pose_without_the_confirm_key() {
                         Effect::Execute(c) => {
                             prop_assert!(is_confirm, "Execute without the confirm key");
                             let before = card_before.as_ref().expect("a card was on screen");
+                            prop_assert!(
+                                seen_whole,
+                                "a card sent that the {window:?} screen did not show whole"
+                            );
                             prop_assert_eq!(&**c, before);
                             prop_assert_eq!(
                                 Some(c.plan.on),
@@ -588,6 +625,11 @@ fn no_path_sends_a_pose_without_the_confirm_key() {
                         _ => {}
                     }
                 }
+                if is_confirm && card_before.is_some() && !seen_whole {
+                    refused_cut.set(refused_cut.get() + 1);
+                }
+                // The event loop draws after every event.
+                screen = screen::draw(&mut app, window.0, window.1);
             }
             if session_executed {
                 executed.set(executed.get() + 1);
@@ -597,9 +639,15 @@ fn no_path_sends_a_pose_without_the_confirm_key() {
         .unwrap();
     let n = executed.get();
     println!(
-        "{n}/{SESSIONS} random sessions ({:.0}%) reached an Execute ({} in all); every one was checked",
+        "{n}/{SESSIONS} random sessions ({:.0}%) reached an Execute ({} in all); every one was checked; {} presses on a card not shown whole sent nothing",
         100.0 * n as f64 / SESSIONS as f64,
-        executes_total.get()
+        executes_total.get(),
+        refused_cut.get()
+    );
+    // The small windows and the help must have been met, or the size rule went untested.
+    assert!(
+        refused_cut.get() > 0,
+        "no confirm met a card not shown whole"
     );
     // The checks above run only on Executes: a generator that never reaches one would
     // test nothing.
@@ -636,9 +684,7 @@ use chrono::TimeZone;
 
 fn screen(app: &mut App, w: u16, h: u16) -> Terminal<TestBackend> {
     freeze(app);
-    let mut t = Terminal::new(TestBackend::new(w, h)).unwrap();
-    t.draw(|f| ui::render(app, f)).unwrap();
-    t
+    screen::draw(app, w, h)
 }
 
 /// The screen as text, the image's half-blocks replaced by '.' (colours are not text).
@@ -782,7 +828,10 @@ fn kitty_and_sixel_terminals_get_the_image_as_graphics() {
         app.now = t0;
         let mut gfx = ui::Graphics::with_protocol(proto);
         let mut t = Terminal::new(TestBackend::new(120, 32)).unwrap();
-        t.draw(|f| ui::render_with(&app, f, &mut gfx)).unwrap();
+        t.draw(|f| {
+            ui::render_with(&app, f, &mut gfx);
+        })
+        .unwrap();
         let buf = t.backend().buffer();
         let found = buf.content().iter().any(|c| c.symbol().contains(marker));
         assert!(found, "{proto:?}: no graphics escape in the buffer");
@@ -801,11 +850,17 @@ fn a_frame_renders_in_under_16_ms_at_200x60() {
     }
     app.now = t0;
     let mut t = Terminal::new(TestBackend::new(200, 60)).unwrap();
-    t.draw(|f| ui::render(&app, f)).unwrap();
+    t.draw(|f| {
+        ui::render(&app, f);
+    })
+    .unwrap();
     let n = 50;
     let start = Instant::now();
     for _ in 0..n {
-        t.draw(|f| ui::render(&app, f)).unwrap();
+        t.draw(|f| {
+            ui::render(&app, f);
+        })
+        .unwrap();
     }
     let per_frame = start.elapsed() / n;
     println!(
@@ -1442,4 +1497,72 @@ async fn quitting_with_an_unreachable_viewer_takes_under_a_second() {
     session.finish();
     let took = quit.elapsed();
     assert!(took < Duration::from_secs(1), "quitting took {took:?}");
+}
+
+/// Issue 29, point 1. At 80x24 the card is laid out to fit (over the middle rows) and
+/// every line of it is on screen, so the confirm key sends it; a card too long for the
+/// window (a long list of notes) is drawn cut, with a mark, and the confirm key sends
+/// nothing and says why, until a larger window shows it whole; a card under the help
+/// is not sent either.
+#[test]
+fn a_card_is_sent_only_when_the_screen_showed_all_of_it() {
+    let (mut app, _) = app_with_card(true);
+    let card = app.card.clone().unwrap();
+    let t = screen::draw(&mut app, 80, 24);
+    let buf = t.backend().buffer();
+    assert!(
+        screen::card_whole_on(buf, &card, "Ctrl+Y"),
+        "{}",
+        screen::text(buf)
+    );
+    assert_eq!(app.card_seen.map(|s| s.whole()), Some(true));
+    let fx = app.handle(ctrl('y'));
+    assert!(executes(&fx));
+
+    // The same card with 12 notes: it cannot fit 80x24.
+    let (mut app, _) = app_with_card(true);
+    let mut long = app.card.clone().unwrap();
+    long.plan.notes = (1..=12)
+        .map(|i| format!("note {i}: a remark long enough to take most of a row of the card"))
+        .collect();
+    app.card = Some(long.clone());
+    let t = screen::draw(&mut app, 80, 24);
+    let s = screen::text(t.backend().buffer());
+    assert!(!screen::card_whole_on(
+        t.backend().buffer(),
+        &long,
+        "Ctrl+Y"
+    ));
+    assert!(
+        s.contains("more rows: enlarge the window; Ctrl+Y is refused"),
+        "{s}"
+    );
+    assert!(s.contains("card not shown whole: Ctrl+Y refused"), "{s}");
+    let fx = app.handle(ctrl('y'));
+    assert!(!executes(&fx));
+    let said = &app.chat.last().unwrap().text;
+    assert!(
+        said.starts_with("Not sent: ") && said.contains("rows are off screen in this 80x24 window"),
+        "{said}"
+    );
+    assert_eq!(app.card.as_ref(), Some(&long), "the card stays");
+    // Too small to draw at all: refused.
+    screen::draw(&mut app, 70, 22);
+    assert!(!executes(&app.handle(ctrl('y'))));
+    assert!(app.chat.last().unwrap().text.contains("too small"));
+    // With the help open over it: refused.
+    let t = screen::draw(&mut app, 200, 50);
+    assert!(screen::card_whole_on(t.backend().buffer(), &long, "Ctrl+Y"));
+    app.handle(key(KeyCode::F(1)));
+    screen::draw(&mut app, 200, 50);
+    assert!(!executes(&app.handle(ctrl('y'))));
+    assert!(app.chat.last().unwrap().text.contains("help is drawn over"));
+    app.handle(key(KeyCode::Esc));
+    // At 200x50 all of it is on screen: sent.
+    screen::draw(&mut app, 200, 50);
+    let fx = app.handle(ctrl('y'));
+    assert!(
+        fx.iter()
+            .any(|e| matches!(e, Effect::Execute(c) if **c == long))
+    );
 }

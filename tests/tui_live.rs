@@ -3,6 +3,8 @@
 //! safety property of tests/tui.rs extended to captures: no card older than the newest
 //! camera frame is ever sent.
 
+#[path = "common/screen.rs"]
+mod screen;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -35,6 +37,13 @@ fn key(c: KeyCode) -> Event {
 
 fn ctrl(c: char) -> Event {
     Event::Key(KeyEvent::new(KeyCode::Char(c), KeyModifiers::CONTROL))
+}
+
+/// The confirm key as the operator presses it: after a frame was drawn (120x40, the
+/// card whole), as the event loop draws before every key.
+fn confirm(app: &mut App) -> Vec<Effect> {
+    screen::draw(app, 120, 40);
+    app.handle(ctrl('y'))
 }
 
 fn typed(app: &mut App, s: &str) -> Vec<Effect> {
@@ -194,7 +203,10 @@ fn executes(fx: &[Effect]) -> bool {
 
 fn screen_text(app: &App) -> String {
     let mut t = Terminal::new(TestBackend::new(180, 40)).unwrap();
-    t.draw(|f| ui::render(app, f)).unwrap();
+    t.draw(|f| {
+        ui::render(app, f);
+    })
+    .unwrap();
     let buf = t.backend().buffer();
     let mut s = String::new();
     for y in 0..buf.area.height {
@@ -245,7 +257,7 @@ fn a_new_frame_voids_the_card_and_the_old_card_is_refused() {
     assert_eq!(app.frame_on_screen(), Some(second));
     // The old card, however it got back, is refused.
     app.card = Some(card.clone());
-    assert!(!executes(&app.handle(ctrl('y'))));
+    assert!(!executes(&confirm(&mut app)));
     // A card of the frame on screen when the camera says a newer one arrived (defence
     // in depth: the screen and the camera's newest frame are checked apart).
     ask_and_plan(&mut app);
@@ -256,7 +268,7 @@ fn a_new_frame_voids_the_card_and_the_old_card_is_refused() {
         ..second
     };
     app.live.as_mut().unwrap().newest = Some((newer, app.now));
-    let fx = app.handle(ctrl('y'));
+    let fx = confirm(&mut app);
     assert!(!executes(&fx));
     assert!(
         app.chat
@@ -265,7 +277,7 @@ fn a_new_frame_voids_the_card_and_the_old_card_is_refused() {
     );
     app.live.as_mut().unwrap().newest = Some((second, app.now));
     app.card = Some(fresh.clone());
-    let fx = app.handle(ctrl('y'));
+    let fx = confirm(&mut app);
     assert!(
         fx.iter()
             .any(|e| matches!(e, Effect::Execute(c) if **c == fresh))
@@ -345,7 +357,9 @@ fn op() -> impl Strategy<Value = Op> {
 /// Random sessions with captures among scene changes, loads and captures delivered
 /// in any order: every `Execute` follows the confirm key, for the card on screen, of
 /// the frame on screen, and when that is a camera frame, of the newest one delivered;
-/// a capture request always leaves no card.
+/// a capture request always leaves no card. The window is 80x24 (the smallest common
+/// one), drawn after every event as the event loop draws, and a card is sent only when
+/// that frame showed all of it.
 #[test]
 fn no_card_older_than_the_newest_frame_is_sent() {
     use proptest::test_runner::{Config, TestRunner};
@@ -363,8 +377,12 @@ fn no_card_older_than_the_newest_frame_is_sent() {
             let mut newest_delivered: Option<FrameId> = None;
             let mut t = t0;
             let mut session_live = false;
+            let mut screen = screen::draw(&mut app, 80, 24);
             for o in ops {
                 let card_before = app.card.clone();
+                let seen_whole = card_before
+                    .as_ref()
+                    .is_some_and(|c| screen::card_whole_on(screen.backend().buffer(), c, "Ctrl+Y"));
                 let shown_before = app.frame_on_screen();
                 let newest_before = newest_delivered;
                 let is_confirm = matches!(o, Op::Confirm);
@@ -406,6 +424,7 @@ fn no_card_older_than_the_newest_frame_is_sent() {
                         Effect::Execute(c) => {
                             prop_assert!(is_confirm, "Execute without the confirm key");
                             let before = card_before.as_ref().expect("a card was on screen");
+                            prop_assert!(seen_whole, "a card sent that 80x24 did not show whole");
                             prop_assert_eq!(&**c, before);
                             prop_assert_eq!(Some(c.plan.on), shown_before);
                             if c.plan.on.scene_index == 3 {
@@ -424,6 +443,7 @@ fn no_card_older_than_the_newest_frame_is_sent() {
                 if asked_capture {
                     prop_assert!(app.card.is_none(), "a card survived a capture request");
                 }
+                screen = screen::draw(&mut app, 80, 24);
             }
             if session_live {
                 sessions_live.set(sessions_live.get() + 1);

@@ -83,7 +83,10 @@ fn screen_text(app: &mut App, w: u16, h: u16) -> String {
         e.at = at;
     }
     let mut t = Terminal::new(TestBackend::new(w, h)).unwrap();
-    t.draw(|f| ui::render(app, f)).unwrap();
+    t.draw(|f| {
+        ui::render(app, f);
+    })
+    .unwrap();
     let buf = t.backend().buffer();
     let mut s = String::new();
     for y in 0..buf.area.height {

@@ -3,6 +3,7 @@
 
 pub mod app;
 pub mod card;
+pub mod card_view;
 pub mod keymap;
 pub mod run;
 pub mod theme;

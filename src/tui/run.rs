@@ -214,7 +214,9 @@ impl Session {
         }
         loop {
             let (app, gfx) = (&self.app, &mut self.graphics);
-            terminal.draw(|f| super::ui::render_with(app, f, gfx))?;
+            let mut drawn = super::card::Drawn::default();
+            terminal.draw(|f| drawn = super::ui::render_with(app, f, gfx))?;
+            self.app.drawn(drawn);
             let ev = tokio::select! {
                 ct = keys.next() => match ct {
                     Some(Ok(CtEvent::Key(k))) if k.kind != KeyEventKind::Release => Some(Event::Key(k)),

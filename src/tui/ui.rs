@@ -8,7 +8,9 @@ use ratatui::text::{Line, Span};
 use ratatui::widgets::{Block, Borders, Clear, Paragraph, Widget, Wrap};
 use unicode_width::UnicodeWidthStr;
 
-use super::app::{App, ConfirmCard, FrameId, Overlay, Phase, Who};
+use super::app::{App, FrameId, Overlay, Phase, Who};
+use super::card::{CardShown, Drawn};
+use super::card_view;
 use super::theme::Theme;
 use crate::scene::PixelBox;
 use crate::vlm::verdict::VerdictKind;
@@ -67,12 +69,64 @@ impl Graphics {
     }
 }
 
-pub fn render(app: &App, f: &mut Frame) {
-    render_with(app, f, &mut Graphics::default());
+pub fn render(app: &App, f: &mut Frame) -> Drawn {
+    render_with(app, f, &mut Graphics::default())
 }
 
-/// Renders `app`; `gfx` only caches the encoded scene image.
-pub fn render_with(app: &App, f: &mut Frame, gfx: &mut Graphics) {
+/// The window's parts, cells. The render pass draws in them and the card's layout
+/// ([`card_view::place`]) is computed from them: one function, so what is measured is
+/// what is drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Areas {
+    pub scene_bar: Rect,
+    /// Between the scene bar and the input box: the transcript and the scene panel.
+    pub middle: Rect,
+    pub chat: Rect,
+    pub panel: Rect,
+    /// The scene panel inside its border.
+    pub panel_inner: Rect,
+    pub input: Rect,
+    pub status: Rect,
+    /// Every row above the status bar.
+    pub above_status: Rect,
+}
+
+impl Areas {
+    /// The parts of a window of `area` (at least [`MIN_COLS`] x [`MIN_ROWS`]).
+    pub fn of(app: &App, area: Rect) -> Areas {
+        let input_rows = (app.input.lines().len() as u16).clamp(1, 5) + 2;
+        let rows = Layout::default()
+            .direction(Direction::Vertical)
+            .constraints([
+                Constraint::Length(1),
+                Constraint::Min(5),
+                Constraint::Length(input_rows),
+                Constraint::Length(1),
+            ])
+            .split(area);
+        let cols = Layout::default()
+            .direction(Direction::Horizontal)
+            .constraints([Constraint::Percentage(55), Constraint::Percentage(45)])
+            .split(rows[1]);
+        Areas {
+            scene_bar: rows[0],
+            middle: rows[1],
+            chat: cols[0],
+            panel: cols[1],
+            panel_inner: Block::default().borders(Borders::ALL).inner(cols[1]),
+            input: rows[2],
+            status: rows[3],
+            above_status: Rect {
+                height: area.height.saturating_sub(rows[3].height),
+                ..area
+            },
+        }
+    }
+}
+
+/// Renders `app`; `gfx` only caches the encoded scene image. Returns what the frame
+/// showed of the confirm card, for [`App::drawn`].
+pub fn render_with(app: &App, f: &mut Frame, gfx: &mut Graphics) -> Drawn {
     let area = f.area();
     let t = &app.theme;
     let base = Style::default().fg(t.fg).bg(t.bg);
@@ -88,36 +142,40 @@ pub fn render_with(app: &App, f: &mut Frame, gfx: &mut Graphics) {
                 .wrap(Wrap { trim: true }),
             area,
         );
-        return;
+        return Drawn {
+            card: app
+                .card
+                .as_ref()
+                .map(|c| CardShown::not_drawn(c.id, (area.width, area.height))),
+        };
     }
-    let input_rows = (app.input.lines().len() as u16).clamp(1, 5) + 2;
-    let rows = Layout::default()
-        .direction(Direction::Vertical)
-        .constraints([
-            Constraint::Length(1),
-            Constraint::Min(5),
-            Constraint::Length(input_rows),
-            Constraint::Length(1),
-        ])
-        .split(area);
-    render_scene_bar(app, f, rows[0]);
-    let cols = Layout::default()
-        .direction(Direction::Horizontal)
-        .constraints([Constraint::Percentage(55), Constraint::Percentage(45)])
-        .split(rows[1]);
-    render_chat(app, f, cols[0]);
-    render_scene_panel(app, f, cols[1], gfx);
+    let areas = Areas::of(app, area);
+    let placed = app
+        .card
+        .as_ref()
+        .map(|c| (c.id, card_view::place(app, c, &areas)));
+    let help = app.help.then(|| help_rect(app, area));
+    let shown = placed.as_ref().map(|(id, p)| p.shown(*id, area, help));
+    render_scene_bar(app, f, areas.scene_bar);
+    // A card drawn over the transcript keeps its newest lines visible above it.
+    let card_rect = placed.as_ref().map(|(_, p)| p.rect);
+    render_chat(app, f, above(areas.chat, card_rect));
+    render_scene_panel(app, f, &areas, placed.as_ref().map(|(_, p)| p.rect), gfx);
     let input_block = Block::default()
         .borders(Borders::ALL)
         .border_style(Style::default().fg(t.border))
         .title(Span::styled(" instruction ", Style::default().fg(t.muted)));
-    let inner = input_block.inner(rows[2]);
-    f.render_widget(input_block, rows[2]);
+    let inner = input_block.inner(areas.input);
+    f.render_widget(input_block, areas.input);
     f.render_widget(&app.input, inner);
-    render_status(app, f, rows[3]);
-    if app.help {
-        render_help(app, f, area);
+    render_status(app, f, areas.status, shown.as_ref());
+    if let Some((_, p)) = placed {
+        card_view::render_card(app, p, f);
     }
+    if let Some(r) = help {
+        render_help(app, f, r);
+    }
+    Drawn { card: shown }
 }
 
 fn render_scene_bar(app: &App, f: &mut Frame, area: Rect) {
@@ -334,32 +392,38 @@ fn welcome_lines(app: &App, width: usize) -> Vec<Line<'static>> {
     out
 }
 
-fn render_scene_panel(app: &App, f: &mut Frame, area: Rect, gfx: &mut Graphics) {
+/// The rows of `area` above `card` when the card is drawn over it (all of `area`
+/// otherwise).
+fn above(area: Rect, card: Option<Rect>) -> Rect {
+    match card {
+        Some(c) if c.intersects(area) => Rect {
+            height: c.y.saturating_sub(area.y).min(area.height),
+            ..area
+        },
+        _ => area,
+    }
+}
+
+/// The scene panel: its border and the image, above the card when the card is drawn
+/// over the panel (`card`), so a terminal's graphics never cover the card.
+fn render_scene_panel(
+    app: &App,
+    f: &mut Frame,
+    areas: &Areas,
+    card: Option<Rect>,
+    gfx: &mut Graphics,
+) {
     let t = &app.theme;
     let block = Block::default()
         .borders(Borders::ALL)
         .border_style(Style::default().fg(t.border))
         .title(Span::styled(" scene ", Style::default().fg(t.muted)));
-    let inner = block.inner(area);
-    f.render_widget(block, area);
-    // The card takes the rows its lines need (wrapped at the panel's width), so every
-    // waypoint stays visible; the image keeps at least 3 rows.
-    let card = app.card.as_ref().map(|c| card_lines(app, c)).map(|lines| {
-        let w = inner.width.saturating_sub(2).max(1) as usize;
-        let rows: usize = lines.iter().map(|l| l.width().max(1).div_ceil(w)).sum();
-        let h = (rows as u16 + 2).min(inner.height.saturating_sub(3));
-        (lines, h)
-    });
-    let (img_area, card_area) = match &card {
-        Some((_, h)) => {
-            let parts = Layout::default()
-                .direction(Direction::Vertical)
-                .constraints([Constraint::Min(3), Constraint::Length(*h)])
-                .split(inner);
-            (parts[0], Some(parts[1]))
-        }
-        None => (inner, None),
-    };
+    let inner = areas.panel_inner;
+    f.render_widget(block, areas.panel);
+    let img_area = above(inner, card);
+    if img_area.height == 0 {
+        return;
+    }
     if let (Some(s), Some(picker)) = (&app.scene, &gfx.picker) {
         let stale = !matches!(&gfx.protocol, Some((i, o, _)) if *i == s.frame && *o == app.overlay);
         if stale {
@@ -380,155 +444,16 @@ fn render_scene_panel(app: &App, f: &mut Frame, area: Rect, gfx: &mut Graphics) 
         }
         .render(img_area, f.buffer_mut());
     }
-    if let (Some((lines, _)), Some(a)) = (card, card_area) {
-        render_card(app, lines, f, a);
-    }
 }
 
-/// The card's depth-scale line, from the plan's value: muted when calibrated from the
-/// support plane, a warning when uncalibrated although `support_plane_z_base` is set.
-fn depth_scale_line(app: &App, c: &super::app::PlannedGrasp) -> Line<'static> {
-    let color = if c.depth_scale.note.is_some() {
-        app.theme.warning
-    } else {
-        app.theme.muted
-    };
-    Line::from(Span::styled(
-        format!("depth scale: {}", c.depth_scale),
-        Style::default().fg(color),
-    ))
-}
-
-/// The confirm card's lines: every line about the motion is read from the card's own
-/// plan (`card.plan.motion`), the value the confirm key sends.
-fn card_lines(app: &App, card: &ConfirmCard) -> Vec<Line<'static>> {
-    let t = &app.theme;
-    let c = &card.plan;
-    let p = c.t_base_grasp.translation.vector;
-    let (r, pi, y) = c.t_base_grasp.rotation.euler_angles();
-    let left = card.expires.saturating_duration_since(app.now).as_secs();
-    let frame_color = if c.frame.real_refusal().is_some() {
-        t.warning
-    } else {
-        t.muted
-    };
-    let mut lines = vec![
-        Line::from(vec![
-            Span::styled(
-                card.target.clone(),
-                Style::default().add_modifier(Modifier::BOLD),
-            ),
-            Span::styled(
-                format!(
-                    " [{}, {}, {}, {}] on {}",
-                    card.box_px.x1, card.box_px.y1, card.box_px.x2, card.box_px.y2, card.scene_name
-                ),
-                Style::default().fg(t.muted),
-            ),
-        ]),
-        Line::from(format!(
-            "grasp ({:.3}, {:.3}, {:.3}) m rpy ({:.0}, {:.0}, {:.0}) deg, width {:.1} mm, score {:.2} ({} planner)",
-            p.x,
-            p.y,
-            p.z,
-            r.to_degrees(),
-            pi.to_degrees(),
-            y.to_degrees(),
-            c.width_m * 1e3,
-            c.score,
-            c.planner,
-        )),
-        Line::from(Span::styled(
-            format!("frame: {}", c.frame_name),
-            Style::default().fg(frame_color),
-        )),
-        depth_scale_line(app, c),
-    ];
-    let notes = if c.notes.is_empty() {
-        String::new()
-    } else {
-        format!(" ({})", c.notes.join("; "))
-    };
-    match &c.motion {
-        Ok(m) => {
-            let d = &m.delivery;
-            lines.push(Line::from(Span::styled(
-                format!("reach: reachable{notes}"),
-                Style::default().fg(t.grasp),
-            )));
-            lines.push(Line::from(format!("speed: {}", d.speed)));
-            let gripper_color = if d.gripper == crate::arm::GripperCommand::None {
-                t.warning
-            } else {
-                t.fg
-            };
-            lines.push(Line::from(Span::styled(
-                format!("gripper: {}", d.gripper.describe(m.open_width_m, m.width_m)),
-                Style::default().fg(gripper_color),
-            )));
-            lines.push(Line::from(format!("tool: {}", d.tool.describe())));
-            for (w, pose, q) in m.waypoints() {
-                let mut spans = vec![
-                    Span::styled(format!("{w}: "), Style::default().fg(t.muted)),
-                    Span::raw(d.show(pose)),
-                ];
-                if w == crate::arm::Waypoint::PreGrasp
-                    && d.pre_grasp == crate::arm::PreGraspMove::Joints
-                {
-                    let deg: Vec<String> =
-                        q.iter().map(|v| format!("{:.1}", v.to_degrees())).collect();
-                    spans.push(Span::styled(
-                        format!(", joint move to [{}] deg", deg.join(", ")),
-                        Style::default().fg(t.muted),
-                    ));
-                }
-                lines.push(Line::from(spans));
-            }
-        }
-        Err(e) => lines.push(Line::from(Span::styled(
-            format!("NOT reachable: {e}{notes}"),
-            Style::default().fg(t.error),
-        ))),
-    }
-    lines.push(Line::from(vec![
-        Span::styled(
-            format!(" {} ", app.keymap.confirm),
-            Style::default()
-                .fg(Color::Black)
-                .bg(t.grasp)
-                .add_modifier(Modifier::BOLD),
-        ),
-        Span::raw(" send to arm  "),
-        Span::styled(" Esc ", Style::default().fg(Color::Black).bg(t.muted)),
-        Span::raw(format!(" drop   expires in {left} s")),
-    ]));
-    lines
-}
-
-fn render_card(app: &App, lines: Vec<Line<'static>>, f: &mut Frame, area: Rect) {
-    let t = &app.theme;
-    let block = Block::default()
-        .borders(Borders::ALL)
-        .border_style(Style::default().fg(t.grasp))
-        .title(Span::styled(
-            " CONFIRM GRASP ",
-            Style::default().fg(t.grasp).add_modifier(Modifier::BOLD),
-        ))
-        .style(Style::default().bg(t.card_bg));
-    f.render_widget(Clear, area);
-    f.render_widget(
-        Paragraph::new(lines)
-            .block(block)
-            .wrap(Wrap { trim: false }),
-        area,
-    );
-}
-
-fn render_status(app: &App, f: &mut Frame, area: Rect) {
+fn render_status(app: &App, f: &mut Frame, area: Rect, card: Option<&CardShown>) {
     let t = &app.theme;
     let spin = SPINNER[app.spinner % SPINNER.len()];
     let state = match &app.phase {
-        Phase::Idle => match &app.card {
+        Phase::Idle => match card {
+            Some(c) if !c.whole() => {
+                format!("card not shown whole: {} refused ", app.keymap.confirm)
+            }
             Some(_) => format!("awaiting {} ", app.keymap.confirm),
             None => "ready".into(),
         },
@@ -595,17 +520,22 @@ fn camera_state(app: &App, l: &crate::tui::app::LiveCamera) -> String {
     }
 }
 
-fn render_help(app: &App, f: &mut Frame, area: Rect) {
-    let t = &app.theme;
-    let items = app.keymap.help();
+/// Where the help overlay goes in a window of `area`.
+fn help_rect(app: &App, area: Rect) -> Rect {
+    let rows = app.keymap.help().len() as u16;
     let w = 72.min(area.width.saturating_sub(4));
-    let h = (items.len() as u16 + 4).min(area.height.saturating_sub(2));
-    let r = Rect {
+    let h = (rows + 4).min(area.height.saturating_sub(2));
+    Rect {
         x: area.x + (area.width - w) / 2,
         y: area.y + (area.height - h) / 2,
         width: w,
         height: h,
-    };
+    }
+}
+
+fn render_help(app: &App, f: &mut Frame, r: Rect) {
+    let t = &app.theme;
+    let items = app.keymap.help();
     let lines: Vec<Line> = items
         .into_iter()
         .map(|(k, what)| {

@@ -19,7 +19,9 @@ use crossterm::event::KeyEvent;
 use serde_json::{Value, json};
 use tui_textarea::TextArea;
 
-pub use super::card::{ConfirmCard, FrameId, LoadedScene, Overlay, PlannedGrasp, motion_json};
+pub use super::card::{
+    CardShown, ConfirmCard, Drawn, FrameId, LoadedScene, Overlay, PlannedGrasp, motion_json,
+};
 use super::keymap::Keymap;
 use super::theme::Theme;
 use crate::scene::PixelBox;
@@ -184,6 +186,9 @@ pub struct App {
     pub phase: Phase,
     next_id: u64,
     pub card: Option<ConfirmCard>,
+    /// What the frame drawn last showed of the card ([`App::drawn`]); the confirm key
+    /// reads it.
+    pub card_seen: Option<CardShown>,
     pub overlay: Overlay,
     pub help: bool,
     quit_armed: Option<Instant>,
@@ -235,6 +240,7 @@ impl App {
             phase: Phase::Idle,
             next_id: 1,
             card: None,
+            card_seen: None,
             overlay: Overlay::default(),
             help: false,
             quit_armed: None,
@@ -262,6 +268,12 @@ impl App {
             return Vec::new();
         }
         vec![self.want_scene(0)]
+    }
+
+    /// What a drawn frame showed (the event loop calls this after every draw, a test
+    /// after it renders): the confirm key sends only a card it saw whole.
+    pub fn drawn(&mut self, d: Drawn) {
+        self.card_seen = d.card;
     }
 
     /// The frame on screen, if a scene is shown.

@@ -6,7 +6,7 @@ use super::{App, ArmReport, Effect, Phase, Who, motion_json};
 
 impl App {
     /// The confirm key: sends the card's plan, if it is the current scene's, unexpired,
-    /// reachable, and nothing else is running. The only place an `Execute` is made.
+    /// reachable, shown whole in the frame drawn last, and nothing else is running. The only place an `Execute` is made.
     pub fn confirm(&mut self) -> Vec<Effect> {
         let Some(card) = self.card.clone() else {
             self.say(Who::System, "Nothing to confirm.");
@@ -27,6 +27,16 @@ impl App {
         } else {
             None
         };
+        if refuse.is_none()
+            && let Some(why) = self.not_shown_whole(card.id)
+        {
+            // The card stays: a larger window shows it whole, and the key works then.
+            self.say(Who::System, format!("Not sent: {why}. The card stays."));
+            return vec![self.log(
+                "confirm_refused",
+                json!({ "card": card.id, "why": why, "shown": self.card_seen }),
+            )];
+        }
         if let Some(why) = refuse {
             self.card = None;
             self.say(Who::System, format!("Not sent: {why}."));
@@ -63,6 +73,14 @@ impl App {
                     "arm": self.status.arm }),
         );
         vec![log, Effect::Execute(Box::new(card))]
+    }
+
+    /// Why card `id` was not shown whole in the frame drawn last, or `None` when it was.
+    fn not_shown_whole(&self, id: u64) -> Option<String> {
+        match self.card_seen {
+            Some(s) if s.card == id => s.why_not_whole(),
+            _ => Some("the confirm card has not been drawn yet".into()),
+        }
     }
 
     pub(super) fn halt(&mut self) -> Vec<Effect> {
