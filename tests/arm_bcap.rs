@@ -379,6 +379,8 @@ async fn full_grasp_sequence() {
         "Service_Start(\"WDT=400\")".to_string(),
         "Controller_Connect(\"\", \"CaoProv.DENSO.RC8\", \"localhost\", \"\")".to_string(),
         format!("Controller_GetRobot({CONTROLLER_HANDLE}, \"Arm\", \"\")"),
+        // The arm's joints for the check of the joint move to pre-grasp, first.
+        format!("Robot_Execute({rob}, \"CurJnt\", \"\")"),
         format!("Robot_Execute({rob}, \"TakeArm\", EMPTY)"),
         format!("Robot_Execute({rob}, \"Motor\", 1)"),
         format!("Robot_Execute({rob}, \"ExtSpeed\", 10)"),
@@ -386,18 +388,18 @@ async fn full_grasp_sequence() {
         format!("Robot_Change({rob}, \"Tool0\")"),
         format!("Robot_Execute({rob}, \"HandMoveA\", [{open}, 50])"),
     ];
-    assert_eq!(&cmds[..9], &want_prefix[..], "{cmds:#?}");
+    assert_eq!(&cmds[..10], &want_prefix[..], "{cmds:#?}");
     let ids = fake.function_ids();
     assert_eq!(
         ids,
-        vec![1, 3, 7, 64, 64, 64, 64, 66, 64, 72, 72, 64, 72, 64]
+        vec![1, 3, 7, 64, 64, 64, 64, 64, 66, 64, 72, 72, 64, 72, 64]
     );
     assert_eq!(
-        cmds[11],
+        cmds[12],
         format!("Robot_Execute({rob}, \"HandMoveA\", [{width}, 50])")
     );
     assert_eq!(
-        cmds[13],
+        cmds[14],
         format!("Robot_Execute({rob}, \"GiveArm\", EMPTY)")
     );
     // Moves: PTP to the pre-grasp's joints (degrees), lines to the grasp and the lift;
@@ -434,7 +436,11 @@ async fn full_grasp_sequence() {
     assert_eq!(sent.iter().map(|c| c.function).collect::<Vec<_>>(), ids);
     let logged: Vec<_> = sent.iter().filter_map(|c| c.pose_m).collect();
     assert_eq!(logged, vec![plan.pre_grasp, plan.grasp, plan.lift]);
-    assert!(sent[9].text.starts_with("Robot_Move("), "{}", sent[9].text);
+    assert!(
+        sent[10].text.starts_with("Robot_Move("),
+        "{}",
+        sent[10].text
+    );
     // Events: four steps, then Done.
     let ev = drain(&mut rx);
     let names: Vec<String> = ev
@@ -456,11 +462,11 @@ async fn dry_run_sets_machine_lock_before_motor() {
         .await
         .unwrap();
     let ids = fake.function_ids();
-    assert_eq!(&ids[..7], &[1, 3, 7, 64, 62, 102, 64]);
+    assert_eq!(&ids[..8], &[1, 3, 7, 64, 64, 62, 102, 64]);
     let r = fake.received();
-    assert_eq!(r[4].packet.args[1], Variant::str("@LOCK"));
-    assert_eq!(r[5].packet.args[1], Variant::Bool(true));
-    assert_eq!(r[6].packet.args[1], Variant::str("Motor"));
+    assert_eq!(r[5].packet.args[1], Variant::str("@LOCK"));
+    assert_eq!(r[6].packet.args[1], Variant::Bool(true));
+    assert_eq!(r[7].packet.args[1], Variant::str("Motor"));
     assert_eq!(fake.variable("@LOCK"), Some(Variant::Bool(true)));
 }
 
@@ -541,7 +547,7 @@ async fn error_reply_fails_naming_it_and_stops() {
     tokio::time::sleep(Duration::from_millis(100)).await;
     assert_eq!(
         fake.function_ids(),
-        vec![1, 3, 7, 64, 64],
+        vec![1, 3, 7, 64, 64, 64],
         "nothing after the error"
     );
 }
@@ -667,6 +673,7 @@ mod card;
 async fn the_controller_gets_the_cards_speed_and_poses() {
     let fake = FakeController::start(FakeConfig {
         move_duration: Duration::from_millis(10),
+        joints_deg: fake_bcap::home_deg("ur5e"),
         ..FakeConfig::default()
     })
     .await

@@ -68,7 +68,17 @@ fn version_packet() -> Vec<u8> {
     packet(20, &b)
 }
 
+/// The UR5e's home pose (its arm file), radians: where the stand-in's arm stands.
+fn ur5e_home() -> Vec<f64> {
+    ArmModel::builtin("ur5e").unwrap().home_rad
+}
+
 fn state_packet(running: bool, protective: bool) -> Vec<u8> {
+    state_packet_at(running, protective, &ur5e_home())
+}
+
+/// Robot mode data and joint data with the joints at `q_rad`.
+fn state_packet_at(running: bool, protective: bool, q_rad: &[f64]) -> Vec<u8> {
     // Robot mode data: timestamp, 7 flags, robot mode, control mode, 3 doubles.
     let mut mode = 5678u64.to_be_bytes().to_vec();
     mode.extend_from_slice(&[1, 1, 1, 0, protective as u8, running as u8, 0]);
@@ -80,8 +90,16 @@ fn state_packet(running: bool, protective: bool) -> Vec<u8> {
     let mut body = ((mode.len() + 5) as u32).to_be_bytes().to_vec();
     body.push(0);
     body.extend_from_slice(&mode);
-    // A joint data sub-package (type 1) to skip: 6 x 41 bytes of zeros.
-    let joints = vec![0u8; 6 * 41];
+    // Joint data (type 1), 41 bytes a joint: q_actual, q_target, qd_actual (f64),
+    // I_actual, V_actual, T_motor, T_micro (f32), jointMode (u8).
+    let mut joints = Vec::new();
+    for q in q_rad {
+        joints.extend_from_slice(&q.to_be_bytes());
+        joints.extend_from_slice(&q.to_be_bytes());
+        joints.extend_from_slice(&0f64.to_be_bytes());
+        joints.extend_from_slice(&[0u8; 16]);
+        joints.push(253); // JOINT_RUNNING_MODE
+    }
     body.extend_from_slice(&((joints.len() + 5) as u32).to_be_bytes());
     body.push(1);
     body.extend_from_slice(&joints);
@@ -109,8 +127,13 @@ fn packets_parse() {
         other => panic!("{other:?}"),
     }
     match parse_packet(&state_packet(true, false)).unwrap() {
-        UrPacket::RobotState { sub_packages, mode } => {
+        UrPacket::RobotState {
+            sub_packages,
+            mode,
+            joints_rad,
+        } => {
             assert_eq!(sub_packages.iter().map(|s| s.0).collect::<Vec<_>>(), [0, 1]);
+            assert_eq!(joints_rad, Some(ur5e_home()));
             let m = mode.expect("robot mode data");
             assert!(m.program_running && m.robot_power_on && !m.protective_stopped);
             assert_eq!(m.robot_mode, 7);

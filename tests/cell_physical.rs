@@ -278,7 +278,12 @@ fn bcap_target(text: &str) -> (char, Vec<f64>) {
 async fn bcap_jaw_reaches_the_planned_grasp_in_the_world() {
     let (_dir, scene, t_bl_cam) = captured().await;
     for tool in [0u32, 2] {
-        let fake = FakeController::start(FakeConfig::default()).await.unwrap();
+        let fake = FakeController::start(FakeConfig {
+            joints_deg: fake_bcap::home_deg("ur5e"),
+            ..FakeConfig::default()
+        })
+        .await
+        .unwrap();
         let mut s = settings(&format!("bcap://{}", fake.addr()));
         s.bcap.tool = tool;
         let (card, m) = executed(&s, &scene).await;

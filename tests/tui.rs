@@ -1126,6 +1126,7 @@ async fn bcap_moves_only_after_ctrl_y_and_halts_on_ctrl_x() {
     use qwengrasp::arm::bcap::func;
     let fake = FakeController::start(FakeConfig {
         move_duration: Duration::from_millis(1500),
+        joints_deg: fake_bcap::home_deg("ur5e"),
         ..FakeConfig::default()
     })
     .await
@@ -1206,7 +1207,12 @@ async fn bcap_moves_only_after_ctrl_y_and_halts_on_ctrl_x() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_lost_arm_connection_shows_and_blocks_the_confirm_key() {
     use fake_bcap::{FakeConfig, FakeController};
-    let fake = FakeController::start(FakeConfig::default()).await.unwrap();
+    let fake = FakeController::start(FakeConfig {
+        joints_deg: fake_bcap::home_deg("ur5e"),
+        ..FakeConfig::default()
+    })
+    .await
+    .unwrap();
     let (task, ktx, frames) = live_session(bcap_config(&fake), 140, 40);
     let send =
         |c: KeyCode, m: KeyModifiers| ktx.send(Ok(CtEvent::Key(KeyEvent::new(c, m)))).unwrap();

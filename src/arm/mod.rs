@@ -12,6 +12,7 @@
 //! * [`SimArm`]: executes a [`MotionPlan`] in simulated time, reporting [`ArmEvent`]s.
 
 pub mod bcap;
+pub mod body;
 pub mod connect;
 pub mod delivery;
 pub mod frames;

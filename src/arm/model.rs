@@ -136,6 +136,8 @@ pub struct ArmModel {
     /// The flange's name in the ROS tree (`arm.flange`: UR `tool0`, COBOTTA `J6`).
     pub flange_frame: String,
     pub gripper: GripperSpec,
+    /// The adapter and the wrist the workspace box must hold ([`super::body`]).
+    pub mount: super::body::MountSpec,
     /// Ready pose, radians, within the limits; the first IK seed.
     pub home_rad: Vec<f64>,
     /// How far from the target the base is assumed to stand in a scene without a
@@ -156,6 +158,9 @@ struct ArmFile {
     arm: ArmSection,
     gripper: GripperSection,
     workspace: WorkspaceSection,
+    /// The adapter and the wrist ([`super::body`]); absent: as wide as the palm.
+    #[serde(default)]
+    mount: Option<super::body::MountSection>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -545,6 +550,10 @@ impl ArmModel {
             t_flange_tcp: Isometry3::from_parts(Translation3::from(Vector3::from(g.tcp_xyz)), rot),
             body,
         };
+        let mount = match &f.mount {
+            None => super::body::MountSpec::default_for(gripper.body.palm_size_m),
+            Some(m) => super::body::MountSpec::from_section(m, joints.len())?,
+        };
         let b = f.workspace.box_m;
         let workspace = WorkspaceBox::new(b[0], b[1], b[2], b[3], b[4], b[5])
             .map_err(|e| anyhow::anyhow!("workspace.box_m: {e}"))?;
@@ -613,6 +622,7 @@ impl ArmModel {
             },
             flange_frame: a.flange.clone(),
             gripper,
+            mount,
             home_rad: a.home.clone(),
             assumed_base_distance_m,
             workspace,

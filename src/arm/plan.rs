@@ -190,6 +190,19 @@ impl MotionPlan {
     }
 }
 
+impl MotionPlan {
+    /// The waypoints' joints in path order with the jaw gap at each (as
+    /// [`MotionPlan::body_path`]).
+    pub fn joint_path(&self) -> [(&'static str, &[f64], f64); 4] {
+        [
+            ("pre-grasp", &self.q_pre_grasp_rad, self.open_width_m),
+            ("grasp (open)", &self.q_grasp_rad, self.open_width_m),
+            ("grasp (closed)", &self.q_grasp_rad, self.width_m),
+            ("lift", &self.q_lift_rad, self.width_m),
+        ]
+    }
+}
+
 /// See [`MotionPlan::body_path`]: open at pre-grasp and on the approach, closed at the
 /// grasp and on the lift.
 fn body_path(
@@ -245,6 +258,15 @@ pub fn check_body_in_workspace(
         }
         Ok(())
     };
+    along(plan_path, |at, t, gap| inside(at, t, gap))
+}
+
+/// Calls `check(step, TCP pose, jaw gap)` at every waypoint of `plan_path` and along the
+/// straight segments between them (every 5 mm and 2 degrees); the first error stops it.
+fn along(
+    plan_path: &[(&'static str, &Isometry3<f64>, f64)],
+    mut check: impl FnMut(&str, &Isometry3<f64>, f64) -> Result<(), Unreachable>,
+) -> Result<(), Unreachable> {
     for w in plan_path.windows(2) {
         let ((a_at, a, a_gap), (b_at, b, b_gap)) = (w[0], w[1]);
         let dist = (b.translation.vector - a.translation.vector).norm();
@@ -264,11 +286,65 @@ pub fn check_body_in_workspace(
             // The jaw moves only at a fixed TCP (the close): its gap between the two is
             // inside the hull of both, so both ends cover it.
             for gap in [a_gap, b_gap] {
-                inside(at, &t, gap)?;
+                check(at, &t, gap)?;
             }
         }
     }
     Ok(())
+}
+
+/// The whole tool along a plan: the gripper's body and the adapter up to the flange
+/// along the TCP path ([`check_body_in_workspace`]), and, where the joints are known
+/// (`joints`: the waypoints' solutions in path order), the wrist's links at each
+/// waypoint and along the joint interpolation between them ([`super::body`]; for the
+/// straight moves this approximates the path the controller follows, which stays within
+/// a few millimetres of it over the 0.1 m approach and lift).
+pub fn check_tool_in_workspace(
+    plan_path: &[(&'static str, &Isometry3<f64>, f64)],
+    joints: &[(&'static str, &[f64], f64)],
+    model: &ArmModel,
+    workspace: &WorkspaceBox,
+) -> Result<(), Unreachable> {
+    check_body_in_workspace(plan_path, &model.gripper.body, workspace)?;
+    along(plan_path, |at, t, _| {
+        super::body::check_adapter(model, workspace, t, at)
+    })?;
+    for (at, q, gap) in joints {
+        super::body::check_at_joints(model, workspace, q, *gap, at)?;
+    }
+    for w in joints.windows(2) {
+        let ((a_at, a, gap), (b_at, b, _)) = (w[0], w[1]);
+        super::body::check_joint_move(model, workspace, a, b, gap, &format!("{a_at} -> {b_at}"))?;
+    }
+    Ok(())
+}
+
+/// What the joint move to pre-grasp is called in a refusal.
+pub const MOVE_TO_PRE_GRASP: &str = "arm's pose now -> pre-grasp";
+
+/// The joint move from the arm's joints at confirm (`q_now_rad`, as the controller
+/// reports them) to the plan's pre-grasp (a `movej` / PTP move, linear in the joints):
+/// the open gripper, the adapter and the wrist inside the workspace box at every
+/// sample ([`super::body::check_joint_move`]). Checked by each backend before its first
+/// motion command.
+pub fn check_move_to_pre_grasp(
+    plan: &MotionPlan,
+    planning: &ArmPlanning,
+    q_now_rad: &[f64],
+) -> Result<(), ArmError> {
+    super::body::check_joint_move(
+        &planning.model,
+        &planning.workspace,
+        q_now_rad,
+        &plan.q_pre_grasp_rad,
+        plan.open_width_m,
+        MOVE_TO_PRE_GRASP,
+    )
+    .map_err(|e| {
+        ArmError::Refused(format!(
+            "the joint move from where the arm is now to pre-grasp is refused, nothing was moved: {e}"
+        ))
+    })
 }
 
 /// Why a grasp cannot be executed.
@@ -394,7 +470,7 @@ pub fn plan_grasp(
         // The body is symmetric about the approach: the turned grasp below has the same.
         let [(_, pre), (_, grasp), (_, lift)] = waypoint_poses(t_base_grasp, offsets);
         let path = body_path([&pre, &grasp, &lift], open_width_m, width_m);
-        check_body_in_workspace(&path, &model.gripper.body, &planning.workspace)?;
+        check_tool_in_workspace(&path, &[], model, &planning.workspace)?;
     }
     let flip = Isometry3::from_parts(
         Translation3::identity(),
@@ -425,7 +501,7 @@ pub fn plan_grasp(
                 .solve_straight(&grasp, &q_grasp, &lift, ik)
                 .map_err(at(Waypoint::Lift))?
                 .q_rad;
-            Ok(MotionPlan {
+            let plan = MotionPlan {
                 pre_grasp: pre,
                 grasp,
                 lift,
@@ -437,7 +513,10 @@ pub fn plan_grasp(
                 flipped,
                 frame,
                 delivery: delivery.clone(),
-            })
+            };
+            // The wrist at the solved joints (the flipped grasp turns it elsewhere).
+            check_tool_in_workspace(&[], &plan.joint_path(), model, &planning.workspace)?;
+            Ok(plan)
         })();
         match attempt {
             Ok(p) => return Ok(p),
@@ -491,9 +570,10 @@ pub fn validate_for(
             return Err(ArmError::InvalidPlan(format!("{w}: pose is not finite")));
         }
     }
-    check_body_in_workspace(
+    check_tool_in_workspace(
         &plan.body_path(),
-        &planning.model.gripper.body,
+        &plan.joint_path(),
+        &planning.model,
         &planning.workspace,
     )
     .map_err(|e| ArmError::InvalidPlan(e.to_string()))

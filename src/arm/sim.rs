@@ -55,6 +55,12 @@ impl SimArm {
         }
     }
 
+    /// The simulated arm standing at `q_rad` (its joints before the first motion).
+    pub fn with_joints(self, q_rad: Vec<f64>) -> SimArm {
+        self.state.lock().expect("sim state").q_rad = q_rad;
+        self
+    }
+
     pub fn with_workspace(mut self, workspace: WorkspaceBox) -> SimArm {
         self.planning.workspace = workspace;
         self
@@ -145,6 +151,10 @@ impl SimArm {
             return Err(ArmError::InvalidPlan(e));
         }
         let start = self.state();
+        if let Err(e) = super::plan::check_move_to_pre_grasp(&plan, &self.planning, &start.q_rad) {
+            let _ = events.send(ArmEvent::Failed(e.to_string()));
+            return Err(e);
+        }
         let preopen = plan.open_width_m;
         struct Step<'p> {
             name: &'static str,

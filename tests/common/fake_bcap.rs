@@ -56,6 +56,26 @@ pub struct FakeConfig {
     /// What `Robot_Execute(robot, "GetToolDef", N)` answers for tool N (a
     /// `"P(x, y, z, rx, ry, rz)"` string); a tool not listed answers EMPTY.
     pub tool_defs: Vec<(i32, String)>,
+    /// The arm's joints at start, degrees (what `CurJnt` answers until a `J(...)` move
+    /// ends; then that move's target). Default: the COBOTTA's home.
+    pub joints_deg: Vec<f64>,
+}
+
+/// The home pose of a built-in arm file, degrees (the fake's `joints_deg`).
+pub fn home_deg(model: &str) -> Vec<f64> {
+    qwengrasp::arm::ArmModel::builtin(model)
+        .expect("a built-in arm")
+        .home_rad
+        .iter()
+        .map(|q| q.to_degrees())
+        .collect()
+}
+
+/// The joints of a `"J(j1, .., jn)"` position, degrees.
+fn parse_j(s: &str) -> Option<Vec<f64>> {
+    let inner = s.trim().strip_prefix('J')?.trim();
+    let inner = inner.strip_prefix('(')?.strip_suffix(')')?;
+    inner.split(',').map(|t| t.trim().parse().ok()).collect()
 }
 
 impl Default for FakeConfig {
@@ -67,6 +87,7 @@ impl Default for FakeConfig {
             type_name: "COBOTTA".into(),
             on_packet: None,
             tool_defs: Vec::new(),
+            joints_deg: home_deg("cobotta"),
         }
     }
 }
@@ -97,6 +118,8 @@ struct State {
     next_var: i32,
     /// handle -> (name, value)
     vars: HashMap<i32, (String, Variant)>,
+    /// The arm's joints, degrees (`CurJnt`); `None` until the first read or move.
+    joints_deg: Option<Vec<f64>>,
 }
 
 /// A running fake controller; stops when dropped, closing the connections it serves
@@ -254,11 +277,16 @@ async fn serve(sock: TcpStream, cfg: FakeConfig, state: Arc<Mutex<State>>) {
                         cfg.move_duration,
                         p.serial,
                     );
+                    let target = p.args.get(2).and_then(Variant::as_str).and_then(parse_j);
+                    let st_move = state.clone();
                     movers.push(tokio::spawn(async move {
                         let code = tokio::select! {
                             _ = tokio::time::sleep(dur) => S_OK,
                             _ = halt.notified() => E_ABORT,
                         };
+                        if code == S_OK && target.is_some() {
+                            st_move.lock().expect("fake state").joints_deg = target;
+                        }
                         pending.fetch_sub(1, Ordering::SeqCst);
                         let _ = tx.send(reply(serial, code, vec![]));
                     }));
@@ -323,6 +351,16 @@ async fn serve(sock: TcpStream, cfg: FakeConfig, state: Arc<Mutex<State>>) {
                             .iter()
                             .find(|(t, _)| t == n)
                             .map(|(_, d)| Variant::Bstr(d.clone())),
+                        // RC8 answers 8 doubles, the unused axes 0.
+                        (Some("CurJnt"), _) => {
+                            let mut st = state.lock().expect("fake state");
+                            let mut j = st
+                                .joints_deg
+                                .get_or_insert_with(|| cfg.joints_deg.clone())
+                                .clone();
+                            j.resize(8, 0.0);
+                            Some(Variant::ArrayR8(j))
+                        }
                         _ => None,
                     };
                     let _ = tx.send(reply(p.serial, S_OK, vec![def.unwrap_or(Variant::Empty)]));

@@ -423,6 +423,8 @@ impl BcapArm {
             settings: s,
         };
 
+        // The joint move from where the arm is to pre-grasp, before anything is taken.
+        self.check_move_from_now(&r, &plan).await?;
         // Setup: no step events.
         r.send("take arm", exec("TakeArm", Variant::Empty), None, false)
             .await?;

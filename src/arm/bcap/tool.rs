@@ -1,5 +1,6 @@
 //! The b-CAP backend's tool and joint targets: `Robot_Change("ToolN")` with the check of
-//! the controller's tool definition against the arm file, and `J(...)` positions.
+//! the controller's tool definition against the arm file, `J(...)` positions, and the
+//! arm's joints now (`CurJnt`) for the check of the joint move to pre-grasp.
 
 use nalgebra::Isometry3;
 
@@ -34,7 +35,58 @@ pub fn parse_tool_def(v: &Variant) -> Option<[f64; 6]> {
     (nums.len() >= 6).then(|| std::array::from_fn(|i| nums[i]))
 }
 
+/// The joint angles of a `CurJnt` reply, degrees: an array of doubles, J1 first (RC8
+/// answers 8, the unused axes 0; DENSORobot/denso_robot_ros `bcap_core` `bCapCurJnt`).
+pub fn parse_joints_deg(v: &Variant) -> Option<Vec<f64>> {
+    match v {
+        Variant::ArrayR8(a) => Some(a.clone()),
+        Variant::ArrayVariant(a) => a.iter().map(Variant::as_f64).collect(),
+        _ => None,
+    }
+}
+
 impl BcapArm {
+    /// Reads the arm's joints now (`Robot_Execute(robot, "CurJnt", "")`) and checks the
+    /// joint move from there to the plan's pre-grasp
+    /// ([`crate::arm::plan::check_move_to_pre_grasp`]); a reply that is not the arm's
+    /// joints refuses the motion. Before anything is taken or moved.
+    pub(super) async fn check_move_from_now(
+        &self,
+        r: &Runner<'_>,
+        plan: &MotionPlan,
+    ) -> Result<(), ArmError> {
+        let robot = Variant::I4(r.c.robot);
+        let reply = r
+            .send(
+                "current joints",
+                (
+                    func::ROBOT_EXECUTE,
+                    vec![robot, Variant::str("CurJnt"), Variant::str("")],
+                ),
+                None,
+                false,
+            )
+            .await?;
+        let n = plan.q_pre_grasp_rad.len();
+        let q_now: Option<Vec<f64>> = reply
+            .first()
+            .and_then(parse_joints_deg)
+            .filter(|v| v.len() >= n && v[..n].iter().all(|d| d.is_finite()))
+            .map(|v| v[..n].iter().map(|d| d.to_radians()).collect());
+        let Some(q_now) = q_now else {
+            return session::fail(
+                r.events,
+                ArmError::Refused(format!(
+                    "CurJnt answered {reply:?}, not the arm's {n} joint angles: the joint move to pre-grasp cannot be checked, nothing was moved"
+                )),
+            );
+        };
+        match crate::arm::plan::check_move_to_pre_grasp(plan, &self.planning, &q_now) {
+            Ok(()) => Ok(()),
+            Err(e) => session::fail(r.events, e),
+        }
+    }
+
     /// Makes the plan's tool active (`Robot_Change "ToolN"`) and, for a tool other than
     /// the flange, checks the controller's definition of it against the arm file's
     /// TCP; what the step line says about it.

@@ -479,6 +479,17 @@ impl UrScriptArm {
             Ok(t) => t,
             Err(e) => return fail(ArmError::Refused(e)),
         };
+        // The movej from where the arm is to pre-grasp: checked from the joints the
+        // controller reports in its robot state; a controller that reports none is
+        // named on the pre-grasp step.
+        let joints_now = self.status.lock().expect("ur status").joints_rad.clone();
+        let path_note = match &joints_now {
+            Some(q) => match crate::arm::plan::check_move_to_pre_grasp(&plan, &self.planning, q) {
+                Ok(()) => ", joint move from the arm's pose checked".to_string(),
+                Err(e) => return fail(e),
+            },
+            None => ", joint move from the arm's pose NOT checked: the controller sent no joint data (robot state sub-package 1)".to_string(),
+        };
         let speed = plan.delivery.speed;
         let mut rx = conn.subscribe();
         let steps: [(&str, &str, &Isometry3<f64>); 4] = [
@@ -495,6 +506,15 @@ impl UrScriptArm {
                 let p = t.translation.vector;
                 let detail = if *next == 2 {
                     format!("gripper to {:.1} mm", plan.width_m * 1e3)
+                } else if *next == 0 {
+                    format!(
+                        "movej to [{}] deg{path_note}, {speed}",
+                        plan.q_pre_grasp_rad
+                            .iter()
+                            .map(|q| format!("{:.1}", q.to_degrees()))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    )
                 } else {
                     format!("movel to ({:.3}, {:.3}, {:.3}) m, {speed}", p.x, p.y, p.z)
                 };

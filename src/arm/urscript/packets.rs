@@ -18,6 +18,12 @@ pub const ROBOT_MESSAGE_VERSION: u8 = 3;
 pub const ROBOT_MESSAGE_RUNTIME_EXCEPTION: u8 = 10;
 /// Robot state sub-package 0.
 pub const ROBOT_MODE_DATA: u8 = 0;
+/// Robot state sub-package 1: per joint q_actual, q_target, qd_actual (doubles),
+/// I_actual, V_actual, T_motor, T_micro (floats), jointMode (u8): 41 bytes a joint (UR
+/// "Client Interface" (primary/secondary) documentation, Joint Data).
+pub const JOINT_DATA: u8 = 1;
+/// Bytes per joint in [`JOINT_DATA`].
+pub const JOINT_DATA_BYTES: usize = 41;
 /// Largest packet accepted, bytes (real ones are a few kB).
 pub const MAX_PACKET: usize = 1 << 20;
 
@@ -113,6 +119,8 @@ pub enum UrPacket {
         /// (sub-package type, length) in order.
         sub_packages: Vec<(u8, usize)>,
         mode: Option<RobotModeData>,
+        /// The joints' actual positions (q_actual), radians, from [`JOINT_DATA`].
+        joints_rad: Option<Vec<f64>>,
     },
     RobotMessage(RobotMessage),
     Other {
@@ -173,6 +181,7 @@ pub fn parse_packet(buf: &[u8]) -> Result<UrPacket, String> {
         MSG_ROBOT_STATE => {
             let mut sub_packages = Vec::new();
             let mut mode = None;
+            let mut joints_rad = None;
             while c.i < buf.len() {
                 let start = c.i;
                 let sl = c.u32()? as usize;
@@ -184,6 +193,19 @@ pub fn parse_packet(buf: &[u8]) -> Result<UrPacket, String> {
                 let st = c.u8()?;
                 let body = c.take(sl - 5)?;
                 sub_packages.push((st, sl));
+                if st == JOINT_DATA {
+                    if body.is_empty() || body.len() % JOINT_DATA_BYTES != 0 {
+                        return Err(format!(
+                            "joint data of {} bytes is not {JOINT_DATA_BYTES} a joint",
+                            body.len()
+                        ));
+                    }
+                    let q: Vec<f64> = body
+                        .chunks(JOINT_DATA_BYTES)
+                        .map(|j| f64::from_be_bytes(j[..8].try_into().expect("8 bytes")))
+                        .collect();
+                    joints_rad = Some(q);
+                }
                 if st == ROBOT_MODE_DATA {
                     let mut d = Cursor { b: body, i: 0 };
                     let timestamp = d.u64()?;
@@ -204,7 +226,11 @@ pub fn parse_packet(buf: &[u8]) -> Result<UrPacket, String> {
                     });
                 }
             }
-            Ok(UrPacket::RobotState { sub_packages, mode })
+            Ok(UrPacket::RobotState {
+                sub_packages,
+                mode,
+                joints_rad,
+            })
         }
         MSG_ROBOT_MESSAGE => {
             let timestamp = c.u64()?;
@@ -252,6 +278,8 @@ pub fn parse_packet(buf: &[u8]) -> Result<UrPacket, String> {
 pub(super) struct UrStatus {
     pub(super) version: Option<UrVersion>,
     pub(super) mode: Option<RobotModeData>,
+    /// The newest joint positions the controller reported, radians.
+    pub(super) joints_rad: Option<Vec<f64>>,
     pub(super) packets: BTreeMap<u8, u64>,
     pub(super) parse_errors: u64,
 }
@@ -292,7 +320,16 @@ pub(super) async fn read_loop(
             let mut st = status.lock().expect("ur status");
             *st.packets.entry(buf[4]).or_default() += 1;
             match &parsed {
-                Ok(UrPacket::RobotState { mode: Some(m), .. }) => st.mode = Some(*m),
+                Ok(UrPacket::RobotState {
+                    mode, joints_rad, ..
+                }) => {
+                    if let Some(m) = mode {
+                        st.mode = Some(*m);
+                    }
+                    if let Some(q) = joints_rad {
+                        st.joints_rad = Some(q.clone());
+                    }
+                }
                 Ok(UrPacket::RobotMessage(RobotMessage {
                     version: Some(v), ..
                 })) => st.version = Some(v.clone()),
