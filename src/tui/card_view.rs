@@ -57,37 +57,24 @@ pub fn place(app: &App, card: &ConfirmCard, areas: &Areas) -> CardPlacement {
         height: h as u16,
         ..a
     };
-    let panel = areas.panel_inner;
-    let n = rows_at(panel.width);
-    if n <= panel.height.saturating_sub(MIN_IMAGE_ROWS) as usize {
-        return CardPlacement {
-            rect: bottom(panel, n),
-            over: CardOver::Panel,
-            lines,
-            rows_needed: n,
-            hidden_rows: 0,
-        };
-    }
-    let middle = areas.middle;
-    let n = rows_at(middle.width);
-    if n <= middle.height as usize {
-        return CardPlacement {
-            rect: bottom(middle, n),
-            over: CardOver::Middle,
-            lines,
-            rows_needed: n,
-            hidden_rows: 0,
-        };
-    }
-    let screen = areas.above_status;
-    let n = rows_at(screen.width);
-    let fits = n <= screen.height as usize;
+    // Where to try, and the rows of it to leave free (the image's, in the panel).
+    let tries = [
+        (CardOver::Panel, areas.panel_inner, MIN_IMAGE_ROWS),
+        (CardOver::Middle, areas.middle, 0),
+        (CardOver::Screen, areas.above_status, 0),
+    ];
+    let room = |area: Rect, keep: u16| area.height.saturating_sub(keep) as usize;
+    let (over, area, keep) = tries
+        .into_iter()
+        .find(|&(_, area, keep)| rows_at(area.width) <= room(area, keep))
+        .unwrap_or(tries[tries.len() - 1]);
+    let (n, room) = (rows_at(area.width), room(area, keep));
     CardPlacement {
-        rect: if fits { bottom(screen, n) } else { screen },
-        over: CardOver::Screen,
+        rect: if n <= room { bottom(area, n) } else { area },
+        over,
         lines,
         rows_needed: n,
-        hidden_rows: n.saturating_sub(screen.height as usize),
+        hidden_rows: n.saturating_sub(room),
     }
 }
 
