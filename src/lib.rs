@@ -15,6 +15,7 @@ pub mod config;
 pub mod grasp;
 pub mod keys;
 pub mod models;
+pub mod objects;
 pub mod scene;
 pub mod session;
 pub mod shipped;
