@@ -473,14 +473,9 @@ pub fn colour_name(lab: [f64; 3]) -> &'static str {
     }
 }
 
-/// Intersection over union of two pixel boxes.
+/// Intersection over union of two pixel boxes ([`PixelBox::iou`]).
 pub fn box_iou(a: &PixelBox, b: &PixelBox) -> f64 {
-    let ix = a.x2.min(b.x2).saturating_sub(a.x1.max(b.x1)) as f64;
-    let iy = a.y2.min(b.y2).saturating_sub(a.y1.max(b.y1)) as f64;
-    let inter = ix * iy;
-    let area = |p: &PixelBox| p.width() as f64 * p.height() as f64;
-    let union = area(a) + area(b) - inter;
-    if union <= 0.0 { 0.0 } else { inter / union }
+    a.iou(b)
 }
 
 #[cfg(test)]

@@ -155,6 +155,16 @@ impl PixelBox {
     pub fn height(&self) -> u32 {
         self.y2 - self.y1
     }
+
+    /// Intersection over union with `other` (0 when both are empty).
+    pub fn iou(&self, other: &PixelBox) -> f64 {
+        let ix = self.x2.min(other.x2).saturating_sub(self.x1.max(other.x1)) as f64;
+        let iy = self.y2.min(other.y2).saturating_sub(self.y1.max(other.y1)) as f64;
+        let inter = ix * iy;
+        let area = |p: &PixelBox| p.width() as f64 * p.height() as f64;
+        let union = area(self) + area(other) - inter;
+        if union <= 0.0 { 0.0 } else { inter / union }
+    }
 }
 
 /// One annotated object (ground truth or labels); the planner never reads these.

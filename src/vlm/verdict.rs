@@ -211,7 +211,7 @@ pub fn decide(reply: &ModelReply, finish: &FinishReason, ctx: &FrameContext) -> 
         match ctx.to_original(b) {
             Ok(px) => {
                 // The same object boxed twice is one candidate.
-                if !valid.iter().any(|(q, _)| iou(q, &px) > 0.9) {
+                if !valid.iter().any(|(q, _)| q.iou(&px) > 0.9) {
                     valid.push((px, b.label.clone()));
                 }
             }
@@ -337,15 +337,6 @@ fn which_one(valid: &[(PixelBox, Option<String>)]) -> String {
         "Several objects fit: {}. Which one do you mean?",
         items.join("; ")
     )
-}
-
-fn iou(a: &PixelBox, b: &PixelBox) -> f64 {
-    let ix = a.x2.min(b.x2).saturating_sub(a.x1.max(b.x1)) as f64;
-    let iy = a.y2.min(b.y2).saturating_sub(a.y1.max(b.y1)) as f64;
-    let inter = ix * iy;
-    let area = |p: &PixelBox| p.width() as f64 * p.height() as f64;
-    let union = area(a) + area(b) - inter;
-    if union <= 0.0 { 0.0 } else { inter / union }
 }
 
 #[cfg(test)]
