@@ -840,37 +840,29 @@ fn kitty_and_sixel_terminals_get_the_image_as_graphics() {
     }
 }
 
-// ---------------------------------------------------------------- render time
+// ---------------------------------------------------------------- a full screen
 
+/// A 200x60 screen with a confirm card and 200 transcript lines: the card is whole
+/// (read off the cells), the newest transcript line is on screen, and the frame time
+/// is `cargo bench --bench render` (benches/render.rs), not a timed test.
 #[test]
-fn a_frame_renders_in_under_16_ms_at_200x60() {
+fn a_200x60_frame_with_200_lines_shows_the_card_and_the_newest_line() {
     let (mut app, t0) = app_with_card(true);
     for i in 0..200 {
         app.say(qwengrasp::tui::app::Who::System, format!("line {i}: a fairly long transcript line that wraps around the panel once or twice for good measure"));
     }
     app.now = t0;
-    let mut t = Terminal::new(TestBackend::new(200, 60)).unwrap();
-    t.draw(|f| {
-        ui::render(&app, f);
-    })
-    .unwrap();
-    let n = 50;
-    let start = Instant::now();
-    for _ in 0..n {
-        t.draw(|f| {
-            ui::render(&app, f);
-        })
-        .unwrap();
-    }
-    let per_frame = start.elapsed() / n;
-    println!(
-        "render 200x60: {:.2} ms per frame",
-        per_frame.as_secs_f64() * 1e3
-    );
+    let card = app.card.clone().unwrap();
+    let t = screen::draw(&mut app, 200, 60);
+    let buf = t.backend().buffer();
+    assert!(screen::card_whole_on(buf, &card, "Ctrl+Y"));
+    let text = screen::text(buf);
+    assert!(text.contains("line 199:"), "{text}");
     assert!(
-        per_frame < Duration::from_millis(16),
-        "{per_frame:?} per frame"
+        !text.contains("line 150:"),
+        "the transcript follows its end"
     );
+    assert_eq!(app.card_seen.map(|s| s.whole()), Some(true));
 }
 
 // ---------------------------------------------------------------- live session
