@@ -473,11 +473,6 @@ pub fn colour_name(lab: [f64; 3]) -> &'static str {
     }
 }
 
-/// Intersection over union of two pixel boxes ([`PixelBox::iou`]).
-pub fn box_iou(a: &PixelBox, b: &PixelBox) -> f64 {
-    a.iou(b)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

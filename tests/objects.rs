@@ -9,7 +9,7 @@
 
 use std::path::Path;
 
-use qwengrasp::objects::{FindSettings, box_iou, find_objects};
+use qwengrasp::objects::{FindSettings, find_objects};
 use qwengrasp::scene::{Scene, scene_list};
 
 #[path = "common/shared.rs"]
@@ -24,7 +24,7 @@ fn coverage(dir: &Path) -> (usize, usize, usize, String) {
     let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
     for (i, l) in labels.iter().enumerate() {
         for (j, o) in found.objects.iter().enumerate() {
-            let iou = box_iou(&l.bbox, &o.box_px);
+            let iou = l.bbox.iou(&o.box_px);
             if iou > 0.0 {
                 pairs.push((iou, i, j));
             }

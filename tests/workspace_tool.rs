@@ -240,3 +240,51 @@ async fn bcap_reads_the_joints_and_refuses_a_move_that_leaves_the_box() {
     assert!(r.is_err(), "{r:?}");
     assert!(!sent.iter().any(|s| s.contains("TakeArm")), "{sent:?}");
 }
+
+/// The wrist along the straight approach and lift is checked on the joint interpolation
+/// between the waypoints' solutions, not on the controller's straight line: how far the
+/// TCP strays from that line under the interpolation, for top-down UR5e grasps across
+/// the table (0.10 m approach, 0.15 m lift): 9.1 mm at most on this build. Printed,
+/// and held under 1 cm.
+#[test]
+fn the_joint_interpolation_stays_near_the_straight_moves() {
+    let m = ur5e();
+    let mut worst = 0.0f64;
+    for (x, y) in [
+        (0.45, 0.0),
+        (0.35, -0.25),
+        (0.55, 0.2),
+        (0.3, 0.3),
+        (0.6, -0.1),
+    ] {
+        let plan = SimArm::new(m.clone())
+            .check(&top_down(x, y, 0.03), 0.03, FrameSource::Scene)
+            .plan
+            .unwrap();
+        for (qa, qb, a, b) in [
+            (
+                &plan.q_pre_grasp_rad,
+                &plan.q_grasp_rad,
+                plan.pre_grasp,
+                plan.grasp,
+            ),
+            (&plan.q_grasp_rad, &plan.q_lift_rad, plan.grasp, plan.lift),
+        ] {
+            let (pa, pb) = (a.translation.vector, b.translation.vector);
+            for k in 0..=20 {
+                let f = k as f64 / 20.0;
+                let q: Vec<f64> = qa.iter().zip(qb).map(|(a, b)| a + (b - a) * f).collect();
+                let p = m.fk_tcp(&q).translation.vector;
+                // Distance from the segment pa -> pb.
+                let d = pb - pa;
+                let t = ((p - pa).dot(&d) / d.norm_squared()).clamp(0.0, 1.0);
+                worst = worst.max((p - (pa + d * t)).norm());
+            }
+        }
+    }
+    println!(
+        "joint interpolation strays {:.2} mm from the straight moves at most",
+        worst * 1e3
+    );
+    assert!(worst < 0.01, "{worst} m");
+}

@@ -14,7 +14,6 @@ use serde::Deserialize;
 
 use super::plan::Unreachable;
 use super::{ArmModel, WorkspaceBox};
-use crate::grasp::gripper::GripperPart;
 
 /// The arm file's `[mount]`: the adapter and wrist sizes, metres.
 #[derive(Debug, Clone, PartialEq)]
@@ -133,20 +132,7 @@ pub fn check_at_joints(
     }
     let t_base_tcp = model.fk_tcp(q_rad);
     check_adapter(model, workspace, &t_base_tcp, at)?;
-    for b in model.gripper.body.collision_boxes(gap_m, 0.0) {
-        for c in b.corners() {
-            let p = t_base_tcp * c;
-            if !workspace.contains(&p) {
-                let part = match b.part {
-                    GripperPart::Palm => "palm",
-                    GripperPart::FingerPositiveX => "finger (+x)",
-                    GripperPart::FingerNegativeX => "finger (-x)",
-                };
-                return Err(outside(at, part, p, workspace));
-            }
-        }
-    }
-    Ok(())
+    super::plan::gripper_in_workspace(&model.gripper.body, workspace, &t_base_tcp, gap_m, at)
 }
 
 /// The joint move from `q_from_rad` to `q_to_rad` (linear in the joints, as `movej`

@@ -188,9 +188,7 @@ impl MotionPlan {
             self.width_m,
         )
     }
-}
 
-impl MotionPlan {
     /// The waypoints' joints in path order with the jaw gap at each (as
     /// [`MotionPlan::body_path`]).
     pub fn joint_path(&self) -> [(&'static str, &[f64], f64); 4] {
@@ -237,28 +235,39 @@ pub fn check_body_in_workspace(
             });
         }
     }
-    let inside = |at: &str, t: &Isometry3<f64>, gap_m: f64| -> Result<(), Unreachable> {
-        for b in body.collision_boxes(gap_m, 0.0) {
-            for c in b.corners() {
-                let p = t * c;
-                if !workspace.contains(&p) {
-                    return Err(Unreachable::OutsideWorkspace {
-                        at: at.to_string(),
-                        part: match b.part {
-                            GripperPart::Palm => "palm",
-                            GripperPart::FingerPositiveX => "finger (+x)",
-                            GripperPart::FingerNegativeX => "finger (-x)",
-                        }
-                        .into(),
-                        p_base_m: p,
-                        workspace: *workspace,
-                    });
-                }
+    along(plan_path, |at, t, gap| {
+        gripper_in_workspace(body, workspace, t, gap, at)
+    })
+}
+
+/// The gripper's palm and fingers at TCP pose `t_base_tcp`, jaws `gap_m` apart, inside
+/// `workspace` (every box corner); `at` names the step in the error.
+pub(super) fn gripper_in_workspace(
+    body: &GripperProfile,
+    workspace: &WorkspaceBox,
+    t_base_tcp: &Isometry3<f64>,
+    gap_m: f64,
+    at: &str,
+) -> Result<(), Unreachable> {
+    for b in body.collision_boxes(gap_m, 0.0) {
+        for c in b.corners() {
+            let p = t_base_tcp * c;
+            if !workspace.contains(&p) {
+                return Err(Unreachable::OutsideWorkspace {
+                    at: at.to_string(),
+                    part: match b.part {
+                        GripperPart::Palm => "palm",
+                        GripperPart::FingerPositiveX => "finger (+x)",
+                        GripperPart::FingerNegativeX => "finger (-x)",
+                    }
+                    .into(),
+                    p_base_m: p,
+                    workspace: *workspace,
+                });
             }
         }
-        Ok(())
-    };
-    along(plan_path, |at, t, gap| inside(at, t, gap))
+    }
+    Ok(())
 }
 
 /// Calls `check(step, TCP pose, jaw gap)` at every waypoint of `plan_path` and along the
@@ -297,8 +306,9 @@ fn along(
 /// along the TCP path ([`check_body_in_workspace`]), and, where the joints are known
 /// (`joints`: the waypoints' solutions in path order), the wrist's links at each
 /// waypoint and along the joint interpolation between them ([`super::body`]; for the
-/// straight moves this approximates the path the controller follows, which stays within
-/// a few millimetres of it over the 0.1 m approach and lift).
+/// straight approach and lift this approximates the path the controller follows: the
+/// TCP strays up to 9 mm from the straight line on the UR5e's table grasps, measured in
+/// `tests/workspace_tool.rs`).
 pub fn check_tool_in_workspace(
     plan_path: &[(&'static str, &Isometry3<f64>, f64)],
     joints: &[(&'static str, &[f64], f64)],

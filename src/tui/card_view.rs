@@ -13,18 +13,6 @@ use super::app::{App, ConfirmCard, PlannedGrasp};
 use super::card::CardShown;
 use super::ui::Areas;
 
-/// Where the card is drawn: the first of these its wrapped lines fit.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum CardOver {
-    /// The bottom of the scene panel, under at least [`MIN_IMAGE_ROWS`] of the image.
-    Panel,
-    /// The bottom of the window's middle rows, over the transcript and the panel (the
-    /// image stays above it).
-    Middle,
-    /// Every row above the status bar; the card is cut when even that is too short.
-    Screen,
-}
-
 /// Rows of the scene image kept above a card drawn in the panel.
 pub const MIN_IMAGE_ROWS: u16 = 3;
 
@@ -32,7 +20,6 @@ pub const MIN_IMAGE_ROWS: u16 = 3;
 #[derive(Debug, Clone)]
 pub struct CardPlacement {
     pub rect: Rect,
-    pub over: CardOver,
     pub lines: Vec<Line<'static>>,
     /// The card's rows at `rect`'s width, borders included.
     pub rows_needed: usize,
@@ -46,32 +33,36 @@ pub struct CardPlacement {
 /// with the same word wrap the draw uses (`Paragraph::line_count`).
 pub fn place(app: &App, card: &ConfirmCard, areas: &Areas) -> CardPlacement {
     let lines = card_lines(app, card);
-    let rows_at = |width: u16| -> usize {
-        Paragraph::new(lines.clone())
-            .wrap(Wrap { trim: false })
-            .line_count(width.saturating_sub(2).max(1))
-            + 2
-    };
+    let para = Paragraph::new(lines.clone()).wrap(Wrap { trim: false });
+    let rows_at = |width: u16| para.line_count(width.saturating_sub(2).max(1)) + 2;
     let bottom = |a: Rect, h: usize| Rect {
         y: a.y + a.height - h as u16,
         height: h as u16,
         ..a
     };
-    // Where to try, and the rows of it to leave free (the image's, in the panel).
+    // Where to try, in order, and the rows of each to leave free (the image's, in the
+    // panel): the bottom of the scene panel; the bottom of the middle rows, over the
+    // transcript and the panel; every row above the status bar, where a card too tall
+    // even for that is cut.
     let tries = [
-        (CardOver::Panel, areas.panel_inner, MIN_IMAGE_ROWS),
-        (CardOver::Middle, areas.middle, 0),
-        (CardOver::Screen, areas.above_status, 0),
+        (areas.panel_inner, MIN_IMAGE_ROWS),
+        (areas.middle, 0),
+        (areas.above_status, 0),
     ];
-    let room = |area: Rect, keep: u16| area.height.saturating_sub(keep) as usize;
-    let (over, area, keep) = tries
-        .into_iter()
-        .find(|&(_, area, keep)| rows_at(area.width) <= room(area, keep))
-        .unwrap_or(tries[tries.len() - 1]);
-    let (n, room) = (rows_at(area.width), room(area, keep));
+    let fit = |(area, keep): (Rect, u16)| {
+        let n = rows_at(area.width);
+        (area, n, area.height.saturating_sub(keep) as usize)
+    };
+    let mut chosen = fit(tries[0]);
+    for t in &tries[1..] {
+        if chosen.1 <= chosen.2 {
+            break;
+        }
+        chosen = fit(*t);
+    }
+    let (area, n, room) = chosen;
     CardPlacement {
         rect: if n <= room { bottom(area, n) } else { area },
-        over,
         lines,
         rows_needed: n,
         hidden_rows: n.saturating_sub(room),

@@ -160,7 +160,7 @@ pub fn render_with(app: &App, f: &mut Frame, gfx: &mut Graphics) -> Drawn {
     // A card drawn over the transcript keeps its newest lines visible above it.
     let card_rect = placed.as_ref().map(|(_, p)| p.rect);
     render_chat(app, f, above(areas.chat, card_rect));
-    render_scene_panel(app, f, &areas, placed.as_ref().map(|(_, p)| p.rect), gfx);
+    render_scene_panel(app, f, &areas, card_rect, gfx);
     let input_block = Block::default()
         .borders(Borders::ALL)
         .border_style(Style::default().fg(t.border))

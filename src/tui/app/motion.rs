@@ -6,7 +6,8 @@ use super::{App, ArmReport, Effect, Phase, Who, motion_json};
 
 impl App {
     /// The confirm key: sends the card's plan, if it is the current scene's, unexpired,
-    /// reachable, shown whole in the frame drawn last, and nothing else is running. The only place an `Execute` is made.
+    /// reachable, shown whole in the frame drawn last, and nothing else is running. The
+    /// only place an `Execute` is made.
     pub fn confirm(&mut self) -> Vec<Effect> {
         let Some(card) = self.card.clone() else {
             self.say(Who::System, "Nothing to confirm.");
