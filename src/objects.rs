@@ -1,18 +1,28 @@
-//! Objects found in a frame from its depth and colour, without labels (issue 30, part
-//! 1): the support plane is fitted to the whole frame, the pixels standing above it are
-//! joined into regions where their depth is continuous, and each region large enough
-//! to be an object gets a mark number (left to right, then top to bottom), a box, a
-//! pixel mask, its colour named from its pixels (CIELAB), its size and height above the
-//! table, and a rough shape from its points.
+//! Objects found in a frame from its depth and colour, without labels (issue 30).
 //!
-//! Not yet used by the grounder, the terminal or the model prompt (issue 30, parts
-//! 2-5); `tests/objects.rs` measures how well the marks cover labelled objects.
+//! 1. The support plane is fitted to the whole frame; a cell stands above it from
+//!    `min_height_m`, or from `low_height_m` where its colour is unlike the table's
+//!    (a thin handle).
+//! 2. Cells are joined into segments where depth is continuous, no colour edge parts
+//!    them, and neither is a crease (a valley in the depth, where touching objects
+//!    meet: [`crate::cloud::crease`], as the box filter parts piles); creases then
+//!    join the segment they touch.
+//! 3. Touching segments of one colour are one object; a small segment of another
+//!    colour (a label, a lid) joins its neighbour when no crease parts them.
+//! 4. What the frame cuts off (the arm's fingers at the image's edge, the room past
+//!    the table) is dropped by what its outline borders ([`Ring`]).
+//!
+//! Each object gets a mark number (left to right, then top to bottom), a box, its
+//! cells, its colour named from its inner pixels (CIELAB), its size and height above
+//! the table, and a rough shape. `tests/objects.rs` measures how well the marks cover
+//! labelled objects.
 //!
 //! Camera frame (x right, y down, z forward), metres; pixels of the original image.
 
 use nalgebra::{Matrix3, Point3, Vector3};
 use serde::Serialize;
 
+use crate::cloud::crease::valley_depth_m;
 use crate::cloud::{DepthBand, fit_support_plane};
 use crate::scene::{PixelBox, Scene};
 
@@ -23,6 +33,10 @@ pub struct FindSettings {
     pub stride_px: u32,
     /// Points closer to the plane than this are the table, metres.
     pub min_height_m: f64,
+    /// Points from this high up to `min_height_m` are an object's when their colour
+    /// is farther than `table_colour_gap` from the table's mean colour, metres.
+    pub low_height_m: f64,
+    pub table_colour_gap: f64,
     /// Points farther above the plane than this are not on the table, metres.
     pub max_height_m: f64,
     /// Two neighbouring pixels belong to one object when their depths differ by less
@@ -32,9 +46,16 @@ pub struct FindSettings {
     /// Two neighbouring pixels whose colours differ by more than this (CIE76 delta E)
     /// are an edge between objects even where the depth is continuous.
     pub colour_edge: f64,
+    /// Touching segments whose mean colours differ by less than this (the same
+    /// lightness-weighted distance) are one object.
+    pub merge_colour: f64,
     /// A colour part counts as an object of its own (splitting a depth region) from
     /// this many full-resolution pixels.
     pub split_min_px: u32,
+    /// A cell whose surface folds into a valley deeper than this over
+    /// `crease_baseline_m` either side is a crease between touching objects, metres.
+    pub crease_cut_m: f64,
+    pub crease_baseline_m: f64,
     /// Regions smaller than this many full-resolution pixels are noise.
     pub min_area_px: u32,
     /// RANSAC for the plane: hypotheses and inlier distance, metres.
@@ -48,10 +69,15 @@ impl Default for FindSettings {
             stride_px: 2,
             min_height_m: 0.008,
             max_height_m: 0.5,
+            low_height_m: 0.003,
+            table_colour_gap: 20.0,
             depth_step_m: 0.004,
             depth_step_per_m: 0.004,
             colour_edge: 25.0,
+            merge_colour: 12.0,
             split_min_px: 1500,
+            crease_cut_m: 0.0035,
+            crease_baseline_m: 0.008,
             min_area_px: 300,
             plane_iterations: 300,
             plane_inlier_m: 0.006,
@@ -93,6 +119,68 @@ pub struct FoundObject {
     pub size_m: [f64; 2],
     pub height_m: f64,
     pub shape: Shape,
+    /// What surrounds it on the image, as fractions of its outline's cells.
+    pub ring: Ring,
+}
+
+/// What an object's outline borders, as fractions of its outline's cells: the table,
+/// other objects, cells without a usable point (no depth, below the table, too high),
+/// and the image's edge.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Ring {
+    pub table: f64,
+    pub objects: f64,
+    pub unknown: f64,
+    pub edge: f64,
+}
+
+impl Ring {
+    /// Whether the outline reads as an object on the table rather than something the
+    /// frame cuts off (the arm's fingers at the bottom edge, the room beyond the
+    /// table's far edge): at most a quarter of it on the image's edge, and with any of
+    /// it there, at least half on the table; and not mostly bordered by cells without
+    /// a usable point with little table (a machine's parts beside the table).
+    pub fn stands_on_the_table(&self) -> bool {
+        self.edge <= 0.25
+            && (self.edge < 0.1 || self.table >= 0.5)
+            && !(self.unknown > 0.8 && self.table < 0.05)
+    }
+}
+
+/// The [`Ring`] of region `members`.
+fn ring_of(
+    gw: u32,
+    gh: u32,
+    members: &[usize],
+    grid: &[Option<Point3<f64>>],
+    above: &[Option<f64>],
+    on_table: impl Fn(usize) -> bool,
+) -> Ring {
+    let inside: std::collections::HashSet<usize> = members.iter().copied().collect();
+    let mut seen = std::collections::HashSet::new();
+    let (mut table, mut objects, mut unknown, mut edge) = (0.0, 0.0, 0.0, 0.0);
+    for &i in members {
+        for j in neighbours(gw, gh, i) {
+            if j == usize::MAX {
+                edge += 1.0;
+            } else if !inside.contains(&j) && seen.insert(j) {
+                if above[j].is_some() {
+                    objects += 1.0;
+                } else if grid[j].is_some() && on_table(j) {
+                    table += 1.0;
+                } else {
+                    unknown += 1.0;
+                }
+            }
+        }
+    }
+    let n = f64::max(table + objects + unknown + edge, 1.0);
+    Ring {
+        table: table / n,
+        objects: objects / n,
+        unknown: unknown / n,
+        edge: edge / n,
+    }
 }
 
 /// What [`find_objects`] found, and the plane it found them on.
@@ -142,61 +230,70 @@ pub fn find_objects(
             }
         })
         .collect();
-    let de = |i: usize, j: usize| {
-        let (a, b) = (lab[i], lab[j]);
-        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
-    };
+    // Colour distance with lightness weighted down: the shaded and lit sides of one
+    // object differ mostly in lightness, two objects mostly in hue and chroma.
+    let de = |i: usize, j: usize| lab_gap(lab[i], lab[j]);
     let (plane, inliers) = fit_support_plane(&all, s.plane_iterations, s.plane_inlier_m)
         .ok_or_else(|| "too few depth pixels to find the table".to_string())?;
-    let above: Vec<Option<f64>> = grid
-        .iter()
-        .map(|p| {
-            p.and_then(|p| {
+    // The table's colour: the mean CIELAB of the plane's cells.
+    let on_table =
+        |i: usize| grid[i].is_some_and(|p| plane.signed_distance_m(&p).abs() < s.plane_inlier_m);
+    let table_lab = {
+        let (mut sum, mut n) = ([0.0; 3], 0.0);
+        for i in (0..grid.len()).filter(|&i| on_table(i)) {
+            for k in 0..3 {
+                sum[k] += lab[i][k];
+            }
+            n += 1.0;
+        }
+        sum.map(|x| x / f64::max(n, 1.0))
+    };
+    // Above the table: higher than `min_height_m`, or lower but unlike the table in
+    // colour (a thin handle, a flat part) from `low_height_m` up.
+    let above: Vec<Option<f64>> = (0..grid.len())
+        .map(|i| {
+            grid[i].and_then(|p| {
                 let h = plane.signed_distance_m(&p);
-                (h > s.min_height_m && h < s.max_height_m).then_some(h)
+                let unlike_table = || lab_gap(lab[i], table_lab) > s.table_colour_gap;
+                ((h > s.min_height_m || (h > s.low_height_m && unlike_table()))
+                    && h < s.max_height_m)
+                    .then_some(h)
             })
         })
         .collect();
-    // Regions: 4-neighbours above the plane with continuous depth; and the same with
-    // colour edges cut too. A depth region is split along colour edges only when that
-    // leaves two or more large parts (two objects touching); otherwise it stays whole
-    // (one object of several colours).
+    // Creases: cells where the surface folds into a valley (where touching objects
+    // meet, `cloud::crease`) link no neighbours; they join a region afterwards.
+    let crease: Vec<bool> = (0..grid.len())
+        .map(|i| {
+            let Some(p) = grid[i].filter(|_| above[i].is_some()) else {
+                return false;
+            };
+            let (u, v) = ((i as u32 % gw) * stride, (i as u32 / gw) * stride);
+            let step_px = (s.crease_baseline_m * cam.fx / p.z).round().max(2.0) as u32;
+            valley_depth_m(depth, u, v, step_px, 0.03).is_some_and(|m| m < -s.crease_cut_m)
+        })
+        .collect();
+    // Segments: 4-neighbours above the plane with continuous depth and no colour edge
+    // between them, creases cut; the creases then join the segment they touch.
     let depth_joined = |i: usize, j: usize| {
         let zi = grid[i].map(|p| p.z).unwrap_or(0.0);
         let step = s.depth_step_m + s.depth_step_per_m * zi;
         grid[j].is_some_and(|p| (p.z - zi).abs() < step)
     };
-    let by_depth = flood(gw, gh, &above, depth_joined);
-    let by_colour = flood(gw, gh, &above, |i, j| {
-        depth_joined(i, j) && de(i, j) < s.colour_edge
-    });
+    let segments: Vec<Vec<usize>> = flood(gw, gh, &above, |i, j| {
+        !crease[i] && !crease[j] && depth_joined(i, j) && de(i, j) < s.colour_edge
+    })
+    .into_iter()
+    .filter(|m| !(m.len() == 1 && crease[m[0]]))
+    .collect();
+    let segments = regrow(gw, gh, &above, segments, depth_joined);
+    let regions = merge_segments(gw, gh, segments, &lab, &crease, depth_joined, s);
     let cell_area = stride * stride;
-    let mut colour_label = vec![usize::MAX; grid.len()];
-    for (k, m) in by_colour.iter().enumerate() {
-        for &i in m {
-            colour_label[i] = k;
-        }
-    }
-    let mut regions: Vec<Vec<usize>> = Vec::new();
-    for m in &by_depth {
-        let large: Vec<usize> = {
-            let mut ks: Vec<usize> = m.iter().map(|&i| colour_label[i]).collect();
-            ks.sort_unstable();
-            ks.dedup();
-            ks.into_iter()
-                .filter(|&k| by_colour[k].len() as u32 * cell_area >= s.split_min_px)
-                .collect()
-        };
-        if large.len() >= 2 {
-            regions.extend(large.iter().map(|&k| by_colour[k].clone()));
-        } else {
-            regions.push(m.clone());
-        }
-    }
     let mut objects: Vec<FoundObject> = regions
         .iter()
         .filter(|m| m.len() as u32 * cell_area >= s.min_area_px)
         .filter_map(|m| {
+            let ring = ring_of(gw, gh, m, &grid, &above, on_table);
             describe(
                 m,
                 gw,
@@ -208,7 +305,9 @@ pub fn find_objects(
                 depth.width,
                 depth.height,
             )
+            .map(|o| FoundObject { ring, ..o })
         })
+        .filter(|o| o.ring.stands_on_the_table())
         .collect();
     // Left to right, then top to bottom (by the box's centre, in 20-pixel columns so
     // objects stacked in one column read top to bottom).
@@ -225,6 +324,220 @@ pub fn find_objects(
         plane_inliers: inliers,
         points: all.len(),
     })
+}
+
+/// Matches marks to known boxes one to one, greedily by IoU (the highest first):
+/// for each box, the index of its mark and the IoU, or `None` when every overlapping
+/// mark went to another box. What the coverage figures of `tests/objects.rs` count.
+pub fn match_boxes(objects: &[FoundObject], boxes: &[PixelBox]) -> Vec<Option<(usize, f64)>> {
+    let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+    for (i, b) in boxes.iter().enumerate() {
+        for (j, o) in objects.iter().enumerate() {
+            let iou = b.iou(&o.box_px);
+            if iou > 0.0 {
+                pairs.push((iou, i, j));
+            }
+        }
+    }
+    pairs.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let mut out = vec![None; boxes.len()];
+    let mut used = vec![false; objects.len()];
+    for (iou, i, j) in pairs {
+        if out[i].is_none() && !used[j] {
+            out[i] = Some((j, iou));
+            used[j] = true;
+        }
+    }
+    out
+}
+
+/// The distance between two CIELAB colours with lightness weighted by a half: the
+/// shaded and lit sides of one object differ mostly in lightness, two objects mostly
+/// in hue and chroma.
+fn lab_gap(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((0.5 * (a[0] - b[0])).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// Joins segments into objects. Segments touch where neighbouring cells are depth
+/// continuous. Touching segments of one colour are one object (a fold of one object
+/// is a crease too: a teddy's arm, a brick's studs); touching segments of different
+/// colours are one object only when no crease parts them and one of them is small
+/// (a label, a lid). A segment still smaller than `split_min_px` then joins the
+/// neighbour it shares the longest border with.
+fn merge_segments(
+    gw: u32,
+    gh: u32,
+    segments: Vec<Vec<usize>>,
+    lab: &[[f64; 3]],
+    crease: &[bool],
+    depth_joined: impl Fn(usize, usize) -> bool,
+    s: &FindSettings,
+) -> Vec<Vec<usize>> {
+    let n = segments.len();
+    let mut label = vec![usize::MAX; lab.len()];
+    for (k, m) in segments.iter().enumerate() {
+        for &i in m {
+            label[i] = k;
+        }
+    }
+    // Shared borders: (cells, cells at a crease) per pair of segments.
+    let mut border: std::collections::HashMap<(usize, usize), (u32, u32)> = Default::default();
+    for i in 0..lab.len() {
+        let a = label[i];
+        if a == usize::MAX {
+            continue;
+        }
+        for j in neighbours(gw, gh, i) {
+            if j == usize::MAX || j < i {
+                continue;
+            }
+            let b = label[j];
+            if b == usize::MAX || b == a || !depth_joined(i, j) {
+                continue;
+            }
+            let e = border.entry((a.min(b), a.max(b))).or_default();
+            e.0 += 1;
+            e.1 += u32::from(crease[i] || crease[j]);
+        }
+    }
+    // Running colour sums and sizes of the merged sets.
+    let mut parent: Vec<usize> = (0..n).collect();
+    let mut sum: Vec<[f64; 3]> = segments
+        .iter()
+        .map(|m| {
+            m.iter().fold([0.0; 3], |acc, &i| {
+                [acc[0] + lab[i][0], acc[1] + lab[i][1], acc[2] + lab[i][2]]
+            })
+        })
+        .collect();
+    let mut size: Vec<usize> = segments.iter().map(Vec::len).collect();
+    fn find(parent: &mut [usize], mut k: usize) -> usize {
+        while parent[k] != k {
+            parent[k] = parent[parent[k]];
+            k = parent[k];
+        }
+        k
+    }
+    let colour_gap = |sum: &[[f64; 3]], size: &[usize], a: usize, b: usize| {
+        lab_gap(
+            sum[a].map(|x| x / size[a] as f64),
+            sum[b].map(|x| x / size[b] as f64),
+        )
+    };
+    let cell_area = s.stride_px.max(1).pow(2) as usize;
+    let small = |cells: usize| cells * cell_area < s.split_min_px as usize;
+    let mut pairs: Vec<((usize, usize), (u32, u32))> = border.into_iter().collect();
+    pairs.sort_unstable();
+    // Passes until nothing joins: one colour first, then small parts without a crease.
+    loop {
+        let mut joined = false;
+        let mut order: Vec<(f64, usize, usize, u32, u32)> = pairs
+            .iter()
+            .filter_map(|&((a, b), (cells, creased))| {
+                let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+                (ra != rb).then(|| (colour_gap(&sum, &size, ra, rb), a, b, cells, creased))
+            })
+            .collect();
+        order.sort_by(|x, y| x.0.total_cmp(&y.0));
+        for (_, a, b, cells, creased) in order {
+            let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+            if ra == rb {
+                continue;
+            }
+            let gap = colour_gap(&sum, &size, ra, rb);
+            let same_colour = gap < s.merge_colour && cells >= 2;
+            let part = creased * 2 < cells && (small(size[ra]) || small(size[rb]));
+            if same_colour || part {
+                parent[rb] = ra;
+                let add = sum[rb];
+                for (x, y) in sum[ra].iter_mut().zip(add) {
+                    *x += y;
+                }
+                size[ra] += size[rb];
+                joined = true;
+            }
+        }
+        if !joined {
+            break;
+        }
+    }
+    // Small leftovers join the neighbour they share the longest border with.
+    let mut shared: std::collections::HashMap<(usize, usize), u32> = Default::default();
+    for &((a, b), (cells, _)) in &pairs {
+        let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+        if ra != rb {
+            *shared.entry((ra, rb)).or_default() += cells;
+            *shared.entry((rb, ra)).or_default() += cells;
+        }
+    }
+    let mut best: std::collections::HashMap<usize, (u32, usize)> = Default::default();
+    for (&(a, b), &cells) in &shared {
+        if small(size[a]) && !small(size[b]) {
+            let e = best.entry(a).or_insert((0, b));
+            if cells > e.0 || (cells == e.0 && b < e.1) {
+                *e = (cells, b);
+            }
+        }
+    }
+    for (a, (_, b)) in best {
+        parent[a] = b;
+    }
+    let mut by_root: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
+    for (k, m) in segments.into_iter().enumerate() {
+        let r = find(&mut parent, k);
+        by_root.entry(r).or_default().extend(m);
+    }
+    by_root.into_values().collect()
+}
+
+/// Grows `regions` into the cells above the plane that none holds (creases, small
+/// colour parts left out of a split), each cell to the region it is reached from
+/// first in breadth-first order over depth-continuous neighbours.
+fn regrow(
+    gw: u32,
+    gh: u32,
+    above: &[Option<f64>],
+    regions: Vec<Vec<usize>>,
+    joined: impl Fn(usize, usize) -> bool,
+) -> Vec<Vec<usize>> {
+    let mut label = vec![usize::MAX; above.len()];
+    let mut queue = std::collections::VecDeque::new();
+    for (k, m) in regions.iter().enumerate() {
+        for &i in m {
+            label[i] = k;
+            queue.push_back(i);
+        }
+    }
+    let mut out = regions;
+    while let Some(i) = queue.pop_front() {
+        for j in neighbours(gw, gh, i) {
+            if j != usize::MAX && label[j] == usize::MAX && above[j].is_some() && joined(i, j) {
+                label[j] = label[i];
+                out[label[i]].push(j);
+                queue.push_back(j);
+            }
+        }
+    }
+    out
+}
+
+/// The 4-neighbours of grid cell `i` (`usize::MAX` off the grid).
+fn neighbours(gw: u32, gh: u32, i: usize) -> [usize; 4] {
+    let (gu, gv) = ((i as u32) % gw, (i as u32) / gw);
+    let mut near = [usize::MAX; 4];
+    if gu > 0 {
+        near[0] = i - 1;
+    }
+    if gu + 1 < gw {
+        near[1] = i + 1;
+    }
+    if gv > 0 {
+        near[2] = i - gw as usize;
+    }
+    if gv + 1 < gh {
+        near[3] = i + gw as usize;
+    }
+    near
 }
 
 /// The 4-connected regions of the cells `above` the plane, neighbours joined where
@@ -247,21 +560,7 @@ fn flood(
         label[start] = id;
         while let Some(i) = stack.pop() {
             members.push(i);
-            let (gu, gv) = ((i as u32) % gw, (i as u32) / gw);
-            let mut near = [usize::MAX; 4];
-            if gu > 0 {
-                near[0] = i - 1;
-            }
-            if gu + 1 < gw {
-                near[1] = i + 1;
-            }
-            if gv > 0 {
-                near[2] = i - gw as usize;
-            }
-            if gv + 1 < gh {
-                near[3] = i + gw as usize;
-            }
-            for j in near {
+            for j in neighbours(gw, gh, i) {
                 if j != usize::MAX && label[j] == usize::MAX && above[j].is_some() && joined(i, j) {
                     label[j] = id;
                     stack.push(j);
@@ -332,7 +631,16 @@ fn describe(
         (hi - lo).max(0.0)
     };
     let size_m = [extent(&axes[0].1), extent(&axes[1].1)];
-    let shape = shape_of(size_m, height_m, pixels.len(), box_px);
+    // The outline of the top (the cells within 15 % of the height of the highest):
+    // a ball's or a standing can's is a disc, a box's a rectangle, whatever its sides.
+    let top: Vec<(u32, u32)> = members
+        .iter()
+        .zip(&pixels)
+        .filter(|(i, _)| above[**i].is_some_and(|h| h >= 0.85 * height_m))
+        .map(|(_, p)| *p)
+        .collect();
+    let fill = rectangle_fill(if top.len() >= 15 { &top } else { &pixels }, stride);
+    let shape = shape_of(size_m, height_m, fill);
     // The mark goes on the region's pixel nearest the pixel centroid.
     let (su, sv) = pixels
         .iter()
@@ -343,7 +651,27 @@ fn describe(
         let db = (b.0 as f64 - mu).powi(2) + (b.1 as f64 - mv).powi(2);
         da.total_cmp(&db)
     })?;
-    let lab = mean_lab(color, &pixels)?;
+    // The colour from the cells two cells in from the outline, where there are enough
+    // of them: depth and colour are registered to a few pixels, and the outline's
+    // cells often show the table.
+    let inside: std::collections::HashSet<usize> = members.iter().copied().collect();
+    let gh = height.div_ceil(stride);
+    let interior: Vec<(u32, u32)> = members
+        .iter()
+        .filter(|&&i| {
+            neighbours(gw, gh, i).iter().all(|&j| {
+                j != usize::MAX
+                    && inside.contains(&j)
+                    && neighbours(gw, gh, j).iter().all(|k| inside.contains(k))
+            })
+        })
+        .map(|&i| (((i as u32) % gw) * stride, ((i as u32) / gw) * stride))
+        .collect();
+    let lab = if interior.len() >= 20 {
+        mean_lab(color, &interior)?
+    } else {
+        mean_lab(color, &pixels)?
+    };
     Some(FoundObject {
         mark: 0,
         box_px,
@@ -354,26 +682,45 @@ fn describe(
         size_m,
         height_m,
         shape,
+        ring: Ring::default(),
     })
 }
 
+/// The fraction of the smallest enclosing rectangle (over 5-degree turns) that the
+/// region's cells fill on the image: 1 for a rectangle at any angle, pi/4 for a disc.
+fn rectangle_fill(pixels: &[(u32, u32)], stride: u32) -> f64 {
+    let area = pixels.len() as f64 * (stride * stride) as f64;
+    let mut best = f64::MAX;
+    for k in 0..18 {
+        let (sn, cs) = (k as f64 * 5.0).to_radians().sin_cos();
+        let (mut a0, mut a1, mut b0, mut b1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for &(u, v) in pixels {
+            let (x, y) = (u as f64, v as f64);
+            let (a, b) = (x * cs + y * sn, -x * sn + y * cs);
+            (a0, a1, b0, b1) = (a0.min(a), a1.max(a), b0.min(b), b1.max(b));
+        }
+        let s = stride as f64;
+        best = best.min((a1 - a0 + s) * (b1 - b0 + s));
+    }
+    (area / best.max(1.0)).min(1.0)
+}
+
 /// The shape words from the extents: flat when much lower than its width, elongated
-/// when one side is over twice the other, round when about square with a filled
-/// fraction of its box near a disc's (pi/4), cylindrical when round-ish and taller than
-/// wide, box-like otherwise.
-fn shape_of(size_m: [f64; 2], height_m: f64, cells: usize, b: PixelBox) -> Shape {
+/// when one side is over twice the other, cylindrical when taller than long, round
+/// when about as long as wide and filling its smallest enclosing rectangle about as
+/// a disc does (pi/4 = 0.79; a rectangle fills it all), box-like otherwise.
+fn shape_of(size_m: [f64; 2], height_m: f64, fill: f64) -> Shape {
     let [long, across] = size_m;
     if long <= 0.0 {
         return Shape::BoxLike;
     }
-    let fill = cells as f64 / ((b.width() as f64 * b.height() as f64) / 4.0).max(1.0);
     if height_m < 0.25 * across {
         Shape::Flat
     } else if long > 2.0 * across.max(1e-3) {
         Shape::Elongated
     } else if height_m > 1.3 * long {
         Shape::Cylindrical
-    } else if long < 1.3 * across && (0.6..0.9).contains(&fill) {
+    } else if long < 1.3 * across && (0.7..0.87).contains(&fill) {
         Shape::Round
     } else {
         Shape::BoxLike
@@ -443,11 +790,14 @@ pub fn colour_name(lab: [f64; 3]) -> &'static str {
         };
     }
     // Hue bands from the sRGB primaries' CIELAB hues: red 40, orange 74, yellow 102,
-    // green 136, cyan 196, blue 306, magenta 328 degrees.
+    // green 136, cyan 196, blue 306, magenta 328 degrees (the grey light of a
+    // rendered or lit scene moves them by a few degrees).
     let hue = b.atan2(a).to_degrees().rem_euclid(360.0);
     match hue {
+        // Pink: a light red, or a red turned toward magenta (sRGB (255, 115, 180)
+        // is L 66, hue 353).
         h if !(52.0..345.0).contains(&h) => {
-            if l > 70.0 && chroma < 45.0 {
+            if (l > 70.0 && chroma < 45.0) || (l > 55.0 && !(15.0..345.0).contains(&h)) {
                 "pink"
             } else {
                 "red"
@@ -467,7 +817,9 @@ pub fn colour_name(lab: [f64; 3]) -> &'static str {
                 "yellow"
             }
         }
-        h if h < 200.0 => "green",
+        h if h < 185.0 => "green",
+        // Cyan: sRGB (0, 204, 217) is hue 206.
+        h if h < 250.0 => "cyan",
         h if h < 312.0 => "blue",
         _ => "purple",
     }
@@ -487,6 +839,8 @@ mod tests {
             ([240, 220, 40], "yellow"),
             ([240, 140, 20], "orange"),
             ([130, 40, 170], "purple"),
+            ([0, 204, 217], "cyan"),
+            ([255, 115, 180], "pink"),
             ([110, 70, 30], "brown"),
             ([250, 250, 250], "white"),
             ([128, 128, 128], "grey"),

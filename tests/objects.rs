@@ -1,60 +1,48 @@
-//! Issue 30, part 1 (in progress): objects found in a frame from depth and colour,
-//! without labels. On the shared real scenes (`../shared/data/scenes`), with their
-//! labels set aside, the marks are matched one to one with the labelled objects (greedy
-//! by IoU, a match at IoU >= 0.5): 37 of the 65 objects (57 %) on this build, every
-//! single object on a table but piles merged (gqcnn-clutter-1 and -2: 2 and 3 of 9);
-//! the issue asks for 90 %. The test holds the figure as a floor so a change that loses
-//! objects shows. On the fixture scenes every labelled object gets its own mark and
-//! the label's colour word.
+//! Issue 30, part 1: objects found in a frame from depth and colour, without labels.
+//! On the shared real scenes (`../shared/data/scenes`), with their labels set aside,
+//! the marks are matched one to one with the labelled objects (greedy by IoU, a match
+//! at IoU >= 0.5): 49 of the 65 objects (75 %) on this build. Every single object on a
+//! table and all nine of the GraspNet-1Billion frame are found; the piles of the gqcnn
+//! frames are not all parted (gqcnn-clutter-2, -3, -4: 5 of 9, 3 of 7, 2 of 6: black
+//! parts touching black parts, and colour and depth registered a few pixels apart).
+//! The issue asks for 90 %: not met. The test holds the figure as a floor so a change
+//! that loses objects shows. On the fixture scenes every labelled object gets its own
+//! mark and the label's colour word.
 
 use std::path::Path;
 
-use qwengrasp::objects::{FindSettings, find_objects};
+use qwengrasp::objects::{FindSettings, find_objects, match_boxes};
 use qwengrasp::scene::{Scene, scene_list};
 
 #[path = "common/shared.rs"]
 mod shared;
 
-/// (labelled objects, matched at IoU >= 0.5, marks) for one scene.
+/// (labelled objects, matched at IoU >= 0.5, marks, detail) for one scene.
 fn coverage(dir: &Path) -> (usize, usize, usize, String) {
     let scene = Scene::load(dir).unwrap();
     let color = scene.load_color().unwrap();
     let found = find_objects(&scene, &color, &FindSettings::default()).unwrap();
-    let labels: Vec<_> = scene.meta.objects.iter().collect();
-    let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
-    for (i, l) in labels.iter().enumerate() {
-        for (j, o) in found.objects.iter().enumerate() {
-            let iou = l.bbox.iou(&o.box_px);
-            if iou > 0.0 {
-                pairs.push((iou, i, j));
-            }
-        }
-    }
-    pairs.sort_by(|a, b| b.0.total_cmp(&a.0));
-    let (mut used_l, mut used_m) = (vec![false; labels.len()], vec![false; found.objects.len()]);
-    let mut matched = 0;
-    let mut detail = Vec::new();
-    for (iou, i, j) in pairs {
-        if used_l[i] || used_m[j] {
-            continue;
-        }
-        used_l[i] = true;
-        used_m[j] = true;
-        if iou >= 0.5 {
-            matched += 1;
-        }
-        let o = &found.objects[j];
-        detail.push(format!(
-            "{} ~ mark {} {} {:?} ({iou:.2})",
-            labels[i].label, o.mark, o.colour, o.shape
-        ));
-    }
-    (
-        labels.len(),
-        matched,
-        found.objects.len(),
-        detail.join(", "),
-    )
+    let boxes: Vec<_> = scene.meta.objects.iter().map(|o| o.bbox).collect();
+    let matches = match_boxes(&found.objects, &boxes);
+    let matched = matches
+        .iter()
+        .filter(|m| m.is_some_and(|(_, iou)| iou >= 0.5))
+        .count();
+    let detail: Vec<String> = scene
+        .meta
+        .objects
+        .iter()
+        .zip(&matches)
+        .filter_map(|(l, m)| {
+            let (j, iou) = (*m)?;
+            let o = &found.objects[j];
+            Some(format!(
+                "{} ~ mark {} {} {:?} ({iou:.2})",
+                l.label, o.mark, o.colour, o.shape
+            ))
+        })
+        .collect();
+    (boxes.len(), matched, found.objects.len(), detail.join(", "))
 }
 
 #[test]
@@ -78,8 +66,8 @@ fn marks_cover_the_labelled_objects_of_the_shared_scenes() {
     );
     assert_eq!(n, 65, "the shared scenes' labelled objects");
     assert!(
-        hit >= 37,
-        "marks cover {hit}/65 labelled objects, fewer than the 37 of this build"
+        hit >= 49,
+        "marks cover {hit}/65 labelled objects, fewer than the 49 of this build"
     );
 }
 

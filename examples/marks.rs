@@ -1,0 +1,65 @@
+//! Prints the objects `find_objects` sees in scene directories, and how they match the
+//! scenes' labelled boxes (a development aid for `src/objects.rs`):
+//! `cargo run --release --example marks -- DIR...` (a directory of scenes or scenes).
+
+use qwengrasp::objects::{FindSettings, find_objects, match_boxes};
+use qwengrasp::scene::{Scene, scene_list};
+
+fn main() {
+    let (mut n, mut hit) = (0, 0);
+    for arg in std::env::args().skip(1) {
+        let dirs = scene_list(std::path::Path::new(&arg)).unwrap_or_default();
+        for dir in dirs {
+            let scene = match Scene::load(&dir) {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("{}: {e}", dir.display());
+                    continue;
+                }
+            };
+            let color = scene.load_color().unwrap();
+            let t0 = std::time::Instant::now();
+            let found = find_objects(&scene, &color, &FindSettings::default()).unwrap();
+            let ms = t0.elapsed().as_secs_f64() * 1e3;
+            let boxes: Vec<_> = scene.meta.objects.iter().map(|o| o.bbox).collect();
+            let m = match_boxes(&found.objects, &boxes);
+            let ok = m
+                .iter()
+                .filter(|x| x.is_some_and(|(_, iou)| iou >= 0.5))
+                .count();
+            n += boxes.len();
+            hit += ok;
+            println!(
+                "{}: {ok}/{} matched, {} marks, {ms:.0} ms",
+                scene.name(),
+                boxes.len(),
+                found.objects.len()
+            );
+            for (o, mm) in scene.meta.objects.iter().zip(&m) {
+                match mm {
+                    Some((j, iou)) => {
+                        let f = &found.objects[*j];
+                        println!(
+                            "   {:<24} {:?} ~ mark {} {:?} {} {:?} ({iou:.2}) {:?}",
+                            o.label, o.bbox, f.mark, f.box_px, f.colour, f.shape, f.ring
+                        )
+                    }
+                    None => println!("   {:<24} {:?} ~ none", o.label, o.bbox),
+                }
+            }
+            for f in &found.objects {
+                if !m
+                    .iter()
+                    .flatten()
+                    .any(|(j, _)| found.objects[*j].mark == f.mark)
+                {
+                    println!(
+                        "   (extra) mark {} {:?} {} {:?} h {:.3} {:?}",
+                        f.mark, f.box_px, f.colour, f.shape, f.height_m, f.ring
+                    );
+                }
+            }
+        }
+    }
+    println!("total {hit}/{n}");
+}
