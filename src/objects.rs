@@ -49,6 +49,12 @@ pub struct FindSettings {
     /// Touching segments whose mean colours differ by less than this (the same
     /// lightness-weighted distance) are one object.
     pub merge_colour: f64,
+    /// Segments that touch on the image but step in depth along all their border
+    /// (by less than `near_step_m`, metres: one object's top and side across its
+    /// silhouette) are one object when their colours differ by less than
+    /// `near_colour`.
+    pub near_step_m: f64,
+    pub near_colour: f64,
     /// A colour part counts as an object of its own (splitting a depth region) from
     /// this many full-resolution pixels.
     pub split_min_px: u32,
@@ -75,6 +81,8 @@ impl Default for FindSettings {
             depth_step_per_m: 0.004,
             colour_edge: 25.0,
             merge_colour: 12.0,
+            near_step_m: 0.03,
+            near_colour: 4.0,
             split_min_px: 1500,
             crease_cut_m: 0.0035,
             crease_baseline_m: 0.008,
@@ -287,7 +295,11 @@ pub fn find_objects(
     .filter(|m| !(m.len() == 1 && crease[m[0]]))
     .collect();
     let segments = regrow(gw, gh, &above, segments, depth_joined);
-    let regions = merge_segments(gw, gh, segments, &lab, &crease, depth_joined, s);
+    let near = |i: usize, j: usize| match (grid[i], grid[j]) {
+        (Some(a), Some(b)) => (a.z - b.z).abs() < s.near_step_m,
+        _ => false,
+    };
+    let regions = merge_segments((gw, gh), segments, &lab, &crease, depth_joined, near, s);
     let cell_area = stride * stride;
     let mut objects: Vec<FoundObject> = regions
         .iter()
@@ -351,11 +363,26 @@ pub fn match_boxes(objects: &[FoundObject], boxes: &[PixelBox]) -> Vec<Option<(u
     out
 }
 
-/// The distance between two CIELAB colours with lightness weighted by a half: the
-/// shaded and lit sides of one object differ mostly in lightness, two objects mostly
-/// in hue and chroma.
+/// The distance between two CIELAB colours with lightness weighted by a half (0.3
+/// between greys): the shaded and lit sides of one object differ mostly in lightness,
+/// two objects mostly in hue and chroma.
 fn lab_gap(a: [f64; 3], b: [f64; 3]) -> f64 {
-    ((0.5 * (a[0] - b[0])).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+    // Between two greys (white, grey, black) shading is all there is to tell them by:
+    // lightness weighs less still.
+    let grey = |c: [f64; 3]| c[1].hypot(c[2]) < 12.0;
+    let w = if grey(a) && grey(b) { 0.3 } else { 0.5 };
+    ((w * (a[0] - b[0])).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// The border two segments share, in cells.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord)]
+struct Border {
+    /// Neighbours of continuous depth.
+    joined: u32,
+    /// Of those, at a crease.
+    creased: u32,
+    /// Neighbours within `near_step_m` in depth (the joined ones too).
+    near: u32,
 }
 
 /// Joins segments into objects. Segments touch where neighbouring cells are depth
@@ -365,12 +392,12 @@ fn lab_gap(a: [f64; 3], b: [f64; 3]) -> f64 {
 /// (a label, a lid). A segment still smaller than `split_min_px` then joins the
 /// neighbour it shares the longest border with.
 fn merge_segments(
-    gw: u32,
-    gh: u32,
+    (gw, gh): (u32, u32),
     segments: Vec<Vec<usize>>,
     lab: &[[f64; 3]],
     crease: &[bool],
     depth_joined: impl Fn(usize, usize) -> bool,
+    near: impl Fn(usize, usize) -> bool,
     s: &FindSettings,
 ) -> Vec<Vec<usize>> {
     let n = segments.len();
@@ -380,8 +407,10 @@ fn merge_segments(
             label[i] = k;
         }
     }
-    // Shared borders: (cells, cells at a crease) per pair of segments.
-    let mut border: std::collections::HashMap<(usize, usize), (u32, u32)> = Default::default();
+    // Shared borders per pair of segments: (depth-continuous cells, of them at a
+    // crease, cells within `near` in depth: one object's top and side seen across
+    // its silhouette).
+    let mut border: std::collections::HashMap<(usize, usize), Border> = Default::default();
     for i in 0..lab.len() {
         let a = label[i];
         if a == usize::MAX {
@@ -392,12 +421,19 @@ fn merge_segments(
                 continue;
             }
             let b = label[j];
-            if b == usize::MAX || b == a || !depth_joined(i, j) {
+            if b == usize::MAX || b == a {
+                continue;
+            }
+            let joined = depth_joined(i, j);
+            if !joined && !near(i, j) {
                 continue;
             }
             let e = border.entry((a.min(b), a.max(b))).or_default();
-            e.0 += 1;
-            e.1 += u32::from(crease[i] || crease[j]);
+            if joined {
+                e.joined += 1;
+                e.creased += u32::from(crease[i] || crease[j]);
+            }
+            e.near += 1;
         }
     }
     // Running colour sums and sizes of the merged sets.
@@ -426,26 +462,45 @@ fn merge_segments(
     };
     let cell_area = s.stride_px.max(1).pow(2) as usize;
     let small = |cells: usize| cells * cell_area < s.split_min_px as usize;
-    let mut pairs: Vec<((usize, usize), (u32, u32))> = border.into_iter().collect();
+    let mut pairs: Vec<((usize, usize), Border)> = border.into_iter().collect();
     pairs.sort_unstable();
     // Passes until nothing joins: one colour first, then small parts without a crease.
     loop {
         let mut joined = false;
-        let mut order: Vec<(f64, usize, usize, u32, u32)> = pairs
+        let mut order: Vec<(f64, usize, usize, u32, u32, u32)> = pairs
             .iter()
-            .filter_map(|&((a, b), (cells, creased))| {
-                let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
-                (ra != rb).then(|| (colour_gap(&sum, &size, ra, rb), a, b, cells, creased))
-            })
+            .filter_map(
+                |&(
+                    (a, b),
+                    Border {
+                        joined: cells,
+                        creased,
+                        near: near_cells,
+                    },
+                )| {
+                    let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+                    (ra != rb).then(|| {
+                        (
+                            colour_gap(&sum, &size, ra, rb),
+                            a,
+                            b,
+                            cells,
+                            creased,
+                            near_cells,
+                        )
+                    })
+                },
+            )
             .collect();
         order.sort_by(|x, y| x.0.total_cmp(&y.0));
-        for (_, a, b, cells, creased) in order {
+        for (_, a, b, cells, creased, near_cells) in order {
             let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
             if ra == rb {
                 continue;
             }
             let gap = colour_gap(&sum, &size, ra, rb);
-            let same_colour = gap < s.merge_colour && cells >= 2;
+            let same_colour =
+                gap < s.merge_colour && (cells >= 2 || (near_cells >= 2 && gap < s.near_colour));
             let part = creased * 2 < cells && (small(size[ra]) || small(size[rb]));
             if same_colour || part {
                 parent[rb] = ra;
@@ -463,7 +518,7 @@ fn merge_segments(
     }
     // Small leftovers join the neighbour they share the longest border with.
     let mut shared: std::collections::HashMap<(usize, usize), u32> = Default::default();
-    for &((a, b), (cells, _)) in &pairs {
+    for &((a, b), Border { joined: cells, .. }) in &pairs {
         let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
         if ra != rb {
             *shared.entry((ra, rb)).or_default() += cells;
@@ -640,7 +695,8 @@ fn describe(
         .map(|(_, p)| *p)
         .collect();
     let fill = rectangle_fill(if top.len() >= 15 { &top } else { &pixels }, stride);
-    let shape = shape_of(size_m, height_m, fill);
+    let sphere = sphere_fit_error(&pts);
+    let shape = shape_of(size_m, height_m, fill, sphere);
     // The mark goes on the region's pixel nearest the pixel centroid.
     let (su, sv) = pixels
         .iter()
@@ -707,9 +763,9 @@ fn rectangle_fill(pixels: &[(u32, u32)], stride: u32) -> f64 {
 
 /// The shape words from the extents: flat when much lower than its width, elongated
 /// when one side is over twice the other, cylindrical when taller than long, round
-/// when about as long as wide and filling its smallest enclosing rectangle about as
+/// when about as long as wide and as high, and filling its smallest enclosing rectangle about as
 /// a disc does (pi/4 = 0.79; a rectangle fills it all), box-like otherwise.
-fn shape_of(size_m: [f64; 2], height_m: f64, fill: f64) -> Shape {
+fn shape_of(size_m: [f64; 2], height_m: f64, fill: f64, sphere: Option<(f64, f64)>) -> Shape {
     let [long, across] = size_m;
     if long <= 0.0 {
         return Shape::BoxLike;
@@ -720,11 +776,45 @@ fn shape_of(size_m: [f64; 2], height_m: f64, fill: f64) -> Shape {
         Shape::Elongated
     } else if height_m > 1.3 * long {
         Shape::Cylindrical
-    } else if long < 1.3 * across && (0.7..0.87).contains(&fill) {
+    } else if long < 1.3 * across
+        && height_m > 0.7 * long
+        && (0.7..0.87).contains(&fill)
+        && sphere.is_some_and(|(r, rms)| rms < 0.1 * r && r < long)
+    {
         Shape::Round
     } else {
         Shape::BoxLike
     }
+}
+
+/// A sphere fitted to `pts` by linear least squares (|p|^2 = 2 c.p + d): its radius
+/// and the RMS distance of the points from it, metres; `None` for too few points or a
+/// degenerate fit.
+fn sphere_fit_error(pts: &[Point3<f64>]) -> Option<(f64, f64)> {
+    if pts.len() < 20 {
+        return None;
+    }
+    let mean = pts.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / pts.len() as f64;
+    let mut ata = nalgebra::Matrix4::<f64>::zeros();
+    let mut atb = nalgebra::Vector4::<f64>::zeros();
+    for p in pts {
+        let q = p.coords - mean;
+        let row = nalgebra::Vector4::new(2.0 * q.x, 2.0 * q.y, 2.0 * q.z, 1.0);
+        ata += row * row.transpose();
+        atb += row * q.norm_squared();
+    }
+    let x = ata.lu().solve(&atb)?;
+    let c = Vector3::new(x[0], x[1], x[2]);
+    let r2 = x[3] + c.norm_squared();
+    if r2 <= 0.0 {
+        return None;
+    }
+    let r = r2.sqrt();
+    let ss: f64 = pts
+        .iter()
+        .map(|p| ((p.coords - mean - c).norm() - r).powi(2))
+        .sum();
+    Some((r, (ss / pts.len() as f64).sqrt()))
 }
 
 /// The mean CIELAB (D65) of the lit half of `pixels` in `color` (those at or above

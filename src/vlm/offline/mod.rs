@@ -33,6 +33,7 @@
 mod grammar;
 mod lexicon;
 mod locate;
+mod marks;
 mod resolve;
 mod smalltalk;
 mod spelling;
@@ -50,8 +51,17 @@ use tokenize::tokenize;
 use vocab::ObjVocab;
 use wording::join_or;
 
+use crate::objects::{FindSettings, FoundObjects, find_objects};
 use crate::scene::Scene;
 use crate::vlm::{Verdict, VerdictBody};
+
+/// The objects of a frame without labels, from its depth and colour images.
+pub fn find_marks(scene: &Scene) -> Result<FoundObjects, String> {
+    let color = scene
+        .load_color()
+        .map_err(|e| format!("cannot read the colour image: {e}"))?;
+    find_objects(scene, &color, &FindSettings::default())
+}
 
 /// The keyword grounder. Stateless apart from what it says about itself.
 #[derive(Debug, Clone)]
@@ -75,6 +85,9 @@ impl OfflineGrounder {
     /// `previous`: the verdict of the previous turn in this scene, for follow-ups like
     /// "no, the other one" / "the one left of it" / "the red one" after a clarify.
     pub fn ground(&self, scene: &Scene, instruction: &str, previous: Option<&Verdict>) -> Verdict {
+        if scene.meta.objects.is_empty() {
+            return self.ground_on_marks(scene, instruction, previous);
+        }
         let toks = tokenize(instruction);
         let parsed = parse(&toks);
         if let Some(kind) = irrelevant_kind(&toks, &parsed, scene) {
@@ -93,6 +106,118 @@ impl OfflineGrounder {
             corrections: Default::default(),
         };
         ctx.resolve(&parsed, previous)
+    }
+
+    /// A frame without labels: the objects found in it, by mark, colour, size, shape
+    /// and place ([`marks`]).
+    fn ground_on_marks(
+        &self,
+        scene: &Scene,
+        instruction: &str,
+        previous: Option<&Verdict>,
+    ) -> Verdict {
+        let found = match find_marks(scene) {
+            Ok(f) => f,
+            Err(why) => {
+                return Verdict {
+                    body: VerdictBody::Erroneous { target: None },
+                    reply: format!(
+                        "[offline] This frame has no labels and I could not look for objects in it: {why}. Check the camera's depth image, or label the scene."
+                    ),
+                    note: Some(format!("offline grounder on marks: {why}")),
+                };
+            }
+        };
+        let (w, h) = (scene.meta.camera.width, scene.meta.camera.height);
+        let toks = tokenize(instruction);
+        if found.objects.is_empty() {
+            let mut parsed = parse(&toks);
+            parsed.target = Default::default();
+            if let Some(kind) = irrelevant_kind(&toks, &parsed, scene) {
+                return self.irrelevant(kind, scene);
+            }
+            return Verdict {
+                body: VerdictBody::Erroneous { target: None },
+                reply: "[offline] I see no object standing on the table in this frame (it has no labels, and nothing rises above the table's plane). Please check the scene.".into(),
+                note: Some(format!(
+                    "offline grounder on marks: no object above the support plane ({} of {} points on it)",
+                    found.plane_inliers, found.points
+                )),
+            };
+        }
+        if let Some(n) = marks::said_mark_number(&toks) {
+            return match found.objects.iter().find(|o| o.mark == n) {
+                Some(o) => Verdict {
+                    body: VerdictBody::Grasp {
+                        target: Some(marks::mark_label(o)),
+                        box_px: o.box_px,
+                    },
+                    reply: format!(
+                        "[offline] Grasping mark {n}, the {} object {}.",
+                        o.colour,
+                        marks::mark_place(o, w, h)
+                    ),
+                    note: Some(format!("offline grounder on marks: mark {n} by its number")),
+                },
+                None => Verdict {
+                    body: VerdictBody::Erroneous {
+                        target: Some(format!("mark {n}")),
+                    },
+                    reply: format!(
+                        "[offline] There is no mark {n}: the marks are {}. Please check the number.",
+                        marks::list_marks(&found.objects, w, h)
+                    ),
+                    note: Some(format!(
+                        "offline grounder on marks: mark {n} of {}",
+                        found.objects.len()
+                    )),
+                },
+            };
+        }
+        let mut marked = scene.clone();
+        marked.meta.objects = marks::mark_objects(&found.objects);
+        let mut parsed = parse(&toks);
+        if let Some(kind) = irrelevant_kind(&toks, &parsed, &marked) {
+            return self.irrelevant(kind, &marked);
+        }
+        if let Some(pp) = &parsed.purpose {
+            return marks::cannot_tell_kinds(
+                &found.objects,
+                &format!("something {}", pp.raw),
+                w,
+                h,
+            );
+        }
+        if let Some(kind) = marks::named_kind(&parsed.target) {
+            return marks::cannot_tell_kinds(&found.objects, &kind, w, h);
+        }
+        let dropped = marks::drop_kinds_in_relations(&mut parsed);
+        let mut located = locate_objects(&marked, true);
+        // An object's height is its own cells', not its box's (which may hold a
+        // taller neighbour),
+        // and its size on the table its points' extent.
+        for (l, o) in located.iter_mut().zip(&found.objects) {
+            l.height_m = Some(o.height_m);
+            l.size_m = Some((o.size_m[0], o.size_m[1]));
+        }
+        let ctx = Ctx {
+            scene: &marked,
+            located: &located,
+            vocab: marked.meta.objects.iter().map(ObjVocab::new).collect(),
+            corrections: Default::default(),
+        };
+        let mut v = ctx.resolve(&parsed, previous);
+        let on_marks = "offline grounder on marks";
+        v.note = Some(match v.note.take() {
+            Some(n) => n.replacen("offline keyword grounder", on_marks, 1),
+            None => on_marks.to_string(),
+        });
+        if !dropped.is_empty()
+            && let Some(n) = &mut v.note
+        {
+            n.push_str(&format!("; {}", dropped.join("; ")));
+        }
+        v
     }
 
     fn irrelevant(&self, kind: Smalltalk, scene: &Scene) -> Verdict {
