@@ -39,11 +39,7 @@ fn app_with_card() -> App {
     let now = Instant::now();
     let mut app = App::new(vec![dir], Keymap::default(), theme, status, now);
     let frame = app.wanted;
-    app.scene = Some(LoadedScene {
-        frame,
-        scene: Arc::new(scene),
-        color: Arc::new(color),
-    });
+    app.scene = Some(LoadedScene::new(frame, Arc::new(scene), Arc::new(color)));
     let t = Isometry3::from_parts(
         Translation3::new(0.45, -0.08, 0.03),
         UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),

@@ -10,6 +10,7 @@ use serde_json::{Value, json};
 use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
 
+use crate::objects::FoundObjects;
 use crate::scene::Scene;
 use crate::session::grounder::{History, for_settings};
 use crate::session::{ArmContext, Proposal, propose};
@@ -32,6 +33,9 @@ pub struct AskOutcome {
     pub proposal: Option<Proposal>,
     /// What the model wrote, verbatim (None offline).
     pub raw_text: Option<String>,
+    /// A frame without labels: the objects found in it, which the verdict's marks
+    /// number.
+    pub marks: Option<Arc<FoundObjects>>,
 }
 
 impl AskOutcome {
@@ -47,8 +51,33 @@ impl AskOutcome {
             "model": self.model,
             "latency_ms": (self.latency_ms * 1000.0).round() / 1000.0,
             "plan": self.plan,
+            "marks": self.marks.as_ref().map(|m| marks_json(m)),
         })
     }
+}
+
+/// The marks of a frame without labels, for `ask --json`: each one's number, box,
+/// colour, size on the table and height (metres), shape, and where the number is drawn.
+pub fn marks_json(found: &FoundObjects) -> Value {
+    json!(
+        found
+            .objects
+            .iter()
+            .map(|o| json!({
+                "mark": o.mark,
+                "box": [o.box_px.x1, o.box_px.y1, o.box_px.x2, o.box_px.y2],
+                "colour": o.colour,
+                "size_m": [round_mm(o.size_m[0]), round_mm(o.size_m[1])],
+                "height_m": round_mm(o.height_m),
+                "shape": o.shape,
+                "mark_px": [o.mark_px.0, o.mark_px.1],
+            }))
+            .collect::<Vec<_>>()
+    )
+}
+
+fn round_mm(m: f64) -> f64 {
+    (m * 1000.0).round() / 1000.0
 }
 
 /// Asks the model (or, with no endpoint, the offline grounder) about `instruction` on
@@ -65,8 +94,15 @@ pub async fn ask(
 ) -> anyhow::Result<AskOutcome> {
     let grounder = for_settings(settings, Arc::new(prompts.clone()));
     let (tx, mut rx) = mpsc::unbounded_channel::<String>();
+    // A frame without labels: its objects are found once, listed and grounded among.
+    let marks = if scene.meta.objects.is_empty() {
+        crate::vlm::offline::find_marks(scene).ok().map(Arc::new)
+    } else {
+        None
+    };
     let call = grounder.ground(
         Arc::new(scene.clone()),
+        marks,
         instruction.to_string(),
         History::Fresh,
         tx,
@@ -90,6 +126,7 @@ pub async fn ask(
         plan: None,
         proposal: None,
         raw_text: grounding.raw_text,
+        marks: grounding.marks,
     };
     if let Some(bbox) = out.verdict.box_px() {
         let t0 = Instant::now();

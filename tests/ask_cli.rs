@@ -265,3 +265,79 @@ fn offline_ask_grounds_plans_and_says_offline() {
     assert_eq!(v["kind"], "irrelevant");
     assert!(v["box"].is_null() && v["plan"].is_null());
 }
+
+/// `ask --json` on a frame without labels (a graspsim render, objects stripped) lists
+/// the marks it saw, each with box, colour, size, height and shape; the harness's mask
+/// says where the objects really are, and each random object's colour word is its
+/// mark's. A mark's number then grasps that mark, and plans on it.
+#[test]
+fn ask_json_on_an_unlabelled_frame_lists_the_marks() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/unlabelled");
+    let run = |what: &str| -> serde_json::Value {
+        let out = Command::new(bin())
+            .arg("ask")
+            .arg(root.join("scene_001"))
+            .args([what, "--json", "--offline"])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let v = run("which ones can you see?");
+    let marks = v["marks"].as_array().expect("marks listed");
+    assert_eq!(marks.len(), 6, "{marks:?}");
+    let mask = image::open(root.join("truth/scene_001/mask.png"))
+        .unwrap()
+        .to_luma8();
+    let state: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(root.join("truth/scene_001/state.json")).unwrap(),
+    )
+    .unwrap();
+    for o in state["objects"].as_array().unwrap() {
+        let id = o["id"].as_u64().unwrap() as u8;
+        let (mut x1, mut y1, mut x2, mut y2) = (u32::MAX, u32::MAX, 0, 0);
+        for (u, v, p) in mask.enumerate_pixels() {
+            if p.0[0] == id {
+                (x1, y1, x2, y2) = (x1.min(u), y1.min(v), x2.max(u + 1), y2.max(v + 1));
+            }
+        }
+        let truth = qwengrasp::scene::PixelBox { x1, y1, x2, y2 };
+        let b = |m: &serde_json::Value| {
+            let a: Vec<u32> = m["box"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_u64().unwrap() as u32)
+                .collect();
+            qwengrasp::scene::PixelBox {
+                x1: a[0],
+                y1: a[1],
+                x2: a[2],
+                y2: a[3],
+            }
+        };
+        let m = marks
+            .iter()
+            .find(|m| b(m).iou(&truth) >= 0.5)
+            .unwrap_or_else(|| panic!("no mark on the {}", o["label"]));
+        assert!(m["size_m"][0].as_f64().unwrap() > 0.01, "{m}");
+        assert!(m["height_m"].as_f64().unwrap() > 0.01, "{m}");
+        assert!(m["shape"].is_string(), "{m}");
+        let label = o["label"].as_str().unwrap();
+        if o["source"] == "random" {
+            assert_eq!(
+                Some(m["colour"].as_str().unwrap()),
+                label.split(' ').next(),
+                "{m}"
+            );
+        }
+    }
+    let v = run("grab number 3");
+    assert_eq!(v["kind"], "grasp", "{v}");
+    assert_eq!(v["box"], marks[2]["box"]);
+    assert!(v["plan"]["grasp"].is_object(), "{v}");
+}

@@ -84,11 +84,7 @@ fn fixture_scene(index: usize) -> (Arc<Scene>, Arc<image::RgbImage>) {
 /// The load a runtime would deliver for `frame`.
 fn loaded(frame: FrameId) -> LoadedScene {
     let (scene, color) = fixture_scene(frame.scene_index);
-    LoadedScene {
-        frame,
-        scene,
-        color,
-    }
+    LoadedScene::new(frame, scene, color)
 }
 
 /// The frame of the `LoadScene` among `fx`.

@@ -78,11 +78,7 @@ fn loaded(frame: FrameId) -> LoadedScene {
         frame.scene_index
     };
     let (scene, color) = fixture_scene(index);
-    LoadedScene {
-        frame,
-        scene,
-        color,
-    }
+    LoadedScene::new(frame, scene, color)
 }
 
 fn new_app(camera: bool) -> (App, Instant) {

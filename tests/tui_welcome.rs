@@ -65,11 +65,11 @@ fn started(keymap: Keymap, index: usize, edit: impl FnOnce(&mut Scene)) -> App {
     let mut scene = Scene::load(&scenes[index]).unwrap();
     edit(&mut scene);
     let color = Arc::new(scene.load_color().unwrap());
-    app.handle(Event::SceneLoaded(Ok(LoadedScene {
+    app.handle(Event::SceneLoaded(Ok(LoadedScene::new(
         frame,
-        scene: Arc::new(scene),
+        Arc::new(scene),
         color,
-    })));
+    ))));
     app
 }
 

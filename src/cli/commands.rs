@@ -296,6 +296,25 @@ fn ask_summary(out: &ask::AskOutcome) -> String {
     if let Some(n) = &v.note {
         s += &format!("  note: {n}\n");
     }
+    if let Some(m) = &out.marks {
+        s += "  marks (the frame has no labels):\n";
+        for o in &m.objects {
+            let b = o.box_px;
+            s += &format!(
+                "    {} {} {:?}, {:.0} x {:.0} mm, {:.0} mm high, box [{}, {}, {}, {}] px\n",
+                o.mark,
+                o.colour,
+                o.shape,
+                o.size_m[0] * 1e3,
+                o.size_m[1] * 1e3,
+                o.height_m * 1e3,
+                b.x1,
+                b.y1,
+                b.x2,
+                b.y2
+            );
+        }
+    }
     if let Some(p) = &out.plan {
         match p.get("grasp").filter(|g| !g.is_null()) {
             Some(g) => {

@@ -9,6 +9,7 @@ use futures_util::future::BoxFuture;
 use tokio::sync::mpsc::UnboundedSender;
 use tokio_util::sync::CancellationToken;
 
+use crate::objects::FoundObjects;
 use crate::scene::Scene;
 use crate::vlm::client::HttpBackend;
 use crate::vlm::conversation::Conversation;
@@ -55,6 +56,9 @@ pub struct Grounding {
     /// The history to keep for the next turn on this scene (before this turn is
     /// recorded: see [`History::record`]).
     pub history: History,
+    /// The objects found in a frame without labels that the verdict was made among
+    /// (the marks given, or those found for it).
+    pub marks: Option<Arc<FoundObjects>>,
 }
 
 /// Turns an instruction on a scene into a verdict.
@@ -62,9 +66,13 @@ pub trait Grounder: Send + Sync {
     /// "openai", "ollama", "dashscope" or "offline".
     fn name(&self) -> &str;
     /// Streamed text goes to `deltas` as it arrives; `cancel` abandons the turn.
+    /// `marks`: the objects found in a frame without labels, as the operator sees them
+    /// numbered (`None`: found here when needed).
+    #[allow(clippy::too_many_arguments)]
     fn ground(
         &self,
         scene: Arc<Scene>,
+        marks: Option<Arc<FoundObjects>>,
         instruction: String,
         history: History,
         deltas: UnboundedSender<String>,
@@ -112,6 +120,7 @@ impl Grounder for ModelGrounder {
     fn ground(
         &self,
         scene: Arc<Scene>,
+        marks: Option<Arc<FoundObjects>>,
         instruction: String,
         history: History,
         deltas: UnboundedSender<String>,
@@ -159,6 +168,7 @@ impl Grounder for ModelGrounder {
                 latency_ms,
                 raw_text: Some(completion.text),
                 history: History::Model(Box::new(conversation)),
+                marks,
             })
         })
     }
@@ -175,6 +185,7 @@ impl Grounder for KeywordGrounder {
     fn ground(
         &self,
         scene: Arc<Scene>,
+        marks: Option<Arc<FoundObjects>>,
         instruction: String,
         history: History,
         _deltas: UnboundedSender<String>,
@@ -189,7 +200,7 @@ impl Grounder for KeywordGrounder {
                     History::Offline(v) => Some(&**v),
                     _ => None,
                 };
-                let verdict = g.ground(&scene, &instruction, previous);
+                let (verdict, marks) = g.ground_seen(&scene, marks, &instruction, previous);
                 Grounding {
                     verdict,
                     raw_text: None,
@@ -197,6 +208,7 @@ impl Grounder for KeywordGrounder {
                     model: "offline".into(),
                     latency_ms: t0.elapsed().as_secs_f64() * 1e3,
                     history,
+                    marks,
                 }
             })
             .await

@@ -10,6 +10,7 @@ use serde::Serialize;
 use serde_json::{Value, json};
 
 use crate::arm::{FrameSource, MotionPlan};
+use crate::objects::{FindSettings, FoundObjects, find_objects};
 use crate::scene::{PixelBox, Scene};
 
 /// Which load of which scene something was computed on. Every scene change asks for a
@@ -41,6 +42,29 @@ pub struct LoadedScene {
     pub frame: FrameId,
     pub scene: Arc<Scene>,
     pub color: Arc<image::RgbImage>,
+    /// A frame without labels: the objects found in it, numbered. The panel draws
+    /// these numbers and the grounder resolves "3" among these same marks.
+    pub marks: Option<Arc<FoundObjects>>,
+}
+
+impl LoadedScene {
+    /// The load of `scene`, its objects found when it has no labels (off the event
+    /// loop: the loader runs this in a blocking task).
+    pub fn new(frame: FrameId, scene: Arc<Scene>, color: Arc<image::RgbImage>) -> LoadedScene {
+        let marks = scene
+            .meta
+            .objects
+            .is_empty()
+            .then(|| find_objects(&scene, &color, &FindSettings::default()).ok())
+            .flatten()
+            .map(Arc::new);
+        LoadedScene {
+            frame,
+            scene,
+            color,
+            marks,
+        }
+    }
 }
 
 impl PartialEq for LoadedScene {

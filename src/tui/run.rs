@@ -505,11 +505,7 @@ impl Runtime {
         tokio::task::spawn_blocking(move || {
             let r = Scene::load(&path).map_err(|e| e.to_string()).and_then(|s| {
                 let color = s.load_color().map_err(|e| e.to_string())?;
-                Ok(LoadedScene {
-                    frame,
-                    scene: Arc::new(s),
-                    color: Arc::new(color),
-                })
+                Ok(LoadedScene::new(frame, Arc::new(s), Arc::new(color)))
             });
             let _ = tx.send(Event::SceneLoaded(r.map_err(|e| (frame, e))));
         });
@@ -533,11 +529,7 @@ impl Runtime {
                         .join(crate::camera::write::capture_name(chrono::Local::now()));
                     let s = crate::camera::write_frame(&f, &out)?;
                     let color = s.load_color().map_err(|e| e.to_string())?;
-                    Ok(LoadedScene {
-                        frame,
-                        scene: Arc::new(s),
-                        color: Arc::new(color),
-                    })
+                    Ok(LoadedScene::new(frame, Arc::new(s), Arc::new(color)))
                 })
                 .await
                 .unwrap_or_else(|e| Err(format!("capture task: {e}"))),
@@ -550,7 +542,7 @@ impl Runtime {
     /// One grounding turn on the scene the request was made on (never another), with
     /// that scene's history.
     fn ask(&mut self, req: u64, instruction: String, on: LoadedScene) {
-        let (frame, scene) = (on.frame, on.scene);
+        let (frame, scene, marks) = (on.frame, on.scene, on.marks);
         let tok = CancellationToken::new();
         self.pending
             .insert(req, (tok.clone(), instruction.clone(), frame));
@@ -562,7 +554,9 @@ impl Runtime {
             .map(|(_, h)| h)
             .unwrap_or_default();
         let (dtx, mut drx) = unbounded_channel::<String>();
-        let turn = self.grounder.ground(scene, instruction, history, dtx, tok);
+        let turn = self
+            .grounder
+            .ground(scene, marks, instruction, history, dtx, tok);
         tokio::spawn(async move {
             let deltas = tx.clone();
             let forward = tokio::spawn(async move {

@@ -51,6 +51,8 @@ use tokenize::tokenize;
 use vocab::ObjVocab;
 use wording::join_or;
 
+use std::sync::Arc;
+
 use crate::objects::{FindSettings, FoundObjects, find_objects};
 use crate::scene::Scene;
 use crate::vlm::{Verdict, VerdictBody};
@@ -85,9 +87,47 @@ impl OfflineGrounder {
     /// `previous`: the verdict of the previous turn in this scene, for follow-ups like
     /// "no, the other one" / "the one left of it" / "the red one" after a clarify.
     pub fn ground(&self, scene: &Scene, instruction: &str, previous: Option<&Verdict>) -> Verdict {
-        if scene.meta.objects.is_empty() {
-            return self.ground_on_marks(scene, instruction, previous);
+        self.ground_seen(scene, None, instruction, previous).0
+    }
+
+    /// [`Self::ground`], with the marks of a frame without labels given (as the
+    /// operator sees them numbered) or found here; returns the marks it grounded among.
+    pub fn ground_seen(
+        &self,
+        scene: &Scene,
+        marks: Option<Arc<FoundObjects>>,
+        instruction: &str,
+        previous: Option<&Verdict>,
+    ) -> (Verdict, Option<Arc<FoundObjects>>) {
+        if !scene.meta.objects.is_empty() {
+            return (self.ground_labelled(scene, instruction, previous), None);
         }
+        let found = match marks
+            .map(Ok)
+            .unwrap_or_else(|| find_marks(scene).map(Arc::new))
+        {
+            Ok(f) => f,
+            Err(why) => {
+                let v = Verdict {
+                    body: VerdictBody::Erroneous { target: None },
+                    reply: format!(
+                        "[offline] This frame has no labels and I could not look for objects in it: {why}. Check the camera's depth image, or label the scene."
+                    ),
+                    note: Some(format!("offline grounder on marks: {why}")),
+                };
+                return (v, None);
+            }
+        };
+        let v = self.ground_on_marks(scene, &found, instruction, previous);
+        (v, Some(found))
+    }
+
+    fn ground_labelled(
+        &self,
+        scene: &Scene,
+        instruction: &str,
+        previous: Option<&Verdict>,
+    ) -> Verdict {
         let toks = tokenize(instruction);
         let parsed = parse(&toks);
         if let Some(kind) = irrelevant_kind(&toks, &parsed, scene) {
@@ -113,21 +153,10 @@ impl OfflineGrounder {
     fn ground_on_marks(
         &self,
         scene: &Scene,
+        found: &FoundObjects,
         instruction: &str,
         previous: Option<&Verdict>,
     ) -> Verdict {
-        let found = match find_marks(scene) {
-            Ok(f) => f,
-            Err(why) => {
-                return Verdict {
-                    body: VerdictBody::Erroneous { target: None },
-                    reply: format!(
-                        "[offline] This frame has no labels and I could not look for objects in it: {why}. Check the camera's depth image, or label the scene."
-                    ),
-                    note: Some(format!("offline grounder on marks: {why}")),
-                };
-            }
-        };
         let (w, h) = (scene.meta.camera.width, scene.meta.camera.height);
         let toks = tokenize(instruction);
         if found.objects.is_empty() {
