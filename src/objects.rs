@@ -109,6 +109,19 @@ pub enum Shape {
     BoxLike,
 }
 
+impl Shape {
+    /// The shape in words: "flat", "elongated", "round", "cylindrical", "box-like".
+    pub fn word(self) -> &'static str {
+        match self {
+            Shape::Flat => "flat",
+            Shape::Elongated => "elongated",
+            Shape::Round => "round",
+            Shape::Cylindrical => "cylindrical",
+            Shape::BoxLike => "box-like",
+        }
+    }
+}
+
 /// One object found in the frame.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FoundObject {
@@ -195,6 +208,9 @@ fn ring_of(
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FoundObjects {
     pub objects: Vec<FoundObject>,
+    /// The grid the objects' `pixels` lie on: each stands for a square this many
+    /// pixels wide.
+    pub stride_px: u32,
     /// The support plane's inliers, of the points looked at.
     pub plane_inliers: usize,
     pub points: usize,
@@ -333,6 +349,7 @@ pub fn find_objects(
     }
     Ok(FoundObjects {
         objects,
+        stride_px: stride,
         plane_inliers: inliers,
         points: all.len(),
     })

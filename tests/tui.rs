@@ -947,8 +947,25 @@ fn live_session_with(
     Arc<Mutex<Vec<(Instant, String)>>>,
     tokio::sync::mpsc::UnboundedSender<Event>,
 ) {
+    live_session_in(fixtures(), config, w, h, rerun)
+}
+
+/// [`live_session_with`] on the scenes of `scenes_dir`.
+#[allow(clippy::type_complexity)]
+fn live_session_in(
+    scenes_dir: PathBuf,
+    config: qwengrasp::config::AppConfig,
+    w: u16,
+    h: u16,
+    rerun: qwengrasp::viz::RerunSink,
+) -> (
+    tokio::task::JoinHandle<qwengrasp::tui::run::Session>,
+    tokio::sync::mpsc::UnboundedSender<std::io::Result<CtEvent>>,
+    Arc<Mutex<Vec<(Instant, String)>>>,
+    tokio::sync::mpsc::UnboundedSender<Event>,
+) {
     let opts = qwengrasp::tui::run::TuiOptions {
-        scenes_dir: fixtures(),
+        scenes_dir,
         config,
         prompts: qwengrasp::vlm::prompts::Prompts::built_in(),
         transcript: false,
@@ -1287,6 +1304,58 @@ async fn late_scene_loads_never_ground_plan_or_move() {
     let t = Instant::now();
     send(KeyCode::Char('y'), KeyModifiers::CONTROL);
     wait_for_frame(&frames, t, "the grasp was executed").await;
+    let _ = quit_session(&ktx, task).await;
+}
+
+/// A frame without labels in the terminal: the objects' numbers are drawn on the
+/// image, the header says how many were found, a kind of object is asked about (no
+/// card), and the operator's number answers it: the card is for that mark's box.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_mark_number_answers_a_clarify_on_a_frame_without_labels() {
+    let mut config = qwengrasp::config::AppConfig::default();
+    config.arm.model = "ur5e".into();
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/unlabelled");
+    let (task, ktx, frames, _) =
+        live_session_in(dir.clone(), config, 140, 48, qwengrasp::viz::RerunSink::Off);
+    let send =
+        |c: KeyCode, m: KeyModifiers| ktx.send(Ok(CtEvent::Key(KeyEvent::new(c, m)))).unwrap();
+    let t = Instant::now();
+    wait_for_frame(&frames, t, "scene_000").await;
+    send(KeyCode::Right, KeyModifiers::NONE);
+    wait_for_frame(
+        &frames,
+        t,
+        "no labels: 6 objects found, numbered on the image",
+    )
+    .await;
+    let scene = Scene::load(&dir.join("scene_001")).unwrap();
+    let found = qwengrasp::vlm::offline::find_marks(&scene).unwrap();
+    assert_eq!(found.objects.len(), 6);
+    // Every number is drawn in the panel (the screen's right part).
+    let last = frames.lock().unwrap().last().unwrap().1.clone();
+    let panel: String = last
+        .lines()
+        .map(|l| l.chars().skip(70).collect::<String>())
+        .collect();
+    for n in 1..=6 {
+        assert!(
+            panel.contains(&n.to_string()),
+            "mark {n} not drawn:\n{last}"
+        );
+    }
+    type_and_wait(&ktx, &frames, "grab the duck", "CLARIFY").await;
+    let last = frames.lock().unwrap().last().unwrap().1.clone();
+    assert!(!last.contains("CONFIRM GRASP"), "{last}");
+    assert!(last.contains("Which number"), "{last}");
+    let t = Instant::now();
+    type_and_wait(&ktx, &frames, "3", "CONFIRM GRASP").await;
+    let b = found.objects[2].box_px;
+    wait_for_frame(
+        &frames,
+        t,
+        &format!("mark 3) [{}, {}, {}, {}]", b.x1, b.y1, b.x2, b.y2),
+    )
+    .await;
     let _ = quit_session(&ktx, task).await;
 }
 

@@ -569,3 +569,57 @@ fn a_scene_without_camera_to_base_is_logged_in_the_assumed_base_frame() {
 
 #[path = "common/shared.rs"]
 mod shared;
+
+/// A frame without labels: `ask --rerun` logs the marks as their own entity, a
+/// segmentation image at `world/camera/image/marks` (class id = mark number) and the
+/// boxes at `world/camera/image/marks/boxes` labelled with number, colour and shape,
+/// the same marks `ask --json` lists; `rerun rrd verify` accepts the file.
+#[test]
+fn marks_of_a_frame_without_labels_are_logged_as_their_own_entity() {
+    let state = tempfile::tempdir().unwrap();
+    let rrd_path = state.path().join("marks.rrd");
+    let sink = format!("save={}", rrd_path.display());
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/unlabelled/scene_001");
+    let (ok, stdout, stderr) = run(
+        &[
+            "ask",
+            scene.to_str().unwrap(),
+            "grab number 4",
+            "--offline",
+            "--json",
+            "--rerun",
+            &sink,
+        ],
+        state.path(),
+    );
+    assert!(ok, "ask failed: {stderr}");
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    let marks = v["marks"].as_array().expect("marks");
+    let log = rrd::read(&rrd_path);
+    assert!(rrd::has(
+        &log,
+        "world/camera/image/marks",
+        rerun::SegmentationImage::descriptor_buffer().component
+    ));
+    let rows = rrd::boxes(&log, "world/camera/image/marks/boxes");
+    assert_eq!(rows.len(), 1, "{rows:?}");
+    let logged = &rows[0].boxes;
+    assert_eq!(logged.len(), marks.len());
+    for (m, (b, label)) in marks.iter().zip(logged) {
+        let want: Vec<f32> = m["box"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap() as f32)
+            .collect();
+        assert_eq!(b.to_vec(), want, "{label}");
+        assert!(
+            label.starts_with(&format!("{} {} ", m["mark"], m["colour"].as_str().unwrap())),
+            "{label} vs {m}"
+        );
+    }
+    // The grasp's box is mark 4's.
+    let det = rrd::boxes(&log, "world/camera/image/detections");
+    assert_eq!(det[0].boxes[0].0.to_vec(), logged[3].0.to_vec());
+    verify(&rrd_path);
+}

@@ -84,7 +84,14 @@ pub fn plan(a: PlanArgs, cfg: AppConfig, t0: Instant) -> anyhow::Result<()> {
             note: None,
         };
         let drawing = PlanDrawing::of(&scene, &proposal.outcome, &proposal.gripper, proposal.base);
-        log_headless(viz, scene, &verdict.reply.clone(), &verdict, Some(drawing))?;
+        log_headless(
+            viz,
+            scene,
+            None,
+            &verdict.reply.clone(),
+            &verdict,
+            Some(drawing),
+        )?;
     }
     printed
 }
@@ -133,7 +140,14 @@ pub fn ask(a: AskArgs, cfg: AppConfig) -> anyhow::Result<()> {
             .proposal
             .as_ref()
             .map(|p| PlanDrawing::of(&scene, &p.outcome, &p.gripper, p.base));
-        log_headless(viz, scene, &instruction, &out.verdict, drawing)?;
+        log_headless(
+            viz,
+            scene,
+            out.marks.clone(),
+            &instruction,
+            &out.verdict,
+            drawing,
+        )?;
     }
     printed
 }
@@ -251,12 +265,16 @@ pub fn tui(
 fn log_headless(
     viz: Viz,
     scene: Scene,
+    marks: Option<Arc<crate::objects::FoundObjects>>,
     instruction: &str,
     verdict: &Verdict,
     drawing: Option<PlanDrawing>,
 ) -> anyhow::Result<()> {
     let color = scene.load_color()?;
     viz.scene(0, Arc::new(scene), Arc::new(color));
+    if let Some(m) = marks {
+        viz.marks(m);
+    }
     viz.turn(1, instruction);
     viz.verdict(1, verdict);
     if let Some(d) = drawing {

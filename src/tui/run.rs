@@ -395,6 +395,9 @@ impl Runtime {
                     }
                     self.viz
                         .scene(s.frame.scene_index, s.scene.clone(), s.color.clone());
+                    if let Some(m) = &s.marks {
+                        self.viz.marks(m.clone());
+                    }
                     self.history = None;
                 }
                 Effect::Ask {

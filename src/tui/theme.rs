@@ -90,6 +90,9 @@ pub struct Theme {
     pub box_color: Color,
     /// The chosen gripper drawn on the image.
     pub gripper: Color,
+    /// The numbers of the objects found in a frame without labels, drawn on the image
+    /// (the number's background; the digits are black).
+    pub mark: Color,
     pub card_bg: Color,
 }
 
@@ -115,6 +118,7 @@ struct ThemeFile {
     #[serde(rename = "box")]
     box_color: String,
     gripper: String,
+    mark: String,
     card_bg: String,
 }
 
@@ -159,6 +163,7 @@ impl Theme {
             error: c("error", &f.error)?,
             box_color: c("box", &f.box_color)?,
             gripper: c("gripper", &f.gripper)?,
+            mark: c("mark", &f.mark)?,
             card_bg: c("card_bg", &f.card_bg)?,
         })
     }

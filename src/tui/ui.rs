@@ -207,7 +207,14 @@ fn render_scene_bar(app: &App, f: &mut Frame, area: Rect) {
                 .map(|o| o.label.as_str())
                 .collect();
             let objs = if labels.is_empty() {
-                "no labelled objects".to_string()
+                match &s.marks {
+                    Some(m) => format!(
+                        "no labels: {} object{} found, numbered on the image",
+                        m.objects.len(),
+                        if m.objects.len() == 1 { "" } else { "s" }
+                    ),
+                    None => "no labelled objects".to_string(),
+                }
             } else {
                 labels.join(", ")
             };
@@ -427,7 +434,7 @@ fn render_scene_panel(
     if let (Some(s), Some(picker)) = (&app.scene, &gfx.picker) {
         let stale = !matches!(&gfx.protocol, Some((i, o, _)) if *i == s.frame && *o == app.overlay);
         if stale {
-            let img = with_overlay(&s.color, &app.overlay, t);
+            let img = with_overlay(&s.color, &app.overlay, &mark_spots(s), t);
             let proto = picker.new_resize_protocol(image::DynamicImage::ImageRgb8(img));
             gfx.protocol = Some((s.frame, app.overlay.clone(), proto));
         }
@@ -438,9 +445,11 @@ fn render_scene_panel(
         SceneView {
             image: &s.color,
             overlay: &app.overlay,
+            marks: &mark_spots(s),
             box_color: t.box_color,
             candidate_color: t.clarify,
             gripper_color: t.gripper,
+            mark_color: t.mark,
         }
         .render(img_area, f.buffer_mut());
     }
@@ -562,10 +571,22 @@ fn render_help(app: &App, f: &mut Frame, r: Rect) {
 pub struct SceneView<'a> {
     pub image: &'a image::RgbImage,
     pub overlay: &'a Overlay,
+    /// A frame without labels: each object's number and where it goes, pixels.
+    pub marks: &'a [(usize, (u32, u32))],
     pub box_color: Color,
     /// Boxes a clarify verdict lists.
     pub candidate_color: Color,
     pub gripper_color: Color,
+    /// The marks' background.
+    pub mark_color: Color,
+}
+
+/// The marks of a frame without labels: number and place on the image, pixels.
+pub fn mark_spots(s: &crate::tui::card::LoadedScene) -> Vec<(usize, (u32, u32))> {
+    s.marks
+        .iter()
+        .flat_map(|m| m.objects.iter().map(|o| (o.mark, o.mark_px)))
+        .collect()
 }
 
 impl Widget for SceneView<'_> {
@@ -635,11 +656,37 @@ impl Widget for SceneView<'_> {
                 }
             }
         }
+        // The marks' numbers as text over the image, centred on their place.
+        for (n, (u, v)) in self.marks {
+            let text = n.to_string();
+            let cx = (*u as f64 * scale) as i64 - text.len() as i64 / 2;
+            let cy = (*v as f64 * scale / 2.0) as i64;
+            let (w, h) = (cw.min(area.width as usize) as i64, (ch / 2) as i64);
+            if cy < 0 || cy >= h.min(area.height as i64) {
+                continue;
+            }
+            let x0 = cx.clamp(0, (w - text.len() as i64).max(0));
+            for (k, ch) in text.chars().enumerate() {
+                let x = x0 + k as i64;
+                if x < w
+                    && let Some(cell) = buf.cell_mut((x_off + x as u16, area.y + cy as u16))
+                {
+                    cell.set_char(ch)
+                        .set_fg(Color::Black)
+                        .set_bg(self.mark_color);
+                }
+            }
+        }
     }
 }
 
 /// The scene image with the target box and the gripper drawn in (for graphics protocols).
-fn with_overlay(img: &image::RgbImage, o: &Overlay, t: &Theme) -> image::RgbImage {
+fn with_overlay(
+    img: &image::RgbImage,
+    o: &Overlay,
+    marks: &[(usize, (u32, u32))],
+    t: &Theme,
+) -> image::RgbImage {
     let mut out = img.clone();
     let (w, h) = out.dimensions();
     let rgb = |c: Color| match c {
@@ -667,8 +714,55 @@ fn with_overlay(img: &image::RgbImage, o: &Overlay, t: &Theme) -> image::RgbImag
     for seg in &o.gripper_segments_px {
         line(seg[0], seg[1], rgb(t.gripper));
     }
+    // The marks' numbers: black digits of a 3x5 font on the mark colour.
+    let cell = (w.max(h) / 160).max(2);
+    for (n, (u, v)) in marks {
+        let digits: Vec<u32> = n
+            .to_string()
+            .chars()
+            .filter_map(|c| c.to_digit(10))
+            .collect();
+        let (bw, bh) = ((4 * digits.len() as u32 + 1) * cell, 7 * cell);
+        let (x0, y0) = (u.saturating_sub(bw / 2), v.saturating_sub(bh / 2));
+        for y in y0..(y0 + bh).min(h) {
+            for x in x0..(x0 + bw).min(w) {
+                let (gx, gy) = ((x - x0) / cell, (y - y0) / cell);
+                let k = gx.saturating_sub(1) / 4;
+                let ink = gx >= 1
+                    && gy >= 1
+                    && gy <= 5
+                    && (gx - 1) % 4 < 3
+                    && digits.get(k as usize).is_some_and(|d| {
+                        DIGITS[*d as usize][(gy - 1) as usize] >> (2 - (gx - 1) % 4) & 1 == 1
+                    });
+                out.put_pixel(
+                    x,
+                    y,
+                    if ink {
+                        image::Rgb([0, 0, 0])
+                    } else {
+                        rgb(t.mark)
+                    },
+                );
+            }
+        }
+    }
     out
 }
+
+/// A 3x5 pixel font for the digits, a row's three bits left to right.
+const DIGITS: [[u8; 5]; 10] = [
+    [0b111, 0b101, 0b101, 0b101, 0b111],
+    [0b010, 0b110, 0b010, 0b010, 0b111],
+    [0b111, 0b001, 0b111, 0b100, 0b111],
+    [0b111, 0b001, 0b111, 0b001, 0b111],
+    [0b101, 0b101, 0b111, 0b001, 0b001],
+    [0b111, 0b100, 0b111, 0b001, 0b111],
+    [0b111, 0b100, 0b111, 0b101, 0b111],
+    [0b111, 0b001, 0b010, 0b010, 0b010],
+    [0b111, 0b101, 0b111, 0b101, 0b111],
+    [0b111, 0b101, 0b111, 0b001, 0b111],
+];
 
 /// The boxes to draw: a clarify's candidates, then the target on top.
 fn overlay_boxes(o: &Overlay, candidate: Color, target: Color) -> Vec<(&PixelBox, Color)> {

@@ -54,6 +54,10 @@ pub fn welcome(app: &App) -> Vec<String> {
         let ex = examples(&s.scene);
         match ex.as_slice() {
             [a, b, ..] => lines.push(format!("Try \"{a}\" or \"{b}\".")),
+            _ if app.status.vlm == "offline" && s.marks.as_ref().is_some_and(|m| !m.objects.is_empty()) => lines.push(
+                "This scene has no labels: the objects found in it are numbered on the image. Say a number, or a colour, size, shape or place (\"the tallest one\", \"the red one on the left\"); kinds of object need a Qwen-VL server (--endpoint)."
+                    .into(),
+            ),
             _ if app.status.vlm == "offline" => lines.push(
                 "This scene has no object labels, so the offline grounder cannot find objects in it; a Qwen-VL server can (--endpoint)."
                     .into(),

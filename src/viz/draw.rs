@@ -11,6 +11,7 @@ use crate::arm::{BaseFrame, FrameSource};
 use crate::cloud;
 use crate::cloud::DepthBand;
 use crate::grasp::gripper::GripperProfile;
+use crate::objects::FoundObjects;
 use crate::scene::{PixelBox, Scene};
 use crate::vlm::verdict::{Verdict, VerdictBody, VerdictKind};
 
@@ -124,6 +125,8 @@ pub(super) struct Logger {
     t_world_base: Option<Isometry3<f64>>,
     /// The 3D view's eye in the blueprint (`None`: the viewer's own).
     eye: Option<super::eye::Eye>,
+    /// The current scene's image, pixels (width, height).
+    image_size: Option<(u32, u32)>,
 }
 
 /// The scene on screen and the world frame of the log.
@@ -170,6 +173,7 @@ impl Logger {
             scene: None,
             t_world_base: None,
             eye,
+            image_size: None,
         }
     }
 
@@ -209,6 +213,52 @@ impl Logger {
         self.log("world/arm", &rerun::Clear::recursive());
     }
 
+    /// The marks of a frame without labels: one segmentation image (class id = mark
+    /// number, each mark's cells filled at full resolution) and the boxes labelled
+    /// "3 red round".
+    pub(super) fn marks(&mut self, found: &FoundObjects) {
+        self.set_time();
+        let (Some(w), Some(h)) = (self.image_size.map(|s| s.0), self.image_size.map(|s| s.1))
+        else {
+            return;
+        };
+        let mut ids = vec![0u8; (w * h) as usize];
+        let stride = found.stride_px.max(1);
+        for o in &found.objects {
+            let id = o.mark.min(255) as u8;
+            for &(u, v) in &o.pixels {
+                for y in v..(v + stride).min(h) {
+                    for x in u..(u + stride).min(w) {
+                        ids[(y * w + x) as usize] = id;
+                    }
+                }
+            }
+        }
+        let format = rerun::datatypes::ImageFormat::segmentation(
+            [w, h],
+            rerun::datatypes::ChannelDatatype::U8,
+        );
+        self.log(
+            "world/camera/image/marks",
+            &rerun::SegmentationImage::new(ids, format).with_opacity(0.4),
+        );
+        let objs = &found.objects;
+        self.log(
+            "world/camera/image/marks/boxes",
+            &rerun::Boxes2D::from_mins_and_sizes(
+                objs.iter()
+                    .map(|o| [o.box_px.x1 as f32, o.box_px.y1 as f32]),
+                objs.iter()
+                    .map(|o| [o.box_px.width() as f32, o.box_px.height() as f32]),
+            )
+            .with_labels(
+                objs.iter()
+                    .map(|o| format!("{} {} {}", o.mark, o.colour, o.shape.word())),
+            )
+            .with_class_ids(objs.iter().map(|o| o.mark.min(u16::MAX as usize) as u16)),
+        );
+    }
+
     pub(super) fn scene(&mut self, index: usize, scene: &Scene, color: &RgbImage) {
         self.scene_index = index as i64;
         self.set_time();
@@ -219,6 +269,9 @@ impl Logger {
         };
         self.t_world_base = None;
         let cam = scene.camera();
+        self.image_size = Some((cam.width, cam.height));
+        // The last frame's marks go with it (a frame without labels logs its own next).
+        self.log("world/camera/image/marks", &rerun::Clear::recursive());
         self.log(
             "world/camera/image",
             &rerun::Pinhole::from_focal_length_and_resolution(

@@ -31,6 +31,7 @@ use image::RgbImage;
 use nalgebra::{Isometry3, Point3};
 use serde_json::Value;
 
+use crate::objects::FoundObjects;
 use crate::scene::Scene;
 use crate::vlm::verdict::Verdict;
 
@@ -133,6 +134,7 @@ enum Msg {
         scene: Arc<Scene>,
         color: Arc<RgbImage>,
     },
+    Marks(Arc<FoundObjects>),
     Turn {
         turn: u64,
         instruction: String,
@@ -261,6 +263,13 @@ impl Viz {
             scene,
             color,
         });
+    }
+
+    /// The objects found in a frame without labels (after its [`Self::scene`]): their
+    /// masks as one segmentation image, class id = mark number, and their boxes with
+    /// number, colour and shape, under `world/camera/image/marks`.
+    pub fn marks(&self, marks: Arc<FoundObjects>) {
+        self.send(Msg::Marks(marks));
     }
 
     /// The operator's instruction of turn `turn` (clears the previous turn's boxes and
@@ -419,6 +428,7 @@ fn run(rec: rerun::RecordingStream, eye: Option<eye::Eye>, rx: Receiver<Msg>) {
                 scene,
                 color,
             } => log.scene(index, &scene, &color),
+            Msg::Marks(m) => log.marks(&m),
             Msg::Turn { turn, instruction } => log.turn(turn, &instruction),
             Msg::Verdict { turn, verdict } => log.verdict(turn, &verdict),
             Msg::Plan { turn, drawing } => log.plan(turn, &drawing),
