@@ -729,8 +729,7 @@ fn with_overlay(
                 let (gx, gy) = ((x - x0) / cell, (y - y0) / cell);
                 let k = gx.saturating_sub(1) / 4;
                 let ink = gx >= 1
-                    && gy >= 1
-                    && gy <= 5
+                    && (1..=5).contains(&gy)
                     && (gx - 1) % 4 < 3
                     && digits.get(k as usize).is_some_and(|d| {
                         DIGITS[*d as usize][(gy - 1) as usize] >> (2 - (gx - 1) % 4) & 1 == 1
