@@ -32,9 +32,16 @@ fn bench_stages(c: &mut Criterion, label: &str, dir: &Path, bbox: PixelBox) {
     g.bench_function("score", |b| b.iter(|| p.score.score(&cloud)));
     let scores = p.score.score(&cloud);
     g.bench_function("box_filter", |b| {
-        b.iter(|| p.box_filter.select(&cloud, &index, &scores, bbox).unwrap())
+        b.iter(|| {
+            p.box_filter
+                .select(&cloud, &index, &scores, bbox, None)
+                .unwrap()
+        })
     });
-    let target = p.box_filter.select(&cloud, &index, &scores, bbox).unwrap();
+    let target = p
+        .box_filter
+        .select(&cloud, &index, &scores, bbox, None)
+        .unwrap();
     g.bench_function("region", |b| {
         b.iter(|| p.region.propose(&cloud, &target, &p.config.gripper))
     });

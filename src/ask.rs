@@ -13,7 +13,7 @@ use tokio_util::sync::CancellationToken;
 use crate::objects::FoundObjects;
 use crate::scene::Scene;
 use crate::session::grounder::{History, for_settings};
-use crate::session::{ArmContext, Proposal, propose};
+use crate::session::{ArmContext, Proposal, propose_masked};
 use crate::vlm::VlmSettings;
 use crate::vlm::prompts::Prompts;
 use crate::vlm::verdict::Verdict;
@@ -130,7 +130,13 @@ pub async fn ask(
     };
     if let Some(bbox) = out.verdict.box_px() {
         let t0 = Instant::now();
-        let proposal = propose(scene, bbox, arm, 1).map_err(anyhow::Error::msg)?;
+        // A mark's box: the box filter keeps to that mark's mask.
+        let mask = out
+            .marks
+            .as_ref()
+            .and_then(|m| m.with_box(&bbox).map(|o| m.mask_of(o)));
+        let proposal =
+            propose_masked(scene, bbox, mask.as_ref(), arm, 1).map_err(anyhow::Error::msg)?;
         out.plan = Some(proposal.json(1, t0.elapsed().as_secs_f64() * 1e3));
         out.proposal = Some(proposal);
     }

@@ -24,7 +24,7 @@ use serde::Serialize;
 
 use crate::cloud::crease::valley_depth_m;
 use crate::cloud::{DepthBand, fit_support_plane};
-use crate::scene::{PixelBox, Scene};
+use crate::scene::{PixelBox, PixelMask, Scene};
 
 /// How objects are found.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -211,9 +211,26 @@ pub struct FoundObjects {
     /// The grid the objects' `pixels` lie on: each stands for a square this many
     /// pixels wide.
     pub stride_px: u32,
+    /// The image's size, pixels (width, height).
+    pub image_px: (u32, u32),
     /// The support plane's inliers, of the points looked at.
     pub plane_inliers: usize,
     pub points: usize,
+}
+
+impl FoundObjects {
+    /// The mark whose box is `box_px` (a verdict's box made from a mark is the mark's
+    /// box exactly).
+    pub fn with_box(&self, box_px: &PixelBox) -> Option<&FoundObject> {
+        self.objects.iter().find(|o| o.box_px == *box_px)
+    }
+
+    /// `o`'s pixels as a mask of the image, grown by one grid step (the pixels between
+    /// the grid's cells, and depth and colour a pixel or two apart).
+    pub fn mask_of(&self, o: &FoundObject) -> PixelMask {
+        let (w, h) = self.image_px;
+        PixelMask::from_cells(w, h, &o.pixels, self.stride_px, self.stride_px)
+    }
 }
 
 /// Finds the objects standing on the support plane of `scene`'s frame (`color`: its
@@ -350,6 +367,7 @@ pub fn find_objects(
     Ok(FoundObjects {
         objects,
         stride_px: stride,
+        image_px: (depth.width, depth.height),
         plane_inliers: inliers,
         points: all.len(),
     })

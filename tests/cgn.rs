@@ -191,7 +191,7 @@ fn count_frame(pipeline: &mut Pipeline, path: &Path) -> Vec<FrameCount> {
         let index = qwengrasp::cloud::PointIndex::new(&cloud.p_cam_m).unwrap();
         let zeros = vec![0.0; cloud.p_cam_m.len()];
         let target = ClusterBoxFilter::default()
-            .select(&cloud, &index, &zeros, bbox)
+            .select(&cloud, &index, &zeros, bbox, None)
             .expect("a target cluster");
         for (c, seed) in counts.iter_mut().zip(SEEDS) {
             pipeline.learned.as_mut().expect("the cgn planner").1.seed = seed;

@@ -259,7 +259,7 @@ fn the_plan_json_and_the_card_report_the_factor() {
         scene_index: 0,
         generation: 1,
     };
-    let (card, _) = qwengrasp::tui::run::plan_for_card(&loaded, on, RED_BOX, &ctx).unwrap();
+    let (card, _) = qwengrasp::tui::run::plan_for_card(&loaded, on, RED_BOX, None, &ctx).unwrap();
     assert_eq!(
         card.depth_scale.factor,
         card.plan_json["depth_scale"]["factor"]

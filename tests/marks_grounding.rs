@@ -299,3 +299,81 @@ fn follow_ups_on_marks() {
     assert_eq!(none.kind(), VerdictKind::Erroneous, "{}", none.reply);
     assert!(none.reply.contains("no mark 9"), "{}", none.reply);
 }
+
+/// Part 5: a mark's plan keeps to the mark's mask. For every graspsim object with a
+/// mark, the plan on that mark's box and mask grasps that object: the grasp's centre
+/// projects onto the object's own pixels in the harness's mask (within 4 px), not onto
+/// a neighbour's.
+#[test]
+fn a_marks_plan_grasps_that_object() {
+    let cfg = qwengrasp::config::AppConfig::default();
+    let ctx = qwengrasp::session::ArmContext::from_config(&cfg, None).unwrap();
+    let (mut n, mut on_it, mut on_other) = (0, 0, 0);
+    for dir in scene_list(&root()).unwrap() {
+        let scene = Scene::load(&dir).unwrap();
+        let found = qwengrasp::vlm::offline::find_marks(&scene).unwrap();
+        let objs = truth(&scene);
+        let mask = image::open(root().join("truth").join(scene.name()).join("mask.png"))
+            .unwrap()
+            .to_luma8();
+        let boxes: Vec<PixelBox> = objs.iter().map(|t| t.box_px).collect();
+        let matches = qwengrasp::objects::match_boxes(&found.objects, &boxes);
+        for (k, m) in matches.iter().enumerate() {
+            let Some((j, iou)) = m else { continue };
+            if *iou < 0.5 {
+                continue;
+            }
+            let o = &found.objects[*j];
+            let p = qwengrasp::session::propose_masked(
+                &scene,
+                o.box_px,
+                Some(&found.mask_of(o)),
+                &ctx,
+                1,
+            )
+            .unwrap();
+            n += 1;
+            let Some(g) = p.outcome.grasp() else { continue };
+            let c = nalgebra::Point3::from(g.t_cam_grasp.translation.vector);
+            let Some((u, v)) = scene.camera().project(&c) else {
+                continue;
+            };
+            // The ids under the grasp's centre, 4 px around.
+            let id_of = |name: &str| -> u8 {
+                let state: Value = serde_json::from_str(
+                    &std::fs::read_to_string(
+                        root().join("truth").join(scene.name()).join("state.json"),
+                    )
+                    .unwrap(),
+                )
+                .unwrap();
+                state["objects"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .find(|x| x["label"] == name)
+                    .unwrap()["id"]
+                    .as_u64()
+                    .unwrap() as u8
+            };
+            let want = id_of(&objs[k].label);
+            let mut ids = std::collections::BTreeSet::new();
+            for dy in -4i64..=4 {
+                for dx in -4i64..=4 {
+                    let (x, y) = (u.round() as i64 + dx, v.round() as i64 + dy);
+                    if x >= 0 && y >= 0 && (x as u32) < mask.width() && (y as u32) < mask.height() {
+                        ids.insert(mask.get_pixel(x as u32, y as u32).0[0]);
+                    }
+                }
+            }
+            if ids.contains(&want) {
+                on_it += 1;
+            } else if ids.iter().any(|&i| i != 0) {
+                on_other += 1;
+            }
+        }
+    }
+    println!("marks' plans: {on_it}/{n} grasp their object, {on_other} a neighbour");
+    assert_eq!(on_other, 0, "a mark's plan grasped a neighbour");
+    assert!(on_it * 10 >= n * 9, "{on_it}/{n} plans grasp their object");
+}

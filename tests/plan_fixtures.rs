@@ -454,7 +454,9 @@ fn a_box_resting_on_a_box_is_parted_from_it() {
         (on, t.indices.len())
     };
     let parted = ClusterBoxFilter::default();
-    let target = parted.select(&cloud, &index, &scores, obj.bbox).unwrap();
+    let target = parted
+        .select(&cloud, &index, &scores, obj.bbox, None)
+        .unwrap();
     let (on, all) = on_small(&target);
     // The neighbours a grasp must not close on are the big box's points, none of the
     // small box's (those of its own outside the box included).
@@ -483,7 +485,11 @@ fn a_box_resting_on_a_box_is_parted_from_it() {
         pile_inside_max: 0.0,
         ..parted
     };
-    let (on_whole, all_whole) = on_small(&whole.select(&cloud, &index, &scores, obj.bbox).unwrap());
+    let (on_whole, all_whole) = on_small(
+        &whole
+            .select(&cloud, &index, &scores, obj.bbox, None)
+            .unwrap(),
+    );
     eprintln!("parted: {on}/{all} on the small box; not parted: {on_whole}/{all_whole}");
     assert!(on as f64 >= 0.97 * all as f64, "parted: {on}/{all}");
     assert!(

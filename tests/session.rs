@@ -81,7 +81,7 @@ fn card(scene: &Path, config: &Path) -> Result<Value, String> {
         scene_index: 0,
         generation: 1,
     };
-    qwengrasp::tui::run::plan_for_card(&scene, on, RED_BOX, &ctx)
+    qwengrasp::tui::run::plan_for_card(&scene, on, RED_BOX, None, &ctx)
         .map(|(p, _)| serde_json::from_str(&p.plan_json.to_string()).unwrap())
 }
 

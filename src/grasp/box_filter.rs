@@ -20,7 +20,7 @@ use nalgebra::{Point3, Vector3};
 
 use super::{SceneCloud, Target};
 use crate::cloud::{LazyNormals, PointGrid, PointIndex};
-use crate::scene::PixelBox;
+use crate::scene::{PixelBox, PixelMask};
 
 /// Selects the target's points for a pixel box.
 pub trait BoxFilterStage: Send + Sync {
@@ -32,6 +32,7 @@ pub trait BoxFilterStage: Send + Sync {
         index: &PointIndex,
         scores: &[f64],
         bbox: PixelBox,
+        mask: Option<&PixelMask>,
     ) -> Result<Target, String>;
 }
 
@@ -96,14 +97,19 @@ impl BoxFilterStage for ClusterBoxFilter {
         index: &PointIndex,
         scores: &[f64],
         bbox: PixelBox,
+        mask: Option<&PixelMask>,
     ) -> Result<Target, String> {
         let n = cloud.p_cam_m.len();
         let (table_margin_m, solid_height_m) = self.noise_aware_heights(cloud, bbox);
         let above: Vec<bool> = cloud.height_m.iter().map(|&h| h > table_margin_m).collect();
+        // With the target's mask, "in the box" means in the box and in the mask: its
+        // neighbours' points inside the box are not the target's.
         let in_box: Vec<bool> = cloud
             .pixel
             .iter()
-            .map(|&(u, v)| bbox.contains(u as f64, v as f64))
+            .map(|&(u, v)| {
+                bbox.contains(u as f64, v as f64) && mask.is_none_or(|m| m.contains(u, v))
+            })
             .collect();
         let seeds_in_box = (0..n).filter(|&i| above[i] && in_box[i]).count();
         if seeds_in_box < self.min_points {

@@ -34,7 +34,7 @@ use serde::Serialize;
 
 use super::SceneCloud;
 use super::pipeline::{Pipeline, PlanOutcome};
-use crate::scene::{PixelBox, Scene};
+use crate::scene::{PixelBox, PixelMask, Scene};
 
 /// Where the depth scale of a plan came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -206,14 +206,15 @@ pub fn plan_with_depth_scale(
     pipeline: &Pipeline,
     scene: &Scene,
     bbox: PixelBox,
+    mask: Option<&PixelMask>,
     z_base_m: Option<f64>,
     t_base_cam: Option<&Isometry3<f64>>,
 ) -> PlanOutcome {
     let Some(z_base_m) = z_base_m else {
-        return pipeline.plan(scene, bbox);
+        return pipeline.plan_masked(scene, bbox, mask);
     };
     let Some(t_base_cam) = t_base_cam else {
-        let mut out = pipeline.plan(scene, bbox);
+        let mut out = pipeline.plan_masked(scene, bbox, mask);
         out.depth_scale.note = Some(
             "support_plane_z_base needs a known base frame (camera_to_base or [arm.calibration]); this one is assumed from the table".into(),
         );
@@ -235,7 +236,7 @@ pub fn plan_with_depth_scale(
         Ok(f) => f,
         Err(e) => return refused(pipeline, format!("depth scale: {e}"), estimate_ms),
     };
-    let mut out = pipeline.plan(&corrected_scene(scene, factor), bbox);
+    let mut out = pipeline.plan_masked(&corrected_scene(scene, factor), bbox, mask);
     out.timings_ms.insert(0, ("depth_scale", estimate_ms));
     out.depth_scale = DepthScale {
         factor,

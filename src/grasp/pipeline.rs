@@ -18,7 +18,7 @@ use super::{Grasp, SceneCloud};
 use crate::cloud::DepthBand;
 use crate::cloud::ImageBorder;
 use crate::cloud::{self, Plane, PointIndex, par};
-use crate::scene::{PixelBox, Scene};
+use crate::scene::{PixelBox, PixelMask, Scene};
 
 #[derive(Debug, Clone)]
 pub struct PlannerConfig {
@@ -247,12 +247,23 @@ impl Pipeline {
     /// Plans a grasp on the object in `bbox`. Reads only depth, the camera,
     /// `camera_to_base` and the box.
     pub fn plan(&self, scene: &Scene, bbox: PixelBox) -> PlanOutcome {
-        let mut out = self.run_stages(scene, bbox);
+        self.plan_masked(scene, bbox, None)
+    }
+
+    /// [`Self::plan`] with the target's pixel mask when it has one: the box filter
+    /// keeps to the mask's points inside the box.
+    pub fn plan_masked(
+        &self,
+        scene: &Scene,
+        bbox: PixelBox,
+        mask: Option<&PixelMask>,
+    ) -> PlanOutcome {
+        let mut out = self.run_stages(scene, bbox, mask);
         out.planner = self.kind();
         out
     }
 
-    fn run_stages(&self, scene: &Scene, bbox: PixelBox) -> PlanOutcome {
+    fn run_stages(&self, scene: &Scene, bbox: PixelBox, mask: Option<&PixelMask>) -> PlanOutcome {
         let mut clock = Clock::new();
         let cam = *scene.camera();
         if let Err(e) = bbox.validate(cam.width, cam.height) {
@@ -284,7 +295,7 @@ impl Pipeline {
 
         let scores = self.score.score(&cloud);
         clock.lap("score");
-        let target = match self.box_filter.select(&cloud, &index, &scores, bbox) {
+        let target = match self.box_filter.select(&cloud, &index, &scores, bbox, mask) {
             Ok(t) => t,
             Err(reason) => {
                 let mut out = PlanOutcome::none(reason, clock.laps);

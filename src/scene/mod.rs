@@ -3,7 +3,10 @@
 //! spec, writing (for importers and the synthetic renderer), and scene lists.
 
 pub mod graspnet;
+mod pixel_mask;
 pub mod synth;
+
+pub use pixel_mask::PixelMask;
 
 use std::fs;
 use std::path::{Path, PathBuf};

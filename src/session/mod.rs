@@ -22,7 +22,7 @@ use crate::config::AppConfig;
 use crate::grasp::depth_scale::plan_with_depth_scale;
 use crate::grasp::output::plan_json;
 use crate::grasp::{GraspSettings, GripperProfile, Pipeline, PlanOutcome, PlannerConfig};
-use crate::scene::{PixelBox, Scene};
+use crate::scene::{PixelBox, PixelMask, Scene};
 
 /// What planning needs to know about the arm and the cell, decided once per session.
 #[derive(Clone)]
@@ -190,6 +190,18 @@ pub fn propose(
     ctx: &ArmContext,
     top_k: usize,
 ) -> Result<Proposal, String> {
+    propose_masked(scene, bbox, None, ctx, top_k)
+}
+
+/// [`propose`] with the target's pixel mask, when it has one (a mark of a frame
+/// without labels): the box filter keeps to its points.
+pub fn propose_masked(
+    scene: &Scene,
+    bbox: PixelBox,
+    mask: Option<&PixelMask>,
+    ctx: &ArmContext,
+    top_k: usize,
+) -> Result<Proposal, String> {
     let pipeline = ctx.pipeline(top_k)?;
     let known = match (scene.t_base_cam, ctx.t_base_cam_calibrated) {
         // A capture names the frame of its camera_to_base: the arm's, or one the arm
@@ -222,6 +234,7 @@ pub fn propose(
         &pipeline,
         scene,
         bbox,
+        mask,
         ctx.grasp.support_plane_z_base_m(),
         known.as_ref().map(|b| &b.t_base_cam),
     );

@@ -25,9 +25,9 @@ use super::theme::{self, Theme};
 use crate::arm::{ArmBackend, ArmEvent, ArmSettings, MotionPlan};
 use crate::config::{AppConfig, state_dir};
 use crate::grasp::gripper::GripperProfile;
-use crate::scene::{PixelBox, Scene, scene_list};
+use crate::scene::{PixelBox, PixelMask, Scene, scene_list};
 use crate::session::grounder::{Grounder, History, for_settings};
-use crate::session::{ArmContext, propose};
+use crate::session::{ArmContext, propose_masked};
 use crate::viz::{ArmDrawing, PlanDrawing, Viz};
 
 mod lift;
@@ -582,14 +582,18 @@ impl Runtime {
 
     /// Plans on the scene the verdict was made on; the result names that frame.
     fn plan(&mut self, req: u64, bbox: PixelBox, on: LoadedScene) {
-        let (frame, scene) = (on.frame, on.scene);
+        let (frame, scene, marks) = (on.frame, on.scene, on.marks);
         let tx = self.tx.clone();
         let ctx = self.planning.clone();
         let viz = self.viz.clone();
         let turn = self.turn_of_req.get(&req).copied().unwrap_or(self.turns);
         // Off the event loop: the learned planner's network runs here.
         tokio::task::spawn_blocking(move || {
-            let r = plan_for_card(&scene, frame, bbox, &ctx).map(|(p, d)| {
+            // A mark's box: the box filter keeps to that same mark's mask.
+            let mask = marks
+                .as_ref()
+                .and_then(|m| m.with_box(&bbox).map(|o| m.mask_of(o)));
+            let r = plan_for_card(&scene, frame, bbox, mask.as_ref(), &ctx).map(|(p, d)| {
                 viz.plan(turn, d);
                 p
             });
@@ -659,10 +663,11 @@ pub fn plan_for_card(
     scene: &Scene,
     on: FrameId,
     bbox: PixelBox,
+    mask: Option<&PixelMask>,
     ctx: &ArmContext,
 ) -> Result<(PlannedGrasp, PlanDrawing), String> {
     let t0 = Instant::now();
-    let proposal = propose(scene, bbox, ctx, 1)?;
+    let proposal = propose_masked(scene, bbox, mask, ctx, 1)?;
     let gripper = &proposal.gripper;
     let mut drawing = PlanDrawing::of(scene, &proposal.outcome, gripper, proposal.base);
     let plan_json = proposal.json(1, t0.elapsed().as_secs_f64() * 1e3);
