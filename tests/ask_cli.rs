@@ -341,3 +341,128 @@ fn ask_json_on_an_unlabelled_frame_lists_the_marks() {
     assert_eq!(v["box"], marks[2]["box"]);
     assert!(v["plan"]["grasp"].is_object(), "{v}");
 }
+
+/// `[vlm] grounding = "marks"` over real HTTP: the image sent carries the numbered
+/// marks (yellow labels on the objects), the system prompt asks for a mark, and the
+/// verdict's box is the named mark's box, for each Qwen generation's answer style. Bad
+/// answers (a mark not on the image, two marks, a box instead, a cut-off reply) never
+/// grasp, and say why.
+#[test]
+fn marks_grounding_reads_each_generations_answer_and_refuses_bad_ones() {
+    let frame = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/unlabelled/scene_001");
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("config.toml");
+    std::fs::write(
+        &cfg,
+        "[vlm]\nretries = 0\ntimeout_s = 10.0\nfirst_byte_timeout_s = 5.0\ngrounding = \"marks\"\n",
+    )
+    .unwrap();
+    let ask = |model: &str, reply: &str| -> (serde_json::Value, serde_json::Value) {
+        let (url, rx) = serve_once(200, sse(&[reply]), true);
+        let out = Command::new(bin())
+            .arg("ask")
+            .arg(&frame)
+            .args(["grab the purple thing", "--json", "--endpoint", &url])
+            .args(["--model", model, "--config"])
+            .arg(&cfg)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let (_, body) = rx.recv().unwrap();
+        (
+            serde_json::from_slice(&out.stdout).unwrap(),
+            serde_json::from_str(&body).unwrap(),
+        )
+    };
+    // Each generation's way of answering with mark 3.
+    for (model, reply) in [
+        ("Qwen/Qwen-VL-Chat", "The purple object is mark 3."),
+        (
+            "Qwen/Qwen2-VL-7B-Instruct",
+            r#"{"kind": "grasp", "target": "purple object", "mark": "3", "reply": "Grasping mark 3."}"#,
+        ),
+        (
+            "Qwen/Qwen2.5-VL-7B-Instruct",
+            "```json\n{\"kind\": \"grasp\", \"target\": \"purple object\", \"mark\": 3, \"reply\": \"Grasping the purple object.\"}\n```",
+        ),
+        (
+            "Qwen/Qwen3-VL-8B-Instruct",
+            "<think>The purple one carries the label 3.</think>\n{\"kind\": \"grasp\", \"target\": \"purple object\", \"mark\": [3], \"reply\": \"Grasping it.\"}",
+        ),
+    ] {
+        let (v, req) = ask(model, reply);
+        let marks = v["marks"].as_array().expect("marks listed");
+        assert_eq!(v["kind"], "grasp", "{model}: {v}");
+        assert_eq!(v["box"], marks[2]["box"], "{model}: {v}");
+        assert!(v["plan"]["grasp"].is_object(), "{model}: {v}");
+        let sys = req["messages"][0]["content"].as_str().unwrap();
+        assert!(
+            sys.contains("numbered marks") && sys.contains("6 marks, numbered 1 to 6"),
+            "{sys}"
+        );
+        // No few-shot turns answering with boxes: the system prompt, then the question.
+        assert_eq!(req["messages"].as_array().unwrap().len(), 2, "{req}");
+    }
+    // The image sent carries the labels: yellow pixels the frame itself lacks.
+    let (_, req) = ask(
+        "Qwen/Qwen2.5-VL-7B-Instruct",
+        r#"{"kind":"grasp","mark":3}"#,
+    );
+    let url = req["messages"][1]["content"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find_map(|p| p["image_url"]["url"].as_str())
+        .unwrap()
+        .to_string();
+    use base64::Engine as _;
+    let jpeg = base64::engine::general_purpose::STANDARD
+        .decode(url.split(',').nth(1).unwrap())
+        .unwrap();
+    let sent = image::load_from_memory(&jpeg).unwrap().to_rgb8();
+    let yellow = |img: &image::RgbImage| {
+        img.pixels()
+            .filter(|p| p.0[0] > 220 && p.0[1] > 180 && p.0[1] < 240 && p.0[2] < 60)
+            .count()
+    };
+    let original = image::open(frame.join("color.png")).unwrap().to_rgb8();
+    assert!(
+        yellow(&sent) > yellow(&original) + 200,
+        "no mark labels on the image sent ({} vs {} yellow pixels)",
+        yellow(&sent),
+        yellow(&original)
+    );
+    // Bad answers: no grasp, the reason said.
+    for (reply, kind, says) in [
+        (
+            r#"{"kind":"grasp","mark":9}"#,
+            "erroneous",
+            "mark 9, which is not on the image (marks 1 to 6)",
+        ),
+        (
+            r#"{"kind":"grasp","mark":[3,6]}"#,
+            "clarify",
+            "mark 3 or mark 6",
+        ),
+        (
+            r#"{"kind":"grasp","bbox_2d":[450,10,500,120]}"#,
+            "erroneous",
+            "gave a box, not a mark number",
+        ),
+        (
+            r#"{"kind":"grasp","mark":"three"}"#,
+            "erroneous",
+            "mark is unusable",
+        ),
+        (r#"{"kind":"grasp","mark":3"#, "erroneous", "cut off"),
+    ] {
+        let (v, _) = ask("Qwen/Qwen2.5-VL-7B-Instruct", reply);
+        assert_eq!(v["kind"], kind, "{reply}: {v}");
+        assert!(v["plan"].is_null(), "{reply}: {v}");
+        assert!(v["reply"].as_str().unwrap().contains(says), "{reply}: {v}");
+    }
+}

@@ -10,14 +10,41 @@ use tokio::sync::mpsc::UnboundedSender;
 use tokio_util::sync::CancellationToken;
 
 use crate::objects::FoundObjects;
+use crate::objects::{MARK_LABEL_BG, draw_mark_labels};
 use crate::scene::Scene;
 use crate::vlm::client::HttpBackend;
 use crate::vlm::conversation::Conversation;
 use crate::vlm::offline::OfflineGrounder;
 use crate::vlm::parse::parse_reply;
 use crate::vlm::prompts::Prompts;
-use crate::vlm::verdict::{Verdict, decide};
-use crate::vlm::{Backend, Generation, VlmError, VlmSettings, image};
+use crate::vlm::verdict::{Verdict, decide, decide_marks};
+use crate::vlm::{Backend, Generation, GroundingMode, VlmError, VlmSettings, image};
+
+/// The marks a model is shown: those the operator sees (given), else found here. None
+/// found is an error: the model would have nothing to point with.
+fn marks_for(
+    scene: &Scene,
+    color: &::image::RgbImage,
+    given: Option<Arc<FoundObjects>>,
+) -> Result<Arc<FoundObjects>, VlmError> {
+    let found = match given {
+        Some(m) => m,
+        None => Arc::new(
+            crate::objects::find_objects(scene, color, &crate::objects::FindSettings::default())
+                .map_err(|e| {
+                    VlmError::Image(format!(
+                        "grounding = \"marks\", but no objects could be looked for in this frame: {e}"
+                    ))
+                })?,
+        ),
+    };
+    if found.objects.is_empty() {
+        return Err(VlmError::Image(
+            "grounding = \"marks\", but no object stands on the table in this frame to number; set [vlm] grounding = \"box\" or check the scene".into(),
+        ));
+    }
+    Ok(found)
+}
 
 /// What the earlier turns on one scene left for the next one.
 #[derive(Debug, Clone, Default)]
@@ -137,17 +164,35 @@ impl Grounder for ModelGrounder {
                 _ => {
                     let sc = scene.clone();
                     let policy = settings.image;
-                    let sent = tokio::task::spawn_blocking(move || {
-                        let color = sc
+                    let mode = settings.grounding;
+                    let given = marks.clone();
+                    let (sent, marks) = tokio::task::spawn_blocking(move || {
+                        let mut color = sc
                             .load_color()
                             .map_err(|e| VlmError::Image(e.to_string()))?;
-                        image::prepare(&color, &policy).map_err(|e| {
+                        // Set-of-mark prompting: the objects found in the frame are
+                        // numbered on the image the model sees.
+                        let marks = match mode {
+                            GroundingMode::Box => None,
+                            GroundingMode::Marks => Some(marks_for(&sc, &color, given)?),
+                        };
+                        if let Some(m) = &marks {
+                            let spots: Vec<(usize, (u32, u32))> =
+                                m.objects.iter().map(|o| (o.mark, o.mark_px)).collect();
+                            draw_mark_labels(&mut color, &spots, MARK_LABEL_BG);
+                        }
+                        let sent = image::prepare(&color, &policy).map_err(|e| {
                             VlmError::Image(format!("cannot encode the scene image: {e}"))
-                        })
+                        })?;
+                        Ok::<_, VlmError>((sent, marks))
                     })
                     .await
                     .map_err(|e| VlmError::Image(format!("image task failed: {e}")))??;
-                    Conversation::new(scene.name(), Arc::new(sent), generation)
+                    let c = Conversation::new(scene.name(), Arc::new(sent), generation);
+                    match marks {
+                        Some(m) => c.with_marks(m),
+                        None => c,
+                    }
                 }
             };
             let request =
@@ -156,11 +201,12 @@ impl Grounder for ModelGrounder {
             let t0 = Instant::now();
             let completion = backend.chat(request, deltas, cancel).await?;
             let latency_ms = t0.elapsed().as_secs_f64() * 1e3;
-            let verdict = decide(
-                &parse_reply(&completion.text),
-                &completion.finish,
-                &conversation.frame(),
-            );
+            let reply = parse_reply(&completion.text);
+            let verdict = match &conversation.marks {
+                Some(m) => decide_marks(&reply, &completion.finish, m),
+                None => decide(&reply, &completion.finish, &conversation.frame()),
+            };
+            let marks = conversation.marks.clone().or(marks);
             Ok(Grounding {
                 verdict,
                 backend: backend.name().to_string(),

@@ -51,10 +51,18 @@ impl LoadedScene {
     /// The load of `scene`, its objects found when it has no labels (off the event
     /// loop: the loader runs this in a blocking task).
     pub fn new(frame: FrameId, scene: Arc<Scene>, color: Arc<image::RgbImage>) -> LoadedScene {
-        let marks = scene
-            .meta
-            .objects
-            .is_empty()
+        Self::with_marks(frame, scene, color, false)
+    }
+
+    /// [`Self::new`], the objects found also in a labelled frame when `always` (the
+    /// model points with marks: `[vlm] grounding = "marks"`).
+    pub fn with_marks(
+        frame: FrameId,
+        scene: Arc<Scene>,
+        color: Arc<image::RgbImage>,
+        always: bool,
+    ) -> LoadedScene {
+        let marks = (always || scene.meta.objects.is_empty())
             .then(|| find_objects(&scene, &color, &FindSettings::default()).ok())
             .flatten()
             .map(Arc::new);

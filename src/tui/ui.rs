@@ -714,54 +714,14 @@ fn with_overlay(
     for seg in &o.gripper_segments_px {
         line(seg[0], seg[1], rgb(t.gripper));
     }
-    // The marks' numbers: black digits of a 3x5 font on the mark colour.
-    let cell = (w.max(h) / 160).max(2);
-    for (n, (u, v)) in marks {
-        let digits: Vec<u32> = n
-            .to_string()
-            .chars()
-            .filter_map(|c| c.to_digit(10))
-            .collect();
-        let (bw, bh) = ((4 * digits.len() as u32 + 1) * cell, 7 * cell);
-        let (x0, y0) = (u.saturating_sub(bw / 2), v.saturating_sub(bh / 2));
-        for y in y0..(y0 + bh).min(h) {
-            for x in x0..(x0 + bw).min(w) {
-                let (gx, gy) = ((x - x0) / cell, (y - y0) / cell);
-                let k = gx.saturating_sub(1) / 4;
-                let ink = gx >= 1
-                    && (1..=5).contains(&gy)
-                    && (gx - 1) % 4 < 3
-                    && digits.get(k as usize).is_some_and(|d| {
-                        DIGITS[*d as usize][(gy - 1) as usize] >> (2 - (gx - 1) % 4) & 1 == 1
-                    });
-                out.put_pixel(
-                    x,
-                    y,
-                    if ink {
-                        image::Rgb([0, 0, 0])
-                    } else {
-                        rgb(t.mark)
-                    },
-                );
-            }
-        }
-    }
+    // The marks' numbers: black digits on the mark colour.
+    let bg = match t.mark {
+        Color::Rgb(r, g, b) => [r, g, b],
+        _ => crate::objects::MARK_LABEL_BG,
+    };
+    crate::objects::draw_mark_labels(&mut out, marks, bg);
     out
 }
-
-/// A 3x5 pixel font for the digits, a row's three bits left to right.
-const DIGITS: [[u8; 5]; 10] = [
-    [0b111, 0b101, 0b101, 0b101, 0b111],
-    [0b010, 0b110, 0b010, 0b010, 0b111],
-    [0b111, 0b001, 0b111, 0b100, 0b111],
-    [0b111, 0b001, 0b111, 0b001, 0b111],
-    [0b101, 0b101, 0b111, 0b001, 0b001],
-    [0b111, 0b100, 0b111, 0b001, 0b111],
-    [0b111, 0b100, 0b111, 0b101, 0b111],
-    [0b111, 0b001, 0b010, 0b010, 0b010],
-    [0b111, 0b101, 0b111, 0b101, 0b111],
-    [0b111, 0b101, 0b111, 0b001, 0b111],
-];
 
 /// The boxes to draw: a clarify's candidates, then the target on top.
 fn overlay_boxes(o: &Overlay, candidate: Color, target: Color) -> Vec<(&PixelBox, Color)> {

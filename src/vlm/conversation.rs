@@ -7,6 +7,7 @@ use std::sync::Arc;
 use super::prompts::Prompts;
 use super::verdict::{FrameContext, Verdict};
 use super::{ChatMessage, ChatRequest, Generation, SentImage};
+use crate::objects::FoundObjects;
 
 /// One finished turn.
 #[derive(Debug, Clone, PartialEq)]
@@ -24,6 +25,9 @@ pub struct Conversation {
     image: Arc<SentImage>,
     generation: Generation,
     turns: Vec<Turn>,
+    /// `[vlm] grounding = "marks"`: the objects numbered on the image sent, whose
+    /// numbers the model answers with.
+    pub marks: Option<Arc<FoundObjects>>,
 }
 
 impl Conversation {
@@ -33,7 +37,14 @@ impl Conversation {
             image,
             generation,
             turns: Vec::new(),
+            marks: None,
         }
+    }
+
+    /// The conversation about an image that carries `marks` numbered on it.
+    pub fn with_marks(mut self, marks: Arc<FoundObjects>) -> Self {
+        self.marks = Some(marks);
+        self
     }
 
     /// The frames the model's boxes are read in.
@@ -67,10 +78,18 @@ impl Conversation {
         instruction: &str,
     ) -> ChatRequest {
         let (w, h) = (self.image.width_px, self.image.height_px);
-        let mut messages = vec![ChatMessage::system(prompts.system(self.generation, w, h))];
-        for (u, a) in prompts.fewshot(self.generation, w, h) {
-            messages.push(ChatMessage::user(u, None));
-            messages.push(ChatMessage::assistant(a));
+        let mut system = prompts.system(self.generation, w, h);
+        if let Some(m) = &self.marks {
+            system.push_str("\n\n");
+            system.push_str(&prompts.marks(m.objects.len()));
+        }
+        let mut messages = vec![ChatMessage::system(system)];
+        // The examples answer with boxes: with marks they would teach the wrong thing.
+        if self.marks.is_none() {
+            for (u, a) in prompts.fewshot(self.generation, w, h) {
+                messages.push(ChatMessage::user(u, None));
+                messages.push(ChatMessage::assistant(a));
+            }
         }
         for (i, t) in self.turns.iter().enumerate() {
             let image = (i == 0).then(|| self.image.clone());

@@ -183,6 +183,21 @@ pub struct VlmSettings {
     pub generation: Option<Generation>,
     pub image: image::ImagePolicy,
     pub max_tokens: u32,
+    /// How the model points at the target: a box, or the number of a mark drawn on
+    /// the image (set-of-mark prompting over the objects found in the frame).
+    pub grounding: GroundingMode,
+}
+
+/// `[vlm] grounding`: how the model points at the target.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GroundingMode {
+    /// `bbox_2d` in the generation's coordinates.
+    #[default]
+    Box,
+    /// The objects found in the frame are numbered on the image sent; the model names
+    /// the number, and the verdict's box (and the plan's mask) is that mark's.
+    Marks,
 }
 
 impl Default for VlmSettings {
@@ -199,6 +214,7 @@ impl Default for VlmSettings {
             generation: None,
             image: image::ImagePolicy::default(),
             max_tokens: 512,
+            grounding: GroundingMode::Box,
         }
     }
 }

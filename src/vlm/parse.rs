@@ -66,6 +66,11 @@ pub struct ModelReply {
     pub truncated: bool,
     /// A box field was present but not four numbers (or not a list of such).
     pub malformed_box: Option<String>,
+    /// Mark numbers named (`"mark": 3`, `"mark": [2, 5]`, "mark 3" in prose), for
+    /// `[vlm] grounding = "marks"`; in the order written.
+    pub marks: Vec<i64>,
+    /// A mark field that is not a number (or a list of them).
+    pub malformed_mark: Option<String>,
 }
 
 static THINK: LazyLock<Regex> =
@@ -134,6 +139,8 @@ pub fn parse_reply(text: &str) -> ModelReply {
             || !out.points.is_empty()
             || out.malformed_box.is_some()
             || out.target.is_some()
+            || !out.marks.is_empty()
+            || out.malformed_mark.is_some()
         {
             return out;
         }
@@ -167,6 +174,10 @@ pub fn parse_reply(text: &str) -> ModelReply {
         return out;
     }
     out.prose = clean_prose(&text);
+    out.marks = MARK_WORDS
+        .captures_iter(&out.prose)
+        .filter_map(|c| c[1].parse::<i64>().ok())
+        .collect();
     out
 }
 
@@ -464,6 +475,12 @@ fn read_object(m: &Map<String, Value>, out: &mut ModelReply, in_list: bool) {
             }
         }
     }
+    if let Some(v) = get(&MARK_KEYS) {
+        match marks_of(v) {
+            Some(list) => out.marks.extend(list),
+            None => out.malformed_mark = Some(format!("mark field is not a number: {}", short(v))),
+        }
+    }
     if let Some(p) = get(&["point_2d", "point"])
         && let Some(xy) = numbers(p).filter(|n| n.len() == 2)
     {
@@ -473,6 +490,36 @@ fn read_object(m: &Map<String, Value>, out: &mut ModelReply, in_list: bool) {
         });
     }
 }
+
+const MARK_KEYS: [&str; 5] = ["mark", "marks", "mark_id", "mark_number", "mark_2d"];
+
+/// A mark number or a list of them: 3, "3", "#3", "mark 3", [2, 5]. `None` when any is
+/// not a whole number.
+fn marks_of(v: &Value) -> Option<Vec<i64>> {
+    let one = |x: &Value| -> Option<i64> {
+        match x {
+            Value::Number(n) => n.as_i64().or_else(|| {
+                n.as_f64()
+                    .filter(|f| f.fract() == 0.0 && f.is_finite())
+                    .map(|f| f as i64)
+            }),
+            Value::String(s) => s
+                .trim()
+                .trim_start_matches(|c: char| !c.is_ascii_digit() && c != '-')
+                .parse::<i64>()
+                .ok(),
+            _ => None,
+        }
+    };
+    match v {
+        Value::Array(a) => a.iter().map(one).collect::<Option<Vec<i64>>>(),
+        x => one(x).map(|n| vec![n]),
+    }
+}
+
+/// "mark 3", "Mark #3", "marker no. 3" in prose (a model that answered in words).
+static MARK_WORDS: LazyLock<Regex> =
+    LazyLock::new(|| Regex::new(r"(?i)\bmark(?:er)?\s*(?:no\.?|number|#)?\s*(\d+)\b").unwrap());
 
 fn stated_kind(k: &str) -> Option<StatedKind> {
     match k.trim().to_ascii_lowercase().as_str() {

@@ -20,6 +20,7 @@ const BUILT_IN: &[(&str, &str)] = &[
     ("system.txt", include_str!("../../prompts/system.txt")),
     ("fewshot.txt", include_str!("../../prompts/fewshot.txt")),
     ("self.txt", include_str!("../../prompts/self.txt")),
+    ("marks.txt", include_str!("../../prompts/marks.txt")),
     (
         "coords-qwen-vl.txt",
         include_str!("../../prompts/coords-qwen-vl.txt"),
@@ -46,6 +47,8 @@ pub struct Prompts {
     fewshot: Vec<(String, String)>,
     coords: Vec<(Generation, String)>,
     pub self_description: String,
+    /// How to point with marks (`[vlm] grounding = "marks"`), `{mark_count}` filled.
+    marks: String,
 }
 
 impl Prompts {
@@ -94,13 +97,29 @@ impl Prompts {
         }
         let fewshot = parse_fewshot(&read("fewshot.txt")?)
             .map_err(|e| anyhow::anyhow!("{}: {e}", label("fewshot.txt")))?;
+        // marks.txt came later than the others: a folder without it keeps the
+        // built-in one.
+        let marks = match origin.dir() {
+            Some(d) if !d.join("marks.txt").exists() => BUILT_IN
+                .iter()
+                .find(|(n, _)| *n == "marks.txt")
+                .map(|(_, t)| t.trim().to_string())
+                .unwrap_or_default(),
+            _ => read("marks.txt")?,
+        };
         Ok(Prompts {
             system: read("system.txt")?,
             fewshot,
             coords,
             self_description: read("self.txt")?,
+            marks,
             origin,
         })
+    }
+
+    /// What the system prompt adds when the image carries `count` numbered marks.
+    pub fn marks(&self, count: usize) -> String {
+        self.marks.replace("{mark_count}", &count.to_string())
     }
 
     /// The system prompt for a model of `generation` looking at a `w` x `h` image.

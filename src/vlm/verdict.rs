@@ -3,6 +3,7 @@
 
 use serde::{Serialize, Serializer};
 
+use crate::objects::FoundObjects;
 use crate::scene::PixelBox;
 
 /// The four answers to an instruction, without what each carries (for badges,
@@ -314,6 +315,113 @@ pub fn decide(reply: &ModelReply, finish: &FinishReason, ctx: &FrameContext) -> 
             }
         }
     }
+}
+
+/// The verdict of a reply that was asked to point with marks (`[vlm] grounding =
+/// "marks"`): the grasp's box is the named mark's box. A mark that is not on the image,
+/// two marks for one target, a box instead of a mark, or a cut-off reply is no grasp,
+/// said as plainly as a bad box is.
+pub fn decide_marks(reply: &ModelReply, finish: &FinishReason, marks: &FoundObjects) -> Verdict {
+    let n = marks.objects.len();
+    let text = reply
+        .reply
+        .clone()
+        .filter(|s| !s.is_empty())
+        .or_else(|| (!reply.prose.is_empty()).then(|| reply.prose.clone()));
+    let target = reply.target.clone();
+    let mut named: Vec<usize> = Vec::new();
+    let mut unknown: Vec<i64> = Vec::new();
+    for &m in &reply.marks {
+        match usize::try_from(m).ok().filter(|m| (1..=n).contains(m)) {
+            Some(m) if !named.contains(&m) => named.push(m),
+            Some(_) => {}
+            None => unknown.push(m),
+        }
+    }
+    let box_of = |m: usize| marks.objects[m - 1].box_px;
+    let no_grasp = |why: String| Verdict {
+        body: VerdictBody::Erroneous {
+            target: target.clone(),
+        },
+        reply: format!("No grasp: {why}. Nothing will move; please ask again."),
+        note: Some(why),
+    };
+    let cut_off = reply.truncated || *finish == FinishReason::Length;
+    let stated = reply.kind.or_else(|| {
+        (!reply.marks.is_empty() || !reply.boxes.is_empty() || reply.malformed_mark.is_some())
+            .then_some(StatedKind::Grasp)
+    });
+    let range = format!("marks 1 to {n}");
+    match stated {
+        Some(StatedKind::Irrelevant) => Verdict {
+            body: VerdictBody::Irrelevant,
+            reply: text.unwrap_or_default(),
+            note: (!reply.marks.is_empty()).then(|| "an irrelevant verdict's mark was dropped".into()),
+        },
+        Some(StatedKind::Erroneous) => Verdict {
+            body: VerdictBody::Erroneous { target },
+            reply: text.unwrap_or_else(|| {
+                "The target is not in the scene. Please check the scene or the instruction.".into()
+            }),
+            note: (!reply.marks.is_empty()).then(|| "the erroneous verdict named a mark; dropped".into()),
+        },
+        Some(StatedKind::Clarify) if !named.is_empty() => Verdict {
+            body: VerdictBody::Clarify {
+                target,
+                candidates: named.iter().map(|&m| box_of(m)).collect(),
+            },
+            reply: text.unwrap_or_else(|| which_mark(&named)),
+            note: (!unknown.is_empty()).then(|| {
+                format!("marks {unknown:?} are not on the image ({range}); dropped")
+            }),
+        },
+        Some(StatedKind::Clarify) => no_grasp(format!(
+            "the model asked which one but named no mark of the image ({range})"
+        )),
+        Some(StatedKind::Grasp) if cut_off => {
+            no_grasp("the model's reply was cut off, so its mark cannot be trusted".into())
+        }
+        Some(StatedKind::Grasp) => match (named.as_slice(), unknown.as_slice()) {
+            ([m], []) => Verdict {
+                body: VerdictBody::Grasp {
+                    target: target.clone().or_else(|| Some(format!("mark {m}"))),
+                    box_px: box_of(*m),
+                },
+                reply: text.unwrap_or_else(|| format!("Grasping mark {m}.")),
+                note: Some(format!("mark {m} of {n}")),
+            },
+            (_, [u, ..]) => no_grasp(format!(
+                "the model named mark {u}, which is not on the image ({range})"
+            )),
+            ([], []) if !reply.boxes.is_empty() => no_grasp(
+                "the model gave a box, not a mark number (grounding = \"marks\" asks for the number on the image)".into(),
+            ),
+            ([], []) => no_grasp(match &reply.malformed_mark {
+                Some(m) => format!("the model's mark is unusable: {m}"),
+                None => "the model named a target but gave no mark".into(),
+            }),
+            (many, []) => Verdict {
+                body: VerdictBody::Clarify {
+                    target,
+                    candidates: many.iter().map(|&m| box_of(m)).collect(),
+                },
+                reply: which_mark(many),
+                note: Some(format!("the model gave {} marks for one target", many.len())),
+            },
+        },
+        None if cut_off => no_grasp("the model's reply was cut off".into()),
+        None => Verdict {
+            body: VerdictBody::Irrelevant,
+            reply: text.unwrap_or_default(),
+            note: Some("the model answered without a verdict or a mark".into()),
+        },
+    }
+}
+
+/// "Which one do you mean: mark 2 or mark 5?"
+fn which_mark(marks: &[usize]) -> String {
+    let items: Vec<String> = marks.iter().map(|m| format!("mark {m}")).collect();
+    format!("Which one do you mean: {}?", items.join(" or "))
 }
 
 /// "Which one: the watch at (x, y) or the watch at ...?"
