@@ -110,9 +110,20 @@ fn snapshot_first_screen_labelled_scene() {
 
 #[test]
 fn snapshot_first_screen_unlabelled_scene() {
+    // The labels stripped: the welcome says how to point at the objects found, and
+    // their numbers are on the image.
     let mut app = started(Keymap::default(), 1, |s| s.meta.objects.clear());
     let text = screen_text(&mut app, 120, 32);
-    assert!(text.contains("no object labels"), "{text}");
+    assert!(
+        text.contains("no labels: 3 objects found") && text.contains("Say a number"),
+        "{text}"
+    );
+    for n in ["1", "2", "3"] {
+        assert!(
+            text.lines().any(|l| l.contains(&format!(".{n}."))),
+            "mark {n}: {text}"
+        );
+    }
     assert!(
         !text.contains("blue mug") && !text.contains("red box"),
         "{text}"

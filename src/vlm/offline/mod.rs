@@ -1,7 +1,9 @@
 //! The offline grounder: a keyword baseline used when no model server is configured.
 //!
-//! It resolves an instruction against the scene's *labelled* objects only (labels,
-//! attributes, boxes, and 3D positions from depth), with small tables of synonyms,
+//! It resolves an instruction against the scene's labelled objects (labels,
+//! attributes, boxes, and 3D positions from depth); a scene without labels, against
+//! the objects found in it ([`marks`]: colour, size, shape, place, a mark's number;
+//! never a kind of object), with small tables of synonyms,
 //! category words ("fruit", "tool") and function words ("light" -> flashlight). It is
 //! the kind of baseline the QwenGrasp paper argues against; its value is that the app
 //! works without a model server. Every reply starts with `[offline] `.

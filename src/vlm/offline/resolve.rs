@@ -1,6 +1,8 @@
 //! Resolution: the parse against the located, named objects of the scene -> one
 //! target (`grasp`), several equally good (`clarify`) or none (`erroneous`).
 
+mod order;
+
 use std::cell::RefCell;
 
 use super::grammar::{Dir, Np, Ordinal, Parsed, Purpose, RelKind, Sup};
@@ -416,33 +418,8 @@ impl Ctx<'_> {
         }
 
         // An order by place or size: "the second from the left", "the third largest".
-        if let (Some(o), true) = (p.ordinal, cand.len() > 1)
-            && (!p.dirs.is_empty() || !p.superlatives.is_empty())
-        {
-            let mut vals: Vec<(usize, f64)> = match p.superlatives.first() {
-                Some(&s) if p.dirs.is_empty() => {
-                    cand.iter().map(|&i| (i, self.sup_value(i, s))).collect()
-                }
-                _ => self
-                    .single_place(&cand, &p.dirs)
-                    .map(|(raw, _)| raw)
-                    .unwrap_or_else(|| self.place_values(&cand, &p.dirs)),
-            };
-            vals.sort_by(|a, b| a.1.total_cmp(&b.1));
-            let k = match o {
-                Ordinal::Nth(k) => k,
-                Ordinal::Last => vals.len() - 1,
-            };
-            return match vals.get(k) {
-                Some(&(i, _)) => {
-                    notes.push(format!("by order: {}", ordinal_word(k + 1)));
-                    self.grasp(i, notes)
-                }
-                None => self.erroneous(
-                    &format!("a {} one", ordinal_word(k + 1)),
-                    "fewer objects than the order asked for",
-                ),
-            };
+        if let Some(v) = self.by_order(p, &cand, &mut notes) {
+            return v;
         }
 
         // Absolute place words, then superlatives.

@@ -1,0 +1,142 @@
+//! Colours: sRGB to CIELAB, the distance that tells objects apart, and names.
+
+/// The distance between two CIELAB colours with lightness weighted by a half (0.3
+/// between greys): the shaded and lit sides of one object differ mostly in lightness,
+/// two objects mostly in hue and chroma.
+pub(super) fn lab_gap(a: [f64; 3], b: [f64; 3]) -> f64 {
+    // Between two greys (white, grey, black) shading is all there is to tell them by:
+    // lightness weighs less still.
+    let grey = |c: [f64; 3]| c[1].hypot(c[2]) < 12.0;
+    let w = if grey(a) && grey(b) { 0.3 } else { 0.5 };
+    ((w * (a[0] - b[0])).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// The mean CIELAB (D65) of the lit half of `pixels` in `color` (those at or above
+/// the median lightness: the shaded side of a round object reads darker than its
+/// colour); `None` when none are in the image.
+pub(super) fn mean_lab(color: &image::RgbImage, pixels: &[(u32, u32)]) -> Option<[f64; 3]> {
+    let mut labs: Vec<[f64; 3]> = pixels
+        .iter()
+        .filter(|&&(u, v)| u < color.width() && v < color.height())
+        .map(|&(u, v)| srgb_to_lab(color.get_pixel(u, v).0))
+        .collect();
+    if labs.is_empty() {
+        return None;
+    }
+    labs.sort_by(|a, b| a[0].total_cmp(&b[0]));
+    let lit = &labs[labs.len() / 2..];
+    let mut sum = [0.0; 3];
+    for l in lit {
+        for k in 0..3 {
+            sum[k] += l[k];
+        }
+    }
+    Some(sum.map(|s| s / lit.len() as f64))
+}
+
+/// sRGB (8 bit) to CIELAB, D65 white (the sRGB and CIE 15 formulas).
+pub fn srgb_to_lab(rgb: [u8; 3]) -> [f64; 3] {
+    let lin = |c: u8| {
+        let c = c as f64 / 255.0;
+        if c <= 0.04045 {
+            c / 12.92
+        } else {
+            ((c + 0.055) / 1.055).powf(2.4)
+        }
+    };
+    let (r, g, b) = (lin(rgb[0]), lin(rgb[1]), lin(rgb[2]));
+    let x = 0.4124 * r + 0.3576 * g + 0.1805 * b;
+    let y = 0.2126 * r + 0.7152 * g + 0.0722 * b;
+    let z = 0.0193 * r + 0.1192 * g + 0.9505 * b;
+    let f = |t: f64| {
+        if t > 216.0 / 24389.0 {
+            t.cbrt()
+        } else {
+            (24389.0 / 27.0 * t + 16.0) / 116.0
+        }
+    };
+    let (fx, fy, fz) = (f(x / 0.95047), f(y), f(z / 1.08883));
+    [116.0 * fy - 16.0, 500.0 * (fx - fy), 200.0 * (fy - fz)]
+}
+
+/// A colour's name from its CIELAB: black, grey or white by lightness when the chroma
+/// is low, else the hue's name (with brown for dark oranges and yellows).
+pub fn colour_name(lab: [f64; 3]) -> &'static str {
+    let [l, a, b] = lab;
+    let chroma = (a * a + b * b).sqrt();
+    if chroma < 12.0 {
+        return if l < 30.0 {
+            "black"
+        } else if l > 75.0 {
+            "white"
+        } else {
+            "grey"
+        };
+    }
+    // Hue bands from the sRGB primaries' CIELAB hues: red 40, orange 74, yellow 102,
+    // green 136, cyan 196, blue 306, magenta 328 degrees (the grey light of a
+    // rendered or lit scene moves them by a few degrees).
+    let hue = b.atan2(a).to_degrees().rem_euclid(360.0);
+    match hue {
+        // Pink: a light red, or a red turned toward magenta (sRGB (255, 115, 180)
+        // is L 66, hue 353).
+        h if !(52.0..345.0).contains(&h) => {
+            if (l > 70.0 && chroma < 45.0) || (l > 55.0 && !(15.0..345.0).contains(&h)) {
+                "pink"
+            } else {
+                "red"
+            }
+        }
+        h if h < 84.0 => {
+            if l < 50.0 {
+                "brown"
+            } else {
+                "orange"
+            }
+        }
+        h if h < 110.0 => {
+            if l < 45.0 {
+                "brown"
+            } else {
+                "yellow"
+            }
+        }
+        h if h < 185.0 => "green",
+        // Cyan: sRGB (0, 204, 217) is hue 206.
+        h if h < 250.0 => "cyan",
+        h if h < 312.0 => "blue",
+        _ => "purple",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The named colours of plain sRGB primaries and greys.
+    #[test]
+    fn colours_are_named_from_cielab() {
+        for (rgb, name) in [
+            ([220, 30, 30], "red"),
+            ([30, 160, 40], "green"),
+            ([30, 60, 200], "blue"),
+            ([240, 220, 40], "yellow"),
+            ([240, 140, 20], "orange"),
+            ([130, 40, 170], "purple"),
+            ([0, 204, 217], "cyan"),
+            ([255, 115, 180], "pink"),
+            ([110, 70, 30], "brown"),
+            ([250, 250, 250], "white"),
+            ([128, 128, 128], "grey"),
+            ([15, 15, 15], "black"),
+        ] {
+            assert_eq!(colour_name(srgb_to_lab(rgb)), name, "{rgb:?}");
+        }
+        // D65 white is L 100, a = b = 0.
+        let w = srgb_to_lab([255, 255, 255]);
+        assert!(
+            (w[0] - 100.0).abs() < 0.1 && w[1].abs() < 0.5 && w[2].abs() < 0.5,
+            "{w:?}"
+        );
+    }
+}

@@ -1,0 +1,296 @@
+//! Cells to regions: flood fills over the grid, creases regrown, segments joined into
+//! objects, and what an object's outline borders.
+
+use nalgebra::Point3;
+
+use super::colour::lab_gap;
+use super::{FindSettings, Ring};
+
+/// The [`Ring`] of region `members`.
+pub(super) fn ring_of(
+    gw: u32,
+    gh: u32,
+    members: &[usize],
+    grid: &[Option<Point3<f64>>],
+    above: &[Option<f64>],
+    on_table: impl Fn(usize) -> bool,
+) -> Ring {
+    let inside: std::collections::HashSet<usize> = members.iter().copied().collect();
+    let mut seen = std::collections::HashSet::new();
+    let (mut table, mut objects, mut unknown, mut edge) = (0.0, 0.0, 0.0, 0.0);
+    for &i in members {
+        for j in neighbours(gw, gh, i) {
+            if j == usize::MAX {
+                edge += 1.0;
+            } else if !inside.contains(&j) && seen.insert(j) {
+                if above[j].is_some() {
+                    objects += 1.0;
+                } else if grid[j].is_some() && on_table(j) {
+                    table += 1.0;
+                } else {
+                    unknown += 1.0;
+                }
+            }
+        }
+    }
+    let n = f64::max(table + objects + unknown + edge, 1.0);
+    Ring {
+        table: table / n,
+        objects: objects / n,
+        unknown: unknown / n,
+        edge: edge / n,
+    }
+}
+
+/// The border two segments share, in cells.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord)]
+pub(super) struct Border {
+    /// Neighbours of continuous depth.
+    joined: u32,
+    /// Of those, at a crease.
+    creased: u32,
+    /// Neighbours within `near_step_m` in depth (the joined ones too).
+    near: u32,
+}
+
+/// Joins segments into objects. Segments touch where neighbouring cells are depth
+/// continuous. Touching segments of one colour are one object (a fold of one object
+/// is a crease too: a teddy's arm, a brick's studs); touching segments of different
+/// colours are one object only when no crease parts them and one of them is small
+/// (a label, a lid). A segment still smaller than `split_min_px` then joins the
+/// neighbour it shares the longest border with.
+pub(super) fn merge_segments(
+    (gw, gh): (u32, u32),
+    segments: Vec<Vec<usize>>,
+    lab: &[[f64; 3]],
+    crease: &[bool],
+    depth_joined: impl Fn(usize, usize) -> bool,
+    near: impl Fn(usize, usize) -> bool,
+    s: &FindSettings,
+) -> Vec<Vec<usize>> {
+    let n = segments.len();
+    let mut label = vec![usize::MAX; lab.len()];
+    for (k, m) in segments.iter().enumerate() {
+        for &i in m {
+            label[i] = k;
+        }
+    }
+    // Shared borders per pair of segments: (depth-continuous cells, of them at a
+    // crease, cells within `near` in depth: one object's top and side seen across
+    // its silhouette).
+    let mut border: std::collections::HashMap<(usize, usize), Border> = Default::default();
+    for i in 0..lab.len() {
+        let a = label[i];
+        if a == usize::MAX {
+            continue;
+        }
+        for j in neighbours(gw, gh, i) {
+            if j == usize::MAX || j < i {
+                continue;
+            }
+            let b = label[j];
+            if b == usize::MAX || b == a {
+                continue;
+            }
+            let joined = depth_joined(i, j);
+            if !joined && !near(i, j) {
+                continue;
+            }
+            let e = border.entry((a.min(b), a.max(b))).or_default();
+            if joined {
+                e.joined += 1;
+                e.creased += u32::from(crease[i] || crease[j]);
+            }
+            e.near += 1;
+        }
+    }
+    // Running colour sums and sizes of the merged sets.
+    let mut parent: Vec<usize> = (0..n).collect();
+    let mut sum: Vec<[f64; 3]> = segments
+        .iter()
+        .map(|m| {
+            m.iter().fold([0.0; 3], |acc, &i| {
+                [acc[0] + lab[i][0], acc[1] + lab[i][1], acc[2] + lab[i][2]]
+            })
+        })
+        .collect();
+    let mut size: Vec<usize> = segments.iter().map(Vec::len).collect();
+    fn find(parent: &mut [usize], mut k: usize) -> usize {
+        while parent[k] != k {
+            parent[k] = parent[parent[k]];
+            k = parent[k];
+        }
+        k
+    }
+    let colour_gap = |sum: &[[f64; 3]], size: &[usize], a: usize, b: usize| {
+        lab_gap(
+            sum[a].map(|x| x / size[a] as f64),
+            sum[b].map(|x| x / size[b] as f64),
+        )
+    };
+    let cell_area = s.stride_px.max(1).pow(2) as usize;
+    let small = |cells: usize| cells * cell_area < s.split_min_px as usize;
+    let mut pairs: Vec<((usize, usize), Border)> = border.into_iter().collect();
+    pairs.sort_unstable();
+    // Passes until nothing joins: one colour first, then small parts without a crease.
+    loop {
+        let mut joined = false;
+        let mut order: Vec<(f64, usize, usize, u32, u32, u32)> = pairs
+            .iter()
+            .filter_map(
+                |&(
+                    (a, b),
+                    Border {
+                        joined: cells,
+                        creased,
+                        near: near_cells,
+                    },
+                )| {
+                    let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+                    (ra != rb).then(|| {
+                        (
+                            colour_gap(&sum, &size, ra, rb),
+                            a,
+                            b,
+                            cells,
+                            creased,
+                            near_cells,
+                        )
+                    })
+                },
+            )
+            .collect();
+        order.sort_by(|x, y| x.0.total_cmp(&y.0));
+        for (_, a, b, cells, creased, near_cells) in order {
+            let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+            if ra == rb {
+                continue;
+            }
+            let gap = colour_gap(&sum, &size, ra, rb);
+            let same_colour =
+                gap < s.merge_colour && (cells >= 2 || (near_cells >= 2 && gap < s.near_colour));
+            let part = creased * 2 < cells && (small(size[ra]) || small(size[rb]));
+            if same_colour || part {
+                parent[rb] = ra;
+                let add = sum[rb];
+                for (x, y) in sum[ra].iter_mut().zip(add) {
+                    *x += y;
+                }
+                size[ra] += size[rb];
+                joined = true;
+            }
+        }
+        if !joined {
+            break;
+        }
+    }
+    // Small leftovers join the neighbour they share the longest border with.
+    let mut shared: std::collections::HashMap<(usize, usize), u32> = Default::default();
+    for &((a, b), Border { joined: cells, .. }) in &pairs {
+        let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+        if ra != rb {
+            *shared.entry((ra, rb)).or_default() += cells;
+            *shared.entry((rb, ra)).or_default() += cells;
+        }
+    }
+    let mut best: std::collections::HashMap<usize, (u32, usize)> = Default::default();
+    for (&(a, b), &cells) in &shared {
+        if small(size[a]) && !small(size[b]) {
+            let e = best.entry(a).or_insert((0, b));
+            if cells > e.0 || (cells == e.0 && b < e.1) {
+                *e = (cells, b);
+            }
+        }
+    }
+    for (a, (_, b)) in best {
+        parent[a] = b;
+    }
+    let mut by_root: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
+    for (k, m) in segments.into_iter().enumerate() {
+        let r = find(&mut parent, k);
+        by_root.entry(r).or_default().extend(m);
+    }
+    by_root.into_values().collect()
+}
+
+/// Grows `regions` into the cells above the plane that none holds (creases, small
+/// colour parts left out of a split), each cell to the region it is reached from
+/// first in breadth-first order over depth-continuous neighbours.
+pub(super) fn regrow(
+    gw: u32,
+    gh: u32,
+    above: &[Option<f64>],
+    regions: Vec<Vec<usize>>,
+    joined: impl Fn(usize, usize) -> bool,
+) -> Vec<Vec<usize>> {
+    let mut label = vec![usize::MAX; above.len()];
+    let mut queue = std::collections::VecDeque::new();
+    for (k, m) in regions.iter().enumerate() {
+        for &i in m {
+            label[i] = k;
+            queue.push_back(i);
+        }
+    }
+    let mut out = regions;
+    while let Some(i) = queue.pop_front() {
+        for j in neighbours(gw, gh, i) {
+            if j != usize::MAX && label[j] == usize::MAX && above[j].is_some() && joined(i, j) {
+                label[j] = label[i];
+                out[label[i]].push(j);
+                queue.push_back(j);
+            }
+        }
+    }
+    out
+}
+
+/// The 4-neighbours of grid cell `i` (`usize::MAX` off the grid).
+pub(super) fn neighbours(gw: u32, gh: u32, i: usize) -> [usize; 4] {
+    let (gu, gv) = ((i as u32) % gw, (i as u32) / gw);
+    let mut near = [usize::MAX; 4];
+    if gu > 0 {
+        near[0] = i - 1;
+    }
+    if gu + 1 < gw {
+        near[1] = i + 1;
+    }
+    if gv > 0 {
+        near[2] = i - gw as usize;
+    }
+    if gv + 1 < gh {
+        near[3] = i + gw as usize;
+    }
+    near
+}
+
+/// The 4-connected regions of the cells `above` the plane, neighbours joined where
+/// `joined(i, j)`.
+pub(super) fn flood(
+    gw: u32,
+    gh: u32,
+    above: &[Option<f64>],
+    joined: impl Fn(usize, usize) -> bool,
+) -> Vec<Vec<usize>> {
+    let mut label = vec![usize::MAX; above.len()];
+    let mut regions: Vec<Vec<usize>> = Vec::new();
+    for start in 0..above.len() {
+        if above[start].is_none() || label[start] != usize::MAX {
+            continue;
+        }
+        let id = regions.len();
+        let mut stack = vec![start];
+        let mut members = Vec::new();
+        label[start] = id;
+        while let Some(i) = stack.pop() {
+            members.push(i);
+            for j in neighbours(gw, gh, i) {
+                if j != usize::MAX && label[j] == usize::MAX && above[j].is_some() && joined(i, j) {
+                    label[j] = id;
+                    stack.push(j);
+                }
+            }
+        }
+        regions.push(members);
+    }
+    regions
+}
