@@ -1,6 +1,7 @@
 //! Prints the objects `find_objects` sees in scene directories, and how they match the
 //! scenes' labelled boxes (a development aid for `src/objects.rs`):
-//! `cargo run --release --example marks -- DIR...` (a directory of scenes or scenes).
+//! `cargo run --release --example marks -- DIR...` (a directory of scenes or scenes);
+//! with `MARKS_PNG=DIR` each frame is written there with its marks tinted and numbered.
 
 use qwengrasp::objects::{FindSettings, find_objects, match_boxes};
 use qwengrasp::scene::{Scene, scene_list};
@@ -21,6 +22,28 @@ fn main() {
             let t0 = std::time::Instant::now();
             let found = find_objects(&scene, &color, &FindSettings::default()).unwrap();
             let ms = t0.elapsed().as_secs_f64() * 1e3;
+            if let Ok(out) = std::env::var("MARKS_PNG") {
+                // The frame with each mark's cells tinted and its number drawn.
+                let mut img = color.clone();
+                for o in &found.objects {
+                    let tint = [
+                        (o.mark * 97 % 255) as u8,
+                        (o.mark * 57 % 255) as u8,
+                        (o.mark * 151 % 255) as u8,
+                    ];
+                    for &(u, v) in &o.pixels {
+                        let p = img.get_pixel_mut(u, v);
+                        p.0 = tint;
+                    }
+                }
+                let spots: Vec<_> = found.objects.iter().map(|o| (o.mark, o.mark_px)).collect();
+                qwengrasp::objects::draw_mark_labels(
+                    &mut img,
+                    &spots,
+                    qwengrasp::objects::MARK_LABEL_BG,
+                );
+                let _ = img.save(std::path::Path::new(&out).join(format!("{}.png", scene.name())));
+            }
             let boxes: Vec<_> = scene.meta.objects.iter().map(|o| o.bbox).collect();
             let m = match_boxes(&found.objects, &boxes);
             let ok = m
