@@ -118,7 +118,10 @@ struct ThemeFile {
     #[serde(rename = "box")]
     box_color: String,
     gripper: String,
-    mark: String,
+    /// Added after the first themes: a theme without it draws the marks in its box
+    /// colour.
+    #[serde(default)]
+    mark: Option<String>,
     card_bg: String,
 }
 
@@ -163,7 +166,7 @@ impl Theme {
             error: c("error", &f.error)?,
             box_color: c("box", &f.box_color)?,
             gripper: c("gripper", &f.gripper)?,
-            mark: c("mark", &f.mark)?,
+            mark: c("mark", f.mark.as_deref().unwrap_or(&f.box_color))?,
             card_bg: c("card_bg", &f.card_bg)?,
         })
     }
@@ -205,6 +208,26 @@ mod tests {
         }
         let e = themes.load("nope").unwrap_err().to_string();
         assert!(e.contains("nope") && e.contains("dark"), "{e}");
+    }
+
+    /// A theme written before the `mark` key still loads: its marks take the box
+    /// colour; with the key, its own.
+    #[test]
+    fn a_theme_without_mark_draws_marks_in_its_box_colour() {
+        let text = include_str!("../../themes/dark.toml");
+        let old: String = text
+            .lines()
+            .filter(|l| !l.starts_with("mark ="))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        let t = Theme::parse(&old, "old.toml").unwrap();
+        assert_eq!(t.mark, t.box_color);
+        let t = Theme::parse(
+            &old.replace("card_bg", "mark = \"#ff0000\"\ncard_bg"),
+            "new.toml",
+        )
+        .unwrap();
+        assert_eq!(t.mark, Color::Rgb(255, 0, 0));
     }
 
     /// The built-in themes are the repository's `themes/`, and its files read alike.
