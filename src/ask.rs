@@ -94,11 +94,9 @@ pub async fn ask(
 ) -> anyhow::Result<AskOutcome> {
     let grounder = for_settings(settings, Arc::new(prompts.clone()));
     let (tx, mut rx) = mpsc::unbounded_channel::<String>();
-    // A frame without labels, or a model pointing with marks: the objects are found
-    // once, listed, shown to the model and grounded among.
-    let marks = if scene.meta.objects.is_empty()
-        || settings.grounding == crate::vlm::GroundingMode::Marks
-    {
+    // The offline grounder on a frame without labels, or a model pointing with marks:
+    // the objects are found once, listed, shown to the model and grounded among.
+    let marks = if settings.marks_wanted(!scene.meta.objects.is_empty()) {
         crate::vlm::offline::find_marks(scene).ok().map(Arc::new)
     } else {
         None

@@ -48,21 +48,22 @@ pub struct LoadedScene {
 }
 
 impl LoadedScene {
-    /// The load of `scene`, its objects found when it has no labels (off the event
-    /// loop: the loader runs this in a blocking task).
+    /// The load of `scene` as the offline grounder wants it: its objects found when it
+    /// has no labels (off the event loop: the loader runs this in a blocking task).
     pub fn new(frame: FrameId, scene: Arc<Scene>, color: Arc<image::RgbImage>) -> LoadedScene {
-        Self::with_marks(frame, scene, color, false)
+        let labelled = !scene.meta.objects.is_empty();
+        Self::with_marks(frame, scene, color, !labelled)
     }
 
-    /// [`Self::new`], the objects found also in a labelled frame when `always` (the
-    /// model points with marks: `[vlm] grounding = "marks"`).
+    /// The load of `scene`, its objects found when `wanted` (see
+    /// [`crate::vlm::VlmSettings::marks_wanted`]).
     pub fn with_marks(
         frame: FrameId,
         scene: Arc<Scene>,
         color: Arc<image::RgbImage>,
-        always: bool,
+        wanted: bool,
     ) -> LoadedScene {
-        let marks = (always || scene.meta.objects.is_empty())
+        let marks = wanted
             .then(|| find_objects(&scene, &color, &FindSettings::default()).ok())
             .flatten()
             .map(Arc::new);

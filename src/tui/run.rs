@@ -505,15 +505,16 @@ impl Runtime {
             },
         };
         let tx = self.tx.clone();
-        let always = self.settings.grounding == crate::vlm::GroundingMode::Marks;
+        let settings = self.settings.clone();
         tokio::task::spawn_blocking(move || {
             let r = Scene::load(&path).map_err(|e| e.to_string()).and_then(|s| {
                 let color = s.load_color().map_err(|e| e.to_string())?;
+                let wanted = settings.marks_wanted(!s.meta.objects.is_empty());
                 Ok(LoadedScene::with_marks(
                     frame,
                     Arc::new(s),
                     Arc::new(color),
-                    always,
+                    wanted,
                 ))
             });
             let _ = tx.send(Event::SceneLoaded(r.map_err(|e| (frame, e))));
@@ -524,7 +525,7 @@ impl Runtime {
     /// entry's frame `frame`, off the event loop; a failure comes back as a failed load.
     fn capture(&mut self, frame: FrameId) {
         let tx = self.tx.clone();
-        let always = self.settings.grounding == crate::vlm::GroundingMode::Marks;
+        let settings = self.settings.clone();
         let Some(camera) = self.camera.clone() else {
             let _ = tx.send(Event::SceneLoaded(Err((
                 frame,
@@ -539,11 +540,12 @@ impl Runtime {
                         .join(crate::camera::write::capture_name(chrono::Local::now()));
                     let s = crate::camera::write_frame(&f, &out)?;
                     let color = s.load_color().map_err(|e| e.to_string())?;
+                    let wanted = settings.marks_wanted(!s.meta.objects.is_empty());
                     Ok(LoadedScene::with_marks(
                         frame,
                         Arc::new(s),
                         Arc::new(color),
-                        always,
+                        wanted,
                     ))
                 })
                 .await

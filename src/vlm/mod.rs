@@ -188,6 +188,15 @@ pub struct VlmSettings {
     pub grounding: GroundingMode,
 }
 
+impl VlmSettings {
+    /// Whether a frame's objects are found and numbered for grounding: by the model
+    /// with `grounding = "marks"`; by the offline grounder (no endpoint) on a frame
+    /// without labels. A model pointing with boxes sees no numbers, so none are shown.
+    pub fn marks_wanted(&self, labelled: bool) -> bool {
+        self.grounding == GroundingMode::Marks || (self.endpoint.is_none() && !labelled)
+    }
+}
+
 /// `[vlm] grounding`: how the model points at the target.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -234,4 +243,27 @@ pub trait Backend: Send + Sync {
         deltas: UnboundedSender<String>,
         cancel: CancellationToken,
     ) -> BoxFuture<'a, Result<Completion, VlmError>>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Marks are found for whoever grounds with them, and only then: a model pointing
+    /// with boxes would never see numbers the operator is shown.
+    #[test]
+    fn marks_are_wanted_by_the_offline_grounder_on_unlabelled_frames_and_by_marks_mode() {
+        let offline = VlmSettings::default();
+        assert!(offline.marks_wanted(false) && !offline.marks_wanted(true));
+        let model = VlmSettings {
+            endpoint: Some("http://127.0.0.1:8000/v1".into()),
+            ..VlmSettings::default()
+        };
+        assert!(!model.marks_wanted(false) && !model.marks_wanted(true));
+        let marks = VlmSettings {
+            grounding: GroundingMode::Marks,
+            ..model
+        };
+        assert!(marks.marks_wanted(false) && marks.marks_wanted(true));
+    }
 }
