@@ -79,11 +79,16 @@ fn sse(text_pieces: &[&str]) -> String {
 }
 
 fn no_retry_config() -> (tempfile::TempDir, PathBuf) {
+    no_retry_config_with("")
+}
+
+/// [`no_retry_config`] with more `[vlm]` lines.
+fn no_retry_config_with(vlm_lines: &str) -> (tempfile::TempDir, PathBuf) {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("config.toml");
     std::fs::write(
         &p,
-        "[vlm]\nretries = 0\ntimeout_s = 10.0\nfirst_byte_timeout_s = 5.0\n",
+        format!("[vlm]\nretries = 0\ntimeout_s = 10.0\nfirst_byte_timeout_s = 5.0\n{vlm_lines}"),
     )
     .unwrap();
     (dir, p)
@@ -350,13 +355,7 @@ fn ask_json_on_an_unlabelled_frame_lists_the_marks() {
 #[test]
 fn marks_grounding_reads_each_generations_answer_and_refuses_bad_ones() {
     let frame = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/unlabelled/scene_001");
-    let dir = tempfile::tempdir().unwrap();
-    let cfg = dir.path().join("config.toml");
-    std::fs::write(
-        &cfg,
-        "[vlm]\nretries = 0\ntimeout_s = 10.0\nfirst_byte_timeout_s = 5.0\ngrounding = \"marks\"\n",
-    )
-    .unwrap();
+    let (_dir, cfg) = no_retry_config_with("grounding = \"marks\"\n");
     let ask = |model: &str, reply: &str| -> (serde_json::Value, serde_json::Value) {
         let (url, rx) = serve_once(200, sse(&[reply]), true);
         let out = Command::new(bin())

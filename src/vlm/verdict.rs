@@ -223,11 +223,7 @@ pub fn decide(reply: &ModelReply, finish: &FinishReason, ctx: &FrameContext) -> 
         problems.push(m.clone());
     }
     let cut_off = reply.truncated || *finish == FinishReason::Length;
-    let text = reply
-        .reply
-        .clone()
-        .filter(|s| !s.is_empty())
-        .or_else(|| (!reply.prose.is_empty()).then(|| reply.prose.clone()));
+    let text = said(reply);
     let target = reply
         .target
         .clone()
@@ -323,11 +319,7 @@ pub fn decide(reply: &ModelReply, finish: &FinishReason, ctx: &FrameContext) -> 
 /// said as plainly as a bad box is.
 pub fn decide_marks(reply: &ModelReply, finish: &FinishReason, marks: &FoundObjects) -> Verdict {
     let n = marks.objects.len();
-    let text = reply
-        .reply
-        .clone()
-        .filter(|s| !s.is_empty())
-        .or_else(|| (!reply.prose.is_empty()).then(|| reply.prose.clone()));
+    let text = said(reply);
     let target = reply.target.clone();
     let mut named: Vec<usize> = Vec::new();
     let mut unknown: Vec<i64> = Vec::new();
@@ -416,6 +408,15 @@ pub fn decide_marks(reply: &ModelReply, finish: &FinishReason, marks: &FoundObje
             note: Some("the model answered without a verdict or a mark".into()),
         },
     }
+}
+
+/// What the model said to the operator: the contract's `reply`, else its prose.
+fn said(reply: &ModelReply) -> Option<String> {
+    reply
+        .reply
+        .clone()
+        .filter(|s| !s.is_empty())
+        .or_else(|| (!reply.prose.is_empty()).then(|| reply.prose.clone()))
 }
 
 /// "Which one do you mean: mark 2 or mark 5?"

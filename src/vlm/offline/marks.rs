@@ -14,6 +14,7 @@
 use super::grammar::{Np, Parsed};
 use super::lexicon::{is_colour, is_generic, is_stop, words};
 use super::tokenize::Tok;
+use super::wording::place_in_image;
 use crate::objects::{FoundObject, Shape};
 use crate::scene::SceneObject;
 use crate::vlm::{Verdict, VerdictBody};
@@ -127,20 +128,13 @@ pub(super) fn drop_kinds_in_relations(p: &mut Parsed) -> Vec<String> {
     notes
 }
 
-/// "[colour] on the left" for a mark, from its box centre in thirds of the image.
+/// Where a mark is: "on the left", "at the top right", from its box centre.
 pub(super) fn mark_place(o: &FoundObject, width: u32, height: u32) -> String {
     let (x, y) = (
         (o.box_px.x1 + o.box_px.x2) as f64 / 2.0,
         (o.box_px.y1 + o.box_px.y2) as f64 / 2.0,
     );
-    let h = ["left", "centre", "right"][((3.0 * x / width as f64) as usize).min(2)];
-    let v = ["top", "middle", "bottom"][((3.0 * y / height as f64) as usize).min(2)];
-    match (v, h) {
-        ("middle", "centre") => "in the centre".into(),
-        ("middle", h) => format!("on the {h}"),
-        (v, "centre") => format!("at the {v}"),
-        (v, h) => format!("at the {v} {h}"),
-    }
+    place_in_image(x, y, width, height)
 }
 
 /// The marks as a list for a reply: "1 red at the top left, 2 white in the centre".

@@ -223,7 +223,9 @@ impl OfflineGrounder {
             return marks::cannot_tell_kinds(&found.objects, &kind, w, h);
         }
         let dropped = marks::drop_kinds_in_relations(&mut parsed);
-        let mut located = locate_objects(&marked, true);
+        // Heights come from the marks (their own cells, above the plane they were
+        // found on), so no second plane is fitted here.
+        let mut located = locate_objects(&marked, false);
         // An object's height is its own cells', not its box's (which may hold a
         // taller neighbour),
         // and its size on the table its points' extent.

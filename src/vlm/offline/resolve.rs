@@ -9,7 +9,9 @@ use super::grammar::{Dir, Np, Ordinal, Parsed, Purpose, RelKind, Sup};
 use super::locate::{LocatedObject, median};
 use super::spelling::{Correction, correct};
 use super::vocab::ObjVocab;
-use super::wording::{dirs_words, join_and, join_or, ordinal_word, rel_words, sup_word};
+use super::wording::{
+    dirs_words, join_and, join_or, ordinal_word, place_in_image, rel_words, sup_word,
+};
 use crate::scene::{PixelBox, Scene};
 use crate::vlm::{Verdict, VerdictBody, VerdictKind};
 
@@ -659,22 +661,7 @@ impl Ctx<'_> {
     fn where_in_image(&self, i: usize) -> String {
         let c = self.scene.camera();
         let (x, y) = self.located[i].centre_px;
-        let h = match (3.0 * x / c.width as f64) as u32 {
-            0 => "left",
-            1 => "centre",
-            _ => "right",
-        };
-        let v = match (3.0 * y / c.height as f64) as u32 {
-            0 => "top",
-            1 => "middle",
-            _ => "bottom",
-        };
-        match (v, h) {
-            ("middle", "centre") => "in the centre of the image".into(),
-            ("middle", h) => format!("on the {h} of the image"),
-            (v, "centre") => format!("at the {v} of the image"),
-            (v, h) => format!("at the {v} {h} of the image"),
-        }
+        format!("{} of the image", place_in_image(x, y, c.width, c.height))
     }
 
     /// No object is labelled as doing what it is for (`purpose`, "to cut with"): a

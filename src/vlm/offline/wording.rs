@@ -70,3 +70,16 @@ pub(super) fn join_and(items: &[String]) -> String {
 pub(super) fn join_or(items: &[String]) -> String {
     join_with(items, "or")
 }
+
+/// Where a point `(x, y)` lies in a `w` x `h` image, by thirds: "on the left", "at the
+/// top right", "in the centre".
+pub(super) fn place_in_image(x: f64, y: f64, w: u32, h: u32) -> String {
+    let across = ["left", "centre", "right"][((3.0 * x / w as f64).max(0.0) as usize).min(2)];
+    let down = ["top", "middle", "bottom"][((3.0 * y / h as f64).max(0.0) as usize).min(2)];
+    match (down, across) {
+        ("middle", "centre") => "in the centre".into(),
+        ("middle", a) => format!("on the {a}"),
+        (d, "centre") => format!("at the {d}"),
+        (d, a) => format!("at the {d} {a}"),
+    }
+}
