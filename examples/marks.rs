@@ -31,9 +31,28 @@ fn main() {
                         (o.mark * 57 % 255) as u8,
                         (o.mark * 151 % 255) as u8,
                     ];
+                    let k = found.stride_px;
                     for &(u, v) in &o.pixels {
-                        let p = img.get_pixel_mut(u, v);
-                        p.0 = tint;
+                        for (du, dv) in (0..k).flat_map(|a| (0..k).map(move |b| (a, b))) {
+                            if u + du < img.width() && v + dv < img.height() {
+                                let p = img.get_pixel_mut(u + du, v + dv);
+                                for c in 0..3 {
+                                    p.0[c] = ((p.0[c] as u16 + tint[c] as u16 * 2) / 3) as u8;
+                                }
+                            }
+                        }
+                    }
+                }
+                // The labelled boxes, outlined in white.
+                for b in scene.meta.objects.iter().map(|o| o.bbox) {
+                    let (x2, y2) = (b.x2.min(img.width() - 1), b.y2.min(img.height() - 1));
+                    for x in b.x1..=x2 {
+                        img.put_pixel(x, b.y1, image::Rgb([255, 255, 255]));
+                        img.put_pixel(x, y2, image::Rgb([255, 255, 255]));
+                    }
+                    for y in b.y1..=y2 {
+                        img.put_pixel(b.x1, y, image::Rgb([255, 255, 255]));
+                        img.put_pixel(x2, y, image::Rgb([255, 255, 255]));
                     }
                 }
                 let spots: Vec<_> = found.objects.iter().map(|o| (o.mark, o.mark_px)).collect();
