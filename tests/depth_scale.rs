@@ -13,7 +13,8 @@ use nalgebra::Vector3;
 use qwengrasp::arm::ArmSettings;
 use qwengrasp::arm::frames::Calibration;
 use qwengrasp::config::AppConfig;
-use qwengrasp::grasp::depth_scale::DepthScaleSource;
+use qwengrasp::grasp::Declined;
+use qwengrasp::grasp::depth_scale::{DepthScaleError, DepthScaleSource};
 use qwengrasp::scene::{PixelBox, Scene, write_scene};
 use qwengrasp::session::{ArmContext, propose};
 use qwengrasp::tui::app::FrameId;
@@ -63,7 +64,7 @@ fn ctx(z_base_m: Option<f64>, arm: ArmSettings) -> ArmContext {
 fn grasp_base_m(scene: &Scene, ctx: &ArmContext) -> (Vector3<f64>, qwengrasp::session::Proposal) {
     let p = propose(scene, RED_BOX, ctx, 1).unwrap();
     let g = p.outcome.grasp().unwrap_or_else(|| {
-        panic!("no grasp: {}", p.outcome.reason().unwrap_or("?"));
+        panic!("no grasp: {}", p.outcome.reason().unwrap_or_default());
     });
     let t = scene.t_base_cam.unwrap() * g.t_cam_grasp;
     (t.translation.vector, p)
@@ -147,10 +148,17 @@ fn nonsense_scales_are_refused_rather_than_planned_on() {
     let exact = fixture();
     // A wrong height: the table said to be 0.2 m up puts the camera 0.29 m above it.
     let p = propose(&exact, RED_BOX, &ctx(Some(0.2), ArmSettings::default()), 1).unwrap();
-    let reason = p.outcome.reason().unwrap().to_string();
     assert!(
-        reason.starts_with("depth scale:") && reason.contains("outside [0.8, 1.25]"),
-        "{reason}"
+        matches!(
+            p.outcome.declined(),
+            Some(Declined::DepthScale(DepthScaleError::OutOfRange {
+                min: 0.8,
+                max: 1.25,
+                ..
+            }))
+        ),
+        "{:?}",
+        p.outcome.reason()
     );
     assert!(p.outcome.grasp().is_none() && p.reach.is_none());
     // A sensor 30 % off.
@@ -161,11 +169,13 @@ fn nonsense_scales_are_refused_rather_than_planned_on() {
         1,
     )
     .unwrap();
-    assert!(
-        p.outcome.reason().unwrap().contains("1.30"),
-        "{:?}",
-        p.outcome.reason()
-    );
+    match p.outcome.declined() {
+        Some(Declined::DepthScale(DepthScaleError::OutOfRange { factor, .. })) => {
+            assert!((factor - 1.3).abs() < 0.005, "{factor}")
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(p.outcome.reason().unwrap().contains("1.30"));
     // No table in view: only the box itself, raised off the table by the sensor.
     let mut floating = exact.clone();
     for (i, r) in std::sync::Arc::make_mut(&mut floating.depth)
@@ -185,8 +195,15 @@ fn nonsense_scales_are_refused_rather_than_planned_on() {
         1,
     )
     .unwrap();
-    let reason = p.outcome.reason().unwrap();
-    assert!(reason.starts_with("depth scale:"), "{reason}");
+    assert!(
+        matches!(
+            p.outcome.declined(),
+            Some(Declined::DepthScale(DepthScaleError::NoPlaneAround { .. }))
+        ),
+        "{:?}",
+        p.outcome.reason()
+    );
+    assert!(p.outcome.reason().unwrap().starts_with("depth scale:"));
 }
 
 fn bin() -> PathBuf {

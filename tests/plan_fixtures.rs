@@ -8,7 +8,7 @@ use std::process::Command;
 
 use nalgebra::{Matrix3, Point3};
 use qwengrasp::grasp::output::plan_json;
-use qwengrasp::grasp::{GripperProfile, Pipeline};
+use qwengrasp::grasp::{Declined, GripperProfile, Pipeline};
 use qwengrasp::scene::synth::{SynthSpec, presets};
 use qwengrasp::scene::{PixelBox, Scene};
 
@@ -165,8 +165,12 @@ fn box_on_the_bare_table_gives_a_reason_not_a_grasp() {
     // The image's bottom-left corner: table only.
     let out = Pipeline::default().plan(&scene, PixelBox::from([5, 420, 60, 475]));
     assert!(out.grasp().is_none());
-    let reason = out.reason().unwrap();
-    assert!(reason.contains("above the support plane"), "{reason}");
+    assert!(
+        matches!(out.declined(), Some(Declined::NoTargetPoints { points, needed }) if points < needed),
+        "{:?}",
+        out.reason()
+    );
+    assert!(out.reason().unwrap().contains("above the support plane"));
 }
 
 fn check_contract_grasp(g: &serde_json::Value) {
@@ -228,6 +232,24 @@ fn cli_plan_json_follows_the_contract() {
     assert!((q - Point3::new(pb[0], pb[1], pb[2])).norm() < 1e-9);
 }
 
+/// `plan --json` on a box of bare table: exit 0, `grasp` null, the reason in words and
+/// its cause as a `kind` (what a consumer matches on, issue 31).
+#[test]
+fn cli_plan_on_an_empty_box_names_the_kind() {
+    let dir = fixtures().join("synth-table-three");
+    let stdout = plan_cli(&dir, PixelBox::from([5, 420, 60, 475]), &[]);
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert!(v["grasp"].is_null(), "{v}");
+    assert_eq!(v["kind"], "no_target_points", "{v}");
+    assert!(
+        v["reason"]
+            .as_str()
+            .unwrap()
+            .contains("points above the support plane inside the box"),
+        "{v}"
+    );
+}
+
 #[test]
 fn cli_errors_are_one_clear_line_and_non_zero() {
     let dir = fixtures().join("synth-table-three");
@@ -267,7 +289,8 @@ fn no_grasp_json_has_null_and_reason() {
     let out = Pipeline::default().plan(&scene, PixelBox::from([5, 420, 60, 475]));
     let v = plan_json(&out, scene.t_base_cam.as_ref(), "parallel-jaw-80", 1, 1.0);
     assert!(v["grasp"].is_null());
-    assert!(v["reason"].as_str().unwrap().len() > 10);
+    assert_eq!(v["kind"], "no_target_points", "{v}");
+    assert_eq!(v["reason"].as_str(), out.reason().as_deref());
     assert!(v.get("grasp_base").is_none());
 }
 
@@ -287,6 +310,7 @@ fn shared_scenes_plan_or_explain() {
             let v = plan_json(&out, scene.t_base_cam.as_ref(), "parallel-jaw-80", 1, 1.0);
             if v["grasp"].is_null() {
                 assert!(v["reason"].is_string());
+                assert_eq!(v["kind"].as_str(), out.declined().map(Declined::kind));
                 reasons += 1;
             } else {
                 check_contract_grasp(&v["grasp"]);

@@ -131,6 +131,7 @@ fn plan_ask_and_the_terminal_make_the_same_plan() {
     assert!(plan["grasp"].is_null(), "{plan}");
     assert_eq!(plan["gripper"], "cobotta", "{plan}");
     let reason = plan["reason"].as_str().unwrap().to_string();
+    assert_eq!(plan["kind"], "no_collision_free", "{plan}");
     assert!(
         reason.contains("wider than the 0.030 m opening"),
         "{reason}"

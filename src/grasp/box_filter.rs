@@ -18,6 +18,7 @@ use std::collections::VecDeque;
 
 use nalgebra::{Point3, Vector3};
 
+use super::declined::Declined;
 use super::{SceneCloud, Target};
 use crate::cloud::{LazyNormals, PointGrid, PointIndex};
 use crate::scene::{PixelBox, PixelMask};
@@ -33,7 +34,7 @@ pub trait BoxFilterStage: Send + Sync {
         scores: &[f64],
         bbox: PixelBox,
         mask: Option<&PixelMask>,
-    ) -> Result<Target, String>;
+    ) -> Result<Target, Declined>;
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -98,7 +99,7 @@ impl BoxFilterStage for ClusterBoxFilter {
         scores: &[f64],
         bbox: PixelBox,
         mask: Option<&PixelMask>,
-    ) -> Result<Target, String> {
+    ) -> Result<Target, Declined> {
         let n = cloud.p_cam_m.len();
         let (table_margin_m, solid_height_m) = self.noise_aware_heights(cloud, bbox);
         let above: Vec<bool> = cloud.height_m.iter().map(|&h| h > table_margin_m).collect();
@@ -113,9 +114,10 @@ impl BoxFilterStage for ClusterBoxFilter {
             .collect();
         let seeds_in_box = (0..n).filter(|&i| above[i] && in_box[i]).count();
         if seeds_in_box < self.min_points {
-            return Err(format!(
-                "only {seeds_in_box} points above the support plane inside the box: nothing graspable there (is the box on an object, and is there depth for it?)"
-            ));
+            return Err(Declined::NoTargetPoints {
+                points: seeds_in_box,
+                needed: self.min_points,
+            });
         }
 
         // Connected components of the above-table points, and the one that explains
@@ -151,10 +153,7 @@ impl BoxFilterStage for ClusterBoxFilter {
             }
         }
         let Some((mut fit_now, best_id)) = best else {
-            return Err(
-                "no object surface found inside the box (only scattered points above the table)"
-                    .into(),
-            );
+            return Err(Declined::NoTargetSurface);
         };
 
         // Parts of the same object across a depth jump: greedily add the nearby in-box

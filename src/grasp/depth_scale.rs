@@ -33,6 +33,7 @@ use nalgebra::{Isometry3, Vector3};
 use serde::Serialize;
 
 use super::SceneCloud;
+use super::declined::Declined;
 use super::pipeline::{Pipeline, PlanOutcome};
 use crate::scene::{PixelBox, PixelMask, Scene};
 
@@ -137,6 +138,40 @@ impl Default for DepthScaleLimits {
     }
 }
 
+/// Why the depth scale could not be checked against the support plane.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DepthScaleError {
+    #[error("no depth readings around the box to check the depth scale with")]
+    NoDepthAround,
+    #[error(
+        "no support plane in view around the box to check the depth scale against ({inliers} of {around} points there on the plane, {needed} needed): aim the camera at the table or remove [grasp] support_plane_z_base"
+    )]
+    NoPlaneAround {
+        inliers: usize,
+        around: usize,
+        needed: usize,
+    },
+    #[error(
+        "the support plane is tilted {tilt_deg:.1} deg from the base frame's up axis (at most {max_deg:.1} accepted): it is not the level table at support_plane_z_base, or the camera calibration is off"
+    )]
+    Tilted { tilt_deg: f64, max_deg: f64 },
+    #[error(
+        "the camera stands {camera_height_m:.3} m above support_plane_z_base = {z_base_m:.3} m: it must look down on the table from above; check the setting"
+    )]
+    CameraNotAbove { camera_height_m: f64, z_base_m: f64 },
+    #[error(
+        "the support plane is {plane_m:.3} m from the camera but support_plane_z_base = {z_base_m:.3} m puts it {camera_height_m:.3} m away: a depth scale of {factor:.3}, outside [{min}, {max}]; check support_plane_z_base, the camera calibration and the depth units"
+    )]
+    OutOfRange {
+        plane_m: f64,
+        z_base_m: f64,
+        camera_height_m: f64,
+        factor: f64,
+        min: f64,
+        max: f64,
+    },
+}
+
 /// The factor `s` (measured over true depth) from the planning cloud's support plane
 /// around `bbox` and the known height `z_base_m` of that plane; `Err` in words when the
 /// plane is not one to trust or the factor is out of `limits`. See the module docs for
@@ -147,7 +182,7 @@ pub fn estimate_factor(
     t_base_cam: &Isometry3<f64>,
     z_base_m: f64,
     limits: &DepthScaleLimits,
-) -> Result<f64, String> {
+) -> Result<f64, DepthScaleError> {
     let plane = &cloud.plane;
     let (mut around, mut inliers) = (0usize, 0usize);
     for (&(u, v), h) in cloud.pixel.iter().zip(&cloud.height_m) {
@@ -160,32 +195,38 @@ pub fn estimate_factor(
         .min_inliers
         .max((limits.min_inlier_share * around as f64).ceil() as usize);
     if inliers < needed {
-        return Err(format!(
-            "no support plane in view around the box to check the depth scale against ({inliers} of {around} points there on the plane, {needed} needed): aim the camera at the table or remove [grasp] support_plane_z_base"
-        ));
+        return Err(DepthScaleError::NoPlaneAround {
+            inliers,
+            around,
+            needed,
+        });
     }
     let up_cam: Vector3<f64> = t_base_cam.rotation.inverse() * Vector3::z();
     let tilt = plane.normal.dot(&up_cam).clamp(-1.0, 1.0).acos();
     if tilt > limits.max_tilt_rad {
-        return Err(format!(
-            "the support plane is tilted {:.1} deg from the base frame's up axis (at most {:.1} accepted): it is not the level table at support_plane_z_base, or the camera calibration is off",
-            tilt.to_degrees(),
-            limits.max_tilt_rad.to_degrees()
-        ));
+        return Err(DepthScaleError::Tilted {
+            tilt_deg: tilt.to_degrees(),
+            max_deg: limits.max_tilt_rad.to_degrees(),
+        });
     }
     let camera_height_m = t_base_cam.translation.vector.z - z_base_m;
     if camera_height_m < limits.min_camera_height_m {
-        return Err(format!(
-            "the camera stands {camera_height_m:.3} m above support_plane_z_base = {z_base_m:.3} m: it must look down on the table from above; check the setting"
-        ));
+        return Err(DepthScaleError::CameraNotAbove {
+            camera_height_m,
+            z_base_m,
+        });
     }
     // Both offsets are negative (the plane lies below the camera, its normal up).
     let factor = plane.d_m / -camera_height_m;
     if !(limits.min_factor..=limits.max_factor).contains(&factor) {
-        return Err(format!(
-            "the support plane is {:.3} m from the camera but support_plane_z_base = {z_base_m:.3} m puts it {camera_height_m:.3} m away: a depth scale of {factor:.3}, outside [{}, {}]; check support_plane_z_base, the camera calibration and the depth units",
-            -plane.d_m, limits.min_factor, limits.max_factor
-        ));
+        return Err(DepthScaleError::OutOfRange {
+            plane_m: -plane.d_m,
+            z_base_m,
+            camera_height_m,
+            factor,
+            min: limits.min_factor,
+            max: limits.max_factor,
+        });
     }
     Ok(factor)
 }
@@ -229,12 +270,12 @@ pub fn plan_with_depth_scale(
             z_base_m,
             &DepthScaleLimits::default(),
         ),
-        None => Err("no depth readings around the box to check the depth scale with".into()),
+        None => Err(DepthScaleError::NoDepthAround),
     };
     let estimate_ms = t0.elapsed().as_secs_f64() * 1e3;
     let factor = match estimate {
         Ok(f) => f,
-        Err(e) => return refused(pipeline, format!("depth scale: {e}"), estimate_ms),
+        Err(e) => return refused(pipeline, e.into(), estimate_ms),
     };
     let mut out = pipeline.plan_masked(&corrected_scene(scene, factor), bbox, mask);
     out.timings_ms.insert(0, ("depth_scale", estimate_ms));
@@ -248,7 +289,7 @@ pub fn plan_with_depth_scale(
 }
 
 /// No plan: the depth scale could not be trusted.
-fn refused(pipeline: &Pipeline, reason: String, estimate_ms: f64) -> PlanOutcome {
+fn refused(pipeline: &Pipeline, reason: Declined, estimate_ms: f64) -> PlanOutcome {
     let mut out = PlanOutcome::none(reason, vec![("depth_scale", estimate_ms)]);
     out.planner = pipeline.kind();
     out
@@ -346,19 +387,30 @@ mod tests {
     }
 
     #[test]
-    fn nonsense_is_refused_in_words() {
+    fn nonsense_is_refused_with_its_cause() {
         let limits = DepthScaleLimits::default();
         let t = t_down(0.6);
         let e = estimate_factor(&cloud_on(table_seen(1.3), 100, 0), AWAY, &t, 0.0, &limits)
             .unwrap_err();
-        assert!(e.contains("1.300") && e.contains("[0.8, 1.25]"), "{e}");
+        assert!(
+            matches!(e, DepthScaleError::OutOfRange { factor, min: 0.8, max: 1.25, .. } if (factor - 1.3).abs() < 1e-9),
+            "{e:?}"
+        );
+        let w = e.to_string();
+        assert!(w.contains("1.300") && w.contains("[0.8, 1.25]"), "{w}");
         let e = estimate_factor(&cloud_on(table_seen(0.75), 100, 0), AWAY, &t, 0.0, &limits)
             .unwrap_err();
-        assert!(e.contains("0.750"), "{e}");
+        assert!(
+            matches!(e, DepthScaleError::OutOfRange { factor, .. } if (factor - 0.75).abs() < 1e-9),
+            "{e:?}"
+        );
         // Too few points on the plane: no table in view.
         let e = estimate_factor(&cloud_on(table_seen(1.0), 40, 400), AWAY, &t, 0.0, &limits)
             .unwrap_err();
-        assert!(e.contains("no support plane"), "{e}");
+        assert!(
+            matches!(e, DepthScaleError::NoPlaneAround { inliers, needed, .. } if inliers < needed),
+            "{e:?}"
+        );
         // A plane only inside the box (its pixels all there): not the table.
         let inside = PixelBox {
             x1: 0,
@@ -368,21 +420,36 @@ mod tests {
         };
         let e = estimate_factor(&cloud_on(table_seen(1.0), 100, 0), inside, &t, 0.0, &limits)
             .unwrap_err();
-        assert!(e.contains("0 of 0 points"), "{e}");
+        assert!(
+            matches!(
+                e,
+                DepthScaleError::NoPlaneAround {
+                    inliers: 0,
+                    around: 0,
+                    ..
+                }
+            ),
+            "{e:?}"
+        );
         // A plane tilted 20 degrees from the base frame's up axis.
         let tilted = Plane {
             normal: Unit::new_normalize(Vector3::new(20f64.to_radians().tan(), 0.0, -1.0)),
             d_m: -0.6,
         };
         let e = estimate_factor(&cloud_on(tilted, 100, 0), AWAY, &t, 0.0, &limits).unwrap_err();
-        assert!(e.contains("tilted 20.0 deg"), "{e}");
+        assert!(
+            matches!(e, DepthScaleError::Tilted { tilt_deg, .. } if (tilt_deg - 20.0).abs() < 1e-6),
+            "{e:?}"
+        );
+        assert!(e.to_string().contains("tilted 20.0 deg"));
         // The table said to be above the camera.
         let e = estimate_factor(&cloud_on(table_seen(1.0), 100, 0), AWAY, &t, 0.7, &limits)
             .unwrap_err();
         assert!(
-            e.contains("above support_plane_z_base") && !e.contains('\n'),
-            "{e}"
+            matches!(e, DepthScaleError::CameraNotAbove { camera_height_m, .. } if camera_height_m < 0.0),
+            "{e:?}"
         );
+        assert!(!e.to_string().contains('\n'));
     }
 
     #[test]

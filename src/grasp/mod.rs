@@ -9,6 +9,7 @@
 pub mod box_filter;
 pub mod cgn;
 pub mod columns;
+pub mod declined;
 pub mod depth_scale;
 pub mod gripper;
 pub mod occlusion;
@@ -28,8 +29,9 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use crate::cloud::{ImageBorder, LazyNormals, Plane};
 use crate::scene::{CameraIntrinsics, DepthImage};
 
+pub use declined::{Declined, Rejections};
 pub use gripper::GripperProfile;
-pub use pipeline::{NoGrasp, Pipeline, PlanOutcome, PlannerConfig, PlannerKind};
+pub use pipeline::{Pipeline, PlanOutcome, PlannerConfig, PlannerKind};
 pub use settings::GraspSettings;
 
 /// Points lower than this above the support plane are table, metres (the Score stage's

@@ -81,8 +81,9 @@ pub fn plan_json(
                 .unwrap_or(Value::Null),
         );
     }
-    if let Some(r) = outcome.reason() {
-        m.insert("reason".into(), json!(r));
+    if let Some(d) = outcome.declined() {
+        m.insert("reason".into(), json!(d.to_string()));
+        m.insert("kind".into(), json!(d.kind()));
     }
     m.insert("candidates".into(), json!(outcome.proposals));
     m.insert("collision_free".into(), json!(outcome.collision_free));
@@ -185,7 +186,9 @@ pub fn plan_summary(
             let _ = writeln!(
                 s,
                 "no grasp: {}",
-                outcome.reason().unwrap_or("no reason recorded")
+                outcome
+                    .reason()
+                    .unwrap_or_else(|| "no reason recorded".into())
             );
         }
     }

@@ -9,6 +9,7 @@ use nalgebra::{Point3, Unit, Vector3};
 
 use super::box_filter::{BoxFilterStage, ClusterBoxFilter};
 use super::cgn::{self, CgnNetwork, LearnedGrasps, NetworkRegion, NetworkScore, RegionSettings};
+use super::declined::{Declined, Rejections};
 use super::depth_scale::DepthScale;
 use super::gripper::GripperProfile;
 use super::refine::{GeometricRefine, Keep, RefineStage};
@@ -104,8 +105,8 @@ pub struct LearnedView {
 /// The result of one plan; `grasp` is `None` with a `reason` when nothing is safe.
 #[derive(Debug, Clone)]
 pub struct PlanOutcome {
-    /// The chosen grasp, or why there is none (in words, for the operator).
-    pub result: Result<Grasp, NoGrasp>,
+    /// The chosen grasp, or why there is none.
+    pub result: Result<Grasp, Declined>,
     /// The best grasps after NMS (the first is `grasp`).
     pub candidates: Vec<Grasp>,
     /// Proposals from the region stage.
@@ -122,13 +123,6 @@ pub struct PlanOutcome {
     pub depth_scale: DepthScale,
 }
 
-/// Why a plan has no grasp: no target found, nothing collision-free, ... in words.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{reason}")]
-pub struct NoGrasp {
-    pub reason: String,
-}
-
 impl PlanOutcome {
     /// The chosen grasp.
     pub fn grasp(&self) -> Option<Grasp> {
@@ -136,14 +130,19 @@ impl PlanOutcome {
     }
 
     /// Why there is no grasp.
-    pub fn reason(&self) -> Option<&str> {
-        self.result.as_ref().err().map(|e| e.reason.as_str())
+    pub fn declined(&self) -> Option<&Declined> {
+        self.result.as_ref().err()
+    }
+
+    /// Why there is no grasp, in words for the operator.
+    pub fn reason(&self) -> Option<String> {
+        self.declined().map(Declined::to_string)
     }
 
     /// No grasp, for `reason`; the caller sets `planner` (see [`Pipeline::plan`]).
-    pub(super) fn none(reason: String, timings_ms: Vec<(&'static str, f64)>) -> PlanOutcome {
+    pub(super) fn none(reason: Declined, timings_ms: Vec<(&'static str, f64)>) -> PlanOutcome {
         PlanOutcome {
-            result: Err(NoGrasp { reason }),
+            result: Err(reason),
             candidates: Vec::new(),
             proposals: 0,
             collision_free: 0,
@@ -267,16 +266,13 @@ impl Pipeline {
         let mut clock = Clock::new();
         let cam = *scene.camera();
         if let Err(e) = bbox.validate(cam.width, cam.height) {
-            return PlanOutcome::none(format!("bad box: {e}"), clock.laps);
+            return PlanOutcome::none(e.into(), clock.laps);
         }
         let Some((mut cloud, index)) = self.planning_cloud(scene, bbox, &mut clock, true) else {
-            return PlanOutcome::none(
-                "no depth readings inside the box (the sensor saw nothing there)".into(),
-                clock.laps,
-            );
+            return PlanOutcome::none(Declined::NoDepthInBox, clock.laps);
         };
         let Some(index) = index else {
-            return PlanOutcome::none("the planning cloud could not be indexed".into(), clock.laps);
+            return PlanOutcome::none(Declined::CloudNotIndexed, clock.laps);
         };
         if self.learned.is_some() {
             match self.learn(scene, &cloud, bbox) {
@@ -286,7 +282,7 @@ impl Pipeline {
                     cloud.learned = Some(l);
                 }
                 Err(e) => {
-                    let mut out = PlanOutcome::none(format!("learned planner: {e}"), clock.laps);
+                    let mut out = PlanOutcome::none(Declined::LearnedPlanner(e), clock.laps);
                     out.plane = Some(cloud.plane);
                     return out;
                 }
@@ -322,20 +318,12 @@ impl Pipeline {
         );
         clock.lap("refine");
 
-        let result = report.grasps.first().copied().ok_or_else(|| NoGrasp {
-            reason: format!(
-                "no collision-free grasp: of {} proposals, {} had too few target points between the pads, {} were wider than the {:.3} m opening, {} collided ({} with the support plane, {} finger and {} palm/approach contacts with the scene, {} fingers under an observed surface, {} closing more on a neighbour than on the target)",
+        let result = report.grasps.first().copied().ok_or_else(|| {
+            Declined::NoCollisionFree(Rejections::new(
                 proposals.len(),
-                report.too_few_contacts,
-                report.too_wide,
+                &report,
                 self.config.gripper.max_opening_m,
-                report.collisions,
-                report.plane_hits,
-                report.finger_hits,
-                report.palm_hits,
-                report.occluded_hits,
-                report.neighbour_hits
-            ),
+            ))
         });
         PlanOutcome {
             result,

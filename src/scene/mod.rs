@@ -81,6 +81,23 @@ impl CameraIntrinsics {
     }
 }
 
+/// Why a pixel box is not one on the image (`[x1, y1, x2, y2]`, pixels).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum BoxError {
+    #[error("box {bbox:?} is empty: it needs x2 > x1 and y2 > y1")]
+    Empty { bbox: [u32; 4] },
+    #[error("box {bbox:?} lies outside the {width}x{height} image")]
+    OutsideImage {
+        bbox: [u32; 4],
+        width: u32,
+        height: u32,
+    },
+    #[error("expected X1,Y1,X2,Y2 (four integers), got '{0}'")]
+    NotFourNumbers(String),
+    #[error("'{part}' in box '{text}' is not a non-negative pixel index")]
+    NotAPixel { part: String, text: String },
+}
+
 /// A pixel box `[x1, y1, x2, y2]`: x right, y down, `x2`/`y2` exclusive.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(from = "[u32; 4]", into = "[u32; 4]")]
@@ -110,27 +127,26 @@ impl From<PixelBox> for [u32; 4] {
 
 impl PixelBox {
     /// Checks the spec's rules against an image of `width` x `height` pixels.
-    pub fn validate(&self, width: u32, height: u32) -> Result<(), String> {
+    pub fn validate(&self, width: u32, height: u32) -> Result<(), BoxError> {
+        let bbox = <[u32; 4]>::from(*self);
         if self.x2 <= self.x1 || self.y2 <= self.y1 {
-            return Err(format!(
-                "box {:?} is empty: it needs x2 > x1 and y2 > y1",
-                <[u32; 4]>::from(*self)
-            ));
+            return Err(BoxError::Empty { bbox });
         }
         if self.x2 > width || self.y2 > height {
-            return Err(format!(
-                "box {:?} lies outside the {width}x{height} image",
-                <[u32; 4]>::from(*self)
-            ));
+            return Err(BoxError::OutsideImage {
+                bbox,
+                width,
+                height,
+            });
         }
         Ok(())
     }
 
     /// Parses `X1,Y1,X2,Y2` (the `--box` argument).
-    pub fn parse(s: &str) -> Result<PixelBox, String> {
+    pub fn parse(s: &str) -> Result<PixelBox, BoxError> {
         let parts: Vec<&str> = s.split(',').map(str::trim).collect();
         if parts.len() != 4 {
-            return Err(format!("expected X1,Y1,X2,Y2 (four integers), got '{s}'"));
+            return Err(BoxError::NotFourNumbers(s.to_string()));
         }
         let mut v = [0u32; 4];
         for (slot, p) in v.iter_mut().zip(&parts) {
@@ -139,7 +155,10 @@ impl PixelBox {
                 .ok()
                 .filter(|x| x.is_finite() && *x >= 0.0)
                 .map(|x| x.round() as u32)
-                .ok_or_else(|| format!("'{p}' in box '{s}' is not a non-negative pixel index"))?;
+                .ok_or_else(|| BoxError::NotAPixel {
+                    part: p.to_string(),
+                    text: s.to_string(),
+                })?;
         }
         Ok(PixelBox::from(v))
     }

@@ -691,7 +691,10 @@ pub fn plan_for_card(
         proposal.reach.clone(),
     ) else {
         return Err(match (proposal.outcome.grasp(), proposal.base) {
-            (None, _) => proposal.outcome.reason().unwrap_or("no grasp").to_string(),
+            (None, _) => proposal
+                .outcome
+                .reason()
+                .unwrap_or_else(|| "no grasp".into()),
             _ => "no support plane to assume a base frame from".into(),
         });
     };

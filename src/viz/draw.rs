@@ -108,7 +108,7 @@ impl PlanDrawing {
                 })
                 .collect(),
             gripper: gripper.clone(),
-            reason: outcome.reason().map(str::to_string),
+            reason: outcome.reason(),
             arm: None,
             learned: outcome.learned.as_deref().map(LearnedDrawing::of),
             base,
