@@ -36,8 +36,8 @@ fn main() {
                         for (du, dv) in (0..k).flat_map(|a| (0..k).map(move |b| (a, b))) {
                             if u + du < img.width() && v + dv < img.height() {
                                 let p = img.get_pixel_mut(u + du, v + dv);
-                                for c in 0..3 {
-                                    p.0[c] = ((p.0[c] as u16 + tint[c] as u16 * 2) / 3) as u8;
+                                for (c, t) in p.0.iter_mut().zip(tint) {
+                                    *c = ((*c as u16 + t as u16 * 2) / 3) as u8;
                                 }
                             }
                         }
