@@ -91,9 +91,11 @@ fn plans_of_the_shared_scenes_are_pinned() {
 /// noise at 1e-9 does not.
 #[test]
 fn a_moved_grasp_changes_the_pinned_text() {
-    let v = serde_json::json!({"grasp": {"position": [0.1, 0.2, 0.5]}, "timing_ms": {"total": 3.0}});
+    let v =
+        serde_json::json!({"grasp": {"position": [0.1, 0.2, 0.5]}, "timing_ms": {"total": 3.0}});
     let noisy = serde_json::json!({"grasp": {"position": [0.1 + 1e-9, 0.2, 0.5]}, "timing_ms": {"total": 4.0}});
-    let moved = serde_json::json!({"grasp": {"position": [0.101, 0.2, 0.5]}, "timing_ms": {"total": 3.0}});
+    let moved =
+        serde_json::json!({"grasp": {"position": [0.101, 0.2, 0.5]}, "timing_ms": {"total": 3.0}});
     assert_eq!(pinned(v.clone()), pinned(noisy));
     assert_ne!(pinned(v.clone()), pinned(moved));
     assert!(pinned(v).get("timing_ms").is_none());
