@@ -6,6 +6,27 @@ use std::fmt;
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
+/// Why a key name is not a key, or a key cannot confirm a motion.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum KeyError {
+    #[error("empty key")]
+    Empty,
+    #[error("unknown modifier '{modifier}' in '{text}'")]
+    UnknownModifier { modifier: String, text: String },
+    #[error("unknown key '{key}' in '{text}'")]
+    UnknownKey { key: String, text: String },
+    #[error(
+        "{0} is an Alt chord: a terminal sends it as Esc then the key, so Esc followed by the key would confirm; use a Ctrl chord or a function key"
+    )]
+    AltChord(KeyBinding),
+    #[error("{0} cannot confirm a motion: Enter sends instructions")]
+    Enter(KeyBinding),
+    #[error("{0} is a printable key; use a Ctrl chord")]
+    Printable(KeyBinding),
+    #[error("{0} is too easy to hit; use a Ctrl chord or a function key")]
+    TooEasy(KeyBinding),
+}
+
 /// One key with modifiers, e.g. `ctrl+y`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct KeyBinding {
@@ -23,19 +44,24 @@ impl KeyBinding {
     }
 
     /// Parses `ctrl+y`, `alt+enter`, `f2`, `ctrl+shift+g`.
-    pub fn parse(s: &str) -> Result<KeyBinding, String> {
+    pub fn parse(s: &str) -> Result<KeyBinding, KeyError> {
         let mut mods = KeyModifiers::NONE;
         let parts: Vec<String> = s
             .split('+')
             .map(|p| p.trim().to_ascii_lowercase())
             .collect();
-        let (key, rest) = parts.split_last().ok_or("empty key")?;
+        let (key, rest) = parts.split_last().ok_or(KeyError::Empty)?;
         for m in rest {
             mods |= match m.as_str() {
                 "ctrl" | "control" => KeyModifiers::CONTROL,
                 "alt" | "meta" => KeyModifiers::ALT,
                 "shift" => KeyModifiers::SHIFT,
-                other => return Err(format!("unknown modifier '{other}' in '{s}'")),
+                other => {
+                    return Err(KeyError::UnknownModifier {
+                        modifier: other.to_string(),
+                        text: s.to_string(),
+                    });
+                }
             };
         }
         let code = match key.as_str() {
@@ -58,7 +84,12 @@ impl KeyBinding {
                 KeyCode::F(k[1..].parse().unwrap())
             }
             k if k.chars().count() == 1 => KeyCode::Char(k.chars().next().unwrap()),
-            other => return Err(format!("unknown key '{other}' in '{s}'")),
+            other => {
+                return Err(KeyError::UnknownKey {
+                    key: other.to_string(),
+                    text: s.to_string(),
+                });
+            }
         };
         Ok(KeyBinding { code, mods })
     }
@@ -81,28 +112,22 @@ impl KeyBinding {
     /// any printable key without Ctrl, and any Alt chord: a terminal sends Alt+key as Esc
     /// then the key, so Esc (meant to drop the card) followed by the key within the
     /// terminal's escape time arrives as the Alt chord.
-    pub fn check_safe_for_motion(&self) -> Result<(), String> {
+    pub fn check_safe_for_motion(&self) -> Result<(), KeyError> {
         if self.mods.contains(KeyModifiers::ALT) {
-            return Err(format!(
-                "{self} is an Alt chord: a terminal sends it as Esc then the key, so Esc followed by the key would confirm; use a Ctrl chord or a function key"
-            ));
+            return Err(KeyError::AltChord(*self));
         }
         if self.code == KeyCode::Enter {
-            return Err(format!(
-                "{self} cannot confirm a motion: Enter sends instructions"
-            ));
+            return Err(KeyError::Enter(*self));
         }
         let chord = self
             .mods
             .intersects(KeyModifiers::CONTROL | KeyModifiers::ALT);
         let printable = matches!(self.code, KeyCode::Char(_));
         if printable && !chord {
-            return Err(format!("{self} is a printable key; use a Ctrl chord"));
+            return Err(KeyError::Printable(*self));
         }
         if !chord && !matches!(self.code, KeyCode::F(_)) {
-            return Err(format!(
-                "{self} is too easy to hit; use a Ctrl chord or a function key"
-            ));
+            return Err(KeyError::TooEasy(*self));
         }
         Ok(())
     }

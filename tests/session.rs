@@ -3,6 +3,7 @@
 //! config, for the UR5e's 80 mm jaw and for the COBOTTA's 30 mm gripper; and the
 //! headless `plan` honours `[arm.calibration]`.
 
+use qwengrasp::tui::run::CardError;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -73,7 +74,7 @@ fn ask_cli(scene: &Path, config: &Path) -> Value {
 /// The terminal's card for the same box: `Ok(plan JSON)` or `Err(reason)`, through
 /// the same text round trip as the commands' output (serde_json's parser may read a
 /// float one ulp off its text, so an in-memory value and a parsed one can differ).
-fn card(scene: &Path, config: &Path) -> Result<Value, String> {
+fn card(scene: &Path, config: &Path) -> Result<Value, CardError> {
     let cfg = AppConfig::load(Some(config)).unwrap();
     let ctx = ArmContext::from_config(&cfg, None).unwrap();
     let scene = Scene::load(scene).unwrap();
@@ -141,7 +142,13 @@ fn plan_ask_and_the_terminal_make_the_same_plan() {
         plan,
         "ask differs from plan"
     );
-    assert_eq!(card(&scene, &cobotta), Err(reason));
+    match card(&scene, &cobotta) {
+        Err(CardError::Declined(d)) => {
+            assert_eq!(d.kind(), "no_collision_free");
+            assert_eq!(d.to_string(), reason);
+        }
+        other => panic!("{other:?}"),
+    }
 }
 
 #[test]

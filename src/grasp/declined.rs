@@ -3,6 +3,7 @@
 
 use crate::scene::BoxError;
 
+use super::cgn::CgnError;
 use super::depth_scale::DepthScaleError;
 use super::refine::RefineReport;
 
@@ -21,7 +22,7 @@ pub enum Declined {
     CloudNotIndexed,
     /// The learned planner's network failed (loading or running it).
     #[error("learned planner: {0}")]
-    LearnedPlanner(String),
+    LearnedPlanner(#[from] CgnError),
     /// Too few points stand above the support plane inside the box.
     #[error(
         "only {points} points above the support plane inside the box: nothing graspable there (is the box on an object, and is there depth for it?)"
@@ -125,7 +126,7 @@ mod tests {
             Declined::BadBox(BoxError::Empty { bbox: [5, 5, 5, 9] }),
             Declined::NoDepthInBox,
             Declined::CloudNotIndexed,
-            Declined::LearnedPlanner("session failed".into()),
+            Declined::LearnedPlanner(CgnError::Run("session failed".into())),
             Declined::NoTargetPoints {
                 points: 3,
                 needed: 30,

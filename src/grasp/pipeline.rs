@@ -8,7 +8,9 @@ use std::time::Instant;
 use nalgebra::{Point3, Unit, Vector3};
 
 use super::box_filter::{BoxFilterStage, ClusterBoxFilter};
-use super::cgn::{self, CgnNetwork, LearnedGrasps, NetworkRegion, NetworkScore, RegionSettings};
+use super::cgn::{
+    self, CgnError, CgnNetwork, LearnedGrasps, NetworkRegion, NetworkScore, RegionSettings,
+};
 use super::declined::{Declined, Rejections};
 use super::depth_scale::DepthScale;
 use super::gripper::GripperProfile;
@@ -209,7 +211,7 @@ impl Pipeline {
     /// The learned Score and Grasp Region stages over the model in `model_dir`
     /// (box filter and Refine as in [`Pipeline::geometric`]). The ONNX session is the
     /// process's shared one. `Err` is one line naming the setup command.
-    pub fn cgn(config: PlannerConfig, model_dir: &Path) -> Result<Pipeline, String> {
+    pub fn cgn(config: PlannerConfig, model_dir: &Path) -> Result<Pipeline, CgnError> {
         let net = CgnNetwork::shared(model_dir)?;
         Ok(Pipeline {
             config,
@@ -226,7 +228,7 @@ impl Pipeline {
         kind: PlannerKind,
         config: PlannerConfig,
         model_dir: Option<PathBuf>,
-    ) -> Result<Pipeline, String> {
+    ) -> Result<Pipeline, CgnError> {
         match kind {
             PlannerKind::Geometric => Ok(Pipeline::geometric(config)),
             PlannerKind::Cgn => {
@@ -346,9 +348,9 @@ impl Pipeline {
         scene: &Scene,
         cloud: &SceneCloud,
         bbox: PixelBox,
-    ) -> Result<LearnedGrasps, String> {
+    ) -> Result<LearnedGrasps, CgnError> {
         let Some((net, region)) = &self.learned else {
-            return Err("the geometric planner has no network".into());
+            return Err(CgnError::NoNetwork);
         };
         LearnedGrasps::infer(
             net,

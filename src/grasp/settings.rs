@@ -67,7 +67,7 @@ impl GraspSettings {
 
     /// For `cgn`: checks the exported model is there (cheap, no session), so a missing
     /// setup is said once, up front, naming the setup command.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), super::cgn::CgnError> {
         match self.planner {
             super::PlannerKind::Geometric => Ok(()),
             super::PlannerKind::Cgn => super::cgn::CgnModel::locate(&self.cgn_dir()).map(|_| ()),
@@ -79,6 +79,7 @@ impl GraspSettings {
 mod tests {
     use super::*;
     use crate::grasp::PlannerKind;
+    use crate::grasp::cgn::CgnError;
 
     #[test]
     fn the_grasp_section_reads_and_refuses_unknown_planners() {
@@ -97,6 +98,8 @@ mod tests {
             ..GraspSettings::default()
         };
         let e = missing.check().unwrap_err();
+        assert!(matches!(e, CgnError::NotSetUp { .. }), "{e:?}");
+        let e = e.to_string();
         assert!(e.contains("tools/setup_cgn.sh") && !e.contains('\n'), "{e}");
         assert!(GraspSettings::default().check().is_ok());
     }

@@ -37,6 +37,17 @@ use crate::cloud::crease::valley_depth_m;
 use crate::cloud::{DepthBand, fit_support_plane};
 use crate::scene::{PixelBox, PixelMask, Scene};
 
+/// Why objects could not be looked for in a frame.
+#[derive(Debug, thiserror::Error)]
+pub enum FindError {
+    /// Too few depth readings, or none on a plane, to find the table by.
+    #[error("too few depth pixels to find the table ({depth_points} with depth)")]
+    NoTable { depth_points: usize },
+    /// The colour image could not be read.
+    #[error("cannot read the colour image: {0}")]
+    Colour(#[from] crate::scene::SceneError),
+}
+
 /// How objects are found.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FindSettings {
@@ -214,7 +225,7 @@ pub fn find_objects(
     scene: &Scene,
     color: &image::RgbImage,
     s: &FindSettings,
-) -> Result<FoundObjects, String> {
+) -> Result<FoundObjects, FindError> {
     let depth = &scene.depth;
     let cam = scene.camera();
     let stride = s.stride_px.max(1);
@@ -249,8 +260,11 @@ pub fn find_objects(
     // Colour distance with lightness weighted down: the shaded and lit sides of one
     // object differ mostly in lightness, two objects mostly in hue and chroma.
     let de = |i: usize, j: usize| lab_gap(lab[i], lab[j]);
-    let (plane, inliers) = fit_support_plane(&all, s.plane_iterations, s.plane_inlier_m)
-        .ok_or_else(|| "too few depth pixels to find the table".to_string())?;
+    let (plane, inliers) = fit_support_plane(&all, s.plane_iterations, s.plane_inlier_m).ok_or(
+        FindError::NoTable {
+            depth_points: all.len(),
+        },
+    )?;
     // The table's colour: the mean CIELAB of the plane's cells.
     let on_table =
         |i: usize| grid[i].is_some_and(|p| plane.signed_distance_m(&p).abs() < s.plane_inlier_m);

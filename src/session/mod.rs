@@ -19,6 +19,7 @@ use crate::arm::{
     ArmBackend, ArmSettings, AssumedBaseOffset, FrameSource, Reach, assumed_t_base_cam,
 };
 use crate::config::AppConfig;
+use crate::grasp::cgn::CgnError;
 use crate::grasp::depth_scale::plan_with_depth_scale;
 use crate::grasp::output::plan_json;
 use crate::grasp::{GraspSettings, GripperProfile, Pipeline, PlanOutcome, PlannerConfig};
@@ -47,12 +48,13 @@ impl ArmContext {
         settings: &ArmSettings,
         grasp: GraspSettings,
         gripper: Option<GripperProfile>,
-    ) -> Result<ArmContext, String> {
+    ) -> Result<ArmContext, ContextError> {
         let t_base_cam_calibrated = settings
             .calibration
             .as_ref()
             .map(|c| c.t_base_cam(&arm.model().base_frame))
-            .transpose()?;
+            .transpose()
+            .map_err(ContextError::Calibration)?;
         grasp.check()?;
         let assumed_base = settings
             .assumed_base
@@ -73,11 +75,16 @@ impl ArmContext {
         gripper: Option<GripperProfile>,
     ) -> anyhow::Result<ArmContext> {
         let arm = crate::arm::connect::open(&config.arm)?;
-        ArmContext::new(arm, &config.arm, config.grasp.clone(), gripper).map_err(anyhow::Error::msg)
+        Ok(ArmContext::new(
+            arm,
+            &config.arm,
+            config.grasp.clone(),
+            gripper,
+        )?)
     }
 
     /// The planner this context plans with.
-    pub fn pipeline(&self, top_k: usize) -> Result<Pipeline, String> {
+    pub fn pipeline(&self, top_k: usize) -> Result<Pipeline, CgnError> {
         Pipeline::of_kind(
             self.grasp.planner,
             PlannerConfig {
@@ -92,6 +99,17 @@ impl ArmContext {
 }
 
 pub use crate::arm::BaseFrame;
+
+/// Why an [`ArmContext`] could not be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ContextError {
+    /// `[arm.calibration]` gives no camera pose in the arm's base frame.
+    #[error("{0}")]
+    Calibration(String),
+    /// The planner the settings name is not set up.
+    #[error(transparent)]
+    Planner(#[from] CgnError),
+}
 
 /// What [`propose`] found for one box.
 #[derive(Debug, Clone)]
@@ -189,7 +207,7 @@ pub fn propose(
     bbox: PixelBox,
     ctx: &ArmContext,
     top_k: usize,
-) -> Result<Proposal, String> {
+) -> Result<Proposal, CgnError> {
     propose_masked(scene, bbox, None, ctx, top_k)
 }
 
@@ -201,7 +219,7 @@ pub fn propose_masked(
     mask: Option<&PixelMask>,
     ctx: &ArmContext,
     top_k: usize,
-) -> Result<Proposal, String> {
+) -> Result<Proposal, CgnError> {
     let pipeline = ctx.pipeline(top_k)?;
     let known = match (scene.t_base_cam, ctx.t_base_cam_calibrated) {
         // A capture names the frame of its camera_to_base: the arm's, or one the arm

@@ -3,7 +3,7 @@
 
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 
-pub use crate::keys::KeyBinding;
+pub use crate::keys::{KeyBinding, KeyError};
 
 const NONE: KeyModifiers = KeyModifiers::NONE;
 const CTRL: KeyModifiers = KeyModifiers::CONTROL;
@@ -338,27 +338,49 @@ impl Default for Keymap {
     }
 }
 
+/// Why the configured motion keys cannot be used.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum KeymapError {
+    /// A key name is not a key.
+    #[error(transparent)]
+    Key(#[from] KeyError),
+    /// The confirm key could be hit while typing, or forged.
+    #[error("confirm key: {0}")]
+    UnsafeConfirm(KeyError),
+    /// The terminal already binds the key to `what`.
+    #[error("{which} key: {key} is already bound to \"{what}\"; choose another chord")]
+    AlreadyBound {
+        which: &'static str,
+        key: KeyBinding,
+        what: &'static str,
+    },
+    #[error("the halt key must differ from the confirm key")]
+    HaltIsConfirm,
+}
+
 impl Keymap {
     /// Builds the keymap from config strings, refusing unsafe motion keys and keys the
     /// terminal already binds (Ctrl+J is "new line", Ctrl+C quits, F1 is help...).
-    pub fn from_config(confirm: &str, halt: &str) -> Result<Keymap, String> {
+    pub fn from_config(confirm: &str, halt: &str) -> Result<Keymap, KeymapError> {
         Keymap::new(KeyBinding::parse(confirm)?, KeyBinding::parse(halt)?)
     }
 
     /// The keymap with these motion keys, refusing unsafe ones (see [`Self::from_config`]).
-    pub fn new(confirm: KeyBinding, halt: KeyBinding) -> Result<Keymap, String> {
+    pub fn new(confirm: KeyBinding, halt: KeyBinding) -> Result<Keymap, KeymapError> {
         confirm
             .check_safe_for_motion()
-            .map_err(|e| format!("confirm key: {e}"))?;
+            .map_err(KeymapError::UnsafeConfirm)?;
         for (which, k, strict) in [("confirm", &confirm, true), ("halt", &halt, false)] {
             if let Some(what) = fixed_binding_as(k, strict) {
-                return Err(format!(
-                    "{which} key: {k} is already bound to \"{what}\"; choose another chord"
-                ));
+                return Err(KeymapError::AlreadyBound {
+                    which,
+                    key: *k,
+                    what,
+                });
             }
         }
         if halt.same_key(&confirm) {
-            return Err("the halt key must differ from the confirm key".into());
+            return Err(KeymapError::HaltIsConfirm);
         }
         Ok(Keymap { confirm, halt })
     }
@@ -462,31 +484,55 @@ mod tests {
         ] {
             let e = Keymap::from_config(bound, "ctrl+x").unwrap_err();
             assert!(
-                e.contains("already bound") || e.contains("Enter sends") || e.contains("Alt chord"),
+                matches!(
+                    e,
+                    KeymapError::AlreadyBound {
+                        which: "confirm",
+                        ..
+                    } | KeymapError::UnsafeConfirm(KeyError::Enter(_) | KeyError::AltChord(_))
+                ),
                 "{bound}: {e}"
             );
             let e = Keymap::from_config("ctrl+y", bound).unwrap_err();
             assert!(
-                e.contains("already bound") || e.contains("halt"),
+                matches!(e, KeymapError::AlreadyBound { which: "halt", .. }),
                 "{bound}: {e}"
             );
         }
         // Issue 29: a confirm key that a fixed row catches with extra modifiers (the
         // dispatcher's rule), and any Alt chord (Esc then the key forges it).
-        for (bad, why) in [
-            ("ctrl+left", "previous / next scene"),
-            ("ctrl+alt+j", "Alt chord"),
-            ("ctrl+alt+c", "Alt chord"),
-            ("ctrl+shift+c", "quit"),
-            ("ctrl+down", "already bound"),
-            ("alt+y", "Esc then the key"),
-            ("alt+f2", "Alt chord"),
+        let alt = |e: &KeymapError| matches!(e, KeymapError::UnsafeConfirm(KeyError::AltChord(_)));
+        let bound_as = |e: &KeymapError, w: &str| matches!(e, KeymapError::AlreadyBound { what, .. } if what.contains(w));
+        for (bad, is) in [
+            (
+                "ctrl+left",
+                &(|e: &KeymapError| bound_as(e, "previous / next scene"))
+                    as &dyn Fn(&KeymapError) -> bool,
+            ),
+            ("ctrl+alt+j", &alt),
+            ("ctrl+alt+c", &alt),
+            ("ctrl+shift+c", &|e: &KeymapError| bound_as(e, "quit")),
+            ("ctrl+down", &|e: &KeymapError| bound_as(e, "")),
+            ("alt+y", &alt),
+            ("alt+f2", &alt),
         ] {
             let e = Keymap::from_config(bad, "ctrl+x").unwrap_err();
-            assert!(e.contains(why), "{bad}: {e}");
+            assert!(is(&e), "{bad}: {e}");
         }
-        assert!(Keymap::from_config("ctrl+y", "ctrl+Y").is_err());
-        assert!(Keymap::from_config("ctrl+x", "ctrl+x").is_err());
+        assert!(
+            Keymap::from_config("alt+y", "ctrl+x")
+                .unwrap_err()
+                .to_string()
+                .contains("Esc then the key")
+        );
+        assert_eq!(
+            Keymap::from_config("ctrl+y", "ctrl+Y"),
+            Err(KeymapError::HaltIsConfirm)
+        );
+        assert_eq!(
+            Keymap::from_config("ctrl+x", "ctrl+x"),
+            Err(KeymapError::HaltIsConfirm)
+        );
         let k = KeyBinding::parse("Ctrl+Y").unwrap();
         assert_eq!(k.to_string(), "Ctrl+Y");
         assert!(k.matches(&KeyEvent::new(KeyCode::Char('y'), KeyModifiers::CONTROL)));

@@ -613,7 +613,7 @@ impl Runtime {
             });
             let _ = tx.send(Event::PlanDone {
                 req,
-                result: r.map(Box::new),
+                result: r.map(Box::new).map_err(|e| e.to_string()),
             });
         });
     }
@@ -669,6 +669,20 @@ impl Runtime {
     }
 }
 
+/// Why there is no card for a box.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CardError {
+    /// The planner is not set up.
+    #[error(transparent)]
+    Planner(#[from] crate::grasp::cgn::CgnError),
+    /// The planner declined: no grasp, and why.
+    #[error(transparent)]
+    Declined(crate::grasp::Declined),
+    /// A grasp, but no base frame to send it in (no support plane to assume one from).
+    #[error("no support plane to assume a base frame from")]
+    NoBaseFrame,
+}
+
 /// The card for a box on the scene of frame `on`, from the session's [`propose`] (the
 /// same plan `plan` and `ask` make): the pose in the base frame, the arm's
 /// [`MotionPlan`] (what the card shows and the confirm key sends), the overlay on the
@@ -679,7 +693,7 @@ pub fn plan_for_card(
     bbox: PixelBox,
     mask: Option<&PixelMask>,
     ctx: &ArmContext,
-) -> Result<(PlannedGrasp, PlanDrawing), String> {
+) -> Result<(PlannedGrasp, PlanDrawing), CardError> {
     let t0 = Instant::now();
     let proposal = propose_masked(scene, bbox, mask, ctx, 1)?;
     let gripper = &proposal.gripper;
@@ -690,12 +704,9 @@ pub fn plan_for_card(
         proposal.base,
         proposal.reach.clone(),
     ) else {
-        return Err(match (proposal.outcome.grasp(), proposal.base) {
-            (None, _) => proposal
-                .outcome
-                .reason()
-                .unwrap_or_else(|| "no grasp".into()),
-            _ => "no support plane to assume a base frame from".into(),
+        return Err(match proposal.outcome.declined() {
+            Some(d) => CardError::Declined(d.clone()),
+            None => CardError::NoBaseFrame,
         });
     };
     let (t_base_cam, frame) = (base.t_base_cam, base.source);

@@ -35,7 +35,7 @@ use crate::cloud::{self, Plane, PointIndex};
 use crate::scene::{PixelBox, Scene};
 
 pub use geometry::{NetworkInput, Sampling};
-pub use network::{CgnModel, CgnNetwork, SETUP_COMMAND};
+pub use network::{CgnError, CgnModel, CgnNetwork, SETUP_COMMAND};
 
 /// The network's frame: `q_net = R_net_cam * p_cam - mean_net` (z up, metres).
 #[derive(Debug, Clone, Copy)]
@@ -121,7 +121,7 @@ pub fn network_cloud(
     workspace: &DepthBand,
     settings: &RegionSettings,
     points: usize,
-) -> Result<NetworkCloud, String> {
+) -> Result<NetworkCloud, CgnError> {
     let cam = *scene.camera();
     let r = up_rotation(scene.t_base_cam.as_ref(), plane);
     let z = centre_cam.z.max(0.05);
@@ -152,11 +152,10 @@ pub fn network_cloud(
         .filter(|q| (q.x - c_up.x).abs() <= half && (q.y - c_up.y).abs() <= half)
         .collect();
     if kept.len() < 1000 {
-        return Err(format!(
-            "only {} depth points in the {:.1} m region around the target: too few for the network",
-            kept.len(),
-            settings.side_m
-        ));
+        return Err(CgnError::TooFewPoints {
+            points: kept.len(),
+            side_m: settings.side_m,
+        });
     }
     let mut rng = SmallRng::seed_from_u64(settings.seed);
     let pick = geometry::resample(kept.len(), points, &mut rng);
@@ -234,7 +233,7 @@ impl LearnedGrasps {
         centre_cam: &Point3<f64>,
         workspace: &DepthBand,
         settings: &RegionSettings,
-    ) -> Result<LearnedGrasps, String> {
+    ) -> Result<LearnedGrasps, CgnError> {
         let m = &net.model.manifest;
         let sampling = m.sampling();
         let t0 = std::time::Instant::now();

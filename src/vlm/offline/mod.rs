@@ -55,15 +55,13 @@ use wording::join_or;
 
 use std::sync::Arc;
 
-use crate::objects::{FindSettings, FoundObjects, find_objects};
+use crate::objects::{FindError, FindSettings, FoundObjects, find_objects};
 use crate::scene::Scene;
 use crate::vlm::{Verdict, VerdictBody};
 
 /// The objects of a frame without labels, from its depth and colour images.
-pub fn find_marks(scene: &Scene) -> Result<FoundObjects, String> {
-    let color = scene
-        .load_color()
-        .map_err(|e| format!("cannot read the colour image: {e}"))?;
+pub fn find_marks(scene: &Scene) -> Result<FoundObjects, FindError> {
+    let color = scene.load_color()?;
     find_objects(scene, &color, &FindSettings::default())
 }
 
