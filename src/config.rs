@@ -65,17 +65,31 @@ pub mod ceilings {
     pub const UR_TOOL_ACCEL_M_S2: f64 = 2.5;
 }
 
-/// One number of the config against its documented range: `Err` names the key, its
-/// value and the range.
-fn in_range(key: &str, v: f64, lo: f64, lo_open: bool, hi: f64) -> Result<(), String> {
+/// A number of the config outside its documented range: the key, its value and the
+/// range (`lo_open`: the range excludes `lo`).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{key} = {value}: must be a number in {}{lo}, {hi}]", if *lo_open { "(" } else { "[" })]
+pub struct OutOfRange {
+    pub key: &'static str,
+    pub value: f64,
+    pub lo: f64,
+    pub lo_open: bool,
+    pub hi: f64,
+}
+
+/// One number of the config against its documented range.
+fn in_range(key: &'static str, v: f64, lo: f64, lo_open: bool, hi: f64) -> Result<(), OutOfRange> {
     let ok = v.is_finite() && (if lo_open { v > lo } else { v >= lo }) && v <= hi;
     if ok {
         Ok(())
     } else {
-        let open = if lo_open { "(" } else { "[" };
-        Err(format!(
-            "{key} = {v}: must be a number in {open}{lo}, {hi}]"
-        ))
+        Err(OutOfRange {
+            key,
+            value: v,
+            lo,
+            lo_open,
+            hi,
+        })
     }
 }
 
@@ -100,14 +114,14 @@ impl AppConfig {
     /// Every number of the config in its documented range (finite; the caps under the
     /// [`ceilings`]): the first one that is not, with its key, value and range. Checked
     /// when the config is read and the flags laid over it, so a bad one stops the start.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), OutOfRange> {
         use crate::arm::delivery::{UR_JOINT_ACCEL_CAP_RAD_S2, UR_JOINT_SPEED_CAP_RAD_S};
         let a = &self.arm;
         let u = &a.urscript;
         let v = &self.vlm;
         let c = &self.camera;
         let r = &a.rosbridge;
-        let checks: Vec<(&str, f64, f64, bool, f64)> = vec![
+        let checks: Vec<(&'static str, f64, f64, bool, f64)> = vec![
             (
                 "tui.card_expiry_s",
                 self.tui.card_expiry_s,
@@ -333,7 +347,9 @@ mod tests {
             ("[camera]\ntf_wait_s = -1\n", "camera.tf_wait_s = -1"),
         ] {
             let c: AppConfig = toml::from_str(text).unwrap();
-            let e = c.check().unwrap_err();
+            let range = c.check().unwrap_err();
+            assert!(key.starts_with(&format!("{} = ", range.key)), "{range:?}");
+            let e = range.to_string();
             assert!(
                 e.starts_with(key) && e.contains("must be a number in"),
                 "{text}: {e}"

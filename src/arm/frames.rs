@@ -102,39 +102,62 @@ pub struct Calibration {
     pub t_flange_cam: Option<[[f64; 4]; 4]>,
 }
 
+/// Why `[arm.calibration]` gives no camera pose in the arm's base frame.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CalibrationError {
+    #[error(
+        "arm.calibration.frame '{frame}' cannot be tied to the arm's base frame ({base}): name one of {known} or leave it empty"
+    )]
+    UntiedFrame {
+        frame: String,
+        base: String,
+        known: String,
+    },
+    #[error("arm.calibration.{name}: {why}")]
+    Matrix {
+        name: &'static str,
+        why: crate::scene::RigidError,
+    },
+    #[error("arm.calibration is empty")]
+    Empty,
+    #[error(
+        "arm.calibration: give either t_base_cam (eye-to-hand) or both t_base_flange and t_flange_cam (eye-in-hand)"
+    )]
+    Mixed,
+}
+
 impl Calibration {
     /// `t_base_cam` in the arm's base frame `arm_base` (the calibration's own frame
     /// composed with the arm file's fixed edge when it is the tie's parent), or why the
     /// calibration cannot give one.
-    pub fn t_base_cam(&self, arm_base: &super::ArmBaseFrame) -> Result<Isometry3<f64>, String> {
+    pub fn t_base_cam(
+        &self,
+        arm_base: &super::ArmBaseFrame,
+    ) -> Result<Isometry3<f64>, CalibrationError> {
         let t_base_frame = if self.frame.trim().is_empty() {
             Isometry3::identity()
         } else {
             arm_base.t_base_from(self.frame.trim()).ok_or_else(|| {
-                format!(
-                    "arm.calibration.frame '{}' cannot be tied to the arm's base frame ({}): name one of {} or leave it empty",
-                    self.frame.trim(),
-                    arm_base.label,
-                    arm_base.known_names()
-                )
+                CalibrationError::UntiedFrame {
+                    frame: self.frame.trim().to_string(),
+                    base: arm_base.label.to_string(),
+                    known: arm_base.known_names(),
+                }
             })?
         };
         Ok(t_base_frame * self.t_frame_cam()?)
     }
 
     /// The camera in the calibration's own frame.
-    fn t_frame_cam(&self) -> Result<Isometry3<f64>, String> {
-        let rigid = |name: &str, m: &[[f64; 4]; 4]| {
-            crate::scene::rigid_from_rows(m).map_err(|e| format!("arm.calibration.{name}: {e}"))
+    fn t_frame_cam(&self) -> Result<Isometry3<f64>, CalibrationError> {
+        let rigid = |name: &'static str, m: &[[f64; 4]; 4]| {
+            crate::scene::rigid_from_rows(m).map_err(|e| CalibrationError::Matrix { name, why: e })
         };
         match (&self.t_base_cam, &self.t_base_flange, &self.t_flange_cam) {
             (Some(m), None, None) => rigid("t_base_cam", m),
             (None, Some(a), Some(b)) => Ok(rigid("t_base_flange", a)? * rigid("t_flange_cam", b)?),
-            (None, None, None) => Err("arm.calibration is empty".into()),
-            _ => Err(
-                "arm.calibration: give either t_base_cam (eye-to-hand) or both t_base_flange and t_flange_cam (eye-in-hand)"
-                    .into(),
-            ),
+            (None, None, None) => Err(CalibrationError::Empty),
+            _ => Err(CalibrationError::Mixed),
         }
     }
 }
@@ -175,20 +198,30 @@ mod calibration_tests {
             frame: "world".into(),
             ..c.clone()
         };
-        assert!(elsewhere.t_base_cam(&ur).unwrap_err().contains("'world'"));
+        assert!(matches!(
+            elsewhere.t_base_cam(&ur).unwrap_err(),
+            CalibrationError::UntiedFrame { frame, .. } if frame == "world"
+        ));
         // Camera origin: flange origin + R_flange * (0, 0.05, 0.02) = (0.3, -0.05, 0.48).
         assert!((t.translation.vector - Vector3::new(0.3, -0.05, 0.48)).norm() < 1e-12);
         let half = Calibration {
             t_base_flange: Some(flange),
             ..Default::default()
         };
-        assert!(half.t_base_cam(&ur).unwrap_err().contains("eye-in-hand"));
+        assert_eq!(half.t_base_cam(&ur).unwrap_err(), CalibrationError::Mixed);
+        assert!(CalibrationError::Mixed.to_string().contains("eye-in-hand"));
         let mut skew = cam;
         skew[0][0] = 2.0;
         let bad = Calibration {
             t_base_cam: Some(skew),
             ..Default::default()
         };
-        assert!(bad.t_base_cam(&ur).unwrap_err().contains("t_base_cam"));
+        assert!(matches!(
+            bad.t_base_cam(&ur).unwrap_err(),
+            CalibrationError::Matrix {
+                name: "t_base_cam",
+                why: crate::scene::RigidError::NotRigid { .. }
+            }
+        ));
     }
 }

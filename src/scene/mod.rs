@@ -321,7 +321,10 @@ impl Scene {
 
         let t_base_cam = meta
             .camera_to_base
-            .map(|m| rigid_from_rows(&m).map_err(|p| SceneError::invalid(&json_path, p)))
+            .map(|m| {
+                rigid_from_rows(&m)
+                    .map_err(|p| SceneError::invalid(&json_path, format!("camera_to_base: {p}")))
+            })
             .transpose()?;
 
         Ok(Scene {
@@ -405,21 +408,38 @@ fn validate_meta(meta: &SceneMeta, json_path: &Path) -> Result<(), SceneError> {
     Ok(())
 }
 
+/// Why a 4x4 is not a rigid transform.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RigidError {
+    #[error("the matrix has non-finite entries")]
+    NotFinite,
+    #[error(
+        "the matrix is not a rigid transform (|R^T R - I| = {ortho_err:.2e}, det R = {det:.4}, last row {last:?})"
+    )]
+    NotRigid {
+        ortho_err: f64,
+        det: f64,
+        last: [f64; 4],
+    },
+}
+
 /// A row-major 4x4 that must be a rigid transform (orthonormal rotation, det +1, last
 /// row 0 0 0 1); anything else would silently distort every grasp sent to the arm.
-pub fn rigid_from_rows(m: &[[f64; 4]; 4]) -> Result<Isometry3<f64>, String> {
+pub fn rigid_from_rows(m: &[[f64; 4]; 4]) -> Result<Isometry3<f64>, RigidError> {
     let mat = Matrix4::from_fn(|r, c| m[r][c]);
     if mat.iter().any(|x| !x.is_finite()) {
-        return Err("camera_to_base has non-finite entries".into());
+        return Err(RigidError::NotFinite);
     }
     let r: Matrix3<f64> = mat.fixed_view::<3, 3>(0, 0).into_owned();
     let ortho_err = (r.transpose() * r - Matrix3::identity()).abs().max();
     let det = r.determinant();
     let last = [m[3][0], m[3][1], m[3][2], m[3][3]];
     if ortho_err > 1e-3 || (det - 1.0).abs() > 1e-3 || last != [0.0, 0.0, 0.0, 1.0] {
-        return Err(format!(
-            "camera_to_base is not a rigid transform (|R^T R - I| = {ortho_err:.2e}, det R = {det:.4}, last row {last:?})"
-        ));
+        return Err(RigidError::NotRigid {
+            ortho_err,
+            det,
+            last,
+        });
     }
     let rot = Rotation3::from_matrix(&r);
     Ok(Isometry3::from_parts(
@@ -608,7 +628,10 @@ mod tests {
         let iso = rigid_from_rows(&m).unwrap();
         assert!((iso.translation.vector.y - 0.2).abs() < 1e-12);
         m[0][0] = 2.0;
-        assert!(rigid_from_rows(&m).unwrap_err().contains("not a rigid"));
+        assert!(matches!(
+            rigid_from_rows(&m).unwrap_err(),
+            RigidError::NotRigid { .. }
+        ));
     }
 
     #[test]

@@ -104,8 +104,8 @@ pub use crate::arm::BaseFrame;
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ContextError {
     /// `[arm.calibration]` gives no camera pose in the arm's base frame.
-    #[error("{0}")]
-    Calibration(String),
+    #[error(transparent)]
+    Calibration(#[from] crate::arm::frames::CalibrationError),
     /// The planner the settings name is not set up.
     #[error(transparent)]
     Planner(#[from] CgnError),

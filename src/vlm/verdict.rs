@@ -166,10 +166,10 @@ impl FrameContext {
 
     /// Maps a model box to pixels of the original image: scaled, corners ordered,
     /// clamped to the image, rounded outward. `Err` says why it is not a usable box.
-    pub fn to_original(&self, b: &RawBox) -> Result<PixelBox, String> {
+    pub fn to_original(&self, b: &RawBox) -> Result<PixelBox, RawBoxError> {
         let [a, c, x, y] = b.coords;
         if ![a, c, x, y].iter().all(|v| v.is_finite()) {
-            return Err("the box has a non-finite number".into());
+            return Err(RawBoxError::NotFinite);
         }
         let (w, h) = (self.original_w_px as f64, self.original_h_px as f64);
         // pixel = value * side / divisor, multiplied first so integer cases are exact.
@@ -186,10 +186,10 @@ impl FrameContext {
         let cy1 = y1.clamp(0.0, h).floor();
         let cy2 = y2.clamp(0.0, h).ceil();
         if x2 <= x1 || y2 <= y1 {
-            return Err(format!("the box {:?} has zero area", b.coords));
+            return Err(RawBoxError::ZeroArea { coords: b.coords });
         }
         if cx2 <= cx1 || cy2 <= cy1 || x2 <= 0.0 || y2 <= 0.0 || x1 >= w || y1 >= h {
-            return Err(format!("the box {:?} lies outside the image", b.coords));
+            return Err(RawBoxError::OutsideImage { coords: b.coords });
         }
         Ok(PixelBox {
             x1: cx1 as u32,
@@ -198,6 +198,17 @@ impl FrameContext {
             y2: cy2 as u32,
         })
     }
+}
+
+/// Why a box the model wrote is not a usable box on the image (model coordinates).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RawBoxError {
+    #[error("the box has a non-finite number")]
+    NotFinite,
+    #[error("the box {coords:?} has zero area")]
+    ZeroArea { coords: [f64; 4] },
+    #[error("the box {coords:?} lies outside the image")]
+    OutsideImage { coords: [f64; 4] },
 }
 
 /// Decides the verdict from what the model wrote. The rules (beyond the model's own
@@ -216,7 +227,7 @@ pub fn decide(reply: &ModelReply, finish: &FinishReason, ctx: &FrameContext) -> 
                     valid.push((px, b.label.clone()));
                 }
             }
-            Err(e) => problems.push(e),
+            Err(e) => problems.push(e.to_string()),
         }
     }
     if let Some(m) = &reply.malformed_box {
