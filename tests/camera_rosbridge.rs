@@ -13,6 +13,8 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use qwengrasp::arm::ArmModel;
+use qwengrasp::camera::capture::CaptureFault;
+use qwengrasp::camera::write::WriteError;
 use qwengrasp::camera::{CameraSettings, RosbridgeCamera, write_frame};
 use qwengrasp::scene::Scene;
 use rosbridge_server::{CameraFeed, DETECTIONS_TOPIC, camera_server};
@@ -58,8 +60,8 @@ async fn capture_from(cam: RosbridgeCamera) -> (tempfile::TempDir, Result<Scene,
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("captured");
     let r = match cam.capture().await {
-        Ok(frame) => write_frame(&frame, &out),
-        Err(e) => Err(e),
+        Ok(frame) => write_frame(&frame, &out).map_err(|e| e.to_string()),
+        Err(e) => Err(e.to_string()),
     };
     if r.is_err() {
         let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
@@ -287,6 +289,12 @@ async fn a_server_that_goes_away_mid_capture_is_one_line() {
     drop(free);
     let (_d, r) = capture_from(camera(port, 1.0)).await;
     assert_one_line(&r.unwrap_err(), &["cannot connect to ws://127.0.0.1:"]);
+    // The cause as a type: a connect failure, naming the server tried.
+    let e = camera(port, 1.0).capture().await.unwrap_err();
+    assert!(
+        matches!(&e.fault, CaptureFault::Connect { url, .. } if url.contains(&port.to_string())),
+        "{e:?}"
+    );
 }
 
 /// Without tf the frame is still a scene, without `camera_to_base`, and says so; with
@@ -339,7 +347,11 @@ async fn an_existing_folder_is_refused() {
     let out = dir.path().join("taken");
     std::fs::create_dir(&out).unwrap();
     let e = write_frame(&frame, &out).unwrap_err();
-    assert!(e.contains("already exists"), "{e}");
+    assert!(
+        matches!(&e, WriteError::Exists(f) if f.ends_with("taken")),
+        "{e}"
+    );
+    assert!(e.to_string().contains("already exists"), "{e}");
     let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
     assert_eq!(left.len(), 1, "{left:?}");
 }

@@ -11,7 +11,6 @@ use image::RgbImage;
 use nalgebra::Isometry3;
 use serde_json::{Value, json};
 use std::collections::VecDeque;
-use std::fmt;
 use std::sync::Arc;
 use std::sync::atomic::AtomicU64;
 use tokio::sync::broadcast::error::RecvError;
@@ -22,6 +21,39 @@ use super::messages::{self, CameraInfoMsg, DEPTH_SCALE_M, ImageMsg};
 use super::tf::{Lookup, TfBuffer};
 use crate::arm::rosbridge::client;
 use crate::scene::{CameraIntrinsics, SceneObject};
+
+/// A capture that failed: which camera (its URL), and why. Nothing was written.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("camera {camera}: {fault}")]
+pub struct CaptureError {
+    pub camera: String,
+    pub fault: CaptureFault,
+}
+
+/// Why a capture failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CaptureFault {
+    /// The rosbridge server could not be reached.
+    #[error("cannot connect to {url}: {why}")]
+    Connect { url: String, why: String },
+    #[error("subscribe {topic}: {why}")]
+    Subscribe { topic: String, why: String },
+    /// The connection closed during the capture (and what was still awaited).
+    #[error("{0}")]
+    Lost(String),
+    /// A topic sent nothing within the capture's time.
+    #[error("{0}")]
+    Timeout(String),
+    /// What was collected lacks this.
+    #[error("no {0}")]
+    Missing(&'static str),
+    /// The images, their timing or the camera info do not go together.
+    #[error("{0}")]
+    Mismatch(String),
+    /// A message is not a readable image or camera info.
+    #[error(transparent)]
+    Message(#[from] messages::MessageError),
+}
 
 const IMAGE_TYPE: &str = "sensor_msgs/msg/Image";
 const INFO_TYPE: &str = "sensor_msgs/msg/CameraInfo";
@@ -111,15 +143,23 @@ impl RosbridgeCamera {
         })
     }
 
-    fn err(&self, what: impl fmt::Display) -> String {
-        format!("camera {}: {what}", self.url)
+    fn err(&self, fault: CaptureFault) -> CaptureError {
+        CaptureError {
+            camera: self.url.to_string(),
+            fault,
+        }
     }
 
     /// Takes one frame; errors are one line naming the camera and the problem.
-    pub async fn capture(&self) -> Result<Frame, String> {
+    pub async fn capture(&self) -> Result<Frame, CaptureError> {
         let opened = client::open(&self.endpoint, self.timeout, Arc::new(AtomicU64::new(0)))
             .await
-            .map_err(|e| self.err(format!("cannot connect to {}: {e}", self.ws_url())))?;
+            .map_err(|e| {
+                self.err(CaptureFault::Connect {
+                    url: self.ws_url().to_string(),
+                    why: e.to_string(),
+                })
+            })?;
         let link = opened.link;
         let mut rx = link.subscribe();
         let mut topics: Vec<(&str, &str)> = vec![
@@ -135,9 +175,12 @@ impl RosbridgeCamera {
         for (i, (topic, ty)) in topics.iter().enumerate() {
             let sub = json!({"op": "subscribe", "id": format!("qwengrasp_camera_{i}"),
                              "topic": topic, "type": ty});
-            client::send(&link, &sub)
-                .await
-                .map_err(|e| self.err(format!("subscribe {topic}: {e}")))?;
+            client::send(&link, &sub).await.map_err(|e| {
+                self.err(CaptureFault::Subscribe {
+                    topic: topic.to_string(),
+                    why: e.to_string(),
+                })
+            })?;
         }
         let r = self.collect(&link, &mut rx).await;
         for (i, (topic, _)) in topics.iter().enumerate() {
@@ -153,7 +196,7 @@ impl RosbridgeCamera {
         &self,
         link: &client::RosLink,
         rx: &mut tokio::sync::broadcast::Receiver<Value>,
-    ) -> Result<Collected, String> {
+    ) -> Result<Collected, CaptureError> {
         let mut got = Collected::default();
         let deadline = Instant::now() + self.timeout;
         // Set once the images are paired: the end of the wait for tf.
@@ -254,20 +297,20 @@ impl RosbridgeCamera {
         m
     }
 
-    fn lost(&self, link: &client::RosLink, got: &Collected) -> String {
+    fn lost(&self, link: &client::RosLink, got: &Collected) -> CaptureError {
         let missing = self.missing(got);
         let waiting = if missing.is_empty() {
             String::new()
         } else {
             format!(", still waiting for the {}", missing.join(", the "))
         };
-        self.err(format!(
+        self.err(CaptureFault::Lost(format!(
             "{} during the capture{waiting}; nothing was written",
             link.lost_reason()
-        ))
+        )))
     }
 
-    fn at_timeout(&self, got: Collected) -> Result<Collected, String> {
+    fn at_timeout(&self, got: Collected) -> Result<Collected, CaptureError> {
         let missing = self.missing(&got);
         if !missing.is_empty() {
             let said = got
@@ -275,63 +318,66 @@ impl RosbridgeCamera {
                 .last()
                 .map(|e| format!(" (rosbridge said: {e})"))
                 .unwrap_or_default();
-            return Err(self.err(format!(
+            return Err(self.err(CaptureFault::Timeout(format!(
                 "no {} within {:.1} s: is it published (ros2 topic list)?{said}",
                 missing.join(", no "),
                 self.timeout.as_secs_f64()
-            )));
+            ))));
         }
         // Depth only from before the colour image: the nearest of those.
         Ok(got)
     }
 
     /// Pairs, decodes and checks what was collected.
-    fn frame(&self, got: Collected) -> Result<Frame, String> {
+    fn frame(&self, got: Collected) -> Result<Frame, CaptureError> {
         let (c_stamp, c_msg) = got
             .color
             .clone()
-            .ok_or_else(|| self.err("no colour image"))?;
+            .ok_or_else(|| self.err(CaptureFault::Missing("colour image")))?;
         let (d_stamp, d_msg) = got
             .depth_pick(true)
             .cloned()
-            .ok_or_else(|| self.err("no depth image"))?;
+            .ok_or_else(|| self.err(CaptureFault::Missing("depth image")))?;
         let offset_ns = d_stamp - c_stamp;
         if offset_ns.unsigned_abs() as u128 > self.pair_tolerance.as_nanos() {
-            return Err(self.err(format!(
+            return Err(self.err(CaptureFault::Mismatch(format!(
                 "colour and depth images are {:.1} ms apart, more than the {:.0} ms tolerance \
                  (camera.pair_tolerance_ms): is the depth aligned to colour and in sync?",
                 offset_ns as f64 / 1e6,
                 self.pair_tolerance.as_secs_f64() * 1e3
-            )));
+            ))));
         }
-        let color = ImageMsg::parse(&c_msg, &self.color_topic).map_err(|e| self.err(e))?;
-        let depth = ImageMsg::parse(&d_msg, &self.depth_topic).map_err(|e| self.err(e))?;
+        let color = ImageMsg::parse(&c_msg, &self.color_topic).map_err(|e| self.err(e.into()))?;
+        let depth = ImageMsg::parse(&d_msg, &self.depth_topic).map_err(|e| self.err(e.into()))?;
         let info_msg = got
             .info
             .as_ref()
-            .ok_or_else(|| self.err("no camera info"))?;
-        let info = CameraInfoMsg::parse(info_msg, &self.info_topic).map_err(|e| self.err(e))?;
+            .ok_or_else(|| self.err(CaptureFault::Missing("camera info")))?;
+        let info =
+            CameraInfoMsg::parse(info_msg, &self.info_topic).map_err(|e| self.err(e.into()))?;
         let (w, h) = (color.width, color.height);
         if (depth.width, depth.height) != (w, h) {
-            return Err(self.err(format!(
+            return Err(self.err(CaptureFault::Mismatch(format!(
                 "the colour image is {w}x{h} but the depth image is {}x{}: subscribe to the depth aligned to colour",
                 depth.width, depth.height
-            )));
+            ))));
         }
         let mut intrinsics = info.intrinsics;
         if (intrinsics.width, intrinsics.height) == (0, 0) {
             (intrinsics.width, intrinsics.height) = (w, h);
         }
         if (intrinsics.width, intrinsics.height) != (w, h) {
-            return Err(self.err(format!(
+            return Err(self.err(CaptureFault::Mismatch(format!(
                 "the images are {w}x{h} but the camera info says {}x{}: is {} the colour camera's?",
                 intrinsics.width, intrinsics.height, self.info_topic
-            )));
+            ))));
         }
-        let rgb = color.to_rgb(&self.color_topic).map_err(|e| self.err(e))?;
+        let rgb = color
+            .to_rgb(&self.color_topic)
+            .map_err(|e| self.err(e.into()))?;
         let (depth_mm, out_of_range) = depth
             .to_depth_mm(&self.depth_topic)
-            .map_err(|e| self.err(e))?;
+            .map_err(|e| self.err(e.into()))?;
         let mut notes = Vec::new();
         if out_of_range > 0 {
             notes.push(format!(

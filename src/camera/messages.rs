@@ -42,22 +42,66 @@ pub fn header(msg: &Value) -> Header {
 }
 
 /// A `uint8[]` field: base64 text (rosbridge's encoding) or a JSON array of numbers.
-fn bytes(v: &Value, what: &str) -> Result<Vec<u8>, String> {
+fn bytes(v: &Value, what: &str) -> Result<Vec<u8>, MessageError> {
+    let bad = |why: String| MessageError::Data {
+        topic: what.to_string(),
+        why,
+    };
     match v {
         Value::String(s) => base64::engine::general_purpose::STANDARD
             .decode(s)
-            .map_err(|e| format!("{what}: data is not base64: {e}")),
+            .map_err(|e| bad(format!("data is not base64: {e}"))),
         Value::Array(a) => a
             .iter()
             .map(|x| {
                 x.as_u64()
                     .filter(|b| *b <= 255)
                     .map(|b| b as u8)
-                    .ok_or_else(|| format!("{what}: data holds a non-byte value {x}"))
+                    .ok_or_else(|| bad(format!("data holds a non-byte value {x}")))
             })
             .collect(),
-        _ => Err(format!("{what}: no data field")),
+        _ => Err(bad("no data field".into())),
     }
+}
+
+/// Why a camera message cannot be read as an image or a calibration; each names its
+/// topic.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MessageError {
+    #[error("{topic}: the image has no valid {field}")]
+    NoSize { topic: String, field: &'static str },
+    #[error("{topic}: {why}")]
+    Data { topic: String, why: String },
+    #[error("{topic}: step {step} is shorter than a row of {width} x {bytes_per_px} bytes")]
+    ShortStep {
+        topic: String,
+        step: usize,
+        width: u32,
+        bytes_per_px: usize,
+    },
+    #[error(
+        "{topic}: {width}x{height} {encoding} needs {need} bytes of data, the message has {have}"
+    )]
+    ShortData {
+        topic: String,
+        width: u32,
+        height: u32,
+        encoding: String,
+        need: usize,
+        have: usize,
+    },
+    #[error("{topic}: colour encoding '{encoding}' is not supported (rgb8, bgr8, rgba8, bgra8)")]
+    ColourEncoding { topic: String, encoding: String },
+    #[error("{topic}: depth encoding '{encoding}' is not supported (16UC1 in mm, 32FC1 in m)")]
+    DepthEncoding { topic: String, encoding: String },
+    #[error("{topic}: colour buffer")]
+    Buffer { topic: String },
+    #[error("{topic}: camera info has no 3x3 matrix k ({numbers} numbers)")]
+    NoMatrix { topic: String, numbers: usize },
+    #[error(
+        "{topic}: camera info k has no positive focal lengths (fx = {fx}, fy = {fy}): is the camera calibrated?"
+    )]
+    NoFocalLength { topic: String, fx: f64, fy: f64 },
 }
 
 /// A decoded `sensor_msgs/msg/Image`.
@@ -74,12 +118,15 @@ pub struct ImageMsg {
 
 impl ImageMsg {
     /// Reads an Image message of `topic`; the data must hold `step` x `height` bytes.
-    pub fn parse(msg: &Value, topic: &str) -> Result<ImageMsg, String> {
-        let dim = |k: &str| {
+    pub fn parse(msg: &Value, topic: &str) -> Result<ImageMsg, MessageError> {
+        let dim = |k: &'static str| {
             msg[k]
                 .as_u64()
                 .filter(|x| *x > 0 && *x <= u32::MAX as u64)
-                .ok_or_else(|| format!("{topic}: the image has no valid {k}"))
+                .ok_or_else(|| MessageError::NoSize {
+                    topic: topic.to_string(),
+                    field: k,
+                })
         };
         let (width, height) = (dim("width")? as u32, dim("height")? as u32);
         let step = msg["step"].as_u64().unwrap_or(0) as usize;
@@ -103,24 +150,27 @@ impl ImageMsg {
     }
 
     /// Row `y` as `row_bytes` bytes (rows may be padded to `step`).
-    fn rows(&self, topic: &str, bytes_per_px: usize) -> Result<Vec<&[u8]>, String> {
+    fn rows(&self, topic: &str, bytes_per_px: usize) -> Result<Vec<&[u8]>, MessageError> {
         let row = self.width as usize * bytes_per_px;
         let step = if self.step == 0 { row } else { self.step };
         if step < row {
-            return Err(format!(
-                "{topic}: step {step} is shorter than a row of {} x {bytes_per_px} bytes",
-                self.width
-            ));
+            return Err(MessageError::ShortStep {
+                topic: topic.to_string(),
+                step,
+                width: self.width,
+                bytes_per_px,
+            });
         }
         let need = step * (self.height as usize - 1) + row;
         if self.data.len() < need {
-            return Err(format!(
-                "{topic}: {}x{} {} needs {need} bytes of data, the message has {}",
-                self.width,
-                self.height,
-                self.encoding,
-                self.data.len()
-            ));
+            return Err(MessageError::ShortData {
+                topic: topic.to_string(),
+                width: self.width,
+                height: self.height,
+                encoding: self.encoding.clone(),
+                need,
+                have: self.data.len(),
+            });
         }
         Ok((0..self.height as usize)
             .map(|y| &self.data[y * step..y * step + row])
@@ -128,16 +178,17 @@ impl ImageMsg {
     }
 
     /// The colour image as RGB (`rgb8`, `bgr8`, `rgba8`, `bgra8`; alpha dropped).
-    pub fn to_rgb(&self, topic: &str) -> Result<RgbImage, String> {
+    pub fn to_rgb(&self, topic: &str) -> Result<RgbImage, MessageError> {
         let (n, order) = match self.encoding.as_str() {
             "rgb8" => (3, [0, 1, 2]),
             "bgr8" => (3, [2, 1, 0]),
             "rgba8" => (4, [0, 1, 2]),
             "bgra8" => (4, [2, 1, 0]),
             other => {
-                return Err(format!(
-                    "{topic}: colour encoding '{other}' is not supported (rgb8, bgr8, rgba8, bgra8)"
-                ));
+                return Err(MessageError::ColourEncoding {
+                    topic: topic.to_string(),
+                    encoding: other.to_string(),
+                });
             }
         };
         let mut out = Vec::with_capacity(self.width as usize * self.height as usize * 3);
@@ -146,14 +197,15 @@ impl ImageMsg {
                 out.extend_from_slice(&[px[order[0]], px[order[1]], px[order[2]]]);
             }
         }
-        RgbImage::from_raw(self.width, self.height, out)
-            .ok_or_else(|| format!("{topic}: colour buffer"))
+        RgbImage::from_raw(self.width, self.height, out).ok_or_else(|| MessageError::Buffer {
+            topic: topic.to_string(),
+        })
     }
 
     /// The depth image in millimetres (`16UC1` as it is, `32FC1` metres rounded to mm;
     /// NaN, infinite, non-positive and out-of-range values are 0, no reading) and how
     /// many 32FC1 readings were out of the 16-bit range.
-    pub fn to_depth_mm(&self, topic: &str) -> Result<(Vec<u16>, usize), String> {
+    pub fn to_depth_mm(&self, topic: &str) -> Result<(Vec<u16>, usize), MessageError> {
         let mut out = Vec::with_capacity(self.width as usize * self.height as usize);
         let mut out_of_range = 0;
         match self.encoding.as_str() {
@@ -190,9 +242,10 @@ impl ImageMsg {
                 }
             }
             other => {
-                return Err(format!(
-                    "{topic}: depth encoding '{other}' is not supported (16UC1 in mm, 32FC1 in m)"
-                ));
+                return Err(MessageError::DepthEncoding {
+                    topic: topic.to_string(),
+                    encoding: other.to_string(),
+                });
             }
         }
         Ok((out, out_of_range))
@@ -210,7 +263,7 @@ pub struct CameraInfoMsg {
 }
 
 impl CameraInfoMsg {
-    pub fn parse(msg: &Value, topic: &str) -> Result<CameraInfoMsg, String> {
+    pub fn parse(msg: &Value, topic: &str) -> Result<CameraInfoMsg, MessageError> {
         let k: Vec<f64> = msg
             .get("k")
             .or_else(|| msg.get("K"))
@@ -218,10 +271,10 @@ impl CameraInfoMsg {
             .map(|a| a.iter().filter_map(Value::as_f64).collect())
             .unwrap_or_default();
         if k.len() != 9 {
-            return Err(format!(
-                "{topic}: camera info has no 3x3 matrix k ({} numbers)",
-                k.len()
-            ));
+            return Err(MessageError::NoMatrix {
+                topic: topic.to_string(),
+                numbers: k.len(),
+            });
         }
         let dim = |key: &str| msg[key].as_u64().unwrap_or(0) as u32;
         let intrinsics = CameraIntrinsics {
@@ -239,10 +292,11 @@ impl CameraInfoMsg {
             && intrinsics.cx.is_finite()
             && intrinsics.cy.is_finite())
         {
-            return Err(format!(
-                "{topic}: camera info k has no positive focal lengths (fx = {}, fy = {}): is the camera calibrated?",
-                k[0], k[4]
-            ));
+            return Err(MessageError::NoFocalLength {
+                topic: topic.to_string(),
+                fx: k[0],
+                fy: k[4],
+            });
         }
         let distortion: Vec<f64> = msg
             .get("d")

@@ -12,10 +12,30 @@ use crate::scene::{SCENE_FORMAT, Scene, SceneMeta, write_scene};
 
 /// `$XDG_DATA_HOME/qwengrasp/captures` (`~/.local/share/...`), where the terminal's
 /// captures go.
-pub fn captures_dir() -> Result<PathBuf, String> {
+pub fn captures_dir() -> Result<PathBuf, WriteError> {
     crate::shipped::data_dir()
         .map(|d| d.join("captures"))
-        .ok_or_else(|| "no folder for captures: set $XDG_DATA_HOME or $HOME".to_string())
+        .ok_or(WriteError::NoCapturesDir)
+}
+
+/// Why a capture was not written (nothing is left behind: the folder is staged and
+/// renamed into place only when it reads back as the frame).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WriteError {
+    #[error("no folder for captures: set $XDG_DATA_HOME or $HOME")]
+    NoCapturesDir,
+    #[error("{0}: already exists; name a new folder")]
+    Exists(String),
+    #[error("{0}: not a folder name")]
+    NotAFolderName(String),
+    #[error("{folder}: cannot create: {why}")]
+    CannotCreate { folder: String, why: String },
+    /// Writing, reading back or renaming the staged folder failed.
+    #[error("{folder}: capture not written: {why}")]
+    NotWritten { folder: String, why: String },
+    /// Written, but the scene reader refuses it.
+    #[error("{0}")]
+    Unreadable(String),
 }
 
 /// A capture's folder name from the wall-clock time: `capture-YYYYMMDD-HHMMSS-mmm`.
@@ -25,24 +45,26 @@ pub fn capture_name(at: chrono::DateTime<chrono::Local>) -> String {
 
 /// Writes `frame` as the scene folder `out` (which must not exist) and returns the scene
 /// read back from it; errors are one line naming the folder.
-pub fn write_frame(frame: &Frame, out: &Path) -> Result<Scene, String> {
+pub fn write_frame(frame: &Frame, out: &Path) -> Result<Scene, WriteError> {
     static SERIAL: AtomicU64 = AtomicU64::new(0);
-    let shown = out.display();
+    let shown = out.display().to_string();
     if out.exists() {
-        return Err(format!("{shown}: already exists; name a new folder"));
+        return Err(WriteError::Exists(shown));
     }
     let name = out
         .file_name()
         .and_then(|n| n.to_str())
         .filter(|n| !n.is_empty())
-        .ok_or_else(|| format!("{shown}: not a folder name"))?
+        .ok_or_else(|| WriteError::NotAFolderName(shown.clone()))?
         .to_string();
     let parent = out
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent)
-        .map_err(|e| format!("{}: cannot create: {e}", parent.display()))?;
+    std::fs::create_dir_all(parent).map_err(|e| WriteError::CannotCreate {
+        folder: parent.display().to_string(),
+        why: e.to_string(),
+    })?;
     let tmp = parent.join(format!(
         ".{name}.partial-{}-{}",
         std::process::id(),
@@ -70,9 +92,12 @@ pub fn write_frame(frame: &Frame, out: &Path) -> Result<Scene, String> {
     })();
     if let Err(e) = staged {
         let _ = std::fs::remove_dir_all(&tmp);
-        return Err(format!("{shown}: capture not written: {e}"));
+        return Err(WriteError::NotWritten {
+            folder: shown,
+            why: e,
+        });
     }
-    Scene::load(out).map_err(|e| e.to_string())
+    Scene::load(out).map_err(|e| WriteError::Unreadable(e.to_string()))
 }
 
 /// The folder as the scene reader sees it holds exactly the frame's pixels.

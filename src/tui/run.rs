@@ -536,9 +536,10 @@ impl Runtime {
         tokio::spawn(async move {
             let r = match camera.capture().await {
                 Ok(f) => tokio::task::spawn_blocking(move || -> Result<LoadedScene, String> {
-                    let out = crate::camera::captures_dir()?
+                    let out = crate::camera::captures_dir()
+                        .map_err(|e| e.to_string())?
                         .join(crate::camera::write::capture_name(chrono::Local::now()));
-                    let s = crate::camera::write_frame(&f, &out)?;
+                    let s = crate::camera::write_frame(&f, &out).map_err(|e| e.to_string())?;
                     let color = s.load_color().map_err(|e| e.to_string())?;
                     let wanted = settings.marks_wanted(!s.meta.objects.is_empty());
                     Ok(LoadedScene::with_marks(
@@ -550,7 +551,7 @@ impl Runtime {
                 })
                 .await
                 .unwrap_or_else(|e| Err(format!("capture task: {e}"))),
-                Err(e) => Err(e),
+                Err(e) => Err(e.to_string()),
             };
             let _ = tx.send(Event::SceneLoaded(r.map_err(|e| (frame, e))));
         });
