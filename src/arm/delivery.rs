@@ -42,14 +42,46 @@ pub enum MotionSpeed {
     RosNode,
 }
 
+/// Why a motion speed is not one to send (each with its numbers).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum SpeedError {
+    #[error("speed fraction {fraction} outside (0, 1]")]
+    Fraction { fraction: f64 },
+    #[error("speed cap {cap_percent} % outside (0, 100]")]
+    CapPercent { cap_percent: f64 },
+    #[error("speed {percent} % outside (0, {cap_percent}] (the configured cap)")]
+    Percent { percent: f64, cap_percent: f64 },
+    #[error(
+        "movej joint speed {joint_speed_rad_s} rad/s and acceleration {joint_accel_rad_s2} rad/s^2 must be positive and at most {UR_JOINT_SPEED_CAP_RAD_S} rad/s and {UR_JOINT_ACCEL_CAP_RAD_S2} rad/s^2"
+    )]
+    Joint {
+        joint_speed_rad_s: f64,
+        joint_accel_rad_s2: f64,
+    },
+    #[error("tool speed {speed_m_s} m/s and acceleration {accel_m_s2} m/s^2 must be positive")]
+    Tool { speed_m_s: f64, accel_m_s2: f64 },
+    #[error("caps must be positive (speed {speed_cap_m_s}, acceleration {accel_cap_m_s2})")]
+    Caps {
+        speed_cap_m_s: f64,
+        accel_cap_m_s2: f64,
+    },
+    #[error("tool speed {speed_m_s} m/s above the cap {speed_cap_m_s} m/s")]
+    ToolSpeedAboveCap { speed_m_s: f64, speed_cap_m_s: f64 },
+    #[error("tool acceleration {accel_m_s2} m/s^2 above the cap {accel_cap_m_s2} m/s^2")]
+    ToolAccelAboveCap {
+        accel_m_s2: f64,
+        accel_cap_m_s2: f64,
+    },
+}
+
 impl MotionSpeed {
     /// Within its cap and positive, or why not.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), SpeedError> {
         let positive = |v: f64| v.is_finite() && v > 0.0;
         match *self {
             MotionSpeed::SimJointFraction { fraction } => {
                 if !(positive(fraction) && fraction <= 1.0) {
-                    return Err(format!("speed fraction {fraction} outside (0, 1]"));
+                    return Err(SpeedError::Fraction { fraction });
                 }
             }
             MotionSpeed::ExtSpeedPercent {
@@ -57,12 +89,13 @@ impl MotionSpeed {
                 cap_percent,
             } => {
                 if !(positive(cap_percent) && cap_percent <= 100.0) {
-                    return Err(format!("speed cap {cap_percent} % outside (0, 100]"));
+                    return Err(SpeedError::CapPercent { cap_percent });
                 }
                 if !(positive(percent) && percent <= cap_percent) {
-                    return Err(format!(
-                        "speed {percent} % outside (0, {cap_percent}] (the configured cap)"
-                    ));
+                    return Err(SpeedError::Percent {
+                        percent,
+                        cap_percent,
+                    });
                 }
             }
             MotionSpeed::UrTool {
@@ -78,29 +111,34 @@ impl MotionSpeed {
                     && joint_speed_rad_s <= UR_JOINT_SPEED_CAP_RAD_S
                     && joint_accel_rad_s2 <= UR_JOINT_ACCEL_CAP_RAD_S2)
                 {
-                    return Err(format!(
-                        "movej joint speed {joint_speed_rad_s} rad/s and acceleration {joint_accel_rad_s2} rad/s^2 must be positive and at most {UR_JOINT_SPEED_CAP_RAD_S} rad/s and {UR_JOINT_ACCEL_CAP_RAD_S2} rad/s^2"
-                    ));
+                    return Err(SpeedError::Joint {
+                        joint_speed_rad_s,
+                        joint_accel_rad_s2,
+                    });
                 }
                 if !(positive(speed_m_s) && positive(accel_m_s2)) {
-                    return Err(format!(
-                        "tool speed {speed_m_s} m/s and acceleration {accel_m_s2} m/s^2 must be positive"
-                    ));
+                    return Err(SpeedError::Tool {
+                        speed_m_s,
+                        accel_m_s2,
+                    });
                 }
                 if !(positive(speed_cap_m_s) && positive(accel_cap_m_s2)) {
-                    return Err(format!(
-                        "caps must be positive (speed {speed_cap_m_s}, acceleration {accel_cap_m_s2})"
-                    ));
+                    return Err(SpeedError::Caps {
+                        speed_cap_m_s,
+                        accel_cap_m_s2,
+                    });
                 }
                 if speed_m_s > speed_cap_m_s {
-                    return Err(format!(
-                        "tool speed {speed_m_s} m/s above the cap {speed_cap_m_s} m/s"
-                    ));
+                    return Err(SpeedError::ToolSpeedAboveCap {
+                        speed_m_s,
+                        speed_cap_m_s,
+                    });
                 }
                 if accel_m_s2 > accel_cap_m_s2 {
-                    return Err(format!(
-                        "tool acceleration {accel_m_s2} m/s^2 above the cap {accel_cap_m_s2} m/s^2"
-                    ));
+                    return Err(SpeedError::ToolAccelAboveCap {
+                        accel_m_s2,
+                        accel_cap_m_s2,
+                    });
                 }
             }
             MotionSpeed::RosNode => {}

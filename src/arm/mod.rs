@@ -56,12 +56,28 @@ pub struct WorkspaceBox {
     pub z1: f64,
 }
 
+/// A workspace box whose `axis` bounds are not finite and increasing, metres.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("{axis}0 ({lo}) must be below {axis}1 ({hi})")]
+pub struct WorkspaceError {
+    pub axis: char,
+    pub lo: f64,
+    pub hi: f64,
+}
+
 impl WorkspaceBox {
     /// A box with `x0 < x1`, `y0 < y1`, `z0 < z1`, all finite.
-    pub fn new(x0: f64, x1: f64, y0: f64, y1: f64, z0: f64, z1: f64) -> Result<Self, String> {
-        for (a, b, k) in [(x0, x1, "x"), (y0, y1, "y"), (z0, z1, "z")] {
-            if !(a.is_finite() && b.is_finite() && a < b) {
-                return Err(format!("{k}0 ({a}) must be below {k}1 ({b})"));
+    pub fn new(
+        x0: f64,
+        x1: f64,
+        y0: f64,
+        y1: f64,
+        z0: f64,
+        z1: f64,
+    ) -> Result<Self, WorkspaceError> {
+        for (lo, hi, axis) in [(x0, x1, 'x'), (y0, y1, 'y'), (z0, z1, 'z')] {
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return Err(WorkspaceError { axis, lo, hi });
             }
         }
         Ok(WorkspaceBox {
@@ -154,6 +170,9 @@ pub enum ArmError {
     Refused(String),
     #[error("arm failure: {0}")]
     Failed(String),
+    /// The link to the controller failed (not connected, lost, send failed).
+    #[error("arm failure: {0}")]
+    Link(#[from] session::LinkError),
 }
 
 /// An arm that can check and execute grasps. `execute` never blocks the caller's event
@@ -186,7 +205,7 @@ pub trait ArmBackend: Send + Sync {
         }
         let delivery = self.delivery();
         if let Err(e) = delivery.speed.check() {
-            return Reach::refused(&e, frame);
+            return Reach::refused(&e.to_string(), frame);
         }
         let mut notes = Vec::new();
         if frame.is_assumed() {
@@ -209,7 +228,7 @@ pub trait ArmBackend: Send + Sync {
     }
     /// Whether the session with the controller is open: `Err` says why not (never opened,
     /// or lost and why). The sim arm is always connected. Cheap: the terminal polls it.
-    fn connection_state(&self) -> Result<(), String> {
+    fn connection_state(&self) -> Result<(), session::LinkError> {
         Ok(())
     }
     /// Connects (real arms: opens the session) and says who answered; moves nothing.

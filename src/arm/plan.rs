@@ -561,7 +561,10 @@ pub fn validate_for(
             plan.delivery.speed, plan.delivery.gripper
         )));
     }
-    plan.delivery.speed.check().map_err(ArmError::Refused)?;
+    plan.delivery
+        .speed
+        .check()
+        .map_err(|e| ArmError::Refused(e.to_string()))?;
     if real && let Some(why) = plan.frame.real_refusal() {
         return Err(ArmError::Refused(why.into()));
     }

@@ -106,13 +106,31 @@ pub enum ConnectionState {
 
 impl ConnectionState {
     /// [`ArmBackend::connection_state`]'s answer: `Err` says why not open.
-    pub fn into_result(self) -> Result<(), String> {
+    pub fn into_result(self) -> Result<(), LinkError> {
         match self {
-            ConnectionState::NotConnected => Err("not connected".into()),
-            ConnectionState::Lost(why) => Err(why),
+            ConnectionState::NotConnected => Err(LinkError::NotConnected),
+            ConnectionState::Lost(why) => Err(LinkError::Lost(why)),
             ConnectionState::Open => Ok(()),
         }
     }
+}
+
+/// Why a link to an arm (or a rosbridge server) cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LinkError {
+    #[error("not connected")]
+    NotConnected,
+    /// Opened, then lost: why.
+    #[error("{0}")]
+    Lost(String),
+    /// The server did not answer within the connect time.
+    #[error("timed out")]
+    TimedOut,
+    /// The TCP connection or the WebSocket handshake failed.
+    #[error("{0}")]
+    Connect(String),
+    #[error("send failed: {0}")]
+    Send(String),
 }
 
 /// The write half `W`, shared by the link and its reader task.
@@ -122,12 +140,12 @@ pub type SharedWriter<W = OwnedWriteHalf> = Arc<tokio::sync::Mutex<W>>;
 pub async fn write_flushed(
     w: &tokio::sync::Mutex<OwnedWriteHalf>,
     bytes: &[u8],
-) -> Result<(), String> {
+) -> Result<(), LinkError> {
     let mut w = w.lock().await;
     w.write_all(bytes)
         .await
-        .map_err(|e| format!("send failed: {e}"))?;
-    w.flush().await.map_err(|e| format!("send failed: {e}"))
+        .map_err(|e| LinkError::Send(e.to_string()))?;
+    w.flush().await.map_err(|e| LinkError::Send(e.to_string()))
 }
 
 /// One open connection: the writer, the messages `M` the reader task broadcasts, and
@@ -196,9 +214,9 @@ impl<M, W> Link<M, W> {
     }
 
     /// The writer unless the link is lost (then why).
-    pub fn open_writer(&self) -> Result<&tokio::sync::Mutex<W>, String> {
+    pub fn open_writer(&self) -> Result<&tokio::sync::Mutex<W>, LinkError> {
         if self.closed.is_cancelled() {
-            return Err(self.lost_reason());
+            return Err(LinkError::Lost(self.lost_reason()));
         }
         Ok(&self.writer)
     }
@@ -211,7 +229,7 @@ impl<M, W> Link<M, W> {
 
 impl<M> Link<M> {
     /// Sends `bytes` unless the link is lost (then why).
-    pub async fn send_bytes(&self, bytes: &[u8]) -> Result<(), String> {
+    pub async fn send_bytes(&self, bytes: &[u8]) -> Result<(), LinkError> {
         write_flushed(self.open_writer()?, bytes).await
     }
 }
@@ -297,7 +315,7 @@ pub fn admit<A: ArmBackend + ?Sized, M, W>(
 /// `Err(Halted)`.
 pub fn report_halt<T>(
     events: &UnboundedSender<ArmEvent>,
-    stop_sent: Result<(), String>,
+    stop_sent: Result<(), LinkError>,
 ) -> Result<T, ArmError> {
     let _ = events.send(ArmEvent::Halted);
     if let Err(e) = stop_sent {

@@ -637,7 +637,7 @@ impl Runner<'_> {
 }
 
 impl ArmBackend for BcapArm {
-    fn connection_state(&self) -> Result<(), String> {
+    fn connection_state(&self) -> Result<(), crate::arm::session::LinkError> {
         self.state().into_result()
     }
     fn planning(&self) -> &ArmPlanning {

@@ -20,7 +20,7 @@ use tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode;
 use tokio_tungstenite::tungstenite::protocol::{CloseFrame, WebSocketConfig};
 use tokio_tungstenite::tungstenite::{Error as WsError, Message};
 
-use crate::arm::session::Link;
+use crate::arm::session::{Link, LinkError};
 
 /// Largest message (and frame) accepted, bytes: a 1280x720 rgb8 image as base64 JSON is
 /// ~3.7 MB.
@@ -60,22 +60,22 @@ pub async fn open(
     ep: &Endpoint,
     timeout: Duration,
     received: Arc<AtomicU64>,
-) -> Result<Opened, String> {
+) -> Result<Opened, LinkError> {
     let config = WebSocketConfig::default()
         .max_message_size(Some(MAX_MESSAGE))
         .max_frame_size(Some(MAX_MESSAGE));
     let fut = async {
         let s = TcpStream::connect((ep.host.as_str(), ep.port))
             .await
-            .map_err(|e| format!("{e}"))?;
+            .map_err(|e| LinkError::Connect(e.to_string()))?;
         let _ = s.set_nodelay(true);
         tokio_tungstenite::client_async_with_config(ep.url(), s, Some(config))
             .await
-            .map_err(|e| format!("handshake: {e}"))
+            .map_err(|e| LinkError::Connect(format!("handshake: {e}")))
     };
     let (stream, response) = tokio::time::timeout(timeout, fut)
         .await
-        .map_err(|_| "timed out".to_string())??;
+        .map_err(|_| LinkError::TimedOut)??;
     let server_name = response
         .headers()
         .get("server")
@@ -88,11 +88,11 @@ pub async fn open(
 }
 
 /// Sends one JSON op as a text message, unless the link is lost (then why).
-pub async fn send(link: &RosLink, v: &Value) -> Result<(), String> {
+pub async fn send(link: &RosLink, v: &Value) -> Result<(), LinkError> {
     let mut w = link.open_writer()?.lock().await;
     w.send(Message::text(v.to_string()))
         .await
-        .map_err(|e| format!("send failed: {e}"))
+        .map_err(|e| LinkError::Send(e.to_string()))
 }
 
 /// Sends a close frame (1000, normal); the socket closes when the link is dropped.

@@ -188,7 +188,7 @@ impl RosbridgeArm {
         label: String,
         poses: Vec<(String, Isometry3<f64>)>,
         v: Value,
-    ) -> Result<(), String> {
+    ) -> Result<(), crate::arm::session::LinkError> {
         self.log.record(label, poses, v.to_string());
         client::send(conn, &v).await
     }
@@ -199,10 +199,13 @@ impl RosbridgeArm {
             .conn
             .current()
             .ok_or_else(|| ArmError::Failed("stop: not connected".into()))?;
-        self.send_stop(&conn).await.map_err(ArmError::Failed)
+        self.send_stop(&conn).await.map_err(ArmError::from)
     }
 
-    async fn send_stop(&self, conn: &client::RosLink) -> Result<(), String> {
+    async fn send_stop(
+        &self,
+        conn: &client::RosLink,
+    ) -> Result<(), crate::arm::session::LinkError> {
         let s = &self.config.stop;
         let adv = json!({"op": "advertise", "id": self.id("advertise"), "topic": s.topic, "type": s.msg_type});
         self.send_logged(conn, format!("advertise {}", s.topic), vec![], adv)
@@ -288,7 +291,7 @@ impl RosbridgeArm {
                 .send_logged(&conn, format!("send_action_goal {}", a.name), poses, goal)
                 .await
             {
-                return fail(ArmError::Failed(e));
+                return fail(e.into());
             }
             let _ = events.send(ArmEvent::Step {
                 index: 0,
@@ -369,7 +372,7 @@ impl RosbridgeArm {
             .send_logged(&conn, format!("subscribe {}", c.status.topic), vec![], sub)
             .await
         {
-            return fail(ArmError::Failed(e));
+            return fail(e.into());
         }
         let mut topics = vec![
             (c.pregrasp_topic.clone(), c.pose_type.clone()),
@@ -386,7 +389,7 @@ impl RosbridgeArm {
                 .send_logged(&conn, format!("advertise {topic}"), vec![], v)
                 .await
             {
-                return fail(ArmError::Failed(e));
+                return fail(e.into());
             }
         }
         let mut steps: Vec<(String, String, Value, Option<Isometry3<f64>>)> = Vec::new();
@@ -458,7 +461,7 @@ impl RosbridgeArm {
                 .send_logged(&conn, format!("publish {topic}"), poses, v)
                 .await
             {
-                return fail(ArmError::Failed(e));
+                return fail(e.into());
             }
         }
         // A word that came before the lift pose went out is not about this motion (a
@@ -561,7 +564,7 @@ impl RosbridgeArm {
 }
 
 impl ArmBackend for RosbridgeArm {
-    fn connection_state(&self) -> Result<(), String> {
+    fn connection_state(&self) -> Result<(), crate::arm::session::LinkError> {
         self.conn.state().into_result()
     }
     fn planning(&self) -> &ArmPlanning {

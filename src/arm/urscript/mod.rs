@@ -358,7 +358,9 @@ impl UrScriptArm {
     }
 
     fn check_limits(&self, l: &UrMotionLimits) -> Result<(), ArmError> {
-        self.speed_with(l).check().map_err(ArmError::Refused)
+        self.speed_with(l)
+            .check()
+            .map_err(|e| ArmError::Refused(e.to_string()))
     }
 
     /// This arm's grasp program for `plan` (see [`script`]).
@@ -460,7 +462,7 @@ impl UrScriptArm {
         self.record("stop", Vec::new(), &text);
         conn.send_bytes(text.as_bytes())
             .await
-            .map_err(ArmError::Failed)
+            .map_err(ArmError::from)
     }
 
     async fn run(
@@ -537,7 +539,7 @@ impl UrScriptArm {
             &text,
         );
         if let Err(e) = conn.send_bytes(text.as_bytes()).await {
-            return fail(ArmError::Failed(e));
+            return fail(e.into());
         }
         emit(&mut next, 0);
         let started_by = tokio::time::Instant::now() + self.start_timeout;
@@ -615,7 +617,7 @@ impl UrScriptArm {
 }
 
 impl ArmBackend for UrScriptArm {
-    fn connection_state(&self) -> Result<(), String> {
+    fn connection_state(&self) -> Result<(), crate::arm::session::LinkError> {
         self.conn.state().into_result()
     }
     fn planning(&self) -> &ArmPlanning {
