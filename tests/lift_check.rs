@@ -16,7 +16,7 @@ use std::time::Duration;
 use nalgebra::{Isometry3, Vector3};
 use qwengrasp::scene::synth::{SynthSpec, presets, render};
 use qwengrasp::scene::{Scene, write_scene};
-use qwengrasp::session::lift_check::check_lift;
+use qwengrasp::session::lift_check::{NotChecked, check_lift};
 use qwengrasp::viz::{LiftCheckLog, RerunSink, Viz};
 
 fn three() -> SynthSpec {
@@ -106,7 +106,8 @@ fn lifted_and_still_on_the_table() {
     let mut blind = before.clone();
     blind.t_base_cam = None;
     let e = check_lift(&blind, &before, &bbox).unwrap_err();
-    assert!(e.contains("not checked"), "{e}");
+    assert_eq!(e, NotChecked::NoCameraToBase);
+    assert!(e.to_string().starts_with("not checked"), "{e}");
 
     // The recording: both frames' depth and box, and the verdict.
     let path = dir.path().join("lift.rrd");

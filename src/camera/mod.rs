@@ -30,6 +30,7 @@ pub use capture::Frame;
 pub use write::{captures_dir, write_frame};
 
 use crate::arm::rosbridge::client::Endpoint;
+use crate::config::SettingError;
 
 /// rosbridge_server's default port.
 pub const DEFAULT_PORT: u16 = 9090;
@@ -168,14 +169,19 @@ impl CameraSettings {
     pub fn camera(
         &self,
         arm_base: &crate::arm::ArmBaseFrame,
-    ) -> Result<Option<RosbridgeCamera>, String> {
+    ) -> Result<Option<RosbridgeCamera>, SettingError> {
         if self.url.trim().is_empty() {
             return Ok(None);
         }
-        let url: CameraUrl = self.url.parse()?;
+        let url: CameraUrl = self.url.parse().map_err(|why| SettingError::Invalid {
+            key: "camera.url".into(),
+            why,
+        })?;
         let named = |k: &str, v: &str| {
             if v.trim().is_empty() {
-                Err(format!("camera.{k} must not be empty"))
+                Err(SettingError::Empty {
+                    key: format!("camera.{k}"),
+                })
             } else {
                 Ok(v.trim().to_string())
             }
@@ -184,20 +190,23 @@ impl CameraSettings {
             if v.is_finite() && v > 0.0 {
                 Ok(Duration::from_secs_f64(v))
             } else {
-                Err(format!("camera.{k} must be positive, got {v}"))
+                Err(SettingError::NotPositive {
+                    key: format!("camera.{k}"),
+                    value: v,
+                })
             }
         };
         let optional = |v: &str| Some(v.trim().to_string()).filter(|v| !v.is_empty());
         if let Some(named) = optional(&self.base_frame) {
             let f = messages::frame_name(&named);
             if arm_base.t_base_from(&f).is_none() {
-                return Err(format!(
-                    "camera.base_frame '{f}' cannot be tied to the arm's base frame ({}, {}): \
-                     name one of {} or leave it empty",
-                    arm_base.label,
-                    arm_base.ros_name,
-                    arm_base.known_names()
-                ));
+                return Err(SettingError::UntiedFrame {
+                    key: "camera.base_frame".into(),
+                    frame: f,
+                    base: format!("{}, {}", arm_base.label, arm_base.ros_name),
+                    known: arm_base.known_names(),
+                    instead: "leave it empty",
+                });
             }
         }
         Ok(Some(RosbridgeCamera {
@@ -217,11 +226,9 @@ impl CameraSettings {
             detections_topic: optional(&self.detections_topic),
             timeout: secs("timeout_s", self.timeout_s)?,
             pair_tolerance: secs("pair_tolerance_ms", self.pair_tolerance_ms / 1e3).map_err(
-                |_| {
-                    format!(
-                        "camera.pair_tolerance_ms must be positive, got {}",
-                        self.pair_tolerance_ms
-                    )
+                |_| SettingError::NotPositive {
+                    key: "camera.pair_tolerance_ms".into(),
+                    value: self.pair_tolerance_ms,
                 },
             )?,
             tf_wait: secs("tf_wait_s", self.tf_wait_s)?,
@@ -265,11 +272,19 @@ mod tests {
             timeout_s: 0.0,
             ..s.clone()
         };
-        assert!(bad.camera(&ur).unwrap_err().contains("camera.timeout_s"));
+        assert!(matches!(
+            bad.camera(&ur).unwrap_err(),
+            SettingError::NotPositive { key, .. } if key == "camera.timeout_s"
+        ));
         let bad = CameraSettings {
             depth_topic: " ".into(),
             ..s
         };
-        assert!(bad.camera(&ur).unwrap_err().contains("camera.depth_topic"));
+        assert_eq!(
+            bad.camera(&ur).unwrap_err(),
+            SettingError::Empty {
+                key: "camera.depth_topic".into()
+            }
+        );
     }
 }

@@ -96,18 +96,30 @@ fn table_z(scene: &Scene, bbox: &PixelBox, t_base_cam: &Isometry3<f64>) -> Optio
     Some(z[z.len() / 2])
 }
 
+/// Why the lift could not be checked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum NotChecked {
+    #[error("not checked: a frame has no camera_to_base")]
+    NoCameraToBase,
+    #[error("not checked: the new frame's camera differs from the planned one's")]
+    OtherCamera,
+    #[error("not checked: too few depth readings around the target's box")]
+    NoTableAround,
+    #[error("not checked: only {points} points of the box stood above the table before")]
+    TooFewPoints { points: usize },
+}
+
 /// Compares the frame before the grasp with the one after the lift, both with
 /// `camera_to_base`, for the target in `bbox` (pixels of the frame before; the camera
 /// is the same). `Err` says why it cannot tell.
-pub fn check_lift(before: &Scene, after: &Scene, bbox: &PixelBox) -> Result<LiftCheck, String> {
+pub fn check_lift(before: &Scene, after: &Scene, bbox: &PixelBox) -> Result<LiftCheck, NotChecked> {
     let (Some(t0), Some(t1)) = (before.t_base_cam, after.t_base_cam) else {
-        return Err("not checked: a frame has no camera_to_base".into());
+        return Err(NotChecked::NoCameraToBase);
     };
     if before.camera() != after.camera() {
-        return Err("not checked: the new frame's camera differs from the planned one's".into());
+        return Err(NotChecked::OtherCamera);
     }
-    let table_z_m = table_z(before, bbox, &t0)
-        .ok_or("not checked: too few depth readings around the target's box")?;
+    let table_z_m = table_z(before, bbox, &t0).ok_or(NotChecked::NoTableAround)?;
     let floor = table_z_m + ABOVE_TABLE_M;
     let mut zs: Vec<f64> = points_in_box(before, bbox, &t0)
         .iter()
@@ -115,10 +127,7 @@ pub fn check_lift(before: &Scene, after: &Scene, bbox: &PixelBox) -> Result<Lift
         .filter(|z| *z > floor)
         .collect();
     if zs.len() < MIN_POINTS {
-        return Err(format!(
-            "not checked: only {} points of the box stood above the table before",
-            zs.len()
-        ));
+        return Err(NotChecked::TooFewPoints { points: zs.len() });
     }
     zs.sort_by(f64::total_cmp);
     // The 98th percentile: a stray reading does not raise the volume's top.

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
 use crate::arm::ArmModel;
+use crate::config::SettingError;
 
 /// rosbridge_server's default port.
 pub const DEFAULT_PORT: u16 = 9090;
@@ -135,12 +136,14 @@ impl RosbridgeConfig {
         port: u16,
         model: &ArmModel,
         s: &RosbridgeSettings,
-    ) -> Result<RosbridgeConfig, String> {
+    ) -> Result<RosbridgeConfig, SettingError> {
         let mut c = RosbridgeConfig::new(host, model);
         c.port = port;
         let named = |k: &str, v: &str| {
             if v.trim().is_empty() {
-                Err(format!("arm.rosbridge.{k} must not be empty"))
+                Err(SettingError::Empty {
+                    key: format!("arm.rosbridge.{k}"),
+                })
             } else {
                 Ok(v.trim().to_string())
             }
@@ -148,16 +151,19 @@ impl RosbridgeConfig {
         c.path = named("path", &s.path)?;
         c.frame_id = named("frame_id", &s.frame_id)?;
         c.t_frame_base = match &s.t_frame_base {
-            Some(m) => crate::scene::rigid_from_rows(m)
-                .map_err(|e| format!("arm.rosbridge.t_frame_base: {e}"))?,
-            None => t_frame_base_of(model, &c.frame_id).ok_or_else(|| {
-                format!(
-                    "arm.rosbridge.frame_id '{}' cannot be tied to the arm's base frame ({}): name one of {} or give t_frame_base",
-                    c.frame_id,
-                    model.base_frame.label,
-                    model.base_frame.known_names()
-                )
+            Some(m) => crate::scene::rigid_from_rows(m).map_err(|why| SettingError::NotRigid {
+                key: "arm.rosbridge.t_frame_base".into(),
+                why,
             })?,
+            None => {
+                t_frame_base_of(model, &c.frame_id).ok_or_else(|| SettingError::UntiedFrame {
+                    key: "arm.rosbridge.frame_id".into(),
+                    frame: c.frame_id.clone(),
+                    base: model.base_frame.label.to_string(),
+                    known: model.base_frame.known_names(),
+                    instead: "give t_frame_base",
+                })?
+            }
         };
         c.pose_type = named("pose_type", &s.pose_type)?;
         c.pregrasp_topic = named("pregrasp_topic", &s.pregrasp_topic)?;
@@ -167,10 +173,10 @@ impl RosbridgeConfig {
             .then(|| TopicSpec::new(s.gripper_topic.trim(), s.gripper_type.trim()));
         if !s.action.trim().is_empty() {
             if !(s.action_timeout_s.is_finite() && s.action_timeout_s > 0.0) {
-                return Err(format!(
-                    "arm.rosbridge.action_timeout_s must be positive, got {}",
-                    s.action_timeout_s
-                ));
+                return Err(SettingError::NotPositive {
+                    key: "arm.rosbridge.action_timeout_s".into(),
+                    value: s.action_timeout_s,
+                });
             }
             c.action = Some(ActionSpec {
                 name: s.action.trim().to_string(),
@@ -187,10 +193,10 @@ impl RosbridgeConfig {
             &named("status_type", &s.status_type)?,
         );
         if !(s.status_timeout_s.is_finite() && s.status_timeout_s > 0.0) {
-            return Err(format!(
-                "arm.rosbridge.status_timeout_s must be positive, got {}",
-                s.status_timeout_s
-            ));
+            return Err(SettingError::NotPositive {
+                key: "arm.rosbridge.status_timeout_s".into(),
+                value: s.status_timeout_s,
+            });
         }
         c.status_timeout = Duration::from_secs_f64(s.status_timeout_s);
         c.pose_of = s.pose_of;
@@ -312,6 +318,11 @@ mod tests {
         let c = RosbridgeConfig::from_settings("h", 9090, &ur, &with("base")).unwrap();
         assert_eq!(c.t_frame_base, Isometry3::identity());
         let e = RosbridgeConfig::from_settings("h", 9090, &ur, &with("world")).unwrap_err();
+        assert!(
+            matches!(&e, SettingError::UntiedFrame { frame, .. } if frame == "world"),
+            "{e:?}"
+        );
+        let e = e.to_string();
         assert!(
             e.contains("frame_id 'world'") && e.contains("t_frame_base"),
             "{e}"

@@ -50,7 +50,9 @@ pub use packets::{
     ROBOT_MESSAGE_TEXT, ROBOT_MESSAGE_VERSION, ROBOT_MODE_DATA, RobotMessage, RobotModeData,
     UrPacket, UrVersion, parse_packet,
 };
-pub use script::{joints_literal, pose_literal, pose_literal_short, script, stop_script};
+pub use script::{
+    NotUrScript, joints_literal, pose_literal, pose_literal_short, script, stop_script,
+};
 
 /// The secondary interface's port.
 pub const DEFAULT_PORT: u16 = 30002;
@@ -364,7 +366,7 @@ impl UrScriptArm {
     }
 
     /// This arm's grasp program for `plan` (see [`script`]).
-    pub fn script(&self, plan: &MotionPlan) -> Result<String, String> {
+    pub fn script(&self, plan: &MotionPlan) -> Result<String, script::NotUrScript> {
         script(plan, &self.preamble)
     }
 
@@ -479,7 +481,7 @@ impl UrScriptArm {
         }
         let text = match self.script(&plan) {
             Ok(t) => t,
-            Err(e) => return fail(ArmError::Refused(e)),
+            Err(e) => return fail(ArmError::Refused(e.to_string())),
         };
         // The movej from where the arm is to pre-grasp: checked from the joints the
         // controller reports in its robot state; a controller that reports none is

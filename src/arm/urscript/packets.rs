@@ -135,28 +135,28 @@ struct Cursor<'a> {
 }
 
 impl<'a> Cursor<'a> {
-    fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
+    fn take(&mut self, n: usize) -> Result<&'a [u8], PacketError> {
         if self.b.len() - self.i < n {
-            return Err(format!(
-                "truncated: wanted {n} bytes at {}, have {}",
-                self.i,
-                self.b.len() - self.i
-            ));
+            return Err(PacketError::Truncated {
+                wanted: n,
+                at: self.i,
+                have: self.b.len() - self.i,
+            });
         }
         let s = &self.b[self.i..self.i + n];
         self.i += n;
         Ok(s)
     }
-    fn u8(&mut self) -> Result<u8, String> {
+    fn u8(&mut self) -> Result<u8, PacketError> {
         Ok(self.take(1)?[0])
     }
-    fn i32(&mut self) -> Result<i32, String> {
+    fn i32(&mut self) -> Result<i32, PacketError> {
         Ok(i32::from_be_bytes(self.take(4)?.try_into().expect("4")))
     }
-    fn u32(&mut self) -> Result<u32, String> {
+    fn u32(&mut self) -> Result<u32, PacketError> {
         Ok(u32::from_be_bytes(self.take(4)?.try_into().expect("4")))
     }
-    fn u64(&mut self) -> Result<u64, String> {
+    fn u64(&mut self) -> Result<u64, PacketError> {
         Ok(u64::from_be_bytes(self.take(8)?.try_into().expect("8")))
     }
     fn rest(&mut self) -> &'a [u8] {
@@ -166,15 +166,32 @@ impl<'a> Cursor<'a> {
     }
 }
 
+/// Why bytes from the primary interface are not a packet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum PacketError {
+    #[error("truncated: wanted {wanted} bytes at {at}, have {have}")]
+    Truncated {
+        wanted: usize,
+        at: usize,
+        have: usize,
+    },
+    #[error("packet length {len} does not match its {bytes} bytes")]
+    Length { len: usize, bytes: usize },
+    #[error("sub-package length {len} at byte {at} is invalid")]
+    SubPackage { len: usize, at: usize },
+    #[error("joint data of {bytes} bytes is not {JOINT_DATA_BYTES} a joint")]
+    JointData { bytes: usize },
+}
+
 /// Parses one whole packet (`buf` starts with the 4-byte length and the type byte).
-pub fn parse_packet(buf: &[u8]) -> Result<UrPacket, String> {
+pub fn parse_packet(buf: &[u8]) -> Result<UrPacket, PacketError> {
     let mut c = Cursor { b: buf, i: 0 };
     let len = c.u32()? as usize;
     if len != buf.len() || len < 5 {
-        return Err(format!(
-            "packet length {len} does not match its {} bytes",
-            buf.len()
-        ));
+        return Err(PacketError::Length {
+            len,
+            bytes: buf.len(),
+        });
     }
     let kind = c.u8()?;
     match kind {
@@ -186,19 +203,14 @@ pub fn parse_packet(buf: &[u8]) -> Result<UrPacket, String> {
                 let start = c.i;
                 let sl = c.u32()? as usize;
                 if sl < 5 || start + sl > buf.len() {
-                    return Err(format!(
-                        "sub-package length {sl} at byte {start} is invalid"
-                    ));
+                    return Err(PacketError::SubPackage { len: sl, at: start });
                 }
                 let st = c.u8()?;
                 let body = c.take(sl - 5)?;
                 sub_packages.push((st, sl));
                 if st == JOINT_DATA {
                     if body.is_empty() || body.len() % JOINT_DATA_BYTES != 0 {
-                        return Err(format!(
-                            "joint data of {} bytes is not {JOINT_DATA_BYTES} a joint",
-                            body.len()
-                        ));
+                        return Err(PacketError::JointData { bytes: body.len() });
                     }
                     let q: Vec<f64> = body
                         .chunks(JOINT_DATA_BYTES)

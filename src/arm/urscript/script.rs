@@ -42,13 +42,26 @@ pub fn joints_literal(q_rad: &[f64]) -> String {
     format!("[{}]", v.join(","))
 }
 
+/// A plan made for another backend: what of it a UR cannot run.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum NotUrScript {
+    #[error("the plan's speed ({0}) is not a URScript tool speed")]
+    Speed(String),
+    #[error("gripper {0} is not a URScript gripper")]
+    Gripper(String),
+    #[error("the plan's tool ({0}) is not a URScript TCP")]
+    Tool(String),
+    #[error("the pre-grasp has {0} joint values, a UR has 6")]
+    Joints(usize),
+}
+
 /// The grasp program of `plan`: `preamble`, `set_tcp` with the arm file's TCP (a
 /// program cannot rely on the installation's), the open hook, `movej` to the
 /// pre-grasp's joint solution (the branch the reach check found, from wherever the arm
 /// stands), `movel` to the grasp, the close hook, `movel` to lift, each step announced by
 /// `textmsg("qwengrasp: <step>")`; newline-terminated. Speed, acceleration and gripper
 /// lines are the plan's (the card's); `Err` when the plan was not made for this backend.
-pub fn script(plan: &MotionPlan, preamble: &str) -> Result<String, String> {
+pub fn script(plan: &MotionPlan, preamble: &str) -> Result<String, NotUrScript> {
     let MotionSpeed::UrTool {
         speed_m_s,
         accel_m_s2,
@@ -57,10 +70,7 @@ pub fn script(plan: &MotionPlan, preamble: &str) -> Result<String, String> {
         ..
     } = plan.delivery.speed
     else {
-        return Err(format!(
-            "the plan's speed ({}) is not a URScript tool speed",
-            plan.delivery.speed
-        ));
+        return Err(NotUrScript::Speed(plan.delivery.speed.to_string()));
     };
     let (open, close) = match &plan.delivery.gripper {
         GripperCommand::UrScript { open, close } => (
@@ -76,7 +86,7 @@ pub fn script(plan: &MotionPlan, preamble: &str) -> Result<String, String> {
             };
             (none("open", plan.open_width_m), none("close", plan.width_m))
         }
-        other => return Err(format!("gripper {other:?} is not a URScript gripper")),
+        other => return Err(NotUrScript::Gripper(format!("{other:?}"))),
     };
     let a = num(accel_m_s2);
     let v = num(speed_m_s);
@@ -87,10 +97,7 @@ pub fn script(plan: &MotionPlan, preamble: &str) -> Result<String, String> {
     }
     let marker = |s: &str| format!("textmsg(\"{MARKER_PREFIX}{s}\")");
     let ToolSetting::UrSetTcp { t_flange_tcp } = &plan.delivery.tool else {
-        return Err(format!(
-            "the plan's tool ({}) is not a URScript TCP",
-            plan.delivery.tool.describe()
-        ));
+        return Err(NotUrScript::Tool(plan.delivery.tool.describe()));
     };
     push(format!("set_tcp({})", pose_literal(t_flange_tcp)));
     push(marker("open"));
@@ -99,10 +106,7 @@ pub fn script(plan: &MotionPlan, preamble: &str) -> Result<String, String> {
     }
     push(marker("pre-grasp"));
     if plan.q_pre_grasp_rad.len() != 6 {
-        return Err(format!(
-            "the pre-grasp has {} joint values, a UR has 6",
-            plan.q_pre_grasp_rad.len()
-        ));
+        return Err(NotUrScript::Joints(plan.q_pre_grasp_rad.len()));
     }
     // movej's speed and acceleration are the leading joint's (rad/s, rad/s^2; URScript
     // manual, movej).
