@@ -65,32 +65,7 @@ pub mod ceilings {
     pub const UR_TOOL_ACCEL_M_S2: f64 = 2.5;
 }
 
-/// A setting that cannot be used as given (the key named, as in the config file).
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum SettingError {
-    #[error("{key} must not be empty")]
-    Empty { key: String },
-    #[error("{key} must be positive, got {value}")]
-    NotPositive { key: String, value: f64 },
-    /// A frame name that the arm file does not tie to the arm's base frame (`base`).
-    #[error(
-        "{key} '{frame}' cannot be tied to the arm's base frame ({base}): name one of {known} or {instead}"
-    )]
-    UntiedFrame {
-        key: String,
-        frame: String,
-        base: String,
-        known: String,
-        instead: &'static str,
-    },
-    #[error("{key}: {why}")]
-    NotRigid {
-        key: String,
-        why: crate::scene::RigidError,
-    },
-    #[error("{key}: {why}")]
-    Invalid { key: String, why: String },
-}
+pub use crate::setting::SettingError;
 
 /// A number of the config outside its documented range: the key, its value and the
 /// range (`lo_open`: the range excludes `lo`).

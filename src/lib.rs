@@ -18,6 +18,7 @@ pub mod models;
 pub mod objects;
 pub mod scene;
 pub mod session;
+pub mod setting;
 pub mod shipped;
 pub mod tui;
 pub mod viz;

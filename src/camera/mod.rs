@@ -30,7 +30,7 @@ pub use capture::Frame;
 pub use write::{captures_dir, write_frame};
 
 use crate::arm::rosbridge::client::Endpoint;
-use crate::config::SettingError;
+use crate::setting::SettingError;
 
 /// rosbridge_server's default port.
 pub const DEFAULT_PORT: u16 = 9090;

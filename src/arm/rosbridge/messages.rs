@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
 use crate::arm::ArmModel;
-use crate::config::SettingError;
+use crate::setting::SettingError;
 
 /// rosbridge_server's default port.
 pub const DEFAULT_PORT: u16 = 9090;
