@@ -31,14 +31,18 @@ fn main() {
                         (o.mark * 57 % 255) as u8,
                         (o.mark * 151 % 255) as u8,
                     ];
-                    let k = found.stride_px;
-                    for &(u, v) in &o.pixels {
-                        for (du, dv) in (0..k).flat_map(|a| (0..k).map(move |b| (a, b))) {
-                            if u + du < img.width() && v + dv < img.height() {
-                                let p = img.get_pixel_mut(u + du, v + dv);
-                                for (c, t) in p.0.iter_mut().zip(tint) {
-                                    *c = ((*c as u16 + t as u16 * 2) / 3) as u8;
-                                }
+                    let (w, h) = img.dimensions();
+                    let cells = qwengrasp::scene::PixelMask::from_cells(
+                        w,
+                        h,
+                        &o.pixels,
+                        found.stride_px,
+                        0,
+                    );
+                    for (x, y, p) in img.enumerate_pixels_mut() {
+                        if cells.contains(x, y) {
+                            for (c, t) in p.0.iter_mut().zip(tint) {
+                                *c = ((*c as u16 + t as u16 * 2) / 3) as u8;
                             }
                         }
                     }

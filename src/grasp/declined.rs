@@ -5,7 +5,7 @@ use crate::scene::BoxError;
 
 use super::cgn::CgnError;
 use super::depth_scale::DepthScaleError;
-use super::refine::RefineReport;
+use super::refine::RefineCounts;
 
 /// Why the pipeline declined to grasp. `Display` is the sentence for the operator;
 /// [`Declined::kind`] the stable word the plan JSON carries as `"kind"`.
@@ -64,54 +64,27 @@ impl Declined {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Rejections {
     pub proposals: usize,
-    /// Too few target points between the pads.
-    pub too_few_contacts: usize,
-    /// Wider than the gripper opens (`max_opening_m`, metres).
-    pub too_wide: usize,
+    /// The gripper's opening the too-wide ones exceeded, metres.
     pub max_opening_m: f64,
-    /// Collided, and of those: with the support plane, a finger or the palm (or its
-    /// approach) in the scene, a finger under an observed surface.
-    pub collisions: usize,
-    pub plane_hits: usize,
-    pub finger_hits: usize,
-    pub palm_hits: usize,
-    pub occluded_hits: usize,
-    /// Collision-free but closing more on a neighbour than on the target.
-    pub neighbour_hits: usize,
-}
-
-impl Rejections {
-    pub fn new(proposals: usize, report: &RefineReport, max_opening_m: f64) -> Rejections {
-        Rejections {
-            proposals,
-            too_few_contacts: report.too_few_contacts,
-            too_wide: report.too_wide,
-            max_opening_m,
-            collisions: report.collisions,
-            plane_hits: report.plane_hits,
-            finger_hits: report.finger_hits,
-            palm_hits: report.palm_hits,
-            occluded_hits: report.occluded_hits,
-            neighbour_hits: report.neighbour_hits,
-        }
-    }
+    pub counts: RefineCounts,
 }
 
 impl std::fmt::Display for Rejections {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let c = &self.counts;
         write!(
             f,
             "no collision-free grasp: of {} proposals, {} had too few target points between the pads, {} were wider than the {:.3} m opening, {} collided ({} with the support plane, {} finger and {} palm/approach contacts with the scene, {} fingers under an observed surface, {} closing more on a neighbour than on the target)",
             self.proposals,
-            self.too_few_contacts,
-            self.too_wide,
+            c.too_few_contacts,
+            c.too_wide,
             self.max_opening_m,
-            self.collisions,
-            self.plane_hits,
-            self.finger_hits,
-            self.palm_hits,
-            self.occluded_hits,
-            self.neighbour_hits
+            c.collisions,
+            c.plane_hits,
+            c.finger_hits,
+            c.palm_hits,
+            c.occluded_hits,
+            c.neighbour_hits
         )
     }
 }
@@ -134,15 +107,18 @@ mod tests {
             Declined::NoTargetSurface,
             Declined::NoCollisionFree(Rejections {
                 proposals: 7,
-                too_few_contacts: 1,
-                too_wide: 2,
                 max_opening_m: 0.085,
-                collisions: 4,
-                plane_hits: 1,
-                finger_hits: 1,
-                palm_hits: 1,
-                occluded_hits: 1,
-                neighbour_hits: 0,
+                counts: RefineCounts {
+                    too_few_contacts: 1,
+                    too_wide: 2,
+                    collisions: 4,
+                    plane_hits: 1,
+                    finger_hits: 1,
+                    palm_hits: 1,
+                    occluded_hits: 1,
+                    neighbour_hits: 0,
+                    collision_free: 0,
+                },
             }),
             Declined::DepthScale(DepthScaleError::NoDepthAround),
         ];

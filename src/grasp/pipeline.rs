@@ -320,18 +320,20 @@ impl Pipeline {
         );
         clock.lap("refine");
 
-        let result = report.grasps.first().copied().ok_or_else(|| {
-            Declined::NoCollisionFree(Rejections::new(
-                proposals.len(),
-                &report,
-                self.config.gripper.max_opening_m,
-            ))
-        });
+        let result = report
+            .grasps
+            .first()
+            .copied()
+            .ok_or(Declined::NoCollisionFree(Rejections {
+                proposals: proposals.len(),
+                max_opening_m: self.config.gripper.max_opening_m,
+                counts: report.counts,
+            }));
         PlanOutcome {
             result,
             candidates: report.grasps,
             proposals: proposals.len(),
-            collision_free: report.collision_free,
+            collision_free: report.counts.collision_free,
             target_points: target.indices.len(),
             plane: Some(cloud.plane),
             timings_ms: clock.laps,

@@ -55,7 +55,15 @@ impl Keep {
 #[derive(Debug, Clone, Default)]
 pub struct RefineReport {
     pub grasps: Vec<Grasp>,
+    pub counts: RefineCounts,
+}
+
+/// How the refine stage disposed of the proposals it looked at.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RefineCounts {
+    /// Too few target points between the pads.
     pub too_few_contacts: usize,
+    /// Wider than the gripper opens.
     pub too_wide: usize,
     pub collisions: usize,
     /// Of the collisions: gripper below the support plane, a finger in a solid point,
@@ -223,8 +231,8 @@ impl RefineStage for GeometricRefine {
                         }
                         scored.push(s)
                     }
-                    Err(Reject::FewContacts) => report.too_few_contacts += 1,
-                    Err(Reject::TooWide) => report.too_wide += 1,
+                    Err(Reject::FewContacts) => report.counts.too_few_contacts += 1,
+                    Err(Reject::TooWide) => report.counts.too_wide += 1,
                 }
             }
             scored.sort_by(|a, b| b.score.total_cmp(&a.score));
@@ -242,25 +250,25 @@ impl RefineStage for GeometricRefine {
                     self.collision_margin_m,
                 ) {
                     Some(Hit::SupportPlane) => {
-                        report.collisions += 1;
-                        report.plane_hits += 1;
+                        report.counts.collisions += 1;
+                        report.counts.plane_hits += 1;
                         continue;
                     }
                     Some(Hit::Part(GripperPart::Palm)) => {
-                        report.collisions += 1;
-                        report.palm_hits += 1;
+                        report.counts.collisions += 1;
+                        report.counts.palm_hits += 1;
                         continue;
                     }
                     Some(Hit::Part(_)) => {
-                        report.collisions += 1;
-                        report.finger_hits += 1;
+                        report.counts.collisions += 1;
+                        report.counts.finger_hits += 1;
                         continue;
                     }
                     None => {}
                 }
                 if heights.gripper_under_surface(cloud, gripper, &s.t_cam_grasp, s.width_m) {
-                    report.collisions += 1;
-                    report.occluded_hits += 1;
+                    report.counts.collisions += 1;
+                    report.counts.occluded_hits += 1;
                     continue;
                 }
                 // More of a neighbour than of the target between the pads: a grasp of
@@ -269,11 +277,11 @@ impl RefineStage for GeometricRefine {
                 if points_between_pads(gripper, &neighbour_grid, &s.t_cam_grasp, s.width_m, most)
                     >= most
                 {
-                    report.collisions += 1;
-                    report.neighbour_hits += 1;
+                    report.counts.collisions += 1;
+                    report.counts.neighbour_hits += 1;
                     continue;
                 }
-                report.collision_free += 1;
+                report.counts.collision_free += 1;
                 if kept.iter().any(|k| self.duplicate(k, s)) {
                     continue;
                 }

@@ -55,9 +55,25 @@ impl LoadedScene {
         Self::with_marks(frame, scene, color, !labelled)
     }
 
-    /// The load of `scene`, its objects found when `wanted` (see
-    /// [`crate::vlm::VlmSettings::marks_wanted`]).
-    pub fn with_marks(
+    /// Reads `scene`'s colour image and finds its objects when whoever grounds with
+    /// `settings` wants marks ([`crate::vlm::VlmSettings::marks_wanted`]); blocking.
+    pub fn read(
+        frame: FrameId,
+        scene: Scene,
+        settings: &crate::vlm::VlmSettings,
+    ) -> Result<LoadedScene, String> {
+        let color = scene.load_color().map_err(|e| e.to_string())?;
+        let wanted = settings.marks_wanted(!scene.meta.objects.is_empty());
+        Ok(Self::with_marks(
+            frame,
+            Arc::new(scene),
+            Arc::new(color),
+            wanted,
+        ))
+    }
+
+    /// The load of `scene`, its objects found when `wanted`.
+    fn with_marks(
         frame: FrameId,
         scene: Arc<Scene>,
         color: Arc<image::RgbImage>,

@@ -507,16 +507,9 @@ impl Runtime {
         let tx = self.tx.clone();
         let settings = self.settings.clone();
         tokio::task::spawn_blocking(move || {
-            let r = Scene::load(&path).map_err(|e| e.to_string()).and_then(|s| {
-                let color = s.load_color().map_err(|e| e.to_string())?;
-                let wanted = settings.marks_wanted(!s.meta.objects.is_empty());
-                Ok(LoadedScene::with_marks(
-                    frame,
-                    Arc::new(s),
-                    Arc::new(color),
-                    wanted,
-                ))
-            });
+            let r = Scene::load(&path)
+                .map_err(|e| e.to_string())
+                .and_then(|s| LoadedScene::read(frame, s, &settings));
             let _ = tx.send(Event::SceneLoaded(r.map_err(|e| (frame, e))));
         });
     }
@@ -540,14 +533,7 @@ impl Runtime {
                         .map_err(|e| e.to_string())?
                         .join(crate::camera::write::capture_name(chrono::Local::now()));
                     let s = crate::camera::write_frame(&f, &out).map_err(|e| e.to_string())?;
-                    let color = s.load_color().map_err(|e| e.to_string())?;
-                    let wanted = settings.marks_wanted(!s.meta.objects.is_empty());
-                    Ok(LoadedScene::with_marks(
-                        frame,
-                        Arc::new(s),
-                        Arc::new(color),
-                        wanted,
-                    ))
+                    LoadedScene::read(frame, s, &settings)
                 })
                 .await
                 .unwrap_or_else(|e| Err(format!("capture task: {e}"))),
