@@ -14,11 +14,11 @@ use ratatui::Terminal;
 use ratatui::backend::TestBackend;
 
 use qwengrasp::arm::{ArmBackend, ArmModel, FrameSource, SimArm};
+use qwengrasp::keys::Keymap;
 use qwengrasp::scene::{PixelBox, Scene};
 use qwengrasp::tui::app::{
     App, ConfirmCard, FrameId, LoadedScene, Overlay, PlannedGrasp, StatusInfo, Who,
 };
-use qwengrasp::tui::keymap::Keymap;
 use qwengrasp::tui::theme::Themes;
 use qwengrasp::tui::ui;
 

@@ -7,14 +7,12 @@
 //! each step to Rerun; [`camera`] takes live frames from a ROS 2 camera as scenes.
 
 pub mod arm;
-pub mod ask;
 pub mod camera;
 pub mod cli;
 pub mod cloud;
 pub mod config;
 pub mod grasp;
 pub mod keys;
-pub mod models;
 pub mod objects;
 pub mod scene;
 pub mod session;

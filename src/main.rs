@@ -39,31 +39,31 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     // parallel loop.
     qwengrasp::cloud::par::start_helpers();
     let Some(command) = cli.command else {
-        let config = load_config(cli.tui.config.as_deref(), &Overrides::from(&cli.tui))?;
-        return commands::tui(cli.scenes_dir, cli.tui.rerun, config);
+        let config = load_config(cli.tui.config.config.as_deref(), &Overrides::from(&cli.tui))?;
+        return commands::tui(cli.scenes_dir, cli.tui.rerun.rerun, config);
     };
     match command {
         Command::Plan(a) => {
             // The plan's `load` timing starts before the config file is read.
             let t0 = Instant::now();
-            let config = load_config(a.config.as_deref(), &Overrides::from(&a))?;
+            let config = load_config(a.config.config.as_deref(), &Overrides::from(&a))?;
             commands::plan(a, config, t0)
         }
         Command::Ask(a) => {
-            let config = load_config(a.config.as_deref(), &Overrides::from(&a))?;
+            let config = load_config(a.config.config.as_deref(), &Overrides::from(&a))?;
             commands::ask(a, config)
         }
         Command::Arm {
             kind: ArmCommand::Check(a),
         } => {
-            let config = load_config(a.config.as_deref(), &Overrides::from(&a))?;
+            let config = load_config(a.config.config.as_deref(), &Overrides::from(&a))?;
             commands::arm_check(config)
         }
         Command::Import {
             kind: ImportKind::Graspnet { src, out },
         } => commands::import_graspnet(&src, &out),
         Command::Capture(a) => {
-            let config = load_config(a.config.as_deref(), &Overrides::from(&a))?;
+            let config = load_config(a.config.config.as_deref(), &Overrides::from(&a))?;
             commands::capture(a, config)
         }
         Command::Synth { out } => commands::synth(&out),

@@ -8,6 +8,7 @@ use fake_bcap::{CONTROLLER_HANDLE, FailRule, FakeConfig, FakeController, ROBOT_H
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use qwengrasp::arm::bcap::codec::{DecodeError, Packet, Variant};
 use qwengrasp::arm::bcap::{BcapArm, BcapSettings};
+use qwengrasp::arm::link::LinkError;
 use qwengrasp::arm::{ArmBackend, ArmError, ArmEvent, FrameSource, MotionPlan, WorkspaceBox};
 use tokio::sync::mpsc::{UnboundedReceiver, unbounded_channel};
 use tokio_util::sync::CancellationToken;
@@ -567,8 +568,8 @@ async fn dropped_connection_is_reported_at_once() {
         arm.execute(plan_for(&arm), tx, CancellationToken::new()),
     )
     .await;
-    let Ok(Err(ArmError::Failed(msg))) = r else {
-        panic!("expected Failed soon, got {r:?}");
+    let Ok(Err(ArmError::Link(LinkError::Lost(msg)))) = r else {
+        panic!("expected a lost link soon, got {r:?}");
     };
     assert!(msg.contains("connection lost during approach"), "{msg}");
     assert!(t0.elapsed() < Duration::from_secs(2));
@@ -588,7 +589,7 @@ async fn dropped_connection_during_the_first_move() {
         .execute(plan_for(&arm), tx, CancellationToken::new())
         .await;
     assert!(
-        matches!(&r, Err(ArmError::Failed(m)) if m.contains("connection lost during pre-grasp")),
+        matches!(&r, Err(ArmError::Link(LinkError::Lost(m))) if m.contains("connection lost during pre-grasp")),
         "{r:?}"
     );
 }

@@ -10,6 +10,7 @@ use std::f64::consts::PI;
 use std::time::{Duration, Instant};
 
 use nalgebra::{Isometry3, Matrix3, Quaternion, Rotation3, Translation3, UnitQuaternion, Vector3};
+use qwengrasp::arm::link::LinkError;
 use qwengrasp::arm::rosbridge::{
     ASSUMED_FRAME_REFUSAL, ActionSpec, RosbridgeArm, RosbridgeConfig, TopicSpec,
 };
@@ -465,7 +466,10 @@ async fn connection_lost_during_the_action_fails_at_once() {
     )
     .await
     .expect("well before the 20 s result timeout");
-    assert!(matches!(r, Err(ArmError::Failed(_))), "{r:?}");
+    assert!(
+        matches!(r, Err(ArmError::Link(LinkError::Lost(_)))),
+        "{r:?}"
+    );
     assert!(t0.elapsed() < Duration::from_secs(2));
     assert!(!a.is_connected());
 }

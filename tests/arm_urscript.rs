@@ -5,6 +5,7 @@
 use std::time::{Duration, Instant};
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use qwengrasp::arm::link::LinkError;
 use qwengrasp::arm::urscript::{
     ASSUMED_FRAME_REFUSAL, GripperHooks, UrMotionLimits, UrPacket, UrScriptArm, parse_packet,
     script,
@@ -470,7 +471,10 @@ async fn connection_lost_during_execution_fails_at_once() {
     .await
     .expect("fails well before the 20 s start timeout");
     assert!(srv.programs.recv().await.is_some());
-    assert!(matches!(r, Err(ArmError::Failed(_))), "{r:?}");
+    assert!(
+        matches!(r, Err(ArmError::Link(LinkError::Lost(_)))),
+        "{r:?}"
+    );
     assert!(t0.elapsed() < Duration::from_secs(2));
     assert!(matches!(drain(&mut rx).last(), Some(ArmEvent::Failed(_))));
     assert!(!a.is_connected());

@@ -3,9 +3,10 @@
 //! script's numpy geometry pass, plausibility on the shared real scenes, and the
 //! one-line error without the model.
 //!
-//! The model comes from `tools/setup_cgn.sh` (not committed). Without it these tests
-//! skip with a note; with `QWENGRASP_REQUIRE_CGN=1` (set by `.ci/run`, which runs the
-//! setup first) a missing model fails them.
+//! The model comes from `tools/setup_cgn.sh` (not committed). The tests that need it are
+//! ignored under `cargo test --release` (counted as such) and run by
+//! `cargo test --release -- --ignored` (`.ci/run` runs the setup, then that), where a
+//! missing model fails them.
 
 #[path = "common/mask.rs"]
 mod mask;
@@ -21,23 +22,16 @@ use qwengrasp::grasp::cgn::{CgnNetwork, NetworkInput, NetworkRegion, Sampling, g
 use qwengrasp::grasp::{Pipeline, PlannerConfig, PlannerKind};
 use qwengrasp::scene::Scene;
 
-fn model_dir() -> Option<PathBuf> {
+/// The exported model (`tools/setup_cgn.sh`); a panic saying how to make it when it is
+/// absent.
+fn model_dir() -> PathBuf {
     let dir = default_dir();
-    if dir.join("cgn.json").is_file() && dir.join("reference").is_dir() {
-        return Some(dir);
-    }
-    let required =
-        std::env::var_os("QWENGRASP_REQUIRE_CGN").is_some_and(|v| !v.is_empty() && v != "0");
     assert!(
-        !required,
-        "{} has no exported model and QWENGRASP_REQUIRE_CGN is set: run tools/setup_cgn.sh",
+        dir.join("cgn.json").is_file() && dir.join("reference").is_dir(),
+        "{} has no exported model: run tools/setup_cgn.sh",
         dir.display()
     );
-    eprintln!(
-        "skipped: no exported model in {} (run tools/setup_cgn.sh)",
-        dir.display()
-    );
-    None
+    dir
 }
 
 fn npy<T: npyz::Deserialize>(path: &Path) -> (Vec<u64>, Vec<T>) {
@@ -68,9 +62,10 @@ fn reference_input(dir: &Path) -> NetworkInput {
     }
 }
 
+#[ignore = "needs the exported model (tools/setup_cgn.sh; .ci/run runs it)"]
 #[test]
 fn onnx_graph_matches_the_numpy_forward_pass() {
-    let Some(dir) = model_dir() else { return };
+    let dir = model_dir();
     let input = reference_input(&dir);
     let net = CgnNetwork::shared(&dir).unwrap();
     let heads = net.run(&input).unwrap();
@@ -95,9 +90,10 @@ fn onnx_graph_matches_the_numpy_forward_pass() {
     assert_eq!(again.run(&input).unwrap(), heads);
 }
 
+#[ignore = "needs the exported model (tools/setup_cgn.sh; .ci/run runs it)"]
 #[test]
 fn rust_geometry_pass_matches_the_reference_rules() {
-    let Some(dir) = model_dir() else { return };
+    let dir = model_dir();
     let want = reference_input(&dir);
     let got = geometry::geometry_pass(want.xyz.clone(), &Sampling::contact_graspnet());
     assert_eq!(got.centres, want.centres, "FPS centres");
@@ -241,12 +237,11 @@ fn count_frame(pipeline: &mut Pipeline, path: &Path) -> Vec<FrameCount> {
 /// all frames together at 90 % or more on the cluster and by mask or cluster. The
 /// report gives each frame under seed 0 (the planner's) and, per seed, how many
 /// frames reach 90 % and which do not.
+#[ignore = "measurement (about 2 min) on ../shared with the exported model: cargo test --release -- --ignored; .ci/run runs it"]
 #[test]
 fn top_contacts_lie_on_the_labelled_objects() {
-    let Some(dir) = model_dir() else { return };
-    let Some(scenes) = shared::shared("data/scenes") else {
-        return;
-    };
+    let dir = model_dir();
+    let scenes = shared::shared("data/scenes");
     let mut pipeline =
         Pipeline::of_kind(PlannerKind::Cgn, PlannerConfig::default(), Some(dir)).unwrap();
     let mut names: Vec<PathBuf> = std::fs::read_dir(&scenes)
@@ -361,9 +356,10 @@ mod rrd;
 /// `plan --planner cgn --rerun save=..`: the plan JSON names the planner, and the
 /// recording holds the network's cloud on `world/points` (the last row: its 20000 points
 /// coloured by confidence) and its proposals before and after the box filter.
+#[ignore = "needs the exported model (tools/setup_cgn.sh; .ci/run runs it)"]
 #[test]
 fn cgn_plan_names_its_planner_and_logs_the_network() {
-    let Some(dir) = model_dir() else { return };
+    let dir = model_dir();
     let state = tempfile::tempdir().unwrap();
     let rrd_path = state.path().join("cgn.rrd");
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/scenes/synth-table-three");

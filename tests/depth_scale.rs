@@ -276,7 +276,8 @@ fn the_plan_json_and_the_card_report_the_factor() {
         scene_index: 0,
         generation: 1,
     };
-    let (card, _) = qwengrasp::tui::run::plan_for_card(&loaded, on, RED_BOX, None, &ctx).unwrap();
+    let (card, _) =
+        qwengrasp::session::card::plan_for_card(&loaded, on, RED_BOX, None, &ctx).unwrap();
     assert_eq!(
         card.depth_scale.factor,
         card.plan_json["depth_scale"]["factor"]

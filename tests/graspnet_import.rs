@@ -1,19 +1,20 @@
 //! Imports the GraspNet-1Billion sample frame and checks it against the hand-made scene
 //! in `shared/data/scenes/graspnet-1billion-example` (same frame, intrinsics copied
-//! from its meta.mat). Skipped where the shared data is not checked out (a failure with
-//! `QWENGRASP_REQUIRE_SHARED=1`, as in CI).
+//! from its meta.mat). Ignored by a plain `cargo test` (it needs ../shared); run by
+//! `cargo test --release -- --ignored`, as in CI.
 
 use std::path::PathBuf;
 
 use qwengrasp::scene::{Scene, graspnet};
 
-fn sample_dir() -> Option<PathBuf> {
+fn sample_dir() -> PathBuf {
     shared::shared("data/raw/graspnet-1billion-example")
 }
 
+#[ignore = "needs ../shared (cargo test --release -- --ignored; .ci/run runs it)"]
 #[test]
 fn graspnet_sample_meta_mat_parses() {
-    let Some(src) = sample_dir() else { return };
+    let src = sample_dir();
     let arrays = graspnet::read_mat(&src.join("meta.mat")).unwrap();
     let by = |n: &str| {
         arrays
@@ -31,9 +32,10 @@ fn graspnet_sample_meta_mat_parses() {
     assert_eq!(by("cls_indexes").data.len(), n);
 }
 
+#[ignore = "needs ../shared (cargo test --release -- --ignored; .ci/run runs it)"]
 #[test]
 fn graspnet_sample_frame_imports() {
-    let Some(src) = sample_dir() else { return };
+    let src = sample_dir();
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("graspnet-1billion-example");
     graspnet::import(&src, &out).unwrap();

@@ -48,11 +48,10 @@ fn coverage(dir: &Path) -> (usize, usize, usize, String) {
     (boxes.len(), matched, found.objects.len(), detail.join(", "))
 }
 
+#[ignore = "needs ../shared (cargo test --release -- --ignored; .ci/run runs it)"]
 #[test]
 fn marks_cover_the_labelled_objects_of_the_shared_scenes() {
-    let Some(root) = shared::shared("data/scenes") else {
-        return;
-    };
+    let root = shared::shared("data/scenes");
     let (mut n, mut hit) = (0, 0);
     for dir in scene_list(&root).unwrap() {
         let (labels, matched, marks, detail) = coverage(&dir);

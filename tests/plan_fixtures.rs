@@ -296,11 +296,10 @@ fn no_grasp_json_has_null_and_reason() {
 
 /// Every labelled object of every shared real scene: a grasp or a reason, never a
 /// crash, and contract-valid JSON (skipped where ../shared is absent).
+#[ignore = "needs ../shared (cargo test --release -- --ignored; .ci/run runs it)"]
 #[test]
 fn shared_scenes_plan_or_explain() {
-    let Some(root) = shared::shared("data/scenes") else {
-        return;
-    };
+    let root = shared::shared("data/scenes");
     let pipeline = Pipeline::default();
     let (mut grasps, mut reasons) = (0, 0);
     for dir in qwengrasp::scene::scene_list(&root).unwrap() {
@@ -346,11 +345,10 @@ fn shared_scenes_plan_or_explain() {
 /// and toy figures 24 against 66): printed, not failed. Every grasp holds at least
 /// Refine's `min_contacts` target columns between the pads. The test fails if it gets
 /// worse.
+#[ignore = "needs ../shared (cargo test --release -- --ignored; .ci/run runs it)"]
 #[test]
 fn shared_grasps_close_on_the_labelled_object() {
-    let Some(root) = shared::shared("data/scenes") else {
-        return;
-    };
+    let root = shared::shared("data/scenes");
     let pipeline = Pipeline::default();
     let gripper = &pipeline.config.gripper;
     let refine = qwengrasp::grasp::refine::GeometricRefine::default();
@@ -530,11 +528,10 @@ fn a_box_resting_on_a_box_is_parted_from_it() {
 /// one grasp, the planner skips them whenever straight down gives one, and the grasps
 /// it returns are the first of those it returns when asked for five, bit for bit (every
 /// labelled object of the shared real scenes; skipped where ../shared is absent).
+#[ignore = "needs ../shared (cargo test --release -- --ignored; .ci/run runs it)"]
 #[test]
 fn tilted_fallback_only_fills_the_list() {
-    let Some(root) = shared::shared("data/scenes") else {
-        return;
-    };
+    let root = shared::shared("data/scenes");
     let with_wanted = |wanted_k| {
         Pipeline::geometric(qwengrasp::grasp::PlannerConfig {
             wanted_k,
@@ -571,11 +568,10 @@ mod shared;
 /// `assumed_base_distance_m` (0.40 m) from the target: every labelled object of the
 /// shared real scenes that gets a grasp is reachable there (at 0.25 m the wrist fell
 /// inside the arm's inner cylinder for 8 of them). Through the CLI, as `plan` reports it.
+#[ignore = "needs ../shared (cargo test --release -- --ignored; .ci/run runs it)"]
 #[test]
 fn shared_grasps_are_reachable_in_the_assumed_base_frame() {
-    let Some(root) = shared::shared("data/scenes") else {
-        return;
-    };
+    let root = shared::shared("data/scenes");
     let mut unreachable = Vec::new();
     let mut checked = 0;
     for dir in qwengrasp::scene::scene_list(&root).unwrap() {

@@ -79,11 +79,10 @@ fn plans_of_the_fixture_scenes_are_pinned() {
     insta::assert_snapshot!("fixture_scenes", plans_under(&root));
 }
 
+#[ignore = "needs ../shared (cargo test --release -- --ignored; .ci/run runs it)"]
 #[test]
 fn plans_of_the_shared_scenes_are_pinned() {
-    let Some(root) = shared::shared("data/scenes") else {
-        return;
-    };
+    let root = shared::shared("data/scenes");
     insta::assert_snapshot!("shared_scenes", plans_under(&root));
 }
 

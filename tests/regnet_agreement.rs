@@ -1,7 +1,7 @@
 //! Agreement with REGNet: its published stage-3 grasps (world frame, table at
 //! z = 0.70 m), decoded by this crate, pass this crate's collision check with REGNet's
-//! own gripper. Needs `../shared/data/regnet-predictions` (skipped without it; a failure
-//! with `QWENGRASP_REQUIRE_SHARED=1`, as in CI).
+//! own gripper. Needs `../shared/data/regnet-predictions`: ignored by a plain `cargo test`,
+//! run by `cargo test --release -- --ignored`, as in CI.
 
 use std::path::{Path, PathBuf};
 
@@ -11,7 +11,7 @@ use qwengrasp::grasp::GripperProfile;
 use qwengrasp::grasp::refine::{GeometricRefine, SOLID_CELL_M, gripper_collides};
 use qwengrasp::grasp::regnet::{decode, encode};
 
-fn fixture_dir(name: &str) -> Option<PathBuf> {
+fn fixture_dir(name: &str) -> PathBuf {
     shared::shared(&format!("data/regnet-predictions/{name}"))
 }
 
@@ -35,11 +35,10 @@ fn regnet_profile() -> GripperProfile {
         .unwrap()
 }
 
+#[ignore = "needs ../shared (cargo test --release -- --ignored; .ci/run runs it)"]
 #[test]
 fn stage3_grasps_pass_our_collision_check() {
-    let Some(dir) = fixture_dir("0000_cloud") else {
-        return;
-    };
+    let dir = fixture_dir("0000_cloud");
     let points: Vec<Point3<f64>> = read_f32_rows(&dir.join("points.npy"), 3)
         .into_iter()
         .map(|r| Point3::new(r[0], r[1], r[2]))
@@ -106,10 +105,11 @@ fn stage3_grasps_pass_our_collision_check() {
     );
 }
 
+#[ignore = "needs ../shared (cargo test --release -- --ignored; .ci/run runs it)"]
 #[test]
 fn decode_then_encode_reproduces_every_published_vector() {
     for name in ["0000_cloud", "2946_view_0_noise"] {
-        let Some(dir) = fixture_dir(name) else { return };
+        let dir = fixture_dir(name);
         for stage in [
             "grasp_stage2",
             "grasp_stage3",

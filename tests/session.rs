@@ -3,7 +3,7 @@
 //! config, for the UR5e's 80 mm jaw and for the COBOTTA's 30 mm gripper; and the
 //! headless `plan` honours `[arm.calibration]`.
 
-use qwengrasp::tui::run::CardError;
+use qwengrasp::session::card::CardError;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -82,7 +82,7 @@ fn card(scene: &Path, config: &Path) -> Result<Value, CardError> {
         scene_index: 0,
         generation: 1,
     };
-    qwengrasp::tui::run::plan_for_card(&scene, on, RED_BOX, None, &ctx)
+    qwengrasp::session::card::plan_for_card(&scene, on, RED_BOX, None, &ctx)
         .map(|(p, _)| serde_json::from_str(&p.plan_json.to_string()).unwrap())
 }
 

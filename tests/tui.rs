@@ -17,11 +17,11 @@ use ratatui::buffer::Cell;
 use ratatui::layout::{Position, Size};
 
 use qwengrasp::arm::{ArmBackend, ArmModel, FrameSource, MotionPlan, SimArm};
+use qwengrasp::keys::Keymap;
 use qwengrasp::scene::{PixelBox, Scene, scene_list};
 use qwengrasp::tui::app::{
     App, ConfirmCard, Effect, Event, FrameId, LoadedScene, Overlay, PlannedGrasp, StatusInfo,
 };
-use qwengrasp::tui::keymap::Keymap;
 use qwengrasp::tui::theme::Themes;
 use qwengrasp::tui::ui;
 use qwengrasp::vlm::{Verdict, VerdictBody, VerdictKind};
@@ -924,7 +924,7 @@ fn live_session(
     w: u16,
     h: u16,
 ) -> (
-    tokio::task::JoinHandle<qwengrasp::tui::run::Session>,
+    tokio::task::JoinHandle<qwengrasp::tui::run::Tui>,
     tokio::sync::mpsc::UnboundedSender<std::io::Result<CtEvent>>,
     Arc<Mutex<Vec<(Instant, String)>>>,
 ) {
@@ -942,7 +942,7 @@ fn live_session_with(
     h: u16,
     rerun: qwengrasp::viz::RerunSink,
 ) -> (
-    tokio::task::JoinHandle<qwengrasp::tui::run::Session>,
+    tokio::task::JoinHandle<qwengrasp::tui::run::Tui>,
     tokio::sync::mpsc::UnboundedSender<std::io::Result<CtEvent>>,
     Arc<Mutex<Vec<(Instant, String)>>>,
     tokio::sync::mpsc::UnboundedSender<Event>,
@@ -959,7 +959,7 @@ fn live_session_in(
     h: u16,
     rerun: qwengrasp::viz::RerunSink,
 ) -> (
-    tokio::task::JoinHandle<qwengrasp::tui::run::Session>,
+    tokio::task::JoinHandle<qwengrasp::tui::run::Tui>,
     tokio::sync::mpsc::UnboundedSender<std::io::Result<CtEvent>>,
     Arc<Mutex<Vec<(Instant, String)>>>,
     tokio::sync::mpsc::UnboundedSender<Event>,
@@ -971,7 +971,7 @@ fn live_session_in(
         transcript: false,
         rerun,
     };
-    let mut session = qwengrasp::tui::run::Session::new(opts).unwrap();
+    let mut session = qwengrasp::tui::run::Tui::new(opts).unwrap();
     let events = session.events();
     let frames = Arc::new(Mutex::new(Vec::new()));
     let backend = Recording {
@@ -1383,8 +1383,8 @@ async fn type_and_wait(
 /// Ctrl+C twice, then the session back from its task (within 5 s).
 async fn quit_session(
     ktx: &tokio::sync::mpsc::UnboundedSender<std::io::Result<CtEvent>>,
-    task: tokio::task::JoinHandle<qwengrasp::tui::run::Session>,
-) -> qwengrasp::tui::run::Session {
+    task: tokio::task::JoinHandle<qwengrasp::tui::run::Tui>,
+) -> qwengrasp::tui::run::Tui {
     for _ in 0..2 {
         let k = KeyEvent::new(KeyCode::Char('c'), KeyModifiers::CONTROL);
         ktx.send(Ok(CtEvent::Key(k))).unwrap();

@@ -16,11 +16,11 @@ use ratatui::Terminal;
 use ratatui::backend::TestBackend;
 
 use qwengrasp::arm::{ArmBackend, ArmModel, FrameSource, MotionPlan, SimArm};
+use qwengrasp::keys::Keymap;
 use qwengrasp::scene::{PixelBox, Scene, scene_list};
 use qwengrasp::tui::app::{
     App, Effect, Event, FrameId, LiveCamera, LoadedScene, Overlay, PlannedGrasp, StatusInfo,
 };
-use qwengrasp::tui::keymap::Keymap;
 use qwengrasp::tui::theme::Themes;
 use qwengrasp::tui::ui;
 use qwengrasp::vlm::{Verdict, VerdictBody};

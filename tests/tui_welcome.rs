@@ -12,9 +12,9 @@ use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use ratatui::Terminal;
 use ratatui::backend::TestBackend;
 
+use qwengrasp::keys::Keymap;
 use qwengrasp::scene::{Scene, scene_list};
 use qwengrasp::tui::app::{App, Effect, Event, FrameId, LoadedScene, StatusInfo, Who};
-use qwengrasp::tui::keymap::Keymap;
 use qwengrasp::tui::theme::Themes;
 use qwengrasp::tui::{ui, welcome};
 use qwengrasp::vlm::VerdictKind;

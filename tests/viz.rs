@@ -212,11 +212,10 @@ fn ask_offline_saves_a_recording_that_reads_back_and_verifies() {
 }
 
 /// The issue's own command, on the real scene of ../shared when it is there.
+#[ignore = "needs ../shared (cargo test --release -- --ignored; .ci/run runs it)"]
 #[test]
 fn ask_blue_mug_recording_verifies() {
-    let Some(scene) = shared::shared("data/scenes/6dof-blue-mug") else {
-        return;
-    };
+    let scene = shared::shared("data/scenes/6dof-blue-mug");
     ask_and_check(&scene, "give me the blue mug", "blue mug");
 }
 
@@ -366,9 +365,10 @@ fn unreachable_viewer_never_blocks() {
 
 /// A real gRPC sink: `rerun --save FILE --port P` (rerun-sdk's CLI, which listens like a
 /// viewer and writes what it receives) takes `ask --rerun connect=127.0.0.1:P`.
+#[ignore = "needs the rerun CLI (pip install rerun-sdk==0.36.3; .ci/run installs it and runs it)"]
 #[test]
 fn connect_streams_to_a_listening_rerun() {
-    let Some(cli) = rerun_cli() else { return };
+    let cli = rerun_cli().expect("the rerun CLI: pip install rerun-sdk==0.36.3, or set RERUN_BIN");
     let dir = tempfile::tempdir().unwrap();
     let got = dir.path().join("received.rrd");
     let port = std::net::TcpListener::bind("127.0.0.1:0")

@@ -539,11 +539,10 @@ const CASES: &[(&str, &str, &str, VerdictKind, Option<&str>)] = {
 /// of the 40 instructions.
 const DOCS_RIGHT: usize = 40;
 
+#[ignore = "needs ../shared (cargo test --release -- --ignored; .ci/run runs it)"]
 #[test]
 fn acceptance_forty_instructions_on_recorded_scenes() {
-    let Some(root) = shared::shared("data/scenes") else {
-        return;
-    };
+    let root = shared::shared("data/scenes");
     assert_eq!(CASES.len(), 40);
     // Through the command a user runs: `qwengrasp ask SCENE "..." --offline --json`.
     let mut hits = 0usize;
@@ -612,10 +611,10 @@ fn acceptance_forty_instructions_on_recorded_scenes() {
 // Spelling slips and purpose phrases: cases written for these two rules, apart from
 // the 40 above (whose count docs/figures.md quotes).
 
-/// A recorded scene of ../shared (None, with a note, when it is absent).
-fn shared_scene(name: &str) -> Option<Scene> {
-    let dir = shared::shared(&format!("data/scenes/{name}"))?;
-    Some(Scene::load(&dir).unwrap_or_else(|e| panic!("{e}")))
+/// A recorded scene of ../shared.
+fn shared_scene(name: &str) -> Scene {
+    let dir = shared::shared(&format!("data/scenes/{name}"));
+    Scene::load(&dir).unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// A grasp on `label` whose reply says which word was taken for `typed`.
@@ -657,14 +656,11 @@ fn misspelt_object_words_are_taken_for_the_nearest_scene_word() {
     assert!(!v.reply.contains("Taking"), "{}", v.reply);
 }
 
+#[ignore = "needs ../shared (cargo test --release -- --ignored; .ci/run runs it)"]
 #[test]
 fn misspelt_words_on_recorded_scenes() {
-    let (Some(c2), Some(c0)) = (
-        shared_scene("gqcnn-clutter-2"),
-        shared_scene("gqcnn-clutter-0"),
-    ) else {
-        return;
-    };
+    let c2 = shared_scene("gqcnn-clutter-2");
+    let c0 = shared_scene("gqcnn-clutter-0");
     grasp_taking(&c2, "give me the bananna", "banana", "bananna", "banana");
     grasp_taking(&c2, "grab the clmap", "black clamp", "clmap", "clamp");
     // Two edits in a word of 7 letters or more.
@@ -714,6 +710,7 @@ fn purpose_phrases_resolve_through_what_objects_do() {
     }
 }
 
+#[ignore = "needs ../shared (cargo test --release -- --ignored; .ci/run runs it)"]
 #[test]
 fn purpose_phrases_on_recorded_scenes() {
     let scenes = [
@@ -723,10 +720,7 @@ fn purpose_phrases_on_recorded_scenes() {
         "gqcnn-single-object-6",
         "gqcnn-single-object-3",
     ];
-    let loaded: Vec<Scene> = scenes.iter().filter_map(|n| shared_scene(n)).collect();
-    if loaded.len() < scenes.len() {
-        return;
-    }
+    let loaded: Vec<Scene> = scenes.iter().map(|n| shared_scene(n)).collect();
     let [c0, c2, gn, opener, mallet] = &loaded[..] else {
         unreachable!()
     };

@@ -18,10 +18,10 @@ pub mod delivery;
 pub mod frames;
 pub mod ik;
 pub mod kinematics;
+pub mod link;
 pub mod model;
 pub mod plan;
 pub mod rosbridge;
-pub mod session;
 pub mod sim;
 pub mod urscript;
 
@@ -172,7 +172,7 @@ pub enum ArmError {
     Failed(String),
     /// The link to the controller failed (not connected, lost, send failed).
     #[error("arm failure: {0}")]
-    Link(#[from] session::LinkError),
+    Link(#[from] link::LinkError),
 }
 
 /// An arm that can check and execute grasps. `execute` never blocks the caller's event
@@ -228,7 +228,7 @@ pub trait ArmBackend: Send + Sync {
     }
     /// Whether the session with the controller is open: `Err` says why not (never opened,
     /// or lost and why). The sim arm is always connected. Cheap: the terminal polls it.
-    fn connection_state(&self) -> Result<(), session::LinkError> {
+    fn connection_state(&self) -> Result<(), link::LinkError> {
         Ok(())
     }
     /// Connects (real arms: opens the session) and says who answered; moves nothing.

@@ -45,13 +45,21 @@ pub struct Cli {
     pub tui: TuiArgs,
 }
 
-/// Options of the terminal UI (over the config file).
+/// The config file, which every command but `import` and `synth` reads.
 #[derive(clap::Args)]
-pub struct TuiArgs {
-    /// Config file (default: $QWENGRASP_CONFIG, then $XDG_CONFIG_HOME/qwengrasp/config.toml).
+pub struct ConfigArg {
+    /// Config file (default: $QWENGRASP_CONFIG, then
+    /// $XDG_CONFIG_HOME/qwengrasp/config.toml). Every flag wins over it.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Model server (see `ask --help`); none = the offline grounder.
+}
+
+/// The model server (over config `[vlm]` and `prompts_dir`): the terminal and `ask`.
+#[derive(clap::Args)]
+pub struct ModelArgs {
+    /// Model server: the OpenAI dialect's base URL with /v1
+    /// (http://127.0.0.1:8000/v1), Ollama's root (http://127.0.0.1:11434), or
+    /// DashScope's API root. None (and none configured): the offline grounder.
     #[arg(long)]
     pub endpoint: Option<String>,
     /// Model name as the server knows it (e.g. Qwen/Qwen2.5-VL-7B-Instruct).
@@ -60,40 +68,93 @@ pub struct TuiArgs {
     /// How to talk to the server.
     #[arg(long, value_enum)]
     pub dialect: Option<Dialect>,
+    /// Name of the environment variable that holds the API key (the key itself is
+    /// never a flag).
+    #[arg(long)]
+    pub api_key_env: Option<String>,
+    /// Qwen-VL generation, when the model name does not tell it.
+    #[arg(long, value_enum)]
+    pub generation: Option<Generation>,
     /// Use the offline grounder even if an endpoint is configured.
     #[arg(long)]
     pub offline: bool,
+    /// Folder of prompt files (over config prompts_dir; default: see below).
+    #[arg(long)]
+    pub prompts_dir: Option<PathBuf>,
+}
+
+/// The grasp planner (over config `[grasp] planner`): the terminal, `plan` and `ask`.
+#[derive(clap::Args)]
+pub struct PlannerArg {
+    /// Grasp planner: geometric or cgn (the learned network; set up once with
+    /// tools/setup_cgn.sh). Default: config [grasp] planner, else geometric.
+    #[arg(long, value_parser = PlannerKind::from_str)]
+    pub planner: Option<PlannerKind>,
+}
+
+/// The arm (over config `[arm]`): the terminal and `arm check`.
+#[derive(clap::Args)]
+pub struct ArmArgs {
+    /// The arm: sim, bcap://HOST[:PORT], urscript://HOST[:PORT], rosbridge://HOST[:PORT].
+    #[arg(long)]
+    pub arm: Option<String>,
+    /// Arm model: a built-in name (ur5e, cobotta; see below) or a path to a .toml file.
+    #[arg(long)]
+    pub arm_model: Option<String>,
+    /// Workspace box X0,X1,Y0,Y1,Z0,Z1 (metres, base frame; negative numbers welcome):
+    /// nothing is sent outside it.
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_workspace)]
+    pub workspace: Option<crate::arm::WorkspaceBox>,
+}
+
+/// The cell's camera (over config `[camera] url`): the terminal and `capture`.
+#[derive(clap::Args)]
+pub struct CameraArg {
+    /// The cell's camera, rosbridge://HOST[:PORT]; topics, frames and the timeout come
+    /// from config [camera]. The terminal adds a "live" entry to the scene list
+    /// (/capture or Ctrl+R takes a frame).
+    #[arg(long, value_parser = parse_camera)]
+    pub camera: Option<String>,
+}
+
+/// The Rerun log: every command that plans or captures.
+#[derive(clap::Args)]
+pub struct RerunArg {
+    /// Rerun log: auto (a viewer on 127.0.0.1:9876, else the session's .rrd in the
+    /// state folder), off, spawn, connect[=URL], save=FILE.rrd. Default: off, except
+    /// the terminal's, which is config [tui] rerun (auto unless set).
+    #[arg(long, value_parser = RerunSink::from_str)]
+    pub rerun: Option<RerunSink>,
+}
+
+impl RerunArg {
+    /// The sink of `plan`, `ask` and `capture`: off unless given.
+    pub fn or_off(&self) -> RerunSink {
+        self.rerun.clone().unwrap_or(RerunSink::Off)
+    }
+}
+
+/// Options of the terminal UI (over the config file).
+#[derive(clap::Args)]
+pub struct TuiArgs {
+    #[command(flatten)]
+    pub config: ConfigArg,
+    #[command(flatten)]
+    pub model: ModelArgs,
+    #[command(flatten)]
+    pub planner: PlannerArg,
+    #[command(flatten)]
+    pub arm: ArmArgs,
+    #[command(flatten)]
+    pub camera: CameraArg,
+    #[command(flatten)]
+    pub rerun: RerunArg,
     /// Colour theme: dark, light, high-contrast.
     #[arg(long)]
     pub theme: Option<String>,
     /// Folder of theme files NAME.toml (over config [tui] themes_dir; default: see below).
     #[arg(long)]
     pub themes_dir: Option<PathBuf>,
-    /// Folder of prompt files (over config prompts_dir; default: see below).
-    #[arg(long)]
-    pub prompts_dir: Option<PathBuf>,
-    /// Arm model: a built-in name (ur5e, cobotta; see below) or a path to a .toml file.
-    #[arg(long)]
-    pub arm_model: Option<String>,
-    /// The arm: sim, bcap://HOST[:PORT], urscript://HOST[:PORT], rosbridge://HOST[:PORT].
-    #[arg(long)]
-    pub arm: Option<String>,
-    /// Workspace box X0,X1,Y0,Y1,Z0,Z1 (metres, base frame; negative numbers welcome):
-    /// nothing is sent outside it.
-    #[arg(long, allow_hyphen_values = true, value_parser = parse_workspace)]
-    pub workspace: Option<crate::arm::WorkspaceBox>,
-    /// Rerun log: auto (a viewer on 127.0.0.1:9876, else the session's .rrd in the
-    /// state folder), off, spawn, connect[=URL], save=FILE.rrd. Default: config [tui] rerun.
-    #[arg(long, value_parser = RerunSink::from_str)]
-    pub rerun: Option<RerunSink>,
-    /// Grasp planner: geometric or cgn (the learned network; set up once with
-    /// tools/setup_cgn.sh). Default: config [grasp] planner, else geometric.
-    #[arg(long, value_parser = PlannerKind::from_str)]
-    pub planner: Option<PlannerKind>,
-    /// The cell's camera, rosbridge://HOST[:PORT] (over config [camera] url): adds a
-    /// "live" entry to the scene list; /capture or Ctrl+R takes a frame.
-    #[arg(long, value_parser = parse_camera)]
-    pub camera: Option<String>,
 }
 
 #[derive(Subcommand)]
@@ -143,19 +204,14 @@ pub struct PlanArgs {
     /// configured arm ([arm] model; the UR5e's 80 mm parallel jaw unless set).
     #[arg(long)]
     pub gripper: Option<PathBuf>,
-    /// Grasp planner: geometric or cgn (the learned network; set up once with
-    /// tools/setup_cgn.sh). Default: config [grasp] planner, else geometric.
-    #[arg(long, value_parser = PlannerKind::from_str)]
-    pub planner: Option<PlannerKind>,
-    /// Config file (default: $QWENGRASP_CONFIG, then
-    /// $XDG_CONFIG_HOME/qwengrasp/config.toml): [grasp], and [arm] for the gripper,
-    /// the calibration and the reach check (the arm is never connected).
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// Log the scene, box and grasps to Rerun: off, spawn, connect[=URL],
-    /// save=FILE.rrd, auto.
-    #[arg(long, default_value = "off", value_parser = RerunSink::from_str)]
-    pub rerun: RerunSink,
+    #[command(flatten)]
+    pub planner: PlannerArg,
+    // [grasp], and [arm] for the gripper, the calibration and the reach check (the arm
+    // is never connected).
+    #[command(flatten)]
+    pub config: ConfigArg,
+    #[command(flatten)]
+    pub rerun: RerunArg,
 }
 
 // The flags of `ask` (its help text is the variant's doc comment above).
@@ -169,43 +225,17 @@ pub struct AskArgs {
     /// latency_ms, plan).
     #[arg(long)]
     pub json: bool,
-    /// Model server: the OpenAI dialect's base URL with /v1
-    /// (http://127.0.0.1:8000/v1), Ollama's root (http://127.0.0.1:11434), or
-    /// DashScope's API root.
-    #[arg(long)]
-    pub endpoint: Option<String>,
-    /// Model name as the server knows it (e.g. Qwen/Qwen2.5-VL-7B-Instruct).
-    #[arg(long)]
-    pub model: Option<String>,
-    #[arg(long, value_enum)]
-    pub dialect: Option<Dialect>,
-    /// Name of the environment variable that holds the API key.
-    #[arg(long)]
-    pub api_key_env: Option<String>,
-    /// Qwen-VL generation, when the model name does not tell it.
-    #[arg(long, value_enum)]
-    pub generation: Option<Generation>,
-    /// Use the offline keyword grounder even if an endpoint is configured.
-    #[arg(long)]
-    pub offline: bool,
-    /// Config file (default: $QWENGRASP_CONFIG, then
-    /// $XDG_CONFIG_HOME/qwengrasp/config.toml).
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// Grasp planner: geometric or cgn (the learned network; set up once with
-    /// tools/setup_cgn.sh). Default: config [grasp] planner, else geometric.
-    #[arg(long, value_parser = PlannerKind::from_str)]
-    pub planner: Option<PlannerKind>,
     /// Print the model's text to stderr as it streams in.
     #[arg(long)]
     pub stream: bool,
-    /// Folder of prompt files (over config prompts_dir; default: see below).
-    #[arg(long)]
-    pub prompts_dir: Option<PathBuf>,
-    /// Log the scene, verdict and grasps to Rerun: off, spawn, connect[=URL],
-    /// save=FILE.rrd, auto.
-    #[arg(long, default_value = "off", value_parser = RerunSink::from_str)]
-    pub rerun: RerunSink,
+    #[command(flatten)]
+    pub model: ModelArgs,
+    #[command(flatten)]
+    pub planner: PlannerArg,
+    #[command(flatten)]
+    pub config: ConfigArg,
+    #[command(flatten)]
+    pub rerun: RerunArg,
 }
 
 // The flags of `capture` (its help text is the variant's doc comment above).
@@ -213,17 +243,12 @@ pub struct AskArgs {
 pub struct CaptureArgs {
     /// The scene folder to write (must not exist).
     pub out: PathBuf,
-    /// rosbridge://HOST[:PORT] (default: config [camera] url); topics, frames and the
-    /// timeout come from config [camera].
-    #[arg(long, value_parser = parse_camera)]
-    pub camera: Option<String>,
-    /// Config file (default: $QWENGRASP_CONFIG, then
-    /// $XDG_CONFIG_HOME/qwengrasp/config.toml).
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// Log the captured scene to Rerun: off, spawn, connect[=URL], save=FILE.rrd, auto.
-    #[arg(long, default_value = "off", value_parser = RerunSink::from_str)]
-    pub rerun: RerunSink,
+    #[command(flatten)]
+    pub camera: CameraArg,
+    #[command(flatten)]
+    pub config: ConfigArg,
+    #[command(flatten)]
+    pub rerun: RerunArg,
 }
 
 /// `--camera`: checked at parse time (a clear error), kept as written.
@@ -241,18 +266,10 @@ pub enum ArmCommand {
 // The flags of `arm check` (its help text is the variant's doc comment above).
 #[derive(clap::Args)]
 pub struct ArmCheckArgs {
-    /// sim, bcap://HOST[:PORT], urscript://HOST[:PORT], rosbridge://HOST[:PORT].
-    #[arg(long)]
-    pub arm: Option<String>,
-    /// Arm model: a built-in name (ur5e, cobotta; see `qwengrasp --help`) or a path
-    /// to a .toml file.
-    #[arg(long)]
-    pub arm_model: Option<String>,
-    /// Workspace box X0,X1,Y0,Y1,Z0,Z1 (metres, base frame; negative numbers welcome).
-    #[arg(long, allow_hyphen_values = true, value_parser = parse_workspace)]
-    pub workspace: Option<crate::arm::WorkspaceBox>,
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub arm: ArmArgs,
+    #[command(flatten)]
+    pub config: ConfigArg,
 }
 
 /// `--workspace`: read as a box at parse time (a clear error).

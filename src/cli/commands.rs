@@ -7,13 +7,13 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 
-use crate::ask;
 use crate::cli::args::{AskArgs, CaptureArgs, PlanArgs};
 use crate::cli::output::print_out;
 use crate::config::AppConfig;
 use crate::grasp::GripperProfile;
 use crate::grasp::output::plan_summary;
 use crate::scene::{Scene, graspnet, synth};
+use crate::session::ask;
 use crate::session::{ArmContext, propose};
 use crate::viz::{PlanDrawing, RerunSink, Viz};
 use crate::vlm::prompts::Prompts;
@@ -31,7 +31,7 @@ pub fn plan(a: PlanArgs, cfg: AppConfig, t0: Instant) -> anyhow::Result<()> {
         rerun,
         ..
     } = a;
-    let viz = Viz::open(&rerun, crate::viz::session_rrd_path)?;
+    let viz = Viz::open(&rerun.or_off(), crate::viz::session_rrd_path)?;
     // The arm and gripper models are read on a second thread while this one decodes the
     // depth image (0.3 to 0.4 ms of a plan); their errors still come first.
     let read_arm = || -> anyhow::Result<ArmContext> {
@@ -108,7 +108,7 @@ pub fn ask(a: AskArgs, cfg: AppConfig) -> anyhow::Result<()> {
         ..
     } = a;
     let arm = ArmContext::from_config(&cfg, None)?;
-    let viz = Viz::open(&rerun, crate::viz::session_rrd_path)?;
+    let viz = Viz::open(&rerun.or_off(), crate::viz::session_rrd_path)?;
     let prompts = Prompts::find(cfg.prompts_dir.as_deref())?;
     let scene = Scene::load(&scene)?;
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -192,7 +192,7 @@ pub fn capture(a: CaptureArgs, cfg: AppConfig) -> anyhow::Result<()> {
                 "no camera: pass --camera rosbridge://HOST[:PORT] or set [camera] url in the config"
             )
         })?;
-    let viz = Viz::open(&a.rerun, crate::viz::session_rrd_path)?;
+    let viz = Viz::open(&a.rerun.or_off(), crate::viz::session_rrd_path)?;
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;

@@ -4,7 +4,10 @@
 
 use std::path::PathBuf;
 
-use crate::cli::args::{ArmCheckArgs, AskArgs, CaptureArgs, PlanArgs, TuiArgs};
+use crate::cli::args::{
+    ArmArgs, ArmCheckArgs, AskArgs, CameraArg, CaptureArgs, ModelArgs, PlanArgs, PlannerArg,
+    TuiArgs,
+};
 use crate::config::AppConfig;
 use crate::grasp::PlannerKind;
 use crate::vlm::{Dialect, Generation};
@@ -93,68 +96,73 @@ impl Overrides {
     }
 }
 
+impl Overrides {
+    fn with_model(mut self, m: &ModelArgs) -> Self {
+        self.endpoint = m.endpoint.clone();
+        self.model = m.model.clone();
+        self.dialect = m.dialect;
+        self.api_key_env = m.api_key_env.clone();
+        self.generation = m.generation;
+        self.offline = m.offline;
+        self.prompts_dir = m.prompts_dir.clone();
+        self
+    }
+
+    fn with_planner(mut self, p: &PlannerArg) -> Self {
+        self.planner = p.planner;
+        self
+    }
+
+    fn with_arm(mut self, a: &ArmArgs) -> Self {
+        self.arm = a.arm.clone();
+        self.arm_model = a.arm_model.clone();
+        self.workspace = a.workspace;
+        self
+    }
+
+    fn with_camera(mut self, c: &CameraArg) -> Self {
+        self.camera = c.camera.clone();
+        self
+    }
+}
+
 impl From<&TuiArgs> for Overrides {
     fn from(a: &TuiArgs) -> Self {
         Overrides {
-            endpoint: a.endpoint.clone(),
-            model: a.model.clone(),
-            dialect: a.dialect,
-            offline: a.offline,
-            planner: a.planner,
-            arm: a.arm.clone(),
-            arm_model: a.arm_model.clone(),
-            workspace: a.workspace,
             theme: a.theme.clone(),
             themes_dir: a.themes_dir.clone(),
-            prompts_dir: a.prompts_dir.clone(),
-            camera: a.camera.clone(),
             ..Overrides::default()
         }
+        .with_model(&a.model)
+        .with_planner(&a.planner)
+        .with_arm(&a.arm)
+        .with_camera(&a.camera)
     }
 }
 
 impl From<&CaptureArgs> for Overrides {
     fn from(a: &CaptureArgs) -> Self {
-        Overrides {
-            camera: a.camera.clone(),
-            ..Overrides::default()
-        }
+        Overrides::default().with_camera(&a.camera)
     }
 }
 
 impl From<&PlanArgs> for Overrides {
     fn from(a: &PlanArgs) -> Self {
-        Overrides {
-            planner: a.planner,
-            ..Overrides::default()
-        }
+        Overrides::default().with_planner(&a.planner)
     }
 }
 
 impl From<&AskArgs> for Overrides {
     fn from(a: &AskArgs) -> Self {
-        Overrides {
-            endpoint: a.endpoint.clone(),
-            model: a.model.clone(),
-            dialect: a.dialect,
-            api_key_env: a.api_key_env.clone(),
-            generation: a.generation,
-            offline: a.offline,
-            planner: a.planner,
-            prompts_dir: a.prompts_dir.clone(),
-            ..Overrides::default()
-        }
+        Overrides::default()
+            .with_model(&a.model)
+            .with_planner(&a.planner)
     }
 }
 
 impl From<&ArmCheckArgs> for Overrides {
     fn from(a: &ArmCheckArgs) -> Self {
-        Overrides {
-            arm: a.arm.clone(),
-            arm_model: a.arm_model.clone(),
-            workspace: a.workspace,
-            ..Overrides::default()
-        }
+        Overrides::default().with_arm(&a.arm)
     }
 }
 
@@ -258,9 +266,53 @@ mod tests {
             Some("-0.5,0.5,-0.5,0.5,0,0.6".parse().unwrap())
         );
         assert_eq!(c.grasp.planner, PlannerKind::Geometric);
-        // The terminal has no flags for these: the config file's values stay.
+        // Flags the terminal did not get: the config file's values stay.
         assert_eq!(c.vlm.api_key_env.as_deref(), Some("CFG_KEY"));
         assert_eq!(c.vlm.generation, Some(Generation::Qwen2Vl));
+    }
+
+    #[test]
+    fn the_terminal_takes_the_model_flags_of_ask() {
+        let cli = parse(&["--api-key-env", "FLAG_KEY", "--generation", "qwen3-vl"]);
+        let c = applied(Overrides::from(&cli.tui));
+        assert_eq!(c.vlm.api_key_env.as_deref(), Some("FLAG_KEY"));
+        assert_eq!(c.vlm.generation, Some(Generation::Qwen3Vl));
+    }
+
+    /// A flag that several commands take is declared once: the same long name has the
+    /// same help on every command (the help texts cannot drift apart).
+    #[test]
+    fn a_shared_flag_reads_the_same_on_every_command() {
+        use std::collections::BTreeMap;
+        let mut seen: BTreeMap<String, (String, String)> = BTreeMap::new();
+        let mut commands = vec![(String::from("qwengrasp"), Cli::command())];
+        let mut shared = 0;
+        while let Some((path, cmd)) = commands.pop() {
+            for arg in cmd.get_arguments() {
+                let Some(long) = arg.get_long() else { continue };
+                // `--json` prints each command's own object, and says which.
+                if long == "json" {
+                    continue;
+                }
+                let help = arg.get_long_help().or(arg.get_help());
+                let help = help.map(|h| h.to_string()).unwrap_or_default();
+                match seen.get(long) {
+                    Some((first, h)) => {
+                        shared += 1;
+                        assert_eq!(h, &help, "--{long}: {first} and {path} differ");
+                    }
+                    None => {
+                        seen.insert(long.to_string(), (path.clone(), help));
+                    }
+                }
+            }
+            for sub in cmd.get_subcommands() {
+                commands.push((format!("{path} {}", sub.get_name()), sub.clone()));
+            }
+        }
+        // --config (4 more), --endpoint..--prompts-dir (7 on ask), --planner (2),
+        // --arm, --arm-model, --workspace (arm check), --camera (capture), --rerun (3).
+        assert!(shared >= 20, "{shared} shared flags: {seen:?}");
     }
 
     #[test]

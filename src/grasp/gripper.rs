@@ -57,12 +57,12 @@ impl GripperProfile {
     }
 
     /// A profile by name: the operator's `<name>.toml` if there is one (see
-    /// [`crate::models::builtin_model_file`]), else the built-in copy of
+    /// [`crate::shipped::builtin_model_file`]), else the built-in copy of
     /// `models/grippers/<name>.toml`.
     pub fn builtin(name: &str) -> anyhow::Result<GripperProfile> {
-        match crate::models::builtin_model_file("grippers", name)? {
-            crate::models::ModelFile::Path(p) => Self::load(&p),
-            crate::models::ModelFile::BuiltIn(text) => {
+        match crate::shipped::builtin_model_file("grippers", name)? {
+            crate::shipped::ModelFile::Path(p) => Self::load(&p),
+            crate::shipped::ModelFile::BuiltIn(text) => {
                 let label = format!("built-in gripper file models/grippers/{name}.toml");
                 let p: GripperProfile = toml::from_str(text)
                     .with_context(|| format!("{label}: not a gripper profile"))?;

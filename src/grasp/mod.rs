@@ -112,9 +112,11 @@ pub struct Target {
     pub neighbours: Vec<usize>,
 }
 
-/// A gripper pose proposed by the Grasp Region stage.
+/// A gripper pose proposed by the Grasp Region stage (or the learned network), before
+/// the Refine stage; not the session's `Proposal`, a planned grasp with
+/// its base frame and reach.
 #[derive(Debug, Clone, Copy)]
-pub struct Proposal {
+pub struct RegionProposal {
     pub t_cam_grasp: Isometry3<f64>,
     /// The learned network's confidence in this grasp, when a network proposed it.
     pub confidence: Option<f64>,

@@ -7,7 +7,7 @@
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 use super::gripper::GripperProfile;
-use super::{Proposal, SceneCloud, Target};
+use super::{RegionProposal, SceneCloud, Target};
 
 pub trait RegionStage: Send + Sync {
     fn name(&self) -> &str;
@@ -16,7 +16,7 @@ pub trait RegionStage: Send + Sync {
         cloud: &SceneCloud,
         target: &Target,
         gripper: &GripperProfile,
-    ) -> Vec<Proposal>;
+    ) -> Vec<RegionProposal>;
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -111,7 +111,7 @@ impl RegionStage for GeometricRegion {
         cloud: &SceneCloud,
         target: &Target,
         gripper: &GripperProfile,
-    ) -> Vec<Proposal> {
+    ) -> Vec<RegionProposal> {
         let up = cloud.up();
         let pts: Vec<Point3<f64>> = target.indices.iter().map(|&i| cloud.p_cam_m[i]).collect();
         if pts.is_empty() {
@@ -167,7 +167,7 @@ impl RegionStage for GeometricRegion {
                 for j in 0..self.angles {
                     let th = std::f64::consts::PI * j as f64 / self.angles as f64;
                     let x = b1 * th.cos() + b2 * th.sin();
-                    out.push(Proposal {
+                    out.push(RegionProposal {
                         confidence: None,
                         contact: None,
                         t_cam_grasp: grasp_pose(&origin, &x, &a),

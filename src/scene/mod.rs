@@ -3,6 +3,7 @@
 //! spec, writing (for importers and the synthetic renderer), and scene lists.
 
 pub mod graspnet;
+mod pixel_box;
 mod pixel_mask;
 pub mod synth;
 
@@ -15,6 +16,8 @@ use std::sync::Arc;
 use image::{ImageReader, RgbImage};
 use nalgebra::{Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
+
+pub use pixel_box::{BoxError, PixelBox};
 
 /// The only format tag this reader understands.
 pub const SCENE_FORMAT: &str = "qwengrasp-scene/1";
@@ -78,114 +81,6 @@ impl CameraIntrinsics {
                 self.fy * p_cam.y / p_cam.z + self.cy,
             )
         })
-    }
-}
-
-/// Why a pixel box is not one on the image (`[x1, y1, x2, y2]`, pixels).
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum BoxError {
-    #[error("box {bbox:?} is empty: it needs x2 > x1 and y2 > y1")]
-    Empty { bbox: [u32; 4] },
-    #[error("box {bbox:?} lies outside the {width}x{height} image")]
-    OutsideImage {
-        bbox: [u32; 4],
-        width: u32,
-        height: u32,
-    },
-    #[error("expected X1,Y1,X2,Y2 (four integers), got '{0}'")]
-    NotFourNumbers(String),
-    #[error("'{part}' in box '{text}' is not a non-negative pixel index")]
-    NotAPixel { part: String, text: String },
-}
-
-/// A pixel box `[x1, y1, x2, y2]`: x right, y down, `x2`/`y2` exclusive.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(from = "[u32; 4]", into = "[u32; 4]")]
-pub struct PixelBox {
-    pub x1: u32,
-    pub y1: u32,
-    pub x2: u32,
-    pub y2: u32,
-}
-
-impl From<[u32; 4]> for PixelBox {
-    fn from(b: [u32; 4]) -> Self {
-        PixelBox {
-            x1: b[0],
-            y1: b[1],
-            x2: b[2],
-            y2: b[3],
-        }
-    }
-}
-
-impl From<PixelBox> for [u32; 4] {
-    fn from(b: PixelBox) -> Self {
-        [b.x1, b.y1, b.x2, b.y2]
-    }
-}
-
-impl PixelBox {
-    /// Checks the spec's rules against an image of `width` x `height` pixels.
-    pub fn validate(&self, width: u32, height: u32) -> Result<(), BoxError> {
-        let bbox = <[u32; 4]>::from(*self);
-        if self.x2 <= self.x1 || self.y2 <= self.y1 {
-            return Err(BoxError::Empty { bbox });
-        }
-        if self.x2 > width || self.y2 > height {
-            return Err(BoxError::OutsideImage {
-                bbox,
-                width,
-                height,
-            });
-        }
-        Ok(())
-    }
-
-    /// Parses `X1,Y1,X2,Y2` (the `--box` argument).
-    pub fn parse(s: &str) -> Result<PixelBox, BoxError> {
-        let parts: Vec<&str> = s.split(',').map(str::trim).collect();
-        if parts.len() != 4 {
-            return Err(BoxError::NotFourNumbers(s.to_string()));
-        }
-        let mut v = [0u32; 4];
-        for (slot, p) in v.iter_mut().zip(&parts) {
-            *slot = p
-                .parse::<f64>()
-                .ok()
-                .filter(|x| x.is_finite() && *x >= 0.0)
-                .map(|x| x.round() as u32)
-                .ok_or_else(|| BoxError::NotAPixel {
-                    part: p.to_string(),
-                    text: s.to_string(),
-                })?;
-        }
-        Ok(PixelBox::from(v))
-    }
-
-    #[inline]
-    pub fn contains(&self, u_px: f64, v_px: f64) -> bool {
-        u_px >= self.x1 as f64 - 0.5
-            && u_px < self.x2 as f64 - 0.5
-            && v_px >= self.y1 as f64 - 0.5
-            && v_px < self.y2 as f64 - 0.5
-    }
-
-    pub fn width(&self) -> u32 {
-        self.x2 - self.x1
-    }
-    pub fn height(&self) -> u32 {
-        self.y2 - self.y1
-    }
-
-    /// Intersection over union with `other` (0 when both are empty).
-    pub fn iou(&self, other: &PixelBox) -> f64 {
-        let ix = self.x2.min(other.x2).saturating_sub(self.x1.max(other.x1)) as f64;
-        let iy = self.y2.min(other.y2).saturating_sub(self.y1.max(other.y1)) as f64;
-        let inter = ix * iy;
-        let area = |p: &PixelBox| p.width() as f64 * p.height() as f64;
-        let union = area(self) + area(other) - inter;
-        if union <= 0.0 { 0.0 } else { inter / union }
     }
 }
 
@@ -602,50 +497,4 @@ pub fn scene_list(root: &Path) -> Result<Vec<PathBuf>, SceneError> {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn box_parse_and_validate() {
-        let b = PixelBox::parse("10, 20,30,40").unwrap();
-        assert_eq!(<[u32; 4]>::from(b), [10, 20, 30, 40]);
-        assert!(b.validate(640, 480).is_ok());
-        assert!(PixelBox::parse("1,2,3").is_err());
-        assert!(PixelBox::parse("1,2,x,4").is_err());
-        assert!(PixelBox::parse("-1,2,3,4").is_err());
-        assert!(PixelBox::from([5, 5, 5, 9]).validate(640, 480).is_err());
-        assert!(PixelBox::from([5, 5, 641, 9]).validate(640, 480).is_err());
-    }
-
-    #[test]
-    fn rigid_check_rejects_scaling() {
-        let mut m = [
-            [1.0, 0.0, 0.0, 0.1],
-            [0.0, 1.0, 0.0, 0.2],
-            [0.0, 0.0, 1.0, 0.3],
-            [0.0, 0.0, 0.0, 1.0],
-        ];
-        let iso = rigid_from_rows(&m).unwrap();
-        assert!((iso.translation.vector.y - 0.2).abs() < 1e-12);
-        m[0][0] = 2.0;
-        assert!(matches!(
-            rigid_from_rows(&m).unwrap_err(),
-            RigidError::NotRigid { .. }
-        ));
-    }
-
-    #[test]
-    fn project_inverts_deproject() {
-        let c = CameraIntrinsics {
-            width: 640,
-            height: 480,
-            fx: 600.0,
-            fy: 610.0,
-            cx: 320.0,
-            cy: 240.0,
-        };
-        let p = c.deproject(100.0, 50.0, 0.7);
-        let (u, v) = c.project(&p).unwrap();
-        assert!((u - 100.0).abs() < 1e-9 && (v - 50.0).abs() < 1e-9);
-    }
-}
+mod tests;

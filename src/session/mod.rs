@@ -7,6 +7,8 @@
 //! asked: the gripper is the arm's unless one is named, and the base frame is the
 //! scene's calibration, else `[arm.calibration]`, else one assumed from the table.
 
+pub mod ask;
+pub mod card;
 pub mod grounder;
 pub mod lift_check;
 

@@ -4,7 +4,6 @@
 pub mod app;
 pub mod card;
 pub mod card_view;
-pub mod keymap;
 pub mod run;
 pub mod theme;
 pub mod ui;

@@ -1,11 +1,11 @@
 //! The first screen's words: a short welcome at the top of the transcript until the
 //! operator sends the first instruction, and the input's placeholder. Both take their
 //! example instructions from the labelled objects of the scene on screen, and the
-//! welcome names the keys as the key table ([`super::keymap::KEY_TABLE`]) does, so a
+//! welcome names the keys as the key table ([`crate::keys::KEY_TABLE`]) does, so a
 //! configured confirm or halt key is the one it shows.
 
 use super::app::{App, Who};
-use super::keymap::{Action, KEY_TABLE, Keymap, When};
+use crate::keys::{Action, KEY_TABLE, Keymap, When};
 use crate::scene::Scene;
 
 /// Up to two instructions for `scene`, built from its first two labelled objects ("give

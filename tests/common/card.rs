@@ -54,7 +54,7 @@ pub fn card_on(arm: &Arc<dyn ArmBackend>, settings: &ArmSettings, scene: &Scene)
         None,
     )
     .unwrap();
-    qwengrasp::tui::run::plan_for_card(scene, on, bbox, None, &ctx)
+    qwengrasp::session::card::plan_for_card(scene, on, bbox, None, &ctx)
         .unwrap()
         .0
 }

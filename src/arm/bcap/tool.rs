@@ -4,9 +4,10 @@
 
 use nalgebra::Isometry3;
 
-use super::{BcapArm, Runner, Variant, func};
+use super::execute::Runner;
+use super::{BcapArm, Variant, func};
 use crate::arm::plan::{MotionPlan, ToolSetting, pose_mm_deg};
-use crate::arm::{ArmError, session};
+use crate::arm::{ArmError, link};
 
 /// `"J(j1, .., jn)"`, degrees, six decimals: a joint-type position.
 pub fn joint_string(q_rad: &[f64]) -> String {
@@ -74,7 +75,7 @@ impl BcapArm {
             .filter(|v| v.len() >= n && v[..n].iter().all(|d| d.is_finite()))
             .map(|v| v[..n].iter().map(|d| d.to_radians()).collect());
         let Some(q_now) = q_now else {
-            return session::fail(
+            return link::fail(
                 r.events,
                 ArmError::Refused(format!(
                     "CurJnt answered {reply:?}, not the arm's {n} joint angles: the joint move to pre-grasp cannot be checked, nothing was moved"
@@ -83,7 +84,7 @@ impl BcapArm {
         };
         match crate::arm::plan::check_move_to_pre_grasp(plan, &self.planning, &q_now) {
             Ok(()) => Ok(()),
-            Err(e) => session::fail(r.events, e),
+            Err(e) => link::fail(r.events, e),
         }
     }
 
@@ -100,7 +101,7 @@ impl BcapArm {
             ToolSetting::BcapFlange { .. } => 0,
             ToolSetting::BcapTool { number } => *number,
             other => {
-                return session::fail(
+                return link::fail(
                     r.events,
                     ArmError::Refused(format!("tool {} is not a b-CAP tool", other.describe())),
                 );
@@ -154,7 +155,7 @@ impl BcapArm {
                 let off_mm = (t_got.translation.vector - t_want.translation.vector).norm() * 1e3;
                 let off_deg = t_got.rotation.angle_to(&t_want.rotation).to_degrees();
                 if off_mm > 1.0 || off_deg > 0.5 {
-                    return session::fail(
+                    return link::fail(
                         r.events,
                         ArmError::Refused(format!(
                             "controller tool {number} is P({:.1}, {:.1}, {:.1}, {:.1}, {:.1}, {:.1}), {off_mm:.1} mm / {off_deg:.1} deg off the arm file's TCP P({:.1}, {:.1}, {:.1}, {:.1}, {:.1}, {:.1}): nothing moved; fix the tool definition or [arm.bcap] tool",

@@ -20,7 +20,7 @@ use tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode;
 use tokio_tungstenite::tungstenite::protocol::{CloseFrame, WebSocketConfig};
 use tokio_tungstenite::tungstenite::{Error as WsError, Message};
 
-use crate::arm::session::{Link, LinkError};
+use crate::arm::link::{Link, LinkError};
 
 /// Largest message (and frame) accepted, bytes: a 1280x720 rgb8 image as base64 JSON is
 /// ~3.7 MB.

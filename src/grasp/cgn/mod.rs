@@ -29,7 +29,7 @@ use rand::rngs::SmallRng;
 use super::gripper::GripperProfile;
 use super::region::{GeometricRegion, RegionStage, grasp_pose};
 use super::score::ScoreStage;
-use super::{Proposal, SceneCloud, Target};
+use super::{RegionProposal, SceneCloud, Target};
 use crate::cloud::DepthBand;
 use crate::cloud::{self, Plane, PointIndex};
 use crate::scene::{PixelBox, Scene};
@@ -426,7 +426,7 @@ impl RegionStage for NetworkRegion {
         cloud: &SceneCloud,
         target: &Target,
         gripper: &GripperProfile,
-    ) -> Vec<Proposal> {
+    ) -> Vec<RegionProposal> {
         let Some(learned) = &cloud.learned else {
             return Vec::new();
         };
@@ -482,7 +482,7 @@ impl RegionStage for NetworkRegion {
                     let r =
                         UnitQuaternion::from_axis_angle(&Unit::new_unchecked(a), turn.to_radians())
                             * rot;
-                    out.push(Proposal {
+                    out.push(RegionProposal {
                         t_cam_grasp: Isometry3::from_parts(Translation3::from(origin.coords), r),
                         confidence: Some(c.confidence),
                         contact: Some(*i),

@@ -5,7 +5,7 @@
 //! testable: no path sends a pose without the confirm key, for the card on screen.
 
 mod command;
-mod keys;
+mod input;
 mod live;
 mod motion;
 mod reply;
@@ -22,8 +22,8 @@ use tui_textarea::TextArea;
 pub use super::card::{
     CardShown, ConfirmCard, Drawn, FrameId, LoadedScene, Overlay, PlannedGrasp, motion_json,
 };
-use super::keymap::Keymap;
 use super::theme::Theme;
+use crate::keys::Keymap;
 use crate::scene::PixelBox;
 use crate::vlm::verdict::{Verdict, VerdictKind};
 pub use live::LiveCamera;

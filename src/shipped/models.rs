@@ -6,22 +6,25 @@ use std::path::PathBuf;
 
 /// `models/arms/*.toml`, by name.
 const ARMS: &[(&str, &str)] = &[
-    ("cobotta", include_str!("../models/arms/cobotta.toml")),
-    ("ur5e", include_str!("../models/arms/ur5e.toml")),
+    ("cobotta", include_str!("../../models/arms/cobotta.toml")),
+    ("ur5e", include_str!("../../models/arms/ur5e.toml")),
 ];
 
 /// `models/grippers/*.toml`, by name.
 const GRIPPERS: &[(&str, &str)] = &[
-    ("cobotta", include_str!("../models/grippers/cobotta.toml")),
+    (
+        "cobotta",
+        include_str!("../../models/grippers/cobotta.toml"),
+    ),
     (
         "franka-hand",
-        include_str!("../models/grippers/franka-hand.toml"),
+        include_str!("../../models/grippers/franka-hand.toml"),
     ),
     (
         "parallel-jaw-80",
-        include_str!("../models/grippers/parallel-jaw-80.toml"),
+        include_str!("../../models/grippers/parallel-jaw-80.toml"),
     ),
-    ("regnet", include_str!("../models/grippers/regnet.toml")),
+    ("regnet", include_str!("../../models/grippers/regnet.toml")),
 ];
 
 /// Where a named arm or gripper file was found.

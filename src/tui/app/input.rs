@@ -6,10 +6,10 @@ use serde_json::json;
 use tui_textarea::TextArea;
 
 use super::{App, Effect, Phase, Who};
-use crate::tui::keymap::{Action, KeyContext};
+use crate::keys::{Action, KeyContext};
 
 impl App {
-    /// A key press: the action [`crate::tui::keymap::Keymap::action`] finds for it, or a
+    /// A key press: the action [`crate::keys::Keymap::action`] finds for it, or a
     /// character for the input box. The motion keys work in every state and are never
     /// text.
     pub(super) fn key(&mut self, k: KeyEvent) -> Vec<Effect> {

@@ -3,7 +3,12 @@
 //! installed `qwengrasp` needs no source tree. Each folder can be replaced by one of the
 //! operator's, looked up in this order: a flag or config key, else an environment
 //! variable, else the XDG data folder (`$XDG_DATA_HOME/qwengrasp/<folder>`, when it
-//! exists), else the built-in copy.
+//! exists), else the built-in copy. The arm and gripper descriptions are found file by
+//! file ([`builtin_model_file`]).
+
+mod models;
+
+pub use models::{ModelFile, builtin_model_file, builtin_text};
 
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -73,51 +78,51 @@ impl fmt::Display for Origin {
 const SCENE_FILES: &[(&str, &[u8])] = &[
     (
         "synth-clutter-five/color.png",
-        include_bytes!("../fixtures/scenes/synth-clutter-five/color.png"),
+        include_bytes!("../../fixtures/scenes/synth-clutter-five/color.png"),
     ),
     (
         "synth-clutter-five/depth.png",
-        include_bytes!("../fixtures/scenes/synth-clutter-five/depth.png"),
+        include_bytes!("../../fixtures/scenes/synth-clutter-five/depth.png"),
     ),
     (
         "synth-clutter-five/mask.png",
-        include_bytes!("../fixtures/scenes/synth-clutter-five/mask.png"),
+        include_bytes!("../../fixtures/scenes/synth-clutter-five/mask.png"),
     ),
     (
         "synth-clutter-five/scene.json",
-        include_bytes!("../fixtures/scenes/synth-clutter-five/scene.json"),
+        include_bytes!("../../fixtures/scenes/synth-clutter-five/scene.json"),
     ),
     (
         "synth-table-three/color.png",
-        include_bytes!("../fixtures/scenes/synth-table-three/color.png"),
+        include_bytes!("../../fixtures/scenes/synth-table-three/color.png"),
     ),
     (
         "synth-table-three/depth.png",
-        include_bytes!("../fixtures/scenes/synth-table-three/depth.png"),
+        include_bytes!("../../fixtures/scenes/synth-table-three/depth.png"),
     ),
     (
         "synth-table-three/mask.png",
-        include_bytes!("../fixtures/scenes/synth-table-three/mask.png"),
+        include_bytes!("../../fixtures/scenes/synth-table-three/mask.png"),
     ),
     (
         "synth-table-three/scene.json",
-        include_bytes!("../fixtures/scenes/synth-table-three/scene.json"),
+        include_bytes!("../../fixtures/scenes/synth-table-three/scene.json"),
     ),
     (
         "synth-wide-720/color.png",
-        include_bytes!("../fixtures/scenes/synth-wide-720/color.png"),
+        include_bytes!("../../fixtures/scenes/synth-wide-720/color.png"),
     ),
     (
         "synth-wide-720/depth.png",
-        include_bytes!("../fixtures/scenes/synth-wide-720/depth.png"),
+        include_bytes!("../../fixtures/scenes/synth-wide-720/depth.png"),
     ),
     (
         "synth-wide-720/mask.png",
-        include_bytes!("../fixtures/scenes/synth-wide-720/mask.png"),
+        include_bytes!("../../fixtures/scenes/synth-wide-720/mask.png"),
     ),
     (
         "synth-wide-720/scene.json",
-        include_bytes!("../fixtures/scenes/synth-wide-720/scene.json"),
+        include_bytes!("../../fixtures/scenes/synth-wide-720/scene.json"),
     ),
 ];
 
