@@ -250,6 +250,30 @@ fn cli_plan_on_an_empty_box_names_the_kind() {
     );
 }
 
+/// A grasp the arm cannot reach names the cause too: `arm.reach.kind` beside `reason`.
+#[test]
+fn cli_plan_out_of_the_workspace_names_the_reach_kind() {
+    let dir = fixtures().join("synth-table-three");
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("config.toml");
+    // A workspace box 1 cm wide, far from the table: every waypoint is outside it.
+    std::fs::write(&cfg, "[arm]\nworkspace = \"2,2.01,2,2.01,2,2.01\"\n").unwrap();
+    let red = Scene::load(&dir)
+        .unwrap()
+        .meta
+        .objects
+        .into_iter()
+        .find(|o| o.label == "red box")
+        .unwrap()
+        .bbox;
+    let stdout = plan_cli(&dir, red, &["--config", cfg.to_str().unwrap()]);
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert!(!v["grasp"].is_null(), "{v}");
+    let reach = &v["arm"]["reach"];
+    assert_eq!(reach["reachable"], false, "{v}");
+    assert_eq!(reach["kind"], "outside_workspace", "{v}");
+}
+
 #[test]
 fn cli_errors_are_one_clear_line_and_non_zero() {
     let dir = fixtures().join("synth-table-three");

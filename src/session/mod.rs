@@ -171,7 +171,7 @@ impl Proposal {
             m.insert("base_frame".into(), json!(self.base.map(|b| b.source)));
             let reach = self.reach.as_ref().map(|r| match &r.plan {
                 Ok(_) => json!({"reachable": true, "notes": r.notes}),
-                Err(e) => json!({"reachable": false, "reason": e.to_string(), "notes": r.notes}),
+                Err(e) => json!({"reachable": false, "kind": e.kind(), "reason": e.to_string(), "notes": r.notes}),
             });
             m.insert(
                 "arm".into(),
