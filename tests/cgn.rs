@@ -400,3 +400,43 @@ fn cgn_plan_names_its_planner_and_logs_the_network() {
     assert!(log.entities.contains("world/grasp/proposals/box_filter"));
     assert!(log.entities.contains("world/grasp/chosen"));
 }
+
+/// `--planner both`: the geometric planner's proposals and the network's go through the
+/// one Refine stage together: the plan's proposals are both planners' on the same box,
+/// it says so, and the chosen grasp heads its one list.
+#[ignore = "needs the exported model (tools/setup_cgn.sh; .ci/run runs it)"]
+#[test]
+fn both_planners_proposals_go_through_one_refine() {
+    let dir = model_dir();
+    let state = tempfile::tempdir().unwrap();
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/scenes/synth-table-three");
+    let plan = |planner: &str| -> serde_json::Value {
+        let out = Command::new(env!("CARGO_BIN_EXE_qwengrasp"))
+            .args(["plan", scene.to_str().unwrap(), "--box", "375,202,446,294"])
+            .args(["--json", "--top", "10", "--planner", planner])
+            .env("QWENGRASP_CGN_DIR", &dir)
+            .env_remove("QWENGRASP_CONFIG")
+            .env("XDG_CONFIG_HOME", state.path())
+            .env("XDG_STATE_HOME", state.path())
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{planner}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let (g, c, b) = (plan("geometric"), plan("cgn"), plan("both"));
+    assert_eq!(b["planner"], "both");
+    let n = |v: &serde_json::Value| v["candidates"].as_u64().unwrap();
+    assert!(n(&g) > 0 && n(&c) > 0, "{g}\n{c}");
+    assert_eq!(n(&b), n(&g) + n(&c), "{b}");
+    assert!(b["grasp"].is_object(), "{b}");
+    // The chosen grasp is the first of the one ranking.
+    assert_eq!(b["top"][0]["score"], b["grasp"]["score"], "{b}");
+    let timing = b["timing_ms"].as_object().unwrap();
+    for stage in ["cgn_session", "region", "refine"] {
+        assert!(timing.contains_key(stage), "{stage} missing in {timing:?}");
+    }
+}

@@ -86,8 +86,9 @@ pub struct ModelArgs {
 /// The grasp planner (over config `[grasp] planner`): the terminal, `plan` and `ask`.
 #[derive(clap::Args)]
 pub struct PlannerArg {
-    /// Grasp planner: geometric or cgn (the learned network; set up once with
-    /// tools/setup_cgn.sh). Default: config [grasp] planner, else geometric.
+    /// Grasp planner: geometric, cgn (the learned network; set up once with
+    /// tools/setup_cgn.sh) or both (both planners' proposals ranked together). Default:
+    /// config [grasp] planner, else geometric.
     #[arg(long, value_parser = PlannerKind::from_str)]
     pub planner: Option<PlannerKind>,
 }

@@ -9,6 +9,7 @@
 pub mod box_filter;
 pub mod cgn;
 pub mod columns;
+pub mod combined;
 pub mod declined;
 pub mod depth_scale;
 pub mod gripper;

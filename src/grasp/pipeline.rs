@@ -11,6 +11,7 @@ use super::box_filter::{BoxFilterStage, ClusterBoxFilter};
 use super::cgn::{
     self, CgnError, CgnNetwork, LearnedGrasps, NetworkRegion, NetworkScore, RegionSettings,
 };
+use super::combined::CombinedRegion;
 use super::declined::{Declined, Rejections};
 use super::depth_scale::DepthScale;
 use super::gripper::GripperProfile;
@@ -60,14 +61,16 @@ impl Default for PlannerConfig {
     }
 }
 
-/// Which Score and Grasp Region stages run: hand-written geometry, or the learned
-/// network (Contact-GraspNet through ONNX Runtime).
+/// Which Score and Grasp Region stages run: hand-written geometry, the learned network
+/// (Contact-GraspNet through ONNX Runtime), or both, whose proposals go through the one
+/// Refine stage and are ranked together.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum PlannerKind {
     #[default]
     Geometric,
     Cgn,
+    Both,
 }
 
 impl PlannerKind {
@@ -75,6 +78,16 @@ impl PlannerKind {
         match self {
             PlannerKind::Geometric => "geometric",
             PlannerKind::Cgn => "cgn",
+            PlannerKind::Both => "both",
+        }
+    }
+
+    /// For the card: "geometric planner", "cgn planner", "geometric + cgn planners".
+    pub fn describe(self) -> &'static str {
+        match self {
+            PlannerKind::Geometric => "geometric planner",
+            PlannerKind::Cgn => "cgn planner",
+            PlannerKind::Both => "geometric + cgn planners",
         }
     }
 }
@@ -91,7 +104,8 @@ impl std::str::FromStr for PlannerKind {
         match s.trim() {
             "geometric" => Ok(PlannerKind::Geometric),
             "cgn" => Ok(PlannerKind::Cgn),
-            other => Err(format!("planner {other:?}: use geometric or cgn")),
+            "both" => Ok(PlannerKind::Both),
+            other => Err(format!("planner {other:?}: use geometric, cgn or both")),
         }
     }
 }
@@ -167,6 +181,8 @@ pub struct Pipeline {
     pub refine: Box<dyn RefineStage>,
     /// The network behind the learned stages, and how its cloud is cut.
     pub learned: Option<(Arc<CgnNetwork>, RegionSettings)>,
+    /// Which planner these stages are (the plan JSON's and the card's `planner`).
+    pub kind: PlannerKind,
 }
 
 impl Default for Pipeline {
@@ -205,6 +221,7 @@ impl Pipeline {
             region: Box::new(GeometricRegion::default()),
             refine: Box::new(GeometricRefine::default()),
             learned: None,
+            kind: PlannerKind::Geometric,
         }
     }
 
@@ -220,6 +237,24 @@ impl Pipeline {
             region: Box::new(NetworkRegion::default()),
             refine: Box::new(GeometricRefine::default()),
             learned: Some((net, RegionSettings::default())),
+            kind: PlannerKind::Cgn,
+        })
+    }
+
+    /// Both planners' proposals through the one box filter and Refine stage: the
+    /// geometric Score stage (the box filter's target is the geometric planner's) and
+    /// the Grasp Region stages of both ([`CombinedRegion`]), ranked together by Refine
+    /// (a learned proposal's rank includes the network's confidence).
+    pub fn both(config: PlannerConfig, model_dir: &Path) -> Result<Pipeline, CgnError> {
+        let net = CgnNetwork::shared(model_dir)?;
+        Ok(Pipeline {
+            config,
+            score: Box::new(GeometricScore::default()),
+            box_filter: Box::new(ClusterBoxFilter::default()),
+            region: Box::new(CombinedRegion::default()),
+            refine: Box::new(GeometricRefine::default()),
+            learned: Some((net, RegionSettings::default())),
+            kind: PlannerKind::Both,
         })
     }
 
@@ -234,15 +269,14 @@ impl Pipeline {
             PlannerKind::Cgn => {
                 Pipeline::cgn(config, &model_dir.unwrap_or_else(cgn::network::default_dir))
             }
+            PlannerKind::Both => {
+                Pipeline::both(config, &model_dir.unwrap_or_else(cgn::network::default_dir))
+            }
         }
     }
 
     pub fn kind(&self) -> PlannerKind {
-        if self.learned.is_some() {
-            PlannerKind::Cgn
-        } else {
-            PlannerKind::Geometric
-        }
+        self.kind
     }
 
     /// Plans a grasp on the object in `bbox`. Reads only depth, the camera,

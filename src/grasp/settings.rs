@@ -65,12 +65,14 @@ impl GraspSettings {
             .unwrap_or_else(super::cgn::network::default_dir)
     }
 
-    /// For `cgn`: checks the exported model is there (cheap, no session), so a missing
+    /// For `cgn` and `both`: checks the exported model is there (cheap, no session), so a missing
     /// setup is said once, up front, naming the setup command.
     pub fn check(&self) -> Result<(), super::cgn::CgnError> {
         match self.planner {
             super::PlannerKind::Geometric => Ok(()),
-            super::PlannerKind::Cgn => super::cgn::CgnModel::locate(&self.cgn_dir()).map(|_| ()),
+            super::PlannerKind::Cgn | super::PlannerKind::Both => {
+                super::cgn::CgnModel::locate(&self.cgn_dir()).map(|_| ())
+            }
         }
     }
 }

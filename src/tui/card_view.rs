@@ -126,7 +126,7 @@ pub fn card_lines(app: &App, card: &ConfirmCard) -> Vec<Line<'static>> {
             ),
         ]),
         Line::from(format!(
-            "grasp ({:.3}, {:.3}, {:.3}) m rpy ({:.0}, {:.0}, {:.0}) deg, width {:.1} mm, score {:.2} ({} planner)",
+            "grasp ({:.3}, {:.3}, {:.3}) m rpy ({:.0}, {:.0}, {:.0}) deg, width {:.1} mm, score {:.2} ({})",
             p.x,
             p.y,
             p.z,
@@ -135,7 +135,7 @@ pub fn card_lines(app: &App, card: &ConfirmCard) -> Vec<Line<'static>> {
             y.to_degrees(),
             c.width_m * 1e3,
             c.score,
-            c.planner,
+            c.planner.describe(),
         )),
         Line::from(Span::styled(
             format!("frame: {}", c.frame_name),
