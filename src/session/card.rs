@@ -65,8 +65,8 @@ impl LoadedScene {
         frame: FrameId,
         scene: Scene,
         settings: &crate::vlm::VlmSettings,
-    ) -> Result<LoadedScene, String> {
-        let color = scene.load_color().map_err(|e| e.to_string())?;
+    ) -> Result<LoadedScene, crate::scene::SceneError> {
+        let color = scene.load_color()?;
         let wanted = settings.marks_wanted(!scene.meta.objects.is_empty());
         Ok(Self::with_marks(
             frame,

@@ -216,7 +216,7 @@ impl Runtime {
         tokio::task::spawn_blocking(move || {
             let r = Scene::load(&path)
                 .map_err(|e| e.to_string())
-                .and_then(|s| LoadedScene::read(frame, s, &settings));
+                .and_then(|s| LoadedScene::read(frame, s, &settings).map_err(|e| e.to_string()));
             let _ = tx.send(Event::SceneLoaded(r.map_err(|e| (frame, e))));
         });
     }
@@ -240,7 +240,7 @@ impl Runtime {
                         .map_err(|e| e.to_string())?
                         .join(crate::camera::write::capture_name(chrono::Local::now()));
                     let s = crate::camera::write_frame(&f, &out).map_err(|e| e.to_string())?;
-                    LoadedScene::read(frame, s, &settings)
+                    LoadedScene::read(frame, s, &settings).map_err(|e| e.to_string())
                 })
                 .await
                 .unwrap_or_else(|e| Err(format!("capture task: {e}"))),
