@@ -251,10 +251,9 @@ fn check(c: &DocCommand, tmp: &Path) -> Result<(), String> {
 }
 
 fn run(args: &[String], tmp: &Path) -> Result<(), String> {
-    let out_dir = tmp.join(format!("run-{}", std::process::id()));
-    let n = std::fs::read_dir(tmp).map(|d| d.count()).unwrap_or(0);
-    let out_dir = out_dir.with_extension(n.to_string());
-    std::fs::create_dir_all(&out_dir).unwrap();
+    // A fresh folder per command for what it writes under /tmp.
+    let out = tempfile::tempdir_in(tmp).unwrap();
+    let out_dir = out.path();
     let args: Vec<String> = args
         .iter()
         .map(|a| match a.find("/tmp/") {
@@ -263,7 +262,7 @@ fn run(args: &[String], tmp: &Path) -> Result<(), String> {
         })
         .collect();
     eprintln!("running qwengrasp {}", args.join(" "));
-    let out = Command::new(env!("CARGO_BIN_EXE_qwengrasp"))
+    let result = Command::new(env!("CARGO_BIN_EXE_qwengrasp"))
         .args(&args)
         .current_dir(repo())
         .env("XDG_STATE_HOME", tmp.join("state"))
@@ -272,11 +271,11 @@ fn run(args: &[String], tmp: &Path) -> Result<(), String> {
         .env("XDG_CONFIG_HOME", tmp.join("config"))
         .output()
         .map_err(|e| e.to_string())?;
-    if !out.status.success() {
+    if !result.status.success() {
         return Err(format!(
             "{args:?} exited {}: {}",
-            out.status,
-            String::from_utf8_lossy(&out.stderr)
+            result.status,
+            String::from_utf8_lossy(&result.stderr)
         ));
     }
     Ok(())

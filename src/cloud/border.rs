@@ -2,9 +2,8 @@
 
 use nalgebra::Point3;
 
-use crate::scene::{CameraIntrinsics, DepthImage};
-
 use super::*;
+use crate::scene::{CameraIntrinsics, DepthImage};
 
 /// What the camera saw along the image border, so a gripper part that projects outside
 /// the image can be judged: a single view cannot see past its border, and an object

@@ -1,4 +1,5 @@
-//! Pixel boxes on an image: parsing, checks against the image, area, intersection over union.
+//! Pixel boxes on an image: parsing, checks against the image, area, intersection over
+//! union.
 
 use serde::{Deserialize, Serialize};
 

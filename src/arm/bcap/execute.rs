@@ -1,14 +1,14 @@
-//! A confirmed plan carried out over b-CAP: TakeArm, motor, speed, tool, hand and the three moves, each reply checked; Robot_Halt on the same connection.
+//! A confirmed plan carried out over b-CAP: TakeArm, motor, speed, tool, hand and the three
+//! moves, each reply checked; Robot_Halt on the same connection.
 
-use super::super::link::{self};
-use super::super::plan::{GripperCommand, MotionPlan, MotionSpeed};
-use super::super::{ArmError, ArmEvent};
 use nalgebra::Isometry3;
 use tokio::sync::mpsc::UnboundedSender;
 use tokio_util::sync::CancellationToken;
 
 use super::*;
-use crate::arm::link::LinkError;
+use crate::arm::link::{self, LinkError};
+use crate::arm::plan::{GripperCommand, MotionPlan, MotionSpeed};
+use crate::arm::{ArmError, ArmEvent};
 
 impl BcapArm {
     pub(super) async fn run(

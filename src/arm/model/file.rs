@@ -1,16 +1,15 @@
-//! The arm file's layout (TOML) and its reading: every chain convention turned into the
-//! one form of [`ArmModel`], the gripper and the workspace, each value checked, the
-//! FK check values verified on load.
+//! The arm file's layout (TOML) and its reading: every chain convention turned into the one
+//! form of [`ArmModel`], the gripper and the workspace, each value checked, the FK check
+//! values verified on load.
 
 use std::path::Path;
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3};
 use serde::Deserialize;
 
-use super::super::WorkspaceBox;
-use crate::grasp::gripper::GripperProfile;
-
 use super::*;
+use crate::arm::WorkspaceBox;
+use crate::grasp::gripper::GripperProfile;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]

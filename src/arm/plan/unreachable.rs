@@ -1,11 +1,11 @@
-//! Why a grasp cannot be executed, as a type with a name for programs, and the refusals
-//! of real arms.
+//! Why a grasp cannot be executed, as a type with a name for programs, and the refusals of
+//! real arms.
 
-use super::super::WorkspaceBox;
-use super::super::ik::IkFailure;
 use nalgebra::Point3;
 
 use super::*;
+use crate::arm::WorkspaceBox;
+use crate::arm::ik::IkFailure;
 
 /// Why a grasp cannot be executed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

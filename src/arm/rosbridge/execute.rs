@@ -1,8 +1,7 @@
-//! A confirmed plan carried out: in topic mode the poses and the gripper on their topics, each waypoint awaited on the status topic; in action mode one goal to the configured action. Halting cancels.
+//! A confirmed plan carried out: in topic mode the poses and the gripper on their topics,
+//! each waypoint awaited on the status topic; in action mode one goal to the configured
+//! action. Halting cancels.
 
-use super::super::link::{self};
-use super::super::plan::{MotionPlan, PoseUnits, ToolSetting};
-use super::super::{ArmError, ArmEvent};
 use nalgebra::Isometry3;
 use serde_json::{Value, json};
 use tokio::sync::broadcast;
@@ -10,7 +9,9 @@ use tokio::sync::mpsc::UnboundedSender;
 use tokio_util::sync::CancellationToken;
 
 use super::*;
-use crate::arm::link::LinkError;
+use crate::arm::link::{self, LinkError};
+use crate::arm::plan::{MotionPlan, PoseUnits, ToolSetting};
+use crate::arm::{ArmError, ArmEvent};
 
 impl RosbridgeArm {
     pub(super) async fn run(

@@ -36,7 +36,7 @@ use serde_json::{Value, json};
 use tokio::sync::mpsc::UnboundedSender;
 use tokio_util::sync::CancellationToken;
 
-use super::link::{self, CommandLog, ConnectionState, LinkSlot};
+use super::link::{self, CommandLog, ConnectionState, LinkError, LinkSlot};
 pub use super::link::{ControllerInfo, SentCommand};
 pub use super::plan::ASSUMED_FRAME_REFUSAL;
 use super::plan::{
@@ -44,7 +44,6 @@ use super::plan::{
     ToolSetting,
 };
 use super::{ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, BoxFuture, WorkspaceBox};
-use crate::arm::link::LinkError;
 pub use messages::{
     ActionSpec, DEFAULT_PORT, PoseOf, RosbridgeConfig, RosbridgeSettings, TopicSpec, pose_stamped,
 };

@@ -1,16 +1,16 @@
-//! A confirmed plan carried out over the secondary interface: the generated program sent, its textmsg markers followed in the robot state until the lift, a stopl program to halt.
+//! A confirmed plan carried out over the secondary interface: the generated program sent,
+//! its textmsg markers followed in the robot state until the lift, a stopl program to halt.
 
-use super::super::link::{self};
-use super::super::plan::MotionPlan;
-use super::super::{ArmError, ArmEvent};
 use nalgebra::Isometry3;
-use packets::Incoming;
 use tokio::sync::broadcast;
 use tokio::sync::mpsc::UnboundedSender;
 use tokio_util::sync::CancellationToken;
 
+use super::packets::Incoming;
 use super::*;
-use crate::arm::link::LinkError;
+use crate::arm::link::{self, LinkError};
+use crate::arm::plan::MotionPlan;
+use crate::arm::{ArmError, ArmEvent};
 
 impl UrScriptArm {
     pub(super) async fn run(

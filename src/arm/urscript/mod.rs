@@ -38,14 +38,13 @@ use tokio::sync::broadcast;
 use tokio::sync::mpsc::UnboundedSender;
 use tokio_util::sync::CancellationToken;
 
-use super::link::{self, CommandLog, ConnectionState, Link, LinkSlot};
+use super::link::{self, CommandLog, ConnectionState, Link, LinkError, LinkSlot};
 pub use super::link::{ControllerInfo, SentCommand};
 use super::plan::{
     ArmPlanning, Delivery, GripperCommand, MotionPlan, MotionSpeed, PoseUnits, PreGraspMove,
     ToolSetting, WaypointOffsets,
 };
 use super::{ArmBackend, ArmError, ArmEvent, ArmMode, ArmModel, BoxFuture, WorkspaceBox};
-use crate::arm::link::LinkError;
 use packets::{Incoming, UrStatus, read_loop};
 pub use packets::{
     MAX_PACKET, MSG_ROBOT_MESSAGE, MSG_ROBOT_STATE, ROBOT_MESSAGE_RUNTIME_EXCEPTION,

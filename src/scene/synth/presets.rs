@@ -1,7 +1,8 @@
 //! The fixture scenes: the presets rendered into fixtures/scenes, and writing them.
 
-use nalgebra::Point3;
 use std::path::{Path, PathBuf};
+
+use nalgebra::Point3;
 
 use super::*;
 

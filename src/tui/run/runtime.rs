@@ -1,7 +1,14 @@
 //! The runtime: performs the app's effects (grounding, planning, scene loads, captures,
 //! motions) on tasks, and reports their results as events; it never draws.
 
-use super::super::app::{App, ArmReport, Effect, Event, FrameId, LoadedScene};
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use serde_json::Value;
+use tokio::sync::mpsc::{UnboundedSender, unbounded_channel};
+use tokio_util::sync::CancellationToken;
+
 use super::*;
 use crate::arm::{ArmBackend, ArmEvent, MotionPlan};
 use crate::config::state_dir;
@@ -9,13 +16,8 @@ use crate::scene::{PixelBox, Scene};
 use crate::session::ArmContext;
 use crate::session::card::plan_for_card;
 use crate::session::grounder::{Grounder, History, for_settings};
+use crate::tui::app::{App, ArmReport, Effect, Event, FrameId, LoadedScene};
 use crate::viz::Viz;
-use serde_json::Value;
-use std::collections::HashMap;
-use std::path::PathBuf;
-use std::sync::Arc;
-use tokio::sync::mpsc::{UnboundedSender, unbounded_channel};
-use tokio_util::sync::CancellationToken;
 
 /// Effects are performed here; results come back on `tx` as events.
 pub(super) struct Runtime {

@@ -7,9 +7,9 @@ use ratatui::text::{Line, Span};
 use ratatui::widgets::{Block, Borders, Paragraph};
 use unicode_width::UnicodeWidthStr;
 
-use super::super::app::{App, Who};
-use super::super::theme::Theme;
 use super::*;
+use crate::tui::app::{App, Who};
+use crate::tui::theme::Theme;
 use crate::vlm::verdict::VerdictKind;
 
 pub(super) fn badge(kind: VerdictKind, t: &Theme) -> Span<'static> {

@@ -6,7 +6,7 @@ use ratatui::style::{Modifier, Style};
 use ratatui::text::{Line, Span};
 use ratatui::widgets::{Block, Borders, Clear, Paragraph};
 
-use super::super::app::App;
+use crate::tui::app::App;
 
 /// Where the help overlay goes in a window of `area`.
 pub(super) fn help_rect(app: &App, area: Rect) -> Rect {

@@ -1,5 +1,5 @@
-//! The scene panel: the image in terminal graphics or half-blocks, with the target box,
-//! a clarify's candidates, the marks and the gripper drawn over it.
+//! The scene panel: the image in terminal graphics or half-blocks, with the target box, a
+//! clarify's candidates, the marks and the gripper drawn over it.
 
 use ratatui::Frame;
 use ratatui::buffer::Buffer;
@@ -8,10 +8,10 @@ use ratatui::style::{Color, Style};
 use ratatui::text::Span;
 use ratatui::widgets::{Block, Borders, Widget};
 
-use super::super::app::{App, FrameId, Overlay};
-use super::super::theme::Theme;
 use super::*;
 use crate::scene::PixelBox;
+use crate::tui::app::{App, FrameId, Overlay};
+use crate::tui::theme::Theme;
 
 /// Terminal graphics (kitty, sixel, iTerm2) when the terminal has them; half-blocks
 /// otherwise. The encoded image is the one piece of render state: it is rebuilt only

@@ -1,5 +1,5 @@
-//! The bars: the scene bar above (scene, labels) and the status bar below (model,
-//! phase, arm, viewer, image, camera).
+//! The bars: the scene bar above (scene, labels) and the status bar below (model, phase,
+//! arm, viewer, image, camera).
 
 use ratatui::Frame;
 use ratatui::layout::Rect;
@@ -7,9 +7,9 @@ use ratatui::style::{Color, Modifier, Style};
 use ratatui::text::{Line, Span};
 use ratatui::widgets::Paragraph;
 
-use super::super::app::{App, Phase};
-use super::super::card::CardShown;
 use super::*;
+use crate::tui::app::{App, Phase};
+use crate::tui::card::CardShown;
 
 pub(super) fn render_scene_bar(app: &App, f: &mut Frame, area: Rect) {
     let t = &app.theme;

@@ -1,9 +1,10 @@
-//! A plan in the log: the target's points, the candidates and the chosen grasp, the gripper, and what the learned network saw and proposed.
+//! A plan in the log: the target's points, the candidates and the chosen grasp, the
+//! gripper, and what the learned network saw and proposed.
 
-use super::super::to_world;
 use nalgebra::{Isometry3, Point3};
 
 use super::*;
+use crate::viz::to_world;
 
 /// What the network saw and proposed, camera frame.
 #[derive(Debug, Clone)]

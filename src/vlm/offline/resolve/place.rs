@@ -1,8 +1,8 @@
-//! Places in the image: the tie tolerance, the objects that are alone at a place, each candidate's value along the asked directions, superlatives.
-
-use super::super::grammar::{Dir, Sup};
+//! Places in the image: the tie tolerance, the objects that are alone at a place, each
+//! candidate's value along the asked directions, superlatives.
 
 use super::*;
+use crate::vlm::offline::grammar::{Dir, Sup};
 
 impl Ctx<'_> {
     pub(in crate::vlm::offline) fn tie_px(&self) -> f64 {

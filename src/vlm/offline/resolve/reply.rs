@@ -1,9 +1,9 @@
-//! The verdicts a resolution ends in, worded: a grasp with where the object is, an erroneous with what is visible, a question among candidates, no object for a purpose.
-
-use super::super::wording::{join_and, join_or, ordinal_word, place_in_image};
-use crate::vlm::{Verdict, VerdictBody};
+//! The verdicts a resolution ends in, worded: a grasp with where the object is, an
+//! erroneous with what is visible, a question among candidates, no object for a purpose.
 
 use super::*;
+use crate::vlm::offline::wording::{join_and, join_or, ordinal_word, place_in_image};
+use crate::vlm::{Verdict, VerdictBody};
 
 impl Ctx<'_> {
     pub(in crate::vlm::offline) fn visible(&self) -> String {
