@@ -148,6 +148,25 @@ fn learned(c: &mut Criterion) {
     g.bench_function("geometry_pass", |b| {
         b.iter(|| geometry::geometry_pass(black_box(xyz.clone()), &sampling))
     });
+    // Its two largest parts: level 0's farthest-point sampling and ball queries.
+    g.bench_function("fps_level0", |b| {
+        b.iter(|| geometry::farthest_point_sample(black_box(&xyz), sampling.centres[0], 0))
+    });
+    let level0: Vec<[f32; 3]> = geometry::farthest_point_sample(&xyz, sampling.centres[0], 0)
+        .into_iter()
+        .map(|i| xyz[i])
+        .collect();
+    g.bench_function("ball_groups_level0", |b| {
+        b.iter(|| {
+            geometry::ball_groups_multi(
+                black_box(&xyz),
+                &level0,
+                &sampling.radii_m[0],
+                sampling.max_neighbours,
+                sampling.group_size,
+            )
+        })
+    });
     let input = geometry::geometry_pass(xyz, &sampling);
     g.bench_function("session_run", |b| b.iter(|| net.run(&input).unwrap()));
     g.bench_function("plan_total", |b| b.iter(|| p.plan(&scene, bbox)));

@@ -7,6 +7,7 @@ use std::str::FromStr;
 use clap::{Parser, Subcommand};
 
 use crate::grasp::PlannerKind;
+use crate::grasp::rank::RankerKind;
 use crate::scene::PixelBox;
 use crate::viz::RerunSink;
 use crate::vlm::{Dialect, Generation};
@@ -91,6 +92,11 @@ pub struct PlannerArg {
     /// config [grasp] planner, else geometric.
     #[arg(long, value_parser = PlannerKind::from_str)]
     pub planner: Option<PlannerKind>,
+    /// How the grasps are ranked: fitted (the model fitted on simulated outcomes,
+    /// models/ranker.json) or hand (the hand weights). Default: config [grasp] ranker,
+    /// else fitted.
+    #[arg(long, value_parser = RankerKind::from_str)]
+    pub ranker: Option<RankerKind>,
 }
 
 /// The arm (over config `[arm]`): the terminal and `arm check`.

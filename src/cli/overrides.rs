@@ -10,6 +10,7 @@ use crate::cli::args::{
 };
 use crate::config::AppConfig;
 use crate::grasp::PlannerKind;
+use crate::grasp::rank::RankerKind;
 use crate::vlm::{Dialect, Generation};
 
 /// The config fields a command's flags may set; `None` (or `false`) leaves the config's
@@ -30,6 +31,8 @@ pub struct Overrides {
     pub offline: bool,
     /// `--planner`: `[grasp] planner`.
     pub planner: Option<PlannerKind>,
+    /// `--ranker`: `[grasp] ranker`.
+    pub ranker: Option<RankerKind>,
     /// `--arm`: `[arm] url`.
     pub arm: Option<String>,
     /// `--arm-model`: `[arm] model`.
@@ -71,6 +74,9 @@ impl Overrides {
         if let Some(p) = self.planner {
             config.grasp.planner = p;
         }
+        if let Some(r) = self.ranker {
+            config.grasp.ranker = r;
+        }
         let arm = &mut config.arm;
         if let Some(u) = &self.arm {
             arm.url = u.clone();
@@ -110,6 +116,7 @@ impl Overrides {
 
     fn with_planner(mut self, p: &PlannerArg) -> Self {
         self.planner = p.planner;
+        self.ranker = p.ranker;
         self
     }
 

@@ -292,6 +292,7 @@ pub fn plan_with_depth_scale(
 fn refused(pipeline: &Pipeline, reason: Declined, estimate_ms: f64) -> PlanOutcome {
     let mut out = PlanOutcome::none(reason, vec![("depth_scale", estimate_ms)]);
     out.planner = pipeline.kind();
+    out.ranker = pipeline.config.ranker.kind();
     out
 }
 

@@ -16,6 +16,7 @@ pub mod gripper;
 pub mod occlusion;
 pub mod output;
 pub mod pipeline;
+pub mod rank;
 pub mod refine;
 pub mod region;
 pub mod regnet;
@@ -125,7 +126,9 @@ pub struct RegionProposal {
     pub contact: Option<usize>,
 }
 
-/// The parts of a grasp's score, each in [0, 1], so an operator can see why.
+/// The parts of a grasp's score, so an operator can see why: the five geometric parts
+/// and the network's confidence are each in [0, 1]; the last three are measurements the
+/// fitted ranker also reads ([`rank`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
 pub struct Quality {
     /// Contact normals inside the friction cones of the closing line.
@@ -138,9 +141,17 @@ pub struct Quality {
     pub coverage: f64,
     /// Narrow grasps (across the object's thin side) are more stable.
     pub narrowness: f64,
-    /// The learned network's confidence in the proposal (planner `cgn` only).
+    /// The learned network's confidence in the proposal (its proposals only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub network: Option<f64>,
+    /// Cosine of the approach's angle to straight down onto the support plane (1 is
+    /// straight down, 0 along the table).
+    pub descent: f64,
+    /// How much further the jaw could open than this grasp's opening, metres.
+    pub width_margin_m: f64,
+    /// Points of other objects between the pads, counted up to
+    /// [`rank::NEIGHBOUR_POINTS_CAP`].
+    pub neighbour_points: usize,
 }
 
 /// A refined, collision-free, scored grasp.

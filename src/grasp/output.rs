@@ -42,6 +42,10 @@ fn grasp_value(g: &Grasp, t_base_cam: Option<&Isometry3<f64>>, with_quality: boo
     if let (Value::Object(m), true) = (&mut v, with_quality) {
         m.insert("quality".into(), quality_value(&g.quality));
         m.insert("contacts".into(), json!(g.contacts));
+        m.insert(
+            "features".into(),
+            json!(super::rank::features(&g.quality, g.contacts)),
+        );
         if let Some(t) = t_base_cam {
             let b = GraspJson::new(&(t * g.t_cam_grasp), g.width_m, g.score);
             m.insert(
@@ -90,6 +94,7 @@ pub fn plan_json(
     m.insert("target_points".into(), json!(outcome.target_points));
     m.insert("gripper".into(), json!(gripper));
     m.insert("planner".into(), json!(outcome.planner.as_str()));
+    m.insert("ranker".into(), json!(outcome.ranker.as_str()));
     m.insert("depth_scale".into(), depth_scale_value(outcome));
     if let Some(g) = outcome.grasp() {
         m.insert("quality".into(), quality_value(&g.quality));

@@ -15,6 +15,7 @@ use super::combined::CombinedRegion;
 use super::declined::{Declined, Rejections};
 use super::depth_scale::DepthScale;
 use super::gripper::GripperProfile;
+use super::rank::{Ranker, RankerKind};
 use super::refine::{GeometricRefine, Keep, RefineStage};
 use super::region::{GeometricRegion, RegionStage};
 use super::score::{GeometricScore, ScoreStage};
@@ -43,6 +44,8 @@ pub struct PlannerConfig {
     /// How many of them the caller shows or acts on (the rest are the viewer's
     /// candidates): below it, Refine falls back to tilted approaches ([`Keep`]).
     pub wanted_k: usize,
+    /// How Refine orders the grasps.
+    pub ranker: Ranker,
 }
 
 impl Default for PlannerConfig {
@@ -57,6 +60,7 @@ impl Default for PlannerConfig {
             plane_max_tilt_rad: 25f64.to_radians(),
             top_k: 5,
             wanted_k: 1,
+            ranker: Ranker::default(),
         }
     }
 }
@@ -133,6 +137,8 @@ pub struct PlanOutcome {
     /// (stage, milliseconds), in pipeline order.
     pub timings_ms: Vec<(&'static str, f64)>,
     pub planner: PlannerKind,
+    /// Which rank ordered the grasps (the plan JSON's `ranker`).
+    pub ranker: RankerKind,
     /// The learned stages' view (planner `cgn`).
     pub learned: Option<Box<LearnedView>>,
     /// The depth scale planned with ([`super::depth_scale`]; uncalibrated here).
@@ -166,6 +172,7 @@ impl PlanOutcome {
             plane: None,
             timings_ms,
             planner: PlannerKind::Geometric,
+            ranker: RankerKind::default(),
             learned: None,
             depth_scale: DepthScale::uncalibrated(),
         }
@@ -214,12 +221,16 @@ impl Clock {
 impl Pipeline {
     /// The geometric default of every stage.
     pub fn geometric(config: PlannerConfig) -> Pipeline {
+        let ranker = config.ranker;
         Pipeline {
             config,
             score: Box::new(GeometricScore::default()),
             box_filter: Box::new(ClusterBoxFilter::default()),
             region: Box::new(GeometricRegion::default()),
-            refine: Box::new(GeometricRefine::default()),
+            refine: Box::new(GeometricRefine {
+                ranker,
+                ..GeometricRefine::default()
+            }),
             learned: None,
             kind: PlannerKind::Geometric,
         }
@@ -229,13 +240,17 @@ impl Pipeline {
     /// (box filter and Refine as in [`Pipeline::geometric`]). The ONNX session is the
     /// process's shared one. `Err` is one line naming the setup command.
     pub fn cgn(config: PlannerConfig, model_dir: &Path) -> Result<Pipeline, CgnError> {
+        let ranker = config.ranker;
         let net = CgnNetwork::shared(model_dir)?;
         Ok(Pipeline {
             config,
             score: Box::new(NetworkScore::default()),
             box_filter: Box::new(ClusterBoxFilter::default()),
             region: Box::new(NetworkRegion::default()),
-            refine: Box::new(GeometricRefine::default()),
+            refine: Box::new(GeometricRefine {
+                ranker,
+                ..GeometricRefine::default()
+            }),
             learned: Some((net, RegionSettings::default())),
             kind: PlannerKind::Cgn,
         })
@@ -246,13 +261,17 @@ impl Pipeline {
     /// the Grasp Region stages of both ([`CombinedRegion`]), ranked together by Refine
     /// (a learned proposal's rank includes the network's confidence).
     pub fn both(config: PlannerConfig, model_dir: &Path) -> Result<Pipeline, CgnError> {
+        let ranker = config.ranker;
         let net = CgnNetwork::shared(model_dir)?;
         Ok(Pipeline {
             config,
             score: Box::new(GeometricScore::default()),
             box_filter: Box::new(ClusterBoxFilter::default()),
             region: Box::new(CombinedRegion::default()),
-            refine: Box::new(GeometricRefine::default()),
+            refine: Box::new(GeometricRefine {
+                ranker,
+                ..GeometricRefine::default()
+            }),
             learned: Some((net, RegionSettings::default())),
             kind: PlannerKind::Both,
         })
@@ -295,6 +314,7 @@ impl Pipeline {
     ) -> PlanOutcome {
         let mut out = self.run_stages(scene, bbox, mask);
         out.planner = self.kind();
+        out.ranker = self.config.ranker.kind();
         out
     }
 
@@ -372,6 +392,7 @@ impl Pipeline {
             plane: Some(cloud.plane),
             timings_ms: clock.laps,
             planner: PlannerKind::Geometric,
+            ranker: RankerKind::default(),
             learned,
             depth_scale: DepthScale::uncalibrated(),
         }

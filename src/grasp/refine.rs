@@ -10,6 +10,7 @@ use super::columns::column_in_closing_region;
 use super::columns::{ColumnClip, TargetColumns, closing_region, max_f, min_f};
 use super::gripper::{GripperPart, GripperProfile, bounds_in_frame, in_closing_region};
 use super::occlusion::HeightMap;
+use super::rank::{NEIGHBOUR_POINTS_CAP, Ranker};
 use super::{Grasp, Quality, RegionProposal, SceneCloud, Target};
 use crate::cloud::{PointGrid, par};
 
@@ -33,9 +34,10 @@ pub struct Keep {
     pub most: usize,
     /// The tilted approaches are scored only when the tiers before them (straight down,
     /// then moderately tilted) kept fewer than this (the grasps the caller shows or acts
-    /// on). Every grasp of a tier ranks above every grasp of the next, so a later tier
-    /// cannot change those first grasps, only fill the list after them; scoring the
-    /// tilted tiers is most of the stage's work in clutter.
+    /// on). Under the hand rank every grasp of a tier ranks above every grasp of the
+    /// next, so a later tier cannot change those first grasps, only fill the list after
+    /// them; scoring the tilted tiers is most of the stage's work in clutter. (The
+    /// fitted ranker re-orders a pool of at least [`RERANK_POOL`] for both counts.)
     pub tilted_below: usize,
 }
 
@@ -118,9 +120,8 @@ pub struct GeometricRefine {
     pub neighbour_points: usize,
     /// How many of the best-scored proposals get the (expensive) collision check.
     pub max_collision_checks: usize,
-    /// Share of a learned proposal's rank that is the network's confidence (the rest is
-    /// the geometric quality above).
-    pub network_weight: f64,
+    /// How the scored grasps are ordered (the hand weights or the fitted model).
+    pub ranker: Ranker,
 }
 
 impl Default for GeometricRefine {
@@ -141,7 +142,7 @@ impl Default for GeometricRefine {
             collision_margin_m: 0.001,
             neighbour_points: 10,
             max_collision_checks: 2000,
-            network_weight: 0.25,
+            ranker: Ranker::default(),
         }
     }
 }
@@ -168,6 +169,16 @@ impl RefineStage for GeometricRefine {
         keep: Keep,
     ) -> RefineReport {
         let mut report = RefineReport::default();
+        // The fitted ranker re-orders the hand rank's first grasps, the pool it was
+        // fitted on (`tools/fit_ranker.py` executes them): look for as many.
+        let wanted = keep.most;
+        let keep = match self.ranker {
+            Ranker::Hand => keep,
+            Ranker::Fitted(_) => Keep {
+                most: keep.most.max(RERANK_POOL),
+                tilted_below: keep.tilted_below.max(RERANK_POOL),
+            },
+        };
         let target_pts: Vec<Point3<f64>> =
             target.indices.iter().map(|&i| cloud.p_cam_m[i]).collect();
         // Each point stands for its column down to the table; bucketed by where it
@@ -217,20 +228,11 @@ impl RefineStage for GeometricRefine {
             }
             let mut scored: Vec<Scored> = Vec::new();
             let results = par::map_indexed(tier.len(), 8, |i| {
-                self.score_one(cloud, target, &columns, gripper, &tier[i].t_cam_grasp)
+                self.score_one(cloud, target, &columns, &neighbour_grid, gripper, tier[i])
             });
-            for (prop, result) in tier.iter().zip(results) {
+            for result in results {
                 match result {
-                    Ok(mut s) => {
-                        // A learned proposal keeps the network's judgement as a part
-                        // of its rank.
-                        if let Some(c) = prop.confidence {
-                            s.quality.network = Some(c);
-                            let w = self.network_weight;
-                            s.score = (1.0 - w) * s.score + w * c.clamp(0.0, 1.0);
-                        }
-                        scored.push(s)
-                    }
+                    Ok(s) => scored.push(s),
                     Err(Reject::FewContacts) => report.counts.too_few_contacts += 1,
                     Err(Reject::TooWide) => report.counts.too_wide += 1,
                 }
@@ -294,10 +296,16 @@ impl RefineStage for GeometricRefine {
                 });
             }
         }
-        report.grasps = kept;
+        report.grasps = self.ranker.rerank(kept);
+        report.grasps.truncate(wanted);
         report
     }
 }
+
+/// How many of the hand rank's grasps the fitted ranker re-orders: the `--top 8` that
+/// `tools/fit_ranker.py collect` lists and executes, so that it ranks the candidates it
+/// was fitted on and no others.
+pub const RERANK_POOL: usize = 8;
 
 enum Reject {
     FewContacts,
@@ -313,9 +321,11 @@ impl GeometricRefine {
         cloud: &SceneCloud,
         target: &Target,
         columns: &TargetColumns,
+        neighbours: &PointGrid,
         gripper: &GripperProfile,
-        t_cam_grasp: &Isometry3<f64>,
+        proposal: &RegionProposal,
     ) -> Result<Scored, Reject> {
+        let t_cam_grasp = &proposal.t_cam_grasp;
         // 1. The target between the fully open pads. One view sees only tops and near
         //    faces; the volume under an observed surface is taken as solid (as the
         //    height map does), so each point stands for its column down to the table.
@@ -439,13 +449,19 @@ impl GeometricRefine {
             centring,
             coverage,
             narrowness,
-            network: None,
+            // A learned proposal keeps the network's judgement as a part of its rank.
+            network: proposal.confidence,
+            descent: -approach.dot(&up),
+            width_margin_m: gripper.max_opening_m - width,
+            neighbour_points: points_between_pads(
+                gripper,
+                neighbours,
+                &pose,
+                width,
+                NEIGHBOUR_POINTS_CAP,
+            ),
         };
-        let score = 0.30 * antipodal
-            + 0.20 * verticality
-            + 0.20 * centring
-            + 0.15 * coverage
-            + 0.15 * narrowness;
+        let score = Ranker::hand_score(&quality);
         Ok(Scored {
             t_cam_grasp: pose,
             width_m: width,

@@ -123,6 +123,8 @@ pub struct PlannedGrasp {
     pub score: f64,
     /// Which planner made it (shown on the card).
     pub planner: crate::grasp::PlannerKind,
+    /// Which rank chose it (shown on the card beside the score it gave).
+    pub ranker: crate::grasp::rank::RankerKind,
     /// Where the base frame came from.
     pub frame: FrameSource,
     /// The base frame by name and how the camera was found in it
@@ -230,6 +232,7 @@ pub fn plan_for_card(
             width_m: g.width_m,
             score: g.score,
             planner: proposal.outcome.planner,
+            ranker: proposal.outcome.ranker,
             frame,
             frame_name: crate::session::frame_name(scene, ctx.arm.model(), frame),
             depth_scale: proposal.outcome.depth_scale.clone(),

@@ -93,6 +93,7 @@ impl ArmContext {
                 gripper: self.gripper.clone(),
                 top_k: top_k.max(PlannerConfig::default().top_k),
                 wanted_k: top_k,
+                ranker: self.grasp.ranker.ranker(),
                 ..PlannerConfig::default()
             },
             Some(self.grasp.cgn_dir()),

@@ -126,7 +126,7 @@ pub fn card_lines(app: &App, card: &ConfirmCard) -> Vec<Line<'static>> {
             ),
         ]),
         Line::from(format!(
-            "grasp ({:.3}, {:.3}, {:.3}) m rpy ({:.0}, {:.0}, {:.0}) deg, width {:.1} mm, score {:.2} ({})",
+            "grasp ({:.3}, {:.3}, {:.3}) m rpy ({:.0}, {:.0}, {:.0}) deg, width {:.1} mm, score {:.2} ({}, {} rank)",
             p.x,
             p.y,
             p.z,
@@ -136,6 +136,7 @@ pub fn card_lines(app: &App, card: &ConfirmCard) -> Vec<Line<'static>> {
             c.width_m * 1e3,
             c.score,
             c.planner.describe(),
+            c.ranker,
         )),
         Line::from(Span::styled(
             format!("frame: {}", c.frame_name),

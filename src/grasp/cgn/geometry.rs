@@ -106,43 +106,8 @@ fn d2(a: &[f32; 3], b: &[f32; 3]) -> f64 {
     dx * dx + dy * dy + dz * dz
 }
 
-/// `k` indices of `pts` by farthest-point sampling from `start`, in selection order.
-/// Stops early only if every point coincides with a chosen one, then repeats the start
-/// (as the CUDA kernel does).
-pub fn farthest_point_sample(pts: &[[f32; 3]], k: usize, start: usize) -> Vec<usize> {
-    if pts.is_empty() || k == 0 {
-        return Vec::new();
-    }
-    let (xs, ys, zs): (Vec<f64>, Vec<f64>, Vec<f64>) = (
-        pts.iter().map(|p| p[0] as f64).collect(),
-        pts.iter().map(|p| p[1] as f64).collect(),
-        pts.iter().map(|p| p[2] as f64).collect(),
-    );
-    let mut min_d2 = vec![f64::INFINITY; pts.len()];
-    let mut out = Vec::with_capacity(k);
-    let mut last = start.min(pts.len() - 1);
-    out.push(last);
-    while out.len() < k {
-        let (lx, ly, lz) = (xs[last], ys[last], zs[last]);
-        // Two passes (a vectorisable minimum, then the first argmax) give the same
-        // choice as one fused loop, faster.
-        for (((m, x), y), z) in min_d2.iter_mut().zip(&xs).zip(&ys).zip(&zs) {
-            let (dx, dy, dz) = (x - lx, y - ly, z - lz);
-            *m = m.min(dx * dx + dy * dy + dz * dz);
-        }
-        let mut best = 0usize;
-        let mut best_d = f64::NEG_INFINITY;
-        for (i, &m) in min_d2.iter().enumerate() {
-            if m > best_d {
-                best_d = m;
-                best = i;
-            }
-        }
-        last = best;
-        out.push(last);
-    }
-    out
-}
+use super::ball::IndexGrid;
+pub use super::fps::farthest_point_sample;
 
 fn tree(pts: &[[f32; 3]]) -> Option<ImmutableKdTree<f64, 3>> {
     let entries: Vec<[f64; 3]> = pts
@@ -168,8 +133,8 @@ pub fn ball_groups(
         .unwrap_or_default()
 }
 
-/// [`ball_groups`] for several radii at once: one tree query per centre at the largest
-/// radius, the smaller balls filtered from it; the centres are split over the cores.
+/// [`ball_groups`] for several radii at once: one grid of cells per radius
+/// ([`IndexGrid`], merged in index order); the centres are split over the cores.
 pub fn ball_groups_multi(
     sources: &[[f32; 3]],
     centres: &[[f32; 3]],
@@ -177,9 +142,11 @@ pub fn ball_groups_multi(
     max_neighbours: usize,
     group_size: usize,
 ) -> Vec<Vec<i64>> {
-    let index = tree(sources);
-    let r_max = radii_m.iter().copied().fold(0.0, f64::max);
-    let r2_max = r_max * r_max;
+    let src64: Vec<[f64; 3]> = sources
+        .iter()
+        .map(|p| [p[0] as f64, p[1] as f64, p[2] as f64])
+        .collect();
+    let grids: Vec<IndexGrid> = radii_m.iter().map(|&r| IndexGrid::new(&src64, r)).collect();
     let threads = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
         .clamp(1, 8);
@@ -189,32 +156,19 @@ pub fn ball_groups_multi(
             .iter()
             .map(|_| Vec::with_capacity(part.len() * group_size))
             .collect();
-        let mut near: Vec<(usize, f64)> = Vec::new();
         let mut found: Vec<usize> = Vec::new();
+        let mut heap = std::collections::BinaryHeap::new();
         for (k, c) in part.iter().enumerate() {
             let i = first + k;
-            near.clear();
-            if let Some(t) = &index {
-                // The tree's own distance may round differently: ask a hair wider,
-                // then apply the exact rule.
-                near.extend(
-                    t.query(&[c[0] as f64, c[1] as f64, c[2] as f64])
-                        .within::<SquaredEuclidean<f64>>(r2_max * (1.0 + 1e-9) + 1e-18)
-                        .unsorted()
-                        .execute()
-                        .into_iter()
-                        .map(|r| (r.item as usize, d2(&sources[r.item as usize], c))),
-                );
-            }
-            near.sort_unstable_by_key(|e| e.0);
+            let c64 = [c[0] as f64, c[1] as f64, c[2] as f64];
             for (r, radius) in radii_m.iter().enumerate() {
-                let r2 = radius * radius;
-                found.clear();
-                found.extend(
-                    near.iter()
-                        .filter(|e| e.1 < r2)
-                        .map(|e| e.0)
-                        .take(max_neighbours),
+                grids[r].first_in_ball(
+                    &c64,
+                    *radius,
+                    max_neighbours,
+                    |j| d2(&sources[j], c),
+                    &mut found,
+                    &mut heap,
                 );
                 found.retain(|&j| j != i);
                 if i < sources.len() {

@@ -17,6 +17,8 @@
 //!    proposals whose contact lies on that cluster (the Grasp Region stage); the
 //!    geometric Refine stage re-centres, collision-checks and ranks them.
 
+mod ball;
+mod fps;
 pub mod geometry;
 pub mod network;
 

@@ -1,0 +1,319 @@
+#!/usr/bin/env python3
+"""Fit the Refine stage's ranker on simulated grasp outcomes (models/ranker.json).
+
+Two steps, each reproducible from its seed:
+
+  tools/fit_ranker.py collect --seed 101 --count 20 --noise none --out /tmp/rank/none-101
+      Generates graspsim scenes (random_urdfs ids 0:500 by default; the evaluation tables
+      use seeds 1-3, so pick others), runs `qwengrasp plan --top K --json --ranker hand`
+      on every listed object and executes *each* of the K listed grasps in PyBullet with
+      graspsim's gripper (not only the chosen one). Writes records.jsonl: one line per
+      executed grasp with the plan's `features` vector, its rank and the outcome.
+
+  tools/fit_ranker.py fit --data /tmp/rank/* --seed 1 --out models/ranker.json
+      L2-regularised logistic regression over the standardised features, fitted by
+      Newton's method. Reports 5-fold cross-validated accuracy (folds by scene, so no
+      scene is in its own test fold) and, per noise model, the held-out success of the
+      grasp each rank would pick among a target's executed ones, against the hand rank's
+      first. Then fits on everything and writes the coefficients.
+
+It needs graspsim's Python (pybullet, numpy): it re-runs itself under
+$GRASPSIM_PYTHON, else $HOME/.cache/graspsim-venv/bin/python (made by
+../shared/bench/graspsim/setup.sh), when the current one lacks them.
+"""
+import argparse
+import json
+import os
+import shlex
+import subprocess
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DEFAULT_GRASPSIM = os.path.normpath(os.path.join(ROOT, "..", "shared", "bench", "graspsim"))
+
+
+def _reexec_if_needed():
+    try:
+        import numpy  # noqa: F401
+        import pybullet  # noqa: F401
+        return
+    except ImportError:
+        pass
+    py = os.environ.get("GRASPSIM_PYTHON") or os.path.expanduser("~/.cache/graspsim-venv/bin/python")
+    if os.environ.get("_FIT_RANKER_REEXEC") or not os.access(py, os.X_OK):
+        sys.exit("fit_ranker: needs numpy and pybullet; run ../shared/bench/graspsim/setup.sh "
+                 "(or set GRASPSIM_PYTHON)")
+    os.environ["_FIT_RANKER_REEXEC"] = "1"
+    os.execv(py, [py] + sys.argv)
+
+
+_reexec_if_needed()
+
+import numpy as np  # noqa: E402
+
+FEATURES = ["antipodal", "verticality", "centring", "coverage", "narrowness", "network",
+            "learned", "log_contacts", "descent", "width_margin_m", "log_neighbour_points"]
+
+# ---------------------------------------------------------------------------- collect
+
+_W = {}
+
+
+def _worker_init(graspsim):
+    sys.path.insert(0, graspsim)
+    import common as C
+    import eval as E
+    import sim
+    p = C.import_pybullet()
+    _W.update(C=C, E=E, sim=sim, p=p, cid=C.connect())
+
+
+def _one_target(task):
+    scene_dir, ob, template, meta = task
+    C, E, sim, p, cid = _W["C"], _W["E"], _W["sim"], _W["p"], _W["cid"]
+    scene = C.load_json(os.path.join(scene_dir, "scene.json"))
+    state = C.load_json(os.path.join(scene_dir, "state.json"))
+    cmd = E.fill_template(template, scene_dir, ob["box"])
+    t0 = time.time()
+    r = subprocess.run(shlex.split(cmd), capture_output=True, text=True, timeout=60)
+    ms = (time.time() - t0) * 1e3
+    base = dict(meta, scene=scene["name"], target_id=int(ob["id"]), label=ob["label"],
+                planner_ms=round(ms, 1))
+    if r.returncode != 0:
+        return [dict(base, error="plan exit %d: %s" % (r.returncode, r.stderr[-300:]))]
+    out = json.loads(r.stdout)
+    recs = []
+    for rank, cand in enumerate(out.get("top", [])):
+        declined, T, width, _ = E.grasp_to_world({"frame": "camera", "grasp": cand},
+                                                  scene["camera_to_base"])
+        res = sim.execute_grasp(p, cid, state, int(ob["id"]), T, width)
+        recs.append(dict(base, rank=rank, score=cand["score"], features=cand["features"],
+                         planner=out.get("planner"), outcome=res["outcome"],
+                         success=int(res["outcome"] == "success")))
+    if not recs:
+        recs.append(dict(base, declined=out.get("kind") or out.get("reason")))
+    return recs
+
+
+def collect(a):
+    from multiprocessing import Pool
+    py = sys.executable
+    scenes = os.path.join(a.out, "scenes")
+    os.makedirs(a.out, exist_ok=True)
+    if not os.path.isdir(scenes):
+        subprocess.run([py, os.path.join(a.graspsim, "gen_scenes.py"), "--seed", str(a.seed),
+                        "--count", str(a.count), "--urdf-range", a.urdf_range, "--objects",
+                        a.objects, "--noise", a.noise, "--out", scenes, "--jobs",
+                        str(a.jobs), "--quiet"], check=True)
+    template = ("%s plan {scene} --box {x1},{y1},{x2},{y2} --json --top %d --planner %s "
+                "--ranker hand" % (shlex.quote(a.bin), a.top, a.planner))
+    if a.config:
+        template += " --config " + shlex.quote(a.config)
+    meta = {"seed": a.seed, "noise": a.noise}
+    tasks = []
+    for name in sorted(os.listdir(scenes)):
+        sd = os.path.join(scenes, name)
+        if not os.path.isfile(os.path.join(sd, "scene.json")):
+            continue
+        with open(os.path.join(sd, "scene.json")) as f:
+            for ob in json.load(f)["objects"]:
+                tasks.append((sd, ob, template, meta))
+    n_ok = n = 0
+    with Pool(a.jobs, initializer=_worker_init, initargs=(a.graspsim,)) as pool, \
+            open(os.path.join(a.out, "records.jsonl"), "w") as f:
+        for recs in pool.imap(_one_target, tasks):
+            for rec in recs:
+                f.write(json.dumps(rec) + "\n")
+                if "success" in rec:
+                    n += 1
+                    n_ok += rec["success"]
+    print("collect: %d targets, %d grasps executed, %d lifted (%.3f)"
+          % (len(tasks), n, n_ok, n_ok / max(n, 1)))
+
+
+# -------------------------------------------------------------------------------- fit
+
+def _fit_logistic(X, y, l2, iters=50):
+    """Newton's method on the L2-penalised log-likelihood (no penalty on the bias)."""
+    n, d = X.shape
+    A = np.hstack([np.ones((n, 1)), X])
+    w = np.zeros(d + 1)
+    reg = np.full(d + 1, l2)
+    reg[0] = 0.0
+    for _ in range(iters):
+        p = 1.0 / (1.0 + np.exp(-A @ w))
+        g = A.T @ (p - y) + reg * w
+        H = (A * (p * (1 - p))[:, None]).T @ A + np.diag(reg) + 1e-9 * np.eye(d + 1)
+        step = np.linalg.solve(H, g)
+        w -= step
+        if np.abs(step).max() < 1e-10:
+            break
+    return w[0], w[1:]
+
+
+def _standardise(X):
+    mean = X.mean(axis=0)
+    scale = X.std(axis=0)
+    scale[scale < 1e-9] = 1.0
+    return mean, scale
+
+
+def _prob(X, mean, scale, bias, w):
+    return 1.0 / (1.0 + np.exp(-(bias + ((X - mean) / scale) @ w)))
+
+
+def _load(paths):
+    recs = []
+    for d in paths:
+        fn = os.path.join(d, "records.jsonl") if os.path.isdir(d) else d
+        with open(fn) as f:
+            recs += [json.loads(line) for line in f if line.strip()]
+    return [r for r in recs if "success" in r]
+
+
+def _auc(score, y):
+    """Chance that a lifted grasp outranks a failed one (ties count half)."""
+    order = np.argsort(score, kind="mergesort")
+    s = np.asarray(score)[order]
+    ranks = np.empty(len(s))
+    i = 0
+    while i < len(s):
+        j = i
+        while j + 1 < len(s) and s[j + 1] == s[i]:
+            j += 1
+        ranks[i:j + 1] = (i + j) / 2.0 + 1.0
+        i = j + 1
+    yy = np.asarray(y)[order]
+    pos = yy.sum()
+    neg = len(yy) - pos
+    if pos == 0 or neg == 0:
+        return float("nan")
+    return float((ranks[yy == 1].sum() - pos * (pos + 1) / 2.0) / (pos * neg))
+
+
+def _pick_rates(recs, prob):
+    """Per noise model: targets, success of the hand rank's first, of the fitted pick."""
+    by_target = {}
+    for r, p in zip(recs, prob):
+        key = (r["noise"], r["seed"], r["scene"], r["target_id"])
+        by_target.setdefault(key, []).append((r["rank"], p, r["success"]))
+    out = {}
+    for (noise, *_), cands in by_target.items():
+        hand = min(cands)[2]
+        fitted = max(cands, key=lambda c: (c[1], -c[0]))[2]
+        o = out.setdefault(noise, [0, 0, 0])
+        o[0] += 1
+        o[1] += hand
+        o[2] += fitted
+    return out
+
+
+def fit(a):
+    recs = _load(a.data)
+    if not recs:
+        sys.exit("fit_ranker: no executed grasps in %s" % a.data)
+    for r in recs:
+        if len(r["features"]) != len(FEATURES):
+            sys.exit("fit_ranker: a record has %d features, this script knows %d: recollect"
+                     % (len(r["features"]), len(FEATURES)))
+    X = np.array([r["features"] for r in recs], dtype=float)
+    y = np.array([r["success"] for r in recs], dtype=float)
+    scenes = sorted({(r["noise"], r["seed"], r["scene"]) for r in recs})
+    rng = np.random.default_rng(a.seed)
+    order = rng.permutation(len(scenes))
+    fold_of_scene = {scenes[i]: k % a.folds for k, i in enumerate(order)}
+    fold = np.array([fold_of_scene[(r["noise"], r["seed"], r["scene"])] for r in recs])
+    cv_prob = np.zeros(len(recs))
+    for k in range(a.folds):
+        tr, te = fold != k, fold == k
+        mean, scale = _standardise(X[tr])
+        b, w = _fit_logistic((X[tr] - mean) / scale, y[tr], a.l2)
+        cv_prob[te] = _prob(X[te], mean, scale, b, w)
+    acc = float(((cv_prob >= 0.5) == (y == 1)).mean())
+    eps = 1e-12
+    logloss = float(-(y * np.log(cv_prob + eps) + (1 - y) * np.log(1 - cv_prob + eps)).mean())
+    base = float(max(y.mean(), 1 - y.mean()))
+    picks = _pick_rates(recs, cv_prob)
+    auc = _auc(cv_prob, y)
+    auc_hand = _auc(np.array([r["score"] for r in recs]), y)
+    print("%d executed grasps on %d targets of %d scenes; %.3f of them lifted"
+          % (len(recs), sum(v[0] for v in picks.values()), len(scenes), y.mean()))
+    print("cross-validated (%d folds by scene): accuracy %.3f (majority class %.3f), log-loss %.3f"
+          % (a.folds, acc, base, logloss))
+    print("AUC (a lifted grasp ranked above a failed one): fitted %.3f held out, hand %.3f"
+          % (auc, auc_hand))
+    print("held-out pick among each target's executed grasps:")
+    print("  noise       targets   hand first   fitted pick")
+    per_noise = {}
+    for noise in sorted(picks):
+        t, h, f_ = picks[noise]
+        per_noise[noise] = {"targets": t, "hand_first": round(h / t, 4), "fitted_pick": round(f_ / t, 4)}
+        print("  %-10s %8d   %10.3f   %11.3f" % (noise, t, h / t, f_ / t))
+    mean, scale = _standardise(X)
+    b, w = _fit_logistic((X - mean) / scale, y, a.l2)
+    print("coefficients (standardised):")
+    for name, wi in zip(FEATURES, w):
+        print("  %-22s %+.3f" % (name, wi))
+    model = {
+        "format": "qwengrasp-ranker/1",
+        "features": FEATURES,
+        "mean": [round(float(v), 6) for v in mean],
+        "scale": [round(float(v), 6) for v in scale],
+        "weights": [round(float(v), 6) for v in w],
+        "bias": round(float(b), 6),
+        "fitted": {
+            "by": "tools/fit_ranker.py fit",
+            "seed": a.seed,
+            "l2": a.l2,
+            "data": sorted({"%s seed %d" % (r["noise"], r["seed"]) for r in recs}),
+            "grasps": len(recs),
+            "lifted": int(y.sum()),
+            "scenes": len(scenes),
+            "cv_folds": a.folds,
+            "cv_accuracy": round(acc, 4),
+            "cv_majority_class": round(base, 4),
+            "cv_log_loss": round(logloss, 4),
+            "cv_auc": round(auc, 4),
+            "hand_auc": round(auc_hand, 4),
+            "cv_pick": per_noise,
+        },
+    }
+    with open(a.out, "w") as f:
+        json.dump(model, f, indent=1)
+        f.write("\n")
+    print("wrote", a.out)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    c = sub.add_parser("collect", help="plan and execute the top grasps of generated scenes")
+    c.add_argument("--seed", type=int, required=True)
+    c.add_argument("--count", type=int, default=20, help="scenes")
+    c.add_argument("--noise", default="none", choices=["none", "dex", "realsense"])
+    c.add_argument("--urdf-range", default="0:500")
+    c.add_argument("--objects", default="mixed", choices=["random", "named", "mixed"])
+    c.add_argument("--top", type=int, default=8, help="grasps executed per target")
+    c.add_argument("--planner", default="both", choices=["geometric", "cgn", "both"])
+    c.add_argument("--config", help="qwengrasp config (dex: support_plane_z_base = 0)")
+    c.add_argument("--bin", default=os.path.join(ROOT, "target", "release", "qwengrasp"))
+    c.add_argument("--graspsim", default=DEFAULT_GRASPSIM)
+    c.add_argument("--jobs", type=int, default=2)
+    c.add_argument("--out", required=True)
+    f = sub.add_parser("fit", help="fit the logistic ranker and write it")
+    f.add_argument("--data", nargs="+", required=True, help="collect folders or records.jsonl")
+    f.add_argument("--seed", type=int, default=1, help="seed of the cross-validation folds")
+    f.add_argument("--folds", type=int, default=5)
+    f.add_argument("--l2", type=float, default=1.0)
+    f.add_argument("--out", default=os.path.join(ROOT, "models", "ranker.json"))
+    a = ap.parse_args()
+    if a.cmd == "collect":
+        a.bin = os.path.abspath(a.bin)
+        collect(a)
+    else:
+        fit(a)
+
+
+if __name__ == "__main__":
+    main()
