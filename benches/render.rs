@@ -65,7 +65,7 @@ fn app_with_card() -> App {
             width_m: 0.045,
             score: 0.81,
             planner: qwengrasp::grasp::PlannerKind::Geometric,
-            ranker: qwengrasp::grasp::rank::RankerKind::Fitted,
+            ranker: qwengrasp::grasp::rank::RankerKind::Hand,
             frame: FrameSource::Scene,
             frame_name: "UR Base, from the scene's camera_to_base".into(),
             depth_scale: qwengrasp::grasp::depth_scale::DepthScale::uncalibrated(),

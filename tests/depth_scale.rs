@@ -94,13 +94,8 @@ fn a_scaled_depth_is_recovered_and_the_grasp_lands_at_the_right_height() {
             "{} for {factor}",
             ds.factor
         );
-        // At the exact depth's height, and over the red box: another of its grasps may
-        // win the rank (they score within a few per cent of each other). The box stands
-        // at (0.47, -0.08) m with a 5 x 3.5 cm footprint (half diagonal 3.05 cm; the
-        // `synth-table-three` preset), its neighbours 10 cm away.
-        let from_centre = (got.xy() - nalgebra::Vector2::new(0.47, -0.08)).norm();
         assert!(
-            (got.z - want.z).abs() < 0.002 && from_centre < 0.0305,
+            (got.z - want.z).abs() < 0.002 && (got - want).norm() < 0.005,
             "factor {factor}: grasp at {got} m, {want} m on the exact depth"
         );
         // Uncorrected, the same grasp is centimetres off (the test can fail).

@@ -74,9 +74,14 @@ fn each_listed_score_is_the_fitted_models_estimate_of_its_features() {
         numbers(&file["weights"]),
     );
     let bias = file["bias"].as_f64().unwrap();
+    // Chosen in the config, as a cell would.
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("config.toml");
+    std::fs::write(&cfg, "[grasp]\nranker = \"fitted\"\n").unwrap();
+    let cfg = cfg.to_str().unwrap();
     let mut checked = 0;
     for (dir, bbox) in boxes() {
-        let v = plan(&dir, &bbox, &[]);
+        let v = plan(&dir, &bbox, &["--config", cfg]);
         assert_eq!(v["ranker"], "fitted", "{v}");
         for g in v["top"].as_array().unwrap() {
             let x = numbers(&g["features"]);
@@ -101,10 +106,11 @@ fn each_listed_score_is_the_fitted_models_estimate_of_its_features() {
 }
 
 #[test]
-fn the_hand_rank_is_the_weighted_quality_and_says_so() {
+fn the_default_hand_rank_is_the_weighted_quality_and_says_so() {
     let mut checked = 0;
     for (dir, bbox) in boxes() {
-        let v = plan(&dir, &bbox, &["--ranker", "hand"]);
+        // The default.
+        let v = plan(&dir, &bbox, &[]);
         assert_eq!(v["ranker"], "hand", "{v}");
         for g in v["top"].as_array().unwrap() {
             let q = &g["quality"];

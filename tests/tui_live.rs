@@ -142,7 +142,7 @@ fn planned(on: FrameId) -> PlannedGrasp {
         width_m: 0.045,
         score: 0.81,
         planner: qwengrasp::grasp::PlannerKind::Geometric,
-        ranker: qwengrasp::grasp::rank::RankerKind::Fitted,
+        ranker: qwengrasp::grasp::rank::RankerKind::Hand,
         depth_scale: qwengrasp::grasp::depth_scale::DepthScale::uncalibrated(),
         frame: FrameSource::Scene,
         frame_name: "UR Base, from the scene's camera_to_base".into(),

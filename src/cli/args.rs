@@ -92,9 +92,9 @@ pub struct PlannerArg {
     /// config [grasp] planner, else geometric.
     #[arg(long, value_parser = PlannerKind::from_str)]
     pub planner: Option<PlannerKind>,
-    /// How the grasps are ranked: fitted (the model fitted on simulated outcomes,
-    /// models/ranker.json) or hand (the hand weights). Default: config [grasp] ranker,
-    /// else fitted.
+    /// How the grasps are ranked: hand (the hand weights) or fitted (the hand rank's
+    /// first eight re-ordered by the model fitted on simulated outcomes,
+    /// models/ranker.json). Default: config [grasp] ranker, else hand.
     #[arg(long, value_parser = RankerKind::from_str)]
     pub ranker: Option<RankerKind>,
 }

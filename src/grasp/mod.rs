@@ -149,8 +149,8 @@ pub struct Quality {
     pub descent: f64,
     /// How much further the jaw could open than this grasp's opening, metres.
     pub width_margin_m: f64,
-    /// Points of other objects between the pads, counted up to
-    /// [`rank::NEIGHBOUR_POINTS_CAP`].
+    /// Points of other objects between the pads (the fitted ranker reads at most
+    /// [`rank::NEIGHBOUR_POINTS_CAP`]); counted for the grasps Refine keeps.
     pub neighbour_points: usize,
 }
 

@@ -50,9 +50,10 @@ pub fn features(q: &Quality, contacts: usize) -> [f64; 11] {
 #[serde(rename_all = "lowercase")]
 pub enum RankerKind {
     /// The model in `models/ranker.json`, built into the binary.
-    #[default]
     Fitted,
-    /// The hand-set weights (the rank before the fit).
+    /// The hand-set weights. The default: on the harness's evaluation seeds the fitted
+    /// rank did not beat it (`docs/learned-planner.md`).
+    #[default]
     Hand,
 }
 

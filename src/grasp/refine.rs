@@ -10,7 +10,7 @@ use super::columns::column_in_closing_region;
 use super::columns::{ColumnClip, TargetColumns, closing_region, max_f, min_f};
 use super::gripper::{GripperPart, GripperProfile, bounds_in_frame, in_closing_region};
 use super::occlusion::HeightMap;
-use super::rank::{NEIGHBOUR_POINTS_CAP, Ranker};
+use super::rank::Ranker;
 use super::{Grasp, Quality, RegionProposal, SceneCloud, Target};
 use crate::cloud::{PointGrid, par};
 
@@ -228,7 +228,7 @@ impl RefineStage for GeometricRefine {
             }
             let mut scored: Vec<Scored> = Vec::new();
             let results = par::map_indexed(tier.len(), 8, |i| {
-                self.score_one(cloud, target, &columns, &neighbour_grid, gripper, tier[i])
+                self.score_one(cloud, target, &columns, gripper, tier[i])
             });
             for result in results {
                 match result {
@@ -276,9 +276,9 @@ impl RefineStage for GeometricRefine {
                 // More of a neighbour than of the target between the pads: a grasp of
                 // the neighbour (or of both) rather than of the target.
                 let most = self.neighbour_points.max(s.contacts);
-                if points_between_pads(gripper, &neighbour_grid, &s.t_cam_grasp, s.width_m, most)
-                    >= most
-                {
+                let neighbour_points =
+                    points_between_pads(gripper, &neighbour_grid, &s.t_cam_grasp, s.width_m, most);
+                if neighbour_points >= most {
                     report.counts.collisions += 1;
                     report.counts.neighbour_hits += 1;
                     continue;
@@ -291,7 +291,11 @@ impl RefineStage for GeometricRefine {
                     t_cam_grasp: s.t_cam_grasp,
                     width_m: s.width_m,
                     score: s.score,
-                    quality: s.quality,
+                    // Under `most`, so exact (the fitted ranker caps it).
+                    quality: Quality {
+                        neighbour_points,
+                        ..s.quality
+                    },
                     contacts: s.contacts,
                 });
             }
@@ -321,7 +325,6 @@ impl GeometricRefine {
         cloud: &SceneCloud,
         target: &Target,
         columns: &TargetColumns,
-        neighbours: &PointGrid,
         gripper: &GripperProfile,
         proposal: &RegionProposal,
     ) -> Result<Scored, Reject> {
@@ -453,13 +456,8 @@ impl GeometricRefine {
             network: proposal.confidence,
             descent: -approach.dot(&up),
             width_margin_m: gripper.max_opening_m - width,
-            neighbour_points: points_between_pads(
-                gripper,
-                neighbours,
-                &pose,
-                width,
-                NEIGHBOUR_POINTS_CAP,
-            ),
+            // Counted for the grasps that pass the collision checks (below).
+            neighbour_points: 0,
         };
         let score = Ranker::hand_score(&quality);
         Ok(Scored {

@@ -8,8 +8,9 @@ use serde::{Deserialize, Serialize};
 pub struct GraspSettings {
     /// `geometric` (default) or `cgn` (the learned network; needs `tools/setup_cgn.sh`).
     pub planner: super::PlannerKind,
-    /// How Refine orders the grasps: `fitted` (default; the model in
-    /// `models/ranker.json`, fitted on simulated outcomes) or `hand` (the hand weights).
+    /// How Refine orders the grasps: `hand` (default; the hand weights) or `fitted` (the
+    /// hand rank's first eight re-ordered by the model in `models/ranker.json`, fitted
+    /// on simulated outcomes).
     pub ranker: super::rank::RankerKind,
     /// Folder of the exported network (default: `$QWENGRASP_CGN_DIR`, else `models/cgn`).
     pub cgn_dir: Option<std::path::PathBuf>,

@@ -251,7 +251,7 @@ pub fn propose_masked(
     };
     // With `[grasp] support_plane_z_base` and a known base frame, the depth scale is
     // checked against the table (and corrected) before planning.
-    let mut outcome = plan_with_depth_scale(
+    let outcome = plan_with_depth_scale(
         &pipeline,
         scene,
         bbox,
@@ -259,12 +259,6 @@ pub fn propose_masked(
         ctx.grasp.support_plane_z_base_m(),
         known.as_ref().map(|b| &b.t_base_cam),
     );
-    if let Some((net, _)) = &pipeline.learned {
-        // Loading ONNX Runtime and building the session (once per process).
-        outcome
-            .timings_ms
-            .insert(0, ("cgn_startup", net.startup_ms));
-    }
     let base = known.or_else(|| match (&outcome.plane, outcome.grasp()) {
         (Some(plane), Some(g)) => Some(BaseFrame {
             t_base_cam: assumed_t_base_cam(

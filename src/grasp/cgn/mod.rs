@@ -249,6 +249,10 @@ impl LearnedGrasps {
         )?;
         let t1 = std::time::Instant::now();
         let input = geometry::geometry_pass(nc.xyz, &sampling);
+        let t_geometry = std::time::Instant::now();
+        // The session has been building since the planner was made (its own thread):
+        // what is left of that wait is `cgn_startup`.
+        net.ready()?;
         let t2 = std::time::Instant::now();
         let heads = net.run(&input)?;
         let t3 = std::time::Instant::now();
@@ -283,7 +287,8 @@ impl LearnedGrasps {
             contacts,
             timings_ms: vec![
                 ("cgn_cloud", ms(t0, t1)),
-                ("cgn_geometry", ms(t1, t2)),
+                ("cgn_geometry", ms(t1, t_geometry)),
+                ("cgn_startup", ms(t_geometry, t2)),
                 ("cgn_session", ms(t2, t3)),
             ],
         })

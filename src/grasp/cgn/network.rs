@@ -131,12 +131,20 @@ impl CgnModel {
     }
 }
 
-/// One ONNX Runtime session over `cgn.onnx`.
+/// One ONNX Runtime session over `cgn.onnx`. It is built on a thread of its own from
+/// the moment the planner is made, so that loading the library and optimising the graph
+/// (tens of ms) overlap the cloud and the geometry pass instead of preceding them.
 pub struct CgnNetwork {
     pub model: CgnModel,
-    session: Mutex<ort::session::Session>,
-    /// Wall time of loading the library and building the session, milliseconds.
-    pub startup_ms: f64,
+    session: Mutex<SessionState>,
+}
+
+enum SessionState {
+    Opening(std::thread::JoinHandle<Result<ort::session::Session, CgnError>>),
+    Ready(ort::session::Session),
+    Failed(CgnError),
+    /// Only while a join is in progress (a panic there leaves it).
+    Taken,
 }
 
 impl std::fmt::Debug for CgnNetwork {
@@ -171,36 +179,55 @@ impl CgnNetwork {
         Ok(net)
     }
 
+    /// Starts building the session; [`CgnNetwork::ready`] waits for it.
     fn open(model: CgnModel) -> Result<CgnNetwork, CgnError> {
-        let t0 = std::time::Instant::now();
-        let lib = &model.ort_library;
-        let env = ort::init_from(lib)
-            .map_err(|e| {
-                CgnError::Open(format!(
-                    "could not load ONNX Runtime from {}: {e}",
-                    lib.display()
-                ))
-            })?
-            .with_name("qwengrasp")
-            .build()
-            .map_err(|e| CgnError::Open(format!("ONNX Runtime environment: {e}")))?;
-        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let open_err = |e: &dyn std::fmt::Display| {
-            CgnError::Open(format!("could not open {}: {e}", model.onnx.display()))
-        };
-        let session = ort::session::Session::builder(&env)
-            .map_err(|e| open_err(&e))?
-            .with_intra_threads(threads)
-            .map_err(|e| open_err(&e))?
-            .with_inter_threads(1)
-            .map_err(|e| open_err(&e))?
-            .commit_from_file(&model.onnx)
-            .map_err(|e| open_err(&e))?;
+        let (lib, onnx) = (model.ort_library.clone(), model.onnx.clone());
+        let opening = std::thread::Builder::new()
+            .name("cgn-session".into())
+            .spawn(move || open_session(&lib, &onnx))
+            .map_err(|e| CgnError::Open(format!("could not start the session thread: {e}")))?;
         Ok(CgnNetwork {
             model,
-            session: Mutex::new(session),
-            startup_ms: t0.elapsed().as_secs_f64() * 1e3,
+            session: Mutex::new(SessionState::Opening(opening)),
         })
+    }
+
+    /// Waits until the session is built; the milliseconds waited here (0 once it is).
+    pub fn ready(&self) -> Result<f64, CgnError> {
+        let t0 = std::time::Instant::now();
+        let mut state = self.lock()?;
+        Self::settle(&mut state)?;
+        Ok(t0.elapsed().as_secs_f64() * 1e3)
+    }
+
+    fn lock(&self) -> Result<std::sync::MutexGuard<'_, SessionState>, CgnError> {
+        self.session.lock().map_err(|_| {
+            CgnError::Run("the network session was poisoned by an earlier failure".into())
+        })
+    }
+
+    /// Joins the opening thread if it has not been yet; the session or why there is none.
+    fn settle(state: &mut SessionState) -> Result<&mut ort::session::Session, CgnError> {
+        if let SessionState::Opening(_) = state {
+            let SessionState::Opening(handle) = std::mem::replace(state, SessionState::Taken)
+            else {
+                unreachable!("matched above");
+            };
+            *state = match handle.join() {
+                Ok(Ok(session)) => SessionState::Ready(session),
+                Ok(Err(e)) => SessionState::Failed(e),
+                Err(_) => SessionState::Failed(CgnError::Open(
+                    "building the network session panicked".into(),
+                )),
+            };
+        }
+        match state {
+            SessionState::Ready(s) => Ok(s),
+            SessionState::Failed(e) => Err(e.clone()),
+            SessionState::Opening(_) | SessionState::Taken => Err(CgnError::Open(
+                "the network session was lost while it was being built".into(),
+            )),
+        }
     }
 
     /// One forward pass: the heads of every level-0 centre.
@@ -209,6 +236,10 @@ impl CgnNetwork {
         let m = &self.model.manifest;
         let s = m.sampling();
         check_shapes(input, &s)?;
+        // First: the session's thread binds ONNX Runtime's library, which every tensor
+        // below needs.
+        let mut state = self.lock()?;
+        let session = Self::settle(&mut state)?;
         let err = |e: ort::Error| CgnError::Run(format!("ONNX Runtime: {e}"));
         let g = s.group_size;
         let mut values: Vec<(String, ort::value::DynValue)> = Vec::new();
@@ -258,9 +289,6 @@ impl CgnNetwork {
                 )));
             }
         }
-        let mut session = self.session.lock().map_err(|_| {
-            CgnError::Run("the network session was poisoned by an earlier failure".into())
-        })?;
         let outputs = session.run(values).map_err(err)?;
         let heads = outputs
             .get("heads")
@@ -281,6 +309,32 @@ impl CgnNetwork {
             })
             .collect())
     }
+}
+
+/// Loads ONNX Runtime from `lib` and builds the session over `onnx` (its own thread).
+fn open_session(lib: &Path, onnx: &Path) -> Result<ort::session::Session, CgnError> {
+    let env = ort::init_from(lib)
+        .map_err(|e| {
+            CgnError::Open(format!(
+                "could not load ONNX Runtime from {}: {e}",
+                lib.display()
+            ))
+        })?
+        .with_name("qwengrasp")
+        .build()
+        .map_err(|e| CgnError::Open(format!("ONNX Runtime environment: {e}")))?;
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let open_err = |e: &dyn std::fmt::Display| {
+        CgnError::Open(format!("could not open {}: {e}", onnx.display()))
+    };
+    ort::session::Session::builder(&env)
+        .map_err(|e| open_err(&e))?
+        .with_intra_threads(threads)
+        .map_err(|e| open_err(&e))?
+        .with_inter_threads(1)
+        .map_err(|e| open_err(&e))?
+        .commit_from_file(onnx)
+        .map_err(|e| open_err(&e))
 }
 
 fn check_shapes(input: &NetworkInput, s: &Sampling) -> Result<(), CgnError> {
