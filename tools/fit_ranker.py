@@ -9,6 +9,9 @@ Two steps, each reproducible from its seed:
       on every listed object and executes *each* of the K listed grasps in PyBullet with
       graspsim's gripper (not only the chosen one). Writes records.jsonl: one line per
       executed grasp with the plan's `features` vector, its rank and the outcome.
+      K (--top, default 8) is the pool the planner's fitted rank re-orders
+      (RERANK_POOL in src/grasp/refine.rs): at run time it ranks exactly the grasps
+      this step executes, so the held-out figures below are the planner's own.
 
   tools/fit_ranker.py fit --data /tmp/rank/* --seed 1 --out models/ranker.json
       L2-regularised logistic regression over the standardised features, fitted by
