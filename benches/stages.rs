@@ -170,6 +170,10 @@ fn learned(c: &mut Criterion) {
     let input = geometry::geometry_pass(xyz, &sampling);
     g.bench_function("session_run", |b| b.iter(|| net.run(&input).unwrap()));
     g.bench_function("plan_total", |b| b.iter(|| p.plan(&scene, bbox)));
+    // Both planners' proposals through one Refine, the session made once (the terminal).
+    if let Ok(both) = Pipeline::of_kind(PlannerKind::Both, PlannerConfig::default(), None) {
+        g.bench_function("plan_total_both", |b| b.iter(|| both.plan(&scene, bbox)));
+    }
     g.finish();
 }
 
