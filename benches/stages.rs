@@ -54,6 +54,7 @@ fn bench_stages(c: &mut Criterion, label: &str, dir: &Path, bbox: PixelBox) {
                 &p.config.gripper,
                 &proposals,
                 Keep::new(p.config.top_k, p.config.wanted_k),
+                p.config.ranker,
             )
         })
     });

@@ -221,16 +221,12 @@ impl Clock {
 impl Pipeline {
     /// The geometric default of every stage.
     pub fn geometric(config: PlannerConfig) -> Pipeline {
-        let ranker = config.ranker;
         Pipeline {
             config,
             score: Box::new(GeometricScore::default()),
             box_filter: Box::new(ClusterBoxFilter::default()),
             region: Box::new(GeometricRegion::default()),
-            refine: Box::new(GeometricRefine {
-                ranker,
-                ..GeometricRefine::default()
-            }),
+            refine: Box::new(GeometricRefine::default()),
             learned: None,
             kind: PlannerKind::Geometric,
         }
@@ -240,17 +236,13 @@ impl Pipeline {
     /// (box filter and Refine as in [`Pipeline::geometric`]). The ONNX session is the
     /// process's shared one. `Err` is one line naming the setup command.
     pub fn cgn(config: PlannerConfig, model_dir: &Path) -> Result<Pipeline, CgnError> {
-        let ranker = config.ranker;
         let net = CgnNetwork::shared(model_dir)?;
         Ok(Pipeline {
             config,
             score: Box::new(NetworkScore::default()),
             box_filter: Box::new(ClusterBoxFilter::default()),
             region: Box::new(NetworkRegion::default()),
-            refine: Box::new(GeometricRefine {
-                ranker,
-                ..GeometricRefine::default()
-            }),
+            refine: Box::new(GeometricRefine::default()),
             learned: Some((net, RegionSettings::default())),
             kind: PlannerKind::Cgn,
         })
@@ -261,17 +253,13 @@ impl Pipeline {
     /// the Grasp Region stages of both ([`CombinedRegion`]), ranked together by Refine
     /// (a learned proposal's rank includes the network's confidence).
     pub fn both(config: PlannerConfig, model_dir: &Path) -> Result<Pipeline, CgnError> {
-        let ranker = config.ranker;
         let net = CgnNetwork::shared(model_dir)?;
         Ok(Pipeline {
             config,
             score: Box::new(GeometricScore::default()),
             box_filter: Box::new(ClusterBoxFilter::default()),
             region: Box::new(CombinedRegion::default()),
-            refine: Box::new(GeometricRefine {
-                ranker,
-                ..GeometricRefine::default()
-            }),
+            refine: Box::new(GeometricRefine::default()),
             learned: Some((net, RegionSettings::default())),
             kind: PlannerKind::Both,
         })
@@ -371,6 +359,7 @@ impl Pipeline {
             &self.config.gripper,
             &proposals,
             Keep::new(self.config.top_k, self.config.wanted_k),
+            self.config.ranker,
         );
         clock.lap("refine");
 

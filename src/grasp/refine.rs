@@ -16,7 +16,9 @@ use crate::cloud::{PointGrid, par};
 
 pub trait RefineStage: Send + Sync {
     fn name(&self) -> &str;
-    /// Collision-free grasps, best first, after NMS; as many as `keep` says.
+    /// Collision-free grasps, best first by `ranker`, after NMS; as many as `keep` says.
+    /// The ranker is the caller's (the planner's config), so what the plan reports as
+    /// its rank is the value that ranked.
     fn refine(
         &self,
         cloud: &SceneCloud,
@@ -24,6 +26,7 @@ pub trait RefineStage: Send + Sync {
         gripper: &GripperProfile,
         proposals: &[RegionProposal],
         keep: Keep,
+        ranker: Ranker,
     ) -> RefineReport;
 }
 
@@ -120,8 +123,6 @@ pub struct GeometricRefine {
     pub neighbour_points: usize,
     /// How many of the best-scored proposals get the (expensive) collision check.
     pub max_collision_checks: usize,
-    /// How the scored grasps are ordered (the hand weights or the fitted model).
-    pub ranker: Ranker,
 }
 
 impl Default for GeometricRefine {
@@ -142,7 +143,6 @@ impl Default for GeometricRefine {
             collision_margin_m: 0.001,
             neighbour_points: 10,
             max_collision_checks: 2000,
-            ranker: Ranker::default(),
         }
     }
 }
@@ -167,12 +167,13 @@ impl RefineStage for GeometricRefine {
         gripper: &GripperProfile,
         proposals: &[RegionProposal],
         keep: Keep,
+        ranker: Ranker,
     ) -> RefineReport {
         let mut report = RefineReport::default();
         // The fitted ranker re-orders the hand rank's first grasps, the pool it was
         // fitted on (`tools/fit_ranker.py` executes them): look for as many.
         let wanted = keep.most;
-        let keep = match self.ranker {
+        let keep = match ranker {
             Ranker::Hand => keep,
             Ranker::Fitted(_) => Keep {
                 most: keep.most.max(RERANK_POOL),
@@ -300,7 +301,7 @@ impl RefineStage for GeometricRefine {
                 });
             }
         }
-        report.grasps = self.ranker.rerank(kept);
+        report.grasps = ranker.rerank(kept);
         report.grasps.truncate(wanted);
         report
     }

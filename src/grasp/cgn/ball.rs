@@ -22,18 +22,7 @@ impl IndexGrid {
     /// A grid of `cell_m` cells over `pts` (at most about a million cells: a cell grows
     /// when the points spread wider).
     pub fn new(pts: &[[f64; 3]], cell_m: f64) -> IndexGrid {
-        let mut lo = [f64::INFINITY; 3];
-        let mut hi = [f64::NEG_INFINITY; 3];
-        for p in pts {
-            for k in 0..3 {
-                lo[k] = lo[k].min(p[k]);
-                hi[k] = hi[k].max(p[k]);
-            }
-        }
-        if pts.is_empty() {
-            lo = [0.0; 3];
-            hi = [0.0; 3];
-        }
+        let (lo, hi) = bounds(pts.iter());
         let mut cell_m = cell_m.max(1e-6);
         let dims = loop {
             let d: [usize; 3] =
@@ -68,6 +57,14 @@ impl IndexGrid {
         grid.starts = counts;
         grid.items = items;
         grid
+    }
+
+    /// Each non-empty cell's point indices, ascending.
+    pub fn cells(&self) -> impl Iterator<Item = &[u32]> {
+        self.starts
+            .windows(2)
+            .filter(|w| w[0] < w[1])
+            .map(|w| &self.items[w[0] as usize..w[1] as usize])
     }
 
     fn coord(&self, x: f64, k: usize) -> usize {
@@ -125,6 +122,22 @@ impl IndexGrid {
             }
         }
     }
+}
+
+/// The corners of the points' bounding box (the origin for none).
+pub fn bounds<'a>(pts: impl Iterator<Item = &'a [f64; 3]>) -> ([f64; 3], [f64; 3]) {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in pts {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    if lo[0] > hi[0] {
+        return ([0.0; 3], [0.0; 3]);
+    }
+    (lo, hi)
 }
 
 #[cfg(test)]

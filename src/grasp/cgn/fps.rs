@@ -3,7 +3,10 @@
 //! blocks: a block whose bounding box is farther from the new centre than its points'
 //! largest running minimum cannot change, so it is skipped. After the first few dozen
 //! centres almost every block is, which makes the 20 000 -> 2048 level several times
-//! faster than the scan (the largest part of the network's geometry pass).
+//! faster than the scan (the ball queries, not this, are the larger part of the
+//! geometry pass). The blocks are the cells of an [`IndexGrid`].
+
+use super::ball::{IndexGrid, bounds};
 
 /// Points per block, about: small enough that a centre touches few points, large
 /// enough that the per-block bookkeeping stays small.
@@ -85,62 +88,31 @@ pub fn farthest_point_sample(pts: &[[f32; 3]], k: usize, start: usize) -> Vec<us
 
 /// Blocks of a regular grid over the points' bounding box, empty cells dropped.
 fn make_blocks(p: &[[f64; 3]]) -> Vec<Block> {
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
-    for q in p {
-        for k in 0..3 {
-            lo[k] = lo[k].min(q[k]);
-            hi[k] = hi[k].max(q[k]);
-        }
-    }
+    let (lo, hi) = bounds(p.iter());
     let cells = (p.len() / POINTS_PER_BLOCK).max(1) as f64;
     // A cubic cell whose count over the box is about `cells` (flat clouds: the
     // thin axis gets one layer).
     let ext: Vec<f64> = (0..3).map(|k| (hi[k] - lo[k]).max(1e-9)).collect();
     let volume: f64 = ext.iter().product();
     let mut edge = (volume / cells).cbrt();
-    let mut n = [1usize; 3];
     for _ in 0..3 {
-        for k in 0..3 {
-            n[k] = ((ext[k] / edge).ceil() as usize).clamp(1, 1 << 10);
-        }
-        let total = (n[0] * n[1] * n[2]) as f64;
+        let total: f64 = ext.iter().map(|e| (e / edge).ceil().max(1.0)).product();
         if total <= 2.0 * cells {
             break;
         }
         edge *= (total / cells).sqrt();
     }
-    let cell_of = |q: &[f64; 3]| {
-        let mut idx = 0usize;
-        for k in 0..3 {
-            let c = (((q[k] - lo[k]) / ext[k]) * n[k] as f64) as usize;
-            idx = idx * n[k] + c.min(n[k] - 1);
-        }
-        idx
-    };
-    let mut members: Vec<Vec<usize>> = vec![Vec::new(); n[0] * n[1] * n[2]];
-    for (i, q) in p.iter().enumerate() {
-        members[cell_of(q)].push(i);
-    }
-    members
-        .into_iter()
-        .filter(|m| !m.is_empty())
-        .map(|members| {
-            let mut lo = [f64::INFINITY; 3];
-            let mut hi = [f64::NEG_INFINITY; 3];
-            for &i in &members {
-                for k in 0..3 {
-                    lo[k] = lo[k].min(p[i][k]);
-                    hi[k] = hi[k].max(p[i][k]);
-                }
-            }
-            let arg = members[0];
+    IndexGrid::new(p, edge)
+        .cells()
+        .map(|cell| {
+            let members: Vec<usize> = cell.iter().map(|&i| i as usize).collect();
+            let (lo, hi) = bounds(members.iter().map(|&i| &p[i]));
             Block {
+                arg: members[0],
                 members,
                 lo,
                 hi,
                 max_d2: f64::INFINITY,
-                arg,
             }
         })
         .collect()
