@@ -1,13 +1,16 @@
 //! Issue 30, part 1: objects found in a frame from depth and colour, without labels.
 //! On the shared real scenes (`../shared/data/scenes`), with their labels set aside,
 //! the marks are matched one to one with the labelled objects (greedy by IoU, a match
-//! at IoU >= 0.5): 47 of the 65 objects (72 %) on this build. Every single object on a
+//! at IoU >= 0.5): 54 of the 65 objects (83 %) on this build. Every single object on a
 //! table but two of the gqcnn ones (a mallet and a can opener, whose thin handles stand
 //! a few millimetres high) and all nine of the GraspNet-1Billion frame are found; the
-//! piles of the gqcnn frames are not all parted (gqcnn-clutter-2, -3, -4: 3 of 9, 4 of
-//! 7, 2 of 6: black parts touching black parts, and colour and depth registered a few
-//! pixels apart). On the graspsim frames of `fixtures/unlabelled` every object has a
-//! mark but where two white objects touch (`tests/marks_grounding.rs`).
+//! piles of the gqcnn frames are not all parted (gqcnn-clutter-1 to -4: 8 of 9, 6 of
+//! 9, 4 of 7, 4 of 6: black parts touching black parts, a tube under a clamp, and
+//! colour and depth registered a few pixels apart). Whether a colour part is a label
+//! or an object of its own goes by the area it covers (`split_min_m2`), so the gqcnn
+//! frames, taken from 0.73 m, are parted as the 0.45-0.55 m ones are. On the graspsim
+//! frames of `fixtures/unlabelled` every object has a mark but where two white objects
+//! touch (`tests/marks_grounding.rs`).
 //! The issue asks for 90 %: not met. The test holds the figure as a floor so a change
 //! that loses objects shows. On the fixture scenes every labelled object gets its own
 //! mark and the label's colour word.
@@ -52,9 +55,10 @@ fn coverage(dir: &Path) -> (usize, usize, usize, String) {
 #[test]
 fn marks_cover_the_labelled_objects_of_the_shared_scenes() {
     let root = shared::shared("data/scenes");
-    let (mut n, mut hit) = (0, 0);
+    let (mut n, mut hit, mut all_marks) = (0, 0, 0);
     for dir in scene_list(&root).unwrap() {
         let (labels, matched, marks, detail) = coverage(&dir);
+        all_marks += marks;
         println!(
             "{}: {matched}/{labels} labelled objects matched, {marks} marks: {detail}",
             dir.file_name().unwrap().to_string_lossy()
@@ -63,13 +67,19 @@ fn marks_cover_the_labelled_objects_of_the_shared_scenes() {
         hit += matched;
     }
     println!(
-        "marks cover {hit}/{n} labelled objects ({:.0} %)",
+        "marks cover {hit}/{n} labelled objects ({:.0} %); {all_marks} marks in all",
         100.0 * hit as f64 / n as f64
     );
     assert_eq!(n, 65, "the shared scenes' labelled objects");
     assert!(
-        hit >= 47,
-        "marks cover {hit}/65 labelled objects, fewer than the 47 of this build"
+        hit >= 54,
+        "marks cover {hit}/65 labelled objects, fewer than the 54 of this build"
+    );
+    // A ceiling too: parting piles finer must not come from cutting objects into
+    // more marks than this build does (the arm's parts and the room included).
+    assert!(
+        all_marks <= 124,
+        "{all_marks} marks on the 31 frames, more than the 124 of this build"
     );
 }
 

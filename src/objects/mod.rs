@@ -31,7 +31,7 @@ use colour::lab_gap;
 pub use colour::{colour_name, srgb_to_lab};
 use describe::describe;
 pub use label::{MARK_LABEL_BG, draw_mark_labels};
-use segment::{flood, merge_segments, regrow, ring_of};
+use segment::{Cells, flood, merge_segments, regrow, ring_of};
 
 use crate::cloud::crease::valley_depth_m;
 use crate::cloud::{DepthBand, fit_support_plane};
@@ -78,8 +78,10 @@ pub struct FindSettings {
     pub near_step_m: f64,
     pub near_colour: f64,
     /// A colour part counts as an object of its own (splitting a depth region) from
-    /// this many full-resolution pixels.
-    pub split_min_px: u32,
+    /// this area, square metres: the area its cells' points cover facing the camera,
+    /// so a label is small and an object large whether the camera is 0.45 m or
+    /// 0.75 m above the table.
+    pub split_min_m2: f64,
     /// A cell whose surface folds into a valley deeper than this over
     /// `crease_baseline_m` either side is a crease between touching objects, metres.
     pub crease_cut_m: f64,
@@ -105,7 +107,7 @@ impl Default for FindSettings {
             merge_colour: 12.0,
             near_step_m: 0.03,
             near_colour: 4.0,
-            split_min_px: 1500,
+            split_min_m2: 0.001,
             crease_cut_m: 0.0035,
             crease_baseline_m: 0.008,
             min_area_px: 300,
@@ -321,7 +323,17 @@ pub fn find_objects(
         (Some(a), Some(b)) => (a.z - b.z).abs() < s.near_step_m,
         _ => false,
     };
-    let regions = merge_segments((gw, gh), segments, &lab, &crease, depth_joined, near, s);
+    // The area each cell's point stands for, facing the camera (square metres).
+    let area_m2: Vec<f64> = grid
+        .iter()
+        .map(|p| p.map_or(0.0, |p| (stride as f64 * p.z).powi(2) / (cam.fx * cam.fy)))
+        .collect();
+    let cells = Cells {
+        lab: &lab,
+        area_m2: &area_m2,
+        crease: &crease,
+    };
+    let regions = merge_segments((gw, gh), segments, &cells, depth_joined, near, s);
     let cell_area = stride * stride;
     let mut objects: Vec<FoundObject> = regions
         .iter()

@@ -42,6 +42,17 @@ pub(super) fn ring_of(
     }
 }
 
+/// What is known of each grid cell, for joining segments.
+pub(super) struct Cells<'a> {
+    /// CIELAB.
+    pub lab: &'a [[f64; 3]],
+    /// The area the cell's point stands for, facing the camera, square metres (0
+    /// without depth).
+    pub area_m2: &'a [f64],
+    /// At a crease (a valley where touching objects meet).
+    pub crease: &'a [bool],
+}
+
 /// The border two segments share, in cells.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord)]
 pub(super) struct Border {
@@ -57,17 +68,21 @@ pub(super) struct Border {
 /// continuous. Touching segments of one colour are one object (a fold of one object
 /// is a crease too: a teddy's arm, a brick's studs); touching segments of different
 /// colours are one object only when no crease parts them and one of them is small
-/// (a label, a lid). A segment still smaller than `split_min_px` then joins the
+/// (a label, a lid). A segment still smaller than `split_min_m2` then joins the
 /// neighbour it shares the longest border with.
 pub(super) fn merge_segments(
     (gw, gh): (u32, u32),
     segments: Vec<Vec<usize>>,
-    lab: &[[f64; 3]],
-    crease: &[bool],
+    cells: &Cells<'_>,
     depth_joined: impl Fn(usize, usize) -> bool,
     near: impl Fn(usize, usize) -> bool,
     s: &FindSettings,
 ) -> Vec<Vec<usize>> {
+    let Cells {
+        lab,
+        area_m2,
+        crease,
+    } = *cells;
     let n = segments.len();
     let mut label = vec![usize::MAX; lab.len()];
     for (k, m) in segments.iter().enumerate() {
@@ -115,6 +130,10 @@ pub(super) fn merge_segments(
         })
         .collect();
     let mut size: Vec<usize> = segments.iter().map(Vec::len).collect();
+    let mut area: Vec<f64> = segments
+        .iter()
+        .map(|m| m.iter().map(|&i| area_m2[i]).sum())
+        .collect();
     fn find(parent: &mut [usize], mut k: usize) -> usize {
         while parent[k] != k {
             parent[k] = parent[parent[k]];
@@ -128,8 +147,7 @@ pub(super) fn merge_segments(
             sum[b].map(|x| x / size[b] as f64),
         )
     };
-    let cell_area = s.stride_px.max(1).pow(2) as usize;
-    let small = |cells: usize| cells * cell_area < s.split_min_px as usize;
+    let small = |m2: f64| m2 < s.split_min_m2;
     let mut pairs: Vec<((usize, usize), Border)> = border.into_iter().collect();
     pairs.sort_unstable();
     // Passes until nothing joins: one colour first, then small parts without a crease.
@@ -169,7 +187,7 @@ pub(super) fn merge_segments(
             let gap = colour_gap(&sum, &size, ra, rb);
             let same_colour =
                 gap < s.merge_colour && (cells >= 2 || (near_cells >= 2 && gap < s.near_colour));
-            let part = creased * 2 < cells && (small(size[ra]) || small(size[rb]));
+            let part = creased * 2 < cells && (small(area[ra]) || small(area[rb]));
             if same_colour || part {
                 parent[rb] = ra;
                 let add = sum[rb];
@@ -177,6 +195,7 @@ pub(super) fn merge_segments(
                     *x += y;
                 }
                 size[ra] += size[rb];
+                area[ra] += area[rb];
                 joined = true;
             }
         }
@@ -195,7 +214,7 @@ pub(super) fn merge_segments(
     }
     let mut best: std::collections::HashMap<usize, (u32, usize)> = Default::default();
     for (&(a, b), &cells) in &shared {
-        if small(size[a]) && !small(size[b]) {
+        if small(area[a]) && !small(area[b]) {
             let e = best.entry(a).or_insert((0, b));
             if cells > e.0 || (cells == e.0 && b < e.1) {
                 *e = (cells, b);
@@ -293,4 +312,47 @@ pub(super) fn flood(
         regions.push(members);
     }
     regions
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 10x4 grid: a red part (the left six columns) and a blue part (the right
+    /// four) touching, with no crease. Whether the blue part is a label of the red
+    /// object or an object of its own is decided by the area it covers, not by its
+    /// cell count: the same cells seen from nearer (a quarter of the area each) join.
+    #[test]
+    fn a_small_part_of_another_colour_joins_by_area_not_by_cells() {
+        let (gw, gh) = (10u32, 4u32);
+        let n = (gw * gh) as usize;
+        let lab: Vec<[f64; 3]> = (0..n)
+            .map(|i| {
+                if i as u32 % gw < 6 {
+                    [50.0, 60.0, 40.0]
+                } else {
+                    [50.0, 10.0, -60.0]
+                }
+            })
+            .collect();
+        let crease = vec![false; n];
+        let segments = || -> Vec<Vec<usize>> {
+            let (red, blue): (Vec<usize>, Vec<usize>) = (0..n).partition(|&i| i as u32 % gw < 6);
+            vec![red, blue]
+        };
+        let s = FindSettings::default();
+        let regions = |cell_m2: f64| {
+            let area_m2 = vec![cell_m2; n];
+            let cells = Cells {
+                lab: &lab,
+                area_m2: &area_m2,
+                crease: &crease,
+            };
+            merge_segments((gw, gh), segments(), &cells, |_, _| true, |_, _| true, &s).len()
+        };
+        // 16 blue cells of 1 cm2 each: 16 cm2, over the 10 cm2 of an object's own.
+        assert_eq!(regions(1e-4), 2);
+        // The same 16 cells at a quarter of the area: 4 cm2, a label.
+        assert_eq!(regions(0.25e-4), 1);
+    }
 }
