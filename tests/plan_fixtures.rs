@@ -135,6 +135,41 @@ fn object_cut_by_the_image_border_gets_a_clear_grasp() {
     assert!(off < 0.02, "grasp {off:.3} m off the box axis");
 }
 
+/// An object half inside a hole of the depth image (a patch where the sensor read
+/// nothing, as a RealSense drops them) still gets a grasp whose fingers are clear of
+/// the hidden half, by the renderer's exact geometry: the object may go on where the
+/// camera saw nothing, so no finger comes down there.
+#[test]
+fn object_half_in_a_depth_hole_gets_a_clear_grasp() {
+    let spec = spec(HOLE_SCENE);
+    let mut r = qwengrasp::scene::synth::render(&spec);
+    let k = r
+        .meta
+        .objects
+        .iter()
+        .position(|o| o.label == HOLE_OBJECT)
+        .unwrap();
+    let b = r.meta.objects[k].bbox;
+    // No reading over the object's far half and 30 px of table beyond it.
+    let w = r.meta.camera.width;
+    let (u0, u1) = ((b.x1 + b.x2) / 2, (b.x2 + 30).min(w));
+    let (v0, v1) = (b.y1.saturating_sub(10), b.y2 + 10);
+    for v in v0..v1 {
+        for u in u0..u1 {
+            r.depth_raw[(v * w + u) as usize] = 0;
+        }
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("hole");
+    qwengrasp::scene::write_scene(&dir, &r.meta, &r.color, &r.depth_raw, Some(&r.mask)).unwrap();
+    let scene = Scene::load(&dir).unwrap();
+    let out = Pipeline::default().plan(&scene, b);
+    assert_clear_grasp_on(&spec, &scene, k, &out);
+}
+
+const HOLE_SCENE: &str = "synth-table-three";
+const HOLE_OBJECT: &str = "red box";
+
 #[test]
 fn planner_ignores_mask_and_labels() {
     let src = fixtures().join("synth-clutter-five");

@@ -74,7 +74,7 @@ impl std::fmt::Display for Rejections {
         let c = &self.counts;
         write!(
             f,
-            "no collision-free grasp: of {} proposals, {} had too few target points between the pads, {} were wider than the {:.3} m opening, {} collided ({} with the support plane, {} finger and {} palm/approach contacts with the scene, {} fingers under an observed surface, {} closing more on a neighbour than on the target)",
+            "no collision-free grasp: of {} proposals, {} had too few target points between the pads, {} were wider than the {:.3} m opening, {} collided ({} with the support plane, {} finger and {} palm/approach contacts with the scene, {} fingers under an observed surface, {} fingers in a hole of the depth image, {} closing more on a neighbour than on the target)",
             self.proposals,
             c.too_few_contacts,
             c.too_wide,
@@ -84,6 +84,7 @@ impl std::fmt::Display for Rejections {
             c.finger_hits,
             c.palm_hits,
             c.occluded_hits,
+            c.unseen_hits,
             c.neighbour_hits
         )
     }
@@ -116,6 +117,7 @@ mod tests {
                     finger_hits: 1,
                     palm_hits: 1,
                     occluded_hits: 1,
+                    unseen_hits: 0,
                     neighbour_hits: 0,
                     collision_free: 0,
                 },

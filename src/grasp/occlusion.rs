@@ -138,3 +138,243 @@ impl HeightMap {
         false
     }
 }
+
+/// Where the camera saw nothing at all: islands of pixels without a depth reading,
+/// wider than a silhouette's dropout. A sensor drops the readings of whole patches
+/// (IR speckle lost on a dark or shiny face, a RealSense's holes); the object may go
+/// on there, so a finger that would come down inside such a patch, lower than the
+/// target's top, may land on it. What has no reading out to the image's edge (the
+/// room past the table, cut off by the depth range) is not a hole: the scene is not
+/// there.
+#[derive(Debug, Clone, Copy)]
+pub struct UnseenHoles {
+    /// A pixel is inside a hole when it and the pixels this far from it along both
+    /// image axes have no reading (dropouts along an object's edge are a pixel or
+    /// two wide, and a finger beside the edge is where it should be).
+    pub radius_px: u32,
+    /// An island of no readings larger than this fraction of the image is not a hole
+    /// in a surface but a part of the view without one.
+    pub max_fraction: f64,
+    /// Finger points within this of the support plane are not checked (the table is
+    /// there, seen or not), metres.
+    pub above_plane_m: f64,
+}
+
+impl Default for UnseenHoles {
+    fn default() -> Self {
+        UnseenHoles {
+            radius_px: 3,
+            max_fraction: 0.05,
+            above_plane_m: 0.003,
+        }
+    }
+}
+
+/// The pixels of a depth image inside a hole ([`UnseenHoles`]).
+pub struct HoleMask {
+    width: u32,
+    height: u32,
+    hole: Vec<bool>,
+}
+
+impl HoleMask {
+    /// Whether pixel (u, v) is inside a hole (`false` outside the image).
+    pub fn contains(&self, u: u32, v: u32) -> bool {
+        u < self.width && v < self.height && self.hole[(v * self.width + u) as usize]
+    }
+}
+
+impl UnseenHoles {
+    /// The holes of `depth`: islands without readings (4-connected, off the image's
+    /// edge, at most `max_fraction` of it), less their rims `radius_px` wide.
+    pub fn mask(&self, depth: &crate::scene::DepthImage) -> HoleMask {
+        let (w, h) = (depth.width as usize, depth.height as usize);
+        let empty: Vec<bool> = depth.raw.iter().map(|&r| r == 0).collect();
+        let mut island = vec![false; w * h];
+        let mut seen = vec![false; w * h];
+        let max_px = (self.max_fraction * (w * h) as f64) as usize;
+        let mut stack = Vec::new();
+        let mut members = Vec::new();
+        for start in 0..w * h {
+            if !empty[start] || seen[start] {
+                continue;
+            }
+            seen[start] = true;
+            stack.push(start);
+            members.clear();
+            let mut on_edge = false;
+            while let Some(i) = stack.pop() {
+                members.push(i);
+                let (u, v) = (i % w, i / w);
+                on_edge |= u == 0 || v == 0 || u + 1 == w || v + 1 == h;
+                let mut push = |j: usize| {
+                    if empty[j] && !seen[j] {
+                        seen[j] = true;
+                        stack.push(j);
+                    }
+                };
+                if u > 0 {
+                    push(i - 1);
+                }
+                if u + 1 < w {
+                    push(i + 1);
+                }
+                if v > 0 {
+                    push(i - w);
+                }
+                if v + 1 < h {
+                    push(i + w);
+                }
+            }
+            if !on_edge && members.len() <= max_px {
+                for &i in &members {
+                    island[i] = true;
+                }
+            }
+        }
+        let r = self.radius_px as usize;
+        let at = |u: usize, v: usize| island[v * w + u];
+        let hole = (0..w * h)
+            .map(|i| {
+                let (u, v) = (i % w, i / w);
+                // Islands are off the edge, so the pixels r away are in the image or
+                // the pixel is on an island's rim.
+                island[i]
+                    && u >= r
+                    && v >= r
+                    && u + r < w
+                    && v + r < h
+                    && at(u - r, v)
+                    && at(u + r, v)
+                    && at(u, v - r)
+                    && at(u, v + r)
+            })
+            .collect();
+        HoleMask {
+            width: depth.width,
+            height: depth.height,
+            hole,
+        }
+    }
+
+    /// Whether a finger of the grasp, opened for `width_m`, comes down inside a hole
+    /// of `holes` between the support plane and the target's top (`top_height_m`
+    /// above the plane).
+    pub fn finger_in_hole(
+        &self,
+        holes: &HoleMask,
+        cloud: &SceneCloud,
+        gripper: &GripperProfile,
+        t_cam_grasp: &Isometry3<f64>,
+        width_m: f64,
+        top_height_m: f64,
+    ) -> bool {
+        let opening = (width_m + gripper.preopen_margin_m).min(gripper.max_opening_m);
+        let boxes = gripper.collision_boxes(opening, 0.0);
+        // A few millimetres apart: a hole is tens of pixels across, a finger's face
+        // 15 x 20 mm.
+        let step = 0.004;
+        for b in boxes.iter().filter(|b| b.part != GripperPart::Palm) {
+            let n = |lo: f64, hi: f64| (((hi - lo) / step).ceil() as usize).max(1);
+            let (nx, ny, nz) = (
+                n(b.min.x, b.max.x),
+                n(b.min.y, b.max.y),
+                n(b.min.z, b.max.z),
+            );
+            for iz in 0..=nz {
+                for iy in 0..=ny {
+                    for ix in 0..=nx {
+                        let q = Point3::new(
+                            b.min.x + (b.max.x - b.min.x) * ix as f64 / nx as f64,
+                            b.min.y + (b.max.y - b.min.y) * iy as f64 / ny as f64,
+                            b.min.z + (b.max.z - b.min.z) * iz as f64 / nz as f64,
+                        );
+                        let p = t_cam_grasp * q;
+                        let h = cloud.plane.signed_distance_m(&p);
+                        if h < self.above_plane_m || h > top_height_m {
+                            continue;
+                        }
+                        let Some((u, v)) = cloud.camera.project(&p) else {
+                            continue;
+                        };
+                        if u >= 0.0 && v >= 0.0 && holes.contains(u as u32, v as u32) {
+                            return true;
+                        }
+                    }
+                }
+            }
+        }
+        false
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::DepthImage;
+
+    fn depth_with_hole(w: u32, h: u32) -> DepthImage {
+        let mut raw = vec![500u16; (w * h) as usize];
+        for v in 5..15 {
+            for u in 5..15 {
+                raw[(v * w + u) as usize] = 0;
+            }
+        }
+        DepthImage {
+            width: w,
+            height: h,
+            raw,
+            scale_m: 0.001,
+        }
+    }
+
+    /// A hole is a patch without readings; the dropouts along an edge (a line a pixel
+    /// wide) are not, nor is a pixel with a reading.
+    #[test]
+    fn a_hole_is_a_patch_not_an_edge_dropout() {
+        let (w, h) = (40u32, 30u32);
+        let mut raw = vec![500u16; (w * h) as usize];
+        // A 10 x 10 hole at (5..15, 5..15) and a dropout line at u = 30.
+        for v in 5..15 {
+            for u in 5..15 {
+                raw[(v * w + u) as usize] = 0;
+            }
+        }
+        for v in 0..h {
+            raw[(v * w + 30) as usize] = 0;
+        }
+        let depth = DepthImage {
+            width: w,
+            height: h,
+            raw,
+            scale_m: 0.001,
+        };
+        let holes = UnseenHoles {
+            max_fraction: 0.2,
+            ..UnseenHoles::default()
+        }
+        .mask(&depth);
+        assert!(holes.contains(10, 10));
+        assert!(!holes.contains(30, 10), "an edge's dropout");
+        assert!(!holes.contains(20, 10), "a reading");
+        // The hole's rim: a reading 3 px away.
+        assert!(!holes.contains(5, 10));
+        assert!(!holes.contains(100, 10), "outside the image");
+        // The same patch reaching the image's edge is not a hole but a part of the
+        // view without a surface (the room past the table).
+        let mut raw = depth.raw.clone();
+        for v in 0..15 {
+            for u in 0..15 {
+                raw[(v * w + u) as usize] = 0;
+            }
+        }
+        let open = UnseenHoles::default().mask(&DepthImage { raw, ..depth });
+        assert!(!open.contains(10, 10));
+        // Nor is a patch larger than `max_fraction` of the image.
+        assert!(
+            !UnseenHoles::default()
+                .mask(&depth_with_hole(w, h))
+                .contains(10, 10)
+        );
+    }
+}

@@ -9,7 +9,7 @@ use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use super::columns::column_in_closing_region;
 use super::columns::{ColumnClip, TargetColumns, closing_region, max_f, min_f};
 use super::gripper::{GripperPart, GripperProfile, bounds_in_frame, in_closing_region};
-use super::occlusion::HeightMap;
+use super::occlusion::{HeightMap, UnseenHoles};
 use super::rank::Ranker;
 use super::{Grasp, Quality, RegionProposal, SceneCloud, Target};
 use crate::cloud::{PointGrid, par};
@@ -78,6 +78,9 @@ pub struct RefineCounts {
     pub palm_hits: usize,
     /// ... or a finger in the unseen volume under an observed surface.
     pub occluded_hits: usize,
+    /// ... or a finger coming down inside a hole of the depth image (no reading at
+    /// all), lower than the target's top.
+    pub unseen_hits: usize,
     /// Collision-free, but with more of a neighbour than of the target between the pads.
     pub neighbour_hits: usize,
     pub collision_free: usize,
@@ -123,6 +126,8 @@ pub struct GeometricRefine {
     pub neighbour_points: usize,
     /// How many of the best-scored proposals get the (expensive) collision check.
     pub max_collision_checks: usize,
+    /// Holes in the depth image a finger must not come down in.
+    pub unseen: UnseenHoles,
 }
 
 impl Default for GeometricRefine {
@@ -143,6 +148,7 @@ impl Default for GeometricRefine {
             collision_margin_m: 0.001,
             neighbour_points: 10,
             max_collision_checks: 2000,
+            unseen: UnseenHoles::default(),
         }
     }
 }
@@ -210,6 +216,7 @@ impl RefineStage for GeometricRefine {
             .map(|&i| cloud.p_cam_m[i])
             .collect();
         let heights = HeightMap::new(cloud, &solid, self.heightmap_cell_m);
+        let holes = self.unseen.mask(&cloud.depth);
         let solid_grid = PointGrid::new(&solid, SOLID_CELL_M);
         let neighbour_pts: Vec<Point3<f64>> = target
             .neighbours
@@ -272,6 +279,18 @@ impl RefineStage for GeometricRefine {
                 if heights.gripper_under_surface(cloud, gripper, &s.t_cam_grasp, s.width_m) {
                     report.counts.collisions += 1;
                     report.counts.occluded_hits += 1;
+                    continue;
+                }
+                if self.unseen.finger_in_hole(
+                    &holes,
+                    cloud,
+                    gripper,
+                    &s.t_cam_grasp,
+                    s.width_m,
+                    target.top_height_m,
+                ) {
+                    report.counts.collisions += 1;
+                    report.counts.unseen_hits += 1;
                     continue;
                 }
                 // More of a neighbour than of the target between the pads: a grasp of
