@@ -9,6 +9,7 @@ use std::path::Path;
 use criterion::{Criterion, criterion_group, criterion_main};
 use qwengrasp::cloud::PointIndex;
 use qwengrasp::grasp::Pipeline;
+use qwengrasp::grasp::occlusion::UnseenHoles;
 use qwengrasp::grasp::refine::Keep;
 use qwengrasp::scene::{PixelBox, Scene};
 
@@ -46,6 +47,11 @@ fn bench_stages(c: &mut Criterion, label: &str, dir: &Path, bbox: PixelBox) {
         b.iter(|| p.region.propose(&cloud, &target, &p.config.gripper))
     });
     let proposals = p.region.propose(&cloud, &target, &p.config.gripper);
+    // Part of refine: the depth image's holes near the target.
+    let window = UnseenHoles::window_around(&cloud, &target.indices, &p.config.gripper);
+    g.bench_function("hole_mask", |b| {
+        b.iter(|| UnseenHoles::default().mask(&cloud.depth, window))
+    });
     g.bench_function("refine", |b| {
         b.iter(|| {
             p.refine.refine(

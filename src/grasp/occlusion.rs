@@ -170,91 +170,135 @@ impl Default for UnseenHoles {
     }
 }
 
-/// The pixels of a depth image inside a hole ([`UnseenHoles`]).
+/// The pixels of a depth image inside a hole ([`UnseenHoles`]), found from the pixels
+/// of a window (where the fingers can come down) outward.
 pub struct HoleMask {
     width: u32,
     height: u32,
-    hole: Vec<bool>,
+    radius_px: u32,
+    /// Per pixel: 0 not looked at (or a reading), [`ISLAND`], [`NOT_HOLE`].
+    state: Vec<u8>,
 }
 
+const ISLAND: u8 = 1;
+const NOT_HOLE: u8 = 2;
+
 impl HoleMask {
-    /// Whether pixel (u, v) is inside a hole (`false` outside the image).
+    /// Whether pixel (u, v) is inside a hole: on an island, and so are the pixels
+    /// `radius_px` from it along both axes (`false` outside the image and where the
+    /// mask was not looked for).
     pub fn contains(&self, u: u32, v: u32) -> bool {
-        u < self.width && v < self.height && self.hole[(v * self.width + u) as usize]
+        let r = self.radius_px;
+        let island = |u: u32, v: u32| self.state[(v * self.width + u) as usize] == ISLAND;
+        u >= r
+            && v >= r
+            && u + r < self.width
+            && v + r < self.height
+            && island(u, v)
+            && island(u - r, v)
+            && island(u + r, v)
+            && island(u, v - r)
+            && island(u, v + r)
     }
 }
 
 impl UnseenHoles {
-    /// The holes of `depth`: islands without readings (4-connected, off the image's
-    /// edge, at most `max_fraction` of it), less their rims `radius_px` wide.
-    pub fn mask(&self, depth: &crate::scene::DepthImage) -> HoleMask {
+    /// The holes of `depth` that reach into `window` (pixels, [u0, u1) x [v0, v1)):
+    /// islands without readings (4-connected, off the image's edge, at most
+    /// `max_fraction` of it), less their rims `radius_px` wide.
+    pub fn mask(&self, depth: &crate::scene::DepthImage, window: (u32, u32, u32, u32)) -> HoleMask {
         let (w, h) = (depth.width as usize, depth.height as usize);
-        let empty: Vec<bool> = depth.raw.iter().map(|&r| r == 0).collect();
-        let mut island = vec![false; w * h];
-        let mut seen = vec![false; w * h];
+        let empty = |i: usize| depth.raw[i] == 0;
+        let mut state = vec![0u8; w * h];
+        // Pushed but not yet labelled.
+        const OPEN: u8 = 3;
         let max_px = (self.max_fraction * (w * h) as f64) as usize;
+        let (u0, v0) = (window.0 as usize, window.1 as usize);
+        let (u1, v1) = ((window.2 as usize).min(w), (window.3 as usize).min(h));
         let mut stack = Vec::new();
         let mut members = Vec::new();
-        for start in 0..w * h {
-            if !empty[start] || seen[start] {
-                continue;
-            }
-            seen[start] = true;
-            stack.push(start);
-            members.clear();
-            let mut on_edge = false;
-            while let Some(i) = stack.pop() {
-                members.push(i);
-                let (u, v) = (i % w, i / w);
-                on_edge |= u == 0 || v == 0 || u + 1 == w || v + 1 == h;
-                let mut push = |j: usize| {
-                    if empty[j] && !seen[j] {
-                        seen[j] = true;
-                        stack.push(j);
+        for sv in v0..v1 {
+            for su in u0..u1 {
+                let start = sv * w + su;
+                if !empty(start) || state[start] != 0 {
+                    continue;
+                }
+                state[start] = OPEN;
+                stack.push(start);
+                members.clear();
+                let mut not_hole = false;
+                while let Some(i) = stack.pop() {
+                    members.push(i);
+                    let (u, v) = (i % w, i / w);
+                    not_hole |= u == 0 || v == 0 || u + 1 == w || v + 1 == h;
+                    if members.len() > max_px {
+                        // Too large to be a hole: label what was reached, stop.
+                        not_hole = true;
+                        members.append(&mut stack);
+                        break;
                     }
-                };
-                if u > 0 {
-                    push(i - 1);
+                    let near = [
+                        (u > 0).then(|| i - 1),
+                        (u + 1 < w).then(|| i + 1),
+                        (v > 0).then(|| i - w),
+                        (v + 1 < h).then(|| i + w),
+                    ];
+                    for j in near.into_iter().flatten() {
+                        if !empty(j) {
+                            continue;
+                        }
+                        match state[j] {
+                            0 => {
+                                state[j] = OPEN;
+                                stack.push(j);
+                            }
+                            // Joined to a part already found not to be a hole (cut
+                            // short when it grew too large).
+                            NOT_HOLE => not_hole = true,
+                            _ => {}
+                        }
+                    }
                 }
-                if u + 1 < w {
-                    push(i + 1);
-                }
-                if v > 0 {
-                    push(i - w);
-                }
-                if v + 1 < h {
-                    push(i + w);
-                }
-            }
-            if !on_edge && members.len() <= max_px {
+                let label = if not_hole { NOT_HOLE } else { ISLAND };
                 for &i in &members {
-                    island[i] = true;
+                    state[i] = label;
                 }
             }
         }
-        let r = self.radius_px as usize;
-        let at = |u: usize, v: usize| island[v * w + u];
-        let hole = (0..w * h)
-            .map(|i| {
-                let (u, v) = (i % w, i / w);
-                // Islands are off the edge, so the pixels r away are in the image or
-                // the pixel is on an island's rim.
-                island[i]
-                    && u >= r
-                    && v >= r
-                    && u + r < w
-                    && v + r < h
-                    && at(u - r, v)
-                    && at(u + r, v)
-                    && at(u, v - r)
-                    && at(u, v + r)
-            })
-            .collect();
         HoleMask {
             width: depth.width,
             height: depth.height,
-            hole,
+            radius_px: self.radius_px,
+            state,
         }
+    }
+
+    /// The pixels a finger can come down in near the target whose points are
+    /// `indices` of `cloud`: their pixels' bounds, grown by the jaw's half opening, a
+    /// finger's thickness and 2 cm, in pixels at the nearest point's depth.
+    pub fn window_around(
+        cloud: &SceneCloud,
+        indices: &[usize],
+        gripper: &GripperProfile,
+    ) -> (u32, u32, u32, u32) {
+        let (mut u0, mut v0, mut u1, mut v1) = (u32::MAX, u32::MAX, 0, 0);
+        let mut z_min = f64::INFINITY;
+        for &i in indices {
+            let (u, v) = cloud.pixel[i];
+            (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
+            z_min = z_min.min(cloud.p_cam_m[i].z);
+        }
+        if indices.is_empty() || z_min <= 0.0 {
+            return (0, 0, 0, 0);
+        }
+        let reach_m = gripper.max_opening_m / 2.0 + gripper.finger_thickness_m + 0.02;
+        let grow = (reach_m * cloud.camera.fx.max(cloud.camera.fy) / z_min).ceil() as u32;
+        (
+            u0.saturating_sub(grow),
+            v0.saturating_sub(grow),
+            u1.saturating_add(grow + 1),
+            v1.saturating_add(grow + 1),
+        )
     }
 
     /// Whether a finger of the grasp, opened for `width_m`, comes down inside a hole
@@ -353,7 +397,7 @@ mod tests {
             max_fraction: 0.2,
             ..UnseenHoles::default()
         }
-        .mask(&depth);
+        .mask(&depth, (0, 0, w, h));
         assert!(holes.contains(10, 10));
         assert!(!holes.contains(30, 10), "an edge's dropout");
         assert!(!holes.contains(20, 10), "a reading");
@@ -368,12 +412,24 @@ mod tests {
                 raw[(v * w + u) as usize] = 0;
             }
         }
-        let open = UnseenHoles::default().mask(&DepthImage { raw, ..depth });
+        let loose = UnseenHoles {
+            max_fraction: 0.2,
+            ..UnseenHoles::default()
+        };
+        let open = loose.mask(&DepthImage { raw, ..depth }, (0, 0, w, h));
         assert!(!open.contains(10, 10));
         // Nor is a patch larger than `max_fraction` of the image.
         assert!(
             !UnseenHoles::default()
-                .mask(&depth_with_hole(w, h))
+                .mask(&depth_with_hole(w, h), (0, 0, w, h))
+                .contains(10, 10)
+        );
+        // Looked for from a window the hole does not reach into: not found.
+        let away = loose.mask(&depth_with_hole(w, h), (25, 0, w, h));
+        assert!(!away.contains(10, 10));
+        assert!(
+            loose
+                .mask(&depth_with_hole(w, h), (12, 12, 13, 13))
                 .contains(10, 10)
         );
     }

@@ -216,7 +216,10 @@ impl RefineStage for GeometricRefine {
             .map(|&i| cloud.p_cam_m[i])
             .collect();
         let heights = HeightMap::new(cloud, &solid, self.heightmap_cell_m);
-        let holes = self.unseen.mask(&cloud.depth);
+        let holes = self.unseen.mask(
+            &cloud.depth,
+            UnseenHoles::window_around(cloud, &target.indices, gripper),
+        );
         let solid_grid = PointGrid::new(&solid, SOLID_CELL_M);
         let neighbour_pts: Vec<Point3<f64>> = target
             .neighbours
