@@ -176,6 +176,8 @@ pub struct HoleMask {
     width: u32,
     height: u32,
     radius_px: u32,
+    /// The heights above the support plane a finger is checked between, metres.
+    band_m: (f64, f64),
     /// Per pixel: 0 not looked at (or a reading), [`ISLAND`], [`NOT_HOLE`].
     state: Vec<u8>,
 }
@@ -269,7 +271,23 @@ impl UnseenHoles {
             width: depth.width,
             height: depth.height,
             radius_px: self.radius_px,
+            band_m: (self.above_plane_m, f64::INFINITY),
             state,
+        }
+    }
+
+    /// The holes a finger can come down in near `target`, checked from the support
+    /// plane (plus `above_plane_m`) to the target's top.
+    pub fn around(
+        &self,
+        cloud: &SceneCloud,
+        target: &super::Target,
+        gripper: &GripperProfile,
+    ) -> HoleMask {
+        let window = UnseenHoles::window_around(cloud, &target.indices, gripper);
+        HoleMask {
+            band_m: (self.above_plane_m, target.top_height_m),
+            ..self.mask(&cloud.depth, window)
         }
     }
 
@@ -300,18 +318,17 @@ impl UnseenHoles {
             v1.saturating_add(grow + 1),
         )
     }
+}
 
+impl HoleMask {
     /// Whether a finger of the grasp, opened for `width_m`, comes down inside a hole
-    /// of `holes` between the support plane and the target's top (`top_height_m`
-    /// above the plane).
-    pub fn finger_in_hole(
+    /// within the mask's band of heights above the support plane.
+    pub fn under_finger(
         &self,
-        holes: &HoleMask,
         cloud: &SceneCloud,
         gripper: &GripperProfile,
         t_cam_grasp: &Isometry3<f64>,
         width_m: f64,
-        top_height_m: f64,
     ) -> bool {
         let opening = (width_m + gripper.preopen_margin_m).min(gripper.max_opening_m);
         let boxes = gripper.collision_boxes(opening, 0.0);
@@ -335,13 +352,13 @@ impl UnseenHoles {
                         );
                         let p = t_cam_grasp * q;
                         let h = cloud.plane.signed_distance_m(&p);
-                        if h < self.above_plane_m || h > top_height_m {
+                        if h < self.band_m.0 || h > self.band_m.1 {
                             continue;
                         }
                         let Some((u, v)) = cloud.camera.project(&p) else {
                             continue;
                         };
-                        if u >= 0.0 && v >= 0.0 && holes.contains(u as u32, v as u32) {
+                        if u >= 0.0 && v >= 0.0 && self.contains(u as u32, v as u32) {
                             return true;
                         }
                     }

@@ -216,10 +216,7 @@ impl RefineStage for GeometricRefine {
             .map(|&i| cloud.p_cam_m[i])
             .collect();
         let heights = HeightMap::new(cloud, &solid, self.heightmap_cell_m);
-        let holes = self.unseen.mask(
-            &cloud.depth,
-            UnseenHoles::window_around(cloud, &target.indices, gripper),
-        );
+        let holes = self.unseen.around(cloud, target, gripper);
         let solid_grid = PointGrid::new(&solid, SOLID_CELL_M);
         let neighbour_pts: Vec<Point3<f64>> = target
             .neighbours
@@ -284,14 +281,7 @@ impl RefineStage for GeometricRefine {
                     report.counts.occluded_hits += 1;
                     continue;
                 }
-                if self.unseen.finger_in_hole(
-                    &holes,
-                    cloud,
-                    gripper,
-                    &s.t_cam_grasp,
-                    s.width_m,
-                    target.top_height_m,
-                ) {
+                if holes.under_finger(cloud, gripper, &s.t_cam_grasp, s.width_m) {
                     report.counts.collisions += 1;
                     report.counts.unseen_hits += 1;
                     continue;
