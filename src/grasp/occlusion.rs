@@ -91,47 +91,27 @@ impl HeightMap {
         t_cam_grasp: &Isometry3<f64>,
         width_m: f64,
     ) -> bool {
-        let opening = (width_m + gripper.preopen_margin_m).min(gripper.max_opening_m);
-        let boxes = gripper.collision_boxes(opening, 0.0);
-        let step = self.cell_m;
-        for b in boxes.iter().filter(|b| b.part != GripperPart::Palm) {
-            let n = |lo: f64, hi: f64| (((hi - lo) / step).ceil() as usize).max(1);
-            let (nx, ny, nz) = (
-                n(b.min.x, b.max.x),
-                n(b.min.y, b.max.y),
-                n(b.min.z, b.max.z),
-            );
-            for iz in 0..=nz {
-                for iy in 0..=ny {
-                    for ix in 0..=nx {
-                        let q = Point3::new(
-                            b.min.x + (b.max.x - b.min.x) * ix as f64 / nx as f64,
-                            b.min.y + (b.max.y - b.min.y) * iy as f64 / ny as f64,
-                            b.min.z + (b.max.z - b.min.z) * iz as f64 / nz as f64,
-                        );
-                        let p = t_cam_grasp * q;
-                        if self.top_under(&p) > cloud.plane.signed_distance_m(&p) + 0.003 {
-                            return true;
-                        }
-                        // Outside the image nothing was seen. Assume what the border
-                        // shows continues past it: a part there collides if the surface
-                        // at the border is higher than it (the target's cut-off part, a
-                        // neighbour), or if the border had no reading at all.
-                        let Some((u, v)) = cloud.camera.project(&p) else {
-                            return true;
-                        };
-                        if let Some(seen) = cloud.border.beyond(u, v, 2) {
-                            let h_p = cloud.plane.signed_distance_m(&p);
-                            if seen.iter().all(Option::is_none)
-                                || seen
-                                    .iter()
-                                    .flatten()
-                                    .any(|b| cloud.plane.signed_distance_m(b) > h_p + 0.003)
-                            {
-                                return true;
-                            }
-                        }
-                    }
+        for q in finger_points_g(gripper, width_m, self.cell_m) {
+            let p = t_cam_grasp * q;
+            if self.top_under(&p) > cloud.plane.signed_distance_m(&p) + 0.003 {
+                return true;
+            }
+            // Outside the image nothing was seen. Assume what the border shows
+            // continues past it: a part there collides if the surface at the border
+            // is higher than it (the target's cut-off part, a neighbour), or if the
+            // border had no reading at all.
+            let Some((u, v)) = cloud.camera.project(&p) else {
+                return true;
+            };
+            if let Some(seen) = cloud.border.beyond(u, v, 2) {
+                let h_p = cloud.plane.signed_distance_m(&p);
+                if seen.iter().all(Option::is_none)
+                    || seen
+                        .iter()
+                        .flatten()
+                        .any(|b| cloud.plane.signed_distance_m(b) > h_p + 0.003)
+                {
+                    return true;
                 }
             }
         }
@@ -201,6 +181,30 @@ impl HoleMask {
             && island(u + r, v)
             && island(u, v - r)
             && island(u, v + r)
+    }
+
+    /// Whether a finger of the grasp, opened for `width_m`, comes down inside a hole
+    /// within the mask's band of heights above the support plane.
+    pub fn under_finger(
+        &self,
+        cloud: &SceneCloud,
+        gripper: &GripperProfile,
+        t_cam_grasp: &Isometry3<f64>,
+        width_m: f64,
+    ) -> bool {
+        // A few millimetres apart: a hole is tens of pixels across, a finger's face
+        // 15 x 20 mm.
+        finger_points_g(gripper, width_m, 0.004).any(|q| {
+            let p = t_cam_grasp * q;
+            let h = cloud.plane.signed_distance_m(&p);
+            if h < self.band_m.0 || h > self.band_m.1 {
+                return false;
+            }
+            cloud
+                .camera
+                .project(&p)
+                .is_some_and(|(u, v)| u >= 0.0 && v >= 0.0 && self.contains(u as u32, v as u32))
+        })
     }
 }
 
@@ -320,53 +324,40 @@ impl UnseenHoles {
     }
 }
 
-impl HoleMask {
-    /// Whether a finger of the grasp, opened for `width_m`, comes down inside a hole
-    /// within the mask's band of heights above the support plane.
-    pub fn under_finger(
-        &self,
-        cloud: &SceneCloud,
-        gripper: &GripperProfile,
-        t_cam_grasp: &Isometry3<f64>,
-        width_m: f64,
-    ) -> bool {
-        let opening = (width_m + gripper.preopen_margin_m).min(gripper.max_opening_m);
-        let boxes = gripper.collision_boxes(opening, 0.0);
-        // A few millimetres apart: a hole is tens of pixels across, a finger's face
-        // 15 x 20 mm.
-        let step = 0.004;
-        for b in boxes.iter().filter(|b| b.part != GripperPart::Palm) {
-            let n = |lo: f64, hi: f64| (((hi - lo) / step).ceil() as usize).max(1);
+/// Points over the fingers' boxes (not the palm) of a jaw opened for a grasp of
+/// `width_m` (the pre-open margin added), in G, about `step_m` apart and including
+/// the boxes' faces.
+fn finger_points_g(
+    gripper: &GripperProfile,
+    width_m: f64,
+    step_m: f64,
+) -> impl Iterator<Item = Point3<f64>> {
+    let opening = (width_m + gripper.preopen_margin_m).min(gripper.max_opening_m);
+    let n = move |lo: f64, hi: f64| (((hi - lo) / step_m).ceil() as usize).max(1);
+    gripper
+        .collision_boxes(opening, 0.0)
+        .into_iter()
+        .filter(|b| b.part != GripperPart::Palm)
+        .flat_map(move |b| {
             let (nx, ny, nz) = (
                 n(b.min.x, b.max.x),
                 n(b.min.y, b.max.y),
                 n(b.min.z, b.max.z),
             );
-            for iz in 0..=nz {
-                for iy in 0..=ny {
-                    for ix in 0..=nx {
-                        let q = Point3::new(
-                            b.min.x + (b.max.x - b.min.x) * ix as f64 / nx as f64,
-                            b.min.y + (b.max.y - b.min.y) * iy as f64 / ny as f64,
-                            b.min.z + (b.max.z - b.min.z) * iz as f64 / nz as f64,
-                        );
-                        let p = t_cam_grasp * q;
-                        let h = cloud.plane.signed_distance_m(&p);
-                        if h < self.band_m.0 || h > self.band_m.1 {
-                            continue;
-                        }
-                        let Some((u, v)) = cloud.camera.project(&p) else {
-                            continue;
-                        };
-                        if u >= 0.0 && v >= 0.0 && self.contains(u as u32, v as u32) {
-                            return true;
-                        }
-                    }
-                }
-            }
-        }
-        false
-    }
+            let at =
+                move |lo: f64, hi: f64, i: usize, n: usize| lo + (hi - lo) * i as f64 / n as f64;
+            (0..=nz).flat_map(move |iz| {
+                (0..=ny).flat_map(move |iy| {
+                    (0..=nx).map(move |ix| {
+                        Point3::new(
+                            at(b.min.x, b.max.x, ix, nx),
+                            at(b.min.y, b.max.y, iy, ny),
+                            at(b.min.z, b.max.z, iz, nz),
+                        )
+                    })
+                })
+            })
+        })
 }
 
 #[cfg(test)]
@@ -394,22 +385,11 @@ mod tests {
     #[test]
     fn a_hole_is_a_patch_not_an_edge_dropout() {
         let (w, h) = (40u32, 30u32);
-        let mut raw = vec![500u16; (w * h) as usize];
         // A 10 x 10 hole at (5..15, 5..15) and a dropout line at u = 30.
-        for v in 5..15 {
-            for u in 5..15 {
-                raw[(v * w + u) as usize] = 0;
-            }
-        }
+        let mut depth = depth_with_hole(w, h);
         for v in 0..h {
-            raw[(v * w + 30) as usize] = 0;
+            depth.raw[(v * w + 30) as usize] = 0;
         }
-        let depth = DepthImage {
-            width: w,
-            height: h,
-            raw,
-            scale_m: 0.001,
-        };
         let holes = UnseenHoles {
             max_fraction: 0.2,
             ..UnseenHoles::default()
