@@ -59,6 +59,8 @@ fn reference_input(dir: &Path) -> NetworkInput {
         groups: [groups(1), groups(2), groups(3)],
         knn: [ints("fp1_knn"), ints("fp2_knn"), ints("fp3_knn")],
         knn_w: [floats("fp1_w"), floats("fp2_w"), floats("fp3_w")],
+        rows: [ints("sa1_rows"), ints("sa2_rows"), ints("sa3_rows")],
+        heads: (0..2048).collect(),
     }
 }
 
@@ -439,4 +441,50 @@ fn both_planners_proposals_go_through_one_refine() {
     for stage in ["cgn_session", "region", "refine"] {
         assert!(timing.contains_key(stage), "{stage} missing in {timing:?}");
     }
+}
+
+/// The network computes only what the heads near the target depend on
+/// (`RegionSettings::heads_margin_m`); the plans are those of the whole pass: same
+/// proposals, same candidates, same grasp, on every labelled object of the shared
+/// frames, with both planners' proposals ranked together. A wrong dependency rule (a
+/// row left out that a target's head reads) moves a head, and with it a proposal.
+#[ignore = "needs the exported model (tools/setup_cgn.sh) and ../shared"]
+#[test]
+fn plans_from_the_target_rows_are_those_of_the_whole_pass() {
+    model_dir();
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(shared::shared("data/scenes"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.join("scene.json").is_file())
+        .collect();
+    dirs.sort();
+    let pruned = Pipeline::of_kind(PlannerKind::Both, PlannerConfig::default(), None).unwrap();
+    assert!(pruned.learned.as_ref().unwrap().1.heads_margin_m.is_some());
+    let mut whole = Pipeline::of_kind(PlannerKind::Both, PlannerConfig::default(), None).unwrap();
+    whole.learned.as_mut().unwrap().1.heads_margin_m = None;
+    let (mut objects, mut grasped) = (0, 0);
+    for dir in &dirs {
+        let scene = Scene::load(dir).unwrap();
+        for obj in &scene.meta.objects {
+            let (a, b) = (pruned.plan(&scene, obj.bbox), whole.plan(&scene, obj.bbox));
+            let what = format!("{} object {}", scene.name(), obj.id);
+            assert_eq!(a.proposals, b.proposals, "{what}: proposals");
+            assert_eq!(a.candidates.len(), b.candidates.len(), "{what}: candidates");
+            for (x, y) in a.candidates.iter().zip(&b.candidates) {
+                let d =
+                    (x.t_cam_grasp.translation.vector - y.t_cam_grasp.translation.vector).norm();
+                let angle = x.t_cam_grasp.rotation.angle_to(&y.t_cam_grasp.rotation);
+                assert!(
+                    d < 1e-6 && angle < 1e-6 && (x.score - y.score).abs() < 1e-9,
+                    "{what}: a candidate moved {d:.2e} m, {angle:.2e} rad, score {} vs {}",
+                    x.score,
+                    y.score
+                );
+            }
+            objects += 1;
+            grasped += usize::from(a.grasp().is_some());
+        }
+    }
+    eprintln!("{objects} objects, {grasped} grasped: the same plans from the target's rows");
+    assert!(objects >= 60, "only {objects} labelled objects");
 }

@@ -403,6 +403,7 @@ impl Pipeline {
             scene,
             &cloud.plane,
             &target_centre(cloud, bbox),
+            Some(bbox),
             &self.config.workspace,
             region,
         )

@@ -69,6 +69,12 @@ pub struct NetworkInput {
     pub knn: [Vec<i64>; 3],
     /// The normalised interpolation weights beside `knn`.
     pub knn_w: [Vec<f32>; 3],
+    /// Per level, the centres whose features the network computes (ascending); the
+    /// others are left 0 and unread.
+    pub rows: [Vec<i64>; 3],
+    /// The SA1 centres whose heads are meant (ascending): those of the whole pass there;
+    /// elsewhere the heads are not the network's and must not be read.
+    pub heads: Vec<i64>,
 }
 
 impl NetworkInput {
@@ -142,6 +148,21 @@ pub fn ball_groups_multi(
     max_neighbours: usize,
     group_size: usize,
 ) -> Vec<Vec<i64>> {
+    let all: Vec<usize> = (0..centres.len()).collect();
+    ball_groups_rows(sources, centres, &all, radii_m, max_neighbours, group_size)
+}
+
+/// [`ball_groups_multi`] for the centres `rows` only (ascending indices into
+/// `centres`); every other row of the `centres.len() x group_size` result is 0 (a
+/// valid index: the network gathers it and leaves it unread).
+pub fn ball_groups_rows(
+    sources: &[[f32; 3]],
+    centres: &[[f32; 3]],
+    rows: &[usize],
+    radii_m: &[f64],
+    max_neighbours: usize,
+    group_size: usize,
+) -> Vec<Vec<i64>> {
     let src64: Vec<[f64; 3]> = sources
         .iter()
         .map(|p| [p[0] as f64, p[1] as f64, p[2] as f64])
@@ -150,16 +171,16 @@ pub fn ball_groups_multi(
     let threads = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
         .clamp(1, 8);
-    let chunk = centres.len().div_ceil(threads).max(1);
-    let rows = |first: usize, part: &[[f32; 3]]| -> Vec<Vec<i64>> {
+    let chunk = rows.len().div_ceil(threads).max(1);
+    let groups_of = |part: &[usize]| -> Vec<Vec<i64>> {
         let mut out: Vec<Vec<i64>> = radii_m
             .iter()
             .map(|_| Vec::with_capacity(part.len() * group_size))
             .collect();
         let mut found: Vec<usize> = Vec::new();
         let mut heap = std::collections::BinaryHeap::new();
-        for (k, c) in part.iter().enumerate() {
-            let i = first + k;
+        for &i in part {
+            let c = &centres[i];
             let c64 = [c[0] as f64, c[1] as f64, c[2] as f64];
             for (r, radius) in radii_m.iter().enumerate() {
                 grids[r].first_in_ball(
@@ -184,10 +205,9 @@ pub fn ball_groups_multi(
         out
     };
     let parts: Vec<Vec<Vec<i64>>> = std::thread::scope(|s| {
-        let handles: Vec<_> = centres
+        let handles: Vec<_> = rows
             .chunks(chunk)
-            .enumerate()
-            .map(|(n, part)| s.spawn(move || rows(n * chunk, part)))
+            .map(|part| s.spawn(move || groups_of(part)))
             .collect();
         handles
             .into_iter()
@@ -196,11 +216,13 @@ pub fn ball_groups_multi(
     });
     let mut out: Vec<Vec<i64>> = radii_m
         .iter()
-        .map(|_| Vec::with_capacity(centres.len() * group_size))
+        .map(|_| vec![0; centres.len() * group_size])
         .collect();
-    for part in parts {
+    for (part_rows, part) in rows.chunks(chunk).zip(parts) {
         for (o, p) in out.iter_mut().zip(part) {
-            o.extend(p);
+            for (&i, g) in part_rows.iter().zip(p.chunks_exact(group_size)) {
+                o[i * group_size..(i + 1) * group_size].copy_from_slice(g);
+            }
         }
     }
     out
@@ -244,35 +266,101 @@ pub fn knn_weights(coarse: &[[f32; 3]], fine: &[[f32; 3]], k: usize) -> (Vec<i64
 /// network frame). FPS starts at index 0 on every level: the cloud's order is random
 /// already, so this is one fixed draw of torch's random start, and reproducible.
 pub fn geometry_pass(xyz: Vec<[f32; 3]>, sampling: &Sampling) -> NetworkInput {
-    let mut centres: [Vec<i64>; 3] = Default::default();
-    let mut groups: [[Vec<i64>; 3]; 3] = Default::default();
-    let mut level_pos: Vec<Vec<[f32; 3]>> = Vec::with_capacity(3);
-    let mut sources: Vec<[f32; 3]> = xyz.clone();
+    geometry_pass_for(xyz, sampling, |_| true)
+}
+
+/// The geometry pass for the heads at the SA1 centres where `wanted` (their position,
+/// network frame) holds: the ball queries, and the rows the network computes
+/// ([`NetworkInput::rows`]), are those that these heads depend on, and the heads
+/// there are those of the whole pass. A planner reads the heads on its target only,
+/// and most of a 1 m region is not the target.
+///
+/// The heads at SA1 centre `i` read, through the decoder: SA1 row `i` and the SA2 rows
+/// of its 3 nearest (FP3); the SA3 rows nearest those (FP2); SA3 at those rows groups
+/// SA2 rows, and SA2 at all of these groups SA1 rows. FP1 interpolates SA3 onto itself,
+/// where a row's own weight, `1 / 1e-16`, leaves every other below float32 precision.
+pub fn geometry_pass_for(
+    xyz: Vec<[f32; 3]>,
+    sampling: &Sampling,
+    wanted: impl Fn(&[f32; 3]) -> bool,
+) -> NetworkInput {
+    // Positions first: FPS on every level.
+    let mut centres: [Vec<usize>; 3] = Default::default();
+    let mut level_pos: [Vec<[f32; 3]>; 3] = Default::default();
     for level in 0..3 {
-        let chosen = farthest_point_sample(&sources, sampling.centres[level], 0);
-        let pos: Vec<[f32; 3]> = chosen.iter().map(|&i| sources[i]).collect();
-        let balls = ball_groups_multi(
-            &sources,
-            &pos,
-            &sampling.radii_m[level],
-            sampling.max_neighbours,
-            sampling.group_size,
-        );
-        for (r, g) in balls.into_iter().enumerate().take(3) {
-            groups[level][r] = g;
-        }
-        centres[level] = chosen.iter().map(|&i| i as i64).collect();
-        level_pos.push(pos.clone());
-        sources = pos;
+        let sources = if level == 0 {
+            &xyz
+        } else {
+            &level_pos[level - 1]
+        };
+        let chosen = farthest_point_sample(sources, sampling.centres[level], 0);
+        level_pos[level] = chosen.iter().map(|&i| sources[i]).collect();
+        centres[level] = chosen;
     }
     // FP1: level 2 onto itself; FP2: level 2 onto level 1; FP3: level 1 onto level 0.
     let (k1, w1) = knn_weights(&level_pos[2], &level_pos[2], sampling.knn);
     let (k2, w2) = knn_weights(&level_pos[2], &level_pos[1], sampling.knn);
     let (k3, w3) = knn_weights(&level_pos[1], &level_pos[0], sampling.knn);
+    let k = sampling.knn;
+    let g = sampling.group_size;
+    let heads: Vec<usize> = (0..level_pos[0].len())
+        .filter(|&i| wanted(&level_pos[0][i]))
+        .collect();
+    let all = heads.len() == level_pos[0].len();
+    let mut need: [Vec<bool>; 3] = std::array::from_fn(|l| vec![all; level_pos[l].len()]);
+    let mark = |need: &mut Vec<bool>, list: &[i64], rows: &[usize], width: usize| {
+        for &i in rows {
+            for &j in &list[i * width..(i + 1) * width] {
+                need[j as usize] = true;
+            }
+        }
+    };
+    let listed =
+        |need: &Vec<bool>| -> Vec<usize> { (0..need.len()).filter(|&i| need[i]).collect() };
+    mark(&mut need[1], &k3, &heads, k);
+    let n2a = listed(&need[1]);
+    mark(&mut need[2], &k2, &n2a, k);
+    let n3 = listed(&need[2]);
+    let balls = |level: usize, rows: &[usize]| {
+        let sources = if level == 0 {
+            &xyz
+        } else {
+            &level_pos[level - 1]
+        };
+        ball_groups_rows(
+            sources,
+            &level_pos[level],
+            rows,
+            &sampling.radii_m[level],
+            sampling.max_neighbours,
+            g,
+        )
+    };
+    let g3 = balls(2, &n3);
+    for list in &g3 {
+        mark(&mut need[1], list, &n3, g);
+    }
+    let n2 = listed(&need[1]);
+    let g2 = balls(1, &n2);
+    for &i in &heads {
+        need[0][i] = true;
+    }
+    for list in &g2 {
+        mark(&mut need[0], list, &n2, g);
+    }
+    let n1 = listed(&need[0]);
+    let g1 = balls(0, &n1);
+    let rows = [n1, n2, n3].map(|r| r.into_iter().map(|i| i as i64).collect());
+    let to_array = |v: Vec<Vec<i64>>| -> [Vec<i64>; 3] {
+        let mut it = v.into_iter();
+        std::array::from_fn(|_| it.next().unwrap_or_default())
+    };
     NetworkInput {
         xyz,
-        centres,
-        groups,
+        centres: centres.map(|c| c.into_iter().map(|i| i as i64).collect()),
+        groups: [to_array(g1), to_array(g2), to_array(g3)],
+        rows,
+        heads: heads.into_iter().map(|i| i as i64).collect(),
         knn: [k1, k2, k3],
         knn_w: [w1, w2, w3],
     }

@@ -92,6 +92,12 @@ pub struct RegionSettings {
     pub raw_points: usize,
     /// Seed of the resampling (fixed: the same frame gives the same grasps).
     pub seed: u64,
+    /// The network computes the heads at its points that project into the target's box
+    /// widened by this much at their depth, metres, and only what those heads depend on
+    /// (`geometry::geometry_pass_for`); `None`: all of them. The planner reads contacts
+    /// on the target alone (within `on_target_m`, and 1 cm for a point's score), so the
+    /// heads it reads are the same either way.
+    pub heads_margin_m: Option<f64>,
 }
 
 impl Default for RegionSettings {
@@ -102,6 +108,7 @@ impl Default for RegionSettings {
             above_plane_m: 0.6,
             raw_points: 60_000,
             seed: 0,
+            heads_margin_m: Some(0.03),
         }
     }
 }
@@ -227,12 +234,14 @@ pub struct LearnedGrasps {
 }
 
 impl LearnedGrasps {
-    /// Runs the whole learned pass for a target near `centre_cam`.
+    /// Runs the whole learned pass for a target near `centre_cam`, its heads in and
+    /// near `target_box` ([`RegionSettings::heads_margin_m`]; all with `None`).
     pub fn infer(
         net: &CgnNetwork,
         scene: &Scene,
         plane: &Plane,
         centre_cam: &Point3<f64>,
+        target_box: Option<PixelBox>,
         workspace: &DepthBand,
         settings: &RegionSettings,
     ) -> Result<LearnedGrasps, CgnError> {
@@ -248,19 +257,43 @@ impl LearnedGrasps {
             sampling.points,
         )?;
         let t1 = std::time::Instant::now();
-        let input = geometry::geometry_pass(nc.xyz, &sampling);
+        let frame = nc.frame;
+        let cam = *scene.camera();
+        let near_target = |c: &[f32; 3]| match (target_box, settings.heads_margin_m) {
+            (Some(b), Some(margin_m)) => {
+                let p = frame.to_cam(&Point3::new(c[0] as f64, c[1] as f64, c[2] as f64));
+                let Some((u, v)) = cam.project(&p) else {
+                    return false;
+                };
+                let pad = cam.fx.max(cam.fy) * margin_m / p.z.max(0.05);
+                u >= b.x1 as f64 - pad
+                    && u <= b.x2 as f64 + pad
+                    && v >= b.y1 as f64 - pad
+                    && v <= b.y2 as f64 + pad
+            }
+            _ => true,
+        };
+        let input = geometry::geometry_pass_for(nc.xyz, &sampling, near_target);
         let t_geometry = std::time::Instant::now();
         // The session has been building since the planner was made (its own thread):
         // what is left of that wait is `cgn_startup`.
         net.ready()?;
         let t2 = std::time::Instant::now();
-        let heads = net.run(&input)?;
+        // No point of the network's cloud near the target: no contact on it either.
+        let heads = if input.heads.is_empty() {
+            Vec::new()
+        } else {
+            net.run(&input)?
+        };
         let t3 = std::time::Instant::now();
-        let frame = nc.frame;
         let r_cam_net = frame.r_net_cam.inverse();
         let centres = input.centre_positions(0);
-        let mut contacts = Vec::with_capacity(heads.len());
-        for (h, c) in heads.iter().zip(&centres) {
+        let mut contacts = Vec::with_capacity(input.heads.len());
+        for (h, c) in input
+            .heads
+            .iter()
+            .filter_map(|&i| Some((heads.get(i as usize)?, centres.get(i as usize)?)))
+        {
             let c_net = Point3::new(c[0] as f64, c[1] as f64, c[2] as f64);
             let Some((rot, origin, w, conf)) = decode(h, &c_net, m.max_width_m) else {
                 continue;

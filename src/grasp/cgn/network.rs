@@ -11,6 +11,10 @@ use super::geometry::{NetworkInput, Sampling};
 /// The command that makes `models/cgn/` (named in every "not set up" error).
 pub const SETUP_COMMAND: &str = "tools/setup_cgn.sh";
 
+/// The manifest format this build reads: `/2` takes each level's rows to compute
+/// (`sa{1,2,3}_rows`), so that a plan computes only what its target's heads need.
+pub const MODEL_FORMAT: &str = "qwengrasp-cgn/2";
+
 /// The ONNX Runtime shared library `tools/setup_cgn.sh` copies from the PyPI wheel
 /// `onnxruntime==1.31.1`.
 pub const ORT_LIBRARY: &str = "libonnxruntime.so.1.31.1";
@@ -101,9 +105,9 @@ impl CgnModel {
                 json_path.display()
             ))
         })?;
-        if manifest.format != "qwengrasp-cgn/1" {
+        if manifest.format != MODEL_FORMAT {
             return Err(not_set_up(format!(
-                "{} has format {:?}, this build reads \"qwengrasp-cgn/1\"",
+                "{} has format {:?}, this build reads {MODEL_FORMAT:?}",
                 json_path.display(),
                 manifest.format
             )));
@@ -258,6 +262,13 @@ impl CgnNetwork {
                     .map_err(err)?
                     .into_dyn(),
             ));
+            let rows = input.rows[level].len();
+            values.push((
+                format!("sa{}_rows", level + 1),
+                Tensor::from_array(([rows], input.rows[level].clone()))
+                    .map_err(err)?
+                    .into_dyn(),
+            ));
             for r in 0..3 {
                 values.push((
                     format!("sa{}_group_{r}", level + 1),
@@ -349,6 +360,13 @@ fn check_shapes(input: &NetworkInput, s: &Sampling) -> Result<(), CgnError> {
     for l in 0..3 {
         if input.centres[l].len() != s.centres[l] {
             return bad("a centre count");
+        }
+        let rows = &input.rows[l];
+        if rows.is_empty()
+            || rows.windows(2).any(|w| w[0] >= w[1])
+            || rows.iter().any(|&i| i < 0 || i as usize >= s.centres[l])
+        {
+            return bad("a list of rows");
         }
         for r in 0..3 {
             if input.groups[l][r].len() != s.centres[l] * s.group_size {
