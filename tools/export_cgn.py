@@ -77,6 +77,11 @@ REFERENCE_TOLERANCE = 1e-3
 # would cost float32 precision (ONNX vs numpy 1.7e-3 instead of 2e-4 on the reference case).
 SHIFT_THRESHOLD = 3.0
 REFERENCE_SEED = 7
+# Rows of a set-abstraction level computed per step of its loop: 32 x 65 edges, so each layer's
+# output (1 MB at most) is still in cache for the next layer, and a run touches little memory.
+# Measured on the reference case (onnxruntime, 2 threads): all rows at once 222 ms; in steps of
+# 256 / 128 / 64 / 32 / 16 / 8 rows 237 / 207 / 186 / 168 / 172 / 190 ms.
+CHUNK_ROWS = 32
 
 
 def input_specs():
@@ -673,30 +678,59 @@ def _sa_level_onnx(gr, lvl, radii_w, src_pos, src_x, ctr, m, shift_threshold):
     For SA1 (src_x None) src_pos is [N, 4] = [xyz, 1] and ctr [m, 4] = [pos1, 0]: the relative position
     then carries a constant 1 that takes the first layer's bias into its MatMul."""
     tag = f"sa{lvl + 1}"
-    flat = gr.i64(f"{tag}_flat", [-1]) if src_x is not None else None
-    rows = f"{tag}_rows"  # only the rows asked for: [k, 3 or 4] centres, [k, 65] groups
-    ctr = gr.op("Gather", [ctr, rows], f"{tag}_ctr_rows", axis=0)
-    ctr_u = gr.op("Unsqueeze", [ctr, gr.i64(f"{tag}_ax1", [1])], f"{tag}_ctr_u")  # [k, 1, 3 or 4]
     dim = 3 if src_x is not None else 4
-    outs = []
+    width = sum(layers[-1]["gamma"].shape[0] for layers in radii_w)
+    L = CHUNK_ROWS
+    # The rows asked for, padded to n chunks of L by repeating the last (a repeated row is computed
+    # twice, to the same values, and written twice to the same place).
+    rows = f"{tag}_rows"
+    k = gr.op("Shape", [rows], f"{tag}_k")  # [1]
+    n = gr.op("Div", [gr.op("Add", [k, gr.i64(f"{tag}_Lm1", [L - 1])], f"{tag}_kL"),
+                      gr.i64(f"{tag}_L", [L])], f"{tag}_n")  # [1]
+    pad = gr.op("Sub", [gr.op("Mul", [n, gr.i64(f"{tag}_L2", [L])], f"{tag}_nL"), k], f"{tag}_pad")
+    pads = gr.op("Concat", [gr.i64(f"{tag}_pad0", [0]), pad], f"{tag}_pads", axis=0)
+    rows_p = gr.op("Pad", [rows, pads], f"{tag}_rows_p", mode="edge")  # [n L]
+    plans = []
     for r, layers in enumerate(radii_w):
+        folded, (s_last, t_last) = _fold_mlp(layers, _needs_shift(layers, shift_threshold))
+        plans.append((_sa_plan(folded, s_last), s_last, t_last))
+    # SA2 / SA3: the first layer's feature part once per source point, outside the loop.
+    fpts = []
+    for r, (plan, _, _) in enumerate(plans):
+        if src_x is None:
+            fpts.append(None)
+            continue
         t = f"{tag}r{r}"
-        g = f"{tag}_group_{r}"
-        g = gr.op("Gather", [g, rows], f"{t}_group_rows", axis=0)  # [k, 65]
-        gp = gr.op("Gather", [src_pos, g], f"{t}_gpos", axis=0)  # [k, 65, dim]
+        W0, b0, _ = plan[0]
+        cx = W0.shape[0] - 3
+        fpt = gr.op("MatMul", [src_x, gr.f32(f"{t}_l0_wx", W0[:cx])], f"{t}_l0_pt_mm")
+        fpts.append(gr.op("Add", [fpt, gr.f32(f"{t}_l0_b", b0)], f"{t}_l0_pt"))  # [S, C]
+
+    # The loop body: chunk i of the rows -> its [L, width] features. Its nodes go to their own list
+    # (the constants stay in the outer graph, which the body reads).
+    outer_nodes, gr.nodes = gr.nodes, []
+    it, cond_in = gr._name(f"{tag}_iter"), gr._name(f"{tag}_cond_in")
+    start = gr.op("Mul", [gr.op("Unsqueeze", [it, gr.i64(f"{tag}_ax0", [0])], f"{tag}_it1"),
+                          gr.i64(f"{tag}_Ls", [L])], f"{tag}_start")  # [1]
+    end = gr.op("Add", [start, gr.i64(f"{tag}_L3", [L])], f"{tag}_end")
+    crow = gr.op("Slice", [rows_p, start, end], f"{tag}_chunk")  # [L]
+    cc = gr.op("Gather", [ctr, crow], f"{tag}_ctr_rows", axis=0)
+    ctr_u = gr.op("Unsqueeze", [cc, gr.i64(f"{tag}_ax1", [1])], f"{tag}_ctr_u")  # [L, 1, dim]
+    flat = gr.i64(f"{tag}_flat", [-1]) if src_x is not None else None
+    outs = []
+    for r, (plan, s_last, t_last) in enumerate(plans):
+        t = f"{tag}r{r}"
+        g = gr.op("Gather", [f"{tag}_group_{r}", crow], f"{t}_group_rows", axis=0)  # [L, 65]
+        gp = gr.op("Gather", [src_pos, g], f"{t}_gpos", axis=0)  # [L, 65, dim]
         rel = gr.op("Sub", [gp, ctr_u], f"{t}_rel3")  # pos_j - pos_i (, 1)
         rel = gr.op("Reshape", [rel, gr.i64(f"{t}_e3", [-1, dim])], f"{t}_rel")  # [E, dim]
-        folded, (s_last, t_last) = _fold_mlp(layers, _needs_shift(layers, shift_threshold))
-        plan = _sa_plan(folded, s_last)
         W0, b0, _ = plan[0]
         if src_x is None:  # SA1: message = pos_j - pos_i; [rel, 1] @ [W0; b0]
             z = gr.op("MatMul", [rel, gr.f32(f"{t}_l0_wb", np.vstack([W0, b0[None, :]]))], f"{t}_l0")
-        else:  # message = cat[x_j, pos_j - pos_i]: the feature part once per source point, then gathered
+        else:  # message = cat[x_j, pos_j - pos_i]: the gathered feature part + the position part
             cx = W0.shape[0] - 3
             g_flat = gr.op("Reshape", [g, flat], f"{t}_gflat")  # [E]
-            fpt = gr.op("MatMul", [src_x, gr.f32(f"{t}_l0_wx", W0[:cx])], f"{t}_l0_pt_mm")
-            fpt = gr.op("Add", [fpt, gr.f32(f"{t}_l0_b", b0)], f"{t}_l0_pt")  # [S, C]
-            fg = gr.op("Gather", [fpt, g_flat], f"{t}_l0_g", axis=0)  # [E, C]
+            fg = gr.op("Gather", [fpts[r], g_flat], f"{t}_l0_g", axis=0)  # [E, C]
             zr = gr.op("MatMul", [rel, gr.f32(f"{t}_l0_wr", W0[cx:])], f"{t}_l0_rel")
             z = gr.op("Add", [fg, zr], f"{t}_l0")
         for l in range(1, len(plan)):
@@ -708,7 +742,7 @@ def _sa_level_onnx(gr, lvl, radii_w, src_pos, src_x, ctr, m, shift_threshold):
         W_last, b_last, _ = plan[-1]
         c = W_last.shape[1]
         z = gr.op("Reshape", [z, gr.i64(f"{t}_mkc", [-1, GROUP, c])], f"{t}_z3")
-        mx = gr.op("ReduceMax", [z], f"{t}_max_nb", axes=[1], keepdims=0)  # [m, C]
+        mx = gr.op("ReduceMax", [z], f"{t}_max_nb", axes=[1], keepdims=0)  # [L, C]
         mx = gr.op("Add", [mx, gr.f32(f"{t}_l{len(plan) - 1}_b", b_last)], f"{t}_max")
         pos_part = gr.op("Relu", [mx], f"{t}_max_relu")
         neg = s_last < 0
@@ -716,13 +750,27 @@ def _sa_level_onnx(gr, lvl, radii_w, src_pos, src_x, ctr, m, shift_threshold):
             neg_part = gr.op("Min", [mx, gr.f32(f"{t}_zero", np.zeros(1))], f"{t}_max_min0")
             pos_part = gr.op("Where", [gr.const(f"{t}_negmask", neg), neg_part, pos_part], f"{t}_max_sel")
         outs.append(gr.op("Add", [pos_part, gr.f32(f"{t}_bn_t", t_last)], f"{t}_out"))
-    # The k computed rows into an [m, C] tensor of zeros: the rows not asked for are 0 and
-    # must not be read (the caller asks for every row that its wanted heads depend on).
-    feat = gr.op("Concat", outs, f"{tag}_feat_rows", axis=1)
-    width = sum(layers[-1]["gamma"].shape[0] for layers in radii_w)
+    feat = gr.op("Concat", outs, f"{tag}_chunk_feat", axis=1)  # [L, width]
+    cond_out = gr.op("Identity", [cond_in], f"{tag}_cond_out")
+    body = helper.make_graph(
+        gr.nodes, f"{tag}_chunk",
+        [helper.make_tensor_value_info(it, TensorProto.INT64, []),
+         helper.make_tensor_value_info(cond_in, TensorProto.BOOL, [])],
+        [helper.make_tensor_value_info(cond_out, TensorProto.BOOL, []),
+         helper.make_tensor_value_info(feat, TensorProto.FLOAT, [L, width])])
+    gr.nodes = outer_nodes
+    # Chunk by chunk: a chunk's edge tensors (L x 65 rows) stay in cache from one layer to the next,
+    # and the run touches a fraction of the memory (the first run of a process pays for every page).
+    trip = gr.op("Squeeze", [n, gr.i64(f"{tag}_ax0s", [0])], f"{tag}_trip")
+    true = gr._name(f"{tag}_true")  # a scalar (np.ascontiguousarray would make it [1])
+    gr.inits.append(numpy_helper.from_array(np.array(True), true))
+    looped = gr.op("Loop", [trip, true], f"{tag}_loop", body=body)
+    feat = gr.op("Reshape", [looped, gr.i64(f"{tag}_kc", [-1, width])], f"{tag}_feat_rows")  # [n L, width]
+    # The computed rows into an [m, width] tensor of zeros: the rows not asked for are 0 and must not
+    # be read (the caller asks for every row that its wanted heads depend on).
     zeros = gr.op("ConstantOfShape", [gr.i64(f"{tag}_shape", [m, width])], f"{tag}_zeros",
                   value=numpy_helper.from_array(np.zeros(1, np.float32)))
-    idx = gr.op("Unsqueeze", [rows, gr.i64(f"{tag}_ax_rows", [1])], f"{tag}_rows_u")  # [k, 1]
+    idx = gr.op("Unsqueeze", [rows_p, gr.i64(f"{tag}_ax_rows", [1])], f"{tag}_rows_u")  # [n L, 1]
     return gr.op("ScatterND", [zeros, idx, feat], f"{tag}_feat")
 
 
