@@ -509,4 +509,59 @@ mod tests {
         assert!(inp.groups[1][0].iter().all(|&j| (j as usize) < 256));
         assert!(inp.knn[1].iter().all(|&j| (j as usize) < 16));
     }
+
+    #[test]
+    fn the_rows_of_some_heads_are_what_those_heads_read() {
+        let mut rng = SmallRng::seed_from_u64(5);
+        let xyz: Vec<[f32; 3]> = (0..3000)
+            .map(|_| [rng.random::<f32>(), rng.random::<f32>(), 0.0])
+            .collect();
+        let s = Sampling {
+            points: 3000,
+            centres: [256, 64, 16],
+            ..Sampling::contact_graspnet()
+        };
+        let whole = geometry_pass(xyz.clone(), &s);
+        assert_eq!(whole.heads.len(), 256);
+        assert_eq!(whole.rows.each_ref().map(|r| r.len()), [256, 64, 16]);
+        let part = geometry_pass_for(xyz, &s, |p| p[0] < 0.2 && p[1] < 0.2);
+        assert!(!part.heads.is_empty() && part.heads.len() < 64);
+        let listed = |l: usize, i: i64| part.rows[l].binary_search(&i).is_ok();
+        let g = s.group_size;
+        // What the heads read: FP3's nearest SA2 rows, FP2's nearest SA3 rows of those,
+        // the SA3 rows' groups, the SA2 rows' groups, and the heads' own SA1 rows.
+        for &h in &part.heads {
+            assert!(listed(0, h));
+            for &j in &part.knn[2][h as usize * 3..h as usize * 3 + 3] {
+                assert!(listed(1, j), "head {h}: SA2 row {j}");
+                for &k in &part.knn[1][j as usize * 3..j as usize * 3 + 3] {
+                    assert!(listed(2, k), "SA2 row {j}: SA3 row {k}");
+                }
+            }
+        }
+        for l in [2, 1] {
+            for &i in &part.rows[l] {
+                for r in 0..3 {
+                    for &j in &part.groups[l][r][i as usize * g..(i as usize + 1) * g] {
+                        assert!(listed(l - 1, j), "level {l} row {i} groups {j}");
+                    }
+                }
+            }
+        }
+        // A listed row's groups are those of the whole pass; the rest are left 0, and
+        // the far corner of the cloud is left out.
+        for l in 0..3 {
+            for r in 0..3 {
+                for i in 0..s.centres[l] {
+                    let (a, b) = (i * g, (i + 1) * g);
+                    if listed(l, i as i64) {
+                        assert_eq!(part.groups[l][r][a..b], whole.groups[l][r][a..b]);
+                    } else {
+                        assert!(part.groups[l][r][a..b].iter().all(|&j| j == 0));
+                    }
+                }
+            }
+        }
+        assert!(part.rows[0].len() < 256, "{} SA1 rows", part.rows[0].len());
+    }
 }
