@@ -919,7 +919,7 @@ def main():
               f"finite {finite}); cgn.json not written", file=sys.stderr)
         return 1
 
-    # The heads near one point, with only the SA2 / SA3 rows they depend on.
+    # The heads near one point, with only the SA1 / SA2 / SA3 rows they depend on.
     pos1 = inp["xyz"][inp["sa1_centres"]].astype(np.float64)
     wanted = np.flatnonzero(np.linalg.norm(pos1[:, :2] - pos1[0, :2], axis=1) < 0.1)
     part = dict(feed)

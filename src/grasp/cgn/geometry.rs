@@ -168,61 +168,40 @@ pub fn ball_groups_rows(
         .map(|p| [p[0] as f64, p[1] as f64, p[2] as f64])
         .collect();
     let grids: Vec<IndexGrid> = radii_m.iter().map(|&r| IndexGrid::new(&src64, r)).collect();
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |n| n.get())
-        .clamp(1, 8);
-    let chunk = rows.len().div_ceil(threads).max(1);
-    let groups_of = |part: &[usize]| -> Vec<Vec<i64>> {
-        let mut out: Vec<Vec<i64>> = radii_m
-            .iter()
-            .map(|_| Vec::with_capacity(part.len() * group_size))
-            .collect();
-        let mut found: Vec<usize> = Vec::new();
-        let mut heap = std::collections::BinaryHeap::new();
-        for &i in part {
-            let c = &centres[i];
-            let c64 = [c[0] as f64, c[1] as f64, c[2] as f64];
-            for (r, radius) in radii_m.iter().enumerate() {
-                grids[r].first_in_ball(
-                    &c64,
-                    *radius,
-                    max_neighbours,
-                    |j| d2(&sources[j], c),
-                    &mut found,
-                    &mut heap,
-                );
-                found.retain(|&j| j != i);
-                if i < sources.len() {
-                    found.push(i);
-                }
-                let first_entry = found.first().copied().unwrap_or(0) as i64;
-                let row = &mut out[r];
-                let start = row.len();
-                row.extend(found.iter().take(group_size).map(|&j| j as i64));
-                row.resize(start + group_size, first_entry);
+    // Each listed row's groups, one radius after another, on the planner's helper threads.
+    let found_rows: Vec<Vec<i64>> = crate::cloud::par::map_indexed(rows.len(), 32, |k| {
+        let i = rows[k];
+        let c = &centres[i];
+        let c64 = [c[0] as f64, c[1] as f64, c[2] as f64];
+        let (mut found, mut heap) = (Vec::new(), std::collections::BinaryHeap::new());
+        let mut row = Vec::with_capacity(radii_m.len() * group_size);
+        for (grid, radius) in grids.iter().zip(radii_m) {
+            grid.first_in_ball(
+                &c64,
+                *radius,
+                max_neighbours,
+                |j| d2(&sources[j], c),
+                &mut found,
+                &mut heap,
+            );
+            found.retain(|&j| j != i);
+            if i < sources.len() {
+                found.push(i);
             }
+            let first_entry = found.first().copied().unwrap_or(0) as i64;
+            let start = row.len();
+            row.extend(found.iter().take(group_size).map(|&j| j as i64));
+            row.resize(start + group_size, first_entry);
         }
-        out
-    };
-    let parts: Vec<Vec<Vec<i64>>> = std::thread::scope(|s| {
-        let handles: Vec<_> = rows
-            .chunks(chunk)
-            .map(|part| s.spawn(move || groups_of(part)))
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().unwrap_or_default())
-            .collect()
+        row
     });
     let mut out: Vec<Vec<i64>> = radii_m
         .iter()
         .map(|_| vec![0; centres.len() * group_size])
         .collect();
-    for (part_rows, part) in rows.chunks(chunk).zip(parts) {
-        for (o, p) in out.iter_mut().zip(part) {
-            for (&i, g) in part_rows.iter().zip(p.chunks_exact(group_size)) {
-                o[i * group_size..(i + 1) * group_size].copy_from_slice(g);
-            }
+    for (&i, row) in rows.iter().zip(&found_rows) {
+        for (o, g) in out.iter_mut().zip(row.chunks_exact(group_size)) {
+            o[i * group_size..(i + 1) * group_size].copy_from_slice(g);
         }
     }
     out
@@ -284,7 +263,7 @@ pub fn geometry_pass_for(
     sampling: &Sampling,
     wanted: impl Fn(&[f32; 3]) -> bool,
 ) -> NetworkInput {
-    // Positions first: FPS on every level.
+    // Positions first: FPS on every level (level l samples level l - 1, level 0 `xyz`).
     let mut centres: [Vec<usize>; 3] = Default::default();
     let mut level_pos: [Vec<[f32; 3]>; 3] = Default::default();
     for level in 0..3 {
@@ -297,6 +276,13 @@ pub fn geometry_pass_for(
         level_pos[level] = chosen.iter().map(|&i| sources[i]).collect();
         centres[level] = chosen;
     }
+    let sources_of = |level: usize| {
+        if level == 0 {
+            &xyz
+        } else {
+            &level_pos[level - 1]
+        }
+    };
     // FP1: level 2 onto itself; FP2: level 2 onto level 1; FP3: level 1 onto level 0.
     let (k1, w1) = knn_weights(&level_pos[2], &level_pos[2], sampling.knn);
     let (k2, w2) = knn_weights(&level_pos[2], &level_pos[1], sampling.knn);
@@ -321,20 +307,17 @@ pub fn geometry_pass_for(
     let n2a = listed(&need[1]);
     mark(&mut need[2], &k2, &n2a, k);
     let n3 = listed(&need[2]);
-    let balls = |level: usize, rows: &[usize]| {
-        let sources = if level == 0 {
-            &xyz
-        } else {
-            &level_pos[level - 1]
-        };
+    let balls = |level: usize, rows: &[usize]| -> [Vec<i64>; 3] {
         ball_groups_rows(
-            sources,
+            sources_of(level),
             &level_pos[level],
             rows,
             &sampling.radii_m[level],
             sampling.max_neighbours,
             g,
         )
+        .try_into()
+        .unwrap_or_default()
     };
     let g3 = balls(2, &n3);
     for list in &g3 {
@@ -351,14 +334,10 @@ pub fn geometry_pass_for(
     let n1 = listed(&need[0]);
     let g1 = balls(0, &n1);
     let rows = [n1, n2, n3].map(|r| r.into_iter().map(|i| i as i64).collect());
-    let to_array = |v: Vec<Vec<i64>>| -> [Vec<i64>; 3] {
-        let mut it = v.into_iter();
-        std::array::from_fn(|_| it.next().unwrap_or_default())
-    };
     NetworkInput {
         xyz,
         centres: centres.map(|c| c.into_iter().map(|i| i as i64).collect()),
-        groups: [to_array(g1), to_array(g2), to_array(g3)],
+        groups: [g1, g2, g3],
         rows,
         heads: heads.into_iter().map(|i| i as i64).collect(),
         knn: [k1, k2, k3],
