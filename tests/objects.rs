@@ -1,9 +1,9 @@
 //! Issue 30, part 1: objects found in a frame from depth and colour, without labels.
 //! On the shared real scenes (`../shared/data/scenes`), with their labels set aside,
 //! the marks are matched one to one with the labelled objects (greedy by IoU, a match
-//! at IoU >= 0.5): 54 of the 65 objects (83 %) on this build. Every single object on a
-//! table but two of the gqcnn ones (a mallet and a can opener, whose thin handles stand
-//! a few millimetres high) and all nine of the GraspNet-1Billion frame are found; the
+//! at IoU >= 0.5): 55 of the 65 objects (85 %) on this build. Every single object on a
+//! table but one of the gqcnn ones (a can opener: its metal head reads as the table in
+//! depth, so its two handles and the lever are three marks) and all nine of the GraspNet-1Billion frame are found; the
 //! piles of the gqcnn frames are not all parted (gqcnn-clutter-1 to -4: 8 of 9, 6 of
 //! 9, 4 of 7, 4 of 6: black parts touching black parts, a tube under a clamp, and
 //! colour and depth registered a few pixels apart). Whether a colour part is a label
@@ -72,8 +72,8 @@ fn marks_cover_the_labelled_objects_of_the_shared_scenes() {
     );
     assert_eq!(n, 65, "the shared scenes' labelled objects");
     assert!(
-        hit >= 54,
-        "marks cover {hit}/65 labelled objects, fewer than the 54 of this build"
+        hit >= 55,
+        "marks cover {hit}/65 labelled objects, fewer than the 55 of this build"
     );
     // A ceiling too: parting piles finer must not come from cutting objects into
     // more marks than this build does (the arm's parts and the room included).

@@ -65,7 +65,7 @@ pub(super) struct Border {
 }
 
 /// Joins segments into objects. Segments touch where neighbouring cells are depth
-/// continuous. Touching segments of one colour are one object (a fold of one object
+/// continuous, or near in depth across one cell that is not above the plane. Touching segments of one colour are one object (a fold of one object
 /// is a crease too: a teddy's arm, a brick's studs); touching segments of different
 /// colours are one object only when no crease parts them and one of them is small
 /// (a label, a lid). A segment still smaller than `split_min_m2` then joins the
@@ -117,6 +117,29 @@ pub(super) fn merge_segments(
                 e.creased += u32::from(crease[i] || crease[j]);
             }
             e.near += 1;
+        }
+    }
+    // Segments one cell apart, the cell between them not above the plane but near both
+    // in depth, border as near neighbours do: where a part meets another it can stand
+    // lower than `min_height_m` (a mallet's thin handle at its head).
+    for i in 0..lab.len() {
+        let a = label[i];
+        if a == usize::MAX {
+            continue;
+        }
+        for d in 0..4 {
+            let j = neighbours(gw, gh, i)[d];
+            if j == usize::MAX || label[j] != usize::MAX {
+                continue;
+            }
+            let k = neighbours(gw, gh, j)[d];
+            if k == usize::MAX || k < i {
+                continue;
+            }
+            let b = label[k];
+            if b != usize::MAX && b != a && near(i, j) && near(j, k) {
+                border.entry((a.min(b), a.max(b))).or_default().near += 1;
+            }
         }
     }
     // Running colour sums and sizes of the merged sets.
@@ -354,5 +377,52 @@ mod tests {
         assert_eq!(regions(1e-4), 2);
         // The same 16 cells at a quarter of the area: 4 cm2, a label.
         assert_eq!(regions(0.25e-4), 1);
+    }
+
+    /// A 12x3 grid: a red part (columns 0-5) and a small pale part (columns 7-11, a
+    /// thin handle) with column 6 between them not above the plane (the joint stands
+    /// lower than `min_height_m`) but near both in depth. The small part joins across
+    /// it; with the cell between them far in depth (a gap to the table below) it stays
+    /// its own.
+    #[test]
+    fn a_small_part_one_cell_away_joins_when_the_cell_between_is_near() {
+        let (gw, gh) = (12u32, 3u32);
+        let n = (gw * gh) as usize;
+        let col = |i: usize| i as u32 % gw;
+        let lab: Vec<[f64; 3]> = (0..n)
+            .map(|i| {
+                if col(i) < 6 {
+                    [50.0, 60.0, 40.0]
+                } else {
+                    [85.0, -20.0, 60.0]
+                }
+            })
+            .collect();
+        let crease = vec![false; n];
+        // 0.6 cm2 a cell: the head's 18 cells are an object (10.8 cm2), the handle's
+        // 15 a part (9 cm2).
+        let area_m2 = vec![0.6e-4; n];
+        let cells = Cells {
+            lab: &lab,
+            area_m2: &area_m2,
+            crease: &crease,
+        };
+        let (head, handle): (Vec<usize>, Vec<usize>) =
+            (0..n).filter(|&i| col(i) != 6).partition(|&i| col(i) < 6);
+        let s = FindSettings::default();
+        let regions = |gap_near: bool| {
+            let near = |i: usize, j: usize| gap_near || (col(i) != 6 && col(j) != 6);
+            merge_segments(
+                (gw, gh),
+                vec![head.clone(), handle.clone()],
+                &cells,
+                |_, _| false,
+                near,
+                &s,
+            )
+            .len()
+        };
+        assert_eq!(regions(true), 1);
+        assert_eq!(regions(false), 2);
     }
 }
