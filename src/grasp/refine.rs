@@ -5,14 +5,19 @@
 
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 
+mod contact;
+mod outline;
+
 #[cfg(test)]
 use super::columns::column_in_closing_region;
 use super::columns::{ColumnClip, TargetColumns, closing_region, max_f, min_f};
-use super::gripper::{GripperPart, GripperProfile, bounds_in_frame, in_closing_region};
+use super::gripper::{GripperPart, GripperProfile, in_closing_region};
 use super::occlusion::{HeightMap, UnseenHoles};
 use super::rank::Ranker;
 use super::{Grasp, Quality, RegionProposal, SceneCloud, Target};
 use crate::cloud::{PointGrid, par};
+pub use contact::{Hit, gripper_collides, points_between_pads};
+use outline::{PadOutline, Side};
 
 pub trait RefineStage: Send + Sync {
     fn name(&self) -> &str;
@@ -128,6 +133,12 @@ pub struct GeometricRefine {
     pub max_collision_checks: usize,
     /// Holes in the depth image a finger must not come down in.
     pub unseen: UnseenHoles,
+    /// A pad facing no observed point scores nothing when the outline it meets runs
+    /// more than this off square to the closing axis (dx/dy: 1 is 45 degrees). The
+    /// outline is traced on the cloud's 3 mm voxels across a 20 mm pad, so a slope
+    /// reads to about 0.3; 1 is well outside the friction cone (0.5, 27 degrees) and
+    /// clear of that error.
+    pub outline_slip_slope: f64,
 }
 
 impl Default for GeometricRefine {
@@ -149,6 +160,7 @@ impl Default for GeometricRefine {
             neighbour_points: 10,
             max_collision_checks: 2000,
             unseen: UnseenHoles::default(),
+            outline_slip_slope: 1.0,
         }
     }
 }
@@ -413,12 +425,14 @@ impl GeometricRefine {
         let mut contacts = 0usize;
         let (lo, hi) = closing_region(gripper, width);
         let clip = ColumnClip::new(gripper, width, &up_g);
+        let mut outline = PadOutline::new(gripper.finger_width_m);
         columns.for_each_near(&pose, &lo, &hi, |c| {
             let q = r_g * c.p_cam_m + t_g;
             let Some((a, b)) = clip.clip(&q, c.length_m) else {
                 return;
             };
             contacts += 1;
+            outline.add(&a, &b);
             zmin = min_f(zmin, min_f(a.z, b.z));
             zmax = max_f(zmax, max_f(a.z, b.z));
             if !in_closing_region(gripper, width, &q) {
@@ -440,8 +454,17 @@ impl GeometricRefine {
             return Err(Reject::FewContacts);
         }
         // A side the camera did not see is neither evidence for nor against.
-        let side = |n: usize, ok: usize| if n == 0 { 0.5 } else { ok as f64 / n as f64 };
-        let antipodal = 0.5 * (side(left_n, left_ok) + side(right_n, right_ok));
+        // Unless the outline of the columns there (the top surface's edge, over the
+        // pad's width) runs far off square to the closing axis: a box's corner, whose
+        // unseen face slips out of the jaw.
+        let side = |n: usize, ok: usize, slope: Option<f64>| match (n, slope) {
+            (0, Some(k)) if k.abs() > self.outline_slip_slope => 0.0,
+            (0, _) => 0.5,
+            _ => ok as f64 / n as f64,
+        };
+        let antipodal = 0.5
+            * (side(left_n, left_ok, outline.slope(Side::Left))
+                + side(right_n, right_ok, outline.slope(Side::Right)));
 
         let up = cloud.up();
         let approach = pose.rotation * Vector3::z();
@@ -523,68 +546,6 @@ impl GeometricRefine {
         let c = self.nms_angle_rad.cos();
         za.dot(&zb) > c && xa.dot(&xb).abs() > c
     }
-}
-
-/// How many of the grid's points lie in the closing region of the grasp (between the
-/// pads at `width_m`, over the pad length), counted up to `most`.
-pub fn points_between_pads(
-    gripper: &GripperProfile,
-    points: &PointGrid,
-    t_frame_grasp: &Isometry3<f64>,
-    width_m: f64,
-    most: usize,
-) -> usize {
-    let (lo_g, hi_g) = closing_region(gripper, width_m);
-    let (lo, hi) = bounds_in_frame(t_frame_grasp, &lo_g, &hi_g);
-    let inv = t_frame_grasp.inverse();
-    let eps = Vector3::repeat(1e-9);
-    let mut n = 0;
-    points.find_in_box(&(lo - eps), &(hi + eps), |_, p| {
-        n += usize::from(in_closing_region(gripper, width_m, &(inv * p)));
-        n >= most
-    });
-    n
-}
-
-/// What a gripper pose hits first.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Hit {
-    SupportPlane,
-    Part(GripperPart),
-}
-
-/// The collision test shared by the planner and the REGNet agreement check: any solid
-/// point inside a finger or the palm (swept back along the approach by the profile's
-/// clearance, grown by `margin_m` across it), or any gripper box below the support
-/// plane. `solid` is a grid over the solid points (cell [`SOLID_CELL_M`]), so only the
-/// points under each box's bounds are tested. A pose that hits several parts reports the
-/// first of finger +x, finger -x, palm.
-pub fn gripper_collides(
-    gripper: &GripperProfile,
-    solid: &PointGrid,
-    plane: &crate::cloud::Plane,
-    t_frame_grasp: &Isometry3<f64>,
-    width_m: f64,
-    margin_m: f64,
-) -> Option<Hit> {
-    let opening = (width_m + gripper.preopen_margin_m).min(gripper.max_opening_m);
-    let boxes = gripper.collision_boxes(opening, gripper.approach_clearance_m);
-    if boxes
-        .iter()
-        .any(|b| b.penetrates_plane(t_frame_grasp, plane, 0.0))
-    {
-        return Some(Hit::SupportPlane);
-    }
-    let inv = t_frame_grasp.inverse();
-    boxes.iter().find_map(|b| {
-        let b = b.grown_across(margin_m);
-        let (lo, hi) = bounds_in_frame(t_frame_grasp, &b.min, &b.max);
-        // Rounding: the exact test runs in G.
-        let eps = Vector3::repeat(1e-9);
-        solid
-            .find_in_box(&(lo - eps), &(hi + eps), |_, p| b.contains_g(&(inv * p)))
-            .then_some(Hit::Part(b.part))
-    })
 }
 
 #[cfg(test)]
