@@ -457,14 +457,20 @@ impl GeometricRefine {
         // Unless the outline of the columns there (the top surface's edge, over the
         // pad's width) runs far off square to the closing axis: a box's corner, whose
         // unseen face slips out of the jaw.
-        let side = |n: usize, ok: usize, slope: Option<f64>| match (n, slope) {
-            (0, Some(k)) if k.abs() > self.outline_slip_slope => 0.0,
-            (0, _) => 0.5,
-            _ => ok as f64 / n as f64,
+        let side = |n: usize, ok: usize, pad: Side| {
+            if n > 0 {
+                ok as f64 / n as f64
+            } else if outline
+                .slope(pad)
+                .is_some_and(|k| k.abs() > self.outline_slip_slope)
+            {
+                0.0
+            } else {
+                0.5
+            }
         };
-        let antipodal = 0.5
-            * (side(left_n, left_ok, outline.slope(Side::Left))
-                + side(right_n, right_ok, outline.slope(Side::Right)));
+        let antipodal =
+            0.5 * (side(left_n, left_ok, Side::Left) + side(right_n, right_ok, Side::Right));
 
         let up = cloud.up();
         let approach = pose.rotation * Vector3::z();

@@ -65,8 +65,9 @@ pub(super) struct Border {
 }
 
 /// Joins segments into objects. Segments touch where neighbouring cells are depth
-/// continuous, or near in depth across one cell that is not above the plane. Touching segments of one colour are one object (a fold of one object
-/// is a crease too: a teddy's arm, a brick's studs); touching segments of different
+/// continuous, or near in depth across one cell that is not above the plane. Touching
+/// segments of one colour are one object (a fold of one object is a crease too: a
+/// teddy's arm, a brick's studs); touching segments of different
 /// colours are one object only when no crease parts them and one of them is small
 /// (a label, a lid). A segment still smaller than `split_min_m2` then joins the
 /// neighbour it shares the longest border with.
@@ -92,19 +93,34 @@ pub(super) fn merge_segments(
     }
     // Shared borders per pair of segments: (depth-continuous cells, of them at a
     // crease, cells within `near` in depth: one object's top and side seen across
-    // its silhouette).
+    // its silhouette). Segments one cell apart, the cell between them not above the
+    // plane but near both in depth, border as near neighbours do: where a part meets
+    // another it can stand lower than `min_height_m` (a mallet's thin handle at its
+    // head).
     let mut border: std::collections::HashMap<(usize, usize), Border> = Default::default();
     for i in 0..lab.len() {
         let a = label[i];
         if a == usize::MAX {
             continue;
         }
-        for j in neighbours(gw, gh, i) {
-            if j == usize::MAX || j < i {
+        for (d, j) in neighbours(gw, gh, i).into_iter().enumerate() {
+            if j == usize::MAX {
+                continue;
+            }
+            if label[j] == usize::MAX {
+                // Across the cell between: the one beyond it in the same direction.
+                let k = neighbours(gw, gh, j)[d];
+                if k == usize::MAX || k < i {
+                    continue;
+                }
+                let b = label[k];
+                if b != usize::MAX && b != a && near(i, j) && near(j, k) {
+                    border.entry((a.min(b), a.max(b))).or_default().near += 1;
+                }
                 continue;
             }
             let b = label[j];
-            if b == usize::MAX || b == a {
+            if j < i || b == a {
                 continue;
             }
             let joined = depth_joined(i, j);
@@ -117,29 +133,6 @@ pub(super) fn merge_segments(
                 e.creased += u32::from(crease[i] || crease[j]);
             }
             e.near += 1;
-        }
-    }
-    // Segments one cell apart, the cell between them not above the plane but near both
-    // in depth, border as near neighbours do: where a part meets another it can stand
-    // lower than `min_height_m` (a mallet's thin handle at its head).
-    for i in 0..lab.len() {
-        let a = label[i];
-        if a == usize::MAX {
-            continue;
-        }
-        for d in 0..4 {
-            let j = neighbours(gw, gh, i)[d];
-            if j == usize::MAX || label[j] != usize::MAX {
-                continue;
-            }
-            let k = neighbours(gw, gh, j)[d];
-            if k == usize::MAX || k < i {
-                continue;
-            }
-            let b = label[k];
-            if b != usize::MAX && b != a && near(i, j) && near(j, k) {
-                border.entry((a.min(b), a.max(b))).or_default().near += 1;
-            }
         }
     }
     // Running colour sums and sizes of the merged sets.

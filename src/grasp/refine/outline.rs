@@ -49,27 +49,28 @@ impl PadOutline {
     /// at least half the pad's strips; `None` with fewer.
     pub(super) fn slope(&self, side: Side) -> Option<f64> {
         let w = 2.0 * self.half_width_m / PadOutline::STRIPS as f64;
-        let pts: Vec<(f64, f64)> = self
-            .strips
-            .iter()
-            .enumerate()
-            .filter(|(_, e)| e.0.is_finite())
-            .map(|(k, e)| {
-                let y = -self.half_width_m + (k as f64 + 0.5) * w;
-                (y, if matches!(side, Side::Left) { e.0 } else { e.1 })
-            })
-            .collect();
-        if pts.len() < PadOutline::STRIPS / 2 {
+        // Sums over the strips met: count, y, x, y*y, y*x.
+        let (mut n, mut sy, mut sx, mut syy, mut syx) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for (k, &(least, greatest)) in self.strips.iter().enumerate() {
+            if !least.is_finite() {
+                continue;
+            }
+            let y = -self.half_width_m + (k as f64 + 0.5) * w;
+            let x = match side {
+                Side::Left => least,
+                Side::Right => greatest,
+            };
+            n += 1.0;
+            sy += y;
+            sx += x;
+            syy += y * y;
+            syx += y * x;
+        }
+        if n < (PadOutline::STRIPS / 2) as f64 {
             return None;
         }
-        let n = pts.len() as f64;
-        let (my, mx) = (
-            pts.iter().map(|p| p.0).sum::<f64>() / n,
-            pts.iter().map(|p| p.1).sum::<f64>() / n,
-        );
-        let syy: f64 = pts.iter().map(|p| (p.0 - my).powi(2)).sum();
-        let sxy: f64 = pts.iter().map(|p| (p.0 - my) * (p.1 - mx)).sum();
-        (syy > 0.0).then(|| sxy / syy)
+        let var_y = syy - sy * sy / n;
+        (var_y > 1e-12).then(|| (syx - sy * sx / n) / var_y)
     }
 }
 
@@ -100,7 +101,7 @@ mod tests {
         let square = strips(&|_| vec![-0.015, 0.0, 0.015]);
         assert!(square.slope(Side::Left).unwrap().abs() < 1e-9);
         assert!(square.slope(Side::Right).unwrap().abs() < 1e-9);
-        // A corner: the left edge at x = -0.015 + |y|... here one face, x = y - 0.015.
+        // A corner turned 45 degrees: the left pad meets a face along x = y - 0.015.
         let corner = strips(&|y| vec![y - 0.015, 0.015]);
         assert!((corner.slope(Side::Left).unwrap() - 1.0).abs() < 0.05);
         assert!(corner.slope(Side::Right).unwrap().abs() < 1e-9);
