@@ -1,16 +1,18 @@
 //! Issue 30, part 1: objects found in a frame from depth and colour, without labels.
 //! On the shared real scenes (`../shared/data/scenes`), with their labels set aside,
 //! the marks are matched one to one with the labelled objects (greedy by IoU, a match
-//! at IoU >= 0.5): 55 of the 65 objects (85 %) on this build. Every single object on a
+//! at IoU >= 0.5): 57 of the 65 objects (88 %) on this build. Every single object on a
 //! table but one of the gqcnn ones (a can opener: its metal head reads as the table in
-//! depth, so its two handles and the lever are three marks) and all nine of the GraspNet-1Billion frame are found; the
-//! piles of the gqcnn frames are not all parted (gqcnn-clutter-1 to -4: 8 of 9, 6 of
-//! 9, 4 of 7, 4 of 6: black parts touching black parts, a tube under a clamp, and
-//! colour and depth registered a few pixels apart). Whether a colour part is a label
-//! or an object of its own goes by the area it covers (`split_min_m2`), so the gqcnn
-//! frames, taken from 0.73 m, are parted as the 0.45-0.55 m ones are. On the graspsim
-//! frames of `fixtures/unlabelled` every object has a mark but where two white objects
-//! touch (`tests/marks_grounding.rs`).
+//! depth, so its two handles and the lever are three marks) and all nine of the
+//! GraspNet-1Billion frame are found; the piles of the gqcnn frames are not all parted
+//! (gqcnn-clutter-1 to -4: 8 of 9, 7 of 9, 4 of 7, 5 of 6: black parts touching black
+//! parts, a tube under a clamp and a box, a toy shark lying across a flashlight, and
+//! colour and depth registered a few pixels apart). The parts of one object seen either
+//! side of something lying across it are one mark (the flashlight under the shark).
+//! Whether a colour part is a label or an object of its own goes by the area it covers
+//! (`split_min_m2`), so the gqcnn frames, taken from 0.73 m, are parted as the
+//! 0.45-0.55 m ones are. On the graspsim frames of `fixtures/unlabelled` every object
+//! has a mark but where two white objects touch (`tests/marks_grounding.rs`).
 //! The issue asks for 90 %: not met. The test holds the figure as a floor so a change
 //! that loses objects shows. On the fixture scenes every labelled object gets its own
 //! mark and the label's colour word.
@@ -72,14 +74,14 @@ fn marks_cover_the_labelled_objects_of_the_shared_scenes() {
     );
     assert_eq!(n, 65, "the shared scenes' labelled objects");
     assert!(
-        hit >= 55,
-        "marks cover {hit}/65 labelled objects, fewer than the 55 of this build"
+        hit >= 57,
+        "marks cover {hit}/65 labelled objects, fewer than the 57 of this build"
     );
     // A ceiling too: parting piles finer must not come from cutting objects into
     // more marks than this build does (the arm's parts and the room included).
     assert!(
-        all_marks <= 124,
-        "{all_marks} marks on the 31 frames, more than the 124 of this build"
+        all_marks <= 121,
+        "{all_marks} marks on the 31 frames, more than the 121 of this build"
     );
 }
 

@@ -86,6 +86,17 @@ pub struct FindSettings {
     /// `crease_baseline_m` either side is a crease between touching objects, metres.
     pub crease_cut_m: f64,
     pub crease_baseline_m: f64,
+    /// A segment's part seen the other side of something lying across it: the
+    /// occluder stands nearer by more than `occluder_step_m`, spans at most
+    /// `bridge_max_m`, and the far part is within `bridge_depth_m` of the near one's
+    /// depth, metres.
+    pub occluder_step_m: f64,
+    pub bridge_max_m: f64,
+    pub bridge_depth_m: f64,
+    /// Parts seen either side of an occluder are one object from this many bridges
+    /// when their colours differ by less than `bridge_colour`.
+    pub bridge_min_cells: u32,
+    pub bridge_colour: f64,
     /// Regions smaller than this many full-resolution pixels are noise.
     pub min_area_px: u32,
     /// RANSAC for the plane: hypotheses and inlier distance, metres.
@@ -110,6 +121,11 @@ impl Default for FindSettings {
             split_min_m2: 0.001,
             crease_cut_m: 0.0035,
             crease_baseline_m: 0.008,
+            occluder_step_m: 0.008,
+            bridge_max_m: 0.08,
+            bridge_depth_m: 0.012,
+            bridge_min_cells: 7,
+            bridge_colour: 20.0,
             min_area_px: 300,
             plane_iterations: 300,
             plane_inlier_m: 0.006,
@@ -328,10 +344,13 @@ pub fn find_objects(
         .iter()
         .map(|p| p.map_or(0.0, |p| (stride as f64 * p.z).powi(2) / (cam.fx * cam.fy)))
         .collect();
+    let z_m: Vec<Option<f64>> = grid.iter().map(|p| p.map(|p| p.z)).collect();
     let cells = Cells {
         lab: &lab,
         area_m2: &area_m2,
         crease: &crease,
+        z_m: &z_m,
+        bridge_cells_m: s.bridge_max_m * cam.fx / stride as f64,
     };
     let regions = merge_segments((gw, gh), segments, &cells, depth_joined, near, s);
     let cell_area = stride * stride;

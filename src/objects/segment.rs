@@ -51,6 +51,12 @@ pub(super) struct Cells<'a> {
     pub area_m2: &'a [f64],
     /// At a crease (a valley where touching objects meet).
     pub crease: &'a [bool],
+    /// The cell's depth, metres (`None`: no reading).
+    pub z_m: &'a [Option<f64>],
+    /// How many cells a bridge under an occluder may span, per metre of depth
+    /// (`bridge_max_m * fx / stride`: a length on the table seen from depth z is
+    /// this times 1/z cells).
+    pub bridge_cells_m: f64,
 }
 
 /// The border two segments share, in cells.
@@ -62,6 +68,8 @@ pub(super) struct Border {
     creased: u32,
     /// Neighbours within `near_step_m` in depth (the joined ones too).
     near: u32,
+    /// Bridges under an occluder ([`occlusion_bridges`]).
+    bridged: u32,
 }
 
 /// Joins segments into objects. Segments touch where neighbouring cells are depth
@@ -83,6 +91,7 @@ pub(super) fn merge_segments(
         lab,
         area_m2,
         crease,
+        ..
     } = *cells;
     let n = segments.len();
     let mut label = vec![usize::MAX; lab.len()];
@@ -135,6 +144,9 @@ pub(super) fn merge_segments(
             e.near += 1;
         }
     }
+    for (pair, n) in occlusion_bridges((gw, gh), &label, cells, s) {
+        border.entry(pair).or_default().bridged = n;
+    }
     // Running colour sums and sizes of the merged sets.
     let mut parent: Vec<usize> = (0..n).collect();
     let mut sum: Vec<[f64; 3]> = segments
@@ -169,7 +181,7 @@ pub(super) fn merge_segments(
     // Passes until nothing joins: one colour first, then small parts without a crease.
     loop {
         let mut joined = false;
-        let mut order: Vec<(f64, usize, usize, u32, u32, u32)> = pairs
+        let mut order: Vec<(f64, usize, usize, u32, u32, u32, u32)> = pairs
             .iter()
             .filter_map(
                 |&(
@@ -178,6 +190,7 @@ pub(super) fn merge_segments(
                         joined: cells,
                         creased,
                         near: near_cells,
+                        bridged,
                     },
                 )| {
                     let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
@@ -189,13 +202,14 @@ pub(super) fn merge_segments(
                             cells,
                             creased,
                             near_cells,
+                            bridged,
                         )
                     })
                 },
             )
             .collect();
         order.sort_by(|x, y| x.0.total_cmp(&y.0));
-        for (_, a, b, cells, creased, near_cells) in order {
+        for (_, a, b, cells, creased, near_cells, bridged) in order {
             let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
             if ra == rb {
                 continue;
@@ -204,7 +218,8 @@ pub(super) fn merge_segments(
             let same_colour =
                 gap < s.merge_colour && (cells >= 2 || (near_cells >= 2 && gap < s.near_colour));
             let part = creased * 2 < cells && (small(area[ra]) || small(area[rb]));
-            if same_colour || part {
+            let under = near_cells == 0 && bridged >= s.bridge_min_cells && gap < s.bridge_colour;
+            if same_colour || part || under {
                 parent[rb] = ra;
                 let add = sum[rb];
                 for (x, y) in sum[ra].iter_mut().zip(add) {
@@ -221,9 +236,18 @@ pub(super) fn merge_segments(
     }
     // Small leftovers join the neighbour they share the longest border with.
     let mut shared: std::collections::HashMap<(usize, usize), u32> = Default::default();
-    for &((a, b), Border { joined: cells, .. }) in &pairs {
+    for &(
+        (a, b),
+        Border {
+            joined: cells,
+            near,
+            ..
+        },
+    ) in &pairs
+    {
         let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
-        if ra != rb {
+        // Parts seen only across an occluder do not touch.
+        if ra != rb && near > 0 {
             *shared.entry((ra, rb)).or_default() += cells;
             *shared.entry((rb, ra)).or_default() += cells;
         }
@@ -246,6 +270,57 @@ pub(super) fn merge_segments(
         by_root.entry(r).or_default().extend(m);
     }
     by_root.into_values().collect()
+}
+
+/// Bridges under occluders: from a cell of segment `a`, straight across cells that
+/// stand nearer the camera than it (something lying across the object), to a cell of
+/// another segment at about its depth and colour: the two are one object's parts
+/// seen either side of what lies on it (a tube under a clamp). Counted per pair.
+fn occlusion_bridges(
+    (gw, gh): (u32, u32),
+    label: &[usize],
+    cells: &Cells<'_>,
+    s: &FindSettings,
+) -> std::collections::HashMap<(usize, usize), u32> {
+    let mut out: std::collections::HashMap<(usize, usize), u32> = Default::default();
+    for i in 0..label.len() {
+        let a = label[i];
+        let Some(zi) = cells.z_m[i].filter(|_| a != usize::MAX) else {
+            continue;
+        };
+        let max_cells = (cells.bridge_cells_m / zi).ceil() as usize;
+        for d in 0..4 {
+            let mut j = neighbours(gw, gh, i)[d];
+            if j == usize::MAX || label[j] == a {
+                continue;
+            }
+            // Across: cells nearer than `zi` (the occluder), cells of no reading and
+            // the ramp at its edges (mixed pixels), to the first cell at about `zi`
+            // after at least two nearer ones; a cell far below ends it (a gap).
+            let (mut nearer, mut steps, mut landing) = (0usize, 0usize, None);
+            while j != usize::MAX && steps <= max_cells {
+                match cells.z_m[j] {
+                    Some(zj) if zj < zi - s.occluder_step_m => nearer += 1,
+                    Some(zj) if (zj - zi).abs() < s.bridge_depth_m && nearer >= 2 => {
+                        landing = Some(j);
+                        break;
+                    }
+                    Some(zj) if zj > zi + s.bridge_depth_m => break,
+                    _ => {}
+                }
+                steps += 1;
+                j = neighbours(gw, gh, j)[d];
+            }
+            let Some(k) = landing.filter(|_| nearer * 2 >= steps) else {
+                continue;
+            };
+            let b = label[k];
+            if b != usize::MAX && b != a && lab_gap(cells.lab[i], cells.lab[k]) < s.colour_edge {
+                *out.entry((a.min(b), a.max(b))).or_default() += 1;
+            }
+        }
+    }
+    out
 }
 
 /// Grows `regions` into the cells above the plane that none holds (creases, small
@@ -363,6 +438,8 @@ mod tests {
                 lab: &lab,
                 area_m2: &area_m2,
                 crease: &crease,
+                z_m: &vec![None; n],
+                bridge_cells_m: 0.0,
             };
             merge_segments((gw, gh), segments(), &cells, |_, _| true, |_, _| true, &s).len()
         };
@@ -399,6 +476,8 @@ mod tests {
             lab: &lab,
             area_m2: &area_m2,
             crease: &crease,
+            z_m: &vec![None; n],
+            bridge_cells_m: 0.0,
         };
         let (head, handle): (Vec<usize>, Vec<usize>) =
             (0..n).filter(|&i| col(i) != 6).partition(|&i| col(i) < 6);
@@ -417,5 +496,58 @@ mod tests {
         };
         assert_eq!(regions(true), 1);
         assert_eq!(regions(false), 2);
+    }
+
+    /// A 14x4 grid: one dark object's two parts (columns 0-4 and 9-13, 0.70 m away)
+    /// either side of a pale one lying across it (columns 5-8, 4 cm nearer). The
+    /// parts touch nowhere but are one object seen under the occluder; with the middle
+    /// farther instead (a gap down to the table) they stay two.
+    #[test]
+    fn parts_either_side_of_an_occluder_are_one_object() {
+        let (gw, gh) = (14u32, 4u32);
+        let n = (gw * gh) as usize;
+        let col = |i: usize| i as u32 % gw;
+        let middle = |i: usize| (5..9).contains(&col(i));
+        let lab: Vec<[f64; 3]> = (0..n)
+            .map(|i| {
+                if middle(i) {
+                    [85.0, 0.0, 5.0]
+                } else {
+                    [25.0, 2.0, 2.0]
+                }
+            })
+            .collect();
+        let crease = vec![false; n];
+        let area_m2 = vec![1e-4; n];
+        let s = FindSettings::default();
+        let regions = |middle_z: f64| {
+            let z_m: Vec<Option<f64>> = (0..n)
+                .map(|i| Some(if middle(i) { middle_z } else { 0.70 }))
+                .collect();
+            let cells = Cells {
+                lab: &lab,
+                area_m2: &area_m2,
+                crease: &crease,
+                z_m: &z_m,
+                bridge_cells_m: s.bridge_max_m * 525.0 / 2.0,
+            };
+            let z = |i: usize| z_m[i].unwrap();
+            let segments = vec![
+                (0..n).filter(|&i| col(i) < 5).collect(),
+                (0..n).filter(|&i| middle(i)).collect(),
+                (0..n).filter(|&i| col(i) > 8).collect(),
+            ];
+            merge_segments(
+                (gw, gh),
+                segments,
+                &cells,
+                |i, j| (z(i) - z(j)).abs() < 0.006,
+                |i, j| (z(i) - z(j)).abs() < s.near_step_m,
+                &s,
+            )
+            .len()
+        };
+        assert_eq!(regions(0.66), 2);
+        assert_eq!(regions(0.74), 3);
     }
 }
