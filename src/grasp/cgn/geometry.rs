@@ -134,20 +134,21 @@ pub fn ball_groups(
     max_neighbours: usize,
     group_size: usize,
 ) -> Vec<i64> {
-    ball_groups_multi(sources, centres, &[radius_m], max_neighbours, group_size)
-        .pop()
-        .unwrap_or_default()
+    let [groups] = ball_groups_multi(sources, centres, &[radius_m], max_neighbours, group_size);
+    groups
 }
 
 /// [`ball_groups`] for several radii at once: one grid of cells per radius
-/// ([`IndexGrid`], merged in index order); the centres are split over the cores.
-pub fn ball_groups_multi(
+/// ([`IndexGrid`], merged in index order); the centres are split over the cores. One
+/// group list per radius: the count is in the types, so a level's three radii give
+/// exactly three lists.
+pub fn ball_groups_multi<const R: usize>(
     sources: &[[f32; 3]],
     centres: &[[f32; 3]],
-    radii_m: &[f64],
+    radii_m: &[f64; R],
     max_neighbours: usize,
     group_size: usize,
-) -> Vec<Vec<i64>> {
+) -> [Vec<i64>; R] {
     let all: Vec<usize> = (0..centres.len()).collect();
     ball_groups_rows(sources, centres, &all, radii_m, max_neighbours, group_size)
 }
@@ -155,14 +156,14 @@ pub fn ball_groups_multi(
 /// [`ball_groups_multi`] for the centres `rows` only (ascending indices into
 /// `centres`); every other row of the `centres.len() x group_size` result is 0 (a
 /// valid index: the network gathers it and leaves it unread).
-pub fn ball_groups_rows(
+pub fn ball_groups_rows<const R: usize>(
     sources: &[[f32; 3]],
     centres: &[[f32; 3]],
     rows: &[usize],
-    radii_m: &[f64],
+    radii_m: &[f64; R],
     max_neighbours: usize,
     group_size: usize,
-) -> Vec<Vec<i64>> {
+) -> [Vec<i64>; R] {
     let src64: Vec<[f64; 3]> = sources
         .iter()
         .map(|p| [p[0] as f64, p[1] as f64, p[2] as f64])
@@ -195,10 +196,7 @@ pub fn ball_groups_rows(
         }
         row
     });
-    let mut out: Vec<Vec<i64>> = radii_m
-        .iter()
-        .map(|_| vec![0; centres.len() * group_size])
-        .collect();
+    let mut out: [Vec<i64>; R] = std::array::from_fn(|_| vec![0; centres.len() * group_size]);
     for (&i, row) in rows.iter().zip(&found_rows) {
         for (o, g) in out.iter_mut().zip(row.chunks_exact(group_size)) {
             o[i * group_size..(i + 1) * group_size].copy_from_slice(g);
@@ -316,8 +314,6 @@ pub fn geometry_pass_for(
             sampling.max_neighbours,
             g,
         )
-        .try_into()
-        .unwrap_or_default()
     };
     let g3 = balls(2, &n3);
     for list in &g3 {

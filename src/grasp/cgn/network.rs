@@ -236,7 +236,6 @@ impl CgnNetwork {
 
     /// One forward pass: the heads of every level-0 centre.
     pub fn run(&self, input: &NetworkInput) -> Result<Vec<Heads>, CgnError> {
-        use ort::value::Tensor;
         let m = &self.model.manifest;
         let s = m.sampling();
         check_shapes(input, &s)?;
@@ -248,50 +247,24 @@ impl CgnNetwork {
         let g = s.group_size;
         let mut values: Vec<(String, ort::value::DynValue)> = Vec::new();
         let xyz: Vec<f32> = input.xyz.iter().flatten().copied().collect();
-        values.push((
-            "xyz".into(),
-            Tensor::from_array(([input.xyz.len(), 3], xyz))
-                .map_err(err)?
-                .into_dyn(),
-        ));
+        values.push(("xyz".into(), tensor(vec![input.xyz.len(), 3], xyz)?));
         for level in 0..3 {
+            let sa = level + 1;
             let n = input.centres[level].len();
-            values.push((
-                format!("sa{}_centres", level + 1),
-                Tensor::from_array(([n], input.centres[level].clone()))
-                    .map_err(err)?
-                    .into_dyn(),
-            ));
-            let rows = input.rows[level].len();
-            values.push((
-                format!("sa{}_rows", level + 1),
-                Tensor::from_array(([rows], input.rows[level].clone()))
-                    .map_err(err)?
-                    .into_dyn(),
-            ));
+            let centres = input.centres[level].clone();
+            values.push((format!("sa{sa}_centres"), tensor(vec![n], centres)?));
+            let rows = input.rows[level].clone();
+            values.push((format!("sa{sa}_rows"), tensor(vec![rows.len()], rows)?));
             for r in 0..3 {
-                values.push((
-                    format!("sa{}_group_{r}", level + 1),
-                    Tensor::from_array(([n, g], input.groups[level][r].clone()))
-                        .map_err(err)?
-                        .into_dyn(),
-                ));
+                let groups = input.groups[level][r].clone();
+                values.push((format!("sa{sa}_group_{r}"), tensor(vec![n, g], groups)?));
             }
         }
         for fp in 0..3 {
-            let rows = input.knn[fp].len() / s.knn;
-            values.push((
-                format!("fp{}_knn", fp + 1),
-                Tensor::from_array(([rows, s.knn], input.knn[fp].clone()))
-                    .map_err(err)?
-                    .into_dyn(),
-            ));
-            values.push((
-                format!("fp{}_w", fp + 1),
-                Tensor::from_array(([rows, s.knn], input.knn_w[fp].clone()))
-                    .map_err(err)?
-                    .into_dyn(),
-            ));
+            let shape = vec![input.knn[fp].len() / s.knn, s.knn];
+            let (knn, w) = (input.knn[fp].clone(), input.knn_w[fp].clone());
+            values.push((format!("fp{}_knn", fp + 1), tensor(shape.clone(), knn)?));
+            values.push((format!("fp{}_w", fp + 1), tensor(shape, w)?));
         }
         for name in &m.inputs {
             if !values.iter().any(|(n, _)| n == name) {
@@ -375,4 +348,14 @@ fn check_shapes(input: &NetworkInput, s: &Sampling) -> Result<(), CgnError> {
         }
     }
     Ok(())
+}
+
+/// One named input of the graph: `data` row-major in `shape`.
+fn tensor<T: ort::value::PrimitiveTensorElementType + std::fmt::Debug + Clone + 'static>(
+    shape: Vec<usize>,
+    data: Vec<T>,
+) -> Result<ort::value::DynValue, CgnError> {
+    ort::value::Tensor::from_array((shape, data))
+        .map(|t| t.into_dyn())
+        .map_err(|e| CgnError::Run(format!("ONNX Runtime: {e}")))
 }
