@@ -58,9 +58,17 @@ fn coverage(dir: &Path) -> (usize, usize, usize, String) {
 fn marks_cover_the_labelled_objects_of_the_shared_scenes() {
     let root = shared::shared("data/scenes");
     let (mut n, mut hit, mut all_marks) = (0, 0, 0);
+    // Labels that start with a colour word, against their mark's colour name.
+    let (mut coloured, mut same) = (0, 0);
     for dir in scene_list(&root).unwrap() {
         let (labels, matched, marks, detail) = coverage(&dir);
         all_marks += marks;
+        for (label_word, colour, iou) in colour_words(&detail) {
+            if iou >= 0.5 {
+                coloured += 1;
+                same += usize::from(label_word == colour);
+            }
+        }
         println!(
             "{}: {matched}/{labels} labelled objects matched, {marks} marks: {detail}",
             dir.file_name().unwrap().to_string_lossy()
@@ -72,7 +80,17 @@ fn marks_cover_the_labelled_objects_of_the_shared_scenes() {
         "marks cover {hit}/{n} labelled objects ({:.0} %); {all_marks} marks in all",
         100.0 * hit as f64 / n as f64
     );
+    println!(
+        "{same}/{coloured} matched marks of labels that start with a colour word are named that colour"
+    );
     assert_eq!(n, 65, "the shared scenes' labelled objects");
+    // Black plastic on the gqcnn frames' green board reads olive: named black from the
+    // board's cast (`objects::colour_name_on`), 7 of the 8 black ones; white objects
+    // under the warm light still read yellow or orange.
+    assert!(
+        same >= 16,
+        "{same}/{coloured} marks named as their labels' colour word, fewer than the 16 of this build"
+    );
     assert!(
         hit >= 57,
         "marks cover {hit}/65 labelled objects, fewer than the 57 of this build"
@@ -83,6 +101,32 @@ fn marks_cover_the_labelled_objects_of_the_shared_scenes() {
         all_marks <= 121,
         "{all_marks} marks on the 31 frames, more than the 121 of this build"
     );
+}
+
+/// (the label's first word, the mark's colour, IoU) of each match in `detail` whose
+/// label starts with a colour word.
+fn colour_words(detail: &str) -> Vec<(String, String, f64)> {
+    const WORDS: [&str; 12] = [
+        "black", "white", "grey", "red", "green", "blue", "yellow", "orange", "brown", "pink",
+        "purple", "cyan",
+    ];
+    detail
+        .split(", ")
+        .filter_map(|pair| {
+            let (label, rest) = pair.split_once(" ~ mark ")?;
+            let word = label.split(' ').next()?;
+            let colour = rest.split(' ').nth(1)?;
+            let iou = rest
+                .rsplit_once('(')?
+                .1
+                .trim_end_matches(')')
+                .parse()
+                .ok()?;
+            WORDS
+                .contains(&word)
+                .then(|| (word.to_string(), colour.to_string(), iou))
+        })
+        .collect()
 }
 
 /// The fixture scenes (synthetic primitives on a table): every labelled object has a

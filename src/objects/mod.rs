@@ -28,7 +28,7 @@ use nalgebra::Point3;
 use serde::Serialize;
 
 use colour::lab_gap;
-pub use colour::{colour_name, srgb_to_lab};
+pub use colour::{colour_name, colour_name_on, srgb_to_lab};
 use describe::describe;
 pub use label::{MARK_LABEL_BG, draw_mark_labels};
 use segment::{Cells, flood, merge_segments, regrow, ring_of};
@@ -370,7 +370,11 @@ pub fn find_objects(
                 depth.width,
                 depth.height,
             )
-            .map(|o| FoundObject { ring, ..o })
+            .map(|o| FoundObject {
+                ring,
+                colour: colour_name_on(o.lab, table_lab),
+                ..o
+            })
         })
         .filter(|o| o.ring.stands_on_the_table())
         .collect();
