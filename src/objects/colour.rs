@@ -60,7 +60,8 @@ pub fn srgb_to_lab(rgb: [u8; 3]) -> [f64; 3] {
 }
 
 /// A colour's name from its CIELAB: black, grey or white by lightness when the chroma
-/// is low, else the hue's name (with brown for dark oranges and yellows).
+/// is low (and white for a light, slightly warm one), else the hue's name (with brown
+/// for dark oranges and yellows).
 pub fn colour_name(lab: [f64; 3]) -> &'static str {
     let [l, a, b] = lab;
     let chroma = (a * a + b * b).sqrt();
@@ -73,10 +74,16 @@ pub fn colour_name(lab: [f64; 3]) -> &'static str {
             "grey"
         };
     }
+    // White under a warm light: indoor lamps are warmer than D65, and a white object
+    // under them reads light and a little yellow (the gqcnn frames' white boxes and
+    // tubes: lightness 87-93, chroma 13-31); a yellow object is far more saturated.
+    let hue = b.atan2(a).to_degrees().rem_euclid(360.0);
+    if l >= 80.0 && chroma < 32.0 && (60.0..115.0).contains(&hue) {
+        return "white";
+    }
     // Hue bands from the sRGB primaries' CIELAB hues: red 40, orange 74, yellow 102,
     // green 136, cyan 196, blue 306, magenta 328 degrees (the grey light of a
     // rendered or lit scene moves them by a few degrees).
-    let hue = b.atan2(a).to_degrees().rem_euclid(360.0);
     match hue {
         // Pink: a light red, or a red turned toward magenta (sRGB (255, 115, 180)
         // is L 66, hue 353).
@@ -149,6 +156,10 @@ mod tests {
         ] {
             assert_eq!(colour_name(srgb_to_lab(rgb)), name, "{rgb:?}");
         }
+        // A white box under a warm lamp is white; a light yellow box is yellow.
+        assert_eq!(colour_name([88.0, 3.0, 20.0]), "white");
+        assert_eq!(colour_name([90.0, -5.0, 70.0]), "yellow");
+        assert_eq!(colour_name([70.0, 3.0, 20.0]), "orange");
         // On a green board: olive black plastic is black, a green object stays green,
         // and on a grey table the olive is green.
         let board = [85.0, -42.0, 60.0];
