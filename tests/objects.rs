@@ -85,11 +85,12 @@ fn marks_cover_the_labelled_objects_of_the_shared_scenes() {
     );
     assert_eq!(n, 65, "the shared scenes' labelled objects");
     // Black plastic on the gqcnn frames' green board reads olive: named black from the
-    // board's cast (`objects::colour_name_on`), 7 of the 8 black ones; white ones under
+    // board's cast (`objects::colour_name_on`), 7 of the 8 black ones, grey plastic
+    // grey (2 of 3); white ones under
     // the warm lamps are white (`objects::colour_name`).
     assert!(
-        same >= 19,
-        "{same}/{coloured} marks named as their labels' colour word, fewer than the 19 of this build"
+        same >= 21,
+        "{same}/{coloured} marks named as their labels' colour word, fewer than the 21 of this build"
     );
     assert!(
         hit >= 57,

@@ -118,17 +118,18 @@ pub fn colour_name(lab: [f64; 3]) -> &'static str {
 
 /// A colour's name on a table of colour `table_lab` that casts its light on what stands
 /// on it: a dark colour of about the table's hue (within 25 degrees) with less than 3/4
-/// of its chroma is a black object tinted by the table, not a dark one of that hue. On
-/// the gqcnn frames' green board, black plastic reads as olive (L 30-47, chroma 20-45
-/// toward the board's hue); on a table of chroma under 25 (grey, white, wood) nothing
+/// of its chroma is a black (lightness under 50) or grey (under 65) object tinted by
+/// the table, not a dark one of that hue. On the gqcnn frames' green board, black
+/// plastic reads as olive (L 30-47, chroma 20-45 toward the board's hue), grey plastic
+/// lighter (L 56-61); on a table of chroma under 25 (grey, white, wood) nothing
 /// changes.
 pub fn colour_name_on(lab: [f64; 3], table_lab: [f64; 3]) -> &'static str {
     let chroma = |c: [f64; 3]| c[1].hypot(c[2]);
     let hue = |c: [f64; 3]| c[2].atan2(c[1]).to_degrees();
     let (c, table_c) = (chroma(lab), chroma(table_lab));
     let hue_gap = (hue(lab) - hue(table_lab) + 180.0).rem_euclid(360.0) - 180.0;
-    if table_c >= 25.0 && lab[0] < 50.0 && hue_gap.abs() < 25.0 && c < 0.75 * table_c {
-        return "black";
+    if table_c >= 25.0 && lab[0] < 65.0 && hue_gap.abs() < 25.0 && c < 0.75 * table_c {
+        return if lab[0] < 50.0 { "black" } else { "grey" };
     }
     colour_name(lab)
 }
@@ -160,12 +161,13 @@ mod tests {
         assert_eq!(colour_name([88.0, 3.0, 20.0]), "white");
         assert_eq!(colour_name([90.0, -5.0, 70.0]), "yellow");
         assert_eq!(colour_name([70.0, 3.0, 20.0]), "orange");
-        // On a green board: olive black plastic is black, a green object stays green,
-        // and on a grey table the olive is green.
+        // On a green board: olive black plastic is black, a lighter olive grey, a
+        // green object stays green, and on a grey table the olive is green.
         let board = [85.0, -42.0, 60.0];
         assert_eq!(colour_name_on([39.0, -20.0, 34.0], board), "black");
         assert_eq!(colour_name_on([45.0, -45.0, 55.0], board), "green");
-        assert_eq!(colour_name_on([60.0, -20.0, 34.0], board), "green");
+        assert_eq!(colour_name_on([60.0, -20.0, 34.0], board), "grey");
+        assert_eq!(colour_name_on([70.0, -20.0, 34.0], board), "green");
         assert_eq!(colour_name_on([39.0, 40.0, 30.0], board), "red");
         assert_eq!(
             colour_name_on([39.0, -20.0, 34.0], [70.0, 2.0, 6.0]),
