@@ -25,8 +25,43 @@ use qwengrasp::scene::{Scene, scene_list};
 #[path = "common/shared.rs"]
 mod shared;
 
-/// (labelled objects, matched at IoU >= 0.5, marks, detail) for one scene.
-fn coverage(dir: &Path) -> (usize, usize, usize, String) {
+/// A labelled object and the mark matched to it.
+struct Match {
+    label: String,
+    mark: usize,
+    colour: &'static str,
+    shape: qwengrasp::objects::Shape,
+    iou: f64,
+}
+
+impl Match {
+    /// The label's first word when it is a colour word ("black flashlight").
+    fn label_colour(&self) -> Option<&str> {
+        const WORDS: [&str; 12] = [
+            "black", "white", "grey", "red", "green", "blue", "yellow", "orange", "brown", "pink",
+            "purple", "cyan",
+        ];
+        let word = self.label.split(' ').next()?;
+        WORDS.contains(&word).then_some(word)
+    }
+}
+
+/// One line per match, for the test's output.
+fn detail(matches: &[Match]) -> String {
+    matches
+        .iter()
+        .map(|m| {
+            format!(
+                "{} ~ mark {} {} {:?} ({:.2})",
+                m.label, m.mark, m.colour, m.shape, m.iou
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// (labelled objects, matched at IoU >= 0.5, marks, the matches) for one scene.
+fn coverage(dir: &Path) -> (usize, usize, usize, Vec<Match>) {
     let scene = Scene::load(dir).unwrap();
     let color = scene.load_color().unwrap();
     let found = find_objects(&scene, &color, &FindSettings::default()).unwrap();
@@ -36,7 +71,7 @@ fn coverage(dir: &Path) -> (usize, usize, usize, String) {
         .iter()
         .filter(|m| m.is_some_and(|(_, iou)| iou >= 0.5))
         .count();
-    let detail: Vec<String> = scene
+    let pairs: Vec<Match> = scene
         .meta
         .objects
         .iter()
@@ -44,13 +79,16 @@ fn coverage(dir: &Path) -> (usize, usize, usize, String) {
         .filter_map(|(l, m)| {
             let (j, iou) = (*m)?;
             let o = &found.objects[j];
-            Some(format!(
-                "{} ~ mark {} {} {:?} ({iou:.2})",
-                l.label, o.mark, o.colour, o.shape
-            ))
+            Some(Match {
+                label: l.label.clone(),
+                mark: o.mark,
+                colour: o.colour,
+                shape: o.shape,
+                iou,
+            })
         })
         .collect();
-    (boxes.len(), matched, found.objects.len(), detail.join(", "))
+    (boxes.len(), matched, found.objects.len(), pairs)
 }
 
 #[ignore = "needs ../shared (cargo test --release -- --ignored; .ci/run runs it)"]
@@ -61,17 +99,18 @@ fn marks_cover_the_labelled_objects_of_the_shared_scenes() {
     // Labels that start with a colour word, against their mark's colour name.
     let (mut coloured, mut same) = (0, 0);
     for dir in scene_list(&root).unwrap() {
-        let (labels, matched, marks, detail) = coverage(&dir);
+        let (labels, matched, marks, pairs) = coverage(&dir);
         all_marks += marks;
-        for (label_word, colour, iou) in colour_words(&detail) {
-            if iou >= 0.5 {
+        for m in pairs.iter().filter(|m| m.iou >= 0.5) {
+            if let Some(word) = m.label_colour() {
                 coloured += 1;
-                same += usize::from(label_word == colour);
+                same += usize::from(word == m.colour);
             }
         }
         println!(
-            "{}: {matched}/{labels} labelled objects matched, {marks} marks: {detail}",
-            dir.file_name().unwrap().to_string_lossy()
+            "{}: {matched}/{labels} labelled objects matched, {marks} marks: {}",
+            dir.file_name().unwrap().to_string_lossy(),
+            detail(&pairs)
         );
         n += labels;
         hit += matched;
@@ -85,9 +124,8 @@ fn marks_cover_the_labelled_objects_of_the_shared_scenes() {
     );
     assert_eq!(n, 65, "the shared scenes' labelled objects");
     // Black plastic on the gqcnn frames' green board reads olive: named black from the
-    // board's cast (`objects::colour_name_on`), 7 of the 8 black ones, grey plastic
-    // grey (2 of 3); white ones under
-    // the warm lamps are white (`objects::colour_name`).
+    // board's cast (`objects::colour_name_on`), 7 of the 8 black ones, and grey plastic
+    // grey (2 of 3); white ones under the warm lamps are white (`objects::colour_name`).
     assert!(
         same >= 21,
         "{same}/{coloured} marks named as their labels' colour word, fewer than the 21 of this build"
@@ -104,32 +142,6 @@ fn marks_cover_the_labelled_objects_of_the_shared_scenes() {
     );
 }
 
-/// (the label's first word, the mark's colour, IoU) of each match in `detail` whose
-/// label starts with a colour word.
-fn colour_words(detail: &str) -> Vec<(String, String, f64)> {
-    const WORDS: [&str; 12] = [
-        "black", "white", "grey", "red", "green", "blue", "yellow", "orange", "brown", "pink",
-        "purple", "cyan",
-    ];
-    detail
-        .split(", ")
-        .filter_map(|pair| {
-            let (label, rest) = pair.split_once(" ~ mark ")?;
-            let word = label.split(' ').next()?;
-            let colour = rest.split(' ').nth(1)?;
-            let iou = rest
-                .rsplit_once('(')?
-                .1
-                .trim_end_matches(')')
-                .parse()
-                .ok()?;
-            WORDS
-                .contains(&word)
-                .then(|| (word.to_string(), colour.to_string(), iou))
-        })
-        .collect()
-}
-
 /// The fixture scenes (synthetic primitives on a table): every labelled object has a
 /// mark of its own at IoU >= 0.5, and the mark's colour name is the label's colour word
 /// ("purple block", "grey can", ...).
@@ -137,16 +149,15 @@ fn colour_words(detail: &str) -> Vec<(String, String, f64)> {
 fn every_fixture_object_gets_a_mark() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/scenes");
     for dir in scene_list(&root).unwrap() {
-        let (labels, matched, marks, detail) = coverage(&dir);
+        let (labels, matched, marks, pairs) = coverage(&dir);
+        let detail = detail(&pairs);
         println!(
             "{}: {matched}/{labels}, {marks} marks: {detail}",
             dir.display()
         );
         assert_eq!(matched, labels, "{}: {detail}", dir.display());
-        for pair in detail.split(", ") {
-            let (label, rest) = pair.split_once(" ~ mark ").unwrap();
-            let colour = rest.split(' ').nth(1).unwrap();
-            assert_eq!(label.split(' ').next(), Some(colour), "{pair}");
+        for m in &pairs {
+            assert_eq!(m.label.split(' ').next(), Some(m.colour), "{detail}");
         }
     }
 }

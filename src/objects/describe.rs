@@ -2,12 +2,13 @@
 
 use nalgebra::{Matrix3, Point3, Vector3};
 
-use super::colour::{colour_name, mean_lab};
+use super::colour::{colour_name_on, mean_lab};
 use super::segment::neighbours;
 use super::{FoundObject, Ring, Shape};
 use crate::scene::PixelBox;
 
-/// A region as an object: box, mark place, colour, size, height and shape.
+/// A region as an object: box, mark place, colour (named under the light of a table of
+/// colour `table_lab`), size, height and shape.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn describe(
     members: &[usize],
@@ -17,6 +18,7 @@ pub(super) fn describe(
     above: &[Option<f64>],
     plane: &crate::cloud::Plane,
     color: &image::RgbImage,
+    table_lab: [f64; 3],
     width: u32,
     height: u32,
 ) -> Option<FoundObject> {
@@ -113,7 +115,7 @@ pub(super) fn describe(
         box_px,
         pixels,
         mark_px,
-        colour: colour_name(lab),
+        colour: colour_name_on(lab, table_lab),
         lab,
         size_m,
         height_m,

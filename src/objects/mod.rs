@@ -367,14 +367,11 @@ pub fn find_objects(
                 &above,
                 &plane,
                 color,
+                table_lab,
                 depth.width,
                 depth.height,
             )
-            .map(|o| FoundObject {
-                ring,
-                colour: colour_name_on(o.lab, table_lab),
-                ..o
-            })
+            .map(|o| FoundObject { ring, ..o })
         })
         .filter(|o| o.ring.stands_on_the_table())
         .collect();

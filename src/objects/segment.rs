@@ -77,8 +77,10 @@ pub(super) struct Border {
 /// segments of one colour are one object (a fold of one object is a crease too: a
 /// teddy's arm, a brick's studs); touching segments of different
 /// colours are one object only when no crease parts them and one of them is small
-/// (a label, a lid). A segment still smaller than `split_min_m2` then joins the
-/// neighbour it shares the longest border with.
+/// (a label, a lid). Segments that touch nowhere but are bridged under an occluder
+/// ([`occlusion_bridges`]) are one object when their colours are alike. A segment
+/// still smaller than `split_min_m2` then joins the touching neighbour it shares the
+/// longest border with.
 pub(super) fn merge_segments(
     (gw, gh): (u32, u32),
     segments: Vec<Vec<usize>>,
