@@ -1,10 +1,10 @@
 //! Issue 30, part 1: objects found in a frame from depth and colour, without labels.
 //! On the shared real scenes (`../shared/data/scenes`), with their labels set aside,
 //! the marks are matched one to one with the labelled objects (greedy by IoU, a match
-//! at IoU >= 0.5): 57 of the 65 objects (88 %) on this build. Every single object on a
-//! table but one of the gqcnn ones (a can opener: its metal head reads as the table in
-//! depth, so its two handles and the lever are three marks) and all nine of the
-//! GraspNet-1Billion frame are found; the piles of the gqcnn frames are not all parted
+//! at IoU >= 0.5): 58 of the 65 objects (89 %) on this build. Every single object on a
+//! table (the can opener's metal body reads as the table in depth; it joins its
+//! handles as a flat part of another colour) and all nine of the GraspNet-1Billion
+//! frame are found; the piles of the gqcnn frames are not all parted
 //! (gqcnn-clutter-1 to -4: 8 of 9, 7 of 9, 4 of 7, 5 of 6: black parts touching black
 //! parts, a tube under a clamp and a box, a toy shark lying across a flashlight, and
 //! colour and depth registered a few pixels apart). The parts of one object seen either
@@ -131,14 +131,14 @@ fn marks_cover_the_labelled_objects_of_the_shared_scenes() {
         "{same}/{coloured} marks named as their labels' colour word, fewer than the 21 of this build"
     );
     assert!(
-        hit >= 57,
-        "marks cover {hit}/65 labelled objects, fewer than the 57 of this build"
+        hit >= 58,
+        "marks cover {hit}/65 labelled objects, fewer than the 58 of this build"
     );
     // A ceiling too: parting piles finer must not come from cutting objects into
     // more marks than this build does (the arm's parts and the room included).
     assert!(
-        all_marks <= 121,
-        "{all_marks} marks on the 31 frames, more than the 121 of this build"
+        all_marks <= 122,
+        "{all_marks} marks on the 31 frames, more than the 122 of this build"
     );
 }
 

@@ -11,6 +11,15 @@ pub(super) fn lab_gap(a: [f64; 3], b: [f64; 3]) -> f64 {
     ((w * (a[0] - b[0])).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
+/// How far colour `a` is from `b` in chromaticity alone: CIELAB's a* and b* over
+/// L* + 16 (all three scale alike when the same surface is lit less), so a shadow on
+/// the table is near the table's colour and a part of another colour far from it; in
+/// CIELAB units at `b`'s lightness.
+pub(super) fn chromaticity_gap(a: [f64; 3], b: [f64; 3]) -> f64 {
+    let (ka, kb) = ((a[0] + 16.0).max(1.0), (b[0] + 16.0).max(1.0));
+    (a[1] / ka - b[1] / kb).hypot(a[2] / ka - b[2] / kb) * kb
+}
+
 /// The mean CIELAB (D65) of the lit half of `pixels` in `color` (those at or above
 /// the median lightness: the shaded side of a round object reads darker than its
 /// colour); `None` when none are in the image.
@@ -173,6 +182,14 @@ mod tests {
             colour_name_on([39.0, -20.0, 34.0], [70.0, 2.0, 6.0]),
             "green"
         );
+        // A shadow on the green board (its sRGB halved) is near the
+        // board in chromaticity and far in CIELAB; a white part is far in both.
+        let lit = srgb_to_lab([190, 240, 20]);
+        let shade = srgb_to_lab([95, 120, 10]);
+        let white = srgb_to_lab([225, 225, 215]);
+        assert!(chromaticity_gap(shade, lit) < 15.0, "{shade:?} {lit:?}");
+        assert!(lab_gap(shade, lit) > 25.0);
+        assert!(chromaticity_gap(white, lit) > 60.0);
         // D65 white is L 100, a = b = 0.
         let w = srgb_to_lab([255, 255, 255]);
         assert!(

@@ -27,7 +27,7 @@ mod segment;
 use nalgebra::Point3;
 use serde::Serialize;
 
-use colour::lab_gap;
+use colour::{chromaticity_gap, lab_gap};
 pub use colour::{colour_name, colour_name_on, srgb_to_lab};
 use describe::describe;
 pub use label::{MARK_LABEL_BG, draw_mark_labels};
@@ -59,6 +59,15 @@ pub struct FindSettings {
     /// is farther than `table_colour_gap` from the table's mean colour, metres.
     pub low_height_m: f64,
     pub table_colour_gap: f64,
+    /// A flat part: cells from `flat_floor_m` to `min_height_m` above the plane (the
+    /// depth camera cannot tell them from the table), light (lightness over
+    /// `flat_lightness`: chromaticity is unreliable in shade) and of a chromaticity
+    /// farther than `flat_colour_gap` from the table's, over `flat_min_m2` in all (a
+    /// can opener's metal body between its handles). It joins the objects it touches.
+    pub flat_floor_m: f64,
+    pub flat_lightness: f64,
+    pub flat_colour_gap: f64,
+    pub flat_min_m2: f64,
     /// Points farther above the plane than this are not on the table, metres.
     pub max_height_m: f64,
     /// Two neighbouring pixels belong to one object when their depths differ by less
@@ -112,6 +121,10 @@ impl Default for FindSettings {
             max_height_m: 0.5,
             low_height_m: 0.003,
             table_colour_gap: 20.0,
+            flat_floor_m: -0.002,
+            flat_lightness: 68.0,
+            flat_colour_gap: 50.0,
+            flat_min_m2: 0.0008,
             depth_step_m: 0.004,
             depth_step_per_m: 0.004,
             colour_edge: 25.0,
@@ -309,6 +322,31 @@ pub fn find_objects(
             })
         })
         .collect();
+    // The table's usual colour (the median of each CIELAB coordinate: a frame's edges
+    // can show another surface), and the cells at its height that are not of it.
+    let table_median = {
+        let mut c: [Vec<f64>; 3] = Default::default();
+        for i in (0..grid.len()).filter(|&i| on_table(i)) {
+            for k in 0..3 {
+                c[k].push(lab[i][k]);
+            }
+        }
+        c.map(|mut v| {
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(0.0)
+        })
+    };
+    let flat: Vec<bool> = (0..grid.len())
+        .map(|i| {
+            grid[i].is_some_and(|p| {
+                let h = plane.signed_distance_m(&p);
+                h > s.flat_floor_m
+                    && h < s.min_height_m
+                    && lab[i][0] > s.flat_lightness
+                    && chromaticity_gap(lab[i], table_median) > s.flat_colour_gap
+            })
+        })
+        .collect();
     // Creases: cells where the surface folds into a valley (where touching objects
     // meet, `cloud::crease`) link no neighbours; they join a region afterwards.
     let crease: Vec<bool> = (0..grid.len())
@@ -349,6 +387,7 @@ pub fn find_objects(
         lab: &lab,
         area_m2: &area_m2,
         crease: &crease,
+        flat: &flat,
         z_m: &z_m,
         bridge_cells_m: s.bridge_max_m * cam.fx / stride as f64,
     };

@@ -51,6 +51,9 @@ pub(super) struct Cells<'a> {
     pub area_m2: &'a [f64],
     /// At a crease (a valley where touching objects meet).
     pub crease: &'a [bool],
+    /// At the table's height but not of its colour (a flat part: a can opener's
+    /// metal body).
+    pub flat: &'a [bool],
     /// The cell's depth, metres (`None`: no reading).
     pub z_m: &'a [Option<f64>],
     /// How many cells a bridge under an occluder may span, per metre of depth
@@ -70,6 +73,8 @@ pub(super) struct Border {
     near: u32,
     /// Bridges under an occluder ([`occlusion_bridges`]).
     bridged: u32,
+    /// Both touch one flat part ([`flat_parts`]).
+    flat_linked: bool,
 }
 
 /// Joins segments into objects. Segments touch where neighbouring cells are depth
@@ -78,7 +83,9 @@ pub(super) struct Border {
 /// teddy's arm, a brick's studs); touching segments of different
 /// colours are one object only when no crease parts them and one of them is small
 /// (a label, a lid). Segments that touch nowhere but are bridged under an occluder
-/// ([`occlusion_bridges`]) are one object when their colours are alike. A segment
+/// ([`occlusion_bridges`]) are one object when their colours are alike, and so are
+/// segments that touch one flat part ([`flat_parts`]; its cells are then the
+/// object's too). A segment
 /// still smaller than `split_min_m2` then joins the touching neighbour it shares the
 /// longest border with.
 pub(super) fn merge_segments(
@@ -149,6 +156,14 @@ pub(super) fn merge_segments(
     for (pair, n) in occlusion_bridges((gw, gh), &label, cells, s) {
         border.entry(pair).or_default().bridged = n;
     }
+    let flat = flat_parts((gw, gh), &label, cells, s);
+    for part in &flat {
+        for (x, &a) in part.touches.iter().enumerate() {
+            for &b in &part.touches[x + 1..] {
+                border.entry((a, b)).or_default().flat_linked = true;
+            }
+        }
+    }
     // Running colour sums and sizes of the merged sets.
     let mut parent: Vec<usize> = (0..n).collect();
     let mut sum: Vec<[f64; 3]> = segments
@@ -183,35 +198,22 @@ pub(super) fn merge_segments(
     // Passes until nothing joins: one colour first, then small parts without a crease.
     loop {
         let mut joined = false;
-        let mut order: Vec<(f64, usize, usize, u32, u32, u32, u32)> = pairs
+        let mut order: Vec<(f64, (usize, usize), Border)> = pairs
             .iter()
-            .filter_map(
-                |&(
-                    (a, b),
-                    Border {
-                        joined: cells,
-                        creased,
-                        near: near_cells,
-                        bridged,
-                    },
-                )| {
-                    let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
-                    (ra != rb).then(|| {
-                        (
-                            colour_gap(&sum, &size, ra, rb),
-                            a,
-                            b,
-                            cells,
-                            creased,
-                            near_cells,
-                            bridged,
-                        )
-                    })
-                },
-            )
+            .filter_map(|&((a, b), border)| {
+                let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+                (ra != rb).then(|| (colour_gap(&sum, &size, ra, rb), (a, b), border))
+            })
             .collect();
         order.sort_by(|x, y| x.0.total_cmp(&y.0));
-        for (_, a, b, cells, creased, near_cells, bridged) in order {
+        for (_, (a, b), border) in order {
+            let Border {
+                joined: cells,
+                creased,
+                near: near_cells,
+                bridged,
+                flat_linked,
+            } = border;
             let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
             if ra == rb {
                 continue;
@@ -221,7 +223,7 @@ pub(super) fn merge_segments(
                 gap < s.merge_colour && (cells >= 2 || (near_cells >= 2 && gap < s.near_colour));
             let part = creased * 2 < cells && (small(area[ra]) || small(area[rb]));
             let under = near_cells == 0 && bridged >= s.bridge_min_cells && gap < s.bridge_colour;
-            if same_colour || part || under {
+            if same_colour || part || under || flat_linked {
                 parent[rb] = ra;
                 let add = sum[rb];
                 for (x, y) in sum[ra].iter_mut().zip(add) {
@@ -270,6 +272,13 @@ pub(super) fn merge_segments(
     for (k, m) in segments.into_iter().enumerate() {
         let r = find(&mut parent, k);
         by_root.entry(r).or_default().extend(m);
+    }
+    // A flat part is its objects' too (their box and mask reach over it).
+    for part in flat {
+        if let Some(&k) = part.touches.first().filter(|_| part.touches.len() >= 2) {
+            let r = find(&mut parent, k);
+            by_root.entry(r).or_default().extend(part.cells);
+        }
     }
     by_root.into_values().collect()
 }
@@ -320,6 +329,62 @@ fn occlusion_bridges(
             if b != usize::MAX && b != a && lab_gap(cells.lab[i], cells.lab[k]) < s.colour_edge {
                 *out.entry((a.min(b), a.max(b))).or_default() += 1;
             }
+        }
+    }
+    out
+}
+
+/// A 4-connected set of `cells.flat` cells that no segment holds, and the segments it
+/// touches (by two cells or more; sorted).
+struct FlatPart {
+    cells: Vec<usize>,
+    touches: Vec<usize>,
+}
+
+/// The flat parts of at least `flat_min_m2` that touch two segments or more: the
+/// segments are one object's raised parts joined by a part the depth camera reads as
+/// the table.
+fn flat_parts(
+    (gw, gh): (u32, u32),
+    label: &[usize],
+    cells: &Cells<'_>,
+    s: &FindSettings,
+) -> Vec<FlatPart> {
+    let free = |i: usize| cells.flat[i] && label[i] == usize::MAX;
+    let mut seen = vec![false; label.len()];
+    let mut out = Vec::new();
+    for start in 0..label.len() {
+        if seen[start] || !free(start) {
+            continue;
+        }
+        seen[start] = true;
+        let (mut stack, mut members) = (vec![start], Vec::new());
+        let mut touch: std::collections::BTreeMap<usize, u32> = Default::default();
+        while let Some(i) = stack.pop() {
+            members.push(i);
+            for j in neighbours(gw, gh, i) {
+                if j == usize::MAX {
+                    continue;
+                }
+                if label[j] != usize::MAX {
+                    *touch.entry(label[j]).or_default() += 1;
+                } else if !seen[j] && free(j) {
+                    seen[j] = true;
+                    stack.push(j);
+                }
+            }
+        }
+        let area_m2: f64 = members.iter().map(|&i| cells.area_m2[i]).sum();
+        let touches: Vec<usize> = touch
+            .into_iter()
+            .filter(|&(_, n)| n >= 2)
+            .map(|(k, _)| k)
+            .collect();
+        if area_m2 >= s.flat_min_m2 && touches.len() >= 2 {
+            out.push(FlatPart {
+                cells: members,
+                touches,
+            });
         }
     }
     out
@@ -440,6 +505,7 @@ mod tests {
                 lab: &lab,
                 area_m2: &area_m2,
                 crease: &crease,
+                flat: &vec![false; crease.len()],
                 z_m: &vec![None; n],
                 bridge_cells_m: 0.0,
             };
@@ -478,6 +544,7 @@ mod tests {
             lab: &lab,
             area_m2: &area_m2,
             crease: &crease,
+            flat: &vec![false; crease.len()],
             z_m: &vec![None; n],
             bridge_cells_m: 0.0,
         };
@@ -530,6 +597,7 @@ mod tests {
                 lab: &lab,
                 area_m2: &area_m2,
                 crease: &crease,
+                flat: &vec![false; crease.len()],
                 z_m: &z_m,
                 bridge_cells_m: s.bridge_max_m * 525.0 / 2.0,
             };
@@ -551,5 +619,50 @@ mod tests {
         };
         assert_eq!(regions(0.66), 2);
         assert_eq!(regions(0.74), 3);
+    }
+
+    /// A 14x4 grid: two dark raised parts (columns 0-3 and 10-13) with a light part
+    /// between them that the depth reads as the table (a can opener's handles and
+    /// its metal body). Flat and large enough, the body joins them into one region
+    /// that holds its cells too; not flat (the table's colour), or too small, it
+    /// leaves two.
+    #[test]
+    fn a_flat_part_joins_the_raised_parts_it_touches() {
+        let (gw, gh) = (14u32, 4u32);
+        let n = (gw * gh) as usize;
+        let col = |i: usize| i as u32 % gw;
+        let lab = vec![[30.0, 2.0, 2.0]; n];
+        let crease = vec![false; n];
+        let z_m = vec![Some(0.7); n];
+        let s = FindSettings::default();
+        let regions = |is_flat: bool, cell_m2: f64| {
+            let flat: Vec<bool> = (0..n)
+                .map(|i| is_flat && (4..10).contains(&col(i)))
+                .collect();
+            let area_m2 = vec![cell_m2; n];
+            let cells = Cells {
+                lab: &lab,
+                area_m2: &area_m2,
+                crease: &crease,
+                flat: &flat,
+                z_m: &z_m,
+                bridge_cells_m: 0.0,
+            };
+            let segments = vec![
+                (0..n).filter(|&i| col(i) < 4).collect(),
+                (0..n).filter(|&i| col(i) > 9).collect(),
+            ];
+            let mut out: Vec<usize> =
+                merge_segments((gw, gh), segments, &cells, |_, _| false, |_, _| false, &s)
+                    .iter()
+                    .map(Vec::len)
+                    .collect();
+            out.sort_unstable();
+            out
+        };
+        // 24 flat cells of 1e-4 m2: 24 cm2, over `flat_min_m2`.
+        assert_eq!(regions(true, 1e-4), vec![n]);
+        assert_eq!(regions(false, 1e-4), vec![16, 16]);
+        assert_eq!(regions(true, 1e-5), vec![16, 16]);
     }
 }
