@@ -472,7 +472,7 @@ fn shared_grasps_close_on_the_labelled_object() {
     );
     assert!(objects >= 50, "{objects} masked objects");
     assert!(wrong.is_empty(), "grasps on another object: {wrong:?}");
-    assert!(right >= 53, "{right} of {objects} grasps on their object");
+    assert!(right >= 54, "{right} of {objects} grasps on their object");
     assert!(
         holding_nothing.is_empty(),
         "grasps with fewer than {min_contacts} target columns between the pads: {holding_nothing:?}"
@@ -659,4 +659,44 @@ fn shared_grasps_are_reachable_in_the_assumed_base_frame() {
     }
     assert!(checked >= 60, "{checked} grasps checked");
     assert!(unreachable.is_empty(), "{unreachable:#?}");
+}
+
+/// A small object touching a larger one (`fixtures/graspsim/small-touching-large`,
+/// a graspsim frame: a purple cross against a white block) is one component with it,
+/// and a speck of the cross's own surface fitted the box better than that pile: the
+/// target was 37 points and no grasp was clear of the rest of the cross. The pile is
+/// parted when the best fit is poor, so the cross is the target and its grasp's pad
+/// centre projects onto the cross's pixels (mask id 3).
+#[test]
+fn a_small_object_touching_a_large_one_is_its_own_target() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/graspsim/small-touching-large");
+    let scene = Scene::load(&dir).unwrap();
+    let mask = image::open(dir.join("mask.png")).unwrap().to_luma8();
+    let bbox = PixelBox {
+        x1: 309,
+        y1: 150,
+        x2: 355,
+        y2: 198,
+    };
+    let out = Pipeline::geometric(Default::default()).plan(&scene, bbox);
+    assert!(
+        out.target_points >= 150,
+        "{} target points",
+        out.target_points
+    );
+    let g = out
+        .grasp()
+        .unwrap_or_else(|| panic!("no grasp: {:?}", out.reason()));
+    let centre = Point3::from(g.t_cam_grasp.translation.vector);
+    let (u, v) = scene.camera().project(&centre).unwrap();
+    let on_cross = (-3i32..=3).any(|du| {
+        (-3i32..=3).any(|dv| {
+            let (x, y) = (u.round() as i32 + du, v.round() as i32 + dv);
+            mask.get_pixel(x as u32, y as u32).0[0] == 3
+        })
+    });
+    assert!(
+        on_cross,
+        "pad centre at ({u:.0}, {v:.0}) is not on the cross"
+    );
 }

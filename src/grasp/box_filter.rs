@@ -61,6 +61,9 @@ pub struct ClusterBoxFilter {
     /// When fewer than this fraction of the best component's points lie inside the
     /// box, it is a pile of touching objects: clustered again, parted at valleys.
     pub pile_inside_max: f64,
+    /// A best component whose fit to the box ([`box_fit`]) is under this explains
+    /// it poorly: a pile holding more of the box's points is parted too.
+    pub poor_fit: f64,
     /// ... where a point whose surface folds into a valley deeper than this links no
     /// neighbours ([`SceneCloud::valley_m`]), metres.
     pub valley_cut_m: f64,
@@ -81,6 +84,7 @@ impl Default for ClusterBoxFilter {
             merge_min_inside: 0.9,
             merge_gain: 0.05,
             pile_inside_max: 0.5,
+            poor_fit: 0.25,
             valley_cut_m: 0.0035,
             rejoin_max_share: 0.02,
         }
@@ -143,8 +147,17 @@ impl BoxFilterStage for ClusterBoxFilter {
         let mut parted = false;
         // A pile: the best component lies mostly outside the box, so it is the target
         // and the neighbours it touches. Parted where their surfaces meet in a valley.
-        if let Some((_, id)) = best
-            && (inside_of(&clusters[id]) as f64) < self.pile_inside_max * clusters[id].len() as f64
+        // So is the component holding most of the box's points when it is a pile and
+        // the best explains the box poorly: a small object touching a large one is
+        // one component with it, and a speck of its own surface can fit the box
+        // better than that pile, poorly as it does.
+        let is_pile = |c: &[usize]| (inside_of(c) as f64) < self.pile_inside_max * c.len() as f64;
+        let most_inside = clusters.iter().max_by_key(|c| inside_of(c));
+        if let Some((fit_best, id)) = best
+            && (is_pile(&clusters[id])
+                || (fit_best < self.poor_fit
+                    && most_inside
+                        .is_some_and(|c| inside_of(c) > inside_of(&clusters[id]) && is_pile(c))))
         {
             let fold = |i: usize| cloud.valley_m(i).is_some_and(|m| m < -self.valley_cut_m);
             let (l, c) = self.components(cloud, index, &above, &in_box, &fold);
