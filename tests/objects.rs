@@ -2,8 +2,8 @@
 //! On the shared real scenes (`../shared/data/scenes`), with their labels set aside,
 //! the marks are matched one to one with the labelled objects (greedy by IoU, a match
 //! at IoU >= 0.5): 58 of the 65 objects (89 %) on this build. Every single object on a
-//! table (the can opener's metal body reads as the table in depth; it joins its
-//! handles as a flat part of another colour) and all nine of the GraspNet-1Billion
+//! table (the can opener's metal body reads as the table in depth; it joins its lower
+//! handle as a flat part of another colour) and all nine of the GraspNet-1Billion
 //! frame are found; the piles of the gqcnn frames are not all parted
 //! (gqcnn-clutter-1 to -4: 8 of 9, 7 of 9, 4 of 7, 5 of 6: black parts touching black
 //! parts, a tube under a clamp and a box, a toy shark lying across a flashlight, and
