@@ -296,18 +296,29 @@ pub fn find_objects(
             depth_points: all.len(),
         },
     )?;
-    // The table's colour: the mean CIELAB of the plane's cells.
     let on_table =
         |i: usize| grid[i].is_some_and(|p| plane.signed_distance_m(&p).abs() < s.plane_inlier_m);
-    let table_lab = {
-        let (mut sum, mut n) = ([0.0; 3], 0.0);
+    // The table's colour over the plane's cells: the mean CIELAB, and the median of
+    // each coordinate (its usual colour: a frame's edges can show another surface,
+    // which pulls the mean off). The low band and the colour names use the mean, the
+    // flat parts the median: the median for all of them covers 57 of the 65 shared
+    // objects instead of 58 (`tests/objects.rs`), and against the mean the can
+    // opener's body is no flat part.
+    let (table_lab, table_median) = {
+        let mut c: [Vec<f64>; 3] = Default::default();
         for i in (0..grid.len()).filter(|&i| on_table(i)) {
             for k in 0..3 {
-                sum[k] += lab[i][k];
+                c[k].push(lab[i][k]);
             }
-            n += 1.0;
         }
-        sum.map(|x| x / f64::max(n, 1.0))
+        let mean = c
+            .each_ref()
+            .map(|v| v.iter().sum::<f64>() / f64::max(v.len() as f64, 1.0));
+        let median = c.map(|mut v| {
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(0.0)
+        });
+        (mean, median)
     };
     // Above the table: higher than `min_height_m`, or lower but unlike the table in
     // colour (a thin handle, a flat part) from `low_height_m` up.
@@ -322,20 +333,7 @@ pub fn find_objects(
             })
         })
         .collect();
-    // The table's usual colour (the median of each CIELAB coordinate: a frame's edges
-    // can show another surface), and the cells at its height that are not of it.
-    let table_median = {
-        let mut c: [Vec<f64>; 3] = Default::default();
-        for i in (0..grid.len()).filter(|&i| on_table(i)) {
-            for k in 0..3 {
-                c[k].push(lab[i][k]);
-            }
-        }
-        c.map(|mut v| {
-            v.sort_by(f64::total_cmp);
-            v.get(v.len() / 2).copied().unwrap_or(0.0)
-        })
-    };
+    // Cells at the table's height that are not of its colour.
     let flat: Vec<bool> = (0..grid.len())
         .map(|i| {
             grid[i].is_some_and(|p| {
