@@ -173,6 +173,17 @@ struct Scored {
     contacts: usize,
 }
 
+/// The order within a tier: a grasp that keeps `side_clearance_m` a side before one
+/// whose opening the stroke cuts short (full open, less clearance left for the depth's
+/// error: of the first grasps of 525 graspsim targets, seeds 101 and 102, 5 of 7 at
+/// full stroke lifted the target, the others 508 of 518), then the best score first.
+fn tier_order(a: &Scored, b: &Scored) -> std::cmp::Ordering {
+    let full_stroke = |s: &Scored| s.quality.width_margin_m < 1e-9;
+    full_stroke(a)
+        .cmp(&full_stroke(b))
+        .then(b.score.total_cmp(&a.score))
+}
+
 impl RefineStage for GeometricRefine {
     fn name(&self) -> &str {
         "recentre-antipodal-collision"
@@ -257,7 +268,7 @@ impl RefineStage for GeometricRefine {
                     Err(Reject::TooWide) => report.counts.too_wide += 1,
                 }
             }
-            scored.sort_by(|a, b| b.score.total_cmp(&a.score));
+            scored.sort_by(tier_order);
             for s in &scored {
                 if kept.len() >= keep.most || checks >= self.max_collision_checks {
                     break;

@@ -173,3 +173,41 @@ fn column_clip_counts_what_stands_under_a_top() {
     assert!((a - start).norm() < 1e-12);
     assert!((b.x - 0.02).abs() < 1e-9 || (b.z - tip).abs() < 1e-9);
 }
+
+/// Within a tier the grasps opened to the full stroke come after those that keep their
+/// side clearance, whatever their scores; among each, the best score first.
+#[test]
+fn a_grasp_at_full_stroke_ranks_after_those_with_clearance() {
+    let scored = |score: f64, width_margin_m: f64| Scored {
+        t_cam_grasp: Isometry3::identity(),
+        width_m: 0.08 - width_margin_m,
+        score,
+        quality: Quality {
+            antipodal: 0.5,
+            verticality: 1.0,
+            centring: 0.5,
+            coverage: 1.0,
+            narrowness: 0.5,
+            network: None,
+            descent: 1.0,
+            width_margin_m,
+            neighbour_points: 0,
+        },
+        contacts: 100,
+    };
+    let mut tier = [
+        scored(0.70, 0.0),
+        scored(0.60, 0.01),
+        scored(0.65, 0.0),
+        scored(0.62, 0.002),
+    ];
+    tier.sort_by(tier_order);
+    let order: Vec<(f64, f64)> = tier
+        .iter()
+        .map(|s| (s.score, s.quality.width_margin_m))
+        .collect();
+    assert_eq!(
+        order,
+        [(0.62, 0.002), (0.60, 0.01), (0.70, 0.0), (0.65, 0.0)]
+    );
+}
