@@ -692,7 +692,11 @@ fn a_small_object_touching_a_large_one_is_its_own_target() {
     let on_cross = (-3i32..=3).any(|du| {
         (-3i32..=3).any(|dv| {
             let (x, y) = (u.round() as i32 + du, v.round() as i32 + dv);
-            mask.get_pixel(x as u32, y as u32).0[0] == 3
+            u32::try_from(x)
+                .ok()
+                .zip(u32::try_from(y).ok())
+                .and_then(|(x, y)| mask.get_pixel_checked(x, y))
+                .is_some_and(|p| p.0[0] == 3)
         })
     });
     assert!(

@@ -152,12 +152,14 @@ impl BoxFilterStage for ClusterBoxFilter {
         // one component with it, and a speck of its own surface can fit the box
         // better than that pile, poorly as it does.
         let is_pile = |c: &[usize]| (inside_of(c) as f64) < self.pile_inside_max * c.len() as f64;
-        let most_inside = clusters.iter().max_by_key(|c| inside_of(c));
+        let pile_holds_more = |id: usize| {
+            clusters
+                .iter()
+                .max_by_key(|c| inside_of(c))
+                .is_some_and(|c| inside_of(c) > inside_of(&clusters[id]) && is_pile(c))
+        };
         if let Some((fit_best, id)) = best
-            && (is_pile(&clusters[id])
-                || (fit_best < self.poor_fit
-                    && most_inside
-                        .is_some_and(|c| inside_of(c) > inside_of(&clusters[id]) && is_pile(c))))
+            && (is_pile(&clusters[id]) || (fit_best < self.poor_fit && pile_holds_more(id)))
         {
             let fold = |i: usize| cloud.valley_m(i).is_some_and(|m| m < -self.valley_cut_m);
             let (l, c) = self.components(cloud, index, &above, &in_box, &fold);
