@@ -1,19 +1,21 @@
 //! Issue 30, part 1: objects found in a frame from depth and colour, without labels.
 //! On the shared real scenes (`../shared/data/scenes`), with their labels set aside,
 //! the marks are matched one to one with the labelled objects (greedy by IoU, a match
-//! at IoU >= 0.5): 58 of the 65 objects (89 %) on this build. Every single object on a
+//! at IoU >= 0.5): 61 of the 65 objects (94 %) on this build. Every single object on a
 //! table (the can opener's metal body reads as the table in depth; it joins its lower
 //! handle as a flat part of another colour) and all nine of the GraspNet-1Billion
 //! frame are found; the piles of the gqcnn frames are not all parted
-//! (gqcnn-clutter-1 to -4: 8 of 9, 7 of 9, 4 of 7, 5 of 6: black parts touching black
-//! parts, a tube under a clamp and a box, a toy shark lying across a flashlight, and
-//! colour and depth registered a few pixels apart). The parts of one object seen either
+//! (gqcnn-clutter-1 to -4: 8 of 9, 8 of 9, 6 of 7, 5 of 6: a small toy figure in a
+//! pile, a tube under a clamp and a box, a black bar one segment with the grey bracket
+//! on it, a dark grey object at IoU 0.49). Two large parts of one colour that meet in
+//! a valley are two objects (`objects/segment/valley.rs`: the black bar and block, the
+//! toy shark and the flashlight under it). The parts of one object seen either
 //! side of something lying across it are one mark (the flashlight under the shark).
 //! Whether a colour part is a label or an object of its own goes by the area it covers
 //! (`split_min_m2`), so the gqcnn frames, taken from 0.73 m, are parted as the
 //! 0.45-0.55 m ones are. On the graspsim frames of `fixtures/unlabelled` every object
 //! has a mark but where two white objects touch (`tests/marks_grounding.rs`).
-//! The issue asks for 90 %: not met. The test holds the figure as a floor so a change
+//! The issue asks for 90 %. The test holds the figure as a floor so a change
 //! that loses objects shows. On the fixture scenes every labelled object gets its own
 //! mark and the label's colour word.
 
@@ -124,21 +126,24 @@ fn marks_cover_the_labelled_objects_of_the_shared_scenes() {
     );
     assert_eq!(n, 65, "the shared scenes' labelled objects");
     // Black plastic on the gqcnn frames' green board reads olive: named black from the
-    // board's cast (`objects::colour_name_on`), 7 of the 8 black ones, and grey plastic
-    // grey (2 of 3); white ones under the warm lamps are white (`objects::colour_name`).
+    // board's cast (`objects::colour_name_on`), 8 of the 9 black ones, and grey plastic
+    // grey (2 of 4); white ones under the warm lamps are white (`objects::colour_name`).
     assert!(
-        same >= 21,
-        "{same}/{coloured} marks named as their labels' colour word, fewer than the 21 of this build"
+        same >= 22,
+        "{same}/{coloured} marks named as their labels' colour word, fewer than the 22 of this build"
     );
     assert!(
-        hit >= 58,
-        "marks cover {hit}/65 labelled objects, fewer than the 58 of this build"
+        hit >= 61,
+        "marks cover {hit}/65 labelled objects, fewer than the 61 of this build"
     );
     // A ceiling too: parting piles finer must not come from cutting objects into
-    // more marks than this build does (the arm's parts and the room included).
+    // more marks than this build does (the arm's parts and the room included). The
+    // valley rule added 6 to the 122 before it: the shark and the black block, a piece
+    // of the toy octopus and the dark grey object that the furry toy had held, and
+    // the GraspNet frame's arm and rail in four marks instead of two.
     assert!(
-        all_marks <= 122,
-        "{all_marks} marks on the 31 frames, more than the 122 of this build"
+        all_marks <= 128,
+        "{all_marks} marks on the 31 frames, more than the 128 of this build"
     );
 }
 

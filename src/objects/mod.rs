@@ -95,6 +95,14 @@ pub struct FindSettings {
     /// `crease_baseline_m` either side is a crease between touching objects, metres.
     pub crease_cut_m: f64,
     pub crease_baseline_m: f64,
+    /// Two touching parts of one colour, each of `valley_min_m2` or more, are two
+    /// objects where their border is a valley (`segment/valley.rs`): at least
+    /// `valley_min_cells` long, `valley_creased` of it at a crease, and on average
+    /// `valley_depth` of the lower one's height or more below its top.
+    pub valley_min_m2: f64,
+    pub valley_min_cells: u32,
+    pub valley_creased: f64,
+    pub valley_depth: f64,
     /// A segment's part seen the other side of something lying across it: the
     /// occluder stands nearer by more than `occluder_step_m`, spans at most
     /// `bridge_max_m`, and the far part is within `bridge_depth_m` of the near one's
@@ -134,6 +142,10 @@ impl Default for FindSettings {
             split_min_m2: 0.001,
             crease_cut_m: 0.0035,
             crease_baseline_m: 0.008,
+            valley_min_m2: 0.002,
+            valley_min_cells: 8,
+            valley_creased: 0.25,
+            valley_depth: 0.3,
             occluder_step_m: 0.008,
             bridge_max_m: 0.08,
             bridge_depth_m: 0.012,
@@ -388,6 +400,7 @@ pub fn find_objects(
         flat: &flat,
         z_m: &z_m,
         bridge_cells_m: s.bridge_max_m * cam.fx / stride as f64,
+        height_m: &above,
     };
     let regions = merge_segments((gw, gh), segments, &cells, depth_joined, near, s);
     let cell_area = stride * stride;

@@ -5,6 +5,9 @@ use nalgebra::Point3;
 
 use super::colour::lab_gap;
 use super::{FindSettings, Ring};
+use valley::{Extent, parted_by_valley};
+
+mod valley;
 
 /// The [`Ring`] of region `members`.
 pub(super) fn ring_of(
@@ -60,6 +63,8 @@ pub(super) struct Cells<'a> {
     /// (`bridge_max_m * fx / stride`: a length on the table seen from depth z is
     /// this times 1/z cells).
     pub bridge_cells_m: f64,
+    /// Height above the plane of the cells above it, metres.
+    pub height_m: &'a [Option<f64>],
 }
 
 /// The border two segments share, in cells.
@@ -75,6 +80,9 @@ pub(super) struct Border {
     bridged: u32,
     /// Both touch one flat part ([`flat_parts`]).
     flat_linked: bool,
+    /// Over the depth-continuous neighbours, the sum of the lower one's height above
+    /// the plane, micrometres (the border's mean height, for [`valley`]).
+    floor_um: u64,
 }
 
 /// Joins segments into objects. Segments touch where neighbouring cells are depth
@@ -100,8 +108,10 @@ pub(super) fn merge_segments(
         lab,
         area_m2,
         crease,
+        height_m,
         ..
     } = *cells;
+    let height = |i: usize| height_m[i].unwrap_or(0.0);
     let n = segments.len();
     let mut label = vec![usize::MAX; lab.len()];
     for (k, m) in segments.iter().enumerate() {
@@ -149,6 +159,7 @@ pub(super) fn merge_segments(
             if joined {
                 e.joined += 1;
                 e.creased += u32::from(crease[i] || crease[j]);
+                e.floor_um += (height(i).min(height(j)).max(0.0) * 1e6).round() as u64;
             }
             e.near += 1;
         }
@@ -179,6 +190,7 @@ pub(super) fn merge_segments(
         .iter()
         .map(|m| m.iter().map(|&i| area_m2[i]).sum())
         .collect();
+    let mut extent: Vec<Extent> = segments.iter().map(|m| Extent::of(m, gw, height)).collect();
     fn find(parent: &mut [usize], mut k: usize) -> usize {
         while parent[k] != k {
             parent[k] = parent[parent[k]];
@@ -213,14 +225,30 @@ pub(super) fn merge_segments(
                 near: near_cells,
                 bridged,
                 flat_linked,
+                ..
             } = border;
             let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
             if ra == rb {
                 continue;
             }
             let gap = colour_gap(&sum, &size, ra, rb);
-            let same_colour =
-                gap < s.merge_colour && (cells >= 2 || (near_cells >= 2 && gap < s.near_colour));
+            // Two large parts of one colour meeting in a valley are two objects: their
+            // border summed over all their segments, as joined so far.
+            let mut valley = || {
+                let mut shared = Border::default();
+                for &((x, y), b) in &pairs {
+                    let (rx, ry) = (find(&mut parent, x), find(&mut parent, y));
+                    if (rx, ry) == (ra, rb) || (rx, ry) == (rb, ra) {
+                        shared.joined += b.joined;
+                        shared.creased += b.creased;
+                        shared.floor_um += b.floor_um;
+                    }
+                }
+                parted_by_valley(&shared, &extent[ra], &extent[rb], s)
+            };
+            let same_colour = gap < s.merge_colour
+                && (cells >= 2 || (near_cells >= 2 && gap < s.near_colour))
+                && !(area[ra].min(area[rb]) >= s.valley_min_m2 && valley());
             let part = creased * 2 < cells && (small(area[ra]) || small(area[rb]));
             let under = near_cells == 0 && bridged >= s.bridge_min_cells && gap < s.bridge_colour;
             if same_colour || part || under || flat_linked {
@@ -231,6 +259,8 @@ pub(super) fn merge_segments(
                 }
                 size[ra] += size[rb];
                 area[ra] += area[rb];
+                let e = extent[rb];
+                extent[ra].join(&e);
                 joined = true;
             }
         }

@@ -34,6 +34,7 @@ fn a_small_part_of_another_colour_joins_by_area_not_by_cells() {
             flat: &vec![false; crease.len()],
             z_m: &vec![None; n],
             bridge_cells_m: 0.0,
+            height_m: &vec![None; lab.len()],
         };
         merge_segments((gw, gh), segments(), &cells, |_, _| true, |_, _| true, &s).len()
     };
@@ -73,6 +74,7 @@ fn a_small_part_one_cell_away_joins_when_the_cell_between_is_near() {
         flat: &vec![false; crease.len()],
         z_m: &vec![None; n],
         bridge_cells_m: 0.0,
+        height_m: &vec![None; lab.len()],
     };
     let (head, handle): (Vec<usize>, Vec<usize>) =
         (0..n).filter(|&i| col(i) != 6).partition(|&i| col(i) < 6);
@@ -126,6 +128,7 @@ fn parts_either_side_of_an_occluder_are_one_object() {
             flat: &vec![false; crease.len()],
             z_m: &z_m,
             bridge_cells_m: s.bridge_max_m * 525.0 / 2.0,
+            height_m: &vec![None; lab.len()],
         };
         let z = |i: usize| z_m[i].unwrap();
         let segments = vec![
@@ -173,6 +176,7 @@ fn a_flat_part_joins_the_raised_parts_it_touches() {
             flat: &flat,
             z_m: &z_m,
             bridge_cells_m: 0.0,
+            height_m: &vec![None; lab.len()],
         };
         let segments = vec![
             (0..n).filter(|&i| col(i) < 4).collect(),
