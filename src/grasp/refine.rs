@@ -6,6 +6,7 @@
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 
 mod contact;
+mod cut_off;
 mod outline;
 
 #[cfg(test)]
@@ -17,6 +18,7 @@ use super::rank::Ranker;
 use super::{Grasp, Quality, RegionProposal, SceneCloud, Target};
 use crate::cloud::{PointGrid, par};
 pub use contact::{Hit, gripper_collides, points_between_pads};
+use cut_off::CutOff;
 use outline::{PadOutline, Side};
 
 pub trait RefineStage: Send + Sync {
@@ -211,6 +213,7 @@ impl RefineStage for GeometricRefine {
         };
         let target_pts: Vec<Point3<f64>> =
             target.indices.iter().map(|&i| cloud.p_cam_m[i]).collect();
+        let cut = CutOff::of(cloud, target);
         // Each point stands for its column down to the table; bucketed by where it
         // stands, so a proposal looks only at the columns under it.
         let target_signed_h: Vec<f64> = target.indices.iter().map(|&i| cloud.height_m[i]).collect();
@@ -259,7 +262,7 @@ impl RefineStage for GeometricRefine {
             }
             let mut scored: Vec<Scored> = Vec::new();
             let results = par::map_indexed(tier.len(), 8, |i| {
-                self.score_one(cloud, target, &columns, gripper, tier[i])
+                self.score_one(cloud, target, &columns, gripper, tier[i], &cut)
             });
             for result in results {
                 match result {
@@ -363,6 +366,7 @@ impl GeometricRefine {
         columns: &TargetColumns,
         gripper: &GripperProfile,
         proposal: &RegionProposal,
+        cut: &CutOff,
     ) -> Result<Scored, Reject> {
         let t_cam_grasp = &proposal.t_cam_grasp;
         // 1. The target between the fully open pads. One view sees only tops and near
@@ -491,7 +495,8 @@ impl GeometricRefine {
         let verticality = ((-approach.dot(&up) - cos_max) / (1.0 - cos_max)).clamp(0.0, 1.0);
         let origin = Point3::from(pose.translation.vector);
         let d = origin - target.centroid_m;
-        let d_h = (d - up * d.dot(&up)).norm();
+        // A target the image border cuts off is centred beyond what was seen of it.
+        let d_h = cut.forgive(d - up * d.dot(&up)).norm();
         let centring = 1.0 - (d_h / self.centring_scale_m).clamp(0.0, 1.0);
         let coverage = if contacts > 0 {
             ((zmax - zmin) / (0.8 * gripper.pad_length_m)).clamp(0.0, 1.0)
