@@ -22,8 +22,9 @@ pub struct ImageBorder {
 }
 
 impl ImageBorder {
-    /// Pixels from the edge searched for a reading.
-    const BAND_PX: u32 = 3;
+    /// Pixels from the edge that are the border: searched for a reading here, and
+    /// where a target lies cut off by it (`grasp/refine/cut_off.rs`).
+    pub const BAND_PX: u32 = 3;
 
     pub fn new(depth: &DepthImage, cam: &CameraIntrinsics, workspace: &DepthBand) -> ImageBorder {
         let (w, h) = (depth.width, depth.height);

@@ -5,6 +5,7 @@
 
 use nalgebra::Vector3;
 
+use crate::cloud::ImageBorder;
 use crate::grasp::{SceneCloud, Target};
 
 /// The image borders that cut a target off, as directions on the table.
@@ -16,8 +17,6 @@ pub(super) struct CutOff {
 }
 
 impl CutOff {
-    /// A point this many pixels from the image's edge is at the border.
-    const BAND_PX: u32 = 3;
     /// The border cuts the target off when this share of its points or more lie there.
     const MIN_SHARE: f64 = 0.02;
     /// The most of a grasp's offset toward the border that centring forgives, metres.
@@ -28,7 +27,7 @@ impl CutOff {
 
     pub(super) fn of(cloud: &SceneCloud, target: &Target) -> CutOff {
         let (w, h) = (cloud.depth.width, cloud.depth.height);
-        let b = CutOff::BAND_PX;
+        let b = ImageBorder::BAND_PX;
         let up = cloud.up();
         // Points at the top, bottom, left and right edges; image top is -y in the
         // camera frame, left is -x.
