@@ -5,6 +5,7 @@
 
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 
+mod clearance;
 mod contact;
 mod cut_off;
 mod outline;
@@ -12,12 +13,13 @@ mod outline;
 #[cfg(test)]
 use super::columns::column_in_closing_region;
 use super::columns::{ColumnClip, TargetColumns, closing_region, max_f, min_f};
-use super::gripper::{GripperPart, GripperProfile, in_closing_region};
-use super::occlusion::{HeightMap, UnseenHoles};
+use super::gripper::{GripperProfile, in_closing_region};
+use super::occlusion::UnseenHoles;
 use super::rank::Ranker;
 use super::{Grasp, Quality, RegionProposal, SceneCloud, Target};
-use crate::cloud::{PointGrid, par};
+use crate::cloud::par;
 pub use contact::{Hit, gripper_collides, points_between_pads};
+use clearance::Clearance;
 use cut_off::CutOff;
 use outline::{PadOutline, Side};
 
@@ -233,23 +235,7 @@ impl RefineStage for GeometricRefine {
         let (moderate, steep): (Vec<&RegionProposal>, Vec<&RegionProposal>) =
             tilted.into_iter().partition(|p| descent(p) >= cos_moderate);
 
-        // Everything above the table near the target can collide: the target itself
-        // (outside the pads) and its neighbours.
-        let solid: Vec<Point3<f64>> = target
-            .indices
-            .iter()
-            .chain(&target.obstacles)
-            .map(|&i| cloud.p_cam_m[i])
-            .collect();
-        let heights = HeightMap::new(cloud, &solid, self.heightmap_cell_m);
-        let holes = self.unseen.around(cloud, target, gripper);
-        let solid_grid = PointGrid::new(&solid, SOLID_CELL_M);
-        let neighbour_pts: Vec<Point3<f64>> = target
-            .neighbours
-            .iter()
-            .map(|&i| cloud.p_cam_m[i])
-            .collect();
-        let neighbour_grid = PointGrid::new(&neighbour_pts, SOLID_CELL_M);
+        let clearance = Clearance::new(self, cloud, target, gripper);
         let mut kept: Vec<Grasp> = Vec::new();
         let mut checks = 0usize;
         for (tier, enough) in [
@@ -277,51 +263,13 @@ impl RefineStage for GeometricRefine {
                     break;
                 }
                 checks += 1;
-                match gripper_collides(
-                    gripper,
-                    &solid_grid,
-                    &cloud.plane,
-                    &s.t_cam_grasp,
-                    s.width_m,
-                    self.collision_margin_m,
-                ) {
-                    Some(Hit::SupportPlane) => {
-                        report.counts.collisions += 1;
-                        report.counts.plane_hits += 1;
+                let neighbour_points = match clearance.check(&s.t_cam_grasp, s.width_m, s.contacts) {
+                    Ok(n) => n,
+                    Err(blocked) => {
+                        blocked.count(&mut report.counts);
                         continue;
                     }
-                    Some(Hit::Part(GripperPart::Palm)) => {
-                        report.counts.collisions += 1;
-                        report.counts.palm_hits += 1;
-                        continue;
-                    }
-                    Some(Hit::Part(_)) => {
-                        report.counts.collisions += 1;
-                        report.counts.finger_hits += 1;
-                        continue;
-                    }
-                    None => {}
-                }
-                if heights.gripper_under_surface(cloud, gripper, &s.t_cam_grasp, s.width_m) {
-                    report.counts.collisions += 1;
-                    report.counts.occluded_hits += 1;
-                    continue;
-                }
-                if holes.under_finger(cloud, gripper, &s.t_cam_grasp, s.width_m) {
-                    report.counts.collisions += 1;
-                    report.counts.unseen_hits += 1;
-                    continue;
-                }
-                // More of a neighbour than of the target between the pads: a grasp of
-                // the neighbour (or of both) rather than of the target.
-                let most = self.neighbour_points.max(s.contacts);
-                let neighbour_points =
-                    points_between_pads(gripper, &neighbour_grid, &s.t_cam_grasp, s.width_m, most);
-                if neighbour_points >= most {
-                    report.counts.collisions += 1;
-                    report.counts.neighbour_hits += 1;
-                    continue;
-                }
+                };
                 report.counts.collision_free += 1;
                 if kept.iter().any(|k| self.duplicate(k, s)) {
                     continue;

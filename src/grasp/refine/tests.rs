@@ -1,6 +1,8 @@
 //! The Refine stage's geometry: columns near the gripper, grazing neighbours, the closing region, column clipping.
 
 use super::*;
+use crate::cloud::PointGrid;
+use crate::grasp::gripper::GripperPart;
 
 /// The bucketed walk (the plane's axes and the turned bounds) never drops a column
 /// that meets the closing region: checked against every column, for closing axes
