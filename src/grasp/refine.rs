@@ -18,8 +18,8 @@ use super::occlusion::UnseenHoles;
 use super::rank::Ranker;
 use super::{Grasp, Quality, RegionProposal, SceneCloud, Target};
 use crate::cloud::par;
-pub use contact::{Hit, gripper_collides, points_between_pads};
 use clearance::Clearance;
+pub use contact::{Hit, gripper_collides, points_between_pads};
 use cut_off::CutOff;
 use outline::{PadOutline, Side};
 
@@ -263,7 +263,8 @@ impl RefineStage for GeometricRefine {
                     break;
                 }
                 checks += 1;
-                let neighbour_points = match clearance.check(&s.t_cam_grasp, s.width_m, s.contacts) {
+                let neighbour_points = match clearance.check(&s.t_cam_grasp, s.width_m, s.contacts)
+                {
                     Ok(n) => n,
                     Err(blocked) => {
                         blocked.count(&mut report.counts);

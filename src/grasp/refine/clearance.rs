@@ -108,7 +108,10 @@ impl<'a> Clearance<'a> {
         {
             return Err(Blocked::Occluded);
         }
-        if self.holes.under_finger(cloud, gripper, t_cam_grasp, width_m) {
+        if self
+            .holes
+            .under_finger(cloud, gripper, t_cam_grasp, width_m)
+        {
             return Err(Blocked::Unseen);
         }
         // More of a neighbour than of the target between the pads: a grasp of the
