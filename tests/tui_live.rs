@@ -26,6 +26,8 @@ use qwengrasp::tui::ui;
 use qwengrasp::vlm::{Verdict, VerdictBody};
 
 const CAMERA: &str = "rosbridge://127.0.0.1:9090";
+/// The live entry's place in the scene list: after the three fixture scenes.
+const LIVE_INDEX: usize = 3;
 
 fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/scenes")
@@ -69,10 +71,10 @@ fn fixture_scene(index: usize) -> (Arc<Scene>, Arc<image::RgbImage>) {
         .clone()
 }
 
-/// What the runtime delivers for `frame`: a scene, or for the live entry (index 3) a
+/// What the runtime delivers for `frame`: a scene, or for the live entry a
 /// camera frame (synth-table-three, as the fake camera publishes).
 fn loaded(frame: FrameId) -> LoadedScene {
-    let index = if frame.scene_index == 3 {
+    let index = if frame.scene_index == LIVE_INDEX {
         1
     } else {
         frame.scene_index
@@ -224,7 +226,7 @@ fn a_new_frame_voids_the_card_and_the_old_card_is_refused() {
     assert_eq!(app.entries(), 4);
     assert!(screen_text(&app).contains("camera rosbridge://127.0.0.1:9090 no frame yet"));
     let first = capture_of(&app.handle(ctrl('r'))).expect("a capture");
-    assert_eq!(first.scene_index, 3);
+    assert_eq!(first.scene_index, LIVE_INDEX);
     assert_eq!(app.frame_on_screen(), None);
     assert!(screen_text(&app).contains("capturing a camera frame..."));
     app.handle(Event::SceneLoaded(Ok(loaded(first))));
@@ -307,7 +309,7 @@ fn the_live_entry_in_the_scene_list() {
     typed(&mut app, "/scene live");
     let fx = app.handle(key(KeyCode::Enter));
     assert!(
-        matches!(fx.last(), Some(Effect::LoadScene(g)) if g.scene_index == 3),
+        matches!(fx.last(), Some(Effect::LoadScene(g)) if g.scene_index == LIVE_INDEX),
         "{fx:?}"
     );
     let (mut plain, _) = new_app(false);
@@ -367,9 +369,18 @@ fn no_card_older_than_the_newest_frame_is_sent() {
     });
     let live_executes = std::cell::Cell::new(0usize);
     let sessions_live = std::cell::Cell::new(0usize);
+    let sessions = (prop::bool::ANY, prop::collection::vec(op(), 1..60));
     runner
-        .run(&prop::collection::vec(op(), 1..60), |ops| {
+        .run(&sessions, |(on_live, ops)| {
             let (mut app, t0) = new_app(true);
+            // Half the sessions start on a camera frame (captured and delivered), so
+            // Executes on camera frames are met often enough to be tested.
+            let start: &[Op] = if on_live {
+                &[Op::Capture, Op::Deliver(0)]
+            } else {
+                &[]
+            };
+            let ops = start.iter().cloned().chain(ops);
             let mut in_flight: Vec<FrameId> = Vec::new();
             let mut newest_delivered: Option<FrameId> = None;
             let mut t = t0;
@@ -406,7 +417,7 @@ fn no_card_older_than_the_newest_frame_is_sent() {
                     Op::ArmDone => app.handle(Event::Arm(qwengrasp::tui::app::ArmReport::Done)),
                 };
                 if let Some(f) = delivered
-                    && f.scene_index == 3
+                    && f.scene_index == LIVE_INDEX
                     && app.frame_on_screen() == Some(f)
                 {
                     newest_delivered = Some(f);
@@ -424,7 +435,7 @@ fn no_card_older_than_the_newest_frame_is_sent() {
                             prop_assert!(seen_whole, "a card sent that 80x24 did not show whole");
                             prop_assert_eq!(&**c, before);
                             prop_assert_eq!(Some(c.plan.on), shown_before);
-                            if c.plan.on.scene_index == 3 {
+                            if c.plan.on.scene_index == LIVE_INDEX {
                                 prop_assert_eq!(
                                     Some(c.plan.on),
                                     newest_before,
