@@ -413,6 +413,12 @@ async fn the_capture_command_writes_a_scene_that_plan_plans_on() {
             "--box".into(),
             "375,202,446,294".into(),
             "--json".into(),
+            // The network's frame is the base frame (its z-up input), and this
+            // capture's base (UR's Base) is a half turn from the fixture's: the learned
+            // planner, the default once it is set up, sees the cloud turned and
+            // proposes other grasps. The geometric planner reads only "up".
+            "--planner".into(),
+            "geometric".into(),
         ])
     };
     let on_capture = plan(&out).await.unwrap();

@@ -443,6 +443,48 @@ fn both_planners_proposals_go_through_one_refine() {
     }
 }
 
+/// No `--planner`, no config: `both` where the model is exported, `geometric` where
+/// its folder holds no export (the source tree's `models/cgn` before setup), and a
+/// config's planner wins over the default; the JSON says which ran.
+#[ignore = "needs the exported model (tools/setup_cgn.sh; .ci/run runs it)"]
+#[test]
+fn the_default_planner_is_both_once_the_model_is_set_up() {
+    let dir = model_dir();
+    let state = tempfile::tempdir().unwrap();
+    let empty = tempfile::tempdir().unwrap();
+    std::fs::write(
+        state.path().join("geometric.toml"),
+        "[grasp]\nplanner = \"geometric\"\n",
+    )
+    .unwrap();
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/scenes/synth-table-three");
+    let plan = |model: &Path, config: Option<&Path>| -> serde_json::Value {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_qwengrasp"));
+        cmd.args(["plan", scene.to_str().unwrap(), "--box", "375,202,446,294"])
+            .arg("--json")
+            .env("QWENGRASP_CGN_DIR", model)
+            .env_remove("QWENGRASP_CONFIG")
+            .env("XDG_CONFIG_HOME", state.path())
+            .env("XDG_STATE_HOME", state.path());
+        if let Some(c) = config {
+            cmd.arg("--config").arg(c);
+        }
+        let out = cmd.output().unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let set_up = plan(&dir, None);
+    assert_eq!(set_up["planner"], "both", "{set_up}");
+    assert!(set_up["top"][0]["quality"].is_object(), "{set_up}");
+    assert_eq!(plan(empty.path(), None)["planner"], "geometric");
+    let configured = plan(&dir, Some(&state.path().join("geometric.toml")));
+    assert_eq!(configured["planner"], "geometric");
+}
+
 /// The network computes only what the heads near the target depend on
 /// (`RegionSettings::heads_margin_m`); the plans are those of the whole pass: same
 /// proposals, same candidates, same grasp, on every labelled object of the shared

@@ -1,11 +1,13 @@
-//! Plan regression snapshots (issue 31): `qwengrasp plan DIR --box B --json --top 3` on
-//! every labelled object of the fixture scenes and, where `../shared` is present, of the
+//! Plan regression snapshots (issue 31): `qwengrasp plan DIR --box B --json --top 3
+//! --planner geometric` on every labelled object of the fixture scenes and, where `../shared` is present, of the
 //! shared real scenes, pinned by `insta`. A change that moves a grasp, changes its width
 //! or score, or turns a grasp into a refusal shows here as a diff.
 //!
 //! Timings are removed; numbers are rounded (positions to 0.1 mm, rotations, widths
 //! and scores to 1e-4) so last-bit float noise does not flap the snapshots while any
-//! real move of a grasp does. After an intended change: `cargo insta review` (or
+//! real move of a grasp does. The planner is named: the default is `both` where
+//! tools/setup_cgn.sh has run (CI) and `geometric` where it has not, and one snapshot
+//! must hold on both (the network's plans are checked in tests/cgn.rs). After an intended change: `cargo insta review` (or
 //! `INSTA_UPDATE=always cargo test --release --test plan_snapshots`), and read the diff.
 
 use std::path::Path;
@@ -49,7 +51,7 @@ fn plans_under(root: &Path) -> String {
             let run = Command::new(env!("CARGO_BIN_EXE_qwengrasp"))
                 .args(["plan", dir.to_str().unwrap(), "--box"])
                 .arg(format!("{},{},{},{}", b.x1, b.y1, b.x2, b.y2))
-                .args(["--json", "--top", "3"])
+                .args(["--json", "--top", "3", "--planner", "geometric"])
                 .env_remove("QWENGRASP_CONFIG")
                 .env_remove("QWENGRASP_CGN_DIR")
                 .env("XDG_CONFIG_HOME", "/nonexistent")

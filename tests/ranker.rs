@@ -115,11 +115,17 @@ fn the_default_hand_rank_is_the_weighted_quality_and_says_so() {
         for g in v["top"].as_array().unwrap() {
             let q = &g["quality"];
             let f = |k: &str| q[k].as_f64().unwrap();
-            let want = 0.30 * f("antipodal")
+            let geometric = 0.30 * f("antipodal")
                 + 0.20 * f("verticality")
                 + 0.20 * f("centring")
                 + 0.15 * f("coverage")
                 + 0.15 * f("narrowness");
+            // A network proposal's (the default is `both` once the model is set up)
+            // is a quarter the network's confidence.
+            let want = match q["network"].as_f64() {
+                Some(c) => 0.75 * geometric + 0.25 * c.clamp(0.0, 1.0),
+                None => geometric,
+            };
             let s = g["score"].as_f64().unwrap();
             assert!((s - want).abs() < 1e-9, "score {s}, hand {want}: {g}");
             checked += 1;

@@ -89,7 +89,7 @@ pub struct ModelArgs {
 pub struct PlannerArg {
     /// Grasp planner: geometric, cgn (the learned network; set up once with
     /// tools/setup_cgn.sh) or both (both planners' proposals ranked together). Default:
-    /// config [grasp] planner, else geometric.
+    /// config [grasp] planner, else both when the network is set up, else geometric.
     #[arg(long, value_parser = PlannerKind::from_str)]
     pub planner: Option<PlannerKind>,
     /// How the grasps are ranked: hand (the hand weights) or fitted (the hand rank's

@@ -72,7 +72,7 @@ impl Overrides {
             vlm.endpoint = None;
         }
         if let Some(p) = self.planner {
-            config.grasp.planner = p;
+            config.grasp.planner = Some(p);
         }
         if let Some(r) = self.ranker {
             config.grasp.ranker = r;
@@ -272,7 +272,7 @@ mod tests {
             c.arm.workspace,
             Some("-0.5,0.5,-0.5,0.5,0,0.6".parse().unwrap())
         );
-        assert_eq!(c.grasp.planner, PlannerKind::Geometric);
+        assert_eq!(c.grasp.planner, Some(PlannerKind::Geometric));
         // Flags the terminal did not get: the config file's values stay.
         assert_eq!(c.vlm.api_key_env.as_deref(), Some("CFG_KEY"));
         assert_eq!(c.vlm.generation, Some(Generation::Qwen2Vl));
@@ -374,7 +374,7 @@ mod tests {
         assert_eq!(c.vlm.dialect, Dialect::DashScope);
         assert_eq!(c.vlm.api_key_env.as_deref(), Some("FLAG_KEY"));
         assert_eq!(c.vlm.generation, Some(Generation::Qwen3Vl));
-        assert_eq!(c.grasp.planner, PlannerKind::Geometric);
+        assert_eq!(c.grasp.planner, Some(PlannerKind::Geometric));
         assert_eq!(c.prompts_dir, Some(PathBuf::from("/flag/prompts")));
         // ask has no arm or theme flags.
         assert_eq!(c.arm, file_config().arm);
@@ -396,7 +396,7 @@ mod tests {
         };
         let c = applied(Overrides::from(&a));
         let mut want = file_config();
-        want.grasp.planner = PlannerKind::Geometric;
+        want.grasp.planner = Some(PlannerKind::Geometric);
         assert_eq!(c, want);
         let cli = parse(&["plan", "scene", "--box", "1,2,30,40"]);
         let Some(Command::Plan(a)) = cli.command else {

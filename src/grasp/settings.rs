@@ -6,8 +6,10 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GraspSettings {
-    /// `geometric` (default) or `cgn` (the learned network; needs `tools/setup_cgn.sh`).
-    pub planner: super::PlannerKind,
+    /// `geometric`, `cgn` (the learned network; needs `tools/setup_cgn.sh`) or `both`.
+    /// Unset: [`GraspSettings::planner`] picks `both` when the network is set up
+    /// (its manifest is in [`GraspSettings::cgn_dir`]), else `geometric`.
+    pub planner: Option<super::PlannerKind>,
     /// How Refine orders the grasps: `hand` (default; the hand weights) or `fitted` (the
     /// hand rank's first eight re-ordered by the model in `models/ranker.json`, fitted
     /// on simulated outcomes).
@@ -62,6 +64,30 @@ impl GraspSettings {
         self.support_plane_z_base_m.map(SupportPlaneHeight::metres)
     }
 
+    /// The planner that runs: the one set, else `both` when tools/setup_cgn.sh has
+    /// exported the network (its manifest `cgn.json` is in [`GraspSettings::cgn_dir`];
+    /// over the held-out harness seeds `both` lifts more targets than the geometric
+    /// planner alone, docs/learned-planner.md), else `geometric`. The source tree's
+    /// `models/cgn` always exists (it holds a README), so the folder alone says nothing.
+    /// An export that is there but broken is said by [`GraspSettings::check`], not
+    /// passed over.
+    pub fn planner(&self) -> super::PlannerKind {
+        self.planner.unwrap_or_else(|| {
+            if self.cgn_dir().join(super::cgn::MANIFEST_FILE).is_file() {
+                super::PlannerKind::Both
+            } else {
+                super::PlannerKind::Geometric
+            }
+        })
+    }
+
+    /// These settings with the planner decided ([`GraspSettings::planner`]), so every
+    /// later reader (the pipeline, the card, the JSON) sees the one value.
+    pub fn with_planner_decided(mut self) -> Self {
+        self.planner = Some(self.planner());
+        self
+    }
+
     /// The exported network's folder.
     pub fn cgn_dir(&self) -> std::path::PathBuf {
         self.cgn_dir
@@ -72,7 +98,7 @@ impl GraspSettings {
     /// For `cgn` and `both`: checks the exported model is there (cheap, no session), so a missing
     /// setup is said once, up front, naming the setup command.
     pub fn check(&self) -> Result<(), super::cgn::CgnError> {
-        match self.planner {
+        match self.planner() {
             super::PlannerKind::Geometric => Ok(()),
             super::PlannerKind::Cgn | super::PlannerKind::Both => {
                 super::cgn::CgnModel::locate(&self.cgn_dir()).map(|_| ())
@@ -91,15 +117,15 @@ mod tests {
     fn the_grasp_section_reads_and_refuses_unknown_planners() {
         let grasp: GraspSettings =
             toml::from_str("planner = \"cgn\"\ncgn_dir = \"/tmp/m\"\n").unwrap();
-        assert_eq!(grasp.planner, PlannerKind::Cgn);
+        assert_eq!(grasp.planner(), PlannerKind::Cgn);
         assert_eq!(grasp.cgn_dir(), std::path::PathBuf::from("/tmp/m"));
-        assert_eq!(GraspSettings::default().planner, PlannerKind::Geometric);
+        assert_eq!(GraspSettings::default().planner, None);
         assert!(toml::from_str::<GraspSettings>("planner = \"regnet\"\n").is_err());
         assert!("cgn".parse::<PlannerKind>().is_ok());
         assert!("CGN ".parse::<PlannerKind>().is_err());
         // No model there: one line naming the setup command.
         let missing = GraspSettings {
-            planner: PlannerKind::Cgn,
+            planner: Some(PlannerKind::Cgn),
             cgn_dir: Some("/nonexistent/cgn".into()),
             ..GraspSettings::default()
         };
@@ -107,7 +133,37 @@ mod tests {
         assert!(matches!(e, CgnError::NotSetUp { .. }), "{e:?}");
         let e = e.to_string();
         assert!(e.contains("tools/setup_cgn.sh") && !e.contains('\n'), "{e}");
-        assert!(GraspSettings::default().check().is_ok());
+        // Unset, without the folder: the geometric planner, nothing to check.
+        let unset = GraspSettings {
+            cgn_dir: Some("/nonexistent/cgn".into()),
+            ..GraspSettings::default()
+        };
+        assert_eq!(unset.planner(), PlannerKind::Geometric);
+        assert!(unset.check().is_ok());
+        assert_eq!(
+            unset.clone().with_planner_decided().planner,
+            Some(PlannerKind::Geometric)
+        );
+        // Unset, a folder without the manifest (the source tree's models/cgn before
+        // setup): still geometric.
+        let empty = tempfile::tempdir().unwrap();
+        let unset = GraspSettings {
+            cgn_dir: Some(empty.path().to_path_buf()),
+            ..GraspSettings::default()
+        };
+        assert_eq!(unset.planner(), PlannerKind::Geometric);
+        // With a manifest: both planners; one that is not a model is said.
+        std::fs::write(empty.path().join("cgn.json"), "{}").unwrap();
+        assert_eq!(unset.planner(), PlannerKind::Both);
+        let e = unset.check().unwrap_err();
+        assert!(matches!(e, CgnError::NotSetUp { .. }), "{e:?}");
+        // Set, the folder does not matter.
+        let set = GraspSettings {
+            planner: Some(PlannerKind::Geometric),
+            ..unset
+        };
+        assert_eq!(set.planner(), PlannerKind::Geometric);
+        assert!(set.check().is_ok());
     }
 
     #[test]

@@ -57,6 +57,7 @@ impl ArmContext {
             .map(|c| c.t_base_cam(&arm.model().base_frame))
             .transpose()
             .map_err(ContextError::Calibration)?;
+        let grasp = grasp.with_planner_decided();
         grasp.check()?;
         let assumed_base = settings
             .assumed_base
@@ -88,7 +89,7 @@ impl ArmContext {
     /// The planner this context plans with.
     pub fn pipeline(&self, top_k: usize) -> Result<Pipeline, CgnError> {
         Pipeline::of_kind(
-            self.grasp.planner,
+            self.grasp.planner(),
             PlannerConfig {
                 gripper: self.gripper.clone(),
                 top_k: top_k.max(PlannerConfig::default().top_k),
@@ -248,6 +249,21 @@ pub fn propose_masked(
             source: FrameSource::Calibration,
         }),
         (None, None) => None,
+    };
+    // The planner reads "up" (the plane's hint, the network's frame) from the scene's
+    // camera_to_base: it gets the arm's base frame the card is written in (a
+    // calibration's, or a capture's frame tied to the arm's), so a camera frame plans
+    // the same however its base frame was learned.
+    let tied;
+    let scene = match known {
+        Some(b) if b.source != FrameSource::Untied && scene.t_base_cam != Some(b.t_base_cam) => {
+            tied = Scene {
+                t_base_cam: Some(b.t_base_cam),
+                ..scene.clone()
+            };
+            &tied
+        }
+        _ => scene,
     };
     // With `[grasp] support_plane_z_base` and a known base frame, the depth scale is
     // checked against the table (and corrected) before planning.

@@ -37,7 +37,7 @@ use crate::cloud::{self, Plane, PointIndex};
 use crate::scene::{PixelBox, Scene};
 
 pub use geometry::{NetworkInput, Sampling};
-pub use network::{CgnError, CgnModel, CgnNetwork, SETUP_COMMAND};
+pub use network::{CgnError, CgnModel, CgnNetwork, MANIFEST_FILE, SETUP_COMMAND};
 
 /// The network's frame: `q_net = R_net_cam * p_cam - mean_net` (z up, metres).
 #[derive(Debug, Clone, Copy)]

@@ -11,6 +11,9 @@ use super::geometry::{NetworkInput, Sampling};
 /// The command that makes `models/cgn/` (named in every "not set up" error).
 pub const SETUP_COMMAND: &str = "tools/setup_cgn.sh";
 
+/// The export's manifest, in the model folder: its presence means the setup ran.
+pub const MANIFEST_FILE: &str = "cgn.json";
+
 /// The manifest format this build reads: `/2` takes each level's rows to compute
 /// (`sa{1,2,3}_rows`), so that a plan computes only what its target's heads need.
 pub const MODEL_FORMAT: &str = "qwengrasp-cgn/2";
@@ -96,7 +99,7 @@ impl CgnModel {
             what,
             dir: dir.display().to_string(),
         };
-        let json_path = dir.join("cgn.json");
+        let json_path = dir.join(MANIFEST_FILE);
         let text = std::fs::read_to_string(&json_path)
             .map_err(|e| not_set_up(format!("{}: {e}", json_path.display())))?;
         let manifest: Manifest = serde_json::from_str(&text).map_err(|e| {
