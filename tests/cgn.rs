@@ -10,6 +10,8 @@
 
 #[path = "common/mask.rs"]
 mod mask;
+#[path = "common/plan_cli.rs"]
+mod plan_cli;
 #[path = "common/shared.rs"]
 mod shared;
 
@@ -469,13 +471,7 @@ fn the_default_planner_is_both_once_the_model_is_set_up() {
         if let Some(c) = config {
             cmd.arg("--config").arg(c);
         }
-        let out = cmd.output().unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        serde_json::from_slice(&out.stdout).unwrap()
+        plan_cli::plan_json(cmd)
     };
     let set_up = plan(&dir, None);
     assert_eq!(set_up["planner"], "both", "{set_up}");

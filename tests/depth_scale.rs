@@ -20,6 +20,9 @@ use qwengrasp::session::{ArmContext, propose};
 use qwengrasp::tui::app::FrameId;
 use serde_json::Value;
 
+#[path = "common/plan_cli.rs"]
+mod plan_cli;
+
 const RED_BOX: PixelBox = PixelBox {
     x1: 375,
     y1: 202,
@@ -221,13 +224,7 @@ fn plan_cli(scene: &Path, config: Option<&Path>) -> Value {
     if let Some(c) = config {
         cmd.arg("--config").arg(c);
     }
-    let out = cmd.output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
+    plan_cli::plan_json(cmd)
 }
 
 /// `plan --json` on a scene written to disk: the JSON's `depth_scale`, `grasp_base` at
