@@ -29,7 +29,7 @@ use qwengrasp::scene::Scene;
 fn model_dir() -> PathBuf {
     let dir = default_dir();
     assert!(
-        dir.join("cgn.json").is_file() && dir.join("reference").is_dir(),
+        dir.join(qwengrasp::grasp::cgn::MANIFEST_FILE).is_file() && dir.join("reference").is_dir(),
         "{} has no exported model: run tools/setup_cgn.sh",
         dir.display()
     );

@@ -1,13 +1,15 @@
 //! Plan regression snapshots (issue 31): `qwengrasp plan DIR --box B --json --top 3
-//! --planner geometric` on every labelled object of the fixture scenes and, where `../shared` is present, of the
-//! shared real scenes, pinned by `insta`. A change that moves a grasp, changes its width
-//! or score, or turns a grasp into a refusal shows here as a diff.
+//! --planner geometric` on every labelled object of the fixture scenes and, where
+//! `../shared` is present, of the shared real scenes, pinned by `insta`. A change that
+//! moves a grasp, changes its width or score, or turns a grasp into a refusal shows
+//! here as a diff.
 //!
 //! Timings are removed; numbers are rounded (positions to 0.1 mm, rotations, widths
 //! and scores to 1e-4) so last-bit float noise does not flap the snapshots while any
 //! real move of a grasp does. The planner is named: the default is `both` where
 //! tools/setup_cgn.sh has run (CI) and `geometric` where it has not, and one snapshot
-//! must hold on both (the network's plans are checked in tests/cgn.rs). After an intended change: `cargo insta review` (or
+//! must hold on both (the network's plans are checked in tests/cgn.rs). After an
+//! intended change: `cargo insta review` (or
 //! `INSTA_UPDATE=always cargo test --release --test plan_snapshots`), and read the diff.
 
 use std::path::Path;

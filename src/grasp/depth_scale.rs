@@ -239,22 +239,22 @@ pub fn corrected_scene(scene: &Scene, factor: f64) -> Scene {
 }
 
 /// Plans on `scene` with the depth scale calibrated when `z_base_m`
-/// (`[grasp] support_plane_z_base`) is set and the base frame is known (`t_base_cam`:
-/// the scene's `camera_to_base` or `[arm.calibration]`; `None` for an assumed one).
-/// Without the setting this is exactly [`Pipeline::plan`]. The estimate is timed as
-/// `depth_scale` in the outcome's stage times.
+/// (`[grasp] support_plane_z_base`) is set and the base frame is known (the scene's
+/// `t_base_cam`: its `camera_to_base`, or the `[arm.calibration]` the session put
+/// there; `None` for an assumed one). Without the setting this is exactly
+/// [`Pipeline::plan`]. The estimate is timed as `depth_scale` in the outcome's stage
+/// times.
 pub fn plan_with_depth_scale(
     pipeline: &Pipeline,
     scene: &Scene,
     bbox: PixelBox,
     mask: Option<&PixelMask>,
     z_base_m: Option<f64>,
-    t_base_cam: Option<&Isometry3<f64>>,
 ) -> PlanOutcome {
     let Some(z_base_m) = z_base_m else {
         return pipeline.plan_masked(scene, bbox, mask);
     };
-    let Some(t_base_cam) = t_base_cam else {
+    let Some(t_base_cam) = scene.t_base_cam.as_ref() else {
         let mut out = pipeline.plan_masked(scene, bbox, mask);
         out.depth_scale.note = Some(
             "support_plane_z_base needs a known base frame (camera_to_base or [arm.calibration]); this one is assumed from the table".into(),

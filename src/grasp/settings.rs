@@ -153,7 +153,7 @@ mod tests {
         };
         assert_eq!(unset.planner(), PlannerKind::Geometric);
         // With a manifest: both planners; one that is not a model is said.
-        std::fs::write(empty.path().join("cgn.json"), "{}").unwrap();
+        std::fs::write(empty.path().join(crate::grasp::cgn::MANIFEST_FILE), "{}").unwrap();
         assert_eq!(unset.planner(), PlannerKind::Both);
         let e = unset.check().unwrap_err();
         assert!(matches!(e, CgnError::NotSetUp { .. }), "{e:?}");

@@ -250,10 +250,10 @@ pub fn propose_masked(
         }),
         (None, None) => None,
     };
-    // The planner reads "up" (the plane's hint, the network's frame) from the scene's
-    // camera_to_base: it gets the arm's base frame the card is written in (a
-    // calibration's, or a capture's frame tied to the arm's), so a camera frame plans
-    // the same however its base frame was learned.
+    // The planner reads "up" (the plane's hint, the network's frame) and the depth-scale
+    // check its base frame from the scene's camera_to_base: it gets the arm's base frame
+    // the card is written in (a calibration's, or a capture's frame tied to the arm's),
+    // so a camera frame plans the same however its base frame was learned.
     let tied;
     let scene = match known {
         Some(b) if b.source != FrameSource::Untied && scene.t_base_cam != Some(b.t_base_cam) => {
@@ -273,7 +273,6 @@ pub fn propose_masked(
         bbox,
         mask,
         ctx.grasp.support_plane_z_base_m(),
-        known.as_ref().map(|b| &b.t_base_cam),
     );
     let base = known.or_else(|| match (&outcome.plane, outcome.grasp()) {
         (Some(plane), Some(g)) => Some(BaseFrame {
