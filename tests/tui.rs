@@ -1240,6 +1240,71 @@ async fn a_lost_arm_connection_shows_and_blocks_the_confirm_key() {
     assert!(shown < Duration::from_secs(2), "loss shown after {shown:?}");
 }
 
+/// A controller that is not up when the terminal starts (a cell whose controller boots
+/// slowly): the session says it is not connected, retries on its own, connects once the
+/// controller listens, sends nothing while doing so, and the confirm key then works.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_controller_that_starts_late_is_connected_by_the_retry() {
+    use fake_bcap::{FakeConfig, FakeController};
+    use qwengrasp::arm::bcap::func;
+    // A port nothing listens on yet (the std listener closes when dropped).
+    let addr = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let mut config = qwengrasp::config::AppConfig::default();
+    config.arm.url = format!("bcap://{addr}");
+    config.arm.model = "ur5e".into();
+    let (task, ktx, frames) = live_session(config, 140, 40);
+    let t = Instant::now();
+    wait_for_frame(&frames, t, "arm not connected").await;
+    wait_for_frame(&frames, t, "disconnected, retry in").await;
+    let fake = FakeController::bind(
+        &addr.to_string(),
+        FakeConfig {
+            joints_deg: fake_bcap::home_deg("ur5e"),
+            ..FakeConfig::default()
+        },
+    )
+    .await
+    .unwrap();
+    let up = Instant::now();
+    wait_for_frame(&frames, up, "arm connected:").await;
+    let connected_after = up.elapsed();
+    let last = frames.lock().unwrap().last().unwrap().1.clone();
+    assert!(last.contains("connected"), "{last}");
+    let moving = |ids: &[i32]| {
+        ids.iter()
+            .filter(|&&i| matches!(i, func::ROBOT_EXECUTE | func::ROBOT_MOVE))
+            .count()
+    };
+    assert_eq!(moving(&fake.function_ids()), 0, "{:?}", fake.commands());
+    let send =
+        |c: KeyCode, m: KeyModifiers| ktx.send(Ok(CtEvent::Key(KeyEvent::new(c, m)))).unwrap();
+    send(KeyCode::Right, KeyModifiers::NONE); // synth-table-three
+    wait_for_frame(&frames, up, "red box, blue can").await;
+    type_and_wait(&ktx, &frames, "grasp the red box", "CONFIRM GRASP").await;
+    assert_eq!(moving(&fake.function_ids()), 0, "{:?}", fake.commands());
+    let t = Instant::now();
+    send(KeyCode::Char('y'), KeyModifiers::CONTROL);
+    wait_for_frame(&frames, t, "Confirmed with").await;
+    let t0 = Instant::now();
+    while !fake.function_ids().contains(&func::ROBOT_MOVE) {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "{:?}",
+            fake.commands()
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let _ = quit_session(&ktx, task).await;
+    // The back-off waits at most 10 s between tries.
+    assert!(
+        connected_after < Duration::from_secs(11),
+        "connected after {connected_after:?}"
+    );
+}
+
 /// Issue 11, point 1, through the runtime: loads that arrive late (a scene the operator
 /// left, an older load of the scene on screen) never become what the model grounds on
 /// or the planner plans on. The card names the scene on screen, its box is that scene's,

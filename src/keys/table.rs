@@ -454,6 +454,7 @@ pub const SLASH_COMMANDS: &[(&str, &str)] = &[
     ("/model NAME", "switch the model"),
     ("/reset", "start a fresh conversation on this scene"),
     ("/save", "export the session as Markdown"),
+    ("/connect", "connect to the arm now (it is also retried)"),
     ("/theme NAME", "switch the colour theme"),
     ("/quit", "quit"),
 ];

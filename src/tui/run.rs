@@ -167,13 +167,10 @@ impl Tui {
         let fx = self.app.start();
         self.runtime.perform(&mut self.app, fx);
         // A real arm's session is opened in the background; until it answers, the status
-        // bar says disconnected and nothing can be sent.
+        // bar says connecting and nothing can be sent. A failure is retried on a back-off.
         if self.runtime.arm.mode() == crate::arm::ArmMode::Real {
-            let (arm, tx) = (self.runtime.arm.clone(), self.runtime.tx.clone());
-            tokio::spawn(async move {
-                let r = arm.connect_and_identify().await.map_err(|e| e.to_string());
-                let _ = tx.send(Event::ArmConnected(r));
-            });
+            let fx = self.app.connect_arm();
+            self.runtime.perform(&mut self.app, fx);
         }
         loop {
             let (app, gfx) = (&self.app, &mut self.graphics);

@@ -102,6 +102,7 @@ impl App {
             }
             "save" => vec![Effect::SaveMarkdown(self.markdown())],
             "capture" => self.capture(),
+            "connect" => self.connect_command(),
             "scene" => {
                 if arg.is_empty() {
                     self.say(Who::System, "Usage: /scene N or /scene NAME");

@@ -6,6 +6,7 @@
 
 mod command;
 mod input;
+mod link;
 mod live;
 mod motion;
 mod reply;
@@ -26,6 +27,7 @@ use super::theme::Theme;
 use crate::keys::Keymap;
 use crate::scene::PixelBox;
 use crate::vlm::verdict::{Verdict, VerdictKind};
+pub use link::{ArmLink, RETRY_BACKOFF};
 pub use live::LiveCamera;
 
 /// Who wrote a transcript line.
@@ -122,6 +124,9 @@ pub enum Effect {
         bbox: PixelBox,
         on: LoadedScene,
     },
+    /// Open the real arm's session (connect and identify; nothing moves); the answer
+    /// comes back as [`Event::ArmConnected`].
+    ConnectArm,
     /// Send the confirmed plan to the arm. Only [`App::confirm`] emits this.
     Execute(Box<ConfirmCard>),
     Halt,
@@ -209,6 +214,8 @@ pub struct App {
     pub themes: Vec<Theme>,
     /// The cell's camera (`--camera`): a "live" entry after `scenes`.
     pub live: Option<LiveCamera>,
+    /// A real arm's session: connecting, or when it is tried again.
+    pub link: ArmLink,
 }
 
 const QUIT_WINDOW: Duration = Duration::from_millis(1500);
@@ -255,6 +262,7 @@ impl App {
             spinner: 0,
             themes: Vec::new(),
             live: None,
+            link: ArmLink::default(),
         }
     }
 
@@ -336,19 +344,7 @@ impl App {
             Event::PlanDone { req, result } => self.plan_done(req, result),
             Event::Arm(r) => self.arm_report(r),
             Event::HistoryReady(..) => Vec::new(),
-            Event::ArmConnected(r) => {
-                match r {
-                    Ok(who) => {
-                        self.status.arm_connected = true;
-                        self.say(Who::Arm, format!("arm connected: {who}"));
-                    }
-                    Err(e) => {
-                        self.status.arm_connected = false;
-                        self.say(Who::Arm, format!("arm not connected: {e}. Nothing can be sent; check the controller and restart."));
-                    }
-                }
-                Vec::new()
-            }
+            Event::ArmConnected(r) => self.arm_connected(r),
             Event::LiftChecked(text) => {
                 self.say(Who::System, text.clone());
                 vec![self.log("lift_check", json!({ "verdict": text }))]
@@ -383,6 +379,7 @@ impl App {
         {
             self.quit_armed = None;
         }
+        fx.extend(self.retry_arm_if_due());
         fx
     }
 

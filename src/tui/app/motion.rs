@@ -22,7 +22,7 @@ impl App {
         } else if !card.reachable() {
             Some("the grasp is not reachable")
         } else if !self.status.arm_connected {
-            Some("the arm is not connected")
+            Some("the arm is not connected (it is retried on its own; /connect tries now)")
         } else if !matches!(self.phase, Phase::Idle) {
             Some("something else is running")
         } else {

@@ -125,6 +125,13 @@ impl Runtime {
                     }
                 }
                 Effect::Plan { req, bbox, on } => self.plan(req, bbox, on),
+                Effect::ConnectArm => {
+                    let (arm, tx) = (self.arm.clone(), self.tx.clone());
+                    tokio::spawn(async move {
+                        let r = arm.connect_and_identify().await.map_err(|e| e.to_string());
+                        let _ = tx.send(Event::ArmConnected(r));
+                    });
+                }
                 Effect::Execute(card) => {
                     // Defence in depth: the card's frame is the one on screen, and what
                     // is sent is the card's own plan.

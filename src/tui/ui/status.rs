@@ -111,15 +111,7 @@ pub(super) fn render_status(app: &App, f: &mut Frame, area: Rect, card: Option<&
         Span::styled(state, Style::default().fg(t.accent)),
         sep.clone(),
         Span::styled("arm ", Style::default().fg(t.muted)),
-        Span::raw(format!(
-            "{} {}",
-            app.status.arm,
-            if app.status.arm_connected {
-                "connected"
-            } else {
-                "disconnected"
-            }
-        )),
+        Span::raw(format!("{} {}", app.status.arm, app.arm_link_label())),
         sep.clone(),
         Span::styled("viewer ", Style::default().fg(t.muted)),
         Span::raw(app.status.viewer.clone()),
