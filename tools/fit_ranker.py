@@ -20,6 +20,13 @@ Two steps, each reproducible from its seed:
       grasp each rank would pick among a target's executed ones, against the hand rank's
       first. Then fits on everything and writes the coefficients.
 
+  tools/fit_ranker.py misses --results res-*.json --top 16 --out /tmp/rank/misses
+      For every target an eval.py results file lists as executed but not lifted, re-runs
+      its recorded plan command with `--top K --ranker hand` and executes each listed
+      grasp, as `collect` does. Prints, per target, which ranks lift ('+') and which do
+      not ('.'), how often the second grasp lifts, and the score gap between the first
+      two: whether a miss is a candidate the planner lacks or a near-tie it ranked wrong.
+
 It needs graspsim's Python (pybullet, numpy): it re-runs itself under
 $GRASPSIM_PYTHON, else $HOME/.cache/graspsim-venv/bin/python (made by
 ../shared/bench/graspsim/setup.sh), when the current one lacks them.
@@ -133,6 +140,61 @@ def collect(a):
                     n_ok += rec["success"]
     print("collect: %d targets, %d grasps executed, %d lifted (%.3f)"
           % (len(tasks), n, n_ok, n_ok / max(n, 1)))
+
+
+def _one_miss(task):
+    rec, top = task
+    C, E, sim, p, cid = _W["C"], _W["E"], _W["sim"], _W["p"], _W["cid"]
+    scene_dir = rec["scene_dir"]
+    scene = C.load_json(os.path.join(scene_dir, "scene.json"))
+    state = C.load_json(os.path.join(scene_dir, "state.json"))
+    cmd = shlex.split(rec["command"]) + ["--top", str(top), "--ranker", "hand"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    base = dict(scene_dir=scene_dir, scene=rec["scene"], target_id=int(rec["target_id"]),
+                label=rec["label"], first_outcome=rec["outcome"])
+    if r.returncode != 0:
+        return [dict(base, error="plan exit %d: %s" % (r.returncode, r.stderr[-300:]))]
+    out = json.loads(r.stdout)
+    recs = []
+    for rank, cand in enumerate(out.get("top", [])):
+        _, T, width, _ = E.grasp_to_world({"frame": "camera", "grasp": cand},
+                                          scene["camera_to_base"])
+        res = sim.execute_grasp(p, cid, state, int(rec["target_id"]), T, width)
+        recs.append(dict(base, rank=rank, score=cand["score"], features=cand["features"],
+                         outcome=res["outcome"], success=int(res["outcome"] == "success")))
+    return recs
+
+
+def misses(a):
+    from multiprocessing import Pool
+    tasks = []
+    for fn in a.results:
+        with open(fn) as f:
+            for rec in json.load(f)["records"]:
+                if rec.get("outcome") not in ("success", "declined", "planner error"):
+                    tasks.append((rec, a.top))
+    os.makedirs(a.out, exist_ok=True)
+    rows = []
+    with Pool(a.jobs, initializer=_worker_init, initargs=(a.graspsim,)) as pool, \
+            open(os.path.join(a.out, "records.jsonl"), "w") as f:
+        for recs in pool.imap(_one_miss, tasks):
+            for rec in recs:
+                f.write(json.dumps(rec) + "\n")
+            done = [r for r in recs if "success" in r]
+            if not done:
+                continue
+            marks = "".join("+" if r["success"] else "." for r in done)
+            print("%s %s target %d (%s): %s" % (os.path.basename(os.path.dirname(done[0]["scene_dir"])),
+                                                done[0]["scene"], done[0]["target_id"],
+                                                done[0]["label"], marks))
+            rows.append(done)
+    two = [d for d in rows if len(d) > 1]
+    gaps = sorted(d[0]["score"] - d[1]["score"] for d in two)
+    print("misses: %d targets; the first grasp lifts on re-execution %d; the second lifts %d "
+          "of %d; some grasp of the %d lifts %d; median score gap first-second %.4f"
+          % (len(rows), sum(d[0]["success"] for d in rows), sum(d[1]["success"] for d in two),
+             len(two), a.top, sum(any(r["success"] for r in d) for d in rows),
+             gaps[len(gaps) // 2] if gaps else float("nan")))
 
 
 # -------------------------------------------------------------------------------- fit
@@ -304,6 +366,12 @@ def main():
     c.add_argument("--graspsim", default=DEFAULT_GRASPSIM)
     c.add_argument("--jobs", type=int, default=2)
     c.add_argument("--out", required=True)
+    m = sub.add_parser("misses", help="execute the top grasps of the targets an eval missed")
+    m.add_argument("--results", nargs="+", required=True, help="eval.py --json-out files")
+    m.add_argument("--top", type=int, default=16, help="grasps executed per target")
+    m.add_argument("--graspsim", default=DEFAULT_GRASPSIM)
+    m.add_argument("--jobs", type=int, default=2)
+    m.add_argument("--out", required=True)
     f = sub.add_parser("fit", help="fit the logistic ranker and write it")
     f.add_argument("--data", nargs="+", required=True, help="collect folders or records.jsonl")
     f.add_argument("--seed", type=int, default=1, help="seed of the cross-validation folds")
@@ -314,6 +382,8 @@ def main():
     if a.cmd == "collect":
         a.bin = os.path.abspath(a.bin)
         collect(a)
+    elif a.cmd == "misses":
+        misses(a)
     else:
         fit(a)
 
