@@ -18,7 +18,12 @@ Two steps, each reproducible from its seed:
       Newton's method. Reports 5-fold cross-validated accuracy (folds by scene, so no
       scene is in its own test fold) and, per noise model, the held-out success of the
       grasp each rank would pick among a target's executed ones, against the hand rank's
-      first. Then fits on everything and writes the coefficients.
+      first. Then fits on everything and writes the coefficients. With --within the weights
+      are fitted on pairs of one target's grasps (one lifted, one failed) instead.
+
+  tools/fit_ranker.py score --models models/ranker.json /tmp/w.json --data /tmp/rank/ho-*
+      The held-out check: on pools collected from seeds no model was fitted on, the
+      outcome of the hand rank's first grasp against each model's pick, per noise model.
 
   tools/fit_ranker.py misses --results res-*.json --top 16 --out /tmp/rank/misses
       For every target an eval.py results file lists as executed but not lifted, re-runs
@@ -217,6 +222,62 @@ def _fit_logistic(X, y, l2, iters=50):
     return w[0], w[1:]
 
 
+def _fit_pairwise(D, wt, l2, iters=50):
+    """Within-target (Bradley-Terry) fit: each row of D is a lifted grasp's standardised
+    features minus a failed one's of the same target, each weighted by wt. Maximises
+    sum wt * log sigmoid(D @ w) - l2/2 |w|^2 (no bias: a target's grasps share it)."""
+    n, d = D.shape
+    w = np.zeros(d)
+    for _ in range(iters):
+        p = 1.0 / (1.0 + np.exp(-D @ w))
+        g = -D.T @ (wt * (1 - p)) + l2 * w
+        H = (D * (wt * p * (1 - p))[:, None]).T @ D + l2 * np.eye(d) + 1e-9 * np.eye(d)
+        step = np.linalg.solve(H, g)
+        w -= step
+        if np.abs(step).max() < 1e-10:
+            break
+    return w
+
+
+def _fit_within(Z, y, keys, l2):
+    """The within-target model: weights from the pairs of each target whose executed
+    grasps both lifted and failed (every target's pairs weigh 1 together), then the
+    bias alone on every grasp, so the score still reads as a chance of lifting. Only
+    the weights order a target's grasps: what makes one object easier than another
+    (the pooled fit's strongest terms) cannot choose between grasps of one object."""
+    by = {}
+    for i, k in enumerate(keys):
+        by.setdefault(k, []).append(i)
+    rows, wts = [], []
+    for idx in by.values():
+        ok = [i for i in idx if y[i] == 1]
+        bad = [i for i in idx if y[i] == 0]
+        if not ok or not bad:
+            continue
+        for i in ok:
+            for j in bad:
+                rows.append(Z[i] - Z[j])
+                wts.append(1.0 / (len(ok) * len(bad)))
+    if not rows:
+        sys.exit("fit_ranker: no target has both a lifted and a failed grasp")
+    D, wt = np.array(rows), np.array(wts)
+    w = _fit_pairwise(D, wt, l2)
+    s = Z @ w
+    b = 0.0
+    for _ in range(50):
+        p = 1.0 / (1.0 + np.exp(-(b + s)))
+        g = float((p - y).sum())
+        h = float((p * (1 - p)).sum()) + 1e-9
+        b -= g / h
+        if abs(g / h) < 1e-10:
+            break
+    # Per feature, how often it is higher on the lifted grasp of a pair (ties half),
+    # each mixed target weighing 1: what a within-target rank can use.
+    higher = ((D > 0) + 0.5 * (D == 0)).T @ wt / wt.sum()
+    n_mixed = sum(1 for idx in by.values() if 0 < sum(y[i] for i in idx) < len(idx))
+    return b, w, len(by), n_mixed, higher
+
+
 def _standardise(X):
     mean = X.mean(axis=0)
     scale = X.std(axis=0)
@@ -267,10 +328,12 @@ def _pick_rates(recs, prob):
     for (noise, *_), cands in by_target.items():
         hand = min(cands)[2]
         fitted = max(cands, key=lambda c: (c[1], -c[0]))[2]
-        o = out.setdefault(noise, [0, 0, 0])
+        o = out.setdefault(noise, [0, 0, 0, 0, 0])
         o[0] += 1
         o[1] += hand
         o[2] += fitted
+        o[3] += fitted and not hand
+        o[4] += hand and not fitted
     return out
 
 
@@ -289,11 +352,21 @@ def fit(a):
     order = rng.permutation(len(scenes))
     fold_of_scene = {scenes[i]: k % a.folds for k, i in enumerate(order)}
     fold = np.array([fold_of_scene[(r["noise"], r["seed"], r["scene"])] for r in recs])
+    keys = [(r["noise"], r["seed"], r["scene"], r["target_id"]) for r in recs]
+
+    def fit_on(sel):
+        mean, scale = _standardise(X[sel])
+        Z = (X[sel] - mean) / scale
+        if a.within:
+            b, w, _, _, _ = _fit_within(Z, y[sel], [k for k, s_ in zip(keys, sel) if s_], a.l2)
+        else:
+            b, w = _fit_logistic(Z, y[sel], a.l2)
+        return mean, scale, b, w
+
     cv_prob = np.zeros(len(recs))
     for k in range(a.folds):
         tr, te = fold != k, fold == k
-        mean, scale = _standardise(X[tr])
-        b, w = _fit_logistic((X[tr] - mean) / scale, y[tr], a.l2)
+        mean, scale, b, w = fit_on(tr)
         cv_prob[te] = _prob(X[te], mean, scale, b, w)
     acc = float(((cv_prob >= 0.5) == (y == 1)).mean())
     eps = 1e-12
@@ -312,11 +385,17 @@ def fit(a):
     print("  noise       targets   hand first   fitted pick")
     per_noise = {}
     for noise in sorted(picks):
-        t, h, f_ = picks[noise]
+        t, h, f_, _, _ = picks[noise]
         per_noise[noise] = {"targets": t, "hand_first": round(h / t, 4), "fitted_pick": round(f_ / t, 4)}
         print("  %-10s %8d   %10.3f   %11.3f" % (noise, t, h / t, f_ / t))
-    mean, scale = _standardise(X)
-    b, w = _fit_logistic((X - mean) / scale, y, a.l2)
+    mean, scale, b, w = fit_on(np.ones(len(recs), dtype=bool))
+    if a.within:
+        _, _, n_t, n_mixed, higher = _fit_within((X - mean) / scale, y, keys, a.l2)
+        print("within-target fit: %d of %d targets have both lifted and failed grasps"
+              % (n_mixed, n_t))
+        print("share of (lifted, failed) pairs of one target where the lifted one is higher:")
+        for name, h in sorted(zip(FEATURES, higher), key=lambda t: -t[1]):
+            print("  %-22s %.3f" % (name, h))
     print("coefficients (standardised):")
     for name, wi in zip(FEATURES, w):
         print("  %-22s %+.3f" % (name, wi))
@@ -328,7 +407,7 @@ def fit(a):
         "weights": [round(float(v), 6) for v in w],
         "bias": round(float(b), 6),
         "fitted": {
-            "by": "tools/fit_ranker.py fit",
+            "by": "tools/fit_ranker.py fit" + (" --within" if a.within else ""),
             "seed": a.seed,
             "l2": a.l2,
             "data": sorted({"%s seed %d" % (r["noise"], r["seed"]) for r in recs}),
@@ -348,6 +427,34 @@ def fit(a):
         json.dump(model, f, indent=1)
         f.write("\n")
     print("wrote", a.out)
+
+
+def score(a):
+    """Held-out check of written models: for each target of the collected pools, the outcome
+    of the hand rank's first grasp against each model's pick (the pool the planner's fitted
+    rank re-orders, so this is the planner's own pick), per noise model."""
+    recs = _load(a.data)
+    if not recs:
+        sys.exit("fit_ranker: no executed grasps in %s" % a.data)
+    X = np.array([r["features"] for r in recs], dtype=float)
+    seeds = sorted({r["seed"] for r in recs})
+    print("held out: %d grasps, seeds %s" % (len(recs), ", ".join(map(str, seeds))))
+    for fn in a.models:
+        with open(fn) as f:
+            m = json.load(f)
+        if m.get("features") != FEATURES:
+            sys.exit("fit_ranker: %s lists other features than this script" % fn)
+        used = set(m.get("fitted", {}).get("data", []))
+        overlap = sorted(used & {"%s seed %d" % (r["noise"], r["seed"]) for r in recs})
+        if overlap:
+            sys.exit("fit_ranker: %s was fitted on %s: not held out" % (fn, ", ".join(overlap)))
+        prob = _prob(X, np.array(m["mean"]), np.array(m["scale"]), m["bias"], np.array(m["weights"]))
+        picks = _pick_rates(recs, prob)
+        print("%s (%s):" % (fn, m.get("fitted", {}).get("by", "?")))
+        print("  noise      targets   hand first   model pick   model-only   hand-only")
+        for noise in sorted(picks):
+            t, h, f_, fo, ho = picks[noise]
+            print("  %-10s %7d   %10.3f   %10.3f   %10d   %9d" % (noise, t, h / t, f_ / t, fo, ho))
 
 
 def main():
@@ -377,13 +484,21 @@ def main():
     f.add_argument("--seed", type=int, default=1, help="seed of the cross-validation folds")
     f.add_argument("--folds", type=int, default=5)
     f.add_argument("--l2", type=float, default=1.0)
+    f.add_argument("--within", action="store_true",
+                   help="fit the weights on pairs of grasps of the same target (one lifted, "
+                        "one failed) instead of on every grasp pooled")
     f.add_argument("--out", default=os.path.join(ROOT, "models", "ranker.json"))
+    s = sub.add_parser("score", help="held-out pick rates of model files on collected pools")
+    s.add_argument("--models", nargs="+", required=True, help="ranker JSON files")
+    s.add_argument("--data", nargs="+", required=True, help="collect folders not in any fit")
     a = ap.parse_args()
     if a.cmd == "collect":
         a.bin = os.path.abspath(a.bin)
         collect(a)
     elif a.cmd == "misses":
         misses(a)
+    elif a.cmd == "score":
+        score(a)
     else:
         fit(a)
 
