@@ -27,10 +27,11 @@ Two steps, each reproducible from its seed:
 
   tools/fit_ranker.py misses --results res-*.json --top 16 --out /tmp/rank/misses
       For every target an eval.py results file lists as executed but not lifted, re-runs
-      its recorded plan command with `--top K --ranker hand` and executes each listed
-      grasp, as `collect` does. Prints, per target, which ranks lift ('+') and which do
-      not ('.'), how often the second grasp lifts, and the score gap between the first
-      two: whether a miss is a candidate the planner lacks or a near-tie it ranked wrong.
+      its recorded plan command with `--top K` (its own --ranker, else the hand rank)
+      and executes each listed grasp, as `collect` does. Prints, per target, which ranks
+      lift ('+') and which do not ('.'), how often the second grasp lifts, and the score
+      gap between the first two: whether a miss is a candidate the planner lacks or a
+      near-tie it ranked wrong.
 
 It needs graspsim's Python (pybullet, numpy): it re-runs itself under
 $GRASPSIM_PYTHON, else $HOME/.cache/graspsim-venv/bin/python (made by
@@ -84,29 +85,37 @@ def _worker_init(graspsim):
     _W.update(C=C, E=E, sim=sim, p=p, cid=C.connect())
 
 
-def _one_target(task):
-    scene_dir, ob, template, meta = task
-    C, E, sim, p, cid = _W["C"], _W["E"], _W["sim"], _W["p"], _W["cid"]
+def _execute_top(cmd, scene_dir, target_id, base, **extra):
+    """Runs one plan command and executes each grasp it lists on the target, in order:
+    one record per grasp (rank, score, features, outcome), or one with the error."""
+    sim, p, cid, C, E = _W["sim"], _W["p"], _W["cid"], _W["C"], _W["E"]
     scene = C.load_json(os.path.join(scene_dir, "scene.json"))
     state = C.load_json(os.path.join(scene_dir, "state.json"))
-    cmd = E.fill_template(template, scene_dir, ob["box"])
     t0 = time.time()
-    r = subprocess.run(shlex.split(cmd), capture_output=True, text=True, timeout=60)
-    ms = (time.time() - t0) * 1e3
-    base = dict(meta, scene=scene["name"], target_id=int(ob["id"]), label=ob["label"],
-                planner_ms=round(ms, 1))
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    base = dict(base, planner_ms=round((time.time() - t0) * 1e3, 1))
     if r.returncode != 0:
-        return [dict(base, error="plan exit %d: %s" % (r.returncode, r.stderr[-300:]))]
+        return [dict(base, error="plan exit %d: %s" % (r.returncode, r.stderr[-300:]))], None
     out = json.loads(r.stdout)
     recs = []
     for rank, cand in enumerate(out.get("top", [])):
-        declined, T, width, _ = E.grasp_to_world({"frame": "camera", "grasp": cand},
-                                                  scene["camera_to_base"])
-        res = sim.execute_grasp(p, cid, state, int(ob["id"]), T, width)
+        _, T, width, _ = E.grasp_to_world({"frame": "camera", "grasp": cand},
+                                          scene["camera_to_base"])
+        res = sim.execute_grasp(p, cid, state, target_id, T, width)
         recs.append(dict(base, rank=rank, score=cand["score"], features=cand["features"],
-                         planner=out.get("planner"), outcome=res["outcome"],
-                         success=int(res["outcome"] == "success")))
-    if not recs:
+                         outcome=res["outcome"], success=int(res["outcome"] == "success"),
+                         **{k: f(out) for k, f in extra.items()}))
+    return recs, out
+
+
+def _one_target(task):
+    scene_dir, ob, template, meta = task
+    scene = _W["C"].load_json(os.path.join(scene_dir, "scene.json"))
+    cmd = shlex.split(_W["E"].fill_template(template, scene_dir, ob["box"]))
+    base = dict(meta, scene=scene["name"], target_id=int(ob["id"]), label=ob["label"])
+    recs, out = _execute_top(cmd, scene_dir, int(ob["id"]), base,
+                             planner=lambda o: o.get("planner"))
+    if out is not None and not recs:
         recs.append(dict(base, declined=out.get("kind") or out.get("reason")))
     return recs
 
@@ -147,27 +156,28 @@ def collect(a):
           % (len(tasks), n, n_ok, n_ok / max(n, 1)))
 
 
+def _with_top(cmd, top):
+    """The recorded command listing `top` grasps: its own --top dropped, its --ranker kept
+    (the hand rank where it names none), so the first listed is the grasp that missed."""
+    out, skip = [], False
+    for tok in cmd:
+        if skip:
+            skip = False
+        elif tok == "--top":
+            skip = True
+        elif not tok.startswith("--top="):
+            out.append(tok)
+    if not any(t == "--ranker" or t.startswith("--ranker=") for t in out):
+        out += ["--ranker", "hand"]
+    return out + ["--top", str(top)]
+
+
 def _one_miss(task):
     rec, top = task
-    C, E, sim, p, cid = _W["C"], _W["E"], _W["sim"], _W["p"], _W["cid"]
-    scene_dir = rec["scene_dir"]
-    scene = C.load_json(os.path.join(scene_dir, "scene.json"))
-    state = C.load_json(os.path.join(scene_dir, "state.json"))
-    cmd = shlex.split(rec["command"]) + ["--top", str(top), "--ranker", "hand"]
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
-    base = dict(scene_dir=scene_dir, scene=rec["scene"], target_id=int(rec["target_id"]),
+    cmd = _with_top(shlex.split(rec["command"]), top)
+    base = dict(scene_dir=rec["scene_dir"], scene=rec["scene"], target_id=int(rec["target_id"]),
                 label=rec["label"], first_outcome=rec["outcome"])
-    if r.returncode != 0:
-        return [dict(base, error="plan exit %d: %s" % (r.returncode, r.stderr[-300:]))]
-    out = json.loads(r.stdout)
-    recs = []
-    for rank, cand in enumerate(out.get("top", [])):
-        _, T, width, _ = E.grasp_to_world({"frame": "camera", "grasp": cand},
-                                          scene["camera_to_base"])
-        res = sim.execute_grasp(p, cid, state, int(rec["target_id"]), T, width)
-        recs.append(dict(base, rank=rank, score=cand["score"], features=cand["features"],
-                         outcome=res["outcome"], success=int(res["outcome"] == "success")))
-    return recs
+    return _execute_top(cmd, rec["scene_dir"], int(rec["target_id"]), base)[0]
 
 
 def misses(a):
@@ -180,6 +190,7 @@ def misses(a):
                     tasks.append((rec, a.top))
     os.makedirs(a.out, exist_ok=True)
     rows = []
+    errors = 0
     with Pool(a.jobs, initializer=_worker_init, initargs=(a.graspsim,)) as pool, \
             open(os.path.join(a.out, "records.jsonl"), "w") as f:
         for recs in pool.imap(_one_miss, tasks):
@@ -187,6 +198,10 @@ def misses(a):
                 f.write(json.dumps(rec) + "\n")
             done = [r for r in recs if "success" in r]
             if not done:
+                for r in recs:
+                    if "error" in r:
+                        errors += 1
+                        print("%s target %d: %s" % (r["scene_dir"], r["target_id"], r["error"]))
                 continue
             marks = "".join("+" if r["success"] else "." for r in done)
             print("%s %s target %d (%s): %s" % (os.path.basename(os.path.dirname(done[0]["scene_dir"])),
@@ -200,6 +215,8 @@ def misses(a):
           % (len(rows), sum(d[0]["success"] for d in rows), sum(d[1]["success"] for d in two),
              len(two), a.top, sum(any(r["success"] for r in d) for d in rows),
              gaps[len(gaps) // 2] if gaps else float("nan")))
+    if errors:
+        sys.exit("fit_ranker: %d of %d plan commands failed (above)" % (errors, len(tasks)))
 
 
 # -------------------------------------------------------------------------------- fit
