@@ -85,11 +85,10 @@ def _worker_init(graspsim):
     _W.update(C=C, E=E, sim=sim, p=p, cid=C.connect())
 
 
-def _execute_top(cmd, scene_dir, target_id, base, **extra):
+def _execute_top(cmd, scene_dir, scene, target_id, base):
     """Runs one plan command and executes each grasp it lists on the target, in order:
     one record per grasp (rank, score, features, outcome), or one with the error."""
     sim, p, cid, C, E = _W["sim"], _W["p"], _W["cid"], _W["C"], _W["E"]
-    scene = C.load_json(os.path.join(scene_dir, "scene.json"))
     state = C.load_json(os.path.join(scene_dir, "state.json"))
     t0 = time.time()
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
@@ -103,8 +102,8 @@ def _execute_top(cmd, scene_dir, target_id, base, **extra):
                                           scene["camera_to_base"])
         res = sim.execute_grasp(p, cid, state, target_id, T, width)
         recs.append(dict(base, rank=rank, score=cand["score"], features=cand["features"],
-                         outcome=res["outcome"], success=int(res["outcome"] == "success"),
-                         **{k: f(out) for k, f in extra.items()}))
+                         planner=out.get("planner"), outcome=res["outcome"],
+                         success=int(res["outcome"] == "success")))
     return recs, out
 
 
@@ -113,8 +112,7 @@ def _one_target(task):
     scene = _W["C"].load_json(os.path.join(scene_dir, "scene.json"))
     cmd = shlex.split(_W["E"].fill_template(template, scene_dir, ob["box"]))
     base = dict(meta, scene=scene["name"], target_id=int(ob["id"]), label=ob["label"])
-    recs, out = _execute_top(cmd, scene_dir, int(ob["id"]), base,
-                             planner=lambda o: o.get("planner"))
+    recs, out = _execute_top(cmd, scene_dir, scene, int(ob["id"]), base)
     if out is not None and not recs:
         recs.append(dict(base, declined=out.get("kind") or out.get("reason")))
     return recs
@@ -177,7 +175,8 @@ def _one_miss(task):
     cmd = _with_top(shlex.split(rec["command"]), top)
     base = dict(scene_dir=rec["scene_dir"], scene=rec["scene"], target_id=int(rec["target_id"]),
                 label=rec["label"], first_outcome=rec["outcome"])
-    return _execute_top(cmd, rec["scene_dir"], int(rec["target_id"]), base)[0]
+    scene = _W["C"].load_json(os.path.join(rec["scene_dir"], "scene.json"))
+    return _execute_top(cmd, rec["scene_dir"], scene, int(rec["target_id"]), base)[0]
 
 
 def misses(a):
@@ -372,18 +371,20 @@ def fit(a):
     keys = [(r["noise"], r["seed"], r["scene"], r["target_id"]) for r in recs]
 
     def fit_on(sel):
+        """Standardisation and model fitted on the selected grasps; with --within also
+        (targets, mixed targets, per-feature share of pairs) for the report."""
         mean, scale = _standardise(X[sel])
         Z = (X[sel] - mean) / scale
         if a.within:
-            b, w, _, _, _ = _fit_within(Z, y[sel], [k for k, s_ in zip(keys, sel) if s_], a.l2)
-        else:
-            b, w = _fit_logistic(Z, y[sel], a.l2)
-        return mean, scale, b, w
+            b, w, *info = _fit_within(Z, y[sel], [k for k, s_ in zip(keys, sel) if s_], a.l2)
+            return mean, scale, b, w, info
+        b, w = _fit_logistic(Z, y[sel], a.l2)
+        return mean, scale, b, w, None
 
     cv_prob = np.zeros(len(recs))
     for k in range(a.folds):
         tr, te = fold != k, fold == k
-        mean, scale, b, w = fit_on(tr)
+        mean, scale, b, w, _ = fit_on(tr)
         cv_prob[te] = _prob(X[te], mean, scale, b, w)
     acc = float(((cv_prob >= 0.5) == (y == 1)).mean())
     eps = 1e-12
@@ -405,9 +406,9 @@ def fit(a):
         t, h, f_, _, _ = picks[noise]
         per_noise[noise] = {"targets": t, "hand_first": round(h / t, 4), "fitted_pick": round(f_ / t, 4)}
         print("  %-10s %8d   %10.3f   %11.3f" % (noise, t, h / t, f_ / t))
-    mean, scale, b, w = fit_on(np.ones(len(recs), dtype=bool))
-    if a.within:
-        _, _, n_t, n_mixed, higher = _fit_within((X - mean) / scale, y, keys, a.l2)
+    mean, scale, b, w, info = fit_on(np.ones(len(recs), dtype=bool))
+    if info:
+        n_t, n_mixed, higher = info
         print("within-target fit: %d of %d targets have both lifted and failed grasps"
               % (n_mixed, n_t))
         print("share of (lifted, failed) pairs of one target where the lifted one is higher:")

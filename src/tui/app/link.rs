@@ -103,12 +103,12 @@ impl App {
     pub(super) fn connect_command(&mut self) -> Vec<Effect> {
         if self.status.arm_connected {
             self.say(Who::System, "The arm is connected.");
-            Vec::new()
-        } else if self.link.connecting {
-            self.say(Who::System, "Connecting to the arm...");
+            return Vec::new();
+        }
+        self.say(Who::System, "Connecting to the arm...");
+        if self.link.connecting {
             Vec::new()
         } else {
-            self.say(Who::System, "Connecting to the arm...");
             self.connect_arm()
         }
     }
